@@ -1,0 +1,260 @@
+"""The commander: the only code that moves the vehicle. A pure state machine of plain data and ``now``.
+
+It turns decisions into commands (mode changes, velocity setpoints, COLLISION reports) that the service sends,
+and keeps the rules of taking control:
+
+* take over only an armed vehicle, in an allowed mode, from fresh ownship data; remember the mode taken from;
+* stream setpoints only while GUIDED is ours and the ownship is at most ``ownship_max_age_s`` old;
+* anyone else's mode change ends our control at once; stay out until the vehicle is re-armed (configurable);
+* hand back to the mode we took over from when the decision says clear (AUTO resumes its mission);
+* log every takeover and hand-back with its reason.
+"""
+
+from __future__ import annotations
+
+import enum
+import logging
+from dataclasses import dataclass
+
+from .config import CommanderConfig
+from .decision import Decision
+from .model import Setpoint, Threat, ThreatLevel, VehicleStatus
+
+log = logging.getLogger(__name__)
+
+GUIDED = "GUIDED"
+
+
+class State(enum.Enum):
+    MONITORING = "monitoring"
+    TAKING_OVER = "taking_over"
+    AVOIDING = "avoiding"
+    HANDING_BACK = "handing_back"
+    LOCKED_OUT = "locked_out"
+
+
+@dataclass(frozen=True, slots=True)
+class SetMode:
+    mode: str
+
+
+@dataclass(frozen=True, slots=True)
+class SendSetpoint:
+    setpoint: Setpoint
+
+
+@dataclass(frozen=True, slots=True)
+class ReportCollision:
+    threat: Threat
+    action: str  # MAV_COLLISION_ACTION name without the prefix: "REPORT", "MOVE_PERPENDICULAR", …
+
+
+Command = SetMode | SendSetpoint | ReportCollision
+
+
+@dataclass(frozen=True, slots=True)
+class ControlEvent:
+    """A takeover, hand-back or loss of control, kept for the health summary and the demo's report."""
+
+    t_s: float
+    kind: str  # "takeover", "guided_confirmed", "handback", "handback_confirmed", "override", "gave_up", …
+    reason: str
+    mode: str = ""
+
+
+@dataclass(frozen=True, slots=True)
+class ModeAck:
+    t_s: float
+    accepted: bool
+
+
+class Commander:
+    def __init__(self, cfg: CommanderConfig, collision_action: str = "REPORT") -> None:
+        self._cfg = cfg
+        self._collision_action = collision_action
+        self.state = State.MONITORING
+        self.origin_mode: str | None = None
+        self._requested_at = 0.0
+        self._request_mode = ""
+        self._tries = 0
+        self._heartbeat_confirmed = False
+        self._saw_disarmed = False
+        self._blocked_reason = ""
+        self._stale = False
+        self.events: list[ControlEvent] = []
+        self.setpoints_sent = 0
+        self.setpoints_withheld_stale = 0
+        self._last_report: dict[str, tuple[float, ThreatLevel]] = {}
+
+    # -- helpers --------------------------------------------------------------------------------------------
+    @property
+    def in_control(self) -> bool:
+        return self.state in (State.TAKING_OVER, State.AVOIDING, State.HANDING_BACK)
+
+    def record(self, now: float, kind: str, reason: str, mode: str = "") -> None:
+        self.events.append(ControlEvent(now, kind, reason, mode))
+        log.warning("%s: %s%s", kind, reason, f" (mode {mode})" if mode else "")
+
+    def _request(self, now: float, mode: str) -> list[Command]:
+        self._requested_at = now
+        self._request_mode = mode
+        self._tries += 1
+        return [SetMode(mode)]
+
+    def _lose_control(self, now: float, status: VehicleStatus) -> None:
+        self.record(now, "override", f"mode changed to {status.mode} by someone else; our control ends", status.mode)
+        self.origin_mode = None
+        # Out until re-armed, or (stay_out_until_rearmed = false) for the rest of this encounter.
+        self.state = State.LOCKED_OUT
+        self._saw_disarmed = not status.armed
+
+    # -- the step -------------------------------------------------------------------------------------------
+    def step(self, now: float, status: VehicleStatus | None, ownship_age_s: float, decision: Decision | None,
+             mode_ack: ModeAck | None = None) -> list[Command]:
+        """Advance one tick. ``mode_ack`` is the latest DO_SET_MODE acknowledgement, if any."""
+        cmds: list[Command] = []
+        advisory = decision.advisory if decision is not None else None
+        fresh = ownship_age_s <= self._cfg.ownship_max_age_s
+        s = self.state
+
+        if s is State.LOCKED_OUT:
+            if status is not None and not status.armed:
+                self._saw_disarmed = True
+            rearmed = self._cfg.stay_out_until_rearmed and self._saw_disarmed and status is not None \
+                and status.armed
+            encounter_over = not self._cfg.stay_out_until_rearmed and advisory is None
+            if rearmed or encounter_over:
+                self.record(now, "unlocked", "re-armed" if rearmed else "encounter over")
+                self.state = State.MONITORING
+            s = self.state
+
+        if s is State.MONITORING and advisory is not None:
+            why_not = self._why_not_take_over(status, fresh)
+            if why_not:
+                if why_not != self._blocked_reason:
+                    log.warning("conflict but not taking over: %s", why_not)
+                self._blocked_reason = why_not
+            else:
+                self._blocked_reason = ""
+                assert status is not None
+                self.origin_mode = status.mode
+                self._tries = 0
+                self._heartbeat_confirmed = False
+                self.record(now, "takeover", advisory.reason, status.mode)
+                if status.mode == GUIDED:
+                    self._heartbeat_confirmed = True
+                    self.state = State.AVOIDING
+                else:
+                    cmds += self._request(now, GUIDED)
+                    self.state = State.TAKING_OVER
+        elif s is State.MONITORING:
+            self._blocked_reason = ""
+
+        s = self.state
+        if s is State.TAKING_OVER:
+            assert status is not None
+            acked = mode_ack is not None and mode_ack.t_s >= self._requested_at
+            if status.mode == GUIDED or (acked and mode_ack.accepted):
+                self._heartbeat_confirmed = status.mode == GUIDED
+                self.state = State.AVOIDING
+                self.record(now, "guided", "GUIDED confirmed" if self._heartbeat_confirmed else "GUIDED acknowledged")
+            elif status.mode != self.origin_mode:
+                self._lose_control(now, status)
+            elif (acked and not mode_ack.accepted) or now - self._requested_at > self._cfg.mode_confirm_timeout_s:
+                if self._tries >= self._cfg.mode_retries:
+                    self.record(now, "gave_up", f"GUIDED refused or not confirmed after {self._tries} tries")
+                    self.state = State.LOCKED_OUT
+                    self._saw_disarmed = False
+                else:
+                    cmds += self._request(now, GUIDED)
+
+        s = self.state
+        if s is State.AVOIDING:
+            assert status is not None
+            if status.mode == GUIDED:
+                if not self._heartbeat_confirmed:
+                    self._heartbeat_confirmed = True
+            elif self._heartbeat_confirmed or status.mode != self.origin_mode \
+                    or now - self._requested_at > self._cfg.mode_confirm_timeout_s:
+                self._lose_control(now, status)
+                return cmds + self._reports(now, decision)
+            if not status.armed:
+                self.record(now, "released", "vehicle disarmed")
+                self.state = State.MONITORING
+            elif advisory is None:
+                reason = decision.reason if decision is not None else "no decision"
+                if self.origin_mode == GUIDED:
+                    self.record(now, "handback", reason, GUIDED)
+                    self.state = State.MONITORING
+                else:
+                    self._tries = 0
+                    self.record(now, "handback", reason, self.origin_mode or "")
+                    cmds += self._request(now, self.origin_mode or "LOITER")
+                    self.state = State.HANDING_BACK
+            elif fresh:
+                if self._stale:
+                    log.warning("ownship fresh again: setpoints resume")
+                self._stale = False
+                cmds.append(SendSetpoint(advisory.setpoint))
+                self.setpoints_sent += 1
+            else:
+                if not self._stale:
+                    log.error("ownship %.1f s old: setpoints suspended", ownship_age_s)
+                self._stale = True
+                self.setpoints_withheld_stale += 1
+
+        elif s is State.HANDING_BACK:
+            assert status is not None
+            fresh_status = status.t_s >= self._requested_at
+            if status.mode == self.origin_mode and fresh_status:
+                self.record(now, "handback_confirmed", f"{status.mode} confirmed", status.mode)
+                self.origin_mode = None
+                self.state = State.MONITORING
+            elif status.mode not in (GUIDED, self.origin_mode):
+                self.record(now, "handback_superseded", f"mode changed to {status.mode} during hand-back",
+                            status.mode)
+                self.origin_mode = None
+                self.state = State.MONITORING
+            elif now - self._requested_at > self._cfg.mode_confirm_timeout_s:
+                if self._tries >= self._cfg.mode_retries:
+                    self.record(now, "gave_up", f"hand-back to {self.origin_mode} not confirmed")
+                    self.state = State.LOCKED_OUT
+                    self._saw_disarmed = False
+                else:
+                    cmds += self._request(now, self.origin_mode or "LOITER")
+
+        return cmds + self._reports(now, decision)
+
+    def _why_not_take_over(self, status: VehicleStatus | None, fresh: bool) -> str:
+        if status is None:
+            return "no heartbeat from the autopilot"
+        if not status.armed:
+            return "vehicle disarmed"
+        if status.mode not in self._cfg.takeover_from_modes:
+            return f"mode {status.mode} is not one we take over from"
+        if not fresh:
+            return "ownship data is stale"
+        return ""
+
+    def _reports(self, now: float, decision: Decision | None) -> list[Command]:
+        """COLLISION messages as ArduPilot sends them: on a change of threat level, and at a steady rate."""
+        if decision is None:
+            return []
+        out: list[Command] = []
+        period = 1.0 / self._cfg.collision_report_hz
+        avoided = decision.advisory.threat.key if decision.advisory is not None and self.in_control else None
+        seen = set()
+        for threat in decision.threats:
+            last = self._last_report.get(threat.key)
+            if threat.level == ThreatLevel.NONE and last is None:
+                continue
+            seen.add(threat.key)
+            if last is None or last[1] != threat.level or now - last[0] >= period:
+                action = self._collision_action if threat.key == avoided else "REPORT"
+                out.append(ReportCollision(threat, action))
+                self._last_report[threat.key] = (now, threat.level)
+            if threat.level == ThreatLevel.NONE and last is not None and last[1] == ThreatLevel.NONE:
+                del self._last_report[threat.key]
+        for key in [k for k in self._last_report if k not in seen]:
+            del self._last_report[key]
+        return out

@@ -1,0 +1,263 @@
+"""Configuration: TOML files loaded into frozen dataclasses.
+
+Units live in key names (``lookahead_s``, ``max_speed_mps``). The dataclass defaults are the embedded default
+configuration; ``configs/default.toml`` spells the same values out for people to copy and edit. A bad file stops
+start-up with a :class:`ConfigError` that names the key, the value and the expected type and unit.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import tomllib
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+
+CONFIG_ENV = "DAA_SERVICE_CONFIG"
+
+_UNITS = {
+    "_m": "metres",
+    "_s": "seconds",
+    "_ms": "milliseconds",
+    "_hz": "hertz",
+    "_mps": "metres per second",
+    "_mps2": "metres per second squared",
+    "_mps3": "metres per second cubed",
+    "_deg": "degrees",
+    "_degps": "degrees per second",
+    "_ft": "feet",
+}
+
+
+class ConfigError(ValueError):
+    """A configuration value is missing, unknown or of the wrong type."""
+
+
+def unit_of(key: str) -> str | None:
+    for suffix in sorted(_UNITS, key=len, reverse=True):
+        if key.endswith(suffix):
+            return _UNITS[suffix]
+    return None
+
+
+@dataclass(frozen=True, slots=True)
+class ServiceConfig:
+    vehicle_id: str = "uav1"
+    tick_hz: float = 10.0
+    log_level: str = "INFO"
+    health_period_s: float = 10.0
+    # Fast-time factor for tests and demos: 1.0 is real time. Every process in a run must use the same factor.
+    time_scale: float = 1.0
+
+
+@dataclass(frozen=True, slots=True)
+class LinksConfig:
+    # MAVProxy-style connection strings. The default talks to `daa-service fake-vehicle` on loopback, which
+    # listens where ArduPilot SITL's SERIAL0 does.
+    autopilot: str = "tcp:127.0.0.1:5760"
+    adsb: str = ""  # separate ADS-B receiver; empty: traffic arrives on the autopilot link
+    gcs: str = ""  # optional ground-station forward (COLLISION messages, copies of our traffic)
+    reconnect_initial_s: float = 0.5
+    reconnect_max_s: float = 10.0
+
+
+@dataclass(frozen=True, slots=True)
+class MavlinkConfig:
+    system_id: int = 1
+    component_id: int = 191  # MAV_COMP_ID_ONBOARD_COMPUTER
+    target_system: int = 1
+    target_component: int = 1
+    heartbeat_hz: float = 1.0
+    # Streams asked for with SET_MESSAGE_INTERVAL: ArduPilot streams nothing on a companion port by default.
+    position_rate_hz: float = 10.0
+    attitude_rate_hz: float = 10.0
+    adsb_rate_hz: float = 2.0
+    request_streams_every_s: float = 15.0
+
+
+@dataclass(frozen=True, slots=True)
+class IngestConfig:
+    own_icao: int = 0  # 0: we carry no transponder; reports with this address are our own reflection
+    max_traffic_range_m: float = 50_000.0
+    max_report_age_s: float = 5.0
+    max_horizontal_speed_mps: float = 350.0
+    max_vertical_speed_mps: float = 50.0
+    min_alt_msl_m: float = -500.0
+    max_alt_msl_m: float = 20_000.0
+    traffic_timeout_s: float = 10.0
+
+
+@dataclass(frozen=True, slots=True)
+class DetectionConfig:
+    lookahead_s: float = 30.0
+    horizontal_protection_m: float = 150.0
+    vertical_protection_m: float = 40.0
+
+
+@dataclass(frozen=True, slots=True)
+class ResolutionConfig:
+    law: str = "perpendicular"
+    avoid_speed_mps: float = 6.0
+    vertical_escape: bool = False
+    climb_speed_mps: float = 2.5
+    descent_speed_mps: float = 1.5
+    min_alt_rel_m: float = 10.0
+    max_alt_rel_m: float = 120.0
+    # De-escalate only after the conflict has stayed clear this long (asymmetric hysteresis).
+    clear_hold_s: float = 3.0
+
+
+@dataclass(frozen=True, slots=True)
+class CommanderConfig:
+    ownship_max_age_s: float = 1.0
+    setpoint_hz: float = 10.0
+    mode_confirm_timeout_s: float = 2.0
+    mode_retries: int = 3
+    takeover_from_modes: tuple[str, ...] = ("AUTO", "GUIDED", "LOITER")
+    stay_out_until_rearmed: bool = True
+    collision_report_hz: float = 1.0
+
+
+@dataclass(frozen=True, slots=True)
+class Config:
+    service: ServiceConfig = field(default_factory=ServiceConfig)
+    links: LinksConfig = field(default_factory=LinksConfig)
+    mavlink: MavlinkConfig = field(default_factory=MavlinkConfig)
+    ingest: IngestConfig = field(default_factory=IngestConfig)
+    detection: DetectionConfig = field(default_factory=DetectionConfig)
+    resolution: ResolutionConfig = field(default_factory=ResolutionConfig)
+    commander: CommanderConfig = field(default_factory=CommanderConfig)
+
+
+def _describe(tp: object, key: str) -> str:
+    name = {int: "an integer", float: "a number", str: "a string", bool: "true or false"}.get(tp)  # type: ignore[arg-type]
+    if name is None and typing.get_origin(tp) is tuple:
+        name = "a list of strings"
+    unit = unit_of(key)
+    return f"{name or tp}" + (f" in {unit}" if unit else "")
+
+
+def _coerce(value: object, tp: object, where: str, key: str) -> object:
+    def fail() -> typing.NoReturn:
+        raise ConfigError(f"{where}: got {value!r}, expected {_describe(tp, key)}")
+
+    if tp is bool:
+        if not isinstance(value, bool):
+            fail()
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            fail()
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            fail()
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str):
+            fail()
+        return value
+    if typing.get_origin(tp) is tuple:
+        if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+            fail()
+        return tuple(value)
+    raise TypeError(f"unsupported config type {tp!r} at {where}")  # a programming error, not a user one
+
+
+def _build(cls: type, data: dict, prefix: str, source: str) -> object:
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    for key in data:
+        if key not in names:
+            raise ConfigError(f"{source}: unknown key '{prefix}{key}' (known: {', '.join(sorted(names))})")
+    kwargs = {}
+    for f in dataclasses.fields(cls):
+        if f.name not in data:
+            continue
+        tp = hints[f.name]
+        where = f"{source}: key '{prefix}{f.name}'"
+        value = data[f.name]
+        if dataclasses.is_dataclass(tp):
+            if not isinstance(value, dict):
+                raise ConfigError(f"{where}: expected a [{prefix}{f.name}] table, got {value!r}")
+            kwargs[f.name] = _build(tp, value, f"{prefix}{f.name}.", source)
+        else:
+            if isinstance(tp, types.UnionType):
+                raise TypeError("optional config fields are not supported")
+            kwargs[f.name] = _coerce(value, tp, where, f.name)
+    return cls(**kwargs)
+
+
+def _validate(cfg: Config, source: str) -> None:
+    positive = {
+        "service.tick_hz": cfg.service.tick_hz,
+        "service.time_scale": cfg.service.time_scale,
+        "mavlink.heartbeat_hz": cfg.mavlink.heartbeat_hz,
+        "commander.setpoint_hz": cfg.commander.setpoint_hz,
+        "commander.ownship_max_age_s": cfg.commander.ownship_max_age_s,
+        "detection.lookahead_s": cfg.detection.lookahead_s,
+        "detection.horizontal_protection_m": cfg.detection.horizontal_protection_m,
+        "detection.vertical_protection_m": cfg.detection.vertical_protection_m,
+        "resolution.avoid_speed_mps": cfg.resolution.avoid_speed_mps,
+        "links.reconnect_initial_s": cfg.links.reconnect_initial_s,
+    }
+    for key, value in positive.items():
+        if not value > 0:
+            raise ConfigError(f"{source}: key '{key}': got {value!r}, expected a positive number"
+                              + (f" in {unit_of(key)}" if unit_of(key) else ""))
+    if cfg.commander.setpoint_hz < 5.0:
+        raise ConfigError(f"{source}: key 'commander.setpoint_hz': got {cfg.commander.setpoint_hz!r}, expected "
+                          "at least 5 hertz (ArduCopter needs a steady GUIDED setpoint stream)")
+    if cfg.resolution.min_alt_rel_m >= cfg.resolution.max_alt_rel_m:
+        raise ConfigError(f"{source}: key 'resolution.min_alt_rel_m': got {cfg.resolution.min_alt_rel_m!r}, "
+                          f"expected metres below resolution.max_alt_rel_m ({cfg.resolution.max_alt_rel_m})")
+    from .resolution import LAWS  # late: resolution imports config types
+
+    if cfg.resolution.law not in LAWS:
+        raise ConfigError(f"{source}: key 'resolution.law': got {cfg.resolution.law!r}, expected one of "
+                          f"{', '.join(sorted(LAWS))}")
+    from .link.connstr import ConnectionStringError, parse_connection_string
+
+    for key in ("autopilot", "adsb", "gcs"):
+        value = getattr(cfg.links, key)
+        if key == "autopilot" or value:
+            try:
+                parse_connection_string(value)
+            except ConnectionStringError as exc:
+                raise ConfigError(f"{source}: key 'links.{key}': {exc}") from None
+
+
+def from_dict(data: dict, source: str = "<dict>") -> Config:
+    cfg = typing.cast(Config, _build(Config, data, "", source))
+    _validate(cfg, source)
+    return cfg
+
+
+def load(path: str | os.PathLike | None = None) -> Config:
+    """Load from ``path``, else from $DAA_SERVICE_CONFIG, else the embedded default."""
+    path = path or os.environ.get(CONFIG_ENV) or None
+    if path is None:
+        return from_dict({}, "<embedded default>")
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read config file: {exc.strerror}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{p}: not valid TOML: {exc}") from None
+    return from_dict(data, str(p))
+
+
+def to_dict(cfg: Config) -> dict:
+    """Plain data, e.g. for the status bus's config queryable."""
+    return dataclasses.asdict(cfg)
+
+
+def replace(cfg: Config, **sections: dict) -> Config:
+    """A copy with some keys of some sections changed: ``replace(cfg, service={"time_scale": 5.0})``."""
+    changes = {name: dataclasses.replace(getattr(cfg, name), **values) for name, values in sections.items()}
+    return dataclasses.replace(cfg, **changes)

@@ -1,0 +1,1 @@
+"""Conflict detection: pure, vectorised geometry over intruders."""

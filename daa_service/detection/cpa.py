@@ -1,0 +1,54 @@
+"""Straight-line closest point of approach (seed 002, eqs 5–8), vectorised over intruders.
+
+Inputs are intruder positions and velocities relative to the ownship (``d = p_i − p_o``, ``v = v_i − v_o``),
+arrays of shape (N, 3) in NED metres and m/s. Nothing here reads a clock or keeps state.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+_EPS = 1e-9
+
+
+@dataclass(frozen=True, slots=True)
+class Cpa:
+    time_s: np.ndarray  # time of horizontal closest approach, clamped to [0, horizon]
+    horizontal_m: np.ndarray  # horizontal separation at that time
+    vertical_m: np.ndarray  # |vertical separation| at that time
+    range_m: np.ndarray  # current 3-D range
+
+
+def time_of_closest_approach(d: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """τ = −(d·v)/(v·v) (eq. 8); 0 where the relative velocity vanishes. Rows of d and v are vectors."""
+    vv = np.einsum("ij,ij->i", v, v)
+    dv = np.einsum("ij,ij->i", d, v)
+    return np.where(vv > _EPS, -dv / np.maximum(vv, _EPS), 0.0)
+
+
+def miss_vector(d: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
+    """d_m = d + v·τ (eq. 7)."""
+    return d + v * tau[:, None]
+
+
+def horizontal_cpa(d: np.ndarray, v: np.ndarray, horizon_s: float) -> Cpa:
+    """Closest horizontal approach within [0, horizon_s], with the vertical separation at that moment."""
+    d = np.atleast_2d(np.asarray(d, dtype=float))
+    v = np.atleast_2d(np.asarray(v, dtype=float))
+    tau = np.clip(time_of_closest_approach(d[:, :2], v[:, :2]), 0.0, horizon_s)
+    at_cpa = miss_vector(d, v, tau)
+    return Cpa(
+        time_s=tau,
+        horizontal_m=np.hypot(at_cpa[:, 0], at_cpa[:, 1]),
+        vertical_m=np.abs(at_cpa[:, 2]),
+        range_m=np.linalg.norm(d, axis=1),
+    )
+
+
+def cylinder_conflict(cpa: Cpa, d: np.ndarray, horizontal_m: float, vertical_m: float) -> np.ndarray:
+    """Inside a (horizontal_m, vertical_m) cylinder now or at the closest horizontal approach."""
+    d = np.atleast_2d(d)
+    inside_now = (np.hypot(d[:, 0], d[:, 1]) < horizontal_m) & (np.abs(d[:, 2]) < vertical_m)
+    return inside_now | ((cpa.horizontal_m < horizontal_m) & (cpa.vertical_m < vertical_m))

@@ -1,0 +1,1 @@
+"""The MAVLink boundary: the only package that imports pymavlink (and, later, mavsdk)."""

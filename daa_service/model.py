@@ -1,0 +1,156 @@
+"""Domain types: frozen, slotted, SI units. MAVLink's integer scalings are undone at the link boundary."""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleStatus:
+    """From HEARTBEAT. ``mode`` is the ArduCopter mode name (or ``MODE_<n>`` for unknown custom modes)."""
+
+    t_s: float
+    system_id: int
+    mode: str
+    custom_mode: int
+    armed: bool
+    autopilot: int
+    vehicle_type: int
+
+
+@dataclass(frozen=True, slots=True)
+class OwnshipState:
+    """Position and velocity from GLOBAL_POSITION_INT, timestamped on the service clock."""
+
+    t_s: float
+    lat_deg: float
+    lon_deg: float
+    alt_msl_m: float
+    alt_rel_m: float
+    vn_mps: float
+    ve_mps: float
+    vd_mps: float
+    heading_rad: float | None
+
+    @property
+    def ground_speed_mps(self) -> float:
+        return math.hypot(self.vn_mps, self.ve_mps)
+
+
+@dataclass(frozen=True, slots=True)
+class LocalPosition:
+    """LOCAL_POSITION_NED: position relative to the EKF origin."""
+
+    t_s: float
+    x_m: float
+    y_m: float
+    z_m: float
+    vx_mps: float
+    vy_mps: float
+    vz_mps: float
+
+
+@dataclass(frozen=True, slots=True)
+class Attitude:
+    t_s: float
+    roll_rad: float
+    pitch_rad: float
+    yaw_rad: float
+
+
+@dataclass(frozen=True, slots=True)
+class HomePosition:
+    t_s: float
+    lat_deg: float
+    lon_deg: float
+    alt_msl_m: float
+
+
+class AltitudeType(enum.Enum):
+    BARO = "baro"  # pressure altitude (QNH)
+    GEOMETRIC = "geometric"  # GNSS, WGS-84
+
+
+class TrafficSource(enum.Enum):
+    ADSB = "adsb"
+    MAVLINK = "mavlink"  # a cooperative drone's own GLOBAL_POSITION_INT
+
+
+@dataclass(frozen=True, slots=True)
+class TrafficReport:
+    """One validated observation of an intruder.
+
+    ``t_s`` is when the sample was true (ADS-B ``tslc`` already subtracted), on the service clock.
+    Velocity fields are ``None`` when the report does not carry a usable velocity.
+    """
+
+    t_s: float
+    key: str  # track key: "icao:ABC123" for ADS-B, "mav:<sysid>" for cooperative MAVLink drones
+    source: TrafficSource
+    icao: int | None
+    callsign: str
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+    alt_type: AltitudeType
+    vn_mps: float | None
+    ve_mps: float | None
+    vd_mps: float | None
+    emitter_type: int = 0
+    squawk: int = 0
+
+    @property
+    def has_velocity(self) -> bool:
+        return self.vn_mps is not None
+
+
+@dataclass(frozen=True, slots=True)
+class Rejection:
+    """An input we refused, and why. Counted per reason; never raised."""
+
+    t_s: float
+    reason: str
+    detail: str = ""
+
+
+class ThreatLevel(enum.IntEnum):
+    """MAV_COLLISION_THREAT_LEVEL."""
+
+    NONE = 0
+    LOW = 1
+    HIGH = 2
+
+
+@dataclass(frozen=True, slots=True)
+class Threat:
+    """One intruder's straight-line closest approach, relative to the ownship."""
+
+    key: str
+    icao: int | None
+    level: ThreatLevel
+    range_m: float
+    time_to_cpa_s: float
+    horizontal_miss_m: float
+    vertical_miss_m: float
+
+
+@dataclass(frozen=True, slots=True)
+class Setpoint:
+    """Velocity in local NED, optional yaw (rad, clockwise from north)."""
+
+    vn_mps: float
+    ve_mps: float
+    vd_mps: float
+    yaw_rad: float | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class Advisory:
+    """What resolution asks the commander to fly, and why."""
+
+    law: str
+    setpoint: Setpoint
+    threat: Threat
+    reason: str

@@ -1,0 +1,43 @@
+"""Resolution laws, one module per law, chosen by name from config and the command line."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from ..config import ResolutionConfig
+from ..model import Setpoint
+
+
+@dataclass(frozen=True, slots=True)
+class Encounter:
+    """What a law sees of one threat: NED vectors, intruder relative to the ownship."""
+
+    rel_position_m: np.ndarray  # (3,) p_intruder − p_ownship
+    intruder_velocity_mps: np.ndarray  # (3,) absolute
+    own_velocity_mps: np.ndarray  # (3,) absolute
+    own_alt_rel_m: float
+
+
+class Law(Protocol):
+    name: str
+
+    def resolve(self, now_s: float, encounter: Encounter) -> Setpoint: ...
+
+
+def _perpendicular(cfg: ResolutionConfig) -> Law:
+    from .perpendicular import MovePerpendicular
+
+    return MovePerpendicular(cfg)
+
+
+LAWS: dict[str, Callable[[ResolutionConfig], Law]] = {
+    "perpendicular": _perpendicular,
+}
+
+
+def make_law(cfg: ResolutionConfig) -> Law:
+    return LAWS[cfg.law](cfg)

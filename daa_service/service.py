@@ -1,0 +1,248 @@
+"""The asyncio supervisor: named tasks under one TaskGroup, graceful stop in reverse order of start-up.
+
+Tasks: ``link:<name>`` per MAVLink endpoint, ``ingest`` (decode → domain types), ``streams`` (ask the autopilot
+for what we need), ``heartbeat`` (1 Hz companion heartbeat), ``tick`` (fixed-rate decision), ``commander``
+(setpoints and mode changes) and ``health`` (periodic summary). Inputs flow through a bounded queue that drops
+the oldest frame when full (latest wins, drops counted); commands go out through the commander alone.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import signal
+from collections import deque
+from dataclasses import dataclass
+
+from .clock import Clock, Ticker
+from .commander import Commander, ModeAck, ReportCollision, SendSetpoint, SetMode, State
+from .config import Config
+from .decision import Decider, Decision, snapshot
+from .link import outbound
+from .link.codec import MavCodec
+from .link.ingest import Ingest
+from .link.mav import dialect
+from .link.transport import Endpoint
+from .systemd import Notifier
+
+log = logging.getLogger(__name__)
+
+_STREAMS = (
+    ("GLOBAL_POSITION_INT", "position_rate_hz"),
+    ("LOCAL_POSITION_NED", "position_rate_hz"),
+    ("ATTITUDE", "attitude_rate_hz"),
+    ("ADSB_VEHICLE", "adsb_rate_hz"),
+)
+_INPUT_QUEUE = 4096
+
+
+@dataclass(slots=True)
+class TickStats:
+    ticks: int = 0
+    max_ms: float = 0.0
+    total_ms: float = 0.0
+
+
+class Service:
+    def __init__(self, cfg: Config, clock: Clock | None = None) -> None:
+        self.cfg = cfg
+        self.clock = clock or Clock(cfg.service.time_scale)
+        self.ingest = Ingest(cfg.mavlink, cfg.ingest)
+        self.decider = Decider(cfg.detection, cfg.resolution)
+        self.commander = Commander(cfg.commander, getattr(self.decider.law, "collision_action", "REPORT"))
+        self.decision: Decision | None = None
+        self.tick_stats = TickStats()
+        self.queue_drops = 0
+        self._inbox: deque = deque(maxlen=_INPUT_QUEUE)
+        self._inbox_ready = asyncio.Event()
+        self._notifier = Notifier()
+        self._t0 = self.clock.now()
+        self._streams_requested_at: float | None = None
+        self._reboots_seen = 0
+        self.endpoints: dict[str, Endpoint] = {}
+        for name in ("autopilot", "adsb", "gcs"):
+            conn = getattr(cfg.links, name)
+            if conn:
+                self.endpoints[name] = Endpoint(
+                    name, conn, MavCodec(cfg.mavlink.system_id, cfg.mavlink.component_id), self._received,
+                    self.clock.now, cfg.links.reconnect_initial_s, cfg.links.reconnect_max_s)
+        self.tasks: dict[str, asyncio.Task] = {}
+        self._stop = asyncio.Event()
+        self.started = asyncio.Event()
+
+    # -- inputs ---------------------------------------------------------------------------------------------
+    def _received(self, endpoint: Endpoint, msg, t_s: float) -> None:
+        if len(self._inbox) == self._inbox.maxlen:
+            self.queue_drops += 1
+        self._inbox.append((msg, t_s))
+        self._inbox_ready.set()
+
+    async def _ingest(self) -> None:
+        while True:
+            await self._inbox_ready.wait()
+            self._inbox_ready.clear()
+            while self._inbox:
+                msg, t_s = self._inbox.popleft()
+                self.ingest.handle(msg, t_s)
+
+    # -- outputs --------------------------------------------------------------------------------------------
+    @property
+    def autopilot(self) -> Endpoint:
+        return self.endpoints["autopilot"]
+
+    def _send_autopilot(self, build) -> bool:
+        ap = self.autopilot
+        return ap.send(build(ap.codec.mav))
+
+    def _boot_ms(self) -> int:
+        return int((self.clock.now() - self._t0) * 1000)
+
+    def _execute(self, cmd) -> None:
+        m = self.cfg.mavlink
+        if isinstance(cmd, SendSetpoint):
+            self._send_autopilot(lambda mav: outbound.velocity_setpoint(
+                mav, m.target_system, m.target_component, cmd.setpoint, self._boot_ms()))
+        elif isinstance(cmd, SetMode):
+            log.info("requesting mode %s", cmd.mode)
+            self._send_autopilot(lambda mav: outbound.set_mode(mav, m.target_system, m.target_component, cmd.mode))
+        elif isinstance(cmd, ReportCollision):
+            ep = self.endpoints.get("gcs", self.autopilot)
+            ep.send(outbound.collision(ep.codec.mav, cmd.threat, cmd.action))
+
+    # -- tasks ----------------------------------------------------------------------------------------------
+    async def _heartbeat(self) -> None:
+        ticker = Ticker(self.clock, self.cfg.mavlink.heartbeat_hz)
+        while True:
+            for ep in self.endpoints.values():
+                ep.send(outbound.heartbeat(ep.codec.mav))
+            await ticker.wait()
+
+    async def _streams(self) -> None:
+        """Ask for our streams once the autopilot is heard, again after a reboot or while position is missing."""
+        m = self.cfg.mavlink
+        while True:
+            now = self.clock.now()
+            heard = self.ingest.status is not None
+            reboots = sum(c.reboots for c in self.ingest.boot_clocks.values())
+            due = self._streams_requested_at is None or reboots != self._reboots_seen or (
+                self.ingest.ownship_age_s(now) > 2.0 and now - self._streams_requested_at > 3.0) or (
+                now - self._streams_requested_at > m.request_streams_every_s and self.ingest.ownship_age_s(now) > 1.0)
+            if heard and due:
+                for name, rate_key in _STREAMS:
+                    msg_id = getattr(dialect, f"MAVLINK_MSG_ID_{name}")
+                    self._send_autopilot(lambda mav: outbound.message_interval(
+                        mav, m.target_system, m.target_component, msg_id, getattr(m, rate_key)))
+                self._streams_requested_at = now
+                self._reboots_seen = reboots
+                log.info("requested telemetry streams")
+            await self.clock.sleep(1.0)
+
+    async def _tick(self) -> None:
+        ticker = Ticker(self.clock, self.cfg.service.tick_hz)
+        loop = asyncio.get_running_loop()
+        while True:
+            t0 = loop.time()
+            self.decision = self.decide(self.clock.now())
+            ms = (loop.time() - t0) * 1000
+            st = self.tick_stats
+            st.ticks += 1
+            st.total_ms += ms
+            st.max_ms = max(st.max_ms, ms)
+            self._notifier.watchdog()  # fed from the decision tick: a stuck tick is a dead service
+            await ticker.wait()
+
+    def decide(self, now: float) -> Decision | None:
+        ing = self.ingest
+        ing.expire_traffic(now)
+        if ing.ownship is None:
+            return None
+        return self.decider.step(snapshot(now, ing.ownship, list(ing.traffic.values())))
+
+    async def _commander(self) -> None:
+        ticker = Ticker(self.clock, self.cfg.commander.setpoint_hz)
+        while True:
+            now = self.clock.now()
+            ack = next((ModeAck(a.t_s, a.result == dialect.MAV_RESULT_ACCEPTED) for a in reversed(self.ingest.acks)
+                        if a.command == dialect.MAV_CMD_DO_SET_MODE), None)
+            was_in_control = self.commander.in_control
+            for cmd in self.commander.step(now, self.ingest.status, self.ingest.ownship_age_s(now),
+                                           self.decision, ack):
+                self._execute(cmd)
+            if was_in_control and self.commander.state is State.LOCKED_OUT:
+                self.decider.reset()  # the encounter is no longer ours to judge from the take-over velocity
+            await ticker.wait()
+
+    async def _health(self) -> None:
+        while True:
+            await self.clock.sleep(self.cfg.service.health_period_s)
+            log.info("health %s", self.health())
+
+    def health(self) -> dict:
+        now = self.clock.now()
+        st = self.tick_stats
+        return {
+            "t_s": round(now, 3),
+            "commander": self.commander.state.value,
+            "ownship_age_s": round(self.ingest.ownship_age_s(now), 3),
+            "mode": self.ingest.status.mode if self.ingest.status else None,
+            "traffic": len(self.ingest.traffic),
+            "accepted": dict(self.ingest.accepted),
+            "rejected": dict(self.ingest.rejected),
+            "links": {n: {"connected": ep.connected, "reconnects": ep.reconnects, **ep.counters.as_dict()}
+                      for n, ep in self.endpoints.items()},
+            "input_queue_drops": self.queue_drops,
+            "ticks": st.ticks,
+            "tick_mean_ms": round(st.total_ms / st.ticks, 3) if st.ticks else None,
+            "tick_max_ms": round(st.max_ms, 3),
+            "setpoints_sent": self.commander.setpoints_sent,
+            "setpoints_withheld_stale": self.commander.setpoints_withheld_stale,
+            "control_events": [(round(e.t_s, 2), e.kind, e.reason) for e in self.commander.events[-10:]],
+        }
+
+    # -- lifecycle ------------------------------------------------------------------------------------------
+    def stop(self) -> None:
+        self._stop.set()
+
+    async def run(self) -> None:
+        """Run until :meth:`stop` or SIGTERM/SIGINT; tasks stop in reverse order of start-up."""
+        loop = asyncio.get_running_loop()
+        with contextlib.suppress(NotImplementedError, RuntimeError):
+            for sig in (signal.SIGTERM, signal.SIGINT):
+                loop.add_signal_handler(sig, self.stop)
+        try:
+            async with asyncio.TaskGroup() as tg:
+                order = [(f"link:{n}", ep.run) for n, ep in self.endpoints.items()] + [
+                    ("ingest", self._ingest), ("streams", self._streams), ("heartbeat", self._heartbeat),
+                    ("tick", self._tick), ("commander", self._commander), ("health", self._health)]
+                for name, fn in order:
+                    self.tasks[name] = tg.create_task(fn(), name=name)
+                self._notifier.ready()
+                self.started.set()
+                log.info("daa-service %s running: law %s, links %s", self.cfg.service.vehicle_id,
+                         self.decider.law.name, {n: str(e.spec) for n, e in self.endpoints.items()})
+                await self._stop.wait()
+                self._notifier.stopping()
+                await self._shutdown()
+        finally:
+            with contextlib.suppress(NotImplementedError, RuntimeError):
+                for sig in (signal.SIGTERM, signal.SIGINT):
+                    loop.remove_signal_handler(sig)
+
+    async def _shutdown(self) -> None:
+        # The commander stops first; a vehicle we control is handed back before the links close.
+        for name in reversed(list(self.tasks)):
+            task = self.tasks[name]
+            if name == "commander" and self.commander.in_control and self.commander.origin_mode:
+                task.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await task
+                origin = self.commander.origin_mode
+                self.commander.record(self.clock.now(), "handback", "service stopping", origin)
+                self._execute(SetMode(origin))
+                await asyncio.sleep(0.05)  # let the transport flush the mode change
+                continue
+            task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await task
+        log.info("daa-service stopped: %s", self.health())

@@ -1,0 +1,114 @@
+"""ArduCopter-like point-mass dynamics for the fake vehicle and fast-time evaluation. Pure: state in, state out.
+
+The GUIDED velocity response is a delayed, jerk- and acceleration-limited velocity loop, the shape of
+ArduCopter's position controller as recorded from SITL: a dead time, then a ramp at the acceleration limit,
+then an exponential tail. The constants come from ``sitl_fixtures/guided_response.json``, fitted to the
+recorded step responses by ``daa_service.sim.fit`` (see that file's provenance).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections import deque
+from dataclasses import dataclass, field
+from importlib import resources
+
+import numpy as np
+
+
+@dataclass(frozen=True, slots=True)
+class Response:
+    dead_time_s: float = 0.2
+    velocity_gain_per_s: float = 2.0
+    max_accel_mps2: float = 2.5
+    max_jerk_mps3: float = 5.0
+    vertical_gain_per_s: float = 2.0
+    max_vertical_accel_mps2: float = 1.0
+    max_vertical_jerk_mps3: float = 5.0
+    max_speed_mps: float = 10.0  # WPNAV_SPEED / GUIDED speed limit (cm/s 1000)
+    max_climb_mps: float = 2.5
+    max_descent_mps: float = 1.5
+    yaw_rate_radps: float = math.radians(90.0)
+    guided_timeout_s: float = 3.0  # ArduCopter stops after this long without a setpoint
+    wp_speed_mps: float = 10.0
+    wp_radius_m: float = 2.0
+
+    @classmethod
+    def recorded(cls) -> "Response":
+        """The constants fitted to the real ArduCopter SITL recordings (shipped as package data)."""
+        text = resources.files("daa_service.presets").joinpath("guided_response.json").read_text()
+        fitted = json.loads(text)["constants"]
+        return cls(**fitted)
+
+
+@dataclass(slots=True)
+class CopterState:
+    """Local NED relative to home; yaw clockwise from north."""
+
+    pos: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    vel: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    acc: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    yaw_rad: float = 0.0
+
+
+def _clip_norm(v: np.ndarray, limit: float) -> np.ndarray:
+    n = float(np.hypot(v[0], v[1]))
+    return v * (limit / n) if n > limit else v
+
+
+class VelocityLoop:
+    """Delayed, jerk- and acceleration-limited tracking of a commanded NED velocity."""
+
+    def __init__(self, response: Response, state: CopterState | None = None) -> None:
+        self.r = response
+        self.state = state or CopterState()
+        self._queue: deque[tuple[float, np.ndarray]] = deque()
+        self._active = np.zeros(3)
+        self._t = 0.0
+
+    def command(self, t_s: float, v_cmd: np.ndarray) -> None:
+        r = self.r
+        v = np.array(v_cmd, dtype=float)
+        v[:2] = _clip_norm(v[:2], r.max_speed_mps)
+        v[2] = min(max(v[2], -r.max_climb_mps), r.max_descent_mps)
+        self._queue.append((t_s + r.dead_time_s, v))
+
+    def step(self, t_s: float, dt: float, yaw_target_rad: float | None = None) -> CopterState:
+        r, s = self.r, self.state
+        while self._queue and self._queue[0][0] <= t_s:
+            self._active = self._queue.popleft()[1]
+        err = self._active - s.vel
+        a_des = np.empty(3)
+        a_des[:2] = _clip_norm(r.velocity_gain_per_s * err[:2], r.max_accel_mps2)
+        a_des[2] = np.clip(r.vertical_gain_per_s * err[2], -r.max_vertical_accel_mps2, r.max_vertical_accel_mps2)
+        da = a_des - s.acc
+        da[:2] = _clip_norm(da[:2], r.max_jerk_mps3 * dt)
+        da[2] = np.clip(da[2], -r.max_vertical_jerk_mps3 * dt, r.max_vertical_jerk_mps3 * dt)
+        s.acc = s.acc + da
+        s.vel = s.vel + s.acc * dt
+        s.pos = s.pos + s.vel * dt
+        if yaw_target_rad is not None:
+            diff = (yaw_target_rad - s.yaw_rad + math.pi) % (2 * math.pi) - math.pi
+            s.yaw_rad = (s.yaw_rad + max(-r.yaw_rate_radps * dt, min(r.yaw_rate_radps * dt, diff))) % (2 * math.pi)
+        self._t = t_s
+        return s
+
+
+def waypoint_velocity(pos: np.ndarray, target: np.ndarray, r: Response) -> np.ndarray:
+    """AUTO/RTL: fly at wp speed toward the target, slowing so as to stop there (v = √(2·a·d))."""
+    delta = target - pos
+    dist = float(np.linalg.norm(delta))
+    if dist < 1e-6:
+        return np.zeros(3)
+    speed = min(r.wp_speed_mps, math.sqrt(2.0 * 0.5 * r.max_accel_mps2 * dist), r.velocity_gain_per_s * dist)
+    v = delta / dist * speed
+    v[2] = min(max(v[2], -r.max_climb_mps), r.max_descent_mps)
+    return v
+
+
+def hold_velocity(pos: np.ndarray, hold: np.ndarray, r: Response) -> np.ndarray:
+    """LOITER/BRAKE/GUIDED-timeout: a position hold, as a proportional velocity demand toward ``hold``."""
+    v = (hold - pos) * 1.0
+    v[:2] = _clip_norm(v[:2], r.max_speed_mps)
+    return v
