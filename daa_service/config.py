@@ -166,7 +166,7 @@ def _coerce(value: object, tp: object, where: str, key: str) -> object:
     raise TypeError(f"unsupported config type {tp!r} at {where}")  # a programming error, not a user one
 
 
-def _build(cls: type, data: dict, prefix: str, source: str) -> object:
+def build_dataclass(cls: type, data: dict, prefix: str, source: str) -> object:
     hints = typing.get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
     for key in data:
@@ -182,7 +182,7 @@ def _build(cls: type, data: dict, prefix: str, source: str) -> object:
         if dataclasses.is_dataclass(tp):
             if not isinstance(value, dict):
                 raise ConfigError(f"{where}: expected a [{prefix}{f.name}] table, got {value!r}")
-            kwargs[f.name] = _build(tp, value, f"{prefix}{f.name}.", source)
+            kwargs[f.name] = build_dataclass(tp, value, f"{prefix}{f.name}.", source)
         else:
             if isinstance(tp, types.UnionType):
                 raise TypeError("optional config fields are not supported")
@@ -230,7 +230,7 @@ def _validate(cfg: Config, source: str) -> None:
 
 
 def from_dict(data: dict, source: str = "<dict>") -> Config:
-    cfg = typing.cast(Config, _build(Config, data, "", source))
+    cfg = typing.cast(Config, build_dataclass(Config, data, "", source))
     _validate(cfg, source)
     return cfg
 
@@ -260,4 +260,6 @@ def to_dict(cfg: Config) -> dict:
 def replace(cfg: Config, **sections: dict) -> Config:
     """A copy with some keys of some sections changed: ``replace(cfg, service={"time_scale": 5.0})``."""
     changes = {name: dataclasses.replace(getattr(cfg, name), **values) for name, values in sections.items()}
-    return dataclasses.replace(cfg, **changes)
+    out = dataclasses.replace(cfg, **changes)
+    _validate(out, "<override>")
+    return out

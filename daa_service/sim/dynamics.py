@@ -28,7 +28,7 @@ class Response:
     max_vertical_jerk_mps3: float = 5.0
     max_speed_mps: float = 10.0  # WPNAV_SPEED / GUIDED speed limit (cm/s 1000)
     max_climb_mps: float = 2.5
-    max_descent_mps: float = 1.5
+    max_descent_mps: float = 2.5
     yaw_rate_radps: float = math.radians(90.0)
     guided_timeout_s: float = 3.0  # ArduCopter stops after this long without a setpoint
     wp_speed_mps: float = 10.0

@@ -1,0 +1,118 @@
+"""``daa-service`` command line."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import logging
+import sys
+
+from . import config as config_mod
+from .config import ConfigError
+
+
+def _config(args: argparse.Namespace) -> config_mod.Config:
+    cfg = config_mod.load(args.config)
+    if getattr(args, "law", None):
+        cfg = config_mod.replace(cfg, resolution={"law": args.law})
+    return cfg
+
+
+def _logging(level: str) -> None:
+    logging.basicConfig(level=getattr(logging, level.upper(), logging.INFO),
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from .service import Service
+
+    cfg = _config(args)
+    _logging(args.log_level or cfg.service.log_level)
+    asyncio.run(Service(cfg).run())
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from .sim import demo
+    from .sim import scenario as sc
+
+    cfg = _config(args)
+    _logging(args.log_level or "ERROR")
+    scen = sc.load(args.scenario) if args.scenario else None
+    return demo.run(cfg, scen, out_dir=args.out, time_scale=args.time_scale, as_json=args.json)
+
+
+def cmd_fake_vehicle(args: argparse.Namespace) -> int:
+    from .clock import Clock
+    from .sim import scenario as sc
+    from .sim.demo import default_scenario
+    from .sim.fake_vehicle import FakeVehicle
+
+    _logging(args.log_level or "INFO")
+    scen = sc.load(args.scenario) if args.scenario else default_scenario()
+    if args.no_traffic:
+        scen = sc.Scenario(scen.name, scen.duration_s, scen.vehicle, ())
+    vehicle = FakeVehicle(scen, args.listen, Clock(args.time_scale), replay=args.replay, record=args.record)
+    try:
+        asyncio.run(vehicle.run())
+    except KeyboardInterrupt:
+        pass
+    return 0
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from . import bench
+
+    return bench.main(args)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="daa-service", description="Detect-and-avoid companion service for drones.")
+    sub = ap.add_subparsers(dest="command", required=True)
+
+    def with_config(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--config", help=f"TOML config file (default: ${config_mod.CONFIG_ENV} or the embedded default)")
+        p.add_argument("--log-level", help="DEBUG, INFO, WARNING, ERROR")
+
+    p = sub.add_parser("run", help="run the service (default config: the fake vehicle on loopback)")
+    with_config(p)
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("demo", help="fly an encounter against the fake vehicle with and without the service")
+    with_config(p)
+    p.add_argument("--law", help="resolution law (overrides the config)")
+    p.add_argument("--scenario", help="scenario TOML (default: the embedded head-on encounter)")
+    p.add_argument("--out", default="out", help="directory for the plot")
+    p.add_argument("--time-scale", type=float, default=5.0, help="clock speed-up (default 5)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=cmd_demo)
+
+    p = sub.add_parser("fake-vehicle", help="an ArduCopter-like MAVLink endpoint with scripted traffic")
+    p.add_argument("--listen", default="tcpin:127.0.0.1:5760", help="connection string (default tcpin:127.0.0.1:5760)")
+    p.add_argument("--scenario", help="scenario TOML (default: the demo's head-on encounter)")
+    p.add_argument("--no-traffic", action="store_true", help="no scripted intruders")
+    p.add_argument("--replay", help="replay this .tlog's autopilot stream until commanded")
+    p.add_argument("--record", help="record the session to this .tlog")
+    p.add_argument("--time-scale", type=float, default=1.0)
+    p.add_argument("--log-level")
+    p.set_defaults(func=cmd_fake_vehicle)
+
+    p = sub.add_parser("bench", help="benchmarks that print numbers")
+    p.add_argument("what", choices=["ingest"])
+    p.add_argument("--frames", type=int, default=200_000)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_bench)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except ConfigError as exc:
+        print(f"daa-service: configuration error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,94 @@
+"""``daa-service demo``: one encounter flown with and without the service over loopback, reported and plotted."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+from importlib import resources
+from pathlib import Path
+
+from ..config import Config
+from . import scenario as sc
+from .encounter import EncounterResult, fly
+
+
+def default_scenario() -> sc.Scenario:
+    with resources.as_file(resources.files("daa_service.presets").joinpath("demo_headon.toml")) as path:
+        return sc.load(path)
+
+
+def plot(unequipped: EncounterResult, equipped: EncounterResult, cfg: Config, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(12, 5.5))
+    for res, style, label in ((unequipped, "--", "ownship, unequipped"), (equipped, "-", "ownship, with daa-service")):
+        p = np.array([r.pos for r in res.trace])
+        ax.plot(p[:, 1], p[:, 0], style, label=label)
+    q = np.array([r.intruders[0] for r in equipped.trace])
+    ax.plot(q[:, 1], q[:, 0], ":", color="tab:red", label="intruder")
+    for kind, marker in (("takeover", "v"), ("handback", "^")):
+        for t in equipped.event_times(kind):
+            row = min(equipped.trace, key=lambda r: abs(r.t_s - t))
+            ax.plot(row.pos[1], row.pos[0], marker, color="k", markersize=9, label=kind)
+    ax.set_xlabel("east (m)")
+    ax.set_ylabel("north (m)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title(f"{equipped.scenario}: plan view")
+    for res, style, label in ((unequipped, "--", "unequipped"), (equipped, "-", "with daa-service")):
+        own = np.array([r.pos for r in res.trace])
+        other = np.array([r.intruders[0] for r in res.trace])
+        t = np.array([r.t_s for r in res.trace])
+        bx.plot(t, np.hypot(*(other - own)[:, :2].T), style, label=label)
+    bx.axhline(cfg.detection.horizontal_protection_m, color="tab:red", lw=0.8, label="horizontal protection")
+    bx.set_xlabel("time (s)")
+    bx.set_ylabel("horizontal separation (m)")
+    bx.set_ylim(bottom=0)
+    bx.legend(fontsize=8)
+    bx.set_title("separation")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def run(cfg: Config, scenario: sc.Scenario | None = None, out_dir: str = "out", time_scale: float = 5.0,
+        as_json: bool = False) -> int:
+    scenario = scenario or default_scenario()
+    det = cfg.detection
+    unequipped = asyncio.run(fly(scenario, None, time_scale=max(time_scale, 10.0)))
+    equipped = asyncio.run(fly(scenario, cfg, time_scale=time_scale))
+    sep_u = unequipped.separation(det.horizontal_protection_m, det.vertical_protection_m)
+    sep_e = equipped.separation(det.horizontal_protection_m, det.vertical_protection_m)
+    takeovers = equipped.event_times("takeover")
+    handbacks = equipped.event_times("handback_confirmed")
+    resumed = equipped.final_mode == scenario.vehicle.start_mode and bool(handbacks)
+    resolved = not sep_e.lost and resumed
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    png = out / "demo_encounter.png"
+    plot(unequipped, equipped, cfg, png)
+    summary = {
+        "scenario": scenario.name, "law": cfg.resolution.law,
+        "min_separation_unequipped_m": round(sep_u.min_horizontal_m, 1),
+        "min_separation_equipped_m": round(sep_e.min_horizontal_m, 1),
+        "protection_m": det.horizontal_protection_m,
+        "takeover_s": [round(t, 2) for t in takeovers], "handback_s": [round(t, 2) for t in handbacks],
+        "mission_resumed": resumed, "resolved": resolved, "plot": str(png),
+    }
+    if as_json:
+        print(json.dumps(summary))
+    else:
+        print(f"encounter {scenario.name!r}, law {cfg.resolution.law}")
+        print(f"  minimum horizontal separation without daa-service: {sep_u.min_horizontal_m:7.1f} m"
+              f"{'  (loss of separation)' if sep_u.lost else ''}")
+        print(f"  minimum horizontal separation with daa-service:    {sep_e.min_horizontal_m:7.1f} m"
+              f"{'  (loss of separation)' if sep_e.lost else ''}  (protection {det.horizontal_protection_m:g} m)")
+        print(f"  takeover at {', '.join(f'{t:.1f} s' for t in takeovers) or 'never'}; hand-back confirmed at "
+              f"{', '.join(f'{t:.1f} s' for t in handbacks) or 'never'}; final mode {equipped.final_mode}")
+        print(f"  plot: {png}")
+        print("  RESOLVED" if resolved else "  NOT RESOLVED")
+    return 0 if resolved else 1

@@ -1,0 +1,91 @@
+"""Fly a scenario against the fake vehicle over loopback, with or without the service, and measure it.
+
+Used by ``daa-service demo`` and by the end-to-end tests: real TCP sockets on 127.0.0.1, real MAVLink framing,
+the real service; only the clock may run faster than real time.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from collections.abc import Awaitable, Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from .. import config as config_mod
+from ..clock import Clock
+from ..commander import ControlEvent
+from ..config import Config
+from ..service import Service
+from .fake_vehicle import FakeVehicle, TraceRow
+from .scenario import Scenario
+
+Hook = Callable[[FakeVehicle, Service | None, Clock], Awaitable[None]]
+
+
+@dataclass(frozen=True, slots=True)
+class Separation:
+    min_horizontal_m: float
+    min_vertical_m: float  # vertical separation at the moment of minimum horizontal separation
+    min_slant_m: float
+    t_min_s: float
+    lost: bool  # inside the (horizontal, vertical) protection cylinder at some moment
+
+
+@dataclass(slots=True)
+class EncounterResult:
+    scenario: str
+    equipped: bool
+    trace: list[TraceRow]
+    events: list[ControlEvent]
+    health: dict | None
+    commands_seen: list[tuple[float, str]]
+    final_mode: str
+    wp_index: int
+
+    def separation(self, horizontal_m: float, vertical_m: float, intruder: int = 0) -> Separation:
+        own = np.array([r.pos for r in self.trace])
+        other = np.array([r.intruders[intruder] for r in self.trace])
+        d = other - own
+        h = np.hypot(d[:, 0], d[:, 1])
+        v = np.abs(d[:, 2])
+        i = int(np.argmin(h))
+        return Separation(float(h[i]), float(v[i]), float(np.min(np.linalg.norm(d, axis=1))),
+                          self.trace[i].t_s, bool(np.any((h < horizontal_m) & (v < vertical_m))))
+
+    def event_times(self, kind: str) -> list[float]:
+        return [e.t_s for e in self.events if e.kind == kind]
+
+
+def loopback_config(base: Config, port: int, time_scale: float) -> Config:
+    return config_mod.replace(base, links={"autopilot": f"tcp:127.0.0.1:{port}", "adsb": "", "gcs": "",
+                                           "reconnect_initial_s": 0.1},
+                              service={"time_scale": time_scale})
+
+
+async def fly(scenario: Scenario, cfg: Config | None, time_scale: float = 1.0, duration_s: float | None = None,
+              hook: Hook | None = None, replay: str | None = None, record: str | None = None) -> EncounterResult:
+    """Run ``scenario`` for ``duration_s`` (scenario time); ``cfg=None`` flies it unequipped."""
+    clock = Clock(time_scale)
+    vehicle = FakeVehicle(scenario, "tcpin:127.0.0.1:0", clock, replay=replay, record=record)
+    service = None
+    duration = duration_s if duration_s is not None else scenario.duration_s
+    async with asyncio.TaskGroup() as tg:
+        vtask = tg.create_task(vehicle.run(), name="fake-vehicle")
+        await vehicle.endpoint.ready.wait()
+        stask = None
+        if cfg is not None:
+            service = Service(loopback_config(cfg, vehicle.endpoint.bound_port, time_scale), clock)
+            stask = tg.create_task(service.run(), name="service")
+        htask = tg.create_task(hook(vehicle, service, clock), name="hook") if hook else None
+        await clock.sleep(duration)
+        if service is not None:
+            service.stop()
+            await stask
+        if htask is not None and not htask.done():
+            htask.cancel()
+        vtask.cancel()
+    return EncounterResult(
+        scenario=scenario.name, equipped=cfg is not None, trace=vehicle.trace,
+        events=list(service.commander.events) if service else [], health=service.health() if service else None,
+        commands_seen=vehicle.commands_seen, final_mode=vehicle.mode, wp_index=vehicle.wp_index)

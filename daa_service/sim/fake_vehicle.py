@@ -1,0 +1,458 @@
+"""A MAVLink endpoint that looks like ArduCopter to a companion computer.
+
+Heartbeats with ArduCopter custom modes, arming, GUIDED take-off, AUTO along a waypoint list (re-entering AUTO
+resumes the current item), GUIDED velocity/position setpoints with the recorded ArduCopter response (and its
+3 s setpoint timeout), LOITER/BRAKE holds, RTL and LAND, COMMAND_ACKs, SET_MESSAGE_INTERVAL-driven streams
+(optionally quiet until asked, like ArduPilot's companion ports) and scripted intruders as ADSB_VEHICLE.
+
+*Recorded-MAVLink* mode replays a real log's autopilot frames as the ownship stream until the first command,
+then continues from the last recorded state under its own dynamics. Any session can be recorded to a .tlog.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import dataclasses
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .. import geo
+from ..clock import Clock, Ticker
+from ..link import tlog
+from ..link.codec import MavCodec
+from ..link.mav import dialect, mode_name, mode_number
+from ..link.transport import Endpoint
+from . import scenario as sc
+from .dynamics import CopterState, Response, VelocityLoop, hold_velocity, waypoint_velocity
+
+log = logging.getLogger(__name__)
+
+PHYSICS_HZ = 50.0
+_VEL_IGNORED = 0b111000
+_POS_IGNORED = 0b000111
+_YAW_IGNORED = 1 << 10
+_DEFAULT_STREAMS_HZ = {
+    "GLOBAL_POSITION_INT": 10.0, "LOCAL_POSITION_NED": 10.0, "ATTITUDE": 10.0, "VFR_HUD": 4.0,
+    "SYS_STATUS": 1.0, "HOME_POSITION": 0.5, "EXTENDED_SYS_STATE": 1.0, "ADSB_VEHICLE": 2.0,
+}
+_HOLD_MODES = {"LOITER", "BRAKE", "POSHOLD", "ALT_HOLD", "STABILIZE", "AVOID_ADSB"}
+_MODES_ACCEPTED = {"STABILIZE", "ALT_HOLD", "AUTO", "GUIDED", "LOITER", "RTL", "LAND", "BRAKE", "POSHOLD",
+                   "AVOID_ADSB", "SMART_RTL"}
+
+
+@dataclass(slots=True)
+class TraceRow:
+    t_s: float
+    pos: np.ndarray
+    vel: np.ndarray
+    mode: str
+    intruders: list[np.ndarray] = field(default_factory=list)
+
+
+class FakeVehicle:
+    def __init__(self, scenario: sc.Scenario, connection: str, clock: Clock | None = None,
+                 response: Response | None = None, replay: str | None = None, record: str | None = None,
+                 system_id: int = 1) -> None:
+        self.scenario = scenario
+        self.clock = clock or Clock()
+        self.r = response or Response.recorded()
+        v = scenario.vehicle
+        if v.wp_speed_mps:
+            self.r = dataclasses.replace(self.r, wp_speed_mps=v.wp_speed_mps)
+        self.codec = MavCodec(system_id, 1)
+        self.endpoint = Endpoint("fake-vehicle", connection, self.codec, self._received, self.clock.now)
+        self.home = geo.Anchor(v.home_lat_deg, v.home_lon_deg, v.home_alt_msl_m)
+        self.mission = [np.array([n, e, -alt]) for n, e, alt in v.mission]
+        self.wp_index = 0
+        state = CopterState()
+        if v.airborne:
+            state.pos = np.array([0.0, 0.0, -v.start_alt_rel_m])
+        self.loop = VelocityLoop(self.r, state)
+        self.mode = v.start_mode if v.airborne else "STABILIZE"
+        self.armed = v.airborne
+        self.landed = not v.airborne
+        self.hold_at = state.pos.copy()
+        self.guided_velocity: np.ndarray | None = None
+        self.guided_position: np.ndarray | None = None
+        self.guided_yaw: float | None = None
+        self.last_setpoint_t = -math.inf
+        self.takeoff_alt_m: float | None = None
+        self.rng = np.random.default_rng(v.seed)
+        self.intruders = [(spec, sc.initial_state(spec, v)) for spec in scenario.intruders]
+        self._next_report = [spec.appears_s for spec in scenario.intruders]
+        quiet = v.quiet_until_asked
+        self.stream_hz: dict[str, float] = {} if quiet else dict(_DEFAULT_STREAMS_HZ)
+        self._next_stream: dict[str, float] = {}
+        self.t0 = self.clock.now()
+        self.boot_ms0 = 0
+        self.trace: list[TraceRow] = []
+        self.commands_seen: list[tuple[float, str]] = []
+        self.setpoints_received = 0
+        self._replay_frames = list(self._load_replay(replay)) if replay else []
+        self.replaying = bool(self._replay_frames)
+        self._replay_index = 0
+        self._recorder = tlog.Writer(record) if record else None
+        self._wall0 = time.time()
+        self._drop_ownship_until = -math.inf
+
+    # -- time -----------------------------------------------------------------------------------------------
+    @property
+    def t(self) -> float:
+        """Seconds since this vehicle's (simulated) boot."""
+        return self.clock.now() - self.t0
+
+    def _boot_ms(self) -> int:
+        return (self.boot_ms0 + int(self.t * 1000)) & 0xFFFFFFFF
+
+    # -- I/O ------------------------------------------------------------------------------------------------
+    def _send(self, msg) -> None:
+        data = self.codec.encode(msg)
+        self._send_bytes(data)
+
+    def _send_bytes(self, data: bytes) -> None:
+        if self._recorder is not None:
+            self._recorder.write(self._wall0 + self.t, data)
+        self.endpoint.send_bytes(data)
+
+    def _ack(self, command: int, result: int, sysid: int, compid: int) -> None:
+        self._send(self.codec.mav.command_ack_encode(command, result, 0, 0, sysid, compid))
+
+    def silence_ownship(self, seconds: float) -> None:
+        """Stop position/attitude streams for a while (tests: stale ownship)."""
+        self._drop_ownship_until = self.t + seconds
+
+    # -- receiving ------------------------------------------------------------------------------------------
+    def _received(self, endpoint: Endpoint, msg, t_s: float) -> None:
+        if self._recorder is not None:
+            self._recorder.write(self._wall0 + self.t, bytes(msg.get_msgbuf()))
+        kind = msg.get_type()
+        if kind == "COMMAND_LONG":
+            if msg.target_system in (0, self.codec.mav.srcSystem):
+                self._command(msg)
+        elif kind == "SET_MODE":
+            self._leave_replay()
+            self._set_mode(mode_name(msg.custom_mode), "SET_MODE")
+        elif kind == "SET_POSITION_TARGET_LOCAL_NED":
+            self._setpoint(msg)
+
+    def _command(self, msg) -> None:
+        c, src, comp = msg.command, msg.get_srcSystem(), msg.get_srcComponent()
+        D = dialect
+        result = D.MAV_RESULT_ACCEPTED
+        if c == D.MAV_CMD_SET_MESSAGE_INTERVAL:
+            name = D.mavlink_map[int(msg.param1)].msgname if int(msg.param1) in D.mavlink_map else None
+            if name is None:
+                result = D.MAV_RESULT_DENIED
+            elif msg.param2 < 0:
+                self.stream_hz.pop(name, None)
+            else:
+                self.stream_hz[name] = _DEFAULT_STREAMS_HZ.get(name, 1.0) if msg.param2 == 0 else 1e6 / msg.param2
+                self._next_stream.pop(name, None)
+        elif c == D.MAV_CMD_REQUEST_MESSAGE:
+            if not self._send_one(int(msg.param1)):
+                result = D.MAV_RESULT_UNSUPPORTED
+        elif c == D.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            self._send_one(D.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+        elif c == D.MAV_CMD_DO_SET_MODE:
+            self._leave_replay()
+            self.commands_seen.append((self.t, f"DO_SET_MODE {mode_name(int(msg.param2))}"))
+            if not self._set_mode(mode_name(int(msg.param2)), "DO_SET_MODE"):
+                result = D.MAV_RESULT_DENIED
+        elif c == D.MAV_CMD_COMPONENT_ARM_DISARM:
+            self._leave_replay()
+            result = self._arm(msg.param1 >= 0.5, force=msg.param2 == 21196)
+        elif c == D.MAV_CMD_NAV_TAKEOFF:
+            self._leave_replay()
+            if self.mode != "GUIDED" or not self.armed:
+                result = D.MAV_RESULT_DENIED
+            else:
+                self.takeoff_alt_m = max(msg.param7, 1.0)
+                self.landed = False
+                self.hold_at = self.loop.state.pos.copy()
+        else:
+            result = D.MAV_RESULT_UNSUPPORTED
+        self._ack(c, result, src, comp)
+
+    def _arm(self, arm: bool, force: bool) -> int:
+        D = dialect
+        if arm:
+            self.armed = True
+            return D.MAV_RESULT_ACCEPTED
+        if not self.landed and not force:
+            return D.MAV_RESULT_DENIED  # ArduCopter refuses to disarm in flight unless forced
+        self.armed = False
+        return D.MAV_RESULT_ACCEPTED
+
+    def _set_mode(self, mode: str, how: str) -> bool:
+        if mode not in _MODES_ACCEPTED:
+            return False
+        if mode == "AUTO" and (not self.mission or self.landed):
+            return False
+        if mode != self.mode:
+            log.info("fake vehicle: %s -> %s (%s)", self.mode, mode, how)
+        self.mode = mode
+        s = self.loop.state
+        self.hold_at = s.pos.copy()
+        if mode == "GUIDED":
+            self.guided_velocity = None
+            self.guided_position = None
+            self.last_setpoint_t = -math.inf
+        return True
+
+    def _setpoint(self, msg) -> None:
+        if msg.target_system not in (0, self.codec.mav.srcSystem):
+            return
+        self._leave_replay()
+        self.setpoints_received += 1
+        if self.mode != "GUIDED" or self.takeoff_alt_m is not None:
+            return  # ArduCopter ignores setpoints outside GUIDED and while a GUIDED take-off still climbs
+        mask = msg.type_mask
+        self.last_setpoint_t = self.t
+        if not mask & _VEL_IGNORED:
+            self.guided_velocity = np.array([msg.vx, msg.vy, msg.vz])
+            self.guided_position = None
+        elif not mask & _POS_IGNORED:
+            self.guided_position = np.array([msg.x, msg.y, msg.z])
+            self.guided_velocity = None
+        self.guided_yaw = None if mask & _YAW_IGNORED else msg.yaw
+
+    # -- replay ---------------------------------------------------------------------------------------------
+    @staticmethod
+    def _load_replay(path: str):
+        frames = [(t, m) for t, m in tlog.read(path) if m.get_srcComponent() == 1]
+        if not frames:
+            raise ValueError(f"{path}: no autopilot frames to replay")
+        t0 = frames[0][0]
+        return [(t - t0, m) for t, m in frames]
+
+    def _leave_replay(self) -> None:
+        """First command: continue from the last recorded state under our own dynamics."""
+        if not self.replaying:
+            return
+        self.replaying = False
+        last = {}
+        for t, m in self._replay_frames[: self._replay_index]:
+            last[m.get_type()] = m
+        hb, lp, gp, home = (last.get(k) for k in ("HEARTBEAT", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT",
+                                                    "HOME_POSITION"))
+        if home is not None:
+            self.home = geo.Anchor(home.latitude * 1e-7, home.longitude * 1e-7, home.altitude / 1e3)
+        s = self.loop.state
+        if gp is not None:
+            n, e, d = geo.to_ned(self.home, gp.lat * 1e-7, gp.lon * 1e-7, gp.alt / 1e3)
+            s.pos = np.array([float(n), float(e), float(d)])
+            s.vel = np.array([gp.vx, gp.vy, gp.vz]) / 100.0
+            self.boot_ms0 = gp.time_boot_ms - int(self.t * 1000)
+        elif lp is not None:
+            s.pos = np.array([lp.x, lp.y, lp.z])
+            s.vel = np.array([lp.vx, lp.vy, lp.vz])
+        if hb is not None:
+            self.mode = mode_name(hb.custom_mode)
+            self.armed = bool(hb.base_mode & dialect.MAV_MODE_FLAG_SAFETY_ARMED)
+        self.landed = -s.pos[2] < 0.3
+        self.hold_at = s.pos.copy()
+        self.loop.command(self.t, s.vel)
+        log.info("fake vehicle: replay ends at t=%.1f s, continuing in %s at %s", self.t, self.mode, s.pos.round(1))
+
+    async def _replay(self) -> None:
+        self._replay_index = 0
+        start = self.t
+        for i, (t_rel, msg) in enumerate(self._replay_frames):
+            await self.clock.sleep(start + t_rel - self.t)
+            if not self.replaying:
+                return
+            self._replay_index = i + 1
+            self._send_bytes(bytes(msg.get_msgbuf()))
+        self._leave_replay()
+
+    # -- simulation -----------------------------------------------------------------------------------------
+    def _demand(self) -> tuple[np.ndarray, float | None]:
+        s, r, t = self.loop.state, self.r, self.t
+        if not self.armed or self.landed and self.takeoff_alt_m is None:
+            return np.zeros(3), None
+        if self.takeoff_alt_m is not None:
+            target = self.hold_at.copy()
+            target[2] = -self.takeoff_alt_m
+            if -s.pos[2] >= self.takeoff_alt_m - 0.3:
+                self.takeoff_alt_m = None
+                self.hold_at = s.pos.copy()
+            return waypoint_velocity(s.pos, target, r), None
+        if self.mode == "GUIDED":
+            if t - self.last_setpoint_t > r.guided_timeout_s:
+                if self.guided_velocity is not None:
+                    self.guided_velocity = None
+                    self.hold_at = s.pos.copy()
+                return hold_velocity(s.pos, self.hold_at, r), None
+            if self.guided_velocity is not None:
+                return self.guided_velocity, self.guided_yaw
+            if self.guided_position is not None:
+                return waypoint_velocity(s.pos, self.guided_position, r), self.guided_yaw
+            return hold_velocity(s.pos, self.hold_at, r), None
+        if self.mode == "AUTO":
+            if self.wp_index >= len(self.mission):
+                return hold_velocity(s.pos, self.mission[-1], r), None
+            target = self.mission[self.wp_index]
+            if np.linalg.norm(target - s.pos) < r.wp_radius_m:
+                self.wp_index += 1
+                return self._demand()
+            v = waypoint_velocity(s.pos, target, r)
+            return v, math.atan2(v[1], v[0]) if np.hypot(v[0], v[1]) > 1 else None
+        if self.mode in ("RTL", "SMART_RTL"):
+            target = np.array([0.0, 0.0, min(s.pos[2], -15.0)])
+            if np.hypot(s.pos[0], s.pos[1]) < r.wp_radius_m:
+                self.mode = "LAND"
+                return self._demand()
+            return waypoint_velocity(s.pos, target if abs(s.pos[2] - target[2]) < 1 else
+                                     np.array([s.pos[0], s.pos[1], target[2]]), r), None
+        if self.mode == "LAND":
+            v = hold_velocity(s.pos, self.hold_at, r)
+            v[2] = 0.5
+            return v, None
+        return hold_velocity(s.pos, self.hold_at, r), None  # LOITER, BRAKE and other holds
+
+    async def _physics(self) -> None:
+        ticker = Ticker(self.clock, PHYSICS_HZ)
+        dt = 1.0 / PHYSICS_HZ
+        while True:
+            t = self.t
+            if not self.replaying:
+                v_cmd, yaw = self._demand()
+                self.loop.command(t, v_cmd)
+                self.loop.step(t, dt, yaw)
+                s = self.loop.state
+                if s.pos[2] > 0.0:  # the ground
+                    s.pos[2] = 0.0
+                    s.vel[2] = min(s.vel[2], 0.0)
+                    if self.mode == "LAND" and self.armed:
+                        self.landed, self.armed = True, False
+            for spec, st in self.intruders:
+                sc.step_intruder(st, spec, t, dt)
+            if self.trace == [] or t - self.trace[-1].t_s >= 0.1 - 1e-9:
+                self.trace.append(TraceRow(t, self.loop.state.pos.copy(), self.loop.state.vel.copy(), self.mode,
+                                           [st.pos.copy() for _, st in self.intruders]))
+            await ticker.wait()
+
+    # -- telemetry ------------------------------------------------------------------------------------------
+    def _heartbeat_msg(self):
+        D = dialect
+        base = D.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (D.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
+        if self.mode in ("GUIDED", "AUTO", "RTL", "LAND"):
+            base |= D.MAV_MODE_FLAG_GUIDED_ENABLED | D.MAV_MODE_FLAG_STABILIZE_ENABLED
+        state = D.MAV_STATE_ACTIVE if self.armed else D.MAV_STATE_STANDBY
+        return self.codec.mav.heartbeat_encode(D.MAV_TYPE_QUADROTOR, D.MAV_AUTOPILOT_ARDUPILOTMEGA, base,
+                                               mode_number(self.mode), state)
+
+    def _build(self, name: str):
+        mav, s, D = self.codec.mav, self.loop.state, dialect
+        if name == "GLOBAL_POSITION_INT":
+            lat, lon, alt = geo.from_ned(self.home, *s.pos)
+            hdg = int(math.degrees(s.yaw_rad) * 100) % 36000
+            return mav.global_position_int_encode(self._boot_ms(), int(lat * 1e7), int(lon * 1e7), int(alt * 1000),
+                                                  int(-s.pos[2] * 1000), int(s.vel[0] * 100), int(s.vel[1] * 100),
+                                                  int(s.vel[2] * 100), hdg)
+        if name == "LOCAL_POSITION_NED":
+            return mav.local_position_ned_encode(self._boot_ms(), *s.pos.tolist(), *s.vel.tolist())
+        if name == "ATTITUDE":
+            # Tilt that produces the current acceleration (small-angle, yaw-rotated).
+            c, sn = math.cos(s.yaw_rad), math.sin(s.yaw_rad)
+            fwd, right = s.acc[0] * c + s.acc[1] * sn, -s.acc[0] * sn + s.acc[1] * c
+            return mav.attitude_encode(self._boot_ms(), math.atan2(right, 9.81), -math.atan2(fwd, 9.81),
+                                       (s.yaw_rad + math.pi) % (2 * math.pi) - math.pi, 0, 0, 0)
+        if name == "VFR_HUD":
+            return mav.vfr_hud_encode(float(np.hypot(*s.vel[:2])), float(np.hypot(*s.vel[:2])),
+                                      int(math.degrees(s.yaw_rad)) % 360, 50 if self.armed else 0,
+                                      float(self.home.alt_m - s.pos[2]), float(-s.vel[2]))
+        if name == "SYS_STATUS":
+            sensors = D.MAV_SYS_STATUS_SENSOR_3D_GYRO | D.MAV_SYS_STATUS_SENSOR_3D_ACCEL | \
+                D.MAV_SYS_STATUS_SENSOR_GPS | D.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+            return mav.sys_status_encode(sensors, sensors, sensors, 200, 12600, 1000, 80, 0, 0, 0, 0, 0, 0)
+        if name == "HOME_POSITION":
+            return mav.home_position_encode(int(self.home.lat_deg * 1e7), int(self.home.lon_deg * 1e7),
+                                            int(self.home.alt_m * 1000), 0, 0, 0, [1, 0, 0, 0], 0, 0, 0)
+        if name == "EXTENDED_SYS_STATE":
+            landed = D.MAV_LANDED_STATE_ON_GROUND if self.landed else D.MAV_LANDED_STATE_IN_AIR
+            return mav.extended_sys_state_encode(D.MAV_VTOL_STATE_UNDEFINED, landed)
+        if name == "AUTOPILOT_VERSION":
+            caps = D.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | D.MAV_PROTOCOL_CAPABILITY_COMMAND_INT | \
+                D.MAV_PROTOCOL_CAPABILITY_MISSION_INT | D.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED | \
+                D.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
+            return mav.autopilot_version_encode(caps, (4 << 24) | (7 << 16), 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
+                                                0x1209, 0x5740, 1)
+        return None
+
+    def _send_one(self, msg_id: int) -> bool:
+        entry = dialect.mavlink_map.get(msg_id)
+        msg = self._build(entry.msgname) if entry is not None else None
+        if msg is None:
+            return False
+        self._send(msg)
+        return True
+
+    async def _heartbeat(self) -> None:
+        ticker = Ticker(self.clock, 1.0)
+        while True:
+            if not self.replaying:
+                self._send(self._heartbeat_msg())
+            await ticker.wait()
+
+    async def _telemetry(self) -> None:
+        ticker = Ticker(self.clock, PHYSICS_HZ)
+        while True:
+            t = self.t
+            if not self.replaying and t >= self._drop_ownship_until:
+                for name, hz in list(self.stream_hz.items()):
+                    if name == "ADSB_VEHICLE" or hz <= 0:
+                        continue
+                    due = self._next_stream.get(name, t)
+                    if t >= due - 1e-9:
+                        msg = self._build(name)
+                        if msg is not None:
+                            self._send(msg)
+                        self._next_stream[name] = max(due + 1.0 / hz, t)
+            self._traffic(t)
+            await ticker.wait()
+
+    def _traffic(self, t: float) -> None:
+        """Scripted intruders as ADSB_VEHICLE, each at its own rate, with noise, dropouts and latency."""
+        if "ADSB_VEHICLE" not in self.stream_hz:
+            return  # quiet until asked, as ArduPilot on a companion port
+        D = dialect
+        for i, (spec, st) in enumerate(self.intruders):
+            if t < self._next_report[i]:
+                continue
+            self._next_report[i] = t + 1.0 / spec.report_hz
+            if spec.dropout_probability and self.rng.random() < spec.dropout_probability:
+                continue
+            pos = st.pos - sc.velocity(st) * spec.latency_s  # the report describes where it was
+            vel = sc.velocity(st)
+            if spec.position_noise_m:
+                pos = pos + self.rng.normal(0.0, spec.position_noise_m, 3) * np.array([1.0, 1.0, 0.5])
+            if spec.velocity_noise_mps:
+                vel = vel + self.rng.normal(0.0, spec.velocity_noise_mps, 3)
+            lat, lon, alt = geo.from_ned(self.home, *pos)
+            hdg = math.degrees(math.atan2(vel[1], vel[0])) % 360.0
+            flags = D.ADSB_FLAGS_VALID_COORDS | D.ADSB_FLAGS_VALID_ALTITUDE | D.ADSB_FLAGS_VALID_HEADING | \
+                D.ADSB_FLAGS_VALID_VELOCITY | D.ADSB_FLAGS_VALID_CALLSIGN | D.ADSB_FLAGS_VALID_SQUAWK
+            self._send(self.codec.mav.adsb_vehicle_encode(
+                spec.icao, int(lat * 1e7), int(lon * 1e7), D.ADSB_ALTITUDE_TYPE_GEOMETRIC, int(alt * 1000),
+                int(hdg * 100) % 36000, int(np.hypot(vel[0], vel[1]) * 100), int(-vel[2] * 100),
+                spec.callsign.encode()[:8], spec.emitter_type, int(round(spec.latency_s)), flags, 1200))
+
+    # -- lifecycle ------------------------------------------------------------------------------------------
+    async def run(self) -> None:
+        try:
+            async with asyncio.TaskGroup() as tg:
+                self.tasks = {name: tg.create_task(fn(), name=f"fake-vehicle:{name}") for name, fn in (
+                    ("link", self.endpoint.run), ("physics", self._physics), ("heartbeat", self._heartbeat),
+                    ("telemetry", self._telemetry))}
+                if self.replaying:
+                    self.tasks["replay"] = tg.create_task(self._replay(), name="fake-vehicle:replay")
+        finally:
+            if self._recorder is not None:
+                with contextlib.suppress(OSError):
+                    self._recorder.close()

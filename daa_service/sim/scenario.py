@@ -1,0 +1,150 @@
+"""Scenarios for the fake vehicle: where it starts, its mission, and scripted intruders. TOML in sitl_fixtures/.
+
+Intruders are given either explicitly (start position, course, speed) or as an *encounter* against the
+ownship's nominal flight along its first mission leg: the time of closest approach, the intruder's course
+relative to ours (180 head-on, 90 crossing from our left, 0 overtaking) and the miss distance. That keeps
+scenario files short and makes "a collision course" exact whatever the mission.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..config import ConfigError, build_dataclass  # one loader for all our TOML: same key/unit messages
+
+
+@dataclass(frozen=True, slots=True)
+class IntruderSpec:
+    icao: int = 0xA00001
+    callsign: str = "INTRUDR"
+    emitter_type: int = 14  # ADSB_EMITTER_TYPE_UAV
+    speed_mps: float = 15.0
+    # Encounter form (used when encounter_time_s > 0)
+    encounter_time_s: float = 0.0
+    relative_course_deg: float = 180.0
+    miss_distance_m: float = 0.0
+    vertical_offset_m: float = 0.0
+    # Explicit form
+    start_n_m: float = 0.0
+    start_e_m: float = 0.0
+    start_alt_rel_m: float = 30.0
+    course_deg: float = 0.0
+    # Manoeuvres and sensor effects
+    climb_mps: float = 0.0
+    turn_rate_degps: float = 0.0
+    manoeuvre_start_s: float = 0.0
+    report_hz: float = 1.0
+    position_noise_m: float = 0.0
+    velocity_noise_mps: float = 0.0
+    dropout_probability: float = 0.0
+    latency_s: float = 0.0
+    appears_s: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleSpec:
+    home_lat_deg: float = 51.5
+    home_lon_deg: float = -0.1
+    home_alt_msl_m: float = 50.0
+    airborne: bool = True  # start armed and flying at the first waypoint's altitude
+    start_mode: str = "AUTO"
+    start_alt_rel_m: float = 30.0
+    wp_speed_mps: float = 5.0
+    # Mission as local offsets from home: [[north_m, east_m, alt_rel_m], ...]
+    mission: tuple[tuple[float, float, float], ...] = ((600.0, 0.0, 30.0), (600.0, 300.0, 30.0))
+    # Streams start at 10 Hz, or stay quiet until SET_MESSAGE_INTERVAL (ArduPilot's companion ports)
+    quiet_until_asked: bool = False
+    seed: int = 1
+
+
+@dataclass(frozen=True, slots=True)
+class Scenario:
+    name: str = "default"
+    duration_s: float = 120.0
+    vehicle: VehicleSpec = field(default_factory=VehicleSpec)
+    intruders: tuple[IntruderSpec, ...] = ()
+
+
+def load(path: str | Path) -> Scenario:
+    p = Path(path)
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise ConfigError(f"{p}: cannot read scenario: {exc}") from None
+    intruders = data.pop("intruder", [])
+    vehicle = data.pop("vehicle", {})
+    if "mission" in vehicle:
+        try:
+            vehicle["mission"] = [tuple(float(x) for x in wp) for wp in vehicle["mission"]]
+            assert all(len(wp) == 3 for wp in vehicle["mission"])
+        except (TypeError, ValueError, AssertionError):
+            raise ConfigError(f"{p}: key 'vehicle.mission': expected a list of [north_m, east_m, alt_rel_m]") from None
+        mission = tuple(vehicle.pop("mission"))
+    else:
+        mission = VehicleSpec.mission
+    v = build_dataclass(VehicleSpec, vehicle, "vehicle.", str(p))
+    v = dataclasses.replace(v, mission=mission)
+    specs = tuple(build_dataclass(IntruderSpec, d, f"intruder[{i}].", str(p)) for i, d in enumerate(intruders))
+    top = build_dataclass(Scenario, {k: data[k] for k in data if k in ("name", "duration_s")}, "", str(p))
+    unknown = set(data) - {"name", "duration_s"}
+    if unknown:
+        raise ConfigError(f"{p}: unknown key(s) {sorted(unknown)}")
+    return Scenario(top.name, top.duration_s, v, specs)
+
+
+def nominal_start(v: VehicleSpec) -> tuple[np.ndarray, np.ndarray]:
+    """Ownship start position (NED from home) and its nominal velocity along the first mission leg."""
+    start = np.array([0.0, 0.0, -v.start_alt_rel_m])
+    if not v.mission:
+        return start, np.zeros(3)
+    n, e, alt = v.mission[0]
+    leg = np.array([n, e, -alt]) - start
+    leg[2] = 0.0
+    norm = float(np.linalg.norm(leg))
+    return start, (leg / norm * v.wp_speed_mps if norm > 0 else np.zeros(3))
+
+
+@dataclass(slots=True)
+class IntruderState:
+    pos: np.ndarray  # NED from home
+    course_rad: float
+    speed_mps: float
+    climb_mps: float = 0.0
+
+
+def initial_state(spec: IntruderSpec, v: VehicleSpec) -> IntruderState:
+    if spec.encounter_time_s <= 0:
+        return IntruderState(np.array([spec.start_n_m, spec.start_e_m, -spec.start_alt_rel_m]),
+                             math.radians(spec.course_deg), spec.speed_mps)
+    start, v_own = nominal_start(v)
+    own_course = math.atan2(v_own[1], v_own[0]) if np.any(v_own[:2]) else 0.0
+    course = own_course + math.radians(spec.relative_course_deg)
+    v_int = spec.speed_mps * np.array([math.cos(course), math.sin(course), 0.0])
+    t = spec.encounter_time_s
+    meet = start + v_own * t
+    rel_v = v_int - v_own
+    # Offset the meeting point perpendicular to the relative velocity: that offset is the miss distance.
+    perp = np.array([-rel_v[1], rel_v[0], 0.0])
+    perp = perp / np.linalg.norm(perp) if np.linalg.norm(perp) > 1e-9 else np.array([0.0, 1.0, 0.0])
+    at_cpa = meet + perp * spec.miss_distance_m + np.array([0.0, 0.0, -spec.vertical_offset_m])
+    return IntruderState(at_cpa - v_int * t, course, spec.speed_mps)
+
+
+def step_intruder(s: IntruderState, spec: IntruderSpec, t_s: float, dt: float) -> None:
+    """Advance one intruder by ``dt`` at scenario time ``t_s`` (manoeuvres start at manoeuvre_start_s)."""
+    manoeuvring = t_s >= spec.manoeuvre_start_s
+    if manoeuvring:
+        s.course_rad += math.radians(spec.turn_rate_degps) * dt
+        s.climb_mps = spec.climb_mps
+    s.pos = s.pos + dt * np.array([s.speed_mps * math.cos(s.course_rad), s.speed_mps * math.sin(s.course_rad),
+                                   -s.climb_mps])
+
+
+def velocity(s: IntruderState) -> np.ndarray:
+    return np.array([s.speed_mps * math.cos(s.course_rad), s.speed_mps * math.sin(s.course_rad), -s.climb_mps])
