@@ -1,0 +1,73 @@
+import dataclasses
+import tomllib
+import typing
+
+import pytest
+
+from daa_service import config
+from daa_service.config import ConfigError
+
+from conftest import ROOT
+
+
+def test_shipped_default_file_is_the_embedded_default():
+    assert config.load(ROOT / "configs" / "default.toml") == config.Config()
+
+
+def test_sitl_config_loads_and_points_at_sitl():
+    cfg = config.load(ROOT / "configs" / "arducopter-sitl.toml")
+    assert cfg.links.autopilot.startswith("tcp:127.0.0.1:")
+    assert cfg.mavlink.component_id == 191
+
+
+def test_default_config_talks_only_to_loopback():
+    cfg = config.Config()
+    for name in ("autopilot", "adsb", "gcs"):
+        value = getattr(cfg.links, name)
+        assert value == "" or "127.0.0.1" in value
+
+
+def test_path_from_environment(tmp_path, monkeypatch):
+    p = tmp_path / "c.toml"
+    p.write_text('[service]\nvehicle_id = "from-env"\n')
+    monkeypatch.setenv(config.CONFIG_ENV, str(p))
+    assert config.load().service.vehicle_id == "from-env"
+
+
+@pytest.mark.parametrize("text, must_say", [
+    ('[detection]\nlookahead_s = "thirty"\n', ["detection.lookahead_s", "'thirty'", "a number in seconds"]),
+    ('[commander]\nsetpoint_hz = true\n', ["commander.setpoint_hz", "True", "hertz"]),
+    ('[mavlink]\ncomponent_id = 1.5\n', ["mavlink.component_id", "1.5", "an integer"]),
+    ('[detection]\nlookahed_s = 3\n', ["unknown key", "detection.lookahed_s"]),
+    ('[resolution]\nlaw = "magic"\n', ["resolution.law", "magic", "perpendicular"]),
+    ('[links]\nautopilot = "carrier-pigeon:1"\n', ["links.autopilot", "unknown scheme"]),
+    ('[commander]\nsetpoint_hz = 2.0\n', ["commander.setpoint_hz", "at least 5 hertz"]),
+    ('[detection]\nhorizontal_protection_m = -5\n', ["detection.horizontal_protection_m", "positive", "metres"]),
+    ('detection = 3\n', ["detection", "table"]),
+    ('[service\n', ["not valid TOML"]),
+])
+def test_bad_file_names_key_value_and_unit(tmp_path, text, must_say):
+    p = tmp_path / "bad.toml"
+    p.write_text(text)
+    with pytest.raises(ConfigError) as exc:
+        config.load(p)
+    for fragment in must_say:
+        assert fragment in str(exc.value)
+    assert str(p) in str(exc.value)
+
+
+def test_missing_file_is_a_clear_error(tmp_path):
+    with pytest.raises(ConfigError, match="cannot read config file"):
+        config.load(tmp_path / "nope.toml")
+
+
+def test_config_is_frozen():
+    cfg = config.Config()
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cfg.service.tick_hz = 1.0  # type: ignore[misc]
+
+
+def test_every_default_key_is_documented_in_default_toml():
+    data = tomllib.loads((ROOT / "configs" / "default.toml").read_text())
+    for name, cls in typing.get_type_hints(config.Config).items():
+        assert set(data[name]) == {f.name for f in dataclasses.fields(cls)}, name

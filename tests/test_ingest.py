@@ -1,0 +1,142 @@
+"""Ingest: MAVLink → SI domain types, and every rejection reason."""
+
+import math
+
+import pytest
+
+from daa_service.config import IngestConfig, MavlinkConfig
+from daa_service.link.codec import MavCodec
+from daa_service.link.ingest import BootClock, Ingest
+from daa_service.link.mav import dialect as D
+from daa_service.model import AltitudeType, TrafficSource
+
+ALL_FLAGS = D.ADSB_FLAGS_VALID_COORDS | D.ADSB_FLAGS_VALID_ALTITUDE | D.ADSB_FLAGS_VALID_HEADING | \
+    D.ADSB_FLAGS_VALID_VELOCITY | D.ADSB_FLAGS_VALID_CALLSIGN
+
+
+def roundtrip(codec: MavCodec, msg):
+    """Through real framing, so fields carry the wire's types and scalings."""
+    return MavCodec(1, 191).decode(codec.encode(msg))[0]
+
+
+def feed(ing: Ingest, codec: MavCodec, msg, t: float):
+    ing.handle(roundtrip(codec, msg), t)
+
+
+@pytest.fixture
+def ing():
+    return Ingest(MavlinkConfig(), IngestConfig(own_icao=0xC0FFEE, max_traffic_range_m=20_000.0))
+
+
+def ownship(ing, ap, t=10.0, boot_ms=5000, lat=51.5, lon=-0.1):
+    feed(ing, ap, ap.mav.global_position_int_encode(boot_ms, int(lat * 1e7), int(lon * 1e7), 80_000, 30_000,
+                                                     500, -100, 20, 9000), t)
+
+
+def adsb(ap, icao=0xABC123, lat=51.51, lon=-0.1, alt_mm=90_000, hdg_cdeg=18000, speed_cms=1500, vs_cms=200,
+         flags=ALL_FLAGS, tslc=1, callsign=b"TEST1", alt_type=D.ADSB_ALTITUDE_TYPE_GEOMETRIC):
+    return ap.mav.adsb_vehicle_encode(icao, int(lat * 1e7), int(lon * 1e7), alt_type, alt_mm, hdg_cdeg, speed_cms,
+                                      vs_cms, callsign, D.ADSB_EMITTER_TYPE_UAV, tslc, flags, 1200)
+
+
+def test_heartbeat_gives_mode_and_armed(ing, autopilot_mav):
+    feed(ing, autopilot_mav, autopilot_mav.mav.heartbeat_encode(
+        D.MAV_TYPE_QUADROTOR, D.MAV_AUTOPILOT_ARDUPILOTMEGA,
+        D.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | D.MAV_MODE_FLAG_SAFETY_ARMED, 3, 4), 1.0)
+    assert ing.status.mode == "AUTO" and ing.status.armed and ing.status.autopilot == D.MAV_AUTOPILOT_ARDUPILOTMEGA
+
+
+def test_heartbeats_from_others_do_not_become_ours(ing):
+    gcs = MavCodec(255, 190)
+    feed(ing, gcs, gcs.mav.heartbeat_encode(D.MAV_TYPE_GCS, D.MAV_AUTOPILOT_INVALID, 0, 0, 4), 1.0)
+    assert ing.status is None
+
+
+def test_global_position_in_si_units(ing, autopilot_mav):
+    ownship(ing, autopilot_mav)
+    o = ing.ownship
+    assert (o.lat_deg, o.lon_deg) == pytest.approx((51.5, -0.1))
+    assert (o.alt_msl_m, o.alt_rel_m) == pytest.approx((80.0, 30.0))
+    assert (o.vn_mps, o.ve_mps, o.vd_mps) == pytest.approx((5.0, -1.0, 0.2))
+    assert o.heading_rad == pytest.approx(math.pi / 2)
+
+
+def test_vehicle_time_maps_onto_the_service_clock(ing, autopilot_mav):
+    # Samples taken 100 ms apart on the vehicle, received with varying delay: the least-delayed one sets the offset.
+    for boot_ms, t_recv in ((5000, 10.02), (5100, 10.15), (5200, 10.25)):
+        ownship(ing, autopilot_mav, t=t_recv, boot_ms=boot_ms)
+    assert ing.ownship.t_s == pytest.approx(5.2 + (10.02 - 5.0), abs=1e-3)  # the sample was 30 ms old
+
+
+def test_boot_clock_detects_reboot():
+    c = BootClock()
+    c.to_service(100_000, 200.0)
+    assert c.to_service(1_000, 300.0) == pytest.approx(300.0)
+    assert c.reboots == 1
+
+
+def test_adsb_decoded_with_velocity_and_backdated_by_tslc(ing, autopilot_mav):
+    feed(ing, autopilot_mav, adsb(autopilot_mav, tslc=2), 50.0)
+    r = ing.traffic["icao:ABC123"]
+    assert r.t_s == pytest.approx(48.0)
+    assert r.source is TrafficSource.ADSB and r.icao == 0xABC123 and r.callsign == "TEST1"
+    assert r.alt_m == pytest.approx(90.0) and r.alt_type is AltitudeType.GEOMETRIC
+    assert (r.vn_mps, r.ve_mps, r.vd_mps) == pytest.approx((-15.0, 0.0, -2.0), abs=1e-9)  # heading 180°, climbing
+
+
+def test_adsb_without_heading_or_velocity_has_no_velocity(ing, autopilot_mav):
+    flags = D.ADSB_FLAGS_VALID_COORDS | D.ADSB_FLAGS_VALID_ALTITUDE
+    feed(ing, autopilot_mav, adsb(autopilot_mav, flags=flags, alt_type=D.ADSB_ALTITUDE_TYPE_PRESSURE_QNH), 5.0)
+    r = ing.traffic["icao:ABC123"]
+    assert not r.has_velocity and r.callsign == "" and r.alt_type is AltitudeType.BARO
+
+
+@pytest.mark.parametrize("kwargs, reason", [
+    ({"flags": ALL_FLAGS & ~D.ADSB_FLAGS_VALID_COORDS}, "no_valid_coords"),
+    ({"flags": ALL_FLAGS & ~D.ADSB_FLAGS_VALID_ALTITUDE}, "no_valid_altitude"),
+    ({"icao": 0xC0FFEE}, "own_icao"),
+    ({"tslc": 9}, "too_old"),
+    ({"hdg_cdeg": 36500}, "bad_heading"),
+    ({"lat": 0.0, "lon": 0.0}, "bad_position"),
+    ({"lat": 91.0}, "bad_position"),
+    ({"alt_mm": 30_000_000}, "bad_altitude"),
+    ({"speed_cms": 60_000}, "implausible_speed"),
+    ({"vs_cms": 9_000}, "implausible_speed"),
+    ({"lat": 53.0}, "too_far"),
+])
+def test_adsb_rejections_are_counted_with_reason(ing, autopilot_mav, kwargs, reason):
+    ownship(ing, autopilot_mav)
+    feed(ing, autopilot_mav, adsb(autopilot_mav, **kwargs), 20.0)
+    assert ing.traffic == {}
+    assert ing.rejected == {reason: 1}
+    assert ing.recent_rejections[-1].reason == reason
+
+
+def test_out_of_order_report_is_rejected(ing, autopilot_mav):
+    feed(ing, autopilot_mav, adsb(autopilot_mav, tslc=0), 30.0)
+    feed(ing, autopilot_mav, adsb(autopilot_mav, tslc=3, lat=51.52), 31.0)  # sample from t=28, older than t=30
+    assert ing.rejected["out_of_order"] == 1
+    assert ing.traffic["icao:ABC123"].lat_deg == pytest.approx(51.51)
+
+
+def test_cooperative_drone_position_becomes_traffic(ing, autopilot_mav):
+    ownship(ing, autopilot_mav)
+    peer = MavCodec(42, 1)
+    feed(ing, peer, peer.mav.global_position_int_encode(1000, 515010000, -1000000, 70_000, 20_000, 0, 300, 0, 0), 11.0)
+    r = ing.traffic["mav:42"]
+    assert r.source is TrafficSource.MAVLINK and r.icao is None and r.ve_mps == pytest.approx(3.0)
+    assert ing.ownship.lat_deg == pytest.approx(51.5)  # our own ownship untouched
+
+
+def test_nan_local_position_is_rejected(ing, autopilot_mav):
+    nan = float("nan")
+    feed(ing, autopilot_mav, autopilot_mav.mav.local_position_ned_encode(100, nan, 0, 0, 0, 0, 0), 1.0)
+    assert ing.local is None and ing.rejected["ownship_nan"] == 1
+
+
+def test_traffic_expires(ing, autopilot_mav):
+    feed(ing, autopilot_mav, adsb(autopilot_mav, tslc=0), 30.0)
+    ing.expire_traffic(39.0)
+    assert "icao:ABC123" in ing.traffic
+    ing.expire_traffic(41.0)
+    assert ing.traffic == {}
