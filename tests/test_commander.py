@@ -1,0 +1,139 @@
+"""The commander's rules of control, as a pure state machine."""
+
+import pytest
+
+from daa_service.commander import Commander, ModeAck, ReportCollision, SendSetpoint, SetMode, State
+from daa_service.config import CommanderConfig
+from daa_service.decision import Decision
+from daa_service.model import Advisory, Setpoint, Threat, ThreatLevel, VehicleStatus
+
+THREAT = Threat("icao:ABC123", 0xABC123, ThreatLevel.HIGH, 500.0, 20.0, 10.0, 0.0)
+ADVISE = Decision(0.0, [THREAT], Advisory("perpendicular", Setpoint(0.0, 6.0, 0.0, 1.57), THREAT, "conflict"),
+                  True, "conflict")
+CLEAR = Decision(0.0, [Threat("icao:ABC123", 0xABC123, ThreatLevel.NONE, 900.0, 0.0, 800.0, 0.0)], None, False,
+                 "clear of conflict for 3 s")
+
+
+def status(t, mode="AUTO", armed=True):
+    return VehicleStatus(t, 1, mode, 0, armed, 3, 2)
+
+
+def kinds(cmds, kind):
+    return [c for c in cmds if isinstance(c, kind)]
+
+
+@pytest.fixture
+def cmd():
+    return Commander(CommanderConfig(), collision_action="MOVE_PERPENDICULAR")
+
+
+def take_over(cmd, t=1.0):
+    out = cmd.step(t, status(t - 0.5), 0.1, ADVISE)
+    assert kinds(out, SetMode) == [SetMode("GUIDED")]
+    out = cmd.step(t + 0.1, status(t + 0.05, "GUIDED"), 0.1, ADVISE)
+    assert cmd.state is State.AVOIDING
+    return out
+
+
+def test_no_conflict_no_commands(cmd):
+    assert kinds(cmd.step(1.0, status(0.9), 0.1, CLEAR), SetMode) == []
+    assert cmd.state is State.MONITORING
+
+
+def test_takeover_confirm_stream_and_hand_back_to_origin(cmd):
+    out = take_over(cmd)
+    assert kinds(out, SendSetpoint) == [SendSetpoint(ADVISE.advisory.setpoint)]
+    for i in range(10):
+        assert len(kinds(cmd.step(1.2 + i * 0.1, status(1.2, "GUIDED"), 0.1, ADVISE), SendSetpoint)) == 1
+    out = cmd.step(3.0, status(2.9, "GUIDED"), 0.1, CLEAR)
+    assert kinds(out, SetMode) == [SetMode("AUTO")] and kinds(out, SendSetpoint) == []
+    assert cmd.state is State.HANDING_BACK
+    cmd.step(3.5, status(3.4, "AUTO"), 0.1, CLEAR)
+    assert cmd.state is State.MONITORING
+    assert [e.kind for e in cmd.events] == ["takeover", "guided", "handback", "handback_confirmed"]
+    assert cmd.events[0].mode == "AUTO" and "conflict" in cmd.events[0].reason
+
+
+def test_acknowledged_mode_change_starts_setpoints_before_the_heartbeat(cmd):
+    cmd.step(1.0, status(0.5), 0.1, ADVISE)
+    out = cmd.step(1.1, status(0.5), 0.1, ADVISE, ModeAck(1.05, True))
+    assert cmd.state is State.AVOIDING and kinds(out, SendSetpoint)
+    cmd.step(1.2, status(0.5), 0.1, ADVISE, ModeAck(1.05, True))  # old heartbeat still says AUTO: tolerated
+    assert cmd.state is State.AVOIDING
+    cmd.step(1.6, status(1.5, "GUIDED"), 0.1, ADVISE)
+    cmd.step(1.7, status(1.65, "AUTO"), 0.1, ADVISE)  # after GUIDED was confirmed, AUTO is someone else's doing
+    assert cmd.state is State.LOCKED_OUT
+
+
+def test_stale_ownship_means_no_setpoints_and_no_takeover(cmd):
+    assert cmd.step(1.0, status(0.9), 1.5, ADVISE) == [ReportCollision(THREAT, "REPORT")]
+    assert cmd.state is State.MONITORING
+    take_over(cmd, 2.0)
+    assert kinds(cmd.step(2.5, status(2.4, "GUIDED"), 1.01, ADVISE), SendSetpoint) == []
+    assert cmd.setpoints_withheld_stale == 1
+    assert kinds(cmd.step(2.6, status(2.4, "GUIDED"), 0.2, ADVISE), SendSetpoint)  # fresh again
+
+
+def test_pilot_mode_change_ends_control_until_rearmed(cmd):
+    take_over(cmd)
+    out = cmd.step(2.0, status(1.9, "LOITER"), 0.1, ADVISE)
+    assert kinds(out, SendSetpoint) == [] and kinds(out, SetMode) == []
+    assert cmd.state is State.LOCKED_OUT and cmd.events[-1].kind == "override"
+    for t in (2.5, 3.0):
+        assert kinds(cmd.step(t, status(t, "LOITER"), 0.1, ADVISE), SetMode) == []
+    cmd.step(4.0, status(4.0, "LOITER", armed=False), 0.1, CLEAR)
+    assert cmd.state is State.LOCKED_OUT
+    cmd.step(5.0, status(5.0, "LOITER", armed=True), 0.1, CLEAR)
+    assert cmd.state is State.MONITORING
+
+
+def test_without_stay_out_control_returns_after_the_encounter():
+    cmd = Commander(CommanderConfig(stay_out_until_rearmed=False))
+    take_over(cmd)
+    cmd.step(2.0, status(1.9, "LOITER"), 0.1, ADVISE)
+    assert cmd.state is State.LOCKED_OUT
+    cmd.step(2.5, status(2.4, "LOITER"), 0.1, ADVISE)
+    assert cmd.state is State.LOCKED_OUT
+    cmd.step(3.0, status(2.9, "LOITER"), 0.1, CLEAR)
+    assert cmd.state is State.MONITORING
+
+
+def test_mode_change_during_takeover_is_the_pilots(cmd):
+    cmd.step(1.0, status(0.9), 0.1, ADVISE)
+    cmd.step(1.3, status(1.2, "RTL"), 0.1, ADVISE)
+    assert cmd.state is State.LOCKED_OUT
+
+
+def test_refused_takeover_is_retried_then_abandoned(cmd):
+    cmd.step(0.0, status(0.0), 0.1, ADVISE)
+    sent = 1
+    t = 0.0
+    while cmd.state is State.TAKING_OVER and t < 20:
+        t += 0.5
+        sent += len(kinds(cmd.step(t, status(t), 0.1, ADVISE), SetMode))
+    assert sent == CommanderConfig().mode_retries
+    assert cmd.state is State.LOCKED_OUT and cmd.events[-1].kind == "gave_up"
+
+
+def test_takes_over_only_armed_vehicles_in_allowed_modes(cmd):
+    cmd.step(1.0, status(0.9, armed=False), 0.1, ADVISE)
+    cmd.step(1.1, status(1.0, "LAND"), 0.1, ADVISE)
+    cmd.step(1.2, None, 0.1, ADVISE)
+    assert cmd.state is State.MONITORING and cmd.events == []
+
+
+def test_takeover_from_guided_needs_no_mode_change_and_hands_back_by_stopping(cmd):
+    out = cmd.step(1.0, status(0.9, "GUIDED"), 0.1, ADVISE)
+    assert kinds(out, SetMode) == [] and kinds(out, SendSetpoint)
+    out = cmd.step(2.0, status(1.9, "GUIDED"), 0.1, CLEAR)
+    assert kinds(out, SetMode) == [] and cmd.state is State.MONITORING
+
+
+def test_collision_reports_on_level_change_and_at_a_steady_rate(cmd):
+    first = kinds(cmd.step(1.0, status(0.9), 0.1, ADVISE), ReportCollision)
+    assert first and first[0].threat.level == ThreatLevel.HIGH
+    assert kinds(cmd.step(1.5, status(1.4, "GUIDED"), 0.1, ADVISE), ReportCollision) == []
+    again = kinds(cmd.step(2.05, status(2.0, "GUIDED"), 0.1, ADVISE), ReportCollision)
+    assert again and again[0].action == "MOVE_PERPENDICULAR"
+    cleared = kinds(cmd.step(2.2, status(2.1, "GUIDED"), 0.1, CLEAR), ReportCollision)
+    assert cleared and cleared[0].threat.level == ThreatLevel.NONE

@@ -1,0 +1,69 @@
+"""When avoidance starts and ends: escalate at once, de-escalate after a hold, judged on the resume velocity."""
+
+import numpy as np
+import pytest
+
+from daa_service.config import DetectionConfig, ResolutionConfig
+from daa_service.decision import Decider, Snapshot, snapshot
+from daa_service.model import AltitudeType, OwnshipState, TrafficReport, TrafficSource
+
+
+def own(t, vn=5.0, ve=0.0):
+    return OwnshipState(t, 51.5, -0.1, 80.0, 30.0, vn, ve, 0.0, None)
+
+
+def snap(t, rel, v_int, vn=5.0, ve=0.0):
+    return Snapshot(t, own(t, vn, ve), ("icao:A",), (0xA,), np.array([rel], float), np.array([v_int], float))
+
+
+def test_escalates_on_the_first_conflicting_tick():
+    d = Decider(DetectionConfig(), ResolutionConfig())
+    assert d.step(snap(0.0, [2000, 0, 0], [-15, 0, 0])).advisory is None  # CPA beyond the 30 s lookahead
+    dec = d.step(snap(0.1, [500, 0, 0], [-15, 0, 0]))
+    assert dec.advisory is not None and dec.avoiding
+    assert dec.advisory.threat.key == "icao:A" and "conflict" in dec.advisory.reason
+
+
+def test_holds_while_the_resume_velocity_would_still_conflict_then_releases_after_the_hold():
+    res = ResolutionConfig(clear_hold_s=3.0)
+    d = Decider(DetectionConfig(), res)
+    d.step(snap(0.0, [500, 0, 0], [-15, 0, 0]))
+    # Now flying east at 6 m/s, 100 m off the intruder's line: the current velocity is conflict-free,
+    # but resuming north would still meet it → keep avoiding.
+    dec = d.step(snap(5.0, [300, -100, 0], [-15, 0, 0], vn=0.0, ve=6.0))
+    assert dec.advisory is not None
+    # Intruder has passed (behind us, moving away): clear, but only after 3 s of clear.
+    times = [10.0, 11.0, 12.0, 12.9]
+    for t in times:
+        assert d.step(snap(t, [-200, -250, 0], [-15, 0, 0], vn=0.0, ve=6.0)).advisory is not None
+    dec = d.step(snap(13.0, [-215, -256, 0], [-15, 0, 0], vn=0.0, ve=6.0))
+    assert dec.advisory is None and not dec.avoiding and "clear" in dec.reason
+
+
+def test_a_new_conflict_during_the_hold_restarts_it():
+    d = Decider(DetectionConfig(), ResolutionConfig(clear_hold_s=3.0))
+    d.step(snap(0.0, [500, 0, 0], [-15, 0, 0]))
+    d.step(snap(1.0, [-300, -250, 0], [-15, 0, 0], vn=0.0, ve=6.0))
+    d.step(snap(3.0, [400, 0, 0], [-15, 0, 0], vn=0.0, ve=6.0))  # conflict again
+    assert d.step(snap(4.5, [-300, -250, 0], [-15, 0, 0], vn=0.0, ve=6.0)).advisory is not None
+    assert d.step(snap(7.4, [-300, -250, 0], [-15, 0, 0], vn=0.0, ve=6.0)).advisory is not None
+    assert d.step(snap(7.6, [-300, -250, 0], [-15, 0, 0], vn=0.0, ve=6.0)).advisory is None
+
+
+def test_most_urgent_threat_first():
+    d = Decider(DetectionConfig(), ResolutionConfig())
+    s = Snapshot(0.0, own(0.0), ("far", "near", "none"), (1, 2, 3),
+                 np.array([[550, 0, 0], [200, 0, 0], [0, 3000, 0]], float),
+                 np.array([[-15, 0, 0], [-15, 0, 0], [0, 10, 0]], float))
+    dec = d.step(s)
+    assert [t.key for t in dec.threats] == ["near", "far", "none"]
+    assert dec.advisory.threat.key == "near"
+
+
+def test_snapshot_dead_reckons_reports_to_now():
+    o = own(10.0, vn=0.0)
+    r = TrafficReport(8.0, "icao:A", TrafficSource.ADSB, 0xA, "", 51.501, -0.1, 80.0, AltitudeType.GEOMETRIC,
+                      -10.0, 0.0, 0.0)
+    s = snapshot(10.0, o, [r])
+    assert s.rel_position_m[0, 0] == pytest.approx(111.26 - 20.0, abs=0.5)
+    assert s.rel_position_m[0, 2] == pytest.approx(0.0, abs=0.1)
