@@ -160,7 +160,7 @@ class FakeVehicle:
             self._send_one(D.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
         elif c == D.MAV_CMD_DO_SET_MODE:
             self._leave_replay()
-            self.commands_seen.append((self.t, f"DO_SET_MODE {mode_name(int(msg.param2))}"))
+            self.commands_seen.append((self.t, f"DO_SET_MODE {mode_name(int(msg.param2))} from {src}/{comp}"))
             if not self._set_mode(mode_name(int(msg.param2)), "DO_SET_MODE"):
                 result = D.MAV_RESULT_DENIED
         elif c == D.MAV_CMD_COMPONENT_ARM_DISARM:
