@@ -138,7 +138,10 @@ class Ingest:
             self._cooperative(msg, t_s)
             return
         lat, lon = msg.lat * 1e-7, msg.lon * 1e-7
-        if not (-90 <= lat <= 90 and -180 <= lon <= 180) or (msg.lat == 0 and msg.lon == 0):
+        if msg.lat == 0 and msg.lon == 0:
+            self.reject(t_s, "ownship_no_fix")  # what ArduPilot sends before its EKF has a position
+            return
+        if not (-90 <= lat <= 90 and -180 <= lon <= 180):
             self.reject(t_s, "ownship_bad_position", f"lat={lat} lon={lon}")
             return
         hdg = None if msg.hdg == 65535 else math.radians(msg.hdg / 100.0)

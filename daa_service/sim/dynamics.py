@@ -95,20 +95,33 @@ class VelocityLoop:
         return s
 
 
+def _approach(err: np.ndarray, r: Response, max_horizontal_mps: float) -> np.ndarray:
+    """Velocity demand toward a point: a square-root braking profile at half the acceleration limits (as
+    AC_PosControl's sqrt controller), linear near the point, so arrivals settle without overshoot."""
+    out = np.zeros(3)
+    d_h = float(np.hypot(err[0], err[1]))
+    if d_h > 1e-6:
+        speed = min(0.8 * d_h, math.sqrt(r.max_accel_mps2 * d_h), max_horizontal_mps)
+        out[:2] = err[:2] / d_h * speed
+    d_v = abs(float(err[2]))
+    if d_v > 1e-6:
+        limit = r.max_descent_mps if err[2] > 0 else r.max_climb_mps
+        out[2] = math.copysign(min(0.8 * d_v, math.sqrt(r.max_vertical_accel_mps2 * d_v), limit), err[2])
+    return out
+
+
 def waypoint_velocity(pos: np.ndarray, target: np.ndarray, r: Response) -> np.ndarray:
-    """AUTO/RTL: fly at wp speed toward the target, slowing so as to stop there (v = √(2·a·d))."""
-    delta = target - pos
-    dist = float(np.linalg.norm(delta))
-    if dist < 1e-6:
-        return np.zeros(3)
-    speed = min(r.wp_speed_mps, math.sqrt(2.0 * 0.5 * r.max_accel_mps2 * dist), r.velocity_gain_per_s * dist)
-    v = delta / dist * speed
-    v[2] = min(max(v[2], -r.max_climb_mps), r.max_descent_mps)
-    return v
+    """AUTO/RTL/take-off: fly toward the target at wp speed, braking so as to stop there."""
+    return _approach(target - pos, r, r.wp_speed_mps)
 
 
 def hold_velocity(pos: np.ndarray, hold: np.ndarray, r: Response) -> np.ndarray:
-    """LOITER/BRAKE/GUIDED-timeout: a position hold, as a proportional velocity demand toward ``hold``."""
-    v = (hold - pos) * 1.0
-    v[:2] = _clip_norm(v[:2], r.max_speed_mps)
-    return v
+    """LOITER/BRAKE: a position hold at ``hold``."""
+    return _approach(hold - pos, r, r.max_speed_mps)
+
+
+def stopping_point(s: CopterState, r: Response) -> np.ndarray:
+    """Where the vehicle comes to rest braking at its acceleration limit (AC_PosControl's stopping point)."""
+    v = s.vel.copy()
+    v[2] = 0.0
+    return s.pos + v * (float(np.linalg.norm(v)) / (2.0 * r.max_accel_mps2))

@@ -28,7 +28,7 @@ from ..link.codec import MavCodec
 from ..link.mav import dialect, mode_name, mode_number
 from ..link.transport import Endpoint
 from . import scenario as sc
-from .dynamics import CopterState, Response, VelocityLoop, hold_velocity, waypoint_velocity
+from .dynamics import CopterState, Response, VelocityLoop, hold_velocity, stopping_point, waypoint_velocity
 
 log = logging.getLogger(__name__)
 
@@ -197,7 +197,7 @@ class FakeVehicle:
             log.info("fake vehicle: %s -> %s (%s)", self.mode, mode, how)
         self.mode = mode
         s = self.loop.state
-        self.hold_at = s.pos.copy()
+        self.hold_at = stopping_point(s, self.r)  # holds begin where the vehicle can stop, as ArduPilot's do
         if mode == "GUIDED":
             self.guided_velocity = None
             self.guided_position = None
@@ -284,10 +284,7 @@ class FakeVehicle:
             return waypoint_velocity(s.pos, target, r), None
         if self.mode == "GUIDED":
             if t - self.last_setpoint_t > r.guided_timeout_s:
-                if self.guided_velocity is not None:
-                    self.guided_velocity = None
-                    self.hold_at = s.pos.copy()
-                return hold_velocity(s.pos, self.hold_at, r), None
+                return np.zeros(3), None  # ArduCopter: no setpoint for 3 s → velocity target zero
             if self.guided_velocity is not None:
                 return self.guided_velocity, self.guided_yaw
             if self.guided_position is not None:
