@@ -11,6 +11,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import math
 import signal
 from collections import deque
 from dataclasses import dataclass
@@ -141,6 +142,8 @@ class Service:
     async def _tick(self) -> None:
         ticker = Ticker(self.clock, self.cfg.service.tick_hz)
         loop = asyncio.get_running_loop()
+        watchdog_period = (self._notifier.watchdog_s or 4.0) / 4.0
+        last_kick = -math.inf
         while True:
             t0 = loop.time()
             self.decision = self.decide(self.clock.now())
@@ -149,7 +152,9 @@ class Service:
             st.ticks += 1
             st.total_ms += ms
             st.max_ms = max(st.max_ms, ms)
-            self._notifier.watchdog()  # fed from the decision tick: a stuck tick is a dead service
+            if loop.time() - last_kick >= watchdog_period:  # fed from the decision tick: a stuck tick is a dead service
+                self._notifier.watchdog()
+                last_kick = loop.time()
             await ticker.wait()
 
     def decide(self, now: float) -> Decision | None:

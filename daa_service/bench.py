@@ -1,0 +1,105 @@
+"""``daa-service bench``: benchmarks that print numbers (targets live in issues, never in timed unit tests)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+
+import numpy as np
+
+from .config import Config
+from .decision import Decider, snapshot
+from .link.codec import MavCodec
+from .link.ingest import Ingest
+from .link.mav import dialect as D
+from .model import AltitudeType, OwnshipState, TrafficReport, TrafficSource
+
+ADSB_FLAGS = D.ADSB_FLAGS_VALID_COORDS | D.ADSB_FLAGS_VALID_ALTITUDE | D.ADSB_FLAGS_VALID_HEADING | \
+    D.ADSB_FLAGS_VALID_VELOCITY | D.ADSB_FLAGS_VALID_CALLSIGN
+
+
+def mixed_stream(frames: int, intruders: int = 50, seed: int = 0) -> tuple[bytes, int]:
+    """A companion link's mix: ownship telemetry at 10 Hz, ADS-B for many intruders, heartbeats, other traffic
+    we ignore, and 0.5 % corrupted frames. Returns the bytes and how many frames they hold."""
+    rng = np.random.default_rng(seed)
+    ap = MavCodec(1, 1)
+    mav = ap.mav
+    out = []
+    t_ms = 0
+    while len(out) < frames:
+        t_ms += 100
+        batch = [
+            mav.global_position_int_encode(t_ms, 515000000 + int(rng.integers(0, 1000)), -1000000, 80000, 30000,
+                                           500, 0, 0, 0),
+            mav.local_position_ned_encode(t_ms, 10.0, 0.0, -30.0, 5.0, 0.0, 0.0),
+            mav.attitude_encode(t_ms, 0.01, 0.02, 0.5, 0, 0, 0),
+            mav.vfr_hud_encode(5.0, 5.0, 90, 50, 80.0, 0.0),
+        ]
+        if t_ms % 1000 == 0:
+            batch.append(mav.heartbeat_encode(2, 3, 0x81, 3, 4))
+        for _ in range(intruders // 5):
+            i = int(rng.integers(0, intruders))
+            batch.append(mav.adsb_vehicle_encode(
+                0xA00000 + i, 515000000 + int(rng.integers(-50000, 50000)), -1000000 + int(rng.integers(-80000, 80000)),
+                1, 100000 + int(rng.integers(0, 50000)), int(rng.integers(0, 36000)), 2000, 0, b"TRAFFIC", 1,
+                0, ADSB_FLAGS, 1200))
+        out.extend(ap.encode(m) for m in batch)
+    out = out[:frames]
+    for k in range(0, frames, 200):  # corruption, counted and skipped by the codec
+        bad = bytearray(out[k])
+        bad[-1] ^= 0xFF
+        out[k] = bytes(bad)
+    return b"".join(out), len(out)
+
+
+def bench_ingest(frames: int) -> dict:
+    data, n = mixed_stream(frames)
+    codec = MavCodec(1, 191)
+    ingest = Ingest(Config().mavlink, Config().ingest)
+    chunk = 2048  # roughly a busy serial/UDP read
+    t0 = time.process_time()
+    t = 0.0
+    for i in range(0, len(data), chunk):
+        t += 0.001
+        for msg in codec.decode(data[i:i + chunk]):
+            ingest.handle(msg, t)
+    cpu = time.process_time() - t0
+    c = codec.counters
+    return {"frames": n, "frames_per_s": round(n / cpu), "decoded": c.frames, "bad_crc": c.bad_crc,
+            "accepted": sum(ingest.accepted.values()), "rejected": sum(ingest.rejected.values())}
+
+
+def bench_tick(intruders: int, repeats: int = 200) -> float:
+    """Milliseconds of CPU per decision tick (snapshot + detection + resolution) with ``intruders`` reports."""
+    rng = np.random.default_rng(1)
+    own = OwnshipState(0.0, 51.5, -0.1, 80.0, 30.0, 5.0, 0.0, 0.0, 0.0)
+    reports = []
+    for i in range(intruders):
+        brg, rng_m = rng.uniform(0, 2 * math.pi), rng.uniform(200, 8000)
+        lat = 51.5 + rng_m * math.cos(brg) / 111_250
+        lon = -0.1 + rng_m * math.sin(brg) / 69_300
+        reports.append(TrafficReport(-0.5, f"icao:{i:06X}", TrafficSource.ADSB, i, "", lat, lon, 80.0,
+                                     AltitudeType.GEOMETRIC, -15 * math.cos(brg), -15 * math.sin(brg), 0.0))
+    cfg = Config()
+    decider = Decider(cfg.detection, cfg.resolution)
+    t0 = time.process_time()
+    for k in range(repeats):
+        decider.step(snapshot(0.1 * k, own, reports))
+    return (time.process_time() - t0) / repeats * 1000
+
+
+def main(args: argparse.Namespace) -> int:
+    if args.what == "ingest":
+        result = bench_ingest(args.frames)
+        result["tick_ms"] = {str(n): round(bench_tick(n), 3) for n in (1, 20, 200)}
+        result["target_frames_per_s"] = 20_000
+        if args.json:
+            print(json.dumps(result))
+        else:
+            print(f"ingest: {result['frames_per_s']:,} decoded-and-validated frames/s on one core "
+                  f"(target ≥ 20,000), {result['frames']:,} frames, {result['bad_crc']} corrupted and skipped")
+            for n, ms in result["tick_ms"].items():
+                print(f"decision tick with {n:>3} intruders: {ms:.3f} ms")
+    return 0

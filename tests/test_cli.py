@@ -1,0 +1,60 @@
+"""The command line as a user meets it: subprocesses, real sockets, signals."""
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import pytest
+
+from conftest import ROOT
+
+CLI = [sys.executable, "-m", "daa_service"]
+
+
+def free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_malformed_config_stops_start_up_with_key_value_and_unit(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[commander]\nownship_max_age_s = \"one\"\n")
+    out = subprocess.run(CLI + ["run", "--config", str(bad)], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2
+    assert "commander.ownship_max_age_s" in out.stderr and "'one'" in out.stderr and "seconds" in out.stderr
+
+
+def test_run_talks_to_a_fake_vehicle_on_loopback_and_stops_on_sigterm(tmp_path):
+    port = free_port()
+    cfg = tmp_path / "c.toml"
+    text = (ROOT / "configs" / "default.toml").read_text().replace("tcp:127.0.0.1:5760", f"tcp:127.0.0.1:{port}")
+    cfg.write_text(text.replace("health_period_s = 10.0", "health_period_s = 1.0"))
+    vehicle = subprocess.Popen(CLI + ["fake-vehicle", "--listen", f"tcpin:127.0.0.1:{port}", "--no-traffic"],
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        service = subprocess.Popen(CLI + ["run", "--config", str(cfg)], stdout=subprocess.PIPE,
+                                   stderr=subprocess.STDOUT, text=True)
+        time.sleep(4.0)
+        service.send_signal(signal.SIGTERM)
+        out, _ = service.communicate(timeout=20)
+        assert service.returncode == 0, out
+        assert "daa-service uav1 running" in out and "daa-service stopped" in out
+        health = [ln for ln in out.splitlines() if "health {" in ln]
+        assert health and "'mode': 'AUTO'" in health[-1] and "'connected': True" in health[-1]
+    finally:
+        vehicle.terminate()
+        vehicle.wait(timeout=10)
+
+
+def test_bench_ingest_json_has_the_promised_keys():
+    out = subprocess.run(CLI + ["bench", "ingest", "--json", "--frames", "3000"], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr
+    result = json.loads(out.stdout)
+    assert result["frames_per_s"] > 0 and set(result["tick_ms"]) == {"1", "20", "200"}
+    assert result["bad_crc"] == 15 and result["decoded"] == 3000 - 15  # every corrupted frame counted, rest kept
