@@ -51,7 +51,7 @@ class Service:
         self.clock = clock or Clock(cfg.service.time_scale)
         self.ingest = Ingest(cfg.mavlink, cfg.ingest)
         self.decider = Decider(cfg.detection, cfg.resolution)
-        self.commander = Commander(cfg.commander, getattr(self.decider.law, "collision_action", "REPORT"))
+        self.commander = Commander(cfg.commander, self.decider.law.collision_action)
         self.decision: Decision | None = None
         self.tick_stats = TickStats()
         self.queue_drops = 0

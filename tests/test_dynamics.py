@@ -47,3 +47,20 @@ def test_limits_are_honoured():
     assert np.hypot(*loop.state.vel[:2]) == pytest.approx(r.max_speed_mps, abs=0.05)
     assert -loop.state.vel[2] == pytest.approx(r.max_climb_mps, abs=0.05)
     assert acc_peak <= r.max_accel_mps2 + 1e-6
+
+
+def test_fit_recovers_a_good_response_from_a_poor_start(recording):
+    """The fitting tool itself: from deliberately wrong constants it finds ones that match the recording."""
+    import dataclasses
+
+    from daa_service.sim.fit import Recording, fit
+
+    first = recording.sample_t < 22.0  # the first steps only, to keep the test short
+    part = Recording(recording.command_t[recording.command_t < 22.0], recording.command_v[recording.command_t < 22.0],
+                     recording.sample_t[first], recording.sample_v[first])
+    poor = dataclasses.replace(Response(), dead_time_s=0.6, velocity_gain_per_s=0.8, max_accel_mps2=1.2)
+    before = residual(part, poor)
+    best, after = fit(part, poor)
+    assert after < 0.5 * before
+    assert after < 0.2
+    assert 1.8 < best.max_accel_mps2 < 3.0  # the recorded ramp is ~2.4 m/s²

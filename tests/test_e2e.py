@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from daa_service.commander import State
+from daa_service import config as config_mod
 from daa_service.config import Config
 from daa_service.link.codec import MavCodec
 from daa_service.link.mav import dialect as D
@@ -59,6 +60,11 @@ def test_encounter_is_resolved_and_the_mission_resumes(name):
     assert_resolved_and_resumed(res, s)
     assert res.health["links"]["autopilot"]["bad_crc"] == 0
     assert res.health["accepted"]["ADSB_VEHICLE"] > 10
+    # COLLISION reports as ArduPilot sends them: the threat we avoid, with our action, then its all-clear.
+    reports = [m for _, m in res.collisions]
+    assert any(m.action == D.MAV_COLLISION_ACTION_MOVE_PERPENDICULAR and m.threat_level > 0 for m in reports)
+    assert reports[-1].threat_level == D.MAV_COLLISION_THREAT_LEVEL_NONE
+    assert all(m.id == s.intruders[0].icao and m.src == D.MAV_COLLISION_SRC_ADSB for m in reports)
 
 
 def test_pilot_mode_change_mid_avoidance_ends_our_control():
@@ -122,3 +128,45 @@ def test_link_loss_and_reconnection_mid_flight():
     res = asyncio.run(fly(s, CFG, time_scale=SCALE, hook=cut))
     assert res.health["links"]["autopilot"]["reconnects"] >= 1
     assert_resolved_and_resumed(res, s)
+
+
+def test_service_stopping_mid_avoidance_hands_the_vehicle_back():
+    async def stop_early(vehicle, service, clock):
+        await until(lambda: service.commander.state is State.AVOIDING, clock, 40)
+        await clock.sleep(2.0)
+        service.stop()
+
+    res = asyncio.run(fly(scenario("headon"), CFG, time_scale=SCALE, duration_s=40.0, hook=stop_early))
+    assert res.commands_seen[-1][1] == "DO_SET_MODE AUTO from 1/191"
+    assert res.final_mode == "AUTO"
+    assert res.events[-1].kind == "handback" and res.events[-1].reason == "service stopping"
+
+
+def test_traffic_from_a_separate_adsb_receiver_link():
+    """Several endpoints at once: ownship from the autopilot, traffic from an ADS-B receiver on UDP."""
+    import socket as _socket
+
+    with _socket.socket(_socket.AF_INET, _socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        adsb_port = s.getsockname()[1]
+    seen = {}
+
+    async def receiver(vehicle, service, clock):
+        rx = Endpoint("receiver", f"udpout:127.0.0.1:{adsb_port}", MavCodec(1, 156), lambda *a: None, clock.now)
+        task = asyncio.create_task(rx.run())
+        await rx.ready.wait()
+        await until(lambda: service.ingest.ownship is not None, clock, 10)
+        o = service.ingest.ownship
+        for k in range(5):
+            rx.send(rx.codec.mav.adsb_vehicle_encode(
+                0xBEEF01, int((o.lat_deg + 0.002) * 1e7), int(o.lon_deg * 1e7), D.ADSB_ALTITUDE_TYPE_GEOMETRIC,
+                int(o.alt_msl_m * 1000), 18000, 1000, 0, b"RX1", 1, 0, 0x1F, 1200))
+            await clock.sleep(0.5)
+        seen["traffic"] = dict(service.ingest.traffic)
+        seen["adsb_link"] = service.endpoints["adsb"].counters.frames
+        task.cancel()
+
+    cfg = config_mod.replace(CFG, links={"adsb": f"udpin:127.0.0.1:{adsb_port}"})
+    s = sc.Scenario("quiet", 10.0, sc.VehicleSpec(), ())
+    asyncio.run(fly(s, cfg, time_scale=2.0, duration_s=6.0, hook=receiver, keep_links=True))
+    assert "icao:BEEF01" in seen["traffic"] and seen["adsb_link"] >= 3

@@ -24,6 +24,7 @@ class Encounter:
 
 class Law(Protocol):
     name: str
+    collision_action: str  # MAV_COLLISION_ACTION_<this>, reported while the law flies
 
     def resolve(self, now_s: float, encounter: Encounter) -> Setpoint: ...
 

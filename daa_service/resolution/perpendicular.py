@@ -22,6 +22,7 @@ _MIN_LEVER_M = 1.0
 
 class MovePerpendicular:
     name = "perpendicular"
+    collision_action = "MOVE_PERPENDICULAR"  # as reported in MAVLink COLLISION messages
 
     def __init__(self, cfg: ResolutionConfig) -> None:
         self._cfg = cfg

@@ -42,6 +42,7 @@ class EncounterResult:
     commands_seen: list[tuple[float, str]]
     final_mode: str
     wp_index: int
+    collisions: list  # COLLISION messages the vehicle received, (t_s, message)
 
     def separation(self, horizontal_m: float, vertical_m: float, intruder: int = 0) -> Separation:
         own = np.array([r.pos for r in self.trace])
@@ -57,14 +58,17 @@ class EncounterResult:
         return [e.t_s for e in self.events if e.kind == kind]
 
 
-def loopback_config(base: Config, port: int, time_scale: float) -> Config:
-    return config_mod.replace(base, links={"autopilot": f"tcp:127.0.0.1:{port}", "adsb": "", "gcs": "",
-                                           "reconnect_initial_s": 0.1},
-                              service={"time_scale": time_scale})
+def loopback_config(base: Config, port: int, time_scale: float, keep_links: bool = False) -> Config:
+    """``base`` with its autopilot link pointed at the fake vehicle (other links dropped unless ``keep_links``)."""
+    links = {"autopilot": f"tcp:127.0.0.1:{port}", "reconnect_initial_s": 0.1}
+    if not keep_links:
+        links.update(adsb="", gcs="")
+    return config_mod.replace(base, links=links, service={"time_scale": time_scale})
 
 
 async def fly(scenario: Scenario, cfg: Config | None, time_scale: float = 1.0, duration_s: float | None = None,
-              hook: Hook | None = None, replay: str | None = None, record: str | None = None) -> EncounterResult:
+              hook: Hook | None = None, replay: str | None = None, record: str | None = None,
+              keep_links: bool = False) -> EncounterResult:
     """Run ``scenario`` for ``duration_s`` (scenario time); ``cfg=None`` flies it unequipped."""
     clock = Clock(time_scale)
     vehicle = FakeVehicle(scenario, "tcpin:127.0.0.1:0", clock, replay=replay, record=record)
@@ -75,7 +79,7 @@ async def fly(scenario: Scenario, cfg: Config | None, time_scale: float = 1.0, d
         await vehicle.endpoint.ready.wait()
         stask = None
         if cfg is not None:
-            service = Service(loopback_config(cfg, vehicle.endpoint.bound_port, time_scale), clock)
+            service = Service(loopback_config(cfg, vehicle.endpoint.bound_port, time_scale, keep_links), clock)
             stask = tg.create_task(service.run(), name="service")
         htask = tg.create_task(hook(vehicle, service, clock), name="hook") if hook else None
         await clock.sleep(duration)
@@ -88,4 +92,5 @@ async def fly(scenario: Scenario, cfg: Config | None, time_scale: float = 1.0, d
     return EncounterResult(
         scenario=scenario.name, equipped=cfg is not None, trace=vehicle.trace,
         events=list(service.commander.events) if service else [], health=service.health() if service else None,
-        commands_seen=vehicle.commands_seen, final_mode=vehicle.mode, wp_index=vehicle.wp_index)
+        commands_seen=vehicle.commands_seen, final_mode=vehicle.mode, wp_index=vehicle.wp_index,
+        collisions=vehicle.collisions_received)

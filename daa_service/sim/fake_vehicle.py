@@ -93,6 +93,7 @@ class FakeVehicle:
         self.trace: list[TraceRow] = []
         self.commands_seen: list[tuple[float, str]] = []
         self.setpoints_received = 0
+        self.collisions_received: list = []
         self._replay_frames = list(self._load_replay(replay)) if replay else []
         self.replaying = bool(self._replay_frames)
         self._replay_index = 0
@@ -139,6 +140,8 @@ class FakeVehicle:
             self._set_mode(mode_name(msg.custom_mode), "SET_MODE")
         elif kind == "SET_POSITION_TARGET_LOCAL_NED":
             self._setpoint(msg)
+        elif kind == "COLLISION":
+            self.collisions_received.append((self.t, msg))  # ArduPilot routes these on to its GCS
 
     def _command(self, msg) -> None:
         c, src, comp = msg.command, msg.get_srcSystem(), msg.get_srcComponent()
