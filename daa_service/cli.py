@@ -83,7 +83,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--law", help="resolution law (overrides the config)")
     p.add_argument("--scenario", help="scenario TOML (default: the embedded head-on encounter)")
     p.add_argument("--out", default="out", help="directory for the plot")
-    p.add_argument("--time-scale", type=float, default=5.0, help="clock speed-up (default 5)")
+    p.add_argument("--time-scale", type=float, default=8.0, help="clock speed-up (default 8)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_demo)
 

@@ -58,3 +58,14 @@ def test_bench_ingest_json_has_the_promised_keys():
     result = json.loads(out.stdout)
     assert result["frames_per_s"] > 0 and set(result["tick_ms"]) == {"1", "20", "200"}
     assert result["bad_crc"] == 15 and result["decoded"] == 3000 - 15  # every corrupted frame counted, rest kept
+
+
+def test_demo_resolves_its_encounter_and_writes_a_plot(tmp_path):
+    out = subprocess.run(CLI + ["demo", "--json", "--out", str(tmp_path), "--time-scale", "10"],
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stdout + out.stderr
+    summary = json.loads(out.stdout)
+    assert summary["resolved"] and summary["mission_resumed"]
+    assert summary["min_separation_unequipped_m"] < 50 < summary["protection_m"] < summary["min_separation_equipped_m"]
+    assert len(summary["takeover_s"]) == 1 and len(summary["handback_s"]) == 1
+    assert (tmp_path / "demo_encounter.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

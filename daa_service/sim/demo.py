@@ -55,11 +55,11 @@ def plot(unequipped: EncounterResult, equipped: EncounterResult, cfg: Config, pa
     plt.close(fig)
 
 
-def run(cfg: Config, scenario: sc.Scenario | None = None, out_dir: str = "out", time_scale: float = 5.0,
+def run(cfg: Config, scenario: sc.Scenario | None = None, out_dir: str = "out", time_scale: float = 8.0,
         as_json: bool = False) -> int:
     scenario = scenario or default_scenario()
     det = cfg.detection
-    unequipped = asyncio.run(fly(scenario, None, time_scale=max(time_scale, 10.0)))
+    unequipped = asyncio.run(fly(scenario, None, time_scale=max(time_scale, 20.0)))
     equipped = asyncio.run(fly(scenario, cfg, time_scale=time_scale))
     sep_u = unequipped.separation(det.horizontal_protection_m, det.vertical_protection_m)
     sep_e = equipped.separation(det.horizontal_protection_m, det.vertical_protection_m)
