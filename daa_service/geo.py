@@ -41,3 +41,41 @@ def horizontal_distance_m(lat1_deg, lon1_deg, lat2_deg, lon2_deg) -> float:
 def heading_rad(vn, ve):
     """Course over ground, clockwise from north, in [0, 2π)."""
     return np.mod(np.arctan2(ve, vn), 2 * np.pi)
+
+
+# --- DAIDALUS-compatible projection -------------------------------------------------------------------------
+# DAIDALUS (larcfm ENUProjection) projects a sphere of radius 1 nmi per arc-minute orthographically onto the
+# tangent plane at the ownship (altitude kept as z), and projects a velocity by flying it along the great circle
+# for 10 s and differencing. Alerting results on lat/lon files depend on this choice, so it lives here too.
+DAIDALUS_EARTH_RADIUS_M = 1852.0 * 60.0 * 180.0 / math.pi  # larcfm GreatCircle.spherical_earth_radius
+_DAIDALUS_SPHERE = pymap3d.Ellipsoid(DAIDALUS_EARTH_RADIUS_M, DAIDALUS_EARTH_RADIUS_M, "daidalus-sphere")
+_VELOCITY_STEP_S = 10.0
+
+
+def sphere_tangent_en(lat0_deg, lon0_deg, lat_deg, lon_deg):
+    """(east, north) metres of points on the DAIDALUS sphere, orthographically projected at (lat0, lon0)."""
+    e, n, _ = pymap3d.geodetic2enu(lat_deg, lon_deg, 0.0, lat0_deg, lon0_deg, 0.0, ell=_DAIDALUS_SPHERE)
+    return e, n
+
+
+def sphere_destination(lat_deg, lon_deg, course_rad, distance_m):
+    """Great-circle destination on the DAIDALUS sphere (vectorised)."""
+    phi, lam = np.radians(lat_deg), np.radians(lon_deg)
+    delta = np.asarray(distance_m) / DAIDALUS_EARTH_RADIUS_M
+    sin_phi2 = np.sin(phi) * np.cos(delta) + np.cos(phi) * np.sin(delta) * np.cos(course_rad)
+    phi2 = np.arcsin(np.clip(sin_phi2, -1.0, 1.0))
+    lam2 = lam + np.arctan2(np.sin(course_rad) * np.sin(delta) * np.cos(phi),
+                            np.cos(delta) - np.sin(phi) * sin_phi2)
+    return np.degrees(phi2), np.degrees(lam2)
+
+
+def sphere_tangent_state(lat0_deg, lon0_deg, lat_deg, lon_deg, alt_m, v_east, v_north, v_up):
+    """Position (e, n, alt) and velocity of aircraft in the tangent plane at (lat0, lon0), as DAIDALUS does."""
+    e, n = sphere_tangent_en(lat0_deg, lon0_deg, lat_deg, lon_deg)
+    gs = np.hypot(v_east, v_north)
+    course = np.arctan2(v_east, v_north)
+    lat2, lon2 = sphere_destination(lat_deg, lon_deg, course, gs * _VELOCITY_STEP_S)
+    e2, n2 = sphere_tangent_en(lat0_deg, lon0_deg, lat2, lon2)
+    pos = np.stack([e, n, np.asarray(alt_m, dtype=float)], axis=-1)
+    vel = np.stack([(e2 - e) / _VELOCITY_STEP_S, (n2 - n) / _VELOCITY_STEP_S, np.asarray(v_up, dtype=float)], axis=-1)
+    return pos, vel

@@ -1,0 +1,320 @@
+"""Alerting as data: alerters are ordered levels of (detector, alerting time, early alerting time, region).
+
+An intruder's raw alert level is the most severe level whose detector is violated now or predicts a violation
+within that level's alerting time (DO-365 / DAIDALUS). Hysteresis, persistence and M-of-N then filter it per
+intruder over time (:class:`AlertHysteresis`), escalating at once and de-escalating only after a hold. Levels are
+vectorised over intruders; only the per-intruder filter is sequential.
+
+Also here: sensor-uncertainty mitigation (thresholds inflated by z-scores of each track's covariance), the
+seed's threat levels 1–4 with a fractional priority (seed 002), and most-urgent ordering.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from .daidalus import DaidalusFormatError, read_conf
+from .wellclear import FT, NMI, WcvTaumod, almost_less
+
+REGIONS = ("NONE", "FAR", "MID", "NEAR")  # least to most severe bands region
+
+
+@dataclass(frozen=True, slots=True)
+class AlertLevel:
+    detector: WcvTaumod
+    alerting_time_s: float
+    early_alerting_time_s: float
+    region: str = "NONE"
+    name: str = ""
+
+
+@dataclass(frozen=True, slots=True)
+class Alerter:
+    name: str
+    levels: tuple[AlertLevel, ...]  # levels[0] is alert level 1
+
+    @property
+    def most_severe(self) -> int:
+        return len(self.levels)
+
+    def corrective_level(self, corrective_region: str = "MID") -> int:
+        """First level whose region is at least the corrective region (DAIDALUS correctiveAlertLevel)."""
+        need = REGIONS.index(corrective_region)
+        for i, lvl in enumerate(self.levels, 1):
+            if lvl.region in REGIONS and REGIONS.index(lvl.region) >= need:
+                return i
+        return self.most_severe
+
+
+@dataclass(frozen=True, slots=True)
+class SensorUncertainty:
+    """DAIDALUS SUM z-scores. Velocity z-score falls from max to min over h_vel_z_distance_m."""
+
+    h_pos_z_score: float = 1.5
+    h_vel_z_score_min: float = 0.5
+    h_vel_z_score_max: float = 1.0
+    h_vel_z_distance_m: float = 5 * NMI
+    v_pos_z_score: float = 0.75
+    v_vel_z_score: float = 1.5
+
+
+@dataclass(frozen=True, slots=True)
+class AlertingConfig:
+    alerters: tuple[Alerter, ...]
+    lookahead_s: float = 180.0
+    hysteresis_time_s: float = 5.0
+    persistence_time_s: float = 4.0
+    alerting_m: int = 2
+    alerting_n: int = 4
+    corrective_region: str = "MID"
+    nmac_horizontal_m: float = 500 * FT
+    nmac_vertical_m: float = 100 * FT
+    sum: SensorUncertainty = field(default_factory=SensorUncertainty)
+    ownship_centric: bool = False
+    source: str = ""
+    units: dict[str, str] = field(default_factory=dict)  # display units DAIDALUS's output uses
+
+    def without_hysteresis(self) -> "AlertingConfig":
+        """``--nohys``: hysteresis, persistence and M-of-N off."""
+        return replace(self, hysteresis_time_s=0.0, persistence_time_s=0.0, alerting_m=0, alerting_n=0)
+
+    @property
+    def max_alert_level(self) -> int:
+        return max(a.most_severe for a in self.alerters)
+
+
+# -- loading ---------------------------------------------------------------------------------------------------
+_DETECTORS = {"gov.nasa.larcfm.accord.wcv_taumod", "gov.nasa.larcfm.accord.wcv_taumod_sum"}
+
+
+def load_conf(path: str | Path) -> AlertingConfig:
+    """Read a DAIDALUS .conf (alerters, WCV_TAUMOD thresholds, lookahead, hysteresis, persistence, M-of-N, NMAC)."""
+    conf = read_conf(path)
+    p = str(path)
+
+    def num(key: str, default: float | None = None) -> float:
+        v = conf.get(key.lower())
+        if v is None:
+            if default is None:
+                raise DaidalusFormatError(f"{p}: missing key {key}")
+            return default
+        if v.value is None:
+            raise DaidalusFormatError(f"{p}:{v.line}: {key}: {v.raw!r} is not a number")
+        return v.value
+
+    def text(key: str, default: str | None = None) -> str:
+        v = conf.get(key.lower())
+        if v is None:
+            if default is None:
+                raise DaidalusFormatError(f"{p}: missing key {key}")
+            return default
+        return v.raw
+
+    names = [n.strip() for n in text("alerters").split(",") if n.strip()]
+    if not names:
+        raise DaidalusFormatError(f"{p}:{conf['alerters'].line}: no alerters listed")
+    alerters = []
+    for name in names:
+        levels = []
+        k = 1
+        while f"{name}_alert_{k}_detector".lower() in conf:
+            pre = f"{name}_alert_{k}_"
+            det = text(pre + "detector")
+            dpre = f"{name}_{det}_"
+            kind_key = f"{name}_load_core_detection_{det}".lower()
+            kind = conf.get(kind_key)
+            if kind is None or kind.raw.lower() not in _DETECTORS:
+                where = f"{p}:{kind.line}" if kind else p
+                raise DaidalusFormatError(f"{where}: detector {det} of {name}: only WCV_TAUMOD is supported"
+                                          + (f", got {kind.raw}" if kind else ", none given"))
+            detector = WcvTaumod(num(dpre + "WCV_DTHR"), num(dpre + "WCV_ZTHR"), num(dpre + "WCV_TTHR"),
+                                 num(dpre + "WCV_TCOA", 0.0))
+            region = text(pre + "region", "NONE").upper()
+            if region not in REGIONS:
+                raise DaidalusFormatError(f"{p}:{conf[(pre + 'region').lower()].line}: unknown region {region}")
+            levels.append(AlertLevel(detector, num(pre + "alerting_time"), num(pre + "early_alerting_time",
+                                                                               num(pre + "alerting_time")),
+                                     region, det))
+            k += 1
+        if not levels:
+            raise DaidalusFormatError(f"{p}: alerter {name} has no levels ({name}_alert_1_detector missing)")
+        alerters.append(Alerter(name, tuple(levels)))
+    units = {key: conf[key].unit for key in ("min_horizontal_recovery", "min_vertical_recovery", "step_hs",
+                                              "step_vs") if key in conf}
+    return AlertingConfig(
+        alerters=tuple(alerters), lookahead_s=num("lookahead_time", 180.0),
+        hysteresis_time_s=num("hysteresis_time", 0.0), persistence_time_s=num("persistence_time", 0.0),
+        alerting_m=int(num("alerting_m", 0)), alerting_n=int(num("alerting_n", 0)),
+        corrective_region=text("corrective_region", "MID").upper(),
+        nmac_horizontal_m=num("horizontal_nmac", 500 * FT), nmac_vertical_m=num("vertical_nmac", 100 * FT),
+        sum=SensorUncertainty(num("h_pos_z_score", 1.5), num("h_vel_z_score_min", 0.5),
+                              num("h_vel_z_score_max", 1.0), num("h_vel_z_distance", 5 * NMI),
+                              num("v_pos_z_score", 0.75), num("v_vel_z_score", 1.5)),
+        ownship_centric=text("ownship_centric_alerting", "false").lower() == "true",
+        source=p, units=units)
+
+
+# -- raw alert levels ------------------------------------------------------------------------------------------
+@dataclass(frozen=True, slots=True)
+class LevelAssessment:
+    levels: np.ndarray  # (N,) raw alert level, 0 = none
+    time_to_volume_s: np.ndarray  # (N, L) time to each level's volume within the lookahead, +inf if none
+
+
+def assess(alerter: Alerter, s: np.ndarray, v: np.ndarray, lookahead_s: float,
+           detectors: tuple[WcvTaumod, ...] | None = None) -> LevelAssessment:
+    """Raw levels for N intruders against one alerter. ``s``, ``v``: ownship − intruder, (N, 3), z up.
+
+    ``detectors`` overrides each level's detector (sensor-uncertainty inflation, per-intruder thresholds).
+    """
+    s, v = np.atleast_2d(s), np.atleast_2d(v)
+    n = len(s)
+    levels = np.zeros(n, dtype=int)
+    ttv = np.full((n, alerter.most_severe), np.inf)
+    for i, lvl in enumerate(alerter.levels):
+        det = detectors[i] if detectors is not None else lvl.detector
+        t_in, t_out = det.interval(s, v, 0.0, lookahead_s)
+        ttv[:, i] = np.where(almost_less(t_in, t_out), t_in, np.inf)
+        horizon = min(lookahead_s, lvl.alerting_time_s)
+        a_in, a_out = det.interval(s, v, 0.0, horizon) if horizon != lookahead_s else (t_in, t_out)
+        hit = almost_less(a_in, a_out) | det.violation(s, v)
+        levels = np.where(hit, i + 1, levels)  # later (more severe) levels overwrite
+    return LevelAssessment(levels, ttv)
+
+
+def inflate(det: WcvTaumod, cfg: SensorUncertainty, range_m: np.ndarray, pos_std_h_m: np.ndarray,
+            pos_std_v_m: np.ndarray, vel_std_h_mps: np.ndarray, vel_std_v_mps: np.ndarray) -> WcvTaumod:
+    """Sensor-uncertainty mitigation: thresholds grown by z-scored relative position and velocity errors.
+
+    DTHR grows by z_pos·σ_pos + z_vel·σ_vel·TTHR (the error a velocity error accrues over the tau horizon); the
+    velocity z-score falls from its max to its min as the intruder gets farther than h_vel_z_distance.
+    ZTHR grows likewise with the vertical errors. Returns a detector with per-intruder (array) thresholds.
+    """
+    frac = np.clip(range_m / cfg.h_vel_z_distance_m, 0.0, 1.0)
+    z_vel = cfg.h_vel_z_score_max + (cfg.h_vel_z_score_min - cfg.h_vel_z_score_max) * frac
+    dthr = det.dthr_m + cfg.h_pos_z_score * pos_std_h_m + z_vel * vel_std_h_mps * det.tthr_s
+    zthr = det.zthr_m + cfg.v_pos_z_score * pos_std_v_m + cfg.v_vel_z_score * vel_std_v_mps * max(det.tthr_s, 1.0)
+    return WcvTaumod(dthr, zthr, det.tthr_s, det.tcoa_s)  # type: ignore[arg-type]
+
+
+# -- hysteresis, persistence, M-of-N ---------------------------------------------------------------------------
+class MofN:
+    """The highest level reached by at least M of the last N raw levels (each level counts for all below it)."""
+
+    def __init__(self, m: int, n: int, value: int = -1) -> None:
+        self.m, self.n = m, n
+        self.reset(value)
+
+    @property
+    def valid(self) -> bool:
+        return 0 < self.m <= self.n
+
+    def reset(self, value: int = -1) -> None:
+        self._max = value
+        self._queue = deque((value if i < self.m else -1) for i in range(self.n))
+
+    def update(self, value: int) -> int:
+        if not self.valid:
+            return value
+        self._max = max(self._max, value)
+        self._queue.popleft()
+        self._queue.append(value)
+        if self._max < 0:
+            return self._max
+        for level in range(self._max, -1, -1):
+            if sum(1 for q in self._queue if q >= level) >= self.m:
+                return level
+        return -1
+
+
+class AlertHysteresis:
+    """Per-intruder alert filter: M-of-N to escalate, persistence to hold, reset after a gap in updates."""
+
+    def __init__(self, hysteresis_time_s: float, persistence_time_s: float, m: int, n: int) -> None:
+        self._hyst = hysteresis_time_s
+        self._persist = persistence_time_s
+        self._mofn = MofN(m, n)
+        self._init_t = math.nan
+        self._last_t = math.nan
+        self.last = -1
+
+    def update(self, level: int, now_s: float) -> int:
+        if math.isnan(self._last_t) or now_s <= self._last_t or now_s - self._last_t > self._hyst:
+            self._mofn.reset(level)  # a gap (or time going back) starts the filter over
+            self._init_t = math.nan
+            self.last = -1
+        filtered = self._mofn.update(level)
+        if level < 0:
+            self.last, self._init_t = level, math.nan
+        elif (not math.isnan(self._init_t) and self.last > 0 and filtered < self.last
+              and self._init_t <= now_s < self._init_t + self._persist):
+            pass  # persistence: hold the higher level a while
+        else:
+            if filtered > 0 and filtered > self.last:
+                self._init_t = now_s
+            self.last = max(0, filtered)
+        self._last_t = now_s
+        return self.last
+
+
+class AlertFilters:
+    """One :class:`AlertHysteresis` per intruder key."""
+
+    def __init__(self, cfg: AlertingConfig) -> None:
+        self._cfg = cfg
+        self._by_key: dict[str, AlertHysteresis] = {}
+
+    def update(self, key: str, level: int, now_s: float) -> int:
+        h = self._by_key.get(key)
+        if h is None:
+            c = self._cfg
+            h = self._by_key[key] = AlertHysteresis(c.hysteresis_time_s, c.persistence_time_s, c.alerting_m,
+                                                    c.alerting_n)
+        return h.update(level, now_s)
+
+    def forget(self, keys) -> None:
+        for k in keys:
+            self._by_key.pop(k, None)
+
+
+# -- the seed's threat levels (seed 002) -----------------------------------------------------------------------
+MILE = 1609.344
+# Level n: horizontal and vertical limits (en route). Level 1 is the watch range.
+SEED_LEVELS_EN_ROUTE = ((2 * MILE, 1000 * FT), (1 * MILE, 500 * FT), (0.75 * MILE, 400 * FT), (0.5 * MILE, 300 * FT))
+SEED_LEVELS_TERMINAL = ((1 * MILE, 500 * FT), (0.75 * MILE, 400 * FT), (0.5 * MILE, 300 * FT), (0.25 * MILE, 200 * FT))
+
+
+def _fractional(distance: np.ndarray, limits: tuple[float, ...]) -> np.ndarray:
+    """0 outside the first limit, n at the n-th limit, linear in between, 4 inside the last."""
+    xs = np.array(limits[::-1])  # increasing distance
+    ys = np.arange(len(limits), 0, -1, dtype=float)
+    out = np.interp(distance, xs, ys)
+    return np.where(distance > limits[0], 0.0, out)
+
+
+def seed_threat_levels(horizontal_m: np.ndarray, vertical_m: np.ndarray, closing: np.ndarray,
+                       levels=SEED_LEVELS_EN_ROUTE) -> tuple[np.ndarray, np.ndarray]:
+    """Integer threat level 0–4 (both limits of a level must hold) and the fractional priority.
+
+    The priority averages the horizontal and vertical fractional levels and adds one when closing: our
+    reading of the seed's example, where 1.32 mi / 950 ft closing gives 2.4.
+    """
+    h = np.asarray(horizontal_m, dtype=float)
+    v = np.abs(np.asarray(vertical_m, dtype=float))
+    level = np.zeros(h.shape, dtype=int)
+    for n, (lh, lv) in enumerate(levels, 1):
+        level = np.where((h <= lh) & (v <= lv), n, level)
+    fh = _fractional(h, tuple(lh for lh, _ in levels))
+    fv = _fractional(v, tuple(lv for _, lv in levels))
+    priority = np.where((fh > 0) & (fv > 0), np.minimum(4.0, (fh + fv) / 2 + np.where(closing, 1.0, 0.0)), 0.0)
+    return level, priority
+
+
+def most_urgent_order(levels: np.ndarray, time_to_volume_s: np.ndarray, range_m: np.ndarray) -> np.ndarray:
+    """Indices most urgent first: higher level, then sooner into the volume, then nearer."""
+    return np.lexsort((range_m, time_to_volume_s, -levels))

@@ -1,0 +1,210 @@
+"""DAIDALUS file formats: ``.daa`` encounter files and ``.conf`` configurations. Units convert to SI here.
+
+``.daa``: a header line of column names, a units line, then one row per aircraft per time step; the first
+aircraft of each time step is the ownship unless another is named. Both public layouts are read:
+``NAME lat lon alt vx vy vz time`` and ``NAME lat lon alt trk gs vs [heading airspeed] time [alerter] [SUM]``
+(plus the Euclidean ``sx sy sz`` forms). ``.conf``: ``key = value [unit]`` lines.
+Errors name the file and line.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+UNITS = {  # to SI
+    "m": 1.0, "meter": 1.0, "km": 1000.0, "ft": 0.3048, "nmi": 1852.0, "nm": 1852.0, "NM": 1852.0, "mi": 1609.344,
+    "s": 1.0, "sec": 1.0, "min": 60.0, "h": 3600.0, "hr": 3600.0, "ms": 1e-3,
+    "knot": 1852.0 / 3600.0, "kn": 1852.0 / 3600.0, "kts": 1852.0 / 3600.0, "m/s": 1.0, "fpm": 0.3048 / 60.0,
+    "ft/min": 0.3048 / 60.0, "nmi/s": 1852.0, "ft/s": 0.3048, "km/h": 1000.0 / 3600.0, "mph": 1609.344 / 3600.0,
+    "deg": 1.0, "rad": 180.0 / math.pi,  # angles are kept in degrees
+    "m/s^2": 1.0, "G": 9.80665, "deg/s": 1.0,
+    "none": 1.0, "unitless": 1.0, "unspecified": 1.0, "": 1.0,
+}
+
+
+class DaidalusFormatError(ValueError):
+    """A .daa or .conf file we cannot read: the message names the file and line."""
+
+
+def to_si(value: float, unit: str, where: str) -> float:
+    try:
+        return value * UNITS[unit]
+    except KeyError:
+        raise DaidalusFormatError(f"{where}: unknown unit [{unit}] (known: {', '.join(sorted(k for k in UNITS if k))})") from None
+
+
+# -- .daa ------------------------------------------------------------------------------------------------------
+@dataclass(frozen=True, slots=True)
+class Encounter:
+    """Every row of a .daa file, SI units, in file order."""
+
+    path: str
+    names: np.ndarray  # (R,) str
+    time_s: np.ndarray
+    lat_deg: np.ndarray  # NaN for Euclidean files
+    lon_deg: np.ndarray
+    x_m: np.ndarray  # Euclidean files only (east)
+    y_m: np.ndarray  # (north)
+    alt_m: np.ndarray
+    v_east: np.ndarray
+    v_north: np.ndarray
+    v_up: np.ndarray
+    alerter: np.ndarray  # (R,) int, 1 when the file has no alerter column
+    std: dict[str, np.ndarray] = field(default_factory=dict)  # SUM columns, SI
+    latlon: bool = True
+    # Air velocity from heading/airspeed columns, when the file has them (wind = ground − air, per aircraft)
+    air_east: np.ndarray | None = None
+    air_north: np.ndarray | None = None
+
+    def steps(self, ownship: str | None = None):
+        """Yield (time, ownship row, traffic rows) for each time step (consecutive rows with one time)."""
+        # Rows may come grouped by time or by aircraft: a time step is every row with that time, in file order.
+        order = np.argsort(self.time_s, kind="stable")
+        t = self.time_s[order]
+        bounds = np.flatnonzero(np.diff(t) != 0) + 1
+        for rows in np.split(order, bounds):
+            if ownship is None:
+                own = int(rows[0])
+            else:
+                hits = rows[self.names[rows] == ownship]
+                if len(hits) == 0:
+                    continue  # as DAIDALUS: no ownship, nothing at this step
+                own = int(hits[0])
+            yield float(self.time_s[own]), own, rows[rows != own]
+
+
+_SPLIT = re.compile(r"[,\s]+")
+
+
+def _cells(line: str) -> list[str]:
+    return [c for c in _SPLIT.split(line.strip()) if c]
+
+
+def read_daa(path: str | Path) -> Encounter:
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8", errors="replace")
+    except OSError as exc:
+        raise DaidalusFormatError(f"{p}: cannot read: {exc.strerror}") from None
+    lines = [(i + 1, ln) for i, ln in enumerate(text.splitlines()) if ln.strip() and not ln.lstrip().startswith("#")]
+    if len(lines) < 2:
+        raise DaidalusFormatError(f"{p}: no header and units lines")
+    (hline, header), (uline, units_line) = lines[0], lines[1]
+    cols = [c.lower() for c in _cells(header)]
+    units = [u.strip("[]") for u in _cells(units_line)]
+    if len(units) != len(cols):
+        raise DaidalusFormatError(f"{p}:{uline}: {len(units)} units for {len(cols)} columns")
+    index = {c: k for k, c in enumerate(cols)}
+    latlon = "lat" in index
+    need = ["name", "time", "alt"] + (["lat", "lon"] if latlon else ["sx", "sy"])
+    polar = "trk" in index or "gs" in index
+    need += ["trk", "gs", "vs"] if polar else ["vx", "vy", "vz"]
+    alias = {"sz": "alt"}
+    for k, v in alias.items():
+        if k in index and v not in index:
+            index[v] = index[k]
+    missing = [c for c in need if c not in index]
+    if missing:
+        raise DaidalusFormatError(f"{p}:{hline}: missing column(s) {', '.join(missing)} "
+                                  f"(columns: {', '.join(cols)})")
+    for c, u in zip(cols, units):
+        if u not in UNITS:
+            raise DaidalusFormatError(f"{p}:{uline}: unknown unit [{u}] for column {c}")
+    rows = lines[2:]
+    n = len(rows)
+    names = np.empty(n, dtype=object)
+    data = np.full((n, len(cols)), np.nan)
+    for r, (lineno, line) in enumerate(rows):
+        cells = _cells(line)
+        if len(cells) < len(cols):
+            raise DaidalusFormatError(f"{p}:{lineno}: {len(cells)} values for {len(cols)} columns")
+        names[r] = cells[index["name"]]
+        for k, cell in enumerate(cells[:len(cols)]):
+            if k == index["name"]:
+                continue
+            try:
+                data[r, k] = float(cell)
+            except ValueError:
+                if cols[k] in need:
+                    raise DaidalusFormatError(f"{p}:{lineno}: column {cols[k]}: {cell!r} is not a number") from None
+    scale = np.array([UNITS[u] for u in units])
+
+    def col(name: str) -> np.ndarray:
+        k = index[name]
+        return data[:, k] * scale[k]
+
+    if polar:
+        trk = np.radians(col("trk"))
+        gs = col("gs")
+        v_east, v_north, v_up = gs * np.sin(trk), gs * np.cos(trk), col("vs")
+    else:
+        v_east, v_north, v_up = col("vx"), col("vy"), col("vz")
+    nan = np.full(n, np.nan)
+    alerter = np.nan_to_num(col("alerter"), nan=1).astype(int) if "alerter" in index else np.ones(n, dtype=int)
+    std = {c: col(c) for c in cols if c.endswith("_std")}
+    air_east = air_north = None
+    if "heading" in index and "airspeed" in index:
+        hdg = np.radians(col("heading"))
+        tas = col("airspeed")
+        air_east, air_north = tas * np.sin(hdg), tas * np.cos(hdg)
+    return Encounter(
+        air_east=air_east, air_north=air_north,
+        path=str(p), names=names, time_s=col("time"),
+        lat_deg=col("lat") if latlon else nan, lon_deg=col("lon") if latlon else nan,
+        x_m=nan if latlon else col("sx"), y_m=nan if latlon else col("sy"), alt_m=col("alt"),
+        v_east=v_east, v_north=v_north, v_up=v_up, alerter=alerter, std=std, latlon=latlon)
+
+
+def write_daa(path: str | Path, names, time_s, lat_deg, lon_deg, alt_m, v_east, v_north, v_up) -> None:
+    """Write the lat/lon vx/vy/vz layout (deg, ft, knot, fpm), the first row of each time step the ownship."""
+    with open(path, "w", encoding="utf-8") as f:
+        f.write("NAME, lat, lon, alt, vx, vy, vz, time\n")
+        f.write("[none], [deg], [deg], [ft], [knot], [knot], [fpm], [s]\n")
+        k, fpm = 3600.0 / 1852.0, 60.0 / 0.3048
+        for row in zip(names, lat_deg, lon_deg, alt_m, v_east, v_north, v_up, time_s):
+            nm, la, lo, al, ve, vn, vu, t = row
+            f.write(f"{nm}, {la:.10f}, {lo:.10f}, {al / 0.3048:.6f}, {ve * k:.6f}, {vn * k:.6f}, "
+                    f"{vu * fpm:.6f}, {t:.6f}\n")
+
+
+# -- .conf -----------------------------------------------------------------------------------------------------
+@dataclass(frozen=True, slots=True)
+class ConfValue:
+    raw: str
+    value: float | None  # SI (angles in degrees), None for non-numeric values
+    unit: str
+    line: int
+
+
+def read_conf(path: str | Path) -> dict[str, ConfValue]:
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise DaidalusFormatError(f"{p}: cannot read: {exc.strerror}") from None
+    out: dict[str, ConfValue] = {}
+    for lineno, line in enumerate(text.splitlines(), 1):
+        line = line.split("#", 1)[0].strip()
+        if not line:
+            continue
+        key, eq, rest = line.partition("=")
+        if not eq:
+            raise DaidalusFormatError(f"{p}:{lineno}: expected 'key = value [unit]', got {line!r}")
+        key, rest = key.strip(), rest.strip()
+        m = re.fullmatch(r"(.*?)\s*\[([^\]]*)\]", rest)
+        raw, unit = (m.group(1), m.group(2)) if m else (rest, "")
+        value = None
+        try:
+            value = float(raw)
+        except ValueError:
+            if unit:  # a unit promises a number
+                raise DaidalusFormatError(f"{p}:{lineno}: {key}: {raw!r} is not a number") from None
+        if value is not None:
+            value = to_si(value, unit, f"{p}:{lineno}: {key}")
+        out[key.lower()] = ConfValue(raw, value, unit, lineno)
+    return out

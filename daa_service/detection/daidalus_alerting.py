@@ -1,0 +1,147 @@
+"""``daa-service alerting``: DAIDALUS's DaidalusAlerting on a .daa file, same columns, vectorised.
+
+Every traffic row of the file is projected into its time step's ownship frame at once, raw levels come from
+:func:`alerting.assess` over all rows together, and only the per-intruder hysteresis runs row by row.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .. import geo
+from .alerting import AlertFilters, AlertingConfig, assess
+from .daidalus import UNITS, Encounter, read_daa
+from .wellclear import dcpa_m, tcpa_s
+
+
+@dataclass(frozen=True, slots=True)
+class AlertingResult:
+    time_s: np.ndarray  # (R,) one row per (time step, traffic aircraft)
+    ownship: np.ndarray
+    traffic: np.ndarray
+    alerter: np.ndarray
+    level: np.ndarray
+    time_to_volume_s: np.ndarray  # (R, max level)
+    s: np.ndarray  # (R, 3) ownship − intruder, m
+    v: np.ndarray  # (R, 3)
+
+
+def relative_states(enc: Encounter, ownship: str | None = None):
+    """(time, own row, traffic row) for every traffic row, and ownship − intruder s, v in the ownship's frame."""
+    times, owns, trafs = [], [], []
+    for t, own, traffic in enc.steps(ownship):
+        times.append(np.full(len(traffic), t))
+        owns.append(np.full(len(traffic), own))
+        trafs.append(traffic)
+    t = np.concatenate(times) if times else np.zeros(0)
+    own = np.concatenate(owns).astype(int) if owns else np.zeros(0, int)
+    tr = np.concatenate(trafs).astype(int) if trafs else np.zeros(0, int)
+
+    # DAIDALUS works in air velocities: the ownship's wind (ground − air) is applied to every aircraft.
+    ve, vn = enc.v_east, enc.v_north
+    if enc.air_east is not None:
+        wind_e = enc.v_east[own] - enc.air_east[own]
+        wind_n = enc.v_north[own] - enc.air_north[own]
+        own_ve, own_vn = enc.air_east[own], enc.air_north[own]
+        tr_ve, tr_vn = ve[tr] - wind_e, vn[tr] - wind_n
+    else:
+        own_ve, own_vn, tr_ve, tr_vn = ve[own], vn[own], ve[tr], vn[tr]
+
+    def state(rows: np.ndarray, ref: np.ndarray, v_e: np.ndarray, v_n: np.ndarray):
+        if enc.latlon:
+            return geo.sphere_tangent_state(enc.lat_deg[ref], enc.lon_deg[ref], enc.lat_deg[rows], enc.lon_deg[rows],
+                                            enc.alt_m[rows], v_e, v_n, enc.v_up[rows])
+        pos = np.stack([enc.x_m[rows], enc.y_m[rows], enc.alt_m[rows]], axis=-1)
+        vel = np.stack([v_e, v_n, enc.v_up[rows]], axis=-1)
+        return pos, vel
+
+    so, vo = state(own, own, own_ve, own_vn)
+    si, vi = state(tr, own, tr_ve, tr_vn)
+    return t, own, tr, so - si, vo - vi
+
+
+def run(enc: Encounter, cfg: AlertingConfig, ownship: str | None = None) -> AlertingResult:
+    t, own, tr, s, v = relative_states(enc, ownship)
+    alerter_idx = enc.alerter[own] if cfg.ownship_centric else enc.alerter[tr]
+    raw = np.zeros(len(t), dtype=int)
+    ttv = np.full((len(t), cfg.max_alert_level), np.inf)
+    for a, alerter in enumerate(cfg.alerters, 1):
+        rows = np.flatnonzero(alerter_idx == a)
+        if len(rows):
+            res = assess(alerter, s[rows], v[rows], cfg.lookahead_s)
+            raw[rows] = res.levels
+            ttv[rows, :alerter.most_severe] = res.time_to_volume_s
+    filters = AlertFilters(cfg)
+    names = enc.names
+    level = np.array([filters.update(names[tr[k]], int(raw[k]), float(t[k])) for k in range(len(t))], dtype=int)
+    valid = (alerter_idx >= 1) & (alerter_idx <= len(cfg.alerters))
+    level = np.where(valid, level, -1)
+    return AlertingResult(t, names[own], names[tr], alerter_idx, level, ttv, s, v)
+
+
+# -- output ----------------------------------------------------------------------------------------------------
+def fm(x: float) -> str:
+    """DAIDALUS's FmPrecision(6): six decimals, trailing zeros dropped (one kept), infinities as (-)infty."""
+    if x == np.inf:
+        return "infty"
+    if x == -np.inf:
+        return "-infty"
+    if x != x:
+        return "NaN"
+    if x == 0:
+        return "0.0"  # and never "-0.0"
+    text = f"{x:.6f}".rstrip("0")
+    return text + "0" if text.endswith(".") else text
+
+
+def write_csv(res: AlertingResult, cfg: AlertingConfig, path: str | Path) -> None:
+    uh = cfg.units.get("min_horizontal_recovery", "nmi")
+    uv = cfg.units.get("min_vertical_recovery", "ft")
+    uhs = cfg.units.get("step_hs", "knot")
+    uvs = cfg.units.get("step_vs", "fpm")
+    kh, kv, khs, kvs = (1.0 / UNITS[u] for u in (uh, uv, uhs, uvs))
+    lvls = cfg.max_alert_level
+    corrective = cfg.alerters[0].levels[cfg.alerters[0].corrective_level(cfg.corrective_region) - 1].detector
+    T = cfg.lookahead_s
+    s2, v2 = res.s[:, :2], res.v[:, :2]
+    sz, vz = res.s[:, 2], res.v[:, 2]
+    tcpa = np.maximum(0.0, tcpa_s(s2, v2))
+    hmd_t = np.minimum(tcpa, T)
+    hmd = np.hypot(*(s2 + v2 * hmd_t[:, None]).T)
+    dcpa = np.hypot(*(s2 + v2 * tcpa[:, None]).T)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tcoa = np.where(sz * vz < 0, -sz / np.where(vz == 0, 1.0, vz), -1.0)
+    vmd = np.abs(sz + vz * np.clip(tcoa, 0.0, T))
+    taumod = corrective.taumod_s(s2, v2)
+    cols = [np.hypot(s2[:, 0], s2[:, 1]) * kh, np.abs(sz) * kv, np.hypot(v2[:, 0], v2[:, 1]) * khs,
+            np.abs(vz) * kvs, hmd * kh, vmd * kv, tcpa, dcpa * kh]
+    with open(path, "w", encoding="utf-8") as f:
+        f.write(" Time, Ownship, Traffic, Alerter, Alert Level"
+                + "".join(f", Time to Volume of Alert({k})" for k in range(1, lvls + 1))
+                + ", Horizontal Separation, Vertical Separation, Horizontal Closure Rate, Vertical Closure Rate, "
+                  "Projected HMD, Projected VMD, Projected TCPA, Projected DCPA, Projected TCOA, "
+                  "Projected TAUMOD (WCV*)\n")
+        f.write("[s],,,," + ", [s]" * lvls + f", [{uh}], [{uv}], [{uhs}], [{uvs}], [{uh}], [{uv}], [s], [{uh}], [s], [s]\n")
+        for k in range(len(res.time_s)):
+            parts = [fm(res.time_s[k]), str(res.ownship[k]), str(res.traffic[k]), str(res.alerter[k]),
+                     str(res.level[k])]
+            parts += [fm(x) for x in res.time_to_volume_s[k]]
+            parts += [fm(c[k]) for c in cols]
+            parts.append(fm(tcoa[k]) if tcoa[k] >= 0 else "")
+            parts.append(fm(taumod[k]) if taumod[k] > 0 else "")
+            f.write(", ".join(parts) + "\n")
+
+
+def alerting_command(conf: str, daa: str, out: str | None, nohys: bool, ownship: str | None) -> AlertingResult:
+    from .alerting import load_conf
+
+    cfg = load_conf(conf)
+    if nohys:
+        cfg = cfg.without_hysteresis()
+    res = run(read_daa(daa), cfg, ownship)
+    if out:
+        write_csv(res, cfg, out)
+    return res
