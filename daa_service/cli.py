@@ -9,6 +9,7 @@ import sys
 
 from . import config as config_mod
 from .config import ConfigError
+from .detection.daidalus import DaidalusFormatError
 
 
 def _config(args: argparse.Namespace) -> config_mod.Config:
@@ -60,6 +61,18 @@ def cmd_fake_vehicle(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_alerting(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from .detection.daidalus_alerting import alerting_command
+
+    out = args.output or f"{Path(args.daa).stem}_{Path(args.conf).stem}{'_nohys' if args.nohys else ''}.csv"
+    res = alerting_command(args.conf, args.daa, out, args.nohys, args.ownship)
+    alerts = int((res.level > 0).sum())
+    print(f"{len(res.level)} rows ({len(set(res.traffic))} traffic aircraft), {alerts} with an alert; wrote {out}")
+    return 0
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from . import bench
 
@@ -97,6 +110,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--log-level")
     p.set_defaults(func=cmd_fake_vehicle)
 
+    p = sub.add_parser("alerting", help="DAIDALUS-compatible alerting on a .daa file (DaidalusAlerting's columns)")
+    p.add_argument("--conf", required=True, help="DAIDALUS .conf file (configs/alerting/ has presets)")
+    p.add_argument("daa", help="encounter file (.daa)")
+    p.add_argument("-o", "--output", help="CSV to write (default: <scenario>_<conf>.csv)")
+    p.add_argument("--nohys", action="store_true", help="hysteresis, persistence and M-of-N off")
+    p.add_argument("--ownship", help="aircraft to use as ownship (default: the first of each time step)")
+    p.set_defaults(func=cmd_alerting)
+
     p = sub.add_parser("bench", help="benchmarks that print numbers")
     p.add_argument("what", choices=["ingest"])
     p.add_argument("--frames", type=int, default=200_000)
@@ -111,6 +132,9 @@ def main(argv: list[str] | None = None) -> int:
         return args.func(args)
     except ConfigError as exc:
         print(f"daa-service: configuration error: {exc}", file=sys.stderr)
+        return 2
+    except DaidalusFormatError as exc:
+        print(f"daa-service: {exc}", file=sys.stderr)
         return 2
 
 

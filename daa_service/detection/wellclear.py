@@ -63,8 +63,9 @@ class WcvTaumod:
         safe_vz = np.where(level, 1.0, vz)
         act_h = np.maximum(self.zthr_m, np.abs(vz) * self.tcoa_s)
         sign = np.sign(safe_vz)
-        entry = (-sign * act_h - sz) / safe_vz  # Theta_H(sz, vz, −1, H)
-        exit_ = (sign * self.zthr_m - sz) / safe_vz  # Theta_H(sz, vz, +1, ZTHR)
+        with np.errstate(over="ignore"):  # a near-zero vz puts the window at ±infinity, which is right
+            entry = (-sign * act_h - sz) / safe_vz  # Theta_H(sz, vz, −1, H)
+            exit_ = (sign * self.zthr_m - sz) / safe_vz  # Theta_H(sz, vz, +1, ZTHR)
         none = (t < entry) | (exit_ < b)
         lo = np.where(none, t, np.maximum(b, entry))
         hi = np.where(none, b, np.minimum(t, exit_))

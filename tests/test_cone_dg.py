@@ -1,0 +1,90 @@
+"""Collision cone (seed 001) and differential-geometry collision conditions (seed 000)."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
+
+from daa_service.detection import cone, dg
+from daa_service.detection.cpa import horizontal_cpa
+
+
+# -- collision cone -------------------------------------------------------------------------------------------
+@given(st.floats(100, 3000), st.floats(-math.pi, math.pi), st.floats(5, 60), st.floats(-math.pi, math.pi),
+       st.floats(0, 40), st.floats(20, 150))
+def test_cone_test_agrees_with_closest_approach(r, brg, vu, hu, vo, rs):
+    """|λ − ψrel| < γc exactly when the straight-line miss distance is below Rs (and closing)."""
+    d = np.array([[r * math.cos(brg), r * math.sin(brg)]])
+    v = np.array([[vu * math.cos(hu), vu * math.sin(hu)]])
+    v_ob = np.array([[vo * math.cos(hu + 2.0), vo * math.sin(hu + 2.0)]])
+    assume(r > rs * 1.01)
+    rel = v_ob - v  # obstacle relative to UAV
+    cpa = horizontal_cpa(np.c_[d, [0.0]], np.c_[rel, [0.0]], 1e9)
+    assume(abs(cpa.horizontal_m[0] - rs) > 1e-3 * rs)
+    predicted = bool(cone.collision_predicted(d, v, v_ob, rs)[0])
+    assert predicted == (cpa.horizontal_m[0] < rs and cpa.time_s[0] > 0)
+
+
+def test_side_choice_and_its_boundary():
+    # Head-on (|Δψ| = π): avoid with a > 0, toward μ = λ + γc (clockwise of the line of sight).
+    assert cone.avoidance_side(0.0, math.pi)[()] == 1
+    assert cone.avoidance_side(0.0, 0.3)[()] == -1
+    d = np.array([[500.0, 0.0]])
+    mu = cone.aim_boundary(d, 100.0, 1)[0]
+    assert mu == pytest.approx(math.asin(0.2))
+    # a > 0 turns the UAV clockwise; a small clockwise turn moves ψrel clockwise, toward λ + γc.
+    v, v_ob = np.array([[20.0, 0.0]]), np.array([[-20.0, 0.0]])
+    psi0 = cone.relative_heading(v, v_ob)[0]
+    turned = np.array([[20 * math.cos(0.05), 20 * math.sin(0.05)]])
+    assert cone.relative_heading(turned, v_ob)[0] > psi0
+    assert abs(cone.wrap(mu - cone.relative_heading(turned, v_ob)[0])) < abs(cone.wrap(mu - psi0))
+
+
+def test_inside_the_safety_distance_everything_collides():
+    assert cone.half_angle(50.0, 100.0) == pytest.approx(math.pi / 2)
+
+
+# -- differential geometry -------------------------------------------------------------------------------------
+def min_distance(p_u, t_u, vu, kappa, r_vec, v_a, horizon=60.0, dt=0.002):
+    t = np.arange(0, horizon, dt)
+    if abs(kappa) < 1e-12:
+        pu = p_u + np.outer(t, t_u * vu)
+    else:
+        ang = kappa * vu * t  # counter-clockwise arc in the (east, north) plane
+        pu = np.array([dg.rotate(t_u, a) for a in ang[:: int(round(0.05 / dt))]])  # coarse tangent samples
+        # integrate position exactly for a circle: centre to the left of travel (ccw)
+        n0 = dg.rotate(t_u, math.pi / 2) / kappa
+        pu = p_u + n0 + np.array([dg.rotate(-n0, a) for a in ang])
+    pa = r_vec + np.outer(t, v_a)
+    return float(np.min(np.linalg.norm(pa - pu, axis=1)))
+
+
+def test_straight_collision_tangent_really_collides():
+    # Seed 000's case: intruder at 30 m/s crossing, UAV at 50 m/s, 200 m range.
+    r_vec, v_a = np.array([200.0 * math.cos(0.6), 200.0 * math.sin(0.6)]), np.array([0.0, -30.0])
+    g = dg.geometry(r_vec, v_a, 50.0)
+    assert dg.straight_solvable(g)
+    (t_u,) = dg.straight_collision_tangents(g)[:1]
+    assert np.linalg.norm(t_u) == pytest.approx(1.0)
+    assert min_distance(np.zeros(2), t_u, 50.0, 0.0, r_vec, v_a) < 0.5
+    assert dg.leads_to_collision_straight(g, t_u)
+    assert not dg.leads_to_collision_straight(g, dg.rotate(t_u, 0.2))
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.floats(-1.2, 1.2), st.floats(0.001, 0.008), st.sampled_from([-1, 1]))
+def test_cc_iteration_converges_and_its_course_collides_on_the_curve(bearing, kappa_mag, sign):
+    r_vec = np.array([300.0 * math.cos(bearing), 300.0 * math.sin(bearing)])
+    v_a = np.array([-20.0, 15.0])
+    g = dg.geometry(r_vec, v_a, 50.0)
+    sol = dg.curved_collision(g, sign * kappa_mag)
+    assume(sol is not None)
+    assert sol.converged
+    assert min_distance(np.zeros(2), sol.t_u, 50.0, sign * kappa_mag, r_vec, v_a) < 1.0
+
+
+def test_no_collision_solution_when_the_intruder_is_too_fast_and_abeam():
+    g = dg.geometry(np.array([0.0, 300.0]), np.array([100.0, 0.0]), 10.0)  # γ = 0.1, θas = −90°
+    assert not dg.straight_solvable(g) and dg.straight_collision_tangents(g) == []

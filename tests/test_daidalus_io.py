@@ -1,0 +1,113 @@
+"""DAIDALUS file formats: reading both .daa layouts, .conf files, and clear errors on malformed ones."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from daa_service.detection import alerting, daidalus
+from daa_service.detection.daidalus import DaidalusFormatError
+
+from conftest import ROOT
+
+REF = ROOT / "tests" / "daidalus"
+GOOD_DAA = """NAME, lat, lon, alt, vx, vy, vz, time
+[none], [deg], [deg], [ft], [knot], [knot], [fpm], [s]
+Own, 40.0, -74.0, 1000.0, 0.0, 100.0, 0.0, 0.0
+Intr, 40.1, -74.0, 1000.0, 0.0, -100.0, 0.0, 0.0
+"""
+
+
+def write(tmp_path, name, text):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def test_reads_the_vxyz_layout_in_si(tmp_path):
+    enc = daidalus.read_daa(write(tmp_path, "a.daa", GOOD_DAA))
+    assert list(enc.names) == ["Own", "Intr"]
+    assert enc.alt_m[0] == pytest.approx(304.8)
+    assert enc.v_north[0] == pytest.approx(100 * 1852 / 3600)
+    assert enc.alerter.tolist() == [1, 1]
+
+
+def test_reads_the_track_layout_with_wind_and_sum_columns():
+    enc = daidalus.read_daa(REF / "scenarios" / "C1_0_120_W.daa")
+    own = 0
+    assert enc.v_north[own] == pytest.approx(120.000051 * 1852 / 3600)  # trk 0
+    assert enc.air_east is not None and enc.air_east[own] > 0  # heading 4.9°: the wind is from the east side
+    enc = daidalus.read_daa(REF / "scenarios" / "H1_SUM.daa")
+    assert enc.std["s_ew_std"][0] == pytest.approx(0.02024838 * 1852)
+
+
+def test_steps_pick_the_first_aircraft_or_a_named_ownship(tmp_path):
+    enc = daidalus.read_daa(write(tmp_path, "a.daa", GOOD_DAA))
+    (t, own, traffic), = list(enc.steps())
+    assert (t, own, traffic.tolist()) == (0.0, 0, [1])
+    (t, own, traffic), = list(enc.steps("Intr"))
+    assert (own, traffic.tolist()) == (1, [0])
+    assert list(enc.steps("Nobody")) == []
+
+
+def test_write_daa_round_trips(tmp_path):
+    enc = daidalus.read_daa(REF / "scenarios" / "H1.daa")
+    out = tmp_path / "rt.daa"
+    daidalus.write_daa(out, enc.names, enc.time_s, enc.lat_deg, enc.lon_deg, enc.alt_m, enc.v_east, enc.v_north,
+                       enc.v_up)
+    back = daidalus.read_daa(out)
+    assert list(back.names) == list(enc.names)
+    for a in ("time_s", "lat_deg", "lon_deg", "alt_m", "v_east", "v_north", "v_up"):
+        np.testing.assert_allclose(getattr(back, a), getattr(enc, a), rtol=1e-9, atol=1e-6)
+
+
+@pytest.mark.parametrize("text, fragment", [
+    (GOOD_DAA.replace(" vz,", " vq,"), "missing column(s) vz"),
+    (GOOD_DAA.replace("[fpm]", "[furlongs]"), "unknown unit [furlongs]"),
+    (GOOD_DAA.replace("-100.0", "fast"), ":4: column vy: 'fast' is not a number"),
+    (GOOD_DAA.replace(", 0.0\nIntr", "\nIntr"), ":3: 7 values for 8 columns"),
+    ("NAME lat\n", "no header and units lines"),
+])
+def test_malformed_daa_names_file_and_line(tmp_path, text, fragment):
+    p = write(tmp_path, "bad.daa", text)
+    with pytest.raises(DaidalusFormatError) as exc:
+        daidalus.read_daa(p)
+    assert fragment in str(exc.value) and str(p) in str(exc.value)
+
+
+CONF = (REF / "configs" / "DO_365A_no_SUM.conf").read_text()
+
+
+@pytest.mark.parametrize("edit, fragment", [
+    (("lookahead_time = 180.0 [s]", "lookahead_time = soon [s]"), "lookahead_time: 'soon' is not a number"),
+    (("hysteresis_time = 5.0 [s]", "hysteresis_time = 5.0 [fortnight]"), "unknown unit [fortnight]"),
+    (("DWC_Phase_I_load_core_detection_det_1 = gov.nasa.larcfm.ACCoRD.WCV_TAUMOD",
+      "DWC_Phase_I_load_core_detection_det_1 = gov.nasa.larcfm.ACCoRD.TCAS3D"), "only WCV_TAUMOD"),
+    (("DWC_Phase_I_det_2_WCV_ZTHR = 450.0 [ft]\n", ""), "missing key DWC_Phase_I_det_2_WCV_ZTHR"),
+    (("alerting_m = 2", "alerting_m 2"), "expected 'key = value [unit]'"),
+])
+def test_malformed_conf_names_file_and_line(tmp_path, edit, fragment):
+    assert edit[0] in CONF
+    p = write(tmp_path, "bad.conf", CONF.replace(edit[0], edit[1], 1))
+    with pytest.raises(DaidalusFormatError) as exc:
+        alerting.load_conf(p)
+    assert fragment in str(exc.value) and str(p) in str(exc.value)
+
+
+def test_conf_loads_alerters_levels_and_filters():
+    cfg = alerting.load_conf(REF / "configs" / "DO_365B_no_SUM.conf")
+    assert cfg.lookahead_s == 180.0 and cfg.alerting_m == 2 and cfg.alerting_n == 4
+    a = cfg.alerters[0]
+    assert a.name == "DWC_Phase_I" and a.most_severe >= 3
+    assert a.levels[1].detector.dthr_m == pytest.approx(0.66 * 1852)
+    assert a.corrective_level() == 2 and a.levels[1].region == "MID"
+
+
+def test_cli_exits_non_zero_with_the_file_and_line(tmp_path):
+    p = write(tmp_path, "bad.daa", GOOD_DAA.replace("-100.0", "fast"))
+    run = subprocess.run([sys.executable, "-m", "daa_service", "alerting", "--conf",
+                          str(REF / "configs" / "DO_365A_no_SUM.conf"), str(p), "-o", str(tmp_path / "o.csv")],
+                         capture_output=True, text=True, timeout=60)
+    assert run.returncode == 2
+    assert f"{p}:4" in run.stderr and "not a number" in run.stderr
