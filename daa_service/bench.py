@@ -91,6 +91,16 @@ def bench_tick(intruders: int, repeats: int = 200) -> float:
 
 
 def main(args: argparse.Namespace) -> int:
+    if args.what == "alerting":
+        result = bench_alerting(args.file, args.conf)
+        if args.json:
+            print(json.dumps(result))
+        else:
+            print(f"alerting: {result['us_per_intruder_step']:.2f} µs per intruder-step for the whole command "
+                  f"({result['intruders']} intruders × {result['steps']} steps, read + alert + write CSV in "
+                  f"{result['seconds']:.3f} s); DaidalusAlerting (C++) ≈ 33 µs, target ≤ "
+                  f"{result['target_us_per_intruder_step']} µs")
+        return 0
     if args.what == "ingest":
         result = bench_ingest(args.frames)
         result["tick_ms"] = {str(n): round(bench_tick(n), 3) for n in (1, 20, 200)}
@@ -103,3 +113,67 @@ def main(args: argparse.Namespace) -> int:
             for n, ms in result["tick_ms"].items():
                 print(f"decision tick with {n:>3} intruders: {ms:.3f} ms")
     return 0
+
+
+def synthetic_daa(path, intruders: int = 200, steps: int = 121, seed: int = 7) -> None:
+    """A .daa file with ``intruders`` straight-flying aircraft around a northbound ownship, 1 s steps."""
+    from . import geo
+    from .detection.daidalus import write_daa
+
+    rng = np.random.default_rng(seed)
+    lat0, lon0 = 40.0, -74.0
+    own_v = np.array([0.0, 70.0, 0.0])  # east, north, up
+    brg = rng.uniform(0, 2 * math.pi, intruders)
+    rng_m = rng.uniform(2000, 30000, intruders)
+    start_e, start_n = rng_m * np.sin(brg), rng_m * np.cos(brg)
+    speed = rng.uniform(40, 120, intruders)
+    # aim most of them near the ownship's position in a minute or so
+    aim_t = rng.uniform(40, 150, intruders)
+    target_e, target_n = own_v[0] * aim_t + rng.normal(0, 800, intruders), own_v[1] * aim_t + rng.normal(0, 800, intruders)
+    course = np.arctan2(target_e - start_e, target_n - start_n)
+    ve, vn = speed * np.sin(course), speed * np.cos(course)
+    vu = rng.normal(0, 2, intruders)
+    alt0 = 1500 + rng.normal(0, 150, intruders)
+    names, t_col, lat, lon, alt, c_ve, c_vn, c_vu = [], [], [], [], [], [], [], []
+    for k in range(steps):
+        t = float(k)
+        e = np.concatenate([[own_v[0] * t], start_e + ve * t])
+        n = np.concatenate([[own_v[1] * t], start_n + vn * t])
+        la, lo, _ = geo.from_ned(geo.Anchor(lat0, lon0, 0.0), n, e, 0.0)
+        names += ["Ownship"] + [f"AC{i:03d}" for i in range(intruders)]
+        t_col += [t] * (intruders + 1)
+        lat += list(np.atleast_1d(la))
+        lon += list(np.atleast_1d(lo))
+        alt += [1500.0] + list(alt0 + vu * t)
+        c_ve += [own_v[0]] + list(ve)
+        c_vn += [own_v[1]] + list(vn)
+        c_vu += [0.0] + list(vu)
+    write_daa(path, names, t_col, lat, lon, alt, c_ve, c_vn, c_vu)
+
+
+def bench_alerting(daa_path: str | None, conf: str | None, repeats: int = 3) -> dict:
+    """The whole `daa-service alerting` command (read .daa, alert, write CSV) per intruder-step, best of N."""
+    import tempfile
+    from importlib import resources
+    from pathlib import Path
+
+    from .detection.daidalus_alerting import alerting_command
+
+    tmp = Path(tempfile.mkdtemp(prefix="daa-bench-"))
+    if daa_path is None:
+        daa_path = str(tmp / "synthetic_200.daa")
+        synthetic_daa(daa_path)
+    if conf is None:
+        conf = str(resources.files("daa_service.presets").joinpath("alerting/DO_365A.conf"))
+    best = math.inf
+    rows = 0
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        res = alerting_command(conf, daa_path, str(tmp / "out.csv"), False, None)
+        best = min(best, time.perf_counter() - t0)
+        rows = len(res.level)
+    intruders = len(set(res.traffic.tolist()))
+    steps = len(set(res.time_s.tolist()))
+    return {"file": daa_path, "intruders": intruders, "steps": steps, "rows": rows,
+            "us_per_intruder_step": round(best / rows * 1e6, 3), "seconds": round(best, 4),
+            "daidalus_cpp_us_per_intruder_step": 33.0, "target_us_per_intruder_step": round(33.0 / 6, 2)}

@@ -91,6 +91,10 @@ class IngestConfig:
 
 @dataclass(frozen=True, slots=True)
 class DetectionConfig:
+    # "cylinder" (straight-line CPA into the protection cylinder below), an alerting preset ("sUAS",
+    # "DO_365A", "DO_365B") or the path of a DAIDALUS .conf file.
+    alerter: str = "cylinder"
+    avoid_at_level: int = 0  # alert level that starts avoidance; 0: the alerter's corrective level
     lookahead_s: float = 30.0
     horizontal_protection_m: float = 150.0
     vertical_protection_m: float = 40.0
@@ -218,6 +222,14 @@ def _validate(cfg: Config, source: str) -> None:
     if cfg.resolution.law not in LAWS:
         raise ConfigError(f"{source}: key 'resolution.law': got {cfg.resolution.law!r}, expected one of "
                           f"{', '.join(sorted(LAWS))}")
+    from .detection.detector import PRESETS, alerter_path
+
+    if cfg.detection.alerter != "cylinder" and not alerter_path(cfg.detection.alerter).is_file():
+        raise ConfigError(f"{source}: key 'detection.alerter': got {cfg.detection.alerter!r}, expected "
+                          f"'cylinder', one of {', '.join(PRESETS)} or the path of a DAIDALUS .conf file")
+    if cfg.detection.avoid_at_level < 0:
+        raise ConfigError(f"{source}: key 'detection.avoid_at_level': got {cfg.detection.avoid_at_level}, "
+                          "expected 0 (the corrective level) or a positive alert level")
     from .link.connstr import ConnectionStringError, parse_connection_string
 
     for key in ("autopilot", "adsb", "gcs"):

@@ -14,12 +14,10 @@ import numpy as np
 
 from . import geo
 from .config import DetectionConfig, ResolutionConfig
-from .detection.cpa import Cpa, cylinder_conflict, horizontal_cpa
+from .detection.alerting import most_urgent_order
+from .detection.detector import Assessment, Detector, make_detector
 from .model import Advisory, OwnshipState, Threat, ThreatLevel, TrafficReport
 from .resolution import Encounter, Law, make_law
-
-# Beyond this horizontal miss on the resume velocity a converging intruder no longer holds our control.
-_RELEASE_MARGIN = 1.5
 
 
 @dataclass(frozen=True, slots=True)
@@ -58,24 +56,16 @@ def snapshot(now_s: float, ownship: OwnshipState, traffic: list[TrafficReport]) 
     return Snapshot(now_s, ownship, tuple(r.key for r in traffic), tuple(r.icao for r in traffic), pos, vel)
 
 
-def assess(snap: Snapshot, own_velocity: np.ndarray, cfg: DetectionConfig) -> tuple[Cpa, np.ndarray]:
-    rel_v = snap.velocity_mps - own_velocity
-    cpa = horizontal_cpa(snap.rel_position_m, rel_v, cfg.lookahead_s)
-    conflict = cylinder_conflict(cpa, snap.rel_position_m, cfg.horizontal_protection_m,
-                                 cfg.vertical_protection_m)
-    return cpa, conflict
-
-
-def threats(snap: Snapshot, cpa: Cpa, conflict: np.ndarray, lookahead_s: float) -> list[Threat]:
-    """Most urgent first: conflicts by time to closest approach, then the rest by range."""
+def threats(snap: Snapshot, a: Assessment) -> list[Threat]:
+    """Most urgent first: higher alert level, then sooner into the volume, then nearer."""
+    order = most_urgent_order(a.levels, a.time_to_volume_s, a.cpa.range_m)
     out = []
-    for i, key in enumerate(snap.keys):
-        level = ThreatLevel.NONE
-        if conflict[i]:
-            level = ThreatLevel.HIGH if cpa.time_s[i] <= lookahead_s / 2 else ThreatLevel.LOW
-        out.append(Threat(key, snap.icaos[i], level, float(cpa.range_m[i]), float(cpa.time_s[i]),
-                          float(cpa.horizontal_m[i]), float(cpa.vertical_m[i])))
-    out.sort(key=lambda t: (-t.level, t.time_to_cpa_s if t.level else t.range_m))
+    for i in order:
+        lvl = int(a.levels[i])
+        mav = ThreatLevel.HIGH if lvl >= a.avoid_level else ThreatLevel.LOW if lvl > 0 else ThreatLevel.NONE
+        out.append(Threat(snap.keys[i], snap.icaos[i], mav, float(a.cpa.range_m[i]), float(a.cpa.time_s[i]),
+                          float(a.cpa.horizontal_m[i]), float(a.cpa.vertical_m[i]), lvl,
+                          float(a.time_to_volume_s[i]), a.volume))
     return out
 
 
@@ -89,11 +79,12 @@ class Decision:
 
 
 class Decider:
-    """Owns when avoidance starts and ends; the law says how to fly meanwhile."""
+    """Owns when avoidance starts and ends; the detector says how bad, the law says how to fly meanwhile."""
 
-    def __init__(self, detection: DetectionConfig, resolution: ResolutionConfig, law: Law | None = None) -> None:
-        self._det = detection
+    def __init__(self, detection: DetectionConfig, resolution: ResolutionConfig, law: Law | None = None,
+                 detector: Detector | None = None) -> None:
         self._res = resolution
+        self.detector = detector or make_detector(detection)
         self.law = law or make_law(resolution)
         self._resume_velocity: np.ndarray | None = None
         self._clear_since: float | None = None
@@ -112,22 +103,20 @@ class Decider:
     def step(self, snap: Snapshot) -> Decision:
         now = snap.t_s
         own_v = snap.own_velocity_mps
-        cpa, conflict = assess(snap, own_v, self._det)
-        ranked = threats(snap, cpa, conflict, self._det.lookahead_s)
+        a = self.detector.assess(now, snap.keys, snap.rel_position_m, snap.velocity_mps - own_v)
+        ranked = threats(snap, a)
+        conflict = a.levels >= a.avoid_level
         if not self.avoiding:
             if not conflict.any():
                 return Decision(now, ranked, None, False, "clear")
             self._resume_velocity = own_v.copy()
             self._clear_since = None
-            reason = f"conflict with {ranked[0].key}: horizontal miss {ranked[0].horizontal_miss_m:.0f} m " \
-                     f"in {ranked[0].time_to_cpa_s:.1f} s"
+            top = ranked[0]
+            reason = f"{top.key} predicted inside the {a.volume} in {top.time_to_volume_s:.1f} s " \
+                     f"(closest approach {top.horizontal_miss_m:.0f} m in {top.time_to_cpa_s:.1f} s)"
         else:
-            still = conflict.copy()
-            r_cpa, r_conflict = assess(snap, self._resume_velocity, self._det)
-            converging = (r_cpa.time_s > 0) & (r_cpa.horizontal_m < _RELEASE_MARGIN * self._det.horizontal_protection_m) \
-                & (r_cpa.vertical_m < _RELEASE_MARGIN * self._det.vertical_protection_m)
-            still |= r_conflict | converging
-            if still.any():
+            resume_clear = self.detector.clear(snap.rel_position_m, snap.velocity_mps - self._resume_velocity)
+            if conflict.any() or not resume_clear.all():
                 self._clear_since = None
                 reason = "avoiding"
             else:
@@ -136,10 +125,10 @@ class Decider:
                     self.reset()
                     return Decision(now, ranked, None, False, f"clear of conflict for {self._res.clear_hold_s:g} s")
                 reason = "clear, holding"
-        # Resolve the most urgent threat among those that hold us (the arbiter of the resolution issue refines this).
+        # Resolve the most urgent threat; keep flying against the one we started with while it still holds us.
         index = {k: i for i, k in enumerate(snap.keys)}
         top = ranked[0]
-        if self._active_key in index and ranked[0].level == ThreatLevel.NONE:
+        if self._active_key in index and ranked[0].alert_level < a.avoid_level:
             top = next(t for t in ranked if t.key == self._active_key)
         self._active_key = top.key
         i = index[top.key]

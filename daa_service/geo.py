@@ -53,7 +53,21 @@ _VELOCITY_STEP_S = 10.0
 
 
 def sphere_tangent_en(lat0_deg, lon0_deg, lat_deg, lon_deg):
-    """(east, north) metres of points on the DAIDALUS sphere, orthographically projected at (lat0, lon0)."""
+    """(east, north) metres of points on the DAIDALUS sphere, orthographically projected at (lat0, lon0).
+
+    The closed form of pymap3d.geodetic2enu on that sphere at zero height (tested equal), a few times faster
+    for the tens of thousands of rows of an encounter file.
+    """
+    phi0, phi = np.radians(lat0_deg), np.radians(lat_deg)
+    dlam = np.radians(np.asarray(lon_deg) - np.asarray(lon0_deg))
+    cos_phi = np.cos(phi)
+    e = DAIDALUS_EARTH_RADIUS_M * cos_phi * np.sin(dlam)
+    n = DAIDALUS_EARTH_RADIUS_M * (np.cos(phi0) * np.sin(phi) - np.sin(phi0) * cos_phi * np.cos(dlam))
+    return e, n
+
+
+def sphere_tangent_en_pymap3d(lat0_deg, lon0_deg, lat_deg, lon_deg):
+    """The same projection through pymap3d (the reference the closed form is tested against)."""
     e, n, _ = pymap3d.geodetic2enu(lat_deg, lon_deg, 0.0, lat0_deg, lon0_deg, 0.0, ell=_DAIDALUS_SPHERE)
     return e, n
 
@@ -79,3 +93,16 @@ def sphere_tangent_state(lat0_deg, lon0_deg, lat_deg, lon_deg, alt_m, v_east, v_
     pos = np.stack([e, n, np.asarray(alt_m, dtype=float)], axis=-1)
     vel = np.stack([(e2 - e) / _VELOCITY_STEP_S, (n2 - n) / _VELOCITY_STEP_S, np.asarray(v_up, dtype=float)], axis=-1)
     return pos, vel
+
+
+def ned_to_daidalus_relative(rel_position_ned, rel_velocity_ned):
+    """Intruder-relative NED (intruder − ownship) → DAIDALUS's convention: ownship − intruder, (east, north, up).
+
+    Works on (N, 3) arrays. Well-clear tests only use distances and dot products, so the axis order is free;
+    the sign flip and z-up matter.
+    """
+    d = np.atleast_2d(rel_position_ned)
+    w = np.atleast_2d(rel_velocity_ned)
+    s = np.column_stack([-d[:, 1], -d[:, 0], d[:, 2]])
+    v = np.column_stack([-w[:, 1], -w[:, 0], w[:, 2]])
+    return s, v

@@ -134,6 +134,19 @@ class Threat:
     time_to_cpa_s: float
     horizontal_miss_m: float
     vertical_miss_m: float
+    alert_level: int = 0  # the detector's level (0 none); ``level`` is its MAVLink COLLISION rendering
+    time_to_volume_s: float = math.inf  # time to the volume that makes us avoid
+    volume: str = ""  # which volume, e.g. "sUAS level 2 (MID, 30 s)"
+
+    @property
+    def reason(self) -> str:
+        """Why this alert, in words a dashboard can show."""
+        if self.alert_level == 0:
+            return f"no alert; closest approach {self.horizontal_miss_m:.0f} m in {self.time_to_cpa_s:.0f} s"
+        when = "now" if self.time_to_volume_s <= 0 else (
+            f"in {self.time_to_volume_s:.1f} s" if math.isfinite(self.time_to_volume_s) else "beyond the lookahead")
+        return f"alert level {self.alert_level}: {self.volume} {when}; closest approach " \
+               f"{self.horizontal_miss_m:.0f} m / {self.vertical_miss_m:.0f} m in {self.time_to_cpa_s:.1f} s"
 
 
 @dataclass(frozen=True, slots=True)

@@ -111,3 +111,21 @@ def test_cli_exits_non_zero_with_the_file_and_line(tmp_path):
                          capture_output=True, text=True, timeout=60)
     assert run.returncode == 2
     assert f"{p}:4" in run.stderr and "not a number" in run.stderr
+
+
+def test_closed_form_projection_equals_pymap3d_on_the_daidalus_sphere():
+    from daa_service import geo
+
+    rng = np.random.default_rng(3)
+    lat0, lon0 = rng.uniform(-70, 70, 500), rng.uniform(-180, 180, 500)
+    lat, lon = lat0 + rng.normal(0, 1.0, 500), lon0 + rng.normal(0, 1.0, 500)
+    a = np.array(geo.sphere_tangent_en(lat0, lon0, lat, lon))
+    b = np.array(geo.sphere_tangent_en_pymap3d(lat0, lon0, lat, lon))
+    np.testing.assert_allclose(a, b, atol=1e-6)
+
+
+def test_a_short_row_and_a_long_row_do_not_cancel_out(tmp_path):
+    text = GOOD_DAA.replace("1000.0, 0.0, 100.0, 0.0, 0.0", "1000.0, 0.0, 100.0, 0.0") \
+        .replace("-100.0, 0.0, 0.0", "-100.0, 0.0, 0.0, 7.0")
+    with pytest.raises(DaidalusFormatError, match=":3: 7 values for 8 columns"):
+        daidalus.read_daa(write(tmp_path, "bad.daa", text))

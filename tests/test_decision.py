@@ -21,7 +21,7 @@ def test_escalates_on_the_first_conflicting_tick():
     assert d.step(snap(0.0, [2000, 0, 0], [-15, 0, 0])).advisory is None  # CPA beyond the 30 s lookahead
     dec = d.step(snap(0.1, [500, 0, 0], [-15, 0, 0]))
     assert dec.advisory is not None and dec.avoiding
-    assert dec.advisory.threat.key == "icao:A" and "conflict" in dec.advisory.reason
+    assert dec.advisory.threat.key == "icao:A" and "predicted inside the 150 m / 40 m cylinder" in dec.advisory.reason
 
 
 def test_holds_while_the_resume_velocity_would_still_conflict_then_releases_after_the_hold():

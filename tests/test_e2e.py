@@ -170,3 +170,18 @@ def test_traffic_from_a_separate_adsb_receiver_link():
     s = sc.Scenario("quiet", 10.0, sc.VehicleSpec(), ())
     asyncio.run(fly(s, cfg, time_scale=2.0, duration_s=6.0, hook=receiver, keep_links=True))
     assert "icao:BEEF01" in seen["traffic"] and seen["adsb_link"] >= 3
+
+
+def test_service_tick_with_the_suas_alerter():
+    """The alerter drives the tick: takeover at the sUAS corrective level, one hand-back, alerts carry reasons.
+
+    The perpendicular baseline at small-UAS speeds cannot keep the full 2000 ft sUAS well clear in this
+    head-on (the avoidance-laws issue is about that); here we check the wiring and that it still helps a lot.
+    """
+    cfg = config_mod.replace(CFG, detection={"alerter": "sUAS"}, resolution={"avoid_speed_mps": 10.0})
+    res = asyncio.run(fly(scenario("headon"), cfg, time_scale=SCALE))
+    kinds = [e.kind for e in res.events]
+    assert kinds.count("takeover") == 1 and kinds.count("handback_confirmed") == 1
+    assert "sUAS level 2" in res.events[0].reason
+    assert res.final_mode == "AUTO"
+    assert res.separation(H, V).min_horizontal_m > 300.0  # unequipped: ~0 m

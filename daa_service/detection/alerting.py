@@ -12,7 +12,6 @@ seed's threat levels 1–4 with a fractional priority (seed 002), and most-urgen
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -203,83 +202,87 @@ def inflate(det: WcvTaumod, cfg: SensorUncertainty, range_m: np.ndarray, pos_std
 
 
 # -- hysteresis, persistence, M-of-N ---------------------------------------------------------------------------
-class MofN:
-    """The highest level reached by at least M of the last N raw levels (each level counts for all below it)."""
+class AlertFilterBank:
+    """Alert filtering for many intruders at once (DAIDALUS AlertingHysteresis + MofN), one slot per key.
 
-    def __init__(self, m: int, n: int, value: int = -1) -> None:
-        self.m, self.n = m, n
-        self.reset(value)
+    * M-of-N: the filtered level is the highest level reached by at least M of the last N raw levels (a level
+      counts for every level below it) — i.e. the M-th largest of the last N;
+    * persistence: a filtered level that drops is held until ``persistence_time_s`` after it was raised;
+    * a key not updated for more than ``hysteresis_time_s`` (or time going back) starts over, seeded with its
+      current level so a fresh alert shows at once.
+    """
 
-    @property
-    def valid(self) -> bool:
-        return 0 < self.m <= self.n
+    def __init__(self, cfg: AlertingConfig, capacity: int = 64) -> None:
+        self.m, self.n = cfg.alerting_m, cfg.alerting_n
+        self._mofn = 0 < self.m <= self.n
+        self._hyst = cfg.hysteresis_time_s
+        self._persist = cfg.persistence_time_s
+        self._slots: dict[str, int] = {}
+        self._alloc(capacity)
 
-    def reset(self, value: int = -1) -> None:
-        self._max = value
-        self._queue = deque((value if i < self.m else -1) for i in range(self.n))
+    def _alloc(self, capacity: int) -> None:
+        old = getattr(self, "_queue", None)
+        width = max(self.n, 1)
+        queue = np.full((capacity, width), -1, dtype=np.int64)
+        vmax = np.full(capacity, -1, dtype=np.int64)
+        init_t, last_t = np.full(capacity, np.nan), np.full(capacity, np.nan)
+        last = np.full(capacity, -1, dtype=np.int64)
+        if old is not None:
+            k = len(old)
+            queue[:k], vmax[:k], init_t[:k], last_t[:k], last[:k] = (
+                old, self._max, self._init_t, self._last_t, self._last)
+        self._queue, self._max, self._init_t, self._last_t, self._last = queue, vmax, init_t, last_t, last
 
-    def update(self, value: int) -> int:
-        if not self.valid:
-            return value
-        self._max = max(self._max, value)
-        self._queue.popleft()
-        self._queue.append(value)
-        if self._max < 0:
-            return self._max
-        for level in range(self._max, -1, -1):
-            if sum(1 for q in self._queue if q >= level) >= self.m:
-                return level
-        return -1
+    def slots(self, keys) -> np.ndarray:
+        out = np.empty(len(keys), dtype=np.int64)
+        for i, key in enumerate(keys):
+            slot = self._slots.get(key)
+            if slot is None:
+                slot = self._slots[key] = len(self._slots)
+                if slot >= len(self._last):
+                    self._alloc(2 * len(self._last))
+            out[i] = slot
+        return out
 
-
-class AlertHysteresis:
-    """Per-intruder alert filter: M-of-N to escalate, persistence to hold, reset after a gap in updates."""
-
-    def __init__(self, hysteresis_time_s: float, persistence_time_s: float, m: int, n: int) -> None:
-        self._hyst = hysteresis_time_s
-        self._persist = persistence_time_s
-        self._mofn = MofN(m, n)
-        self._init_t = math.nan
-        self._last_t = math.nan
-        self.last = -1
-
-    def update(self, level: int, now_s: float) -> int:
-        if math.isnan(self._last_t) or now_s <= self._last_t or now_s - self._last_t > self._hyst:
-            self._mofn.reset(level)  # a gap (or time going back) starts the filter over
-            self._init_t = math.nan
-            self.last = -1
-        filtered = self._mofn.update(level)
-        if level < 0:
-            self.last, self._init_t = level, math.nan
-        elif (not math.isnan(self._init_t) and self.last > 0 and filtered < self.last
-              and self._init_t <= now_s < self._init_t + self._persist):
-            pass  # persistence: hold the higher level a while
+    def update(self, keys, levels: np.ndarray, now_s: float) -> np.ndarray:
+        """Filtered levels for ``keys`` (distinct) whose raw levels at ``now_s`` are ``levels``."""
+        idx = self.slots(keys)
+        lv = np.asarray(levels, dtype=np.int64)
+        last_t = self._last_t[idx]
+        reset = np.isnan(last_t) | (now_s <= last_t) | (now_s - last_t > self._hyst)
+        q = self._queue[idx]
+        vmax = self._max[idx]
+        init_t = self._init_t[idx]
+        last = self._last[idx]
+        if reset.any():
+            seeded = np.where(np.arange(q.shape[1]) < self.m, lv[:, None], -1)
+            q = np.where(reset[:, None], seeded, q)
+            vmax = np.where(reset, lv, vmax)
+            init_t = np.where(reset, np.nan, init_t)
+            last = np.where(reset, -1, last)
+        if self._mofn:
+            vmax = np.maximum(vmax, lv)
+            q = np.concatenate([q[:, 1:], lv[:, None]], axis=1)
+            mth = np.sort(q, axis=1)[:, self.n - self.m]
+            filtered = np.where(vmax < 0, vmax, mth)
         else:
-            if filtered > 0 and filtered > self.last:
-                self._init_t = now_s
-            self.last = max(0, filtered)
-        self._last_t = now_s
-        return self.last
-
-
-class AlertFilters:
-    """One :class:`AlertHysteresis` per intruder key."""
-
-    def __init__(self, cfg: AlertingConfig) -> None:
-        self._cfg = cfg
-        self._by_key: dict[str, AlertHysteresis] = {}
-
-    def update(self, key: str, level: int, now_s: float) -> int:
-        h = self._by_key.get(key)
-        if h is None:
-            c = self._cfg
-            h = self._by_key[key] = AlertHysteresis(c.hysteresis_time_s, c.persistence_time_s, c.alerting_m,
-                                                    c.alerting_n)
-        return h.update(level, now_s)
+            filtered = lv
+        negative = lv < 0
+        hold = ~negative & ~np.isnan(init_t) & (last > 0) & (filtered < last) & (now_s >= init_t) & \
+            (now_s - init_t < self._persist)
+        raised = ~negative & ~hold & (filtered > 0) & (filtered > last)
+        init_t = np.where(negative, np.nan, np.where(raised, now_s, init_t))
+        last = np.where(negative, lv, np.where(hold, last, np.maximum(0, filtered)))
+        self._queue[idx], self._max[idx], self._init_t[idx], self._last[idx] = q, vmax, init_t, last
+        self._last_t[idx] = now_s
+        return last
 
     def forget(self, keys) -> None:
-        for k in keys:
-            self._by_key.pop(k, None)
+        """Drop keys (deleted tracks); their slots are reused from scratch."""
+        for key in keys:
+            slot = self._slots.pop(key, None)
+            if slot is not None:
+                self._last_t[slot] = np.nan  # next user of a key starts over
 
 
 # -- the seed's threat levels (seed 002) -----------------------------------------------------------------------

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import re
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -85,6 +86,47 @@ def _cells(line: str) -> list[str]:
     return [c for c in _SPLIT.split(line.strip()) if c]
 
 
+def _parse_rows(p: Path, rows: list[tuple[int, str]], cols: list[str], name_col: int, need: list[str]):
+    """Names and an (R, C) float array. A fast path parses all numbers in one numpy call; when a row is
+    malformed, a slow pass finds it and names the line."""
+    n, width = len(rows), len(cols)
+    names = np.empty(n, dtype=object)
+    if name_col == 0:
+        split = [_FIRST.split(line.strip(), 1) for _, line in rows]
+        # Comma-separated rows must each hold width−1 commas, so a short row and a long one cannot cancel out.
+        commas_ok = "," in rows[0][1] and all(line.count(",") == width - 1 for _, line in rows)
+        if commas_ok and all(len(parts) == 2 for parts in split):
+            names[:] = [parts[0] for parts in split]
+            body = " ".join(parts[1] for parts in split).replace(",", " ")
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", DeprecationWarning)  # fromstring stops at a non-number
+                try:
+                    flat = np.fromstring(body, sep=" ")
+                except ValueError:
+                    flat = np.zeros(0)
+            if flat.size == n * (width - 1):
+                return names, np.hstack([np.full((n, 1), np.nan), flat.reshape(n, width - 1)])
+            # a non-number or a missing value somewhere: the slow pass says where
+    data = np.full((n, width), np.nan)
+    for r, (lineno, line) in enumerate(rows):
+        cells = _cells(line)
+        if len(cells) != width:
+            raise DaidalusFormatError(f"{p}:{lineno}: {len(cells)} values for {width} columns")
+        names[r] = cells[name_col]
+        for k, cell in enumerate(cells):
+            if k == name_col:
+                continue
+            try:
+                data[r, k] = float(cell)
+            except ValueError:
+                if cols[k] in need:
+                    raise DaidalusFormatError(f"{p}:{lineno}: column {cols[k]}: {cell!r} is not a number") from None
+    return names, data
+
+
+_FIRST = re.compile(r"\s*,\s*|\s+")
+
+
 def read_daa(path: str | Path) -> Encounter:
     p = Path(path)
     try:
@@ -117,21 +159,7 @@ def read_daa(path: str | Path) -> Encounter:
             raise DaidalusFormatError(f"{p}:{uline}: unknown unit [{u}] for column {c}")
     rows = lines[2:]
     n = len(rows)
-    names = np.empty(n, dtype=object)
-    data = np.full((n, len(cols)), np.nan)
-    for r, (lineno, line) in enumerate(rows):
-        cells = _cells(line)
-        if len(cells) < len(cols):
-            raise DaidalusFormatError(f"{p}:{lineno}: {len(cells)} values for {len(cols)} columns")
-        names[r] = cells[index["name"]]
-        for k, cell in enumerate(cells[:len(cols)]):
-            if k == index["name"]:
-                continue
-            try:
-                data[r, k] = float(cell)
-            except ValueError:
-                if cols[k] in need:
-                    raise DaidalusFormatError(f"{p}:{lineno}: column {cols[k]}: {cell!r} is not a number") from None
+    names, data = _parse_rows(p, rows, cols, index["name"], need)
     scale = np.array([UNITS[u] for u in units])
 
     def col(name: str) -> np.ndarray:

@@ -12,7 +12,8 @@ from pathlib import Path
 import numpy as np
 
 from .. import geo
-from .alerting import AlertFilters, AlertingConfig, assess
+from . import csvbytes
+from .alerting import AlertFilterBank, AlertingConfig, assess
 from .daidalus import UNITS, Encounter, read_daa
 from .wellclear import dcpa_m, tcpa_s
 
@@ -74,9 +75,13 @@ def run(enc: Encounter, cfg: AlertingConfig, ownship: str | None = None) -> Aler
             res = assess(alerter, s[rows], v[rows], cfg.lookahead_s)
             raw[rows] = res.levels
             ttv[rows, :alerter.most_severe] = res.time_to_volume_s
-    filters = AlertFilters(cfg)
+    filters = AlertFilterBank(cfg)
     names = enc.names
-    level = np.array([filters.update(names[tr[k]], int(raw[k]), float(t[k])) for k in range(len(t))], dtype=int)
+    level = np.empty(len(t), dtype=int)
+    bounds = np.flatnonzero(np.diff(t) != 0) + 1  # rows come grouped by time step
+    for rows in np.split(np.arange(len(t)), bounds):
+        if len(rows):
+            level[rows] = filters.update(names[tr[rows]], raw[rows], float(t[rows[0]]))
     valid = (alerter_idx >= 1) & (alerter_idx <= len(cfg.alerters))
     level = np.where(valid, level, -1)
     return AlertingResult(t, names[own], names[tr], alerter_idx, level, ttv, s, v)
@@ -118,21 +123,23 @@ def write_csv(res: AlertingResult, cfg: AlertingConfig, path: str | Path) -> Non
     taumod = corrective.taumod_s(s2, v2)
     cols = [np.hypot(s2[:, 0], s2[:, 1]) * kh, np.abs(sz) * kv, np.hypot(v2[:, 0], v2[:, 1]) * khs,
             np.abs(vz) * kvs, hmd * kh, vmd * kv, tcpa, dcpa * kh]
-    with open(path, "w", encoding="utf-8") as f:
-        f.write(" Time, Ownship, Traffic, Alerter, Alert Level"
-                + "".join(f", Time to Volume of Alert({k})" for k in range(1, lvls + 1))
-                + ", Horizontal Separation, Vertical Separation, Horizontal Closure Rate, Vertical Closure Rate, "
-                  "Projected HMD, Projected VMD, Projected TCPA, Projected DCPA, Projected TCOA, "
-                  "Projected TAUMOD (WCV*)\n")
-        f.write("[s],,,," + ", [s]" * lvls + f", [{uh}], [{uv}], [{uhs}], [{uvs}], [{uh}], [{uv}], [s], [{uh}], [s], [s]\n")
-        for k in range(len(res.time_s)):
-            parts = [fm(res.time_s[k]), str(res.ownship[k]), str(res.traffic[k]), str(res.alerter[k]),
-                     str(res.level[k])]
-            parts += [fm(x) for x in res.time_to_volume_s[k]]
-            parts += [fm(c[k]) for c in cols]
-            parts.append(fm(tcoa[k]) if tcoa[k] >= 0 else "")
-            parts.append(fm(taumod[k]) if taumod[k] > 0 else "")
-            f.write(", ".join(parts) + "\n")
+    n = len(res.time_s)
+    cells = [csvbytes.fixed6(res.time_s), csvbytes.strings(res.ownship), csvbytes.strings(res.traffic),
+             csvbytes.integers(res.alerter), csvbytes.integers(res.level)]
+    cells += [csvbytes.fixed6(res.time_to_volume_s[:, k]) for k in range(lvls)]
+    cells += [csvbytes.fixed6(c) for c in cols]
+    cells.append(csvbytes.fixed6(np.where(tcoa >= 0, tcoa, np.nan)))  # blank unless closing vertically
+    cells.append(csvbytes.fixed6(np.where(taumod > 0, taumod, np.nan)))  # blank unless closing horizontally
+    header = (" Time, Ownship, Traffic, Alerter, Alert Level"
+              + "".join(f", Time to Volume of Alert({k})" for k in range(1, lvls + 1))
+              + ", Horizontal Separation, Vertical Separation, Horizontal Closure Rate, Vertical Closure Rate, "
+                "Projected HMD, Projected VMD, Projected TCPA, Projected DCPA, Projected TCOA, "
+                "Projected TAUMOD (WCV*)\n"
+              + "[s],,,," + ", [s]" * lvls + f", [{uh}], [{uv}], [{uhs}], [{uvs}], [{uh}], [{uv}], [s], [{uh}], [s], [s]\n")
+    with open(path, "wb") as f:
+        f.write(header.encode())
+        if n:
+            f.write(csvbytes.table(cells))
 
 
 def alerting_command(conf: str, daa: str, out: str | None, nohys: bool, ownship: str | None) -> AlertingResult:

@@ -37,7 +37,7 @@ class WcvTaumod:
         """Modified tau (DO-365 eq. for τmod): (DTHR² − s·s)/(s·v) when closing, else −1."""
         sdotv = np.einsum("ij,ij->i", s2, v2)
         sqs = np.einsum("ij,ij->i", s2, s2)
-        with np.errstate(divide="ignore", invalid="ignore"):
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             return np.where(sdotv < 0, (self.dthr_m ** 2 - sqs) / np.where(sdotv < 0, sdotv, -1.0), -1.0)
 
     def horizontal_violation(self, s2: np.ndarray, v2: np.ndarray) -> np.ndarray:
@@ -46,7 +46,7 @@ class WcvTaumod:
         return (dist <= self.dthr_m) | ((dcpa_m(s2, v2) <= self.dthr_m) & (tau >= 0) & (tau <= self.tthr_s))
 
     def vertical_violation(self, sz: np.ndarray, vz: np.ndarray) -> np.ndarray:
-        with np.errstate(divide="ignore", invalid="ignore"):
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             tcoa = np.where(sz * vz < 0, -sz / np.where(vz == 0, 1.0, vz), -1.0)
         return (np.abs(sz) <= self.zthr_m) | ((tcoa >= 0) & (tcoa <= self.tcoa_s))
 

@@ -1,0 +1,123 @@
+"""Fast CSV text for numeric tables: every cell of a column formatted at once with numpy, no per-row Python.
+
+Numbers print as DAIDALUS's FmPrecision(6) does: six decimals with trailing zeros dropped (one kept),
+``infty``/``-infty`` for infinities; NaN prints as an empty cell. A row is the concatenation of its cells'
+kept bytes, so the table is built as one byte matrix and one boolean mask.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+Cell = tuple[np.ndarray, np.ndarray]  # (N, W) uint8 characters, (N, W) bool keep-mask
+
+_ZERO = ord("0")
+
+
+def _digits(values: np.ndarray, width: int) -> np.ndarray:
+    powers = 10 ** np.arange(width - 1, -1, -1, dtype=np.int64)
+    return ((values[:, None] // powers[None, :]) % 10).astype(np.uint8) + _ZERO
+
+
+def _count_digits(values: np.ndarray, width: int) -> np.ndarray:
+    n = np.ones(len(values), dtype=np.int64)
+    for k in range(1, width):
+        n += values >= 10 ** k
+    return n
+
+
+def integers(x: np.ndarray) -> Cell:
+    x = np.asarray(x, dtype=np.int64)
+    neg = x < 0
+    a = np.abs(x)
+    width = max(1, len(str(int(a.max())))) if len(a) else 1
+    digits = _digits(a, width)
+    ndig = _count_digits(a, width)
+    keep = np.arange(width)[None, :] >= (width - ndig)[:, None]
+    sign = np.full((len(x), 1), ord("-"), dtype=np.uint8)
+    return np.hstack([sign, digits]), np.hstack([neg[:, None], keep])
+
+
+_TABLES: dict[str, np.ndarray] = {}
+
+
+def _tables() -> dict[str, np.ndarray]:
+    """Digit and trailing-zero tables for 0…999 999, built once: formatting becomes a few gathers."""
+    if not _TABLES:
+        v = np.arange(1_000_000, dtype=np.int64)
+        _TABLES["digits6"] = _digits(v, 6)
+        trailing = np.zeros(len(v), dtype=np.int8)
+        for k in range(1, 7):
+            trailing += (v % 10 ** k == 0).astype(np.int8)
+        _TABLES["nfrac"] = np.maximum(1, 6 - trailing).astype(np.int8)
+    return _TABLES
+
+
+def fixed6(x: np.ndarray) -> Cell:
+    x = np.asarray(x, dtype=float)
+    n = len(x)
+    tab = _tables()
+    finite = np.isfinite(x)
+    xf = np.where(finite, x, 0.0)
+    m = np.rint(np.abs(xf) * 1e6).astype(np.int64)
+    neg = (xf < 0) & (m != 0)
+    ip, fp = np.divmod(m, 1_000_000)
+    top = int(ip.max()) if n else 0
+    width = max(1, len(str(top)))
+    if width <= 6:
+        int_digits = tab["digits6"][ip][:, 6 - width:]
+    else:
+        int_digits = _digits(ip, width)
+    int_keep = np.arange(width)[None, :] >= (width - _count_digits(ip, width))[:, None]
+    frac_keep = np.arange(6)[None, :] < tab["nfrac"][fp][:, None]
+    chars = np.hstack([np.full((n, 1), ord("-"), np.uint8), int_digits, np.full((n, 1), ord("."), np.uint8),
+                       tab["digits6"][fp]])
+    keep = np.hstack([neg[:, None], int_keep, np.ones((n, 1), bool), frac_keep])
+    if not finite.all():
+        chars, keep = _specials(x, chars, keep)
+    return chars, keep
+
+
+def _specials(x: np.ndarray, chars: np.ndarray, keep: np.ndarray) -> Cell:
+    w = max(chars.shape[1], 6)
+    if chars.shape[1] < w:
+        pad = w - chars.shape[1]
+        chars = np.hstack([chars, np.zeros((len(x), pad), np.uint8)])
+        keep = np.hstack([keep, np.zeros((len(x), pad), bool)])
+    for mask, text in ((x == np.inf, b"infty"), (x == -np.inf, b"-infty"), (np.isnan(x), b"")):
+        if mask.any():
+            row = np.zeros(w, np.uint8)
+            row[:len(text)] = np.frombuffer(text, np.uint8)
+            chars[mask] = row
+            keep[mask] = np.arange(w) < len(text)
+    return chars, keep
+
+
+def strings(values) -> Cell:
+    arr = np.asarray([str(v) for v in values] if not isinstance(values, np.ndarray) or values.dtype == object
+                     else values, dtype="S")
+    width = max(arr.dtype.itemsize, 1)
+    chars = np.frombuffer(arr.tobytes(), np.uint8).reshape(len(arr), width) if len(arr) else \
+        np.zeros((0, width), np.uint8)
+    return chars, chars != 0
+
+
+def literal(text: str, n: int) -> Cell:
+    b = np.frombuffer(text.encode(), np.uint8)
+    return np.tile(b, (n, 1)), np.ones((n, len(b)), bool)
+
+
+def table(cells: list[Cell], sep: str = ", ") -> bytes:
+    """Rows of ``cells`` joined by ``sep``, one line each."""
+    if not cells or len(cells[0][0]) == 0:
+        return b""
+    n = len(cells[0][0])
+    parts: list[Cell] = []
+    for i, cell in enumerate(cells):
+        if i:
+            parts.append(literal(sep, n))
+        parts.append(cell)
+    parts.append(literal("\n", n))
+    chars = np.hstack([c for c, _ in parts])
+    keep = np.hstack([k for _, k in parts])
+    return chars[keep].tobytes()

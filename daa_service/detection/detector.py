@@ -1,0 +1,125 @@
+"""Detectors for the decision tick: the straight-line cylinder baseline, or an alerter from a preset.
+
+Both turn a snapshot's relative states into alert levels per intruder, the time to the volume that makes us
+avoid, and a "clear" test for handing back. Pure: state is only the alert filters' memory, advanced with ``now``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+
+from .. import geo
+from ..config import ConfigError, DetectionConfig
+from .alerting import AlertFilterBank, AlertingConfig, assess, load_conf
+from .cpa import Cpa, cylinder_conflict, horizontal_cpa
+
+PRESETS = ("sUAS", "DO_365A", "DO_365B")
+
+
+@dataclass(frozen=True, slots=True)
+class Assessment:
+    levels: np.ndarray  # filtered alert level per intruder (0 none)
+    time_to_volume_s: np.ndarray  # time to the avoid level's volume, +inf when not predicted
+    cpa: Cpa  # straight-line closest approach, for reports
+    avoid_level: int
+    volume: str  # name of the avoid level's volume, for reasons
+
+
+class Detector(Protocol):
+    name: str
+    avoid_level: int
+
+    def assess(self, now_s: float, keys: tuple[str, ...], rel_pos: np.ndarray, rel_vel: np.ndarray) -> Assessment:
+        """``rel_*``: intruder − ownship, NED, (N, 3)."""
+
+    def clear(self, rel_pos: np.ndarray, rel_vel: np.ndarray) -> np.ndarray:
+        """True where the pair is clear with margin (used on the resume velocity before handing back)."""
+
+
+_RELEASE_MARGIN = 1.5
+
+
+class CylinderDetector:
+    """Baseline: conflict when the straight-line closest approach within the lookahead enters the
+    (horizontal, vertical) protection cylinder. Level 1 = conflict, 2 = conflict within half the lookahead."""
+
+    name = "cylinder"
+    avoid_level = 1
+
+    def __init__(self, cfg: DetectionConfig) -> None:
+        self._cfg = cfg
+
+    def _cpa(self, rel_pos, rel_vel):
+        return horizontal_cpa(rel_pos, rel_vel, self._cfg.lookahead_s)
+
+    def assess(self, now_s, keys, rel_pos, rel_vel) -> Assessment:
+        c = self._cfg
+        cpa = self._cpa(rel_pos, rel_vel)
+        conflict = cylinder_conflict(cpa, rel_pos, c.horizontal_protection_m, c.vertical_protection_m)
+        levels = np.where(conflict, np.where(cpa.time_s <= c.lookahead_s / 2, 2, 1), 0)
+        ttv = np.where(conflict, cpa.time_s, np.inf)
+        return Assessment(levels, ttv, cpa, self.avoid_level,
+                          f"{c.horizontal_protection_m:g} m / {c.vertical_protection_m:g} m cylinder")
+
+    def clear(self, rel_pos, rel_vel) -> np.ndarray:
+        c = self._cfg
+        cpa = self._cpa(rel_pos, rel_vel)
+        conflict = cylinder_conflict(cpa, rel_pos, c.horizontal_protection_m, c.vertical_protection_m)
+        converging = (cpa.time_s > 0) & (cpa.horizontal_m < _RELEASE_MARGIN * c.horizontal_protection_m) & \
+            (cpa.vertical_m < _RELEASE_MARGIN * c.vertical_protection_m)
+        return ~(conflict | converging)
+
+
+class AlerterDetector:
+    """An alerter (DO-365A/B, sUAS or any DAIDALUS .conf): levels with hysteresis, persistence and M-of-N."""
+
+    def __init__(self, alerting: AlertingConfig, avoid_at_level: int = 0, name: str = "") -> None:
+        self.cfg = alerting
+        self.alerter = alerting.alerters[0]
+        self.avoid_level = avoid_at_level or self.alerter.corrective_level(alerting.corrective_region)
+        self.name = name or self.alerter.name
+        self._filters = AlertFilterBank(alerting)
+
+    def _raw(self, rel_pos, rel_vel):
+        s, v = geo.ned_to_daidalus_relative(rel_pos, rel_vel)
+        return assess(self.alerter, s, v, self.cfg.lookahead_s)
+
+    def assess(self, now_s, keys, rel_pos, rel_vel) -> Assessment:
+        raw = self._raw(rel_pos, rel_vel)
+        levels = self._filters.update(keys, raw.levels, now_s) if len(keys) else raw.levels
+        cpa = horizontal_cpa(rel_pos, rel_vel, self.cfg.lookahead_s)
+        lvl = self.alerter.levels[self.avoid_level - 1]
+        return Assessment(levels, raw.time_to_volume_s[:, self.avoid_level - 1], cpa, self.avoid_level,
+                          f"{self.name} level {self.avoid_level} ({lvl.region}, {lvl.alerting_time_s:g} s)")
+
+    def clear(self, rel_pos, rel_vel) -> np.ndarray:
+        return self._raw(rel_pos, rel_vel).levels == 0  # not even the least severe level
+
+    def forget(self, keys) -> None:
+        self._filters.forget(keys)
+
+
+def alerter_path(name_or_path: str) -> Path:
+    if name_or_path in PRESETS:
+        with resources.as_file(resources.files("daa_service.presets").joinpath(f"alerting/{name_or_path}.conf")) as p:
+            return Path(p)
+    return Path(name_or_path)
+
+
+def make_detector(cfg: DetectionConfig) -> Detector:
+    if cfg.alerter == "cylinder":
+        return CylinderDetector(cfg)
+    path = alerter_path(cfg.alerter)
+    if not path.is_file():
+        raise ConfigError(f"key 'detection.alerter': got {cfg.alerter!r}, expected 'cylinder', one of "
+                          f"{', '.join(PRESETS)} or a DAIDALUS .conf file")
+    alerting = load_conf(path)
+    if cfg.avoid_at_level > alerting.alerters[0].most_severe:
+        raise ConfigError(f"key 'detection.avoid_at_level': got {cfg.avoid_at_level}, expected at most "
+                          f"{alerting.alerters[0].most_severe} for alerter {cfg.alerter}")
+    return AlerterDetector(alerting, cfg.avoid_at_level, Path(path).stem)

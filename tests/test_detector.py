@@ -1,0 +1,77 @@
+"""Detectors in the decision tick: the cylinder baseline and alerters from presets, with their filters."""
+
+import numpy as np
+import pytest
+
+from daa_service import config
+from daa_service.config import ConfigError, DetectionConfig, ResolutionConfig
+from daa_service.decision import Decider, Snapshot
+from daa_service.detection.alerting import AlertFilterBank, load_conf, seed_threat_levels
+from daa_service.detection.detector import AlerterDetector, CylinderDetector, alerter_path, make_detector
+from daa_service.model import OwnshipState, ThreatLevel
+
+SUAS = DetectionConfig(alerter="sUAS")
+
+
+def snap(t, rel, v_int, key="icao:A", vn=10.0):
+    own = OwnshipState(t, 51.5, -0.1, 80.0, 30.0, vn, 0.0, 0.0, None)
+    return Snapshot(t, own, (key,), (0xA,), np.array([rel], float), np.array([v_int], float))
+
+
+def test_make_detector_from_config():
+    assert isinstance(make_detector(DetectionConfig()), CylinderDetector)
+    det = make_detector(SUAS)
+    assert isinstance(det, AlerterDetector) and det.name == "sUAS" and det.avoid_level == 2
+    assert make_detector(DetectionConfig(alerter="DO_365A", avoid_at_level=3)).avoid_level == 3
+
+
+def test_bad_alerter_in_config_names_the_key(tmp_path):
+    p = tmp_path / "c.toml"
+    p.write_text('[detection]\nalerter = "DO_999"\n')
+    with pytest.raises(ConfigError, match="detection.alerter.*DO_999.*sUAS"):
+        config.load(p)
+    p.write_text(f'[detection]\nalerter = "{alerter_path("sUAS")}"\navoid_at_level = -1\n')
+    with pytest.raises(ConfigError, match="avoid_at_level"):
+        config.load(p)
+
+
+def test_suas_alerter_escalates_at_its_corrective_time_and_says_why():
+    d = Decider(SUAS, ResolutionConfig())
+    # Head-on, closing at 30 m/s; sUAS corrective (level 2) at 30 s before the 2000 ft cylinder.
+    far = 610 + 30 * 30 + 250  # ~8 s before the corrective alerting time, inside the preventive one
+    dec = d.step(snap(0.0, [far, 0, 0], [-20, 0, 0]))
+    assert dec.advisory is None and dec.threats[0].alert_level == 1  # preventive (40 s) already
+    near = 610 + 30 * 29
+    dec1 = d.step(snap(0.1, [near, 0, 0], [-20, 0, 0]))
+    assert dec1.advisory is None  # M-of-N: one tick at level 2 is not yet two of four
+    dec2 = d.step(snap(0.2, [near - 3, 0, 0], [-20, 0, 0]))
+    assert dec2.advisory is not None
+    t = dec2.advisory.threat
+    assert t.alert_level == 2 and t.level == ThreatLevel.HIGH
+    assert t.time_to_volume_s == pytest.approx((near - 3 - 2000 * 0.3048) / 30, abs=0.05)
+    assert "sUAS level 2" in dec2.advisory.reason and "sUAS level 2" in t.reason
+
+
+def test_alert_filters_hold_a_level_for_the_persistence_time():
+    cfg = load_conf(alerter_path("DO_365A"))
+    bank = AlertFilterBank(cfg)
+    seq = [(0, 0), (1, 0), (2, 3), (3, 3), (4, 0), (5, 0), (6, 0), (7, 0), (8, 0), (9, 0)]
+    out = [int(bank.update(["x"], np.array([lvl]), float(t))[0]) for t, lvl in seq]
+    # 2 of 4 to raise (at t=3), persistence 4 s holds it until t=7, M-of-N drops it as zeros fill the window.
+    assert out[:3] == [0, 0, 0] and out[3] == 3
+    assert out[4:7] == [3, 3, 3] and out[-1] == 0
+
+
+def test_alert_filters_restart_after_a_gap():
+    bank = AlertFilterBank(load_conf(alerter_path("DO_365A")))
+    bank.update(["x"], np.array([0]), 0.0)
+    assert bank.update(["x"], np.array([2]), 100.0)[0] == 2  # gap > hysteresis time: fresh start, at once
+
+
+def test_seed_threat_levels_and_fractional_priority():
+    mi, ft = 1609.344, 0.3048
+    level, prio = seed_threat_levels(np.array([1.32 * mi, 0.4 * mi, 3 * mi]),
+                                     np.array([950 * ft, 250 * ft, 0.0]), np.array([True, False, True]))
+    assert level.tolist() == [1, 4, 0]
+    assert prio[0] == pytest.approx(2.4, abs=0.05)  # the seed's example: 1.32 mi / 950 ft closing → 2.4
+    assert prio[2] == 0.0
