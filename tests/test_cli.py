@@ -69,3 +69,15 @@ def test_demo_resolves_its_encounter_and_writes_a_plot(tmp_path):
     assert summary["min_separation_unequipped_m"] < 50 < summary["protection_m"] < summary["min_separation_equipped_m"]
     assert len(summary["takeover_s"]) == 1 and len(summary["handback_s"]) == 1
     assert (tmp_path / "demo_encounter.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_bench_alerting_json_has_the_promised_keys(tmp_path):
+    from daa_service.bench import synthetic_daa
+
+    daa = tmp_path / "small.daa"
+    synthetic_daa(daa, intruders=10, steps=20)
+    out = subprocess.run(CLI + ["bench", "alerting", str(daa), "--json"], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr
+    result = json.loads(out.stdout)
+    assert result["intruders"] == 10 and result["steps"] == 20 and result["us_per_intruder_step"] > 0

@@ -74,3 +74,20 @@ def test_vectorised_over_many_intruders():
     many = horizontal_cpa(d, v, 60.0)
     one = [horizontal_cpa(d[i:i + 1], v[i:i + 1], 60.0).horizontal_m[0] for i in range(200)]
     np.testing.assert_allclose(many.horizontal_m, one)
+
+
+@given(vec3, vel3)
+def test_3d_closest_approach_is_never_beaten_by_sampling(d, v):
+    from daa_service.detection.cpa import closest_approach_3d
+
+    tau, miss = closest_approach_3d(np.array([d]), np.array([v]), 300.0)
+    ts = np.linspace(0, 300, 601)
+    sampled = np.linalg.norm(np.array(d) + np.outer(ts, v), axis=1).min()
+    assert 0 <= tau[0] <= 300 and miss[0] <= sampled + 1e-6
+
+
+def test_vertical_closest_approach():
+    from daa_service.detection.cpa import vertical_closest_approach
+
+    t, sep = vertical_closest_approach(np.array([100.0, 100.0, 100.0]), np.array([-5.0, 5.0, -1.0]), 60.0)
+    assert t.tolist() == [20.0, 0.0, 60.0] and sep.tolist() == [0.0, 100.0, 40.0]

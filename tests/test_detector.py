@@ -75,3 +75,19 @@ def test_seed_threat_levels_and_fractional_priority():
     assert level.tolist() == [1, 4, 0]
     assert prio[0] == pytest.approx(2.4, abs=0.05)  # the seed's example: 1.32 mi / 950 ft closing → 2.4
     assert prio[2] == 0.0
+
+
+def test_sensor_uncertainty_inflation_turns_a_near_miss_into_an_alert():
+    from daa_service.detection.alerting import SensorUncertainty, assess, inflate
+    from daa_service.detection.wellclear import WcvTaumod
+
+    cfg = load_conf(alerter_path("sUAS"))
+    alerter = cfg.alerters[0]
+    # Passing 650 m abeam (just outside 2000 ft) in 20 s: no alert on the nominal states.
+    s, v = np.array([[650.0, 600.0, 0.0]]), np.array([[0.0, -30.0, 0.0]])
+    assert assess(alerter, s, v, cfg.lookahead_s).levels[0] == 0
+    sigma = np.array([30.0])  # 30 m horizontal position error
+    dets = tuple(inflate(lvl.detector, SensorUncertainty(), np.array([900.0]), sigma, np.array([5.0]),
+                         np.array([1.0]), np.array([0.5])) for lvl in alerter.levels)
+    assert isinstance(dets[0], WcvTaumod) and dets[0].dthr_m[0] == pytest.approx(2000 * 0.3048 + 1.5 * 30)  # TTHR 0: no velocity term
+    assert assess(alerter, s, v, cfg.lookahead_s, dets).levels[0] >= 2

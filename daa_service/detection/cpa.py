@@ -52,3 +52,20 @@ def cylinder_conflict(cpa: Cpa, d: np.ndarray, horizontal_m: float, vertical_m: 
     d = np.atleast_2d(d)
     inside_now = (np.hypot(d[:, 0], d[:, 1]) < horizontal_m) & (np.abs(d[:, 2]) < vertical_m)
     return inside_now | ((cpa.horizontal_m < horizontal_m) & (cpa.vertical_m < vertical_m))
+
+
+def closest_approach_3d(d: np.ndarray, v: np.ndarray, horizon_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Time (clamped to [0, horizon]) and 3-D miss distance |d + v·τ| (seed 002, eqs 7–8 in three dimensions)."""
+    d = np.atleast_2d(np.asarray(d, dtype=float))
+    v = np.atleast_2d(np.asarray(v, dtype=float))
+    tau = np.clip(time_of_closest_approach(d, v), 0.0, horizon_s)
+    return tau, np.linalg.norm(miss_vector(d, v, tau), axis=1)
+
+
+def vertical_closest_approach(dz: np.ndarray, vz: np.ndarray, horizon_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Time to co-altitude (clamped to [0, horizon]) and the vertical separation then."""
+    dz, vz = np.asarray(dz, dtype=float), np.asarray(vz, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(np.abs(vz) > _EPS, -dz / np.where(np.abs(vz) > _EPS, vz, 1.0), 0.0)
+    t = np.clip(t, 0.0, horizon_s)
+    return t, np.abs(dz + vz * t)
