@@ -90,6 +90,34 @@ class IngestConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class TrackingConfig:
+    enabled: bool = True  # false: dead-reckon the latest report of each intruder instead
+    accel_density_m2ps3: float = 1.0  # horizontal white-noise acceleration spectral density
+    vertical_accel_density_m2ps3: float = 0.1
+    # ADSB_VEHICLE carries no accuracy fields: noise per source is configuration.
+    adsb_pos_sigma_m: float = 15.0
+    adsb_alt_sigma_m: float = 10.0
+    adsb_vel_sigma_mps: float = 1.5
+    adsb_vs_sigma_mps: float = 1.0
+    mavlink_pos_sigma_m: float = 3.0
+    mavlink_alt_sigma_m: float = 3.0
+    mavlink_vel_sigma_mps: float = 0.5
+    mavlink_vs_sigma_mps: float = 0.5
+    unknown_speed_sigma_mps: float = 60.0  # initial velocity uncertainty when a report has none
+    turn_rate_degps: float = 3.0  # the IMM's coordinated-turn models
+    # ADS-B emitter types tracked with the IMM (light, small, highly manoeuvrable, rotorcraft, glider,
+    # ultralight, UAV); others with constant velocity.
+    imm_emitter_types: tuple[int, ...] = (1, 2, 6, 7, 9, 12, 14)
+    confirm_reports: int = 2
+    coast_after_s: float = 3.0
+    delete_after_s: float = 10.0
+    gate_probability: float = 0.9999
+    reinit_after_outliers: int = 3
+    max_tracks: int = 1000
+    reanchor_distance_m: float = 20_000.0
+
+
+@dataclass(frozen=True, slots=True)
 class DetectionConfig:
     # "cylinder" (straight-line CPA into the protection cylinder below), an alerting preset ("sUAS",
     # "DO_365A", "DO_365B") or the path of a DAIDALUS .conf file.
@@ -130,6 +158,7 @@ class Config:
     links: LinksConfig = field(default_factory=LinksConfig)
     mavlink: MavlinkConfig = field(default_factory=MavlinkConfig)
     ingest: IngestConfig = field(default_factory=IngestConfig)
+    tracking: TrackingConfig = field(default_factory=TrackingConfig)
     detection: DetectionConfig = field(default_factory=DetectionConfig)
     resolution: ResolutionConfig = field(default_factory=ResolutionConfig)
     commander: CommanderConfig = field(default_factory=CommanderConfig)
@@ -138,7 +167,7 @@ class Config:
 def _describe(tp: object, key: str) -> str:
     name = {int: "an integer", float: "a number", str: "a string", bool: "true or false"}.get(tp)  # type: ignore[arg-type]
     if name is None and typing.get_origin(tp) is tuple:
-        name = "a list of strings"
+        name = "a list of " + {int: "integers", str: "strings"}.get(typing.get_args(tp)[0], "values")
     unit = unit_of(key)
     return f"{name or tp}" + (f" in {unit}" if unit else "")
 
@@ -164,7 +193,8 @@ def _coerce(value: object, tp: object, where: str, key: str) -> object:
             fail()
         return value
     if typing.get_origin(tp) is tuple:
-        if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+        item = typing.get_args(tp)[0]
+        if not isinstance(value, list) or not all(isinstance(v, item) and not isinstance(v, bool) for v in value):
             fail()
         return tuple(value)
     raise TypeError(f"unsupported config type {tp!r} at {where}")  # a programming error, not a user one
@@ -205,6 +235,9 @@ def _validate(cfg: Config, source: str) -> None:
         "detection.horizontal_protection_m": cfg.detection.horizontal_protection_m,
         "detection.vertical_protection_m": cfg.detection.vertical_protection_m,
         "resolution.avoid_speed_mps": cfg.resolution.avoid_speed_mps,
+        "tracking.delete_after_s": cfg.tracking.delete_after_s,
+        "tracking.adsb_pos_sigma_m": cfg.tracking.adsb_pos_sigma_m,
+        "tracking.mavlink_pos_sigma_m": cfg.tracking.mavlink_pos_sigma_m,
         "links.reconnect_initial_s": cfg.links.reconnect_initial_s,
     }
     for key, value in positive.items():

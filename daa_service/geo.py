@@ -29,6 +29,19 @@ def from_ned(anchor: Anchor, n_m, e_m, d_m):
     return pymap3d.ned2geodetic(n_m, e_m, d_m, anchor.lat_deg, anchor.lon_deg, anchor.alt_m)
 
 
+def frame_rotation(old: Anchor, new: Anchor) -> np.ndarray:
+    """3×3 rotation taking NED vectors of ``old``'s tangent plane into ``new``'s (for re-anchoring tracks)."""
+    lat, lon, alt = old.lat_deg, old.lon_deg, old.alt_m
+    origin = np.array(to_ned(new, lat, lon, alt), dtype=float)
+    cols = []
+    for axis in np.eye(3) * 100.0:  # a 100 m step along each old axis, mapped through geodetic coordinates
+        la, lo, al = from_ned(old, *axis)
+        cols.append((np.array(to_ned(new, la, lo, al), dtype=float) - origin) / 100.0)
+    m = np.column_stack(cols)
+    u, _, vt = np.linalg.svd(m)  # the nearest proper rotation
+    return u @ vt
+
+
 def horizontal_distance_m(lat1_deg, lon1_deg, lat2_deg, lon2_deg) -> float:
     """Great-circle distance on the WGS-84 mean sphere; fine for plausibility gates, not for geometry."""
     r = 6_371_008.8

@@ -1,0 +1,252 @@
+"""Intruder tracking: small roles (initiator, associator, gate, deleter) behind a short ``TrackManager.step``.
+
+Tracks live in one local NED tangent plane anchored near the ownship; when the ownship moves more than
+``reanchor_distance_m`` from the anchor, every track is moved to a new anchor without losing it. All
+conversions go through geo.py. Nothing here reads a clock: ``now`` comes in.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections import Counter, deque
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.stats import chi2
+
+from .. import geo
+from ..config import TrackingConfig
+from ..model import OwnshipState, TrafficReport
+from .models import DIM, NoiseModel, TrackFilter, mahalanobis2, process_noise
+
+
+class Status(enum.Enum):
+    TENTATIVE = "tentative"
+    CONFIRMED = "confirmed"
+    COASTING = "coasting"
+
+
+@dataclass(slots=True)
+class Track:
+    key: str
+    filter: TrackFilter
+    icao: int | None
+    callsign: str
+    emitter_type: int
+    last_report_t_s: float
+    hits: int = 1
+    status: Status = Status.TENTATIVE
+    outliers: list = field(default_factory=list)  # consecutive gate failures: (t, z, H, R) in the local frame
+
+
+@dataclass(frozen=True, slots=True)
+class TrackView:
+    """Confirmed (and coasting) tracks predicted to ``t_s``, relative to the ownship, as arrays."""
+
+    t_s: float
+    keys: tuple[str, ...]
+    icaos: tuple[int | None, ...]
+    rel_position_m: np.ndarray  # (N, 3) NED, intruder − ownship
+    velocity_mps: np.ndarray  # (N, 3) NED, absolute
+    position_cov: np.ndarray  # (N, 3, 3)
+    velocity_cov: np.ndarray  # (N, 3, 3)
+    coasting: np.ndarray  # (N,) bool
+
+
+# -- roles -----------------------------------------------------------------------------------------------------
+class Initiator:
+    """A new tentative track from one report; velocity from the report, or unknown (large variance)."""
+
+    def __init__(self, cfg: TrackingConfig, noise: NoiseModel) -> None:
+        self._cfg, self._noise = cfg, noise
+
+    def initiate(self, key: str, report: TrafficReport, z: np.ndarray, r: np.ndarray) -> Track:
+        x0 = np.zeros(DIM)
+        p0 = np.diag([0.0] * 3 + [self._cfg.unknown_speed_sigma_mps ** 2] * 3)
+        x0[:len(z)] = z
+        p0[:len(z), :len(z)] = r
+        imm = report.emitter_type in self._cfg.imm_emitter_types
+        return Track(key, TrackFilter(x0, p0, report.t_s, self._noise, imm), report.icao, report.callsign,
+                     report.emitter_type, report.t_s)
+
+
+class Associator:
+    """By key (ICAO address, MAVLink system); reports without one go to the nearest track inside the gate."""
+
+    def associate(self, report: TrafficReport, tracks: dict[str, Track], gate: "Gate", z, h, r) -> Track | None:
+        if report.key:
+            return tracks.get(report.key)
+        best, best_d2 = None, math.inf
+        for track in tracks.values():
+            d2 = gate.distance2(track, report.t_s, z, h, r)
+            if d2 < best_d2:
+                best, best_d2 = track, d2
+        return best if best is not None and gate.accepts(best_d2, len(z)) else None
+
+
+class Gate:
+    """Mahalanobis χ² gate on the innovation of the track predicted to the report's time."""
+
+    def __init__(self, probability: float) -> None:
+        self._thresholds = {n: float(chi2.ppf(probability, n)) for n in (3, 6)}
+
+    def distance2(self, track: Track, t_s: float, z, h, r) -> float:
+        x, p = track.filter.predicted(t_s)
+        return mahalanobis2(z - h @ x, h @ p @ h.T + r)
+
+    def accepts(self, d2: float, dim: int) -> bool:
+        return d2 <= self._thresholds[dim]
+
+
+class Deleter:
+    """Coast after ``coast_after_s`` without reports, delete after ``delete_after_s``."""
+
+    def __init__(self, cfg: TrackingConfig) -> None:
+        self._cfg = cfg
+
+    def sweep(self, tracks: dict[str, Track], now_s: float) -> list[str]:
+        gone = []
+        for key, t in tracks.items():
+            silent = now_s - t.last_report_t_s
+            if silent > self._cfg.delete_after_s or (t.status is Status.TENTATIVE and silent > self._cfg.coast_after_s):
+                gone.append(key)
+            elif silent > self._cfg.coast_after_s and t.status is Status.CONFIRMED:
+                t.status = Status.COASTING
+        for key in gone:
+            del tracks[key]
+        return gone
+
+
+# -- the manager -----------------------------------------------------------------------------------------------
+class TrackManager:
+    def __init__(self, cfg: TrackingConfig) -> None:
+        self.cfg = cfg
+        self.noise = NoiseModel(cfg.accel_density_m2ps3, cfg.vertical_accel_density_m2ps3, cfg.adsb_pos_sigma_m,
+                                cfg.adsb_alt_sigma_m, cfg.adsb_vel_sigma_mps, cfg.adsb_vs_sigma_mps,
+                                cfg.mavlink_pos_sigma_m, cfg.mavlink_alt_sigma_m, cfg.mavlink_vel_sigma_mps,
+                                cfg.mavlink_vs_sigma_mps, cfg.turn_rate_degps)
+        self.initiator = Initiator(cfg, self.noise)
+        self.associator = Associator()
+        self.gate = Gate(cfg.gate_probability)
+        self.deleter = Deleter(cfg)
+        self.tracks: dict[str, Track] = {}
+        self.anchor: geo.Anchor | None = None
+        self.rejected = Counter()
+        self.counts = Counter()
+        self.deleted: deque[str] = deque(maxlen=100)
+
+    # The whole loop: place, associate, gate, update (or start a track), then sweep and cap.
+    def step(self, now_s: float, reports: list[TrafficReport], ownship: OwnshipState | None = None) -> None:
+        if ownship is not None:
+            self._maybe_reanchor(ownship)
+        for report in sorted(reports, key=lambda r: r.t_s):
+            if self.anchor is None:
+                self.anchor = geo.Anchor(report.lat_deg, report.lon_deg, report.alt_m)
+            z, h, r = self._measure(report)
+            track = self.associator.associate(report, self.tracks, self.gate, z, h, r)
+            if track is None:
+                key = report.key or f"anon:{self.counts['anon']}"
+                self.counts["anon"] += not report.key
+                self.tracks[key] = self.initiator.initiate(key, report, z, r)
+                self.counts["initiated"] += 1
+            elif report.t_s <= track.filter.t_s:
+                self.rejected["older_than_track"] += 1
+            else:
+                self._update(track, report, z, h, r)
+        self.deleted.extend(self.deleter.sweep(self.tracks, now_s))
+        self._cap()
+
+    def _measure(self, report: TrafficReport):
+        n, e, d = geo.to_ned(self.anchor, report.lat_deg, report.lon_deg, report.alt_m)
+        vel = np.array([report.vn_mps, report.ve_mps, report.vd_mps]) if report.has_velocity else None
+        return self.noise.measurement(report, np.array([n, e, d], dtype=float), vel)
+
+    def _update(self, track: Track, report: TrafficReport, z, h, r) -> None:
+        d2 = self.gate.distance2(track, report.t_s, z, h, r)
+        if not self.gate.accepts(d2, len(z)):
+            track.outliers.append((report.t_s, z, h, r))
+            self.rejected["gate"] += 1
+            if self._outliers_consistent(track):
+                # N consistent "outliers": the aircraft really is there (or the address was reused) — start over.
+                self.tracks[track.key] = self.initiator.initiate(track.key, report, z, r)
+                self.counts["reinitiated"] += 1
+            return
+        track.outliers.clear()
+        track.filter.predict_to(report.t_s)
+        track.filter.update(z, h, r)
+        track.last_report_t_s = report.t_s
+        track.hits += 1
+        if report.callsign and report.callsign != track.callsign:
+            track.callsign = report.callsign
+            self.counts["callsign_changes"] += 1
+        if track.status is not Status.CONFIRMED and track.hits >= self.cfg.confirm_reports:
+            track.status = Status.CONFIRMED
+        self.counts["updates"] += 1
+
+    def _outliers_consistent(self, track: Track) -> bool:
+        """Enough recent outliers that agree with each other (a straight line through them fits)."""
+        need = self.cfg.reinit_after_outliers
+        if len(track.outliers) < need:
+            return False
+        pts = track.outliers[-need:]
+        t0, z0 = pts[0][0], pts[0][1][:3]
+        span = pts[-1][0] - t0
+        if span <= 0:
+            return False
+        v = (pts[-1][1][:3] - z0) / span
+        sigma = math.sqrt(float(np.max(np.diag(pts[0][3])[:3])))
+        return all(np.linalg.norm(p[1][:3] - (z0 + v * (p[0] - t0))) < 4 * sigma + 1e-9 for p in pts[1:-1])
+
+    def _cap(self) -> None:
+        excess = len(self.tracks) - self.cfg.max_tracks
+        if excess <= 0:
+            return
+        dist = {k: float(np.hypot(*t.filter.x[:2])) for k, t in self.tracks.items()}  # anchor ≈ ownship
+        for key in sorted(dist, key=dist.get, reverse=True)[:excess]:
+            del self.tracks[key]
+            self.counts["evicted_far"] += 1
+
+    def _maybe_reanchor(self, own: OwnshipState) -> None:
+        if self.anchor is None:
+            self.anchor = geo.Anchor(own.lat_deg, own.lon_deg, own.alt_msl_m)
+            return
+        n, e, _ = geo.to_ned(self.anchor, own.lat_deg, own.lon_deg, own.alt_msl_m)
+        if math.hypot(n, e) <= self.cfg.reanchor_distance_m:
+            return
+        new = geo.Anchor(own.lat_deg, own.lon_deg, own.alt_msl_m)
+        rot = geo.frame_rotation(self.anchor, new)
+        for track in self.tracks.values():
+            f = track.filter
+            lat, lon, alt = geo.from_ned(self.anchor, *f.x[:3])
+            pos = np.array(geo.to_ned(new, lat, lon, alt), dtype=float)
+            f.reframe(pos, rot)
+        self.anchor = new
+        self.counts["reanchored"] += 1
+
+    # -- the decision interface -------------------------------------------------------------------------------
+    def predict_all(self, now_s: float, ownship: OwnshipState) -> TrackView:
+        """Every confirmed or coasting track at ``now_s``, relative to the ownship, vectorised."""
+        live = [t for t in self.tracks.values() if t.status is not Status.TENTATIVE]
+        n = len(live)
+        if n == 0 or self.anchor is None:
+            z3 = np.zeros((0, 3))
+            return TrackView(now_s, (), (), z3, z3, np.zeros((0, 3, 3)), np.zeros((0, 3, 3)), np.zeros(0, bool))
+        x = np.array([t.filter.x for t in live])
+        p = np.array([t.filter.P for t in live])
+        dt = np.maximum(0.0, now_s - np.array([t.filter.t_s for t in live]))
+        f = np.broadcast_to(np.eye(DIM), (n, DIM, DIM)).copy()
+        f[:, 0, 3] = f[:, 1, 4] = f[:, 2, 5] = dt
+        q = process_noise(dt, self.noise.accel_density_m2ps3, self.noise.vertical_accel_density_m2ps3)
+        x = np.einsum("nij,nj->ni", f, x)
+        p = f @ p @ f.transpose(0, 2, 1) + q
+        own = np.array(geo.to_ned(self.anchor, ownship.lat_deg, ownship.lon_deg, ownship.alt_msl_m), dtype=float)
+        own = own + np.array([ownship.vn_mps, ownship.ve_mps, ownship.vd_mps]) * max(0.0, now_s - ownship.t_s)
+        return TrackView(now_s, tuple(t.key for t in live), tuple(t.icao for t in live), x[:, :3] - own, x[:, 3:],
+                         p[:, :3, :3], p[:, 3:, 3:], np.array([t.status is Status.COASTING for t in live]))
+
+    def summary(self) -> dict:
+        by = Counter(t.status.value for t in self.tracks.values())
+        return {"tracks": dict(by), "rejected": dict(self.rejected), **{k: v for k, v in self.counts.items()
+                                                                         if k != "anon"}}
+

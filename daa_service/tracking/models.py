@@ -1,0 +1,162 @@
+"""Motion and measurement models, with filterpy's KalmanFilter and IMMEstimator.
+
+State: [n, e, d, vn, ve, vd] in the tracker's local NED frame. Process noise is continuous white-noise
+acceleration with separate horizontal and vertical densities. The IMM mixes constant velocity with two
+coordinated turns (±turn rate, the horizontal velocity rotating at a fixed rate), for manoeuvring aircraft.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from filterpy.kalman import IMMEstimator, KalmanFilter
+
+from ..model import TrafficReport, TrafficSource
+
+DIM = 6
+H_POS = np.hstack([np.eye(3), np.zeros((3, 3))])
+H_FULL = np.eye(DIM)
+
+
+def cv_transition(dt: float) -> np.ndarray:
+    f = np.eye(DIM)
+    f[:3, 3:] = np.eye(3) * dt
+    return f
+
+
+def ct_transition(dt: float, omega: float) -> np.ndarray:
+    """Coordinated turn at ``omega`` rad/s (clockwise seen from above, as headings grow) in the horizontal."""
+    if abs(omega) < 1e-9:
+        return cv_transition(dt)
+    s, c = math.sin(omega * dt), math.cos(omega * dt)
+    f = np.eye(DIM)
+    f[0, 3], f[0, 4] = s / omega, (c - 1) / omega
+    f[1, 3], f[1, 4] = (1 - c) / omega, s / omega
+    f[3, 3], f[3, 4] = c, -s
+    f[4, 3], f[4, 4] = s, c
+    f[2, 5] = dt
+    return f
+
+
+def process_noise(dt, horizontal_density: float, vertical_density: float) -> np.ndarray:
+    """Q for continuous white-noise acceleration (spectral densities in m²/s³), ordered [pos…, vel…].
+
+    Per axis: q·[[dt³/3, dt²/2], [dt²/2, dt]]. ``dt`` may be an array: then the result is (N, 6, 6).
+    """
+    dt = np.asarray(dt, dtype=float)
+    q = np.zeros(dt.shape + (DIM, DIM))
+    for axis, density in enumerate((horizontal_density, horizontal_density, vertical_density)):
+        q[..., axis, axis] = density * dt ** 3 / 3
+        q[..., axis, axis + 3] = q[..., axis + 3, axis] = density * dt ** 2 / 2
+        q[..., axis + 3, axis + 3] = density * dt
+    return q
+
+
+@dataclass(frozen=True, slots=True)
+class NoiseModel:
+    """Per-source measurement noise (ADSB_VEHICLE carries no accuracy fields) and process noise."""
+
+    accel_density_m2ps3: float = 1.0
+    vertical_accel_density_m2ps3: float = 0.1
+    adsb_pos_sigma_m: float = 15.0
+    adsb_alt_sigma_m: float = 10.0
+    adsb_vel_sigma_mps: float = 1.5
+    adsb_vs_sigma_mps: float = 1.0
+    mavlink_pos_sigma_m: float = 3.0
+    mavlink_alt_sigma_m: float = 3.0
+    mavlink_vel_sigma_mps: float = 0.5
+    mavlink_vs_sigma_mps: float = 0.5
+    turn_rate_degps: float = 3.0
+
+    def measurement(self, report: TrafficReport, pos_ned: np.ndarray, vel_ned: np.ndarray | None):
+        """(z, H, R) for a report already placed in the local frame."""
+        adsb = report.source is TrafficSource.ADSB
+        sp = self.adsb_pos_sigma_m if adsb else self.mavlink_pos_sigma_m
+        sa = self.adsb_alt_sigma_m if adsb else self.mavlink_alt_sigma_m
+        if vel_ned is None:
+            return pos_ned, H_POS, np.diag([sp ** 2, sp ** 2, sa ** 2])
+        sv = self.adsb_vel_sigma_mps if adsb else self.mavlink_vel_sigma_mps
+        sz = self.adsb_vs_sigma_mps if adsb else self.mavlink_vs_sigma_mps
+        return np.concatenate([pos_ned, vel_ned]), H_FULL, np.diag([sp ** 2, sp ** 2, sa ** 2, sv ** 2, sv ** 2,
+                                                                     sz ** 2])
+
+
+class _FastLikelihoodKF(KalmanFilter):
+    """filterpy's KalmanFilter with the measurement likelihood from numpy instead of scipy's logpdf (the IMM
+    asks for it on every update; the generic path dominates its cost)."""
+
+    @property
+    def log_likelihood(self) -> float:
+        y, s = np.atleast_1d(self.y), np.atleast_2d(self.S)
+        _, logdet = np.linalg.slogdet(s)
+        return -0.5 * (float(y @ np.linalg.solve(s, y)) + logdet + len(y) * math.log(2 * math.pi))
+
+
+class TrackFilter:
+    """One track's estimator: a constant-velocity KF, or an IMM of CV and ±coordinated turns."""
+
+    def __init__(self, x0: np.ndarray, p0: np.ndarray, t_s: float, noise: NoiseModel, imm: bool) -> None:
+        self.t_s = t_s
+        self._noise = noise
+        self._omegas = (0.0,) if not imm else (0.0, math.radians(noise.turn_rate_degps),
+                                                -math.radians(noise.turn_rate_degps))
+        self._kfs = []
+        for _ in self._omegas:
+            kf = _FastLikelihoodKF(DIM, DIM) if imm else KalmanFilter(DIM, DIM)
+            kf.x = x0.copy()
+            kf.P = p0.copy()
+            self._kfs.append(kf)
+        self._imm = IMMEstimator(self._kfs, np.array([0.8, 0.1, 0.1]),
+                                 np.array([[0.96, 0.02, 0.02], [0.1, 0.9, 0.0], [0.1, 0.0, 0.9]])) if imm else None
+
+    @property
+    def is_imm(self) -> bool:
+        return self._imm is not None
+
+    @property
+    def x(self) -> np.ndarray:
+        return (self._imm or self._kfs[0]).x
+
+    @property
+    def P(self) -> np.ndarray:  # noqa: N802 - the filter literature's name
+        return (self._imm or self._kfs[0]).P
+
+    def predict_to(self, t_s: float) -> None:
+        dt = t_s - self.t_s
+        if dt <= 0:
+            return
+        q = process_noise(dt, self._noise.accel_density_m2ps3, self._noise.vertical_accel_density_m2ps3)
+        for kf, omega in zip(self._kfs, self._omegas):
+            kf.F = ct_transition(dt, omega)
+            kf.Q = q
+        (self._imm or self._kfs[0]).predict()
+        self.t_s = t_s
+
+    def predicted(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """(x, P) extrapolated to ``t_s`` at constant velocity, without changing the filter."""
+        dt = max(0.0, t_s - self.t_s)
+        f = cv_transition(dt)
+        q = process_noise(dt, self._noise.accel_density_m2ps3, self._noise.vertical_accel_density_m2ps3)
+        return f @ self.x, f @ self.P @ f.T + q
+
+    def reframe(self, position: np.ndarray, rotation: np.ndarray) -> None:
+        """Move the state into another tangent plane: new position, velocity and covariance rotated."""
+        big = np.zeros((DIM, DIM))
+        big[:3, :3] = big[3:, 3:] = rotation
+        for kf in self._kfs:
+            kf.x = np.concatenate([position, rotation @ kf.x[3:]])
+            kf.P = big @ kf.P @ big.T
+        if self._imm is not None:
+            self._imm.x = np.concatenate([position, rotation @ self._imm.x[3:]])
+            self._imm.P = big @ self._imm.P @ big.T
+
+    def update(self, z: np.ndarray, h: np.ndarray, r: np.ndarray) -> None:
+        for kf in self._kfs:
+            kf.H, kf.R = h, r
+        (self._imm or self._kfs[0]).update(z)
+
+
+def mahalanobis2(y: np.ndarray, s: np.ndarray) -> float:
+    return float(y @ np.linalg.solve(s, y))

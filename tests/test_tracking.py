@@ -1,0 +1,196 @@
+"""Intruder tracking: filters, track life, frames."""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from daa_service import geo
+from daa_service.config import TrackingConfig
+from daa_service.model import AltitudeType, OwnshipState, TrafficReport, TrafficSource
+from daa_service.tracking.manager import Status, TrackManager
+from daa_service.tracking.models import NoiseModel, TrackFilter, ct_transition
+
+ANCHOR = geo.Anchor(51.5, -0.1, 100.0)
+
+
+def own(t, lat=51.5, lon=-0.1):
+    return OwnshipState(t, lat, lon, 100.0, 30.0, 0.0, 0.0, 0.0, None)
+
+
+def report(t, ned, vel=(40.0, 0.0, 0.0), key="icao:AA0001", callsign="TEST1", emitter=3, anchor=ANCHOR):
+    lat, lon, alt = geo.from_ned(anchor, *ned)
+    v = (None, None, None) if vel is None else vel
+    return TrafficReport(t, key, TrafficSource.ADSB, 0xAA0001 if key else None, callsign, float(lat), float(lon),
+                         float(alt), AltitudeType.GEOMETRIC, *v, emitter_type=emitter)
+
+
+def fly(tm, times, start=(1000.0, 0.0, -200.0), vel=(40.0, 0.0, 0.0), **kw):
+    for t in times:
+        pos = np.array(start) + np.array(vel) * t
+        tm.step(t, [report(t, pos, vel, **kw)], own(t))
+
+
+# -- frames and filters ----------------------------------------------------------------------------------------
+@given(st.floats(-60, 60), st.floats(-179, 179), st.floats(-20000, 20000), st.floats(-20000, 20000),
+       st.floats(-2000, 2000))
+def test_frame_round_trip(lat0, lon0, n, e, d):
+    a = geo.Anchor(lat0, lon0, 50.0)
+    lat, lon, alt = geo.from_ned(a, n, e, d)
+    back = np.array(geo.to_ned(a, lat, lon, alt), dtype=float)
+    np.testing.assert_allclose(back, [n, e, d], atol=1e-5)
+
+
+@given(st.floats(-60, 60), st.floats(-179, 179), st.floats(-0.5, 0.5), st.floats(-0.5, 0.5))
+def test_frame_rotation_is_a_rotation_close_to_identity_nearby(lat0, lon0, dlat, dlon):
+    old, new = geo.Anchor(lat0, lon0, 0.0), geo.Anchor(lat0 + dlat, lon0 + dlon, 0.0)
+    r = geo.frame_rotation(old, new)
+    np.testing.assert_allclose(r @ r.T, np.eye(3), atol=1e-9)
+    assert np.linalg.det(r) == pytest.approx(1.0)
+    assert np.allclose(r, np.eye(3), atol=0.02)
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.floats(0.1, 10), st.booleans())
+def test_predict_grows_and_update_shrinks_the_covariance(dt, imm):
+    noise = NoiseModel()
+    f = TrackFilter(np.array([0, 0, 0, 30.0, 5.0, 0]), np.diag([100.0] * 3 + [9.0] * 3), 0.0, noise, imm)
+    p0 = f.P.copy()
+    f.predict_to(dt)
+    fx = ct_transition(dt, 0.0)
+    assert np.all(np.linalg.eigvalsh(f.P - fx @ p0 @ fx.T) > -1e-6)  # process noise only adds uncertainty
+    assert np.all(np.diag(f.P) >= np.diag(p0))
+    p1 = f.P.copy()
+    z, h, r = noise.measurement(report(dt, (30.0 * dt, 5.0 * dt, 0.0)), np.array([30.0 * dt, 5.0 * dt, 0.0]),
+                                np.array([30.0, 5.0, 0.0]))
+    f.update(z, h, r)
+    assert np.all(np.linalg.eigvalsh(p1 - f.P) > -1e-9)  # an update never adds uncertainty
+
+
+def test_coordinated_turn_rotates_velocity_and_keeps_speed():
+    f = ct_transition(10.0, math.radians(3.0))
+    x = f @ np.array([0, 0, 0, 50.0, 0, 0])
+    assert math.hypot(x[3], x[4]) == pytest.approx(50.0)
+    assert math.degrees(math.atan2(x[4], x[3])) == pytest.approx(30.0)  # heading +30° (clockwise)
+    radius = 50.0 / math.radians(3.0)
+    assert math.hypot(x[0], x[1] - radius) == pytest.approx(radius, rel=1e-9)
+
+
+# -- track life ------------------------------------------------------------------------------------------------
+def test_tentative_then_confirmed_then_coasting_then_deleted():
+    tm = TrackManager(TrackingConfig(confirm_reports=3))
+    fly(tm, [0.0, 1.0])
+    assert tm.tracks["icao:AA0001"].status is Status.TENTATIVE
+    assert tm.predict_all(1.0, own(1.0)).keys == ()  # tentative tracks are not for decisions
+    fly(tm, [2.0])
+    assert tm.tracks["icao:AA0001"].status is Status.CONFIRMED
+    tm.step(6.0, [], own(6.0))
+    assert tm.tracks["icao:AA0001"].status is Status.COASTING
+    view = tm.predict_all(6.0, own(6.0))
+    assert view.coasting.tolist() == [True]
+    assert view.rel_position_m[0, 0] == pytest.approx(1000 + 40 * 6, abs=15)  # coasts on its velocity
+    tm.step(12.5, [], own(12.5))
+    assert tm.tracks == {} and "icao:AA0001" in tm.deleted
+
+
+def test_covariance_grows_while_coasting_through_dropouts():
+    tm = TrackManager(TrackingConfig())
+    fly(tm, [float(t) for t in range(10)])
+    p_fresh = tm.predict_all(9.0, own(9.0)).position_cov[0]
+    p_coast = tm.predict_all(14.0, own(14.0)).position_cov[0]
+    assert np.trace(p_coast) > 2 * np.trace(p_fresh)
+
+
+def test_a_single_spoofed_jump_is_rejected():
+    tm = TrackManager(TrackingConfig())
+    fly(tm, [float(t) for t in range(6)])
+    tm.step(6.0, [report(6.0, (6000.0, 3000.0, -200.0))], own(6.0))  # 5 km off its track
+    assert tm.rejected["gate"] == 1
+    fly(tm, [7.0, 8.0])
+    x = tm.tracks["icao:AA0001"].filter.x
+    assert x[0] == pytest.approx(1000 + 40 * 8, abs=30) and tm.counts.get("reinitiated", 0) == 0
+
+
+def test_consistent_outliers_reinitiate_the_track_icao_reuse():
+    tm = TrackManager(TrackingConfig(reinit_after_outliers=3))
+    fly(tm, [float(t) for t in range(6)])
+    # The same address now belongs to another aircraft 8 km away, flying west, with another callsign.
+    fly(tm, [6.0, 7.0, 8.0], start=(-3000.0, 8000.0, -400.0), vel=(0.0, -50.0, 0.0), callsign="OTHER")
+    assert tm.counts["reinitiated"] == 1
+    fly(tm, [9.0, 10.0], start=(-3000.0, 8000.0, -400.0), vel=(0.0, -50.0, 0.0), callsign="OTHER")
+    t = tm.tracks["icao:AA0001"]
+    assert t.filter.x[1] == pytest.approx(8000 - 50 * 10, abs=40) and t.callsign == "OTHER"
+
+
+def test_callsign_change_is_followed():
+    tm = TrackManager(TrackingConfig())
+    fly(tm, [0.0, 1.0, 2.0])
+    fly(tm, [3.0], callsign="NEWCS")
+    assert tm.tracks["icao:AA0001"].callsign == "NEWCS" and tm.counts["callsign_changes"] == 1
+
+
+def test_reports_older_than_the_track_are_dropped_with_a_reason():
+    tm = TrackManager(TrackingConfig())
+    fly(tm, [0.0, 1.0, 2.0])
+    tm.step(3.0, [report(1.5, (1060.0, 0.0, -200.0))], own(3.0))
+    assert tm.rejected["older_than_track"] == 1
+
+
+def test_unkeyed_reports_associate_by_nearest_neighbour():
+    tm = TrackManager(TrackingConfig())
+    for t in (0.0, 1.0, 2.0):
+        tm.step(t, [report(t, (1000 + 40 * t, 0, -200), key=""), report(t, (0, 3000 - 30 * t, -300), (0, -30, 0),
+                                                                         key="")], own(t))
+    assert len(tm.tracks) == 2 and tm.counts["initiated"] == 2
+    assert all(t.status is Status.CONFIRMED for t in tm.tracks.values())
+
+
+def test_track_cap_evicts_the_farthest():
+    tm = TrackManager(TrackingConfig(max_tracks=3))
+    reps = [report(0.0, (1000.0 * (i + 1), 0, -200), key=f"icao:{i:06X}") for i in range(5)]
+    tm.step(0.0, reps, own(0.0))
+    assert sorted(tm.tracks) == ["icao:000000", "icao:000001", "icao:000002"]
+    assert tm.counts["evicted_far"] == 2
+
+
+def test_reanchoring_keeps_every_track_where_it_was():
+    tm = TrackManager(TrackingConfig(reanchor_distance_m=20_000.0))
+    fly(tm, [0.0, 1.0, 2.0])
+    before = tm.predict_all(3.0, own(3.0))
+    abs_before = geo.from_ned(tm.anchor, *(before.rel_position_m[0] + np.array(geo.to_ned(tm.anchor, 51.5, -0.1, 100.0))))
+    moved = own(3.0, lat=51.5 + 25_000 / 111_250)  # ownship 25 km north
+    tm.step(3.0, [], moved)
+    assert tm.counts["reanchored"] == 1 and tm.anchor.lat_deg == pytest.approx(moved.lat_deg)
+    after = tm.predict_all(3.0, moved)
+    abs_after = geo.from_ned(tm.anchor, *(after.rel_position_m[0] + np.array(geo.to_ned(tm.anchor, moved.lat_deg, moved.lon_deg, 100.0))))
+    np.testing.assert_allclose(np.array(abs_after[:2], float), np.array(abs_before[:2], float), atol=1e-7)
+    # Velocity turns with the tangent plane: 25 km is a 0.2° tilt, 0.16 m/s of a 40 m/s track into the vertical.
+    np.testing.assert_allclose(after.velocity_mps[0, :2], before.velocity_mps[0, :2], atol=0.05)
+    assert abs(after.velocity_mps[0, 2] - before.velocity_mps[0, 2]) < 40.0 * 25_000 / 6.37e6 * 1.1
+    fly(tm, [4.0, 5.0])  # and it keeps tracking in the new frame
+    assert tm.tracks["icao:AA0001"].hits >= 5 and tm.rejected.get("gate", 0) == 0
+
+
+def test_imm_beats_constant_velocity_on_a_turning_aircraft():
+    errors = {}
+    for emitter, imm_types in ((1, (1,)), (1, ())):
+        rng = np.random.default_rng(4)  # the same noise for both filters
+        tm = TrackManager(dataclasses.replace(TrackingConfig(), imm_emitter_types=imm_types))
+        err = []
+        heading, speed, pos = 0.0, 50.0, np.array([0.0, 0.0, -300.0])
+        for k in range(90):
+            t = float(k)
+            if 20 <= k < 60:
+                heading += math.radians(3.0)
+            vel = speed * np.array([math.cos(heading), math.sin(heading), 0.0])
+            pos = pos + vel
+            z = pos + rng.normal(0, [20, 20, 8])
+            zv = vel + rng.normal(0, 1.5, 3)
+            tm.step(t, [report(t, z, tuple(zv), emitter=emitter)], own(t))
+            if k > 25:
+                err.append(np.linalg.norm(tm.tracks["icao:AA0001"].filter.x[:2] - pos[:2]))
+        errors[bool(imm_types)] = np.sqrt(np.mean(np.square(err)))
+    assert errors[True] < errors[False]
