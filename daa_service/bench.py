@@ -101,6 +101,22 @@ def main(args: argparse.Namespace) -> int:
                   f"{result['seconds']:.3f} s); DaidalusAlerting (C++) ≈ 33 µs, target ≤ "
                   f"{result['target_us_per_intruder_step']} µs")
         return 0
+    if args.what == "tracking":
+        r = bench_tracking(runs_per_kind=1, n_tracks=100) if args.quick else bench_tracking()
+        if args.json:
+            print(json.dumps(r))
+        else:
+            print(f"tracking: position RMSE {r['pos_rmse_m']} m filtered vs {r['raw_pos_rmse_m']} m raw "
+                  f"(ratio {r['pos_rmse_ratio']}, target ≤ 0.5); velocity {r['vel_rmse_mps']} vs "
+                  f"{r['raw_vel_rmse_mps']} m/s (ratio {r['vel_rmse_ratio']})")
+            print(f"  ANEES {r['anees']} (95% bounds {r['anees_bounds']}, {r['nees_samples']} samples); "
+                  f"ANIS {r['anis']} (bounds {r['anis_bounds']})")
+            print(f"  constant-velocity tracks: {r['updates_per_s_cv_only']:,} updates/s on one core (target ≥ 10,000); "
+                  f"1000 tracks at 2 Hz use {r['core_fraction_1000_tracks_2hz_cv_only'] * 100:.1f}% of a core "
+                  f"(target ≤ 20%)")
+            print(f"  with {r['imm_share'] * 100:.0f}% of them IMM: {r['updates_per_s']:,} updates/s, "
+                  f"{r['core_fraction_1000_tracks_2hz'] * 100:.1f}% of a core")
+        return 0
     if args.what == "ingest":
         result = bench_ingest(args.frames)
         result["tick_ms"] = {str(n): round(bench_tick(n), 3) for n in (1, 20, 200)}
@@ -177,3 +193,104 @@ def bench_alerting(daa_path: str | None, conf: str | None, repeats: int = 3) -> 
     return {"file": daa_path, "intruders": intruders, "steps": steps, "rows": rows,
             "us_per_intruder_step": round(best / rows * 1e6, 3), "seconds": round(best, 4),
             "daidalus_cpp_us_per_intruder_step": 33.0, "target_us_per_intruder_step": round(33.0 / 6, 2)}
+
+
+def bench_tracking(runs_per_kind: int = 12, seed: int = 11, tracking=None, n_tracks: int = 1000) -> dict:
+    """Accuracy and consistency on synthetic GA and drone trajectories, then throughput."""
+    import dataclasses
+
+    from scipy.stats import chi2
+
+    from . import geo
+    from .config import TrackingConfig
+    from .model import AltitudeType, OwnshipState, TrafficReport, TrafficSource
+    from .sim.trajectories import SensorSpec, random_truth, sense
+    from .tracking.manager import TrackManager
+
+    rng = np.random.default_rng(seed)
+    anchor = geo.Anchor(51.5, -0.1, 0.0)
+    own = OwnshipState(0.0, 51.5, -0.1, 0.0, 0.0, 0.0, 0.0, 0.0, None)
+    kinds = ("ga_straight", "ga_turn", "ga_climb", "drone_straight", "drone_turn", "drone_climb")
+    sq_f_pos, sq_r_pos, sq_f_vel, sq_r_vel, nees, nis = [], [], [], [], [], []
+    for kind in kinds:
+        for _ in range(runs_per_kind):
+            truth = random_truth(rng, kind)
+            spec = SensorSpec(pos_sigma_m=rng.uniform(10, 30), vel_sigma_mps=rng.uniform(1, 2))
+            cfg = dataclasses.replace(tracking or TrackingConfig(), adsb_pos_sigma_m=spec.pos_sigma_m,
+                                      adsb_alt_sigma_m=spec.alt_sigma_m, adsb_vel_sigma_mps=spec.vel_sigma_mps,
+                                      adsb_vs_sigma_mps=spec.vs_sigma_mps)
+            tm = TrackManager(cfg)
+            arrival, t_s, pos, vel, idx = sense(truth, spec, rng)
+            lat, lon, alt = geo.from_ned(anchor, pos[:, 0], pos[:, 1], pos[:, 2])
+            order = np.argsort(arrival)
+            for k in order:  # delivered in arrival order: latency, sometimes out of order
+                r = TrafficReport(float(t_s[k]), "icao:B00001", TrafficSource.ADSB, 0xB00001, "", float(lat[k]),
+                                  float(lon[k]), float(alt[k]), AltitudeType.GEOMETRIC, *map(float, vel[k]),
+                                  emitter_type=truth.emitter_type)
+                track = tm.tracks.get("icao:B00001")
+                if track is not None and track.hits >= 3 and t_s[k] > track.filter.t_s:
+                    x, p = track.filter.predicted(float(t_s[k]))
+                    z, h, rr = tm._measure(r)
+                    y = z - h @ x
+                    nis.append(float(y @ np.linalg.solve(h @ p @ h.T + rr, y)))
+                tm.step(float(arrival[k]), [r], own)
+                track = tm.tracks.get("icao:B00001")
+                if track is None or track.hits < 5 or track.filter.t_s != t_s[k]:
+                    continue
+                x, p = track.filter.x, track.filter.P
+                err = x - np.concatenate([truth.pos[idx[k]], truth.vel[idx[k]]])
+                nees.append(float(err @ np.linalg.solve(p, err)))
+                sq_f_pos.append(float(err[:3] @ err[:3]))
+                sq_f_vel.append(float(err[3:] @ err[3:]))
+                e_raw = np.concatenate([pos[k] - truth.pos[idx[k]], vel[k] - truth.vel[idx[k]]])
+                sq_r_pos.append(float(e_raw[:3] @ e_raw[:3]))
+                sq_r_vel.append(float(e_raw[3:] @ e_raw[3:]))
+    k_nees, k_nis = len(nees), len(nis)
+    anees, anis = float(np.mean(nees)), float(np.mean(nis))
+    bounds = [float(chi2.ppf(0.025, 6 * k_nees) / k_nees), float(chi2.ppf(0.975, 6 * k_nees) / k_nees)]
+    nis_bounds = [float(chi2.ppf(0.025, 6 * k_nis) / k_nis), float(chi2.ppf(0.975, 6 * k_nis) / k_nis)]
+    result = {
+        "pos_rmse_m": round(math.sqrt(np.mean(sq_f_pos)), 2), "raw_pos_rmse_m": round(math.sqrt(np.mean(sq_r_pos)), 2),
+        "vel_rmse_mps": round(math.sqrt(np.mean(sq_f_vel)), 3), "raw_vel_rmse_mps": round(math.sqrt(np.mean(sq_r_vel)), 3),
+        "anees": round(anees, 3), "anees_bounds": [round(b, 3) for b in bounds], "nees_samples": k_nees,
+        "anis": round(anis, 3), "anis_bounds": [round(b, 3) for b in nis_bounds],
+    }
+    result["pos_rmse_ratio"] = round(result["pos_rmse_m"] / result["raw_pos_rmse_m"], 3)
+    result["vel_rmse_ratio"] = round(result["vel_rmse_mps"] / result["raw_vel_rmse_mps"], 3)
+    mixed = _tracking_throughput(rng, anchor, own, 0.15, n_tracks)
+    cv = _tracking_throughput(rng, anchor, own, 0.0, n_tracks)
+    result.update(mixed)
+    result["updates_per_s_cv_only"] = cv["updates_per_s"]
+    result["core_fraction_1000_tracks_2hz_cv_only"] = cv["core_fraction_1000_tracks_2hz"]
+    return result
+
+
+def _tracking_throughput(rng, anchor, own, imm_share: float = 0.15, n_tracks: int = 1000) -> dict:
+    """Updates per second of CPU for one track manager; the CPU share of 1000 tracks reported at 2 Hz."""
+    from . import geo
+    from .config import TrackingConfig
+    from .model import AltitudeType, TrafficReport, TrafficSource
+    from .tracking.manager import TrackManager
+
+    seconds, rate = 10, 2.0
+    tm = TrackManager(TrackingConfig())
+    start = rng.uniform(-20000, 20000, (n_tracks, 3)) * np.array([1, 1, 0.02]) - np.array([0, 0, 500])
+    vel = rng.normal(0, 40, (n_tracks, 3)) * np.array([1, 1, 0.02])
+    emitters = np.where(rng.random(n_tracks) < imm_share, 1, 3)  # manoeuvring light aircraft (IMM), rest CV
+    batches = []
+    for step in range(int(seconds * rate)):
+        t = step / rate
+        p = start + vel * t + rng.normal(0, 15, (n_tracks, 3))
+        lat, lon, alt = geo.from_ned(anchor, p[:, 0], p[:, 1], p[:, 2])
+        batches.append((t, [TrafficReport(t, f"icao:{i:06X}", TrafficSource.ADSB, i, "", float(lat[i]),
+                                          float(lon[i]), float(alt[i]), AltitudeType.GEOMETRIC,
+                                          *map(float, vel[i]), emitter_type=int(emitters[i]))
+                            for i in range(n_tracks)]))
+    t0 = time.process_time()
+    for t, reports in batches:
+        tm.step(t, reports, own)
+        tm.predict_all(t, own)
+    cpu = time.process_time() - t0
+    updates = tm.counts["updates"] + tm.counts["initiated"]
+    return {"updates_per_s": round(updates / cpu), "tracks": len(tm.tracks),
+            "core_fraction_1000_tracks_2hz": round(cpu / seconds * 1000 / n_tracks, 3), "imm_share": imm_share}

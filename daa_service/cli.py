@@ -119,9 +119,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_alerting)
 
     p = sub.add_parser("bench", help="benchmarks that print numbers")
-    p.add_argument("what", choices=["ingest", "alerting"])
+    p.add_argument("what", choices=["ingest", "alerting", "tracking"])
     p.add_argument("file", nargs="?", help="alerting: the .daa file (default: a synthetic 200-intruder file)")
     p.add_argument("--conf", help="alerting: the .conf (default: the DO-365A preset)")
+    p.add_argument("--quick", action="store_true", help="tracking: a small run (for smoke tests)")
     p.add_argument("--frames", type=int, default=200_000)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_bench)

@@ -92,8 +92,8 @@ class IngestConfig:
 @dataclass(frozen=True, slots=True)
 class TrackingConfig:
     enabled: bool = True  # false: dead-reckon the latest report of each intruder instead
-    accel_density_m2ps3: float = 1.0  # horizontal white-noise acceleration spectral density
-    vertical_accel_density_m2ps3: float = 0.1
+    accel_density_m2ps3: float = 0.1  # horizontal white-noise acceleration spectral density (bench-consistent)
+    vertical_accel_density_m2ps3: float = 0.03
     # ADSB_VEHICLE carries no accuracy fields: noise per source is configuration.
     adsb_pos_sigma_m: float = 15.0
     adsb_alt_sigma_m: float = 10.0

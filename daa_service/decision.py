@@ -18,6 +18,7 @@ from .detection.alerting import most_urgent_order
 from .detection.detector import Assessment, Detector, make_detector
 from .model import Advisory, OwnshipState, Threat, ThreatLevel, TrafficReport
 from .resolution import Encounter, Law, make_law
+from .tracking.manager import TrackView
 
 
 @dataclass(frozen=True, slots=True)
@@ -54,6 +55,11 @@ def snapshot(now_s: float, ownship: OwnshipState, traffic: list[TrafficReport]) 
         own_v = np.array([ownship.vn_mps, ownship.ve_mps, ownship.vd_mps])
         pos = pos + vel * age[:, None] - own_v * own_age
     return Snapshot(now_s, ownship, tuple(r.key for r in traffic), tuple(r.icao for r in traffic), pos, vel)
+
+
+def snapshot_from_tracks(view: TrackView, ownship: OwnshipState) -> Snapshot:
+    """The tracker's confirmed tracks at the tick time (positions already relative to the ownship)."""
+    return Snapshot(view.t_s, ownship, view.keys, view.icaos, view.rel_position_m, view.velocity_mps)
 
 
 def threats(snap: Snapshot, a: Assessment) -> list[Threat]:

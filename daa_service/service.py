@@ -19,13 +19,14 @@ from dataclasses import dataclass
 from .clock import Clock, Ticker
 from .commander import Commander, ModeAck, ReportCollision, SendSetpoint, SetMode, State
 from .config import Config
-from .decision import Decider, Decision, snapshot
+from .decision import Decider, Decision, snapshot, snapshot_from_tracks
 from .link import outbound
 from .link.codec import MavCodec
 from .link.ingest import Ingest
 from .link.mav import dialect
 from .link.transport import Endpoint
 from .systemd import Notifier
+from .tracking.manager import TrackManager
 
 log = logging.getLogger(__name__)
 
@@ -51,6 +52,7 @@ class Service:
         self.clock = clock or Clock(cfg.service.time_scale)
         self.ingest = Ingest(cfg.mavlink, cfg.ingest)
         self.decider = Decider(cfg.detection, cfg.resolution)
+        self.tracker = TrackManager(cfg.tracking) if cfg.tracking.enabled else None
         self.commander = Commander(cfg.commander, self.decider.law.collision_action)
         self.decision: Decision | None = None
         self.tick_stats = TickStats()
@@ -160,9 +162,14 @@ class Service:
     def decide(self, now: float) -> Decision | None:
         ing = self.ingest
         ing.expire_traffic(now)
+        reports = ing.drain_reports()
+        if self.tracker is not None:
+            self.decider.detector.forget(self.tracker.step(now, reports, ing.ownship))
         if ing.ownship is None:
             return None
-        return self.decider.step(snapshot(now, ing.ownship, list(ing.traffic.values())))
+        if self.tracker is None:
+            return self.decider.step(snapshot(now, ing.ownship, list(ing.traffic.values())))
+        return self.decider.step(snapshot_from_tracks(self.tracker.predict_all(now, ing.ownship), ing.ownship))
 
     async def _commander(self) -> None:
         ticker = Ticker(self.clock, self.cfg.commander.setpoint_hz)
@@ -192,6 +199,7 @@ class Service:
             "ownship_age_s": round(self.ingest.ownship_age_s(now), 3),
             "mode": self.ingest.status.mode if self.ingest.status else None,
             "traffic": len(self.ingest.traffic),
+            "tracking": self.tracker.summary() if self.tracker is not None else None,
             "accepted": dict(self.ingest.accepted),
             "rejected": dict(self.ingest.rejected),
             "links": {n: {"connected": ep.connected, "reconnects": ep.reconnects, **ep.counters.as_dict()}

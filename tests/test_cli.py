@@ -81,3 +81,14 @@ def test_bench_alerting_json_has_the_promised_keys(tmp_path):
     assert out.returncode == 0, out.stderr
     result = json.loads(out.stdout)
     assert result["intruders"] == 10 and result["steps"] == 20 and result["us_per_intruder_step"] > 0
+
+
+def test_bench_tracking_json_has_the_promised_keys():
+    out = subprocess.run(CLI + ["bench", "tracking", "--json", "--quick"], capture_output=True, text=True,
+                         timeout=300)
+    assert out.returncode == 0, out.stderr
+    r = json.loads(out.stdout)
+    for key in ("pos_rmse_ratio", "vel_rmse_ratio", "anees", "anees_bounds", "updates_per_s",
+                "core_fraction_1000_tracks_2hz"):
+        assert key in r
+    assert 0 < r["pos_rmse_ratio"] < 1 and len(r["anees_bounds"]) == 2

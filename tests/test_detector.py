@@ -91,3 +91,12 @@ def test_sensor_uncertainty_inflation_turns_a_near_miss_into_an_alert():
                          np.array([1.0]), np.array([0.5])) for lvl in alerter.levels)
     assert isinstance(dets[0], WcvTaumod) and dets[0].dthr_m[0] == pytest.approx(2000 * 0.3048 + 1.5 * 30)  # TTHR 0: no velocity term
     assert assess(alerter, s, v, cfg.lookahead_s, dets).levels[0] >= 2
+
+
+def test_filter_bank_reuses_the_slots_of_forgotten_intruders():
+    bank = AlertFilterBank(load_conf(alerter_path("DO_365A")), capacity=2)
+    for i in range(50):
+        bank.update([f"k{i}"], np.array([1]), float(i))
+        bank.forget([f"k{i}"])
+    assert len(bank._last) == 2  # never grew
+    assert bank.update(["k3"], np.array([2]), 100.0)[0] == 2  # a returning key starts over

@@ -99,9 +99,9 @@ def test_tentative_then_confirmed_then_coasting_then_deleted():
 def test_covariance_grows_while_coasting_through_dropouts():
     tm = TrackManager(TrackingConfig())
     fly(tm, [float(t) for t in range(10)])
-    p_fresh = tm.predict_all(9.0, own(9.0)).position_cov[0]
-    p_coast = tm.predict_all(14.0, own(14.0)).position_cov[0]
-    assert np.trace(p_coast) > 2 * np.trace(p_fresh)
+    traces = [np.trace(tm.predict_all(t, own(t)).position_cov[0]) for t in (9.0, 11.0, 14.0, 18.0)]
+    assert all(b > a for a, b in zip(traces, traces[1:]))  # uncertainty only grows without reports
+    assert traces[-1] > 3 * traces[0]
 
 
 def test_a_single_spoofed_jump_is_rejected():

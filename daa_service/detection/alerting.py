@@ -218,6 +218,7 @@ class AlertFilterBank:
         self._hyst = cfg.hysteresis_time_s
         self._persist = cfg.persistence_time_s
         self._slots: dict[str, int] = {}
+        self._free: list[int] = []
         self._alloc(capacity)
 
     def _alloc(self, capacity: int) -> None:
@@ -238,9 +239,13 @@ class AlertFilterBank:
         for i, key in enumerate(keys):
             slot = self._slots.get(key)
             if slot is None:
-                slot = self._slots[key] = len(self._slots)
-                if slot >= len(self._last):
-                    self._alloc(2 * len(self._last))
+                if self._free:
+                    slot = self._free.pop()
+                else:
+                    slot = len(self._slots)
+                    if slot >= len(self._last):
+                        self._alloc(2 * len(self._last))
+                self._slots[key] = slot
             out[i] = slot
         return out
 
@@ -282,7 +287,8 @@ class AlertFilterBank:
         for key in keys:
             slot = self._slots.pop(key, None)
             if slot is not None:
-                self._last_t[slot] = np.nan  # next user of a key starts over
+                self._last_t[slot] = np.nan  # its next user starts over
+                self._free.append(slot)
 
 
 # -- the seed's threat levels (seed 002) -----------------------------------------------------------------------

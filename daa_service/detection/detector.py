@@ -40,6 +40,9 @@ class Detector(Protocol):
     def clear(self, rel_pos: np.ndarray, rel_vel: np.ndarray) -> np.ndarray:
         """True where the pair is clear with margin (used on the resume velocity before handing back)."""
 
+    def forget(self, keys) -> None:
+        """Drop the memory of intruders that are gone."""
+
 
 _RELEASE_MARGIN = 1.5
 
@@ -65,6 +68,9 @@ class CylinderDetector:
         ttv = np.where(conflict, cpa.time_s, np.inf)
         return Assessment(levels, ttv, cpa, self.avoid_level,
                           f"{c.horizontal_protection_m:g} m / {c.vertical_protection_m:g} m cylinder")
+
+    def forget(self, keys) -> None:
+        """Nothing to forget: the cylinder keeps no memory."""
 
     def clear(self, rel_pos, rel_vel) -> np.ndarray:
         c = self._cfg

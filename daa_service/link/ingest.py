@@ -77,7 +77,8 @@ class Ingest:
         self.local: LocalPosition | None = None
         self.attitude: Attitude | None = None
         self.home: HomePosition | None = None
-        self.traffic: dict[str, TrafficReport] = {}
+        self.traffic: dict[str, TrafficReport] = {}  # latest per key
+        self.new_reports: deque[TrafficReport] = deque(maxlen=10_000)  # every accepted report, for the tracker
         self.acks: deque[CommandAck] = deque(maxlen=32)
         self.accepted = Counter()
         self.rejected = Counter()
@@ -103,6 +104,11 @@ class Ingest:
     def reject(self, t_s: float, reason: str, detail: str = "") -> None:
         self.rejected[reason] += 1
         self.recent_rejections.append(Rejection(t_s, reason, detail))
+
+    def drain_reports(self) -> list[TrafficReport]:
+        out = list(self.new_reports)
+        self.new_reports.clear()
+        return out
 
     def expire_traffic(self, now_s: float) -> None:
         timeout = self._cfg.traffic_timeout_s
@@ -198,6 +204,7 @@ class Ingest:
         if previous is not None and report.t_s < previous.t_s:
             return self.reject(t, "out_of_order", report.key)
         self.traffic[report.key] = report
+        self.new_reports.append(report)
         self.accepted[kind] += 1
 
     def _adsb(self, msg, t_s: float) -> None:

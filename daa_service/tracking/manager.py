@@ -95,6 +95,9 @@ class Gate:
         x, p = track.filter.predicted(t_s)
         return mahalanobis2(z - h @ x, h @ p @ h.T + r)
 
+    def threshold(self, dim: int) -> float:
+        return self._thresholds[dim]
+
     def accepts(self, d2: float, dim: int) -> bool:
         return d2 <= self._thresholds[dim]
 
@@ -137,13 +140,15 @@ class TrackManager:
         self.deleted: deque[str] = deque(maxlen=100)
 
     # The whole loop: place, associate, gate, update (or start a track), then sweep and cap.
-    def step(self, now_s: float, reports: list[TrafficReport], ownship: OwnshipState | None = None) -> None:
+    def step(self, now_s: float, reports: list[TrafficReport], ownship: OwnshipState | None = None) -> list[str]:
+        """Advance to ``now_s`` with ``reports``; returns the keys of tracks deleted on the way."""
         if ownship is not None:
             self._maybe_reanchor(ownship)
-        for report in sorted(reports, key=lambda r: r.t_s):
-            if self.anchor is None:
-                self.anchor = geo.Anchor(report.lat_deg, report.lon_deg, report.alt_m)
-            z, h, r = self._measure(report)
+        reports = sorted(reports, key=lambda r: r.t_s)
+        if reports and self.anchor is None:
+            self.anchor = geo.Anchor(reports[0].lat_deg, reports[0].lon_deg, reports[0].alt_m)
+        for report, ned in zip(reports, self._place(reports)):
+            z, h, r = self._measure(report, ned)
             track = self.associator.associate(report, self.tracks, self.gate, z, h, r)
             if track is None:
                 key = report.key or f"anon:{self.counts['anon']}"
@@ -154,17 +159,28 @@ class TrackManager:
                 self.rejected["older_than_track"] += 1
             else:
                 self._update(track, report, z, h, r)
-        self.deleted.extend(self.deleter.sweep(self.tracks, now_s))
-        self._cap()
+        gone = self.deleter.sweep(self.tracks, now_s) + self._cap()
+        self.deleted.extend(gone)
+        return gone
 
-    def _measure(self, report: TrafficReport):
-        n, e, d = geo.to_ned(self.anchor, report.lat_deg, report.lon_deg, report.alt_m)
+    def _place(self, reports: list[TrafficReport]) -> np.ndarray:
+        """Every report's position in the local frame, in one vectorised conversion."""
+        if not reports:
+            return np.zeros((0, 3))
+        lat = np.array([r.lat_deg for r in reports])
+        lon = np.array([r.lon_deg for r in reports])
+        alt = np.array([r.alt_m for r in reports])
+        return np.column_stack(geo.to_ned(self.anchor, lat, lon, alt))
+
+    def _measure(self, report: TrafficReport, ned: np.ndarray | None = None):
+        if ned is None:
+            ned = self._place([report])[0]
         vel = np.array([report.vn_mps, report.ve_mps, report.vd_mps]) if report.has_velocity else None
-        return self.noise.measurement(report, np.array([n, e, d], dtype=float), vel)
+        return self.noise.measurement(report, ned, vel)
 
     def _update(self, track: Track, report: TrafficReport, z, h, r) -> None:
-        d2 = self.gate.distance2(track, report.t_s, z, h, r)
-        if not self.gate.accepts(d2, len(z)):
+        accepted, _ = track.filter.gated_update(report.t_s, z, h, r, self.gate.threshold(len(z)))
+        if not accepted:
             track.outliers.append((report.t_s, z, h, r))
             self.rejected["gate"] += 1
             if self._outliers_consistent(track):
@@ -173,8 +189,6 @@ class TrackManager:
                 self.counts["reinitiated"] += 1
             return
         track.outliers.clear()
-        track.filter.predict_to(report.t_s)
-        track.filter.update(z, h, r)
         track.last_report_t_s = report.t_s
         track.hits += 1
         if report.callsign and report.callsign != track.callsign:
@@ -198,14 +212,16 @@ class TrackManager:
         sigma = math.sqrt(float(np.max(np.diag(pts[0][3])[:3])))
         return all(np.linalg.norm(p[1][:3] - (z0 + v * (p[0] - t0))) < 4 * sigma + 1e-9 for p in pts[1:-1])
 
-    def _cap(self) -> None:
+    def _cap(self) -> list[str]:
         excess = len(self.tracks) - self.cfg.max_tracks
         if excess <= 0:
-            return
+            return []
         dist = {k: float(np.hypot(*t.filter.x[:2])) for k, t in self.tracks.items()}  # anchor ≈ ownship
-        for key in sorted(dist, key=dist.get, reverse=True)[:excess]:
+        evicted = sorted(dist, key=dist.get, reverse=True)[:excess]
+        for key in evicted:
             del self.tracks[key]
             self.counts["evicted_far"] += 1
+        return evicted
 
     def _maybe_reanchor(self, own: OwnshipState) -> None:
         if self.anchor is None:

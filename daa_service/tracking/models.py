@@ -20,10 +20,13 @@ H_POS = np.hstack([np.eye(3), np.zeros((3, 3))])
 H_FULL = np.eye(DIM)
 
 
+_SHIFT = np.zeros((DIM, DIM))
+_SHIFT[:3, 3:] = np.eye(3)
+_EYE = np.eye(DIM)
+
+
 def cv_transition(dt: float) -> np.ndarray:
-    f = np.eye(DIM)
-    f[:3, 3:] = np.eye(3) * dt
-    return f
+    return _EYE + _SHIFT * dt
 
 
 def ct_transition(dt: float, omega: float) -> np.ndarray:
@@ -40,26 +43,43 @@ def ct_transition(dt: float, omega: float) -> np.ndarray:
     return f
 
 
+def _q_parts(horizontal_density: float, vertical_density: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Q = A·dt³/3 + B·dt²/2 + C·dt: the constant matrices of the white-noise-acceleration model."""
+    a, b, c = (np.zeros((DIM, DIM)) for _ in range(3))
+    for axis, density in enumerate((horizontal_density, horizontal_density, vertical_density)):
+        a[axis, axis] = density
+        b[axis, axis + 3] = b[axis + 3, axis] = density
+        c[axis + 3, axis + 3] = density
+    return a, b, c
+
+
+_Q_CACHE: dict[tuple[float, float], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+
 def process_noise(dt, horizontal_density: float, vertical_density: float) -> np.ndarray:
     """Q for continuous white-noise acceleration (spectral densities in m²/s³), ordered [pos…, vel…].
 
     Per axis: q·[[dt³/3, dt²/2], [dt²/2, dt]]. ``dt`` may be an array: then the result is (N, 6, 6).
     """
+    key = (horizontal_density, vertical_density)
+    parts = _Q_CACHE.get(key)
+    if parts is None:
+        parts = _Q_CACHE[key] = _q_parts(*key)
+    a, b, c = parts
     dt = np.asarray(dt, dtype=float)
-    q = np.zeros(dt.shape + (DIM, DIM))
-    for axis, density in enumerate((horizontal_density, horizontal_density, vertical_density)):
-        q[..., axis, axis] = density * dt ** 3 / 3
-        q[..., axis, axis + 3] = q[..., axis + 3, axis] = density * dt ** 2 / 2
-        q[..., axis + 3, axis + 3] = density * dt
-    return q
+    if dt.ndim == 0:
+        d = float(dt)
+        return a * (d ** 3 / 3) + b * (d * d / 2) + c * d
+    return (a[None] * (dt ** 3 / 3)[:, None, None] + b[None] * (dt ** 2 / 2)[:, None, None]
+            + c[None] * dt[:, None, None])
 
 
 @dataclass(frozen=True, slots=True)
 class NoiseModel:
     """Per-source measurement noise (ADSB_VEHICLE carries no accuracy fields) and process noise."""
 
-    accel_density_m2ps3: float = 1.0
-    vertical_accel_density_m2ps3: float = 0.1
+    accel_density_m2ps3: float = 0.1
+    vertical_accel_density_m2ps3: float = 0.03
     adsb_pos_sigma_m: float = 15.0
     adsb_alt_sigma_m: float = 10.0
     adsb_vel_sigma_mps: float = 1.5
@@ -156,6 +176,34 @@ class TrackFilter:
         for kf in self._kfs:
             kf.H, kf.R = h, r
         (self._imm or self._kfs[0]).update(z)
+
+    def gated_update(self, t_s: float, z: np.ndarray, h: np.ndarray, r: np.ndarray,
+                     threshold: float) -> tuple[bool, float]:
+        """Predict to ``t_s`` and update, unless the innovation's Mahalanobis² exceeds ``threshold``.
+
+        For a plain KF the gate reads filterpy's own innovation statistics after the update and rolls back on
+        rejection (rare), so the common path does the Kalman algebra once. Returns (accepted, d²).
+        """
+        if self._imm is not None:
+            x, p = self.predicted(t_s)
+            d2 = mahalanobis2(z - h @ x, h @ p @ h.T + r)
+            if d2 > threshold:
+                return False, d2
+            self.predict_to(t_s)
+            self.update(z, h, r)
+            return True, d2
+        kf = self._kfs[0]
+        saved = (kf.x, kf.P, self.t_s)
+        x, p = self.predicted(t_s)
+        kf.x, kf.P = x, p
+        kf.H, kf.R = h, r
+        kf.update(z)
+        d2 = float(kf.mahalanobis) ** 2
+        if d2 > threshold:
+            kf.x, kf.P, self.t_s = saved
+            return False, d2
+        self.t_s = max(self.t_s, t_s)
+        return True, d2
 
 
 def mahalanobis2(y: np.ndarray, s: np.ndarray) -> float:
