@@ -24,8 +24,9 @@ def test_cpa_is_the_minimum_over_time(d, v):
     ts = np.linspace(0, 600, 601)
     traj = d[0, :2] + np.outer(ts, v[0, :2])
     sampled = np.hypot(traj[:, 0], traj[:, 1]).min()
-    # below 3e-5 m/s the relative velocity counts as zero: allow what it could have moved in 600 s
-    assert cpa.horizontal_m[0] <= sampled + 1e-6 + 600 * float(np.hypot(v[0, 0], v[0, 1])) * (np.hypot(v[0, 0], v[0, 1]) < 3.2e-5)
+    speed = float(np.hypot(v[0, 0], v[0, 1]))
+    slack = 600 * speed if speed ** 2 <= 1e-9 else 0.0  # that slow counts as zero relative velocity
+    assert cpa.horizontal_m[0] <= sampled + 1e-6 + slack
 
 
 @given(vec3, vel3, vec3, vel3, st.floats(0, 2 * np.pi))
