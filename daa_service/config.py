@@ -153,6 +153,23 @@ class CommanderConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class StatusConfig:
+    """The Zenoh status bus. The default is a peer listening on loopback only, with multicast scouting off."""
+
+    enabled: bool = True
+    mode: str = "peer"  # "peer" or "client"
+    listen: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
+    connect: tuple[str, ...] = ()
+    multicast_scouting: bool = False
+    status_hz: float = 2.0
+    tracks_hz: float = 1.0
+    alerts_hz: float = 2.0
+    advisory_hz: float = 2.0
+    health_hz: float = 0.5
+    queue_size: int = 64
+
+
+@dataclass(frozen=True, slots=True)
 class Config:
     service: ServiceConfig = field(default_factory=ServiceConfig)
     links: LinksConfig = field(default_factory=LinksConfig)
@@ -162,6 +179,7 @@ class Config:
     detection: DetectionConfig = field(default_factory=DetectionConfig)
     resolution: ResolutionConfig = field(default_factory=ResolutionConfig)
     commander: CommanderConfig = field(default_factory=CommanderConfig)
+    status: StatusConfig = field(default_factory=StatusConfig)
 
 
 def _describe(tp: object, key: str) -> str:
@@ -255,6 +273,12 @@ def _validate(cfg: Config, source: str) -> None:
     if cfg.resolution.law not in LAWS:
         raise ConfigError(f"{source}: key 'resolution.law': got {cfg.resolution.law!r}, expected one of "
                           f"{', '.join(sorted(LAWS))}")
+    if cfg.status.mode not in ("peer", "client"):
+        raise ConfigError(f"{source}: key 'status.mode': got {cfg.status.mode!r}, expected \"peer\" or \"client\"")
+    for key in ("status_hz", "tracks_hz", "alerts_hz", "advisory_hz", "health_hz"):
+        if not getattr(cfg.status, key) > 0:
+            raise ConfigError(f"{source}: key 'status.{key}': got {getattr(cfg.status, key)!r}, expected a positive "
+                              "number in hertz")
     from .detection.detector import PRESETS, alerter_path
 
     if cfg.detection.alerter != "cylinder" and not alerter_path(cfg.detection.alerter).is_file():

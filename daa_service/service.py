@@ -13,11 +13,13 @@ import contextlib
 import logging
 import math
 import signal
+import time
 from collections import deque
 from dataclasses import dataclass
 
 from .clock import Clock, Ticker
 from .commander import Commander, ModeAck, ReportCollision, SendSetpoint, SetMode, State
+from . import config as config_mod
 from .config import Config
 from .decision import Decider, Decision, snapshot, snapshot_from_tracks
 from .link import outbound
@@ -26,6 +28,8 @@ from .link.ingest import Ingest
 from .link.mav import dialect
 from .link.transport import Endpoint
 from .systemd import Notifier
+from .status import payloads
+from .status.bus import StatusBus
 from .tracking.manager import TrackManager
 
 log = logging.getLogger(__name__)
@@ -53,6 +57,10 @@ class Service:
         self.ingest = Ingest(cfg.mavlink, cfg.ingest)
         self.decider = Decider(cfg.detection, cfg.resolution)
         self.tracker = TrackManager(cfg.tracking) if cfg.tracking.enabled else None
+        self.last_view = None
+        self.status_errors = 0
+        self.bus = StatusBus(cfg.status, cfg.service.vehicle_id, config_mod.to_dict(cfg)) if cfg.status.enabled \
+            else None
         self.commander = Commander(cfg.commander, self.decider.law.collision_action)
         self.decision: Decision | None = None
         self.tick_stats = TickStats()
@@ -169,7 +177,8 @@ class Service:
             return None
         if self.tracker is None:
             return self.decider.step(snapshot(now, ing.ownship, list(ing.traffic.values())))
-        return self.decider.step(snapshot_from_tracks(self.tracker.predict_all(now, ing.ownship), ing.ownship))
+        self.last_view = self.tracker.predict_all(now, ing.ownship)
+        return self.decider.step(snapshot_from_tracks(self.last_view, ing.ownship))
 
     async def _commander(self) -> None:
         ticker = Ticker(self.clock, self.cfg.commander.setpoint_hz)
@@ -184,6 +193,44 @@ class Service:
             if was_in_control and self.commander.state is State.LOCKED_OUT:
                 self.decider.reset()  # the encounter is no longer ours to judge from the take-over velocity
             await ticker.wait()
+
+    async def _status(self) -> None:
+        """Publish at each topic's rate; building payloads is cheap, the bus's thread does the I/O."""
+        if self.bus is None:
+            return
+        await asyncio.get_running_loop().run_in_executor(None, self.bus.start)
+        st = self.cfg.status
+        rates = {"status": st.status_hz, "tracks": st.tracks_hz, "alerts": st.alerts_hz,
+                 "advisory": st.advisory_hz, "health": st.health_hz}
+        due = dict.fromkeys(rates, self.clock.now())
+        ticker = Ticker(self.clock, max(rates.values()) * 2)
+        while True:
+            now = self.clock.now()
+            for topic, hz in rates.items():
+                if now >= due[topic]:
+                    due[topic] = max(due[topic] + 1.0 / hz, now)
+                    try:
+                        self.bus.offer(topic, self._payload(topic, now))
+                    except Exception:  # a status bug must never take avoidance down with it
+                        self.status_errors += 1
+                        if self.status_errors == 1:
+                            log.exception("status payload %s failed (further failures only counted)", topic)
+            await ticker.wait()
+
+    def _payload(self, topic: str, now: float) -> dict:
+        vid, wall = self.cfg.service.vehicle_id, time.time()
+        ing, dec, state = self.ingest, self.decision, self.commander.state.value
+        if topic == "status":
+            return payloads.status(vid, now, wall, ing.status, ing.ownship, state, self.decider.law.name,
+                                   self.decider.detector.name)
+        if topic == "tracks":
+            levels = {t.key: t.alert_level for t in dec.threats} if dec is not None else {}
+            return payloads.tracks(vid, now, wall, ing.ownship, self.last_view, levels)
+        if topic == "alerts":
+            return payloads.alerts(vid, now, wall, dec)
+        if topic == "advisory":
+            return payloads.advisory(vid, now, wall, dec, state)
+        return payloads.health(vid, now, wall, self.health())
 
     async def _health(self) -> None:
         while True:
@@ -211,6 +258,7 @@ class Service:
             "setpoints_sent": self.commander.setpoints_sent,
             "setpoints_withheld_stale": self.commander.setpoints_withheld_stale,
             "control_events": [(round(e.t_s, 2), e.kind, e.reason) for e in self.commander.events[-10:]],
+            "status_bus": {**self.bus.summary(), "payload_errors": self.status_errors} if self.bus is not None else None,
         }
 
     # -- lifecycle ------------------------------------------------------------------------------------------
@@ -227,7 +275,8 @@ class Service:
             async with asyncio.TaskGroup() as tg:
                 order = [(f"link:{n}", ep.run) for n, ep in self.endpoints.items()] + [
                     ("ingest", self._ingest), ("streams", self._streams), ("heartbeat", self._heartbeat),
-                    ("tick", self._tick), ("commander", self._commander), ("health", self._health)]
+                    ("tick", self._tick), ("commander", self._commander), ("status", self._status),
+                    ("health", self._health)]
                 for name, fn in order:
                     self.tasks[name] = tg.create_task(fn(), name=name)
                 self._notifier.ready()
@@ -258,4 +307,6 @@ class Service:
             task.cancel()
             with contextlib.suppress(asyncio.CancelledError):
                 await task
+        if self.bus is not None:
+            await asyncio.get_running_loop().run_in_executor(None, self.bus.stop)  # liveliness goes with it
         log.info("daa-service stopped: %s", self.health())

@@ -18,7 +18,7 @@ from conftest import FIXTURES
 
 pytestmark = pytest.mark.e2e
 SCALE = 8.0
-CFG = Config()
+CFG = config_mod.replace(Config(), status={"enabled": False})  # the status bus has its own tests
 H, V = CFG.detection.horizontal_protection_m, CFG.detection.vertical_protection_m
 
 

@@ -1,0 +1,1 @@
+"""The status bus on Eclipse Zenoh: the only package besides link/ that imports a middleware (zenoh)."""

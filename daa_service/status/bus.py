@@ -1,0 +1,113 @@
+"""Publishing on Zenoh without ever blocking the decision tick.
+
+The service hands payloads to :meth:`StatusBus.offer` (never blocks: a bounded queue drops the oldest and counts
+it); a worker thread owns the Zenoh session and does the puts. Zenoh's own callbacks (the config queryable) run
+on Zenoh's threads and only read an immutable snapshot.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+from collections import deque
+
+from ..config import StatusConfig
+from . import payloads
+
+log = logging.getLogger(__name__)
+
+
+def zenoh_config(mode: str, listen: tuple[str, ...] = (), connect: tuple[str, ...] = (),
+                 multicast_scouting: bool = False):
+    import zenoh
+
+    c = zenoh.Config()
+    c.insert_json5("mode", json.dumps(mode))
+    if listen:
+        c.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    if connect:
+        c.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    c.insert_json5("scouting/multicast/enabled", json.dumps(multicast_scouting))
+    return c
+
+
+def open_session(mode: str, listen=(), connect=(), multicast_scouting: bool = False):
+    import zenoh
+
+    return zenoh.open(zenoh_config(mode, tuple(listen), tuple(connect), multicast_scouting))
+
+
+class StatusBus:
+    def __init__(self, cfg: StatusConfig, vehicle_id: str, running_config: dict) -> None:
+        self.cfg = cfg
+        self.vehicle_id = vehicle_id
+        self._config_json = json.dumps(payloads.envelope(vehicle_id, 0.0, 0.0, config=running_config))
+        self._queue: deque[tuple[str, str]] = deque(maxlen=cfg.queue_size)
+        self._wake = threading.Condition()
+        self._stop = False
+        self.drops = 0
+        self.published = 0
+        self.error: str | None = None
+        self._thread: threading.Thread | None = None
+        self._ready = threading.Event()
+
+    # -- called from the event loop ---------------------------------------------------------------------------
+    def start(self) -> None:
+        self._thread = threading.Thread(target=self._run, name="status-bus", daemon=True)
+        self._thread.start()
+        self._ready.wait(10.0)
+
+    def offer(self, topic: str, payload: dict) -> None:
+        """Queue a payload for ``daa/<vehicle>/<topic>``; drops the oldest when full. Never blocks."""
+        text = json.dumps(payload, separators=(",", ":"), allow_nan=False)
+        with self._wake:
+            if len(self._queue) == self._queue.maxlen:
+                self.drops += 1
+            self._queue.append((topic, text))
+            self._wake.notify()
+
+    def stop(self) -> None:
+        with self._wake:
+            self._stop = True
+            self._wake.notify()
+        if self._thread is not None:
+            self._thread.join(10.0)
+
+    # -- the worker thread ------------------------------------------------------------------------------------
+    def _run(self) -> None:
+        c = self.cfg
+        try:
+            session = open_session(c.mode, c.listen, c.connect, c.multicast_scouting)
+        except Exception as exc:  # the bus is optional: the service flies on without it
+            self.error = f"cannot open Zenoh session: {exc}"
+            log.error("status bus: %s", self.error)
+            self._ready.set()
+            return
+        vid = self.vehicle_id
+        try:
+            pubs = {t: session.declare_publisher(payloads.key(vid, t)) for t in payloads.TOPICS}
+            token = session.liveliness().declare_token(payloads.alive_key(vid))
+            queryable = session.declare_queryable(
+                payloads.config_key(vid), lambda q: q.reply(payloads.config_key(vid), self._config_json))
+            log.info("status bus: Zenoh %s on %s, publishing daa/%s/*", c.mode, list(c.listen) or list(c.connect), vid)
+            self._ready.set()
+            while True:
+                with self._wake:
+                    while not self._queue and not self._stop:
+                        self._wake.wait()
+                    if self._stop and not self._queue:
+                        break
+                    topic, text = self._queue.popleft()
+                pubs[topic].put(text)
+                self.published += 1
+            queryable.undeclare()
+            token.undeclare()
+            for p in pubs.values():
+                p.undeclare()
+        finally:
+            self._ready.set()
+            session.close()
+
+    def summary(self) -> dict:
+        return {"published": self.published, "drops": self.drops, "error": self.error}

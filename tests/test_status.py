@@ -1,0 +1,133 @@
+"""The status bus over real Zenoh sessions on loopback: keys, liveliness, the config queryable, a router."""
+
+import asyncio
+import json
+import socket
+import threading
+import time
+
+import pytest
+
+from daa_service import config as config_mod
+from daa_service.config import Config
+from daa_service.sim import scenario as sc
+from daa_service.sim.encounter import fly
+from daa_service.status.bus import open_session
+
+from conftest import FIXTURES
+
+TOPICS = ("status", "tracks", "alerts", "advisory", "health")
+
+
+def free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Collector:
+    def __init__(self, session):
+        self.samples = []  # (wall time, key, payload)
+        self.lock = threading.Lock()
+        self.sub = session.declare_subscriber("daa/**", self._on)
+
+    def _on(self, sample):
+        with self.lock:
+            self.samples.append((time.monotonic(), str(sample.key_expr), json.loads(sample.payload.to_string())))
+
+    def keys(self):
+        with self.lock:
+            return {k for _, k, _ in self.samples}
+
+    def last(self, key):
+        with self.lock:
+            return next((p for _, k, p in reversed(self.samples) if k == key), None)
+
+
+def status_cfg(port, **extra):
+    return config_mod.replace(Config(), status={"listen": (f"tcp/127.0.0.1:{port}",), "health_hz": 2.0, **extra})
+
+
+def test_service_publishes_every_key_within_a_second_answers_config_and_liveliness_goes_away():
+    port = free_port()
+    watcher = open_session("peer", connect=[f"tcp/127.0.0.1:{port}"])
+    col = Collector(watcher)
+    alive_events = []
+    live = watcher.liveliness().declare_subscriber("daa/*/alive", lambda s: alive_events.append(str(s.kind)),
+                                                   history=True)
+    seen = {}
+
+    async def watch(vehicle, service, clock):
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 8:
+            if {f"daa/uav1/{t}" for t in TOPICS} <= col.keys():
+                break
+            await asyncio.sleep(0.05)
+        first = {}
+        for t in TOPICS:
+            stamps = [w for w, k, _ in col.samples if k == f"daa/uav1/{t}"]
+            first[t] = stamps[0] if stamps else None
+        seen["first"] = first
+        # every key keeps arriving at least once a second
+        await asyncio.sleep(2.0)
+        now = time.monotonic()
+        seen["recent"] = {t: any(now - w < 1.0 for w, k, _ in col.samples if k == f"daa/uav1/{t}") for t in TOPICS}
+        replies = await asyncio.get_running_loop().run_in_executor(
+            None, lambda: [r.ok.payload.to_string() for r in watcher.get("daa/uav1/config") if r.ok])
+        seen["config"] = json.loads(replies[0]) if replies else None
+        alive = await asyncio.get_running_loop().run_in_executor(
+            None, lambda: [str(r.ok.key_expr) for r in watcher.liveliness().get("daa/*/alive") if r.ok])
+        seen["alive"] = alive
+
+    s = sc.load(FIXTURES / "scenarios" / "headon.toml")
+    asyncio.run(fly(s, status_cfg(port), time_scale=1.0, duration_s=6.0, hook=watch))
+    time.sleep(1.0)
+    try:
+        assert all(seen["first"].values()), seen["first"]
+        assert all(seen["recent"].values()), seen["recent"]
+        st = col.last("daa/uav1/status")
+        assert st["schema"] == 1 and st["vehicle_id"] == "uav1" and st["mode"] in ("AUTO", "GUIDED")
+        assert st["ownship"]["lat_deg"] == pytest.approx(51.5, abs=0.01)
+        tracks = col.last("daa/uav1/tracks")["tracks"]
+        assert tracks and tracks[0]["key"] == "icao:A0C001"
+        assert seen["config"]["config"]["service"]["vehicle_id"] == "uav1"
+        assert seen["config"]["config"]["status"]["listen"] == [f"tcp/127.0.0.1:{port}"]
+        assert seen["alive"] == ["daa/uav1/alive"]
+        assert alive_events[0].endswith("PUT") and alive_events[-1].endswith("DELETE")  # gone with the service
+    finally:
+        live.undeclare()
+        col.sub.undeclare()
+        watcher.close()
+
+
+def test_alerts_and_advisory_carry_reasons_during_an_encounter():
+    port = free_port()
+    watcher = open_session("peer", connect=[f"tcp/127.0.0.1:{port}"])
+    col = Collector(watcher)
+    s = sc.load(FIXTURES / "scenarios" / "headon.toml")
+    asyncio.run(fly(s, status_cfg(port), time_scale=4.0, duration_s=24.0))
+    try:
+        alerts = [p for _, k, p in col.samples if k == "daa/uav1/alerts" and p["alerts"]]
+        assert alerts and "closest approach" in alerts[-1]["alerts"][0]["reason"]
+        adv = [p for _, k, p in col.samples if k == "daa/uav1/advisory" and p["advisory"]]
+        assert adv and adv[-1]["advisory"]["law"] == "perpendicular" and adv[-1]["flying"]
+        assert adv[-1]["advisory"]["setpoint"]["ve_mps"] > 5  # the right turn of the head-on
+    finally:
+        col.sub.undeclare()
+        watcher.close()
+
+
+def test_a_client_connected_through_a_router_receives_the_same_data():
+    router_port, service_port = free_port(), free_port()
+    router = open_session("router", listen=[f"tcp/127.0.0.1:{router_port}"])
+    client = open_session("client", connect=[f"tcp/127.0.0.1:{router_port}"])
+    col = Collector(client)
+    cfg = status_cfg(service_port, connect=(f"tcp/127.0.0.1:{router_port}",))
+    s = sc.load(FIXTURES / "scenarios" / "headon.toml")
+    asyncio.run(fly(s, cfg, time_scale=1.0, duration_s=5.0))
+    try:
+        assert {f"daa/uav1/{t}" for t in TOPICS} <= col.keys()
+    finally:
+        col.sub.undeclare()
+        client.close()
+        router.close()
