@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import logging
 import sys
 
@@ -73,6 +74,25 @@ def cmd_alerting(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_dashboard(args: argparse.Namespace) -> int:
+    from .status.dashboard import Dashboard
+
+    _logging(args.log_level or "WARNING")
+    dash = Dashboard(args.connect, args.mode, "127.0.0.1", args.http_port, terminal=not args.no_terminal)
+    with contextlib.suppress(KeyboardInterrupt):
+        asyncio.run(dash.run(args.duration))
+    return 0
+
+
+def cmd_zenoh_router(args: argparse.Namespace) -> int:
+    from .status.dashboard import run_router
+
+    _logging(args.log_level or "INFO")
+    with contextlib.suppress(KeyboardInterrupt):
+        asyncio.run(run_router(args.listen, args.duration))
+    return 0
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from . import bench
 
@@ -117,6 +137,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--nohys", action="store_true", help="hysteresis, persistence and M-of-N off")
     p.add_argument("--ownship", help="aircraft to use as ownship (default: the first of each time step)")
     p.set_defaults(func=cmd_alerting)
+
+    p = sub.add_parser("dashboard", help="live view of every vehicle on the status bus (terminal + web page)")
+    p.add_argument("--connect", nargs="+", default=["tcp/127.0.0.1:7447"], help="Zenoh endpoints to connect to")
+    p.add_argument("--mode", default="peer", choices=["peer", "client"])
+    p.add_argument("--http-port", type=int, default=8765, help="page on http://127.0.0.1:PORT/ (0: any free port)")
+    p.add_argument("--no-terminal", action="store_true", help="no terminal view")
+    p.add_argument("--duration", type=float, help="stop after this many seconds")
+    p.add_argument("--log-level")
+    p.set_defaults(func=cmd_dashboard)
+
+    p = sub.add_parser("zenoh-router", help="a Zenoh router, so a fleet can mesh across machines")
+    p.add_argument("--listen", nargs="+", default=["tcp/127.0.0.1:7447"],
+                   help="endpoints (tcp/0.0.0.0:7447 to accept other machines)")
+    p.add_argument("--duration", type=float, help="stop after this many seconds")
+    p.add_argument("--log-level")
+    p.set_defaults(func=cmd_zenoh_router)
 
     p = sub.add_parser("bench", help="benchmarks that print numbers")
     p.add_argument("what", choices=["ingest", "alerting", "tracking"])

@@ -145,7 +145,7 @@ class Threat:
             return f"no alert; closest approach {self.horizontal_miss_m:.0f} m in {self.time_to_cpa_s:.0f} s"
         when = "now" if self.time_to_volume_s <= 0 else (
             f"in {self.time_to_volume_s:.1f} s" if math.isfinite(self.time_to_volume_s) else "beyond the lookahead")
-        return f"alert level {self.alert_level}: {self.volume} {when}; closest approach " \
+        return f"alert level {self.alert_level}; enters the {self.volume} {when}; closest approach " \
                f"{self.horizontal_miss_m:.0f} m / {self.vertical_miss_m:.0f} m in {self.time_to_cpa_s:.1f} s"
 
 

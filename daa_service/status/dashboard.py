@@ -1,0 +1,177 @@
+"""``daa-service dashboard``: a Zenoh subscriber for any number of vehicles, with a terminal view and a live page.
+
+Zenoh callbacks run on Zenoh's threads; they hand each sample to the event loop with ``call_soon_threadsafe``.
+The page (served on 127.0.0.1 by a small asyncio HTTP server) gets the state at ``/state`` and every update as
+server-sent events at ``/events``, and redraws without reloading.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import logging
+import sys
+import time
+from importlib import resources
+
+from .bus import open_session
+
+log = logging.getLogger(__name__)
+
+
+class DashboardState:
+    """Latest payload per vehicle and topic, and who is alive. Event-loop side only."""
+
+    def __init__(self) -> None:
+        self.vehicles: dict[str, dict] = {}
+        self.listeners: set[asyncio.Queue] = set()
+        self.samples = 0
+
+    def apply(self, key: str, payload: dict | None, alive: bool | None = None) -> None:
+        parts = key.split("/")
+        if len(parts) != 3 or parts[0] != "daa":
+            return
+        vid, topic = parts[1], parts[2]
+        v = self.vehicles.setdefault(vid, {"alive": False})
+        if topic == "alive":
+            if alive is None:
+                return  # only liveliness (subscriber or query) says who is alive
+            v["alive"] = bool(alive)
+        elif payload is not None:
+            v[topic] = payload
+            self.samples += 1
+        event = {"vehicle": vid, "topic": topic, "payload": payload if topic != "alive" else {"alive": v["alive"]},
+                 "t": time.time()}
+        for q in list(self.listeners):
+            if q.full():
+                with contextlib.suppress(asyncio.QueueEmpty):
+                    q.get_nowait()  # a slow page loses old updates, never blocks the others
+            q.put_nowait(event)
+
+    def terminal_view(self) -> str:
+        lines = [f"daa-service dashboard — {len(self.vehicles)} vehicle(s), {self.samples} samples"]
+        for vid, v in sorted(self.vehicles.items()):
+            st = v.get("status", {})
+            adv = (v.get("advisory") or {}).get("advisory")
+            tracks = (v.get("tracks") or {}).get("tracks", [])
+            alerts = (v.get("alerts") or {}).get("alerts", [])
+            lines.append(f"{vid:12s} {'ALIVE' if v.get('alive') else 'gone '}  mode {st.get('mode')!s:8s} "
+                         f"commander {st.get('commander')!s:12s} tracks {len(tracks):3d} alerts {len(alerts):2d}"
+                         + (f"  advisory {adv['law']} vs {adv['threat']}" if adv else ""))
+            for a in alerts[:3]:
+                lines.append(f"    ! {a['key']}: {a['reason']}")
+        return "\n".join(lines)
+
+
+def _page(state: DashboardState) -> bytes:
+    html = resources.files("daa_service.status").joinpath("dashboard.html").read_text(encoding="utf-8")
+    initial = json.dumps(state.vehicles).replace("</", "<\\/")  # stays inside its <script> element
+    return html.replace("/*INITIAL_STATE*/", initial).encode()
+
+
+async def _http(state: DashboardState, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+    try:
+        request = await asyncio.wait_for(reader.readline(), 10)
+        while (await reader.readline()) not in (b"\r\n", b"\n", b""):
+            pass  # headers: nothing we need
+        parts = request.decode(errors="replace").split()
+        path = parts[1] if len(parts) > 1 else "/"
+        if path == "/":
+            body = _page(state)
+            writer.write(b"HTTP/1.1 200 OK\r\nContent-Type: text/html; charset=utf-8\r\nCache-Control: no-store\r\n"
+                         + f"Content-Length: {len(body)}\r\nConnection: close\r\n\r\n".encode() + body)
+        elif path == "/state":
+            body = json.dumps(state.vehicles).encode()
+            writer.write(b"HTTP/1.1 200 OK\r\nContent-Type: application/json\r\nCache-Control: no-store\r\n"
+                         + f"Content-Length: {len(body)}\r\nConnection: close\r\n\r\n".encode() + body)
+        elif path == "/events":
+            writer.write(b"HTTP/1.1 200 OK\r\nContent-Type: text/event-stream\r\nCache-Control: no-store\r\n"
+                         b"Connection: keep-alive\r\n\r\n")
+            q: asyncio.Queue = asyncio.Queue(maxsize=256)
+            state.listeners.add(q)
+            try:
+                while True:
+                    event = await q.get()
+                    writer.write(f"data: {json.dumps(event)}\n\n".encode())
+                    await writer.drain()
+            finally:
+                state.listeners.discard(q)
+        else:
+            writer.write(b"HTTP/1.1 404 Not Found\r\nContent-Length: 0\r\nConnection: close\r\n\r\n")
+        await writer.drain()
+    except (ConnectionError, asyncio.TimeoutError):
+        pass
+    finally:
+        writer.close()
+
+
+class Dashboard:
+    def __init__(self, connect: list[str], mode: str = "peer", http_host: str = "127.0.0.1", http_port: int = 8765,
+                 terminal: bool = True) -> None:
+        self.connect, self.mode = connect, mode
+        self.http_host, self.http_port = http_host, http_port
+        self.terminal = terminal
+        self.state = DashboardState()
+        self.bound_port: int | None = None
+        self.ready = asyncio.Event()
+
+    async def run(self, duration_s: float | None = None) -> None:
+        loop = asyncio.get_running_loop()
+        session = await loop.run_in_executor(None, lambda: open_session(self.mode, connect=self.connect))
+
+        def on_sample(sample) -> None:  # Zenoh's thread
+            try:
+                payload = json.loads(sample.payload.to_string())
+            except ValueError:
+                return
+            loop.call_soon_threadsafe(self.state.apply, str(sample.key_expr), payload)
+
+        def on_alive(sample) -> None:  # Zenoh's thread
+            alive = str(sample.kind).endswith("PUT")
+            loop.call_soon_threadsafe(self.state.apply, str(sample.key_expr), None, alive)
+
+        sub = session.declare_subscriber("daa/**", on_sample)
+        live = session.liveliness().declare_subscriber("daa/*/alive", on_alive, history=True)
+        server = await asyncio.start_server(lambda r, w: _http(self.state, r, w), self.http_host, self.http_port)
+        self.bound_port = server.sockets[0].getsockname()[1]
+        log.info("dashboard on http://%s:%d/ (Zenoh %s %s)", self.http_host, self.bound_port, self.mode, self.connect)
+        self.ready.set()
+        try:
+            async with server:
+                t0 = loop.time()
+                while duration_s is None or loop.time() - t0 < duration_s:
+                    await asyncio.sleep(1.0)
+                    # Reconcile with a liveliness query too: tokens declared before our link came up are not
+                    # always replayed to the subscriber.
+                    alive = await loop.run_in_executor(None, lambda: {
+                        str(r.ok.key_expr) for r in session.liveliness().get("daa/*/alive", timeout=1.0) if r.ok})
+                    for vid, v in list(self.state.vehicles.items()):
+                        key = f"daa/{vid}/alive"
+                        if v.get("alive") != (key in alive):
+                            self.state.apply(key, None, key in alive)
+                    for key in alive:
+                        if key.split("/")[1] not in self.state.vehicles:
+                            self.state.apply(key, None, True)
+                    if self.terminal:
+                        clear = "\x1b[2J\x1b[H" if sys.stdout.isatty() else ""
+                        print(clear + self.state.terminal_view() + f"\n(page: http://{self.http_host}:"
+                              f"{self.bound_port}/)", flush=True)
+        finally:
+            live.undeclare()
+            sub.undeclare()
+            await loop.run_in_executor(None, session.close)
+
+
+async def run_router(listen: list[str], duration_s: float | None = None) -> None:
+    """A Zenoh router so a fleet can mesh across machines (vehicles and dashboards connect to it)."""
+    loop = asyncio.get_running_loop()
+    session = await loop.run_in_executor(None, lambda: open_session("router", listen=listen))
+    log.info("zenoh router listening on %s", listen)
+    try:
+        if duration_s is None:
+            await asyncio.Event().wait()
+        else:
+            await asyncio.sleep(duration_s)
+    finally:
+        await loop.run_in_executor(None, session.close)

@@ -1,0 +1,120 @@
+"""The dashboard: a live service on Zenoh → the subscriber → a page in headless Chromium (DOM and screenshot)."""
+
+import asyncio
+import json
+import os
+import shutil
+import subprocess
+import threading
+import time
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from daa_service import config as config_mod
+from daa_service.config import Config
+from daa_service.sim import scenario as sc
+from daa_service.sim.encounter import fly
+from daa_service.status.dashboard import Dashboard, DashboardState
+
+from conftest import FIXTURES
+from test_status import free_port
+
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+if CHROMIUM is None and not os.environ.get("CI"):
+    pytest.skip("Debian's chromium is not installed (.ci/run installs it)", allow_module_level=True)
+
+
+def chromium(*args, tmp):
+    assert CHROMIUM, "chromium must be installed for the dashboard test (.ci/run installs it)"
+    cmd = [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+           "--disable-background-networking", "--disable-component-update", "--disable-sync",
+           f"--user-data-dir={tmp}", *args]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=90)
+
+
+def in_thread(coro_factory):
+    box = {}
+
+    def run():
+        loop = asyncio.new_event_loop()
+        box["loop"] = loop
+        try:
+            box["result"] = loop.run_until_complete(coro_factory())
+        except asyncio.CancelledError:
+            box["cancelled"] = True  # the test is done with it
+        except Exception as exc:  # surfaced by the test
+            box["error"] = exc
+
+    t = threading.Thread(target=run, daemon=True)
+    t.start()
+    return t, box
+
+
+def get_json(url):
+    with urllib.request.urlopen(url, timeout=5) as r:
+        return json.loads(r.read())
+
+
+def test_terminal_view_lists_vehicles_alerts_and_advisories():
+    st = DashboardState()
+    st.apply("daa/uav7/alive", None, True)
+    st.apply("daa/uav7/status", {"mode": "GUIDED", "commander": "avoiding"})
+    st.apply("daa/uav7/alerts", {"alerts": [{"key": "icao:1", "reason": "alert level 2: sUAS in 3.0 s"}]})
+    st.apply("daa/uav7/advisory", {"advisory": {"law": "perpendicular", "threat": "icao:1"}})
+    text = st.terminal_view()
+    assert "uav7" in text and "ALIVE" in text and "GUIDED" in text and "icao:1: alert level 2" in text
+    assert "advisory perpendicular vs icao:1" in text
+
+
+def test_page_shows_a_live_track_and_alert_in_headless_chromium(tmp_path):
+    port = free_port()
+    # The sUAS alerter keeps its alert up through most of this encounter (the cylinder's clears as soon as the
+    # escape starts), so the page has an alert to show whenever it looks.
+    cfg = config_mod.replace(Config(), status={"listen": (f"tcp/127.0.0.1:{port}",)}, detection={"alerter": "sUAS"})
+    s = sc.load(FIXTURES / "scenarios" / "headon.toml")
+    service_thread, service_box = in_thread(lambda: fly(s, cfg, time_scale=2.0, duration_s=70.0))
+    dash = Dashboard([f"tcp/127.0.0.1:{port}"], http_port=0, terminal=False)
+    dash_thread, dash_box = in_thread(lambda: dash.run(duration_s=60.0))
+    try:
+        for _ in range(200):
+            if dash.bound_port:
+                break
+            time.sleep(0.05)
+        base = f"http://127.0.0.1:{dash.bound_port}/"
+        deadline = time.time() + 40
+        state = {}
+        while time.time() < deadline:
+            state = get_json(base + "state")
+            v = state.get("uav1", {})
+            if v.get("alive") and (v.get("alerts") or {}).get("alerts") and (v.get("tracks") or {}).get("tracks"):
+                break
+            time.sleep(0.5)
+        assert state["uav1"]["alive"] is True
+        dom = chromium("--dump-dom", "--timeout=6000", base, tmp=tmp_path / "profile1").stdout
+        assert 'class="vehicle' in dom and 'data-id="uav1"' in dom
+        assert 'data-key="icao:A0C001"' in dom and 'class="track lvl' in dom
+        assert 'class="alert"' in dom and "closest approach" in dom
+        shot = tmp_path / "dashboard.png"
+        if os.environ.get("DAA_KEEP_SCREENSHOT"):
+            shot = Path(os.environ["DAA_KEEP_SCREENSHOT"])
+        chromium(f"--screenshot={shot}", "--window-size=1280,900", "--timeout=6000", base,
+                 tmp=tmp_path / "profile2")
+        import matplotlib.image as mpimg
+
+        img = mpimg.imread(shot)[:, :, :3]
+        assert img.shape[0] >= 800 and img.shape[1] >= 1200
+        # the intruder is drawn in an alert colour (amber/orange/red), not just the grey of "no alert"
+        alert_colours = np.array([[0.976, 0.659, 0.145], [0.937, 0.424, 0.0], [0.776, 0.157, 0.157]])
+        close = np.min(np.linalg.norm(img[:, :, None, :] - alert_colours[None, None], axis=-1), axis=-1) < 0.08
+        assert close.sum() > 50
+    finally:
+        for box in (service_box, dash_box):
+            loop = box.get("loop")
+            if loop is not None:
+                for task in asyncio.all_tasks(loop):
+                    loop.call_soon_threadsafe(task.cancel)
+        service_thread.join(20)
+        dash_thread.join(20)
