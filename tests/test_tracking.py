@@ -12,7 +12,7 @@ from daa_service import geo
 from daa_service.config import TrackingConfig
 from daa_service.model import AltitudeType, OwnshipState, TrafficReport, TrafficSource
 from daa_service.tracking.manager import Status, TrackManager
-from daa_service.tracking.models import NoiseModel, TrackFilter, ct_transition
+from daa_service.tracking.models import TrackFilter, ct_transition, measurement
 
 ANCHOR = geo.Anchor(51.5, -0.1, 100.0)
 
@@ -56,16 +56,16 @@ def test_frame_rotation_is_a_rotation_close_to_identity_nearby(lat0, lon0, dlat,
 @settings(max_examples=50, deadline=None)
 @given(st.floats(0.1, 10), st.booleans())
 def test_predict_grows_and_update_shrinks_the_covariance(dt, imm):
-    noise = NoiseModel()
-    f = TrackFilter(np.array([0, 0, 0, 30.0, 5.0, 0]), np.diag([100.0] * 3 + [9.0] * 3), 0.0, noise, imm)
+    cfg = TrackingConfig()
+    f = TrackFilter(np.array([0, 0, 0, 30.0, 5.0, 0]), np.diag([100.0] * 3 + [9.0] * 3), 0.0, cfg, imm)
     p0 = f.P.copy()
     f.predict_to(dt)
     fx = ct_transition(dt, 0.0)
     assert np.all(np.linalg.eigvalsh(f.P - fx @ p0 @ fx.T) > -1e-6)  # process noise only adds uncertainty
     assert np.all(np.diag(f.P) >= np.diag(p0))
     p1 = f.P.copy()
-    z, h, r = noise.measurement(report(dt, (30.0 * dt, 5.0 * dt, 0.0)), np.array([30.0 * dt, 5.0 * dt, 0.0]),
-                                np.array([30.0, 5.0, 0.0]))
+    z, h, r = measurement(cfg, report(dt, (30.0 * dt, 5.0 * dt, 0.0)), np.array([30.0 * dt, 5.0 * dt, 0.0]),
+                          np.array([30.0, 5.0, 0.0]))
     f.update(z, h, r)
     assert np.all(np.linalg.eigvalsh(p1 - f.P) > -1e-9)  # an update never adds uncertainty
 

@@ -18,7 +18,7 @@ from scipy.stats import chi2
 from .. import geo
 from ..config import TrackingConfig
 from ..model import OwnshipState, TrafficReport
-from .models import DIM, NoiseModel, TrackFilter, mahalanobis2, process_noise
+from .models import DIM, TrackFilter, mahalanobis2, measurement, process_noise
 
 
 class Status(enum.Enum):
@@ -58,8 +58,8 @@ class TrackView:
 class Initiator:
     """A new tentative track from one report; velocity from the report, or unknown (large variance)."""
 
-    def __init__(self, cfg: TrackingConfig, noise: NoiseModel) -> None:
-        self._cfg, self._noise = cfg, noise
+    def __init__(self, cfg: TrackingConfig) -> None:
+        self._cfg = cfg
 
     def initiate(self, key: str, report: TrafficReport, z: np.ndarray, r: np.ndarray) -> Track:
         x0 = np.zeros(DIM)
@@ -67,7 +67,7 @@ class Initiator:
         x0[:len(z)] = z
         p0[:len(z), :len(z)] = r
         imm = report.emitter_type in self._cfg.imm_emitter_types
-        return Track(key, TrackFilter(x0, p0, report.t_s, self._noise, imm), report.icao, report.callsign,
+        return Track(key, TrackFilter(x0, p0, report.t_s, self._cfg, imm), report.icao, report.callsign,
                      report.emitter_type, report.t_s)
 
 
@@ -125,11 +125,7 @@ class Deleter:
 class TrackManager:
     def __init__(self, cfg: TrackingConfig) -> None:
         self.cfg = cfg
-        self.noise = NoiseModel(cfg.accel_density_m2ps3, cfg.vertical_accel_density_m2ps3, cfg.adsb_pos_sigma_m,
-                                cfg.adsb_alt_sigma_m, cfg.adsb_vel_sigma_mps, cfg.adsb_vs_sigma_mps,
-                                cfg.mavlink_pos_sigma_m, cfg.mavlink_alt_sigma_m, cfg.mavlink_vel_sigma_mps,
-                                cfg.mavlink_vs_sigma_mps, cfg.turn_rate_degps)
-        self.initiator = Initiator(cfg, self.noise)
+        self.initiator = Initiator(cfg)
         self.associator = Associator()
         self.gate = Gate(cfg.gate_probability)
         self.deleter = Deleter(cfg)
@@ -176,7 +172,7 @@ class TrackManager:
         if ned is None:
             ned = self._place([report])[0]
         vel = np.array([report.vn_mps, report.ve_mps, report.vd_mps]) if report.has_velocity else None
-        return self.noise.measurement(report, ned, vel)
+        return measurement(self.cfg, report, ned, vel)
 
     def _update(self, track: Track, report: TrafficReport, z, h, r) -> None:
         accepted, _ = track.filter.gated_update(report.t_s, z, h, r, self.gate.threshold(len(z)))
@@ -253,7 +249,7 @@ class TrackManager:
         dt = np.maximum(0.0, now_s - np.array([t.filter.t_s for t in live]))
         f = np.broadcast_to(np.eye(DIM), (n, DIM, DIM)).copy()
         f[:, 0, 3] = f[:, 1, 4] = f[:, 2, 5] = dt
-        q = process_noise(dt, self.noise.accel_density_m2ps3, self.noise.vertical_accel_density_m2ps3)
+        q = process_noise(dt, self.cfg.accel_density_m2ps3, self.cfg.vertical_accel_density_m2ps3)
         x = np.einsum("nij,nj->ni", f, x)
         p = f @ p @ f.transpose(0, 2, 1) + q
         own = np.array(geo.to_ned(self.anchor, ownship.lat_deg, ownship.lon_deg, ownship.alt_msl_m), dtype=float)

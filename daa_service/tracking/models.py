@@ -8,11 +8,10 @@ coordinated turns (±turn rate, the horizontal velocity rotating at a fixed rate
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-
 import numpy as np
 from filterpy.kalman import IMMEstimator, KalmanFilter
 
+from ..config import TrackingConfig
 from ..model import TrafficReport, TrafficSource
 
 DIM = 6
@@ -74,33 +73,17 @@ def process_noise(dt, horizontal_density: float, vertical_density: float) -> np.
             + c[None] * dt[:, None, None])
 
 
-@dataclass(frozen=True, slots=True)
-class NoiseModel:
-    """Per-source measurement noise (ADSB_VEHICLE carries no accuracy fields) and process noise."""
-
-    accel_density_m2ps3: float = 0.1
-    vertical_accel_density_m2ps3: float = 0.03
-    adsb_pos_sigma_m: float = 15.0
-    adsb_alt_sigma_m: float = 10.0
-    adsb_vel_sigma_mps: float = 1.5
-    adsb_vs_sigma_mps: float = 1.0
-    mavlink_pos_sigma_m: float = 3.0
-    mavlink_alt_sigma_m: float = 3.0
-    mavlink_vel_sigma_mps: float = 0.5
-    mavlink_vs_sigma_mps: float = 0.5
-    turn_rate_degps: float = 3.0
-
-    def measurement(self, report: TrafficReport, pos_ned: np.ndarray, vel_ned: np.ndarray | None):
-        """(z, H, R) for a report already placed in the local frame."""
-        adsb = report.source is TrafficSource.ADSB
-        sp = self.adsb_pos_sigma_m if adsb else self.mavlink_pos_sigma_m
-        sa = self.adsb_alt_sigma_m if adsb else self.mavlink_alt_sigma_m
-        if vel_ned is None:
-            return pos_ned, H_POS, np.diag([sp ** 2, sp ** 2, sa ** 2])
-        sv = self.adsb_vel_sigma_mps if adsb else self.mavlink_vel_sigma_mps
-        sz = self.adsb_vs_sigma_mps if adsb else self.mavlink_vs_sigma_mps
-        return np.concatenate([pos_ned, vel_ned]), H_FULL, np.diag([sp ** 2, sp ** 2, sa ** 2, sv ** 2, sv ** 2,
-                                                                     sz ** 2])
+def measurement(cfg: TrackingConfig, report: TrafficReport, pos_ned: np.ndarray, vel_ned: np.ndarray | None):
+    """(z, H, R) for a report already placed in the local frame; noise per source from the config, since
+    ADSB_VEHICLE carries no accuracy fields."""
+    adsb = report.source is TrafficSource.ADSB
+    sp = cfg.adsb_pos_sigma_m if adsb else cfg.mavlink_pos_sigma_m
+    sa = cfg.adsb_alt_sigma_m if adsb else cfg.mavlink_alt_sigma_m
+    if vel_ned is None:
+        return pos_ned, H_POS, np.diag([sp ** 2, sp ** 2, sa ** 2])
+    sv = cfg.adsb_vel_sigma_mps if adsb else cfg.mavlink_vel_sigma_mps
+    sz = cfg.adsb_vs_sigma_mps if adsb else cfg.mavlink_vs_sigma_mps
+    return np.concatenate([pos_ned, vel_ned]), H_FULL, np.diag([sp ** 2, sp ** 2, sa ** 2, sv ** 2, sv ** 2, sz ** 2])
 
 
 class _FastLikelihoodKF(KalmanFilter):
@@ -117,11 +100,11 @@ class _FastLikelihoodKF(KalmanFilter):
 class TrackFilter:
     """One track's estimator: a constant-velocity KF, or an IMM of CV and ±coordinated turns."""
 
-    def __init__(self, x0: np.ndarray, p0: np.ndarray, t_s: float, noise: NoiseModel, imm: bool) -> None:
+    def __init__(self, x0: np.ndarray, p0: np.ndarray, t_s: float, cfg: TrackingConfig, imm: bool) -> None:
         self.t_s = t_s
-        self._noise = noise
-        self._omegas = (0.0,) if not imm else (0.0, math.radians(noise.turn_rate_degps),
-                                                -math.radians(noise.turn_rate_degps))
+        self._cfg = cfg
+        self._omegas = (0.0,) if not imm else (0.0, math.radians(cfg.turn_rate_degps),
+                                                -math.radians(cfg.turn_rate_degps))
         self._kfs = []
         for _ in self._omegas:
             kf = _FastLikelihoodKF(DIM, DIM) if imm else KalmanFilter(DIM, DIM)
@@ -147,7 +130,7 @@ class TrackFilter:
         dt = t_s - self.t_s
         if dt <= 0:
             return
-        q = process_noise(dt, self._noise.accel_density_m2ps3, self._noise.vertical_accel_density_m2ps3)
+        q = process_noise(dt, self._cfg.accel_density_m2ps3, self._cfg.vertical_accel_density_m2ps3)
         for kf, omega in zip(self._kfs, self._omegas):
             kf.F = ct_transition(dt, omega)
             kf.Q = q
@@ -158,7 +141,7 @@ class TrackFilter:
         """(x, P) extrapolated to ``t_s`` at constant velocity, without changing the filter."""
         dt = max(0.0, t_s - self.t_s)
         f = cv_transition(dt)
-        q = process_noise(dt, self._noise.accel_density_m2ps3, self._noise.vertical_accel_density_m2ps3)
+        q = process_noise(dt, self._cfg.accel_density_m2ps3, self._cfg.vertical_accel_density_m2ps3)
         return f @ self.x, f @ self.P @ f.T + q
 
     def reframe(self, position: np.ndarray, rotation: np.ndarray) -> None:
