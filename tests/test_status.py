@@ -131,3 +131,25 @@ def test_a_client_connected_through_a_router_receives_the_same_data():
         col.sub.undeclare()
         client.close()
         router.close()
+
+
+def test_offering_never_blocks_and_drops_the_oldest_when_full():
+    from daa_service.config import StatusConfig
+    from daa_service.status.bus import StatusBus
+
+    bus = StatusBus(StatusConfig(queue_size=3), "uav9", {})  # not started: nobody drains the queue
+    t0 = time.perf_counter()
+    for i in range(5):
+        bus.offer("status", {"i": i})
+    assert time.perf_counter() - t0 < 0.1
+    assert bus.drops == 2 and [json.loads(t)["i"] for _, t in bus._queue] == [2, 3, 4]
+
+
+def test_payloads_carry_schema_and_turn_non_finite_numbers_into_null():
+    from daa_service.status import payloads
+
+    p = payloads.health("uav1", 12.5, 1.7e9, {"ownship_age_s": float("inf"), "nested": [float("nan"), 1]})
+    assert p["schema"] == payloads.SCHEMA_VERSION and p["vehicle_id"] == "uav1" and p["t_s"] == 12.5
+    assert p["health"] == {"ownship_age_s": None, "nested": [None, 1]}
+    json.dumps(p, allow_nan=False)
+    assert payloads.key("uav1", "tracks") == "daa/uav1/tracks" and payloads.alive_key("x") == "daa/x/alive"
