@@ -104,12 +104,16 @@ def test_covariance_grows_while_coasting_through_dropouts():
     assert traces[-1] > 3 * traces[0]
 
 
-def test_a_single_spoofed_jump_is_rejected():
+@pytest.mark.parametrize("emitter", [3, 1])  # a constant-velocity track and an IMM track
+def test_a_single_spoofed_jump_is_rejected(emitter):
     tm = TrackManager(TrackingConfig())
-    fly(tm, [float(t) for t in range(6)])
-    tm.step(6.0, [report(6.0, (6000.0, 3000.0, -200.0))], own(6.0))  # 5 km off its track
+    fly(tm, [float(t) for t in range(6)], emitter=emitter)
+    assert tm.tracks["icao:AA0001"].filter.is_imm == (emitter == 1)
+    before = tm.tracks["icao:AA0001"].filter.x.copy()
+    tm.step(6.0, [report(6.0, (6000.0, 3000.0, -200.0), emitter=emitter)], own(6.0))  # 5 km off its track
     assert tm.rejected["gate"] == 1
-    fly(tm, [7.0, 8.0])
+    np.testing.assert_array_equal(tm.tracks["icao:AA0001"].filter.x, before)  # the rejected report left no trace
+    fly(tm, [7.0, 8.0], emitter=emitter)
     x = tm.tracks["icao:AA0001"].filter.x
     assert x[0] == pytest.approx(1000 + 40 * 8, abs=30) and tm.counts.get("reinitiated", 0) == 0
 

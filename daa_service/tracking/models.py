@@ -92,9 +92,9 @@ class _FastLikelihoodKF(KalmanFilter):
 
     @property
     def log_likelihood(self) -> float:
-        y, s = np.atleast_1d(self.y), np.atleast_2d(self.S)
-        _, logdet = np.linalg.slogdet(s)
-        return -0.5 * (float(y @ np.linalg.solve(s, y)) + logdet + len(y) * math.log(2 * math.pi))
+        y, si = np.atleast_1d(self.y), np.atleast_2d(self.SI)  # filterpy already inverted S in update()
+        _, logdet_si = np.linalg.slogdet(si)
+        return -0.5 * (float(y @ si @ y) - logdet_si + len(y) * math.log(2 * math.pi))
 
 
 class TrackFilter:
@@ -168,12 +168,16 @@ class TrackFilter:
         rejection (rare), so the common path does the Kalman algebra once. Returns (accepted, d²).
         """
         if self._imm is not None:
-            x, p = self.predicted(t_s)
-            d2 = mahalanobis2(z - h @ x, h @ p @ h.T + r)
-            if d2 > threshold:
-                return False, d2
+            imm = self._imm
+            saved = ([(kf.x, kf.P) for kf in self._kfs], imm.x, imm.P, imm.mu.copy(), self.t_s)
             self.predict_to(t_s)
             self.update(z, h, r)
+            d2 = float(self._kfs[0].mahalanobis) ** 2  # the constant-velocity mode's innovation
+            if d2 > threshold:
+                for kf, (x, p) in zip(self._kfs, saved[0]):
+                    kf.x, kf.P = x, p
+                imm.x, imm.P, imm.mu, self.t_s = saved[1], saved[2], saved[3], saved[4]
+                return False, d2
             return True, d2
         kf = self._kfs[0]
         saved = (kf.x, kf.P, self.t_s)
