@@ -169,14 +169,18 @@ class TrackFilter:
         """
         if self._imm is not None:
             imm = self._imm
-            saved = ([(kf.x, kf.P) for kf in self._kfs], imm.x, imm.P, imm.mu.copy(), self.t_s)
+            # copies: filterpy's IMM updates its x, P and mu in place
+            saved = ([(kf.x.copy(), kf.P.copy()) for kf in self._kfs], imm.x.copy(), imm.P.copy(), imm.mu.copy(),
+                     self.t_s, imm.cbar.copy(), imm.omega.copy())
             self.predict_to(t_s)
             self.update(z, h, r)
             d2 = float(self._kfs[0].mahalanobis) ** 2  # the constant-velocity mode's innovation
             if d2 > threshold:
                 for kf, (x, p) in zip(self._kfs, saved[0]):
                     kf.x, kf.P = x, p
-                imm.x, imm.P, imm.mu, self.t_s = saved[1], saved[2], saved[3], saved[4]
+                imm.x[:], imm.P[:], imm.mu[:] = saved[1], saved[2], saved[3]
+                self.t_s = saved[4]
+                imm.cbar[:], imm.omega[:] = saved[5], saved[6]  # the mixing that the next predict uses
                 return False, d2
             return True, d2
         kf = self._kfs[0]
