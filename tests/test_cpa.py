@@ -24,9 +24,7 @@ def test_cpa_is_the_minimum_over_time(d, v):
     ts = np.linspace(0, 600, 601)
     traj = d[0, :2] + np.outer(ts, v[0, :2])
     sampled = np.hypot(traj[:, 0], traj[:, 1]).min()
-    speed = float(np.hypot(v[0, 0], v[0, 1]))
-    slack = 600 * speed if speed ** 2 <= 1e-9 else 0.0  # that slow counts as zero relative velocity
-    assert cpa.horizontal_m[0] <= sampled + 1e-6 + slack
+    assert cpa.horizontal_m[0] <= sampled + 1e-6
 
 
 @given(vec3, vel3, vec3, vel3, st.floats(0, 2 * np.pi))

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-_EPS = 1e-9
+_EPS = 1e-18  # below a nanometre per second the relative velocity is zero
 
 
 @dataclass(frozen=True, slots=True)
