@@ -19,3 +19,12 @@ def autopilot_mav():
     from daa_service.link.codec import MavCodec
 
     return MavCodec(1, 1)
+
+
+# Hypothesis: no per-example deadline (shared, noisy machines), and in CI a fixed sequence of examples so a
+# submission's result does not depend on luck; locally, random exploration goes on finding new cases.
+from hypothesis import settings  # noqa: E402
+
+settings.register_profile("ci", deadline=None, derandomize=True, print_blob=True)
+settings.register_profile("dev", deadline=None, print_blob=True)
+settings.load_profile("ci" if os.environ.get("CI") else "dev")
