@@ -280,7 +280,7 @@ def _tracking_throughput(rng, anchor, own, imm_share: float = 0.15, n_tracks: in
     batches = []
     for step in range(int(seconds * rate)):
         t = step / rate
-        p = start + vel * t + rng.normal(0, 15, (n_tracks, 3))
+        p = start + vel * t + rng.normal(0, 1, (n_tracks, 3)) * np.array([15.0, 15.0, 10.0])  # the configured ADS-B noise
         lat, lon, alt = geo.from_ned(anchor, p[:, 0], p[:, 1], p[:, 2])
         batches.append((t, [TrafficReport(t, f"icao:{i:06X}", TrafficSource.ADSB, i, "", float(lat[i]),
                                           float(lon[i]), float(alt[i]), AltitudeType.GEOMETRIC,
@@ -292,5 +292,5 @@ def _tracking_throughput(rng, anchor, own, imm_share: float = 0.15, n_tracks: in
         tm.predict_all(t, own)
     cpu = time.process_time() - t0
     updates = tm.counts["updates"] + tm.counts["initiated"]
-    return {"updates_per_s": round(updates / cpu), "tracks": len(tm.tracks),
+    return {"updates_per_s": round(updates / cpu), "tracks": len(tm.tracks), "gate_rejections": tm.rejected["gate"],
             "core_fraction_1000_tracks_2hz": round(cpu / seconds * 1000 / n_tracks, 3), "imm_share": imm_share}
