@@ -1,14 +1,12 @@
 """The command line as a user meets it: subprocesses, real sockets, signals."""
 
 import json
-import os
 import signal
 import socket
 import subprocess
 import sys
 import time
 
-import pytest
 
 from conftest import ROOT
 

@@ -157,7 +157,7 @@ def test_traffic_from_a_separate_adsb_receiver_link():
         await rx.ready.wait()
         await until(lambda: service.ingest.ownship is not None, clock, 10)
         o = service.ingest.ownship
-        for k in range(5):
+        for _ in range(5):
             rx.send(rx.codec.mav.adsb_vehicle_encode(
                 0xBEEF01, int((o.lat_deg + 0.002) * 1e7), int(o.lon_deg * 1e7), D.ADSB_ALTITUDE_TYPE_GEOMETRIC,
                 int(o.alt_msl_m * 1000), 18000, 1000, 0, b"RX1", 1, 0, 0x1F, 1200))

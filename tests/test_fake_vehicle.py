@@ -3,7 +3,6 @@
 import asyncio
 import collections
 
-import numpy as np
 import pytest
 
 from daa_service.clock import Clock

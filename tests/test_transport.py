@@ -3,7 +3,6 @@
 import asyncio
 import socket
 
-import pytest
 
 from daa_service.clock import Clock
 from daa_service.link.codec import MavCodec

@@ -11,7 +11,6 @@ seed's threat levels 1–4 with a fractional priority (seed 002), and most-urgen
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 

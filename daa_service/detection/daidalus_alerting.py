@@ -15,7 +15,7 @@ from .. import geo
 from . import csvbytes
 from .alerting import AlertFilterBank, AlertingConfig, assess
 from .daidalus import UNITS, Encounter, read_daa
-from .wellclear import dcpa_m, tcpa_s
+from .wellclear import tcpa_s
 
 
 @dataclass(frozen=True, slots=True)

@@ -6,6 +6,8 @@ MAVLink 1 frames, and a MAVLink 1 peer is answered in MAVLink 1 (see :class:`daa
 
 from pymavlink.dialects.v20 import ardupilotmega as dialect
 
+__all__ = ["dialect", "COPTER_MODES", "COPTER_MODE_NUMBERS", "mode_name", "mode_number"]
+
 # ArduCopter custom modes (ArduCopter/mode.h), the ones a companion needs to name.
 COPTER_MODES: dict[int, str] = {
     0: "STABILIZE", 1: "ACRO", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED", 5: "LOITER", 6: "RTL", 7: "CIRCLE",

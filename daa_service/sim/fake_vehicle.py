@@ -239,7 +239,7 @@ class FakeVehicle:
             return
         self.replaying = False
         last = {}
-        for t, m in self._replay_frames[: self._replay_index]:
+        for _, m in self._replay_frames[: self._replay_index]:
             last[m.get_type()] = m
         hb, lp, gp, home = (last.get(k) for k in ("HEARTBEAT", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT",
                                                     "HOME_POSITION"))
