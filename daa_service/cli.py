@@ -93,6 +93,12 @@ def cmd_zenoh_router(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    from .sim import reproduce
+
+    return reproduce.run_dg(args.out, args.json)
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from . import bench
 
@@ -153,6 +159,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, help="stop after this many seconds")
     p.add_argument("--log-level")
     p.set_defaults(func=cmd_zenoh_router)
+
+    p = sub.add_parser("reproduce", help="reproduce a source paper's result (figures + CSV)")
+    p.add_argument("what", choices=["dg"])
+    p.add_argument("--out", default="out")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_reproduce)
 
     p = sub.add_parser("bench", help="benchmarks that print numbers")
     p.add_argument("what", choices=["ingest", "alerting", "tracking"])

@@ -139,6 +139,9 @@ class ResolutionConfig:
     max_alt_rel_m: float = 120.0
     # De-escalate only after the conflict has stayed clear this long (asymmetric hysteresis).
     clear_hold_s: float = 3.0
+    required_miss_m: float = 200.0  # the closest approach the geometric laws aim for (dg)
+    dg_gain_per_s: float = 1.0  # K of the DG Lyapunov heading law
+    max_bank_deg: float = 35.0  # coordinated-turn limit: κmax = g·tan φmax / V²
 
 
 @dataclass(frozen=True, slots=True)

@@ -90,3 +90,13 @@ def test_bench_tracking_json_has_the_promised_keys():
                 "core_fraction_1000_tracks_2hz"):
         assert key in r
     assert 0 < r["pos_rmse_ratio"] < 1 and len(r["anees_bounds"]) == 2
+
+
+def test_reproduce_dg_json_and_files(tmp_path):
+    out = subprocess.run(CLI + ["reproduce", "dg", "--json", "--out", str(tmp_path)], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr
+    r = json.loads(out.stdout)
+    assert r["min_distance_m"] >= r["required_miss_m"] == 25.0
+    assert (tmp_path / "reproduce_dg.csv").read_text().startswith("t_s,")
+    assert (tmp_path / "reproduce_dg.png").read_bytes()[:4] == b"\x89PNG"

@@ -185,3 +185,12 @@ def test_service_tick_with_the_suas_alerter():
     assert "sUAS level 2" in res.events[0].reason
     assert res.final_mode == "AUTO"
     assert res.separation(H, V).min_horizontal_m > 300.0  # unequipped: ~0 m
+
+
+def test_dg_law_flies_the_required_miss_distance_end_to_end():
+    cfg = config_mod.replace(CFG, resolution={"law": "dg", "required_miss_m": 200.0})
+    s = scenario("crossing")
+    res = asyncio.run(fly(s, cfg, time_scale=SCALE))
+    assert_resolved_and_resumed(res, s)
+    assert res.separation(H, V).min_horizontal_m > 180.0
+    assert any(m.action == D.MAV_COLLISION_ACTION_MOVE_HORIZONTALLY for _, m in res.collisions)

@@ -35,8 +35,15 @@ def _perpendicular(cfg: ResolutionConfig) -> Law:
     return MovePerpendicular(cfg)
 
 
+def _dg(cfg: ResolutionConfig) -> Law:
+    from .dg import DifferentialGeometry
+
+    return DifferentialGeometry(cfg)
+
+
 LAWS: dict[str, Callable[[ResolutionConfig], Law]] = {
     "perpendicular": _perpendicular,
+    "dg": _dg,
 }
 
 

@@ -1,0 +1,111 @@
+"""``daa-service reproduce dg``: the DG paper's encounter, flown with the DG law in pure kinematics.
+
+Seed 000's case: an intruder at 30 m/s crossing the path of a UAV at 50 m/s, required miss distance 25 m, initial
+range 200 m. The UAV is a constant-speed point turning at the commanded curvature (limited by the bank angle);
+the intruder flies straight. Prints and writes the closest approach, the curvature history and V = ½θε².
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ..resolution.dg import G, DgGuidance, cad_tangents, choose_side
+
+
+def dg_case(v_uav: float = 50.0, v_int: float = 30.0, range_m: float = 200.0, miss_m: float = 25.0,
+            gain: float = 1.0, max_bank_deg: float = 60.0, dt: float = 0.01, duration_s: float = 10.0) -> dict:
+    # Collision geometry: the UAV flies north from the origin; the intruder flies west and would meet it at T.
+    t_meet = range_m / math.hypot(v_uav, v_int)
+    p_u = np.array([0.0, 0.0])  # (north, east)
+    p_a = np.array([v_uav * t_meet, v_int * t_meet])
+    v_a = np.array([0.0, -v_int])
+    heading = math.pi / 2  # counter-clockwise from east: north
+    law = DgGuidance(gain, G * math.tan(math.radians(max_bank_deg)) / v_uav ** 2)
+    rows = []
+    active = True
+    for k in range(int(duration_s / dt) + 1):
+        t = k * dt
+        r_vec = p_a - p_u
+        dist = float(np.hypot(*r_vec))
+        v_u = v_uav * np.array([math.sin(heading), math.cos(heading)])
+        closing = float(r_vec @ (v_a - v_u)) < 0
+        kappa = err = 0.0
+        if active and dist < 1.05 * miss_m:
+            active = False  # at the grazing point: the CAD course is flown, and θd → π/2 is singular
+        if active:
+            # aim 1 % wide: the heading law tracks its moving target with a small lag
+            tangents = cad_tangents(r_vec, v_a, v_uav, 1.01 * miss_m)
+            law.side = law.side if law.side in tangents else choose_side(tangents, heading)
+            if law.side is not None:
+                desired = math.atan2(tangents[law.side][0], tangents[law.side][1])
+                kappa, err = law.curvature(t, heading, v_uav, desired)
+            if not closing:
+                active = False  # past closest approach: resume (hold heading here)
+        rows.append({"t_s": round(t, 3), "uav_n_m": p_u[0], "uav_e_m": p_u[1], "int_n_m": p_a[0], "int_e_m": p_a[1],
+                     "distance_m": dist, "curvature_per_m": kappa, "lyapunov": 0.5 * err * err,
+                     "heading_error_rad": err})
+        heading += kappa * v_uav * dt
+        p_u = p_u + v_u * dt
+        p_a = p_a + v_a * dt
+    d = np.array([r["distance_m"] for r in rows])
+    lyap = np.array([r["lyapunov"] for r in rows])
+    active_rows = [r for r in rows if r["curvature_per_m"] != 0.0]
+    t_settle = next((r["t_s"] for r in rows if r["lyapunov"] < 1e-4 and r["t_s"] > 0), None)
+    return {"case": "seed 000: intruder 30 m/s crossing a 50 m/s UAV, 200 m range",
+            "required_miss_m": miss_m, "min_distance_m": round(float(d.min()), 2),
+            "t_min_distance_s": rows[int(d.argmin())]["t_s"],
+            "max_abs_curvature_per_m": round(max((abs(r["curvature_per_m"]) for r in active_rows), default=0.0), 5),
+            "lyapunov_initial": round(float(lyap[0]), 5), "lyapunov_final": round(float(lyap[-1]), 8),
+            "lyapunov_below_1e-4_at_s": t_settle, "side": law.side, "rows": rows}
+
+
+def plot_dg(result: dict, out: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = result["rows"]
+    t = [r["t_s"] for r in rows]
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.5))
+    ax = axes[0]
+    ax.plot([r["uav_e_m"] for r in rows], [r["uav_n_m"] for r in rows], label="UAV (DG law)")
+    ax.plot([r["int_e_m"] for r in rows], [r["int_n_m"] for r in rows], ":", label="intruder")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("east (m)"), ax.set_ylabel("north (m)"), ax.legend(), ax.set_title(
+        f"closest approach {result['min_distance_m']:.1f} m (required {result['required_miss_m']:g} m)")
+    axes[1].plot(t, [r["curvature_per_m"] for r in rows])
+    axes[1].set_xlabel("time (s)"), axes[1].set_ylabel("curvature κ (1/m)"), axes[1].set_title("curvature")
+    axes[2].semilogy(t, [max(r["lyapunov"], 1e-12) for r in rows])
+    axes[2].set_xlabel("time (s)"), axes[2].set_ylabel("V = ½ θε²"), axes[2].set_title("Lyapunov function")
+    fig.tight_layout()
+    path = out / "reproduce_dg.png"
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def run_dg(out_dir: str, as_json: bool) -> int:
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    result = dg_case()
+    with open(out / "reproduce_dg.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(result["rows"][0]))
+        w.writeheader()
+        w.writerows(result["rows"])
+    png = plot_dg(result, out)
+    summary = {k: v for k, v in result.items() if k != "rows"} | {"csv": str(out / "reproduce_dg.csv"),
+                                                                  "plot": str(png)}
+    if as_json:
+        print(json.dumps(summary))
+    else:
+        print(f"{summary['case']}: closest approach {summary['min_distance_m']} m at {summary['t_min_distance_s']} s "
+              f"(required {summary['required_miss_m']} m), |κ| ≤ {summary['max_abs_curvature_per_m']} 1/m, "
+              f"V from {summary['lyapunov_initial']} to {summary['lyapunov_final']} "
+              f"(below 1e-4 at {summary['lyapunov_below_1e-4_at_s']} s); {png}")
+    return 0 if summary["min_distance_m"] >= summary["required_miss_m"] - 0.5 else 1
