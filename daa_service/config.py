@@ -142,6 +142,7 @@ class ResolutionConfig:
     required_miss_m: float = 200.0  # the closest approach the geometric laws aim for (dg)
     dg_gain_per_s: float = 1.0  # K of the DG Lyapunov heading law
     max_bank_deg: float = 35.0  # coordinated-turn limit: κmax = g·tan φmax / V²
+    cone_gain_per_s: float = 1.5  # k of the collision-cone NDI and ADRC laws
 
 
 @dataclass(frozen=True, slots=True)

@@ -194,3 +194,12 @@ def test_dg_law_flies_the_required_miss_distance_end_to_end():
     assert_resolved_and_resumed(res, s)
     assert res.separation(H, V).min_horizontal_m > 180.0
     assert any(m.action == D.MAV_COLLISION_ACTION_MOVE_HORIZONTALLY for _, m in res.collisions)
+
+
+@pytest.mark.parametrize("law, name", [("adrc", "headon"), ("ndi", "crossing")])
+def test_collision_cone_laws_resolve_end_to_end(law, name):
+    cfg = config_mod.replace(CFG, resolution={"law": law, "required_miss_m": 200.0})
+    s = scenario(name)
+    res = asyncio.run(fly(s, cfg, time_scale=SCALE))
+    assert_resolved_and_resumed(res, s)
+    assert res.separation(H, V).min_horizontal_m > 180.0

@@ -41,8 +41,22 @@ def _dg(cfg: ResolutionConfig) -> Law:
     return DifferentialGeometry(cfg)
 
 
+def _ndi(cfg: ResolutionConfig) -> Law:
+    from .ndi import NdiCone
+
+    return NdiCone(cfg)
+
+
+def _adrc(cfg: ResolutionConfig) -> Law:
+    from .adrc import AdrcCone
+
+    return AdrcCone(cfg)
+
+
 LAWS: dict[str, Callable[[ResolutionConfig], Law]] = {
     "perpendicular": _perpendicular,
+    "ndi": _ndi,
+    "adrc": _adrc,
     "dg": _dg,
 }
 
