@@ -101,6 +101,15 @@ def main(args: argparse.Namespace) -> int:
                   f"{result['seconds']:.3f} s); DaidalusAlerting (C++) ≈ 33 µs, target ≤ "
                   f"{result['target_us_per_intruder_step']} µs")
         return 0
+    if args.what == "decide":
+        r = bench_decide(args.law or "adrc")
+        if args.json:
+            print(json.dumps(r))
+        else:
+            print(f"decision tick (tracks → {r['alerter']} alerting → {r['law']}): "
+                  + ", ".join(f"{n} intruders {ms:.2f} ms" for n, ms in r["tick_ms"].items())
+                  + f" (target ≤ {r['target_ms_200']:g} ms at 200)")
+        return 0
     if args.what == "tracking":
         r = bench_tracking(runs_per_kind=1, n_tracks=100) if args.quick else bench_tracking()
         if args.json:
@@ -294,3 +303,37 @@ def _tracking_throughput(rng, anchor, own, imm_share: float = 0.15, n_tracks: in
     updates = tm.counts["updates"] + tm.counts["initiated"]
     return {"updates_per_s": round(updates / cpu), "tracks": len(tm.tracks), "gate_rejections": tm.rejected["gate"],
             "core_fraction_1000_tracks_2hz": round(cpu / seconds * 1000 / n_tracks, 3), "imm_share": imm_share}
+
+
+def bench_decide(law: str = "adrc", alerter: str = "sUAS", repeats: int = 100) -> dict:
+    """The service's whole decision tick — tracks predicted to now, detection/alerting, the law — per intruder
+    count, in CPU milliseconds (tracks already confirmed; the tick's own work only)."""
+    from . import config as config_mod
+    from . import geo
+    from .config import Config
+    from .decision import Decider, snapshot_from_tracks
+    from .tracking.manager import TrackManager
+
+    cfg = config_mod.replace(Config(), resolution={"law": law}, detection={"alerter": alerter})
+    anchor = geo.Anchor(51.5, -0.1, 100.0)
+    own = OwnshipState(0.0, 51.5, -0.1, 100.0, 30.0, 5.0, 0.0, 0.0, 0.0)
+    out = {}
+    for n in (1, 20, 200):
+        rng = np.random.default_rng(n)
+        tm = TrackManager(cfg.tracking)
+        brg = rng.uniform(0, 2 * math.pi, n)
+        dist = rng.uniform(300, 6000, n)
+        for t in (0.0, 1.0):  # two reports each: confirmed
+            pos_n, pos_e = dist * np.cos(brg) - 15 * np.cos(brg) * t, dist * np.sin(brg) - 15 * np.sin(brg) * t
+            lat, lon, alt = geo.from_ned(anchor, pos_n, pos_e, np.zeros(n))
+            reports = [TrafficReport(t, f"icao:{i:06X}", TrafficSource.ADSB, i, "", float(lat[i]), float(lon[i]),
+                                     float(alt[i]), AltitudeType.GEOMETRIC, float(-15 * math.cos(brg[i])),
+                                     float(-15 * math.sin(brg[i])), 0.0, emitter_type=3) for i in range(n)]
+            tm.step(t, reports, own)
+        decider = Decider(cfg.detection, cfg.resolution)
+        t0 = time.process_time()
+        for k in range(repeats):
+            now = 1.0 + 0.1 * k
+            decider.step(snapshot_from_tracks(tm.predict_all(now, own), own))
+        out[str(n)] = round((time.process_time() - t0) / repeats * 1000, 3)
+    return {"law": law, "alerter": alerter, "tick_ms": out, "target_ms_200": 20.0}

@@ -96,7 +96,7 @@ def cmd_zenoh_router(args: argparse.Namespace) -> int:
 def cmd_reproduce(args: argparse.Namespace) -> int:
     from .sim import reproduce
 
-    return reproduce.run_dg(args.out, args.json)
+    return reproduce.run_dg(args.out, args.json) if args.what == "dg" else reproduce.run_adrc(args.out, args.json)
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
@@ -161,13 +161,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_zenoh_router)
 
     p = sub.add_parser("reproduce", help="reproduce a source paper's result (figures + CSV)")
-    p.add_argument("what", choices=["dg"])
+    p.add_argument("what", choices=["dg", "adrc"])
     p.add_argument("--out", default="out")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_reproduce)
 
     p = sub.add_parser("bench", help="benchmarks that print numbers")
-    p.add_argument("what", choices=["ingest", "alerting", "tracking"])
+    p.add_argument("what", choices=["ingest", "alerting", "tracking", "decide"])
+    p.add_argument("--law", help="decide: the resolution law (default adrc)")
     p.add_argument("file", nargs="?", help="alerting: the .daa file (default: a synthetic 200-intruder file)")
     p.add_argument("--conf", help="alerting: the .conf (default: the DO-365A preset)")
     p.add_argument("--quick", action="store_true", help="tracking: a small run (for smoke tests)")

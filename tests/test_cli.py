@@ -100,3 +100,23 @@ def test_reproduce_dg_json_and_files(tmp_path):
     assert r["min_distance_m"] >= r["required_miss_m"] == 25.0
     assert (tmp_path / "reproduce_dg.csv").read_text().startswith("t_s,")
     assert (tmp_path / "reproduce_dg.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_bench_decide_json_has_tick_ms_by_intruder_count():
+    out = subprocess.run(CLI + ["bench", "decide", "--json", "--law", "dg"], capture_output=True, text=True,
+                         timeout=300)
+    assert out.returncode == 0, out.stderr
+    r = json.loads(out.stdout)
+    assert set(r["tick_ms"]) == {"1", "20", "200"} and all(v > 0 for v in r["tick_ms"].values())
+
+
+def test_reproduce_adrc_json_table(tmp_path):
+    out = subprocess.run(CLI + ["reproduce", "adrc", "--json", "--out", str(tmp_path)], capture_output=True,
+                         text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    cases = json.loads(out.stdout)["cases"]
+    assert {c["law"] for c in cases} == {"ndi", "adrc"} and len(cases) == 8
+    for c in cases:
+        assert {"name", "law", "min_distance_m", "lateral_range_m", "avoided"} <= set(c)
+    assert all(c["avoided"] for c in cases if c["law"] == "adrc")
+    assert (tmp_path / "reproduce_adrc.png").exists()

@@ -109,3 +109,95 @@ def run_dg(out_dir: str, as_json: bool) -> int:
               f"V from {summary['lyapunov_initial']} to {summary['lyapunov_final']} "
               f"(below 1e-4 at {summary['lyapunov_below_1e-4_at_s']} s); {png}")
     return 0 if summary["min_distance_m"] >= summary["required_miss_m"] - 0.5 else 1
+
+
+# -- ADRC vs NDI (seed 001) ------------------------------------------------------------------------------------
+ADRC_CASES = ("nominal", "sensor_noise", "weaving_intruder", "wind")
+
+
+def cone_case(law_name: str, case: str, seed: int = 3, v_uav: float = 20.0, v_ob: float = 15.0,
+              safety_m: float = 50.0, range_m: float = 600.0, dt: float = 0.02, duration_s: float = 60.0) -> dict:
+    """One encounter: the UAV flies east, the obstacle comes from ahead and to the left on a collision course."""
+    from ..config import ResolutionConfig
+    from ..resolution.adrc import AdrcCone
+    from ..resolution.ndi import NdiCone
+
+    cfg = ResolutionConfig(required_miss_m=safety_m, max_bank_deg=45.0)
+    law = AdrcCone(cfg) if law_name == "adrc" else NdiCone(cfg)
+    rng = np.random.default_rng(seed)
+    # Collision geometry: meet at t_meet on the UAV's straight path (north, east coordinates).
+    psi_ob0 = math.radians(230.0)  # heading south-west: crossing from the north-east
+    t_meet = range_m / 30.0
+    meet = np.array([0.0, v_uav * t_meet])
+    p_ob = meet - v_ob * np.array([math.cos(psi_ob0), math.sin(psi_ob0)]) * t_meet
+    p_u, psi = np.array([0.0, 0.0]), math.radians(90.0)
+    wind = np.array([4.0, 0.0]) if case == "wind" else np.zeros(2)  # 4 m/s from the south, unknown to the law
+    rows, active = [], True
+    for k in range(int(duration_s / dt)):
+        t = k * dt
+        psi_ob = psi_ob0 + (math.radians(30.0) * math.sin(2 * math.pi * t / 10.0) if case == "weaving_intruder" else 0.0)
+        v_o = v_ob * np.array([math.cos(psi_ob), math.sin(psi_ob)])
+        v_air = v_uav * np.array([math.cos(psi), math.sin(psi)])
+        v_g = v_air + wind
+        d_true = p_ob - p_u
+        d_meas, v_meas = d_true.copy(), v_o.copy()
+        if case == "sensor_noise":
+            d_meas = d_meas + rng.normal(0, 5.0, 2)
+            v_meas = v_meas + rng.normal(0, 0.5, 2)
+        a = 0.0
+        if active:
+            if float(d_true @ (v_o - v_g)) >= 0 and float(np.hypot(*d_true)) > 2 * safety_m:
+                active = False  # the obstacle has passed: the route resumes (heading held)
+            else:
+                a = law.lateral_accel(t, d_meas, v_g, v_meas) if law_name == "adrc" else \
+                    law.lateral_accel(d_meas, v_g, v_meas)
+        psi += a / v_uav * dt
+        p_u = p_u + v_g * dt
+        p_ob = p_ob + v_o * dt
+        rows.append((t, p_u[0], p_u[1], p_ob[0], p_ob[1], float(np.hypot(*d_true)), a, float(active)))
+    arr = np.array(rows)
+    # lateral manoeuvre range: the spread of the UAV's cross-track position about its original (eastward) path
+    # while the law flies (wind drift removed); afterwards the route resumes and is not the law's doing
+    flying = arr[:, 7] > 0
+    cross = (arr[:, 1] - wind[0] * arr[:, 0])[flying]
+    return {"name": case, "law": law_name, "min_distance_m": round(float(arr[:, 5].min()), 2),
+            "lateral_range_m": round(float(cross.max() - cross.min()), 2),
+            "avoided": bool(arr[:, 5].min() >= 0.9 * safety_m), "safety_m": safety_m, "trace": arr}
+
+
+def run_adrc(out_dir: str, as_json: bool) -> int:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    results = [cone_case(law, case) for case in ADRC_CASES for law in ("ndi", "adrc")]
+    fig, axes = plt.subplots(2, 2, figsize=(12, 9))
+    for ax, case in zip(axes.flat, ADRC_CASES):
+        for r in (x for x in results if x["name"] == case):
+            tr = r["trace"]
+            ax.plot(tr[:, 2], tr[:, 1], label=f"UAV, {r['law']} (min {r['min_distance_m']:.0f} m)")
+        tr = next(x for x in results if x["name"] == case)["trace"]
+        ax.plot(tr[:, 4], tr[:, 3], ":", color="grey", label="obstacle")
+        ax.set_title(case.replace("_", " "))
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_xlabel("east (m)"), ax.set_ylabel("north (m)"), ax.legend(fontsize=8)
+    fig.tight_layout()
+    png = out / "reproduce_adrc.png"
+    fig.savefig(png, dpi=100)
+    plt.close(fig)
+    table = [{k: v for k, v in r.items() if k != "trace"} for r in results]
+    with open(out / "reproduce_adrc.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(table[0]))
+        w.writeheader()
+        w.writerows(table)
+    if as_json:
+        print(json.dumps({"cases": table, "plot": str(png), "csv": str(out / "reproduce_adrc.csv")}))
+    else:
+        print(f"{'case':18s} {'law':5s} {'min distance':>13s} {'lateral range':>14s} avoided  (safety {table[0]['safety_m']:g} m)")
+        for r in table:
+            print(f"{r['name']:18s} {r['law']:5s} {r['min_distance_m']:11.1f} m {r['lateral_range_m']:12.1f} m {r['avoided']!s:>7s}")
+        print(f"plot: {png}")
+    return 0
