@@ -131,7 +131,7 @@ class DetectionConfig:
 @dataclass(frozen=True, slots=True)
 class ResolutionConfig:
     law: str = "perpendicular"
-    avoid_speed_mps: float = 6.0
+    avoid_speed_mps: float = 10.0  # ArduPilot flies its perpendicular escape at WPNAV_SPEED
     vertical_escape: bool = False
     climb_speed_mps: float = 2.5
     descent_speed_mps: float = 1.5
@@ -143,6 +143,7 @@ class ResolutionConfig:
     dg_gain_per_s: float = 1.0  # K of the DG Lyapunov heading law
     max_bank_deg: float = 35.0  # coordinated-turn limit: κmax = g·tan φmax / V²
     cone_gain_per_s: float = 1.5  # k of the collision-cone NDI and ADRC laws
+    max_speed_mps: float = 10.0  # vehicle limit for avoidance setpoints (ArduCopter WPNAV_SPEED)
 
 
 @dataclass(frozen=True, slots=True)

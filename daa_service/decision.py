@@ -16,7 +16,8 @@ from . import geo
 from .config import DetectionConfig, ResolutionConfig
 from .detection.alerting import most_urgent_order
 from .detection.detector import Assessment, Detector, make_detector
-from .model import Advisory, OwnshipState, Threat, ThreatLevel, TrafficReport
+from . import guidance
+from .model import Advisory, OwnshipState, Setpoint, Threat, ThreatLevel, TrafficReport
 from .resolution import Encounter, Law, make_law
 from .tracking.manager import TrackView
 
@@ -139,5 +140,32 @@ class Decider:
         self._active_key = top.key
         i = index[top.key]
         enc = Encounter(snap.rel_position_m[i], snap.velocity_mps[i], own_v, snap.ownship.alt_rel_m)
-        setpoint = self.law.resolve(now, enc)
-        return Decision(now, ranked, Advisory(self.law.name, setpoint, top, reason), True, reason)
+        setpoint, note = self._arbitrate(snap, i, self.law.resolve(now, enc), a.avoid_level)
+        return Decision(now, ranked, Advisory(self.law.name, setpoint, top, reason + note), True, reason + note)
+
+    def _arbitrate(self, snap: Snapshot, i: int, request: Setpoint, avoid_level: int) -> tuple[Setpoint, str]:
+        """The law resolves the most urgent threat ``i`` (over time: its first step need not clear it yet). Accept
+        its manoeuvre only if it keeps every *other* intruder below the avoid level over the lookahead; otherwise
+        try it with a vertical escape, then the vertical escape alone, and fly the one that leaves the others the
+        least conflict. All within the vehicle's limits (guidance.limit)."""
+        own = snap.ownship
+        candidates = [("", request)]
+        vertical = guidance.vertical_escape(request, snap.rel_position_m[i], own.alt_rel_m, self._res)
+        if vertical is not None:
+            candidates.append((" + vertical escape", vertical))
+            level = Setpoint(own.vn_mps, own.ve_mps, vertical.vd_mps, request.yaw_rad)
+            candidates.append((" → vertical escape only", level))
+        best, best_score = None, None
+        for note, cand in candidates:
+            sp = guidance.limit(cand, snap.own_velocity_mps, own.alt_rel_m, self._res)
+            v = np.array([sp.vn_mps, sp.ve_mps, sp.vd_mps])
+            others = np.arange(len(snap.keys)) != i
+            levels = self.detector.raw_levels(snap.rel_position_m[others], snap.velocity_mps[others] - v) \
+                if others.any() else np.zeros(0, dtype=int)
+            worst = int(levels.max()) if len(levels) else 0
+            if worst < avoid_level:
+                return sp, note
+            score = (worst, int((levels >= avoid_level).sum()))
+            if best_score is None or score < best_score:
+                best, best_score = (sp, note + " (no candidate clears every intruder)"), score
+        return best

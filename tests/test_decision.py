@@ -67,3 +67,32 @@ def test_snapshot_dead_reckons_reports_to_now():
     s = snapshot(10.0, o, [r])
     assert s.rel_position_m[0, 0] == pytest.approx(111.26 - 20.0, abs=0.5)
     assert s.rel_position_m[0, 2] == pytest.approx(0.0, abs=0.1)
+
+
+def test_arbiter_refuses_a_manoeuvre_that_conflicts_with_another_intruder():
+    from daa_service.config import ResolutionConfig as RC
+
+    d = Decider(DetectionConfig(), RC(vertical_escape=False))
+    # Head-on threat ahead (5 m below); the perpendicular law turns right — toward a second aircraft that is
+    # clear of our present course but not of the turn. Climbing away from the first clears the second too.
+    s = Snapshot(0.0, own(0.0), ("ahead", "east"), (1, 2), np.array([[500, 0, 5], [60, 170, 0]], float),
+                 np.array([[-15, 0, 0], [0, 0, 0]], float))
+    dec = d.step(s)
+    assert dec.advisory is not None and dec.advisory.threat.key == "ahead"
+    sp = dec.advisory.setpoint
+    assert "vertical escape" in dec.advisory.reason  # the right turn was refused
+    assert sp.vd_mps != 0.0
+
+
+def test_guidance_keeps_setpoints_within_vehicle_limits():
+    from daa_service import guidance
+    from daa_service.config import ResolutionConfig as RC
+    from daa_service.model import Setpoint
+
+    cfg = RC(max_speed_mps=10.0, max_bank_deg=30.0, climb_speed_mps=2.0, min_alt_rel_m=10.0)
+    sp = guidance.limit(Setpoint(0.0, -30.0, -5.0), np.array([8.0, 0.0, 0.0]), 50.0, cfg)  # a 90° left at 30 m/s
+    assert np.hypot(sp.vn_mps, sp.ve_mps) == pytest.approx(10.0)
+    turned = np.degrees(np.arctan2(sp.ve_mps, sp.vn_mps))
+    assert turned == pytest.approx(-np.degrees(9.80665 * np.tan(np.radians(30)) / 8.0 * 0.5), abs=1e-6)
+    assert sp.vd_mps == -2.0
+    assert guidance.limit(Setpoint(5.0, 0, 3.0), np.array([5.0, 0, 0]), 9.0, cfg).vd_mps == 0.0  # at the floor

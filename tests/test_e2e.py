@@ -203,3 +203,12 @@ def test_collision_cone_laws_resolve_end_to_end(law, name):
     res = asyncio.run(fly(s, cfg, time_scale=SCALE))
     assert_resolved_and_resumed(res, s)
     assert res.separation(H, V).min_horizontal_m > 180.0
+
+
+@pytest.mark.parametrize("law", ["perpendicular", "ndi", "adrc", "dg"])
+def test_overtaking_is_resolved_by_every_law(law):
+    cfg = config_mod.replace(CFG, resolution={"law": law, "required_miss_m": 200.0})
+    s = scenario("overtaking")
+    assert asyncio.run(fly(s, None, time_scale=20.0)).separation(H, V).lost
+    res = asyncio.run(fly(s, cfg, time_scale=SCALE))
+    assert_resolved_and_resumed(res, s)

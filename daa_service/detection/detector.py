@@ -40,6 +40,9 @@ class Detector(Protocol):
     def clear(self, rel_pos: np.ndarray, rel_vel: np.ndarray) -> np.ndarray:
         """True where the pair is clear with margin (used on the resume velocity before handing back)."""
 
+    def raw_levels(self, rel_pos: np.ndarray, rel_vel: np.ndarray) -> np.ndarray:
+        """Unfiltered levels for hypothetical relative states (the arbiter's what-if); no memory touched."""
+
     def forget(self, keys) -> None:
         """Drop the memory of intruders that are gone."""
 
@@ -71,6 +74,9 @@ class CylinderDetector:
 
     def forget(self, keys) -> None:
         """Nothing to forget: the cylinder keeps no memory."""
+
+    def raw_levels(self, rel_pos, rel_vel) -> np.ndarray:
+        return self.assess(0.0, (), rel_pos, rel_vel).levels
 
     def clear(self, rel_pos, rel_vel) -> np.ndarray:
         c = self._cfg
@@ -105,6 +111,9 @@ class AlerterDetector:
 
     def clear(self, rel_pos, rel_vel) -> np.ndarray:
         return self._raw(rel_pos, rel_vel).levels == 0  # not even the least severe level
+
+    def raw_levels(self, rel_pos, rel_vel) -> np.ndarray:
+        return self._raw(rel_pos, rel_vel).levels
 
     def forget(self, keys) -> None:
         self._filters.forget(keys)

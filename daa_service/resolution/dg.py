@@ -89,6 +89,9 @@ class DifferentialGeometry:
     def __init__(self, cfg: ResolutionConfig) -> None:
         self._cfg = cfg
         self._guidance = DgGuidance(cfg.dg_gain_per_s, 0.0)
+        from .perpendicular import MovePerpendicular
+
+        self._fallback = MovePerpendicular(cfg)
 
     def resolve(self, now_s: float, enc: Encounter) -> Setpoint:
         cfg = self._cfg
@@ -100,8 +103,10 @@ class DifferentialGeometry:
         self._guidance.kappa_max_per_m = G * math.tan(math.radians(cfg.max_bank_deg)) / speed ** 2
         side = self._guidance.side if self._guidance.side in tangents else choose_side(tangents, heading)
         self._guidance.side = side
-        if side is None:  # inside the miss circle or no solution: turn directly away
-            desired = math.atan2(-enc.rel_position_m[0], -enc.rel_position_m[1])
+        if side is None:
+            # Inside the miss circle, or no CAD course at this speed (a faster intruder from behind): fly
+            # ArduPilot's perpendicular escape; running straight away from a faster aircraft only waits for it.
+            return self._fallback.resolve(now_s, enc)
         else:
             desired = math.atan2(tangents[side][0], tangents[side][1])
         kappa, _ = self._guidance.curvature(now_s, heading, speed, desired)

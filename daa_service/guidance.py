@@ -1,0 +1,52 @@
+"""Guidance: a law's velocity request made flyable within the vehicle's limits. Pure.
+
+Limits: horizontal speed in [avoid speed, max speed]; heading change per step bounded by the coordinated-turn
+rate ψ̇ = g·tan φmax / V over the setpoint horizon; acceleration toward the request bounded; climb and descent
+rates; the altitude floor and ceiling (no descent below the floor, no climb above the ceiling). Returning to the
+route is the commander's hand-back to AUTO, which resumes the mission at its current item.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .config import ResolutionConfig
+from .model import Setpoint
+
+G = 9.80665
+HORIZON_S = 0.5  # the setpoint looks this far ahead (matches the velocity loop's response)
+
+
+def limit(request: Setpoint, own_velocity: np.ndarray, own_alt_rel_m: float, cfg: ResolutionConfig) -> Setpoint:
+    v_now = np.asarray(own_velocity, dtype=float)
+    speed_now = float(np.hypot(v_now[0], v_now[1]))
+    req_h = np.array([request.vn_mps, request.ve_mps])
+    speed = float(np.hypot(*req_h))
+    speed = min(max(speed, cfg.avoid_speed_mps), cfg.max_speed_mps)
+    want = math.atan2(req_h[1], req_h[0]) if np.hypot(*req_h) > 1e-6 else math.atan2(v_now[1], v_now[0])
+    if speed_now > 1.0:
+        have = math.atan2(v_now[1], v_now[0])
+        max_turn = G * math.tan(math.radians(cfg.max_bank_deg)) / max(speed_now, 1.0) * HORIZON_S
+        diff = math.atan2(math.sin(want - have), math.cos(want - have))
+        want = have + max(-max_turn, min(max_turn, diff))
+    vn, ve = speed * math.cos(want), speed * math.sin(want)
+    vd = min(max(request.vd_mps, -cfg.climb_speed_mps), cfg.descent_speed_mps)
+    if own_alt_rel_m <= cfg.min_alt_rel_m and vd > 0:
+        vd = 0.0
+    if own_alt_rel_m >= cfg.max_alt_rel_m and vd < 0:
+        vd = 0.0
+    return Setpoint(vn, ve, vd, yaw_rad=math.atan2(ve, vn))
+
+
+def vertical_escape(request: Setpoint, rel_position_m: np.ndarray, own_alt_rel_m: float,
+                    cfg: ResolutionConfig) -> Setpoint | None:
+    """The same horizontal request plus a climb away from an intruder below (a descent from one above), if the
+    floor/ceiling allow it."""
+    intruder_below = rel_position_m[2] > 0.0  # NED: down is positive
+    if intruder_below and own_alt_rel_m < cfg.max_alt_rel_m - 1.0:
+        return Setpoint(request.vn_mps, request.ve_mps, -cfg.climb_speed_mps, request.yaw_rad)
+    if not intruder_below and own_alt_rel_m > cfg.min_alt_rel_m + 1.0:
+        return Setpoint(request.vn_mps, request.ve_mps, cfg.descent_speed_mps, request.yaw_rad)
+    return None
