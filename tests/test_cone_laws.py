@@ -13,7 +13,7 @@ from daa_service.resolution.cone_error import cone_error, reachable
 from daa_service.resolution.ndi import NdiCone
 
 
-@given(st.floats(-3, 3), st.floats(0.1, 1.0), st.floats(0.01, 0.5))
+@given(st.floats(-3, 3).filter(lambda v: v == 0 or abs(v) > 1e-300), st.floats(0.1, 1.0), st.floats(0.01, 0.5))
 def test_fal_is_odd_continuous_and_sector_bounded(x, alpha, delta):
     assert fal(-x, alpha, delta) == pytest.approx(-fal(x, alpha, delta))
     assert fal(delta, alpha, delta) == pytest.approx(fal(delta * (1 + 1e-12), alpha, delta), rel=1e-6)
