@@ -196,8 +196,9 @@ def test_dg_law_flies_the_required_miss_distance_end_to_end():
     assert any(m.action == D.MAV_COLLISION_ACTION_MOVE_HORIZONTALLY for _, m in res.collisions)
 
 
-@pytest.mark.parametrize("law, name", [("adrc", "headon"), ("ndi", "crossing")])
-def test_collision_cone_laws_resolve_end_to_end(law, name):
+@pytest.mark.parametrize("law, name", [("adrc", "headon"), ("adrc", "crossing"), ("ndi", "headon"),
+                                       ("ndi", "crossing"), ("dg", "headon")])
+def test_geometric_laws_resolve_end_to_end(law, name):
     cfg = config_mod.replace(CFG, resolution={"law": law, "required_miss_m": 200.0})
     s = scenario(name)
     res = asyncio.run(fly(s, cfg, time_scale=SCALE))
