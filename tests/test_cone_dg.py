@@ -88,3 +88,18 @@ def test_cc_iteration_converges_and_its_course_collides_on_the_curve(bearing, ka
 def test_no_collision_solution_when_the_intruder_is_too_fast_and_abeam():
     g = dg.geometry(np.array([0.0, 300.0]), np.array([100.0, 0.0]), 10.0)  # γ = 0.1, θas = −90°
     assert not dg.straight_solvable(g) and dg.straight_collision_tangents(g) == []
+
+
+def test_ac_solution_turns_just_enough_for_the_required_miss():
+    # The DG paper's case: intruder 30 m/s crossing a 50 m/s UAV, 200 m apart, 25 m required.
+    t_meet = 200.0 / math.hypot(50.0, 30.0)
+    r_vec, v_a = np.array([50.0 * t_meet, 30.0 * t_meet]), np.array([0.0, -30.0])
+    t_u = np.array([1.0, 0.0])
+    assert dg.curved_miss(r_vec, v_a, t_u, 50.0, 0.0) < 1.0  # on a collision course
+    k_max = 9.80665 * math.tan(math.radians(60)) / 50.0 ** 2
+    for turn in (1, -1):
+        kappa = dg.avoidance_curvature(r_vec, v_a, t_u, 50.0, 25.0, k_max, turn)
+        assert kappa is not None and math.copysign(1, kappa) == turn
+        assert dg.curved_miss(r_vec, v_a, t_u, 50.0, kappa) == pytest.approx(25.0, abs=0.1)
+        assert 1e-4 < abs(kappa) < 1e-2  # the paper's order of magnitude
+    assert dg.avoidance_curvature(r_vec, v_a, t_u, 50.0, 500.0, k_max, 1) is None  # beyond what a turn can do

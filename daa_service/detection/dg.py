@@ -120,3 +120,49 @@ def terminal_approach(g: Geometry, theta_ua: float, theta_cu: float) -> tuple[fl
     b2 = 1 + 1 / g.gamma ** 2 - (2 / g.gamma) * math.cos(theta_ua + theta_cu / 2)
     b = math.sqrt(max(b2, 0.0))
     return b, math.asin(max(-1.0, min(1.0, math.sin(theta_ua) / b))) if b > 0 else 0.0
+
+
+# -- avoidance on constant curvature (the AC solution) ---------------------------------------------------------
+def arc_positions(t_u: np.ndarray, speed: float, kappa: float, times: np.ndarray) -> np.ndarray:
+    """UAV positions (north, east) from the origin along a constant-curvature arc (κ > 0 counter-clockwise)."""
+    t_u = unit(np.asarray(t_u, float))
+    if abs(kappa) < 1e-12:
+        return np.outer(times, t_u * speed)
+    normal = rotate(t_u, math.pi / 2) / kappa  # to the centre of the turn
+    return np.array([normal + rotate(-normal, kappa * speed * t) for t in times])
+
+
+def curved_miss(r_vec, v_aircraft, t_u, speed: float, kappa: float, horizon_s: float = 120.0) -> float:
+    """Closest approach while the UAV holds curvature κ and the aircraft flies straight."""
+    r_vec, v_aircraft = np.asarray(r_vec, float), np.asarray(v_aircraft, float)
+    times = np.linspace(0.0, horizon_s, 2401)
+    d = np.linalg.norm(r_vec + np.outer(times, v_aircraft) - arc_positions(t_u, speed, kappa, times), axis=1)
+    k = int(np.argmin(d))
+    fine = np.linspace(times[max(k - 1, 0)], times[min(k + 1, len(times) - 1)], 201)
+    return float(np.min(np.linalg.norm(r_vec + np.outer(fine, v_aircraft) - arc_positions(t_u, speed, kappa, fine),
+                                       axis=1)))
+
+
+def avoidance_curvature(r_vec, v_aircraft, t_u, speed: float, dm: float, kappa_max: float, turn: int,
+                        tol_m: float = 0.05) -> float | None:
+    """The constant curvature (sign ``turn``: +1 left, −1 right) whose closest approach is exactly ``dm``.
+
+    The AC iteration of seed 000 adjusts the manoeuvre until the terminal geometry is perpendicular
+    (θm = π/2, eq. 33) — the closest-approach condition — at the required distance. Here the same condition is
+    met by bisection on |κ| with the exact arc, which converges for any geometry where the miss distance grows
+    with the turn. None when even κmax misses by less than ``dm``.
+    """
+    lo, hi = 0.0, kappa_max
+    if curved_miss(r_vec, v_aircraft, t_u, speed, turn * hi) < dm:
+        return None
+    if curved_miss(r_vec, v_aircraft, t_u, speed, 0.0) >= dm:
+        return 0.0
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if curved_miss(r_vec, v_aircraft, t_u, speed, turn * mid) < dm:
+            lo = mid
+        else:
+            hi = mid
+        if hi - lo < 1e-7 and abs(curved_miss(r_vec, v_aircraft, t_u, speed, turn * hi) - dm) < tol_m:
+            break
+    return turn * hi
