@@ -317,25 +317,33 @@ class FakeVehicle:
 
     async def _physics(self) -> None:
         ticker = Ticker(self.clock, PHYSICS_HZ)
-        dt = 1.0 / PHYSICS_HZ
+        step = 1.0 / PHYSICS_HZ
+        simulated = self.t
         while True:
             t = self.t
-            if not self.replaying:
-                v_cmd, yaw = self._demand()
-                self.loop.command(t, v_cmd)
-                self.loop.step(t, dt, yaw)
-                s = self.loop.state
-                if s.pos[2] > 0.0:  # the ground
-                    s.pos[2] = 0.0
-                    s.vel[2] = min(s.vel[2], 0.0)
-                    if self.mode == "LAND" and self.armed:
-                        self.landed, self.armed = True, False
-            for spec, st in self.intruders:
-                sc.step_intruder(st, spec, t, dt)
+            # Integrate all the (simulated) time that passed, in fixed steps: a loaded machine that wakes this
+            # task late must not slow the aircraft down, least of all in fast time.
+            while simulated + step <= t + 1e-9:
+                simulated += step
+                self._integrate(simulated, step)
             if self.trace == [] or t - self.trace[-1].t_s >= 0.1 - 1e-9:
                 self.trace.append(TraceRow(t, self.loop.state.pos.copy(), self.loop.state.vel.copy(), self.mode,
                                            [st.pos.copy() for _, st in self.intruders]))
             await ticker.wait()
+
+    def _integrate(self, t: float, dt: float) -> None:
+        if not self.replaying:
+            v_cmd, yaw = self._demand()
+            self.loop.command(t, v_cmd)
+            self.loop.step(t, dt, yaw)
+            s = self.loop.state
+            if s.pos[2] > 0.0:  # the ground
+                s.pos[2] = 0.0
+                s.vel[2] = min(s.vel[2], 0.0)
+                if self.mode == "LAND" and self.armed:
+                    self.landed, self.armed = True, False
+        for spec, st in self.intruders:
+            sc.step_intruder(st, spec, t, dt)
 
     # -- telemetry ------------------------------------------------------------------------------------------
     def _heartbeat_msg(self):
