@@ -25,10 +25,6 @@ class Clock:
     async def sleep(self, seconds: float) -> None:
         await asyncio.sleep(max(0.0, seconds) / self.scale)
 
-    def wall_seconds(self, seconds: float) -> float:
-        """How long ``seconds`` of clock time take in wall time (for socket time-outs)."""
-        return seconds / self.scale
-
 
 class Ticker:
     """Fixed-rate loop without drift: ``await ticker.wait()`` returns at t0 + k/rate, skipping missed ticks."""

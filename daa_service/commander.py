@@ -75,7 +75,6 @@ class Commander:
         self.state = State.MONITORING
         self.origin_mode: str | None = None
         self._requested_at = 0.0
-        self._request_mode = ""
         self._tries = 0
         self._heartbeat_confirmed = False
         self._saw_disarmed = False
@@ -97,7 +96,6 @@ class Commander:
 
     def _request(self, now: float, mode: str) -> list[Command]:
         self._requested_at = now
-        self._request_mode = mode
         self._tries += 1
         return [SetMode(mode)]
 

@@ -51,11 +51,6 @@ def horizontal_distance_m(lat1_deg, lon1_deg, lat2_deg, lon2_deg) -> float:
     return 2 * r * math.asin(min(1.0, math.sqrt(a)))
 
 
-def heading_rad(vn, ve):
-    """Course over ground, clockwise from north, in [0, 2π)."""
-    return np.mod(np.arctan2(ve, vn), 2 * np.pi)
-
-
 # --- DAIDALUS-compatible projection -------------------------------------------------------------------------
 # DAIDALUS (larcfm ENUProjection) projects a sphere of radius 1 nmi per arc-minute orthographically onto the
 # tangent plane at the ownship (altitude kept as z), and projects a velocity by flying it along the great circle

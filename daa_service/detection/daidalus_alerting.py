@@ -88,20 +88,6 @@ def run(enc: Encounter, cfg: AlertingConfig, ownship: str | None = None) -> Aler
 
 
 # -- output ----------------------------------------------------------------------------------------------------
-def fm(x: float) -> str:
-    """DAIDALUS's FmPrecision(6): six decimals, trailing zeros dropped (one kept), infinities as (-)infty."""
-    if x == np.inf:
-        return "infty"
-    if x == -np.inf:
-        return "-infty"
-    if x != x:
-        return "NaN"
-    if x == 0:
-        return "0.0"  # and never "-0.0"
-    text = f"{x:.6f}".rstrip("0")
-    return text + "0" if text.endswith(".") else text
-
-
 def write_csv(res: AlertingResult, cfg: AlertingConfig, path: str | Path) -> None:
     uh = cfg.units.get("min_horizontal_recovery", "nmi")
     uv = cfg.units.get("min_vertical_recovery", "ft")
