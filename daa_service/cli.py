@@ -99,6 +99,49 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     return reproduce.run_dg(args.out, args.json) if args.what == "dg" else reproduce.run_adrc(args.out, args.json)
 
 
+def cmd_encounters(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from .sim import encounters
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    for enc in encounters.generate(args.count, args.seed):
+        encounters.save(enc, out / f"{enc.name}.daa")
+    print(f"wrote {args.count} encounters (seed {args.seed}) to {out}/")
+    return 0
+
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    import json
+    from pathlib import Path
+
+    from .resolution import LAWS
+    from .sim import encounters, evaluate
+    from .sim.closed_loop import LoopSpec
+
+    laws = list(LAWS) if args.law == "all" else [x.strip() for x in args.law.split(",") if x.strip()]
+    unknown = [x for x in laws if x not in LAWS]
+    if unknown:
+        print(f"daa-service: unknown law(s) {', '.join(unknown)} (known: {', '.join(LAWS)}, all)", file=sys.stderr)
+        return 2
+    paths = encounters.expand(args.encounters)
+    if not paths:
+        print("daa-service: no .daa encounter files given", file=sys.stderr)
+        return 2
+    cfg = evaluate.eval_config(config_mod.load(args.config))
+    loop = LoopSpec(tick_hz=args.tick_hz) if args.tick_hz else LoopSpec()
+    report = evaluate.evaluate(paths, laws, cfg, Path(args.out), loop, workers=args.workers,
+                               scheduler=args.scheduler, seed=args.seed, progress=not args.json,
+                               plots=not args.no_plots)
+    if args.json:
+        print(json.dumps(report.summary))
+    else:
+        print(evaluate.table(report.summary))
+        print(f"wrote {args.out}/summary.json, {args.out}/encounters.csv" + ("" if args.no_plots else " and plots"))
+    return 0
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from . import bench
 
@@ -165,6 +208,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="out")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_reproduce)
+
+    p = sub.add_parser("encounters", help="encounter sets (.daa files)")
+    esub = p.add_subparsers(dest="action", required=True)
+    g = esub.add_parser("generate", help="a seeded, reproducible small-UAS encounter set")
+    g.add_argument("--count", type=int, default=2000)
+    g.add_argument("--seed", type=int, default=1)
+    g.add_argument("--out", default="encounters", help="directory for the .daa files")
+    g.set_defaults(func=cmd_encounters)
+
+    p = sub.add_parser("eval", help="closed-loop evaluation over encounters: risk ratios, CSV, plots")
+    p.add_argument("encounters", nargs="+", help=".daa files or directories of them")
+    p.add_argument("--law", default="all", help="a law, a comma-separated list, or all (default)")
+    p.add_argument("--out", default="eval", help="directory for summary.json, encounters.csv and the plots")
+    p.add_argument("--workers", type=int, help="local processes (default: one per core)")
+    p.add_argument("--scheduler", help="a Dask distributed scheduler, tcp://HOST:PORT")
+    p.add_argument("--seed", type=int, default=0, help="sensor noise seed")
+    p.add_argument("--tick-hz", type=float, help="decision tick in fast time (default 2)")
+    p.add_argument("--no-plots", action="store_true")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    p.add_argument("--config", help="TOML config (default: the embedded default; eval sets sUAS alerting)")
+    p.set_defaults(func=cmd_eval)
 
     p = sub.add_parser("bench", help="benchmarks that print numbers")
     p.add_argument("what", choices=["ingest", "alerting", "tracking", "decide"])

@@ -96,6 +96,7 @@ class Decider:
         self._resume_velocity: np.ndarray | None = None
         self._clear_since: float | None = None
         self._active_key: str | None = None
+        self._last_advisory: Advisory | None = None
 
     @property
     def avoiding(self) -> bool:
@@ -106,6 +107,7 @@ class Decider:
         self._resume_velocity = None
         self._clear_since = None
         self._active_key = None
+        self._last_advisory = None
 
     def step(self, snap: Snapshot) -> Decision:
         now = snap.t_s
@@ -132,6 +134,13 @@ class Decider:
                     self.reset()
                     return Decision(now, ranked, None, False, f"clear of conflict for {self._res.clear_hold_s:g} s")
                 reason = "clear, holding"
+        if not ranked:  # every track gone mid-manoeuvre: hold the last escape through the hold, nothing to resolve
+            last = self._last_advisory
+            if last is None:
+                self.reset()
+                return Decision(now, ranked, None, False, "no traffic left")
+            return Decision(now, ranked, Advisory(last.law, last.setpoint, last.threat, reason + " (no traffic)"),
+                            True, reason + " (no traffic)")
         # Resolve the most urgent threat; keep flying against the one we started with while it still holds us.
         index = {k: i for i, k in enumerate(snap.keys)}
         top = ranked[0]
@@ -141,7 +150,8 @@ class Decider:
         i = index[top.key]
         enc = Encounter(snap.rel_position_m[i], snap.velocity_mps[i], own_v, snap.ownship.alt_rel_m)
         setpoint, note = self._arbitrate(snap, i, self.law.resolve(now, enc), a.avoid_level)
-        return Decision(now, ranked, Advisory(self.law.name, setpoint, top, reason + note), True, reason + note)
+        self._last_advisory = Advisory(self.law.name, setpoint, top, reason + note)
+        return Decision(now, ranked, self._last_advisory, True, reason + note)
 
     def _arbitrate(self, snap: Snapshot, i: int, request: Setpoint, avoid_level: int) -> tuple[Setpoint, str]:
         """The law resolves the most urgent threat ``i`` (over time: its first step need not clear it yet). Accept

@@ -50,6 +50,17 @@ def test_a_new_conflict_during_the_hold_restarts_it():
     assert d.step(snap(7.6, [-300, -250, 0], [-15, 0, 0], vn=0.0, ve=6.0)).advisory is None
 
 
+def test_a_track_lost_mid_manoeuvre_holds_the_last_escape_then_hands_back():
+    d = Decider(DetectionConfig(), ResolutionConfig(clear_hold_s=3.0))
+    first = d.step(snap(0.0, [500, 0, 0], [-15, 0, 0])).advisory
+    empty = Snapshot(1.0, own(1.0), (), (), np.zeros((0, 3)), np.zeros((0, 3)))
+    dec = d.step(empty)
+    assert dec.avoiding and dec.advisory.setpoint == first.setpoint and "no traffic" in dec.reason
+    assert d.step(Snapshot(3.9, own(3.9), (), (), np.zeros((0, 3)), np.zeros((0, 3)))).advisory is not None
+    dec = d.step(Snapshot(4.1, own(4.1), (), (), np.zeros((0, 3)), np.zeros((0, 3))))
+    assert dec.advisory is None and not dec.avoiding
+
+
 def test_most_urgent_threat_first():
     d = Decider(DetectionConfig(), ResolutionConfig())
     s = Snapshot(0.0, own(0.0), ("far", "near", "none"), (1, 2, 3),

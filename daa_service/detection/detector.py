@@ -33,6 +33,8 @@ class Assessment:
 class Detector(Protocol):
     name: str
     avoid_level: int
+    lookahead_s: float  # nothing beyond this can raise an alert
+    reach_m: float  # nor a pair whose horizontal closest approach within the lookahead is farther than this
 
     def assess(self, now_s: float, keys: tuple[str, ...], rel_pos: np.ndarray, rel_vel: np.ndarray) -> Assessment:
         """``rel_*``: intruder − ownship, NED, (N, 3)."""
@@ -59,6 +61,14 @@ class CylinderDetector:
 
     def __init__(self, cfg: DetectionConfig) -> None:
         self._cfg = cfg
+
+    @property
+    def lookahead_s(self) -> float:
+        return self._cfg.lookahead_s
+
+    @property
+    def reach_m(self) -> float:
+        return self._cfg.horizontal_protection_m
 
     def _cpa(self, rel_pos, rel_vel):
         return horizontal_cpa(rel_pos, rel_vel, self._cfg.lookahead_s)
@@ -96,6 +106,14 @@ class AlerterDetector:
         self.avoid_level = avoid_at_level or self.alerter.corrective_level(alerting.corrective_region)
         self.name = name or self.alerter.name
         self._filters = AlertFilterBank(alerting)
+
+    @property
+    def lookahead_s(self) -> float:
+        return self.cfg.lookahead_s
+
+    @property
+    def reach_m(self) -> float:
+        return max(lvl.detector.dthr_m for lvl in self.alerter.levels)
 
     def _raw(self, rel_pos, rel_vel):
         s, v = geo.ned_to_daidalus_relative(rel_pos, rel_vel)

@@ -20,7 +20,7 @@ _TINY = 1e-12
 
 def almost_less(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """a < b by more than rounding (DAIDALUS's Util.almost_less: 100 ulps)."""
-    return (a < b) & ~np.isclose(a, b, rtol=2.2e-14, atol=0.0)
+    return (a < b) & (b - a > 2.2e-14 * np.abs(b))  # ¬isclose(a, b, rtol, atol=0), without its overhead
 
 
 @dataclass(frozen=True, slots=True)
@@ -104,7 +104,7 @@ class WcvTaumod:
         h_in, h_out = self.horizontal_interval(hi - lo, step, v2)
         t_in = h_in + lo
         t_out = h_out + lo
-        point = np.isclose(lo, hi, rtol=2.2e-14, atol=0.0)  # a vertical window of one instant
+        point = np.abs(lo - hi) <= 2.2e-14 * np.abs(hi)  # a vertical window of one instant (isclose, cheaper)
         point_hit = point & self.horizontal_violation(step, v2)
         t_in = np.where(point, np.where(point_hit, lo, t), t_in)
         t_out = np.where(point, np.where(point_hit, hi, b), t_out)

@@ -1,0 +1,82 @@
+"""The evaluation's figures: minimum-separation histograms, and sample encounters flown with and without avoidance."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from ..config import Config
+from ..detection.wellclear import NMAC, SUAS_WELL_CLEAR
+from .closed_loop import LoopSpec
+from .encounters import load
+
+SAMPLES = 4
+
+
+def plot_all(rows: list[dict], paths: Sequence[Path], laws: Sequence[str], cfg: Config, loop: LoopSpec, seed: int,
+             out: Path) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    written = [_histogram(plt, rows, laws, out / "min_separation.png")]
+    # The samples: the encounters that lost well clear unequipped and alerted, most dangerous first.
+    first_law = [r for r in rows if r["law"] == laws[0]]
+    conflicts = sorted((r for r in first_law if r["unequipped_lowc_suas"]),
+                       key=lambda r: r["unequipped_min_horizontal_m"])
+    picks = [r["encounter"] for r in conflicts[:: max(1, len(conflicts) // SAMPLES)][:SAMPLES]]
+    by_name = {p.stem: (i, p) for i, p in enumerate(paths)}
+    if picks:
+        written.append(_samples(plt, [by_name[n] for n in picks if n in by_name], laws, cfg, loop, seed,
+                                out / "sample_encounters.png"))
+    return written
+
+
+def _histogram(plt, rows: list[dict], laws: Sequence[str], path: Path) -> Path:
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    first = [r for r in rows if r["law"] == laws[0]]
+    top = max([r["unequipped_min_horizontal_m"] for r in first] + [r["min_horizontal_m"] for r in rows] + [1.0])
+    bins = np.linspace(0, min(top, 3000.0), 40)
+    ax.hist([r["unequipped_min_horizontal_m"] for r in first], bins=bins, histtype="step", lw=2, color="k",
+            label="unequipped")
+    for law in laws:
+        ax.hist([r["min_horizontal_m"] for r in rows if r["law"] == law], bins=bins, histtype="step", lw=1.5,
+                label=law)
+    for cyl, style in ((NMAC, ":"), (SUAS_WELL_CLEAR, "--")):
+        ax.axvline(cyl.horizontal_m, color="r", ls=style, lw=1, label=cyl.name)
+    ax.set_xlabel("minimum horizontal separation (m)")
+    ax.set_ylabel("encounters")
+    ax.set_title(f"{len(first)} encounters")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _samples(plt, picks: list[tuple[int, Path]], laws: Sequence[str], cfg: Config, loop: LoopSpec, seed: int,
+             path: Path) -> Path:
+    from .evaluate import run_encounter
+
+    fig, axes = plt.subplots(1, len(picks), figsize=(4.5 * len(picks), 4.5), squeeze=False)
+    for ax, (index, p) in zip(axes[0], picks):
+        enc = load(p)
+        _, flights = run_encounter(enc, index, laws, cfg, loop, seed)
+        own = enc.ownship.pos_m
+        ax.plot(own[:, 1], own[:, 0], "k--", lw=1, label="ownship unequipped")
+        for ac in enc.intruders:
+            ax.plot(ac.pos_m[:, 1], ac.pos_m[:, 0], color="0.5", lw=1, label="intruder")
+        for law, flight in flights.items():
+            ax.plot(flight.pos_m[:, 1], flight.pos_m[:, 0], lw=1.5, label=law)
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_title(enc.name, fontsize=9)
+        ax.set_xlabel("east (m)")
+        ax.set_ylabel("north (m)")
+    axes[0][0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

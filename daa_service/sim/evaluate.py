@@ -1,0 +1,310 @@
+"""``daa-service eval``: every law closed loop over an encounter set, against the same encounters unequipped.
+
+Work is split into chunks of encounter files; a chunk runs every requested law on each of its encounters (with
+the same sensor noise for every law: common random numbers make the rows comparable) and returns one row per
+(encounter, law). Chunks run on a local process pool or on a Dask distributed cluster. The parent gathers the
+rows, writes the per-encounter CSV and the JSON summary, and draws the plots.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import logging
+import math
+import os
+import sys
+import time
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .. import config as config_mod
+from ..config import Config
+from . import metrics
+from .closed_loop import Flight, LoopSpec, fly_equipped
+from .encounters import Encounter, load
+
+UNEQUIPPED = "unequipped"
+REJOIN_UNKNOWN = float("nan")
+
+
+@dataclass(frozen=True, slots=True)
+class Job:
+    """Everything a worker needs (picklable, for process pools and Dask)."""
+
+    paths: tuple[str, ...]
+    indices: tuple[int, ...]
+    laws: tuple[str, ...]
+    config: Config
+    loop: LoopSpec = LoopSpec()
+    seed: int = 0
+
+
+def eval_config(base: Config) -> Config:
+    """The evaluation's defaults on top of ``base``: small-UAS well clear alerting (2000 ft / 250 ft), avoiding
+    from its first (preventive) level so a 10–30 m/s ownship has time against 40–80 m/s traffic, aiming for a
+    miss beyond the well-clear radius; no status bus."""
+    return config_mod.replace(base, detection={"alerter": "sUAS", "avoid_at_level": 1},
+                              resolution={"required_miss_m": 700.0}, status={"enabled": False})
+
+
+def _pair_rows(enc: Encounter, t_s: np.ndarray, own_pos: np.ndarray, own_vel: np.ndarray) -> metrics.PairMetrics:
+    pairs = []
+    for ac in enc.intruders:
+        p, v = ac.at(t_s)
+        pairs.append(metrics.pair_metrics(p - own_pos, v - own_vel))
+    return metrics.worst(pairs)
+
+
+def unequipped_metrics(enc: Encounter) -> metrics.PairMetrics:
+    own = enc.ownship
+    return _pair_rows(enc, own.t_s, own.pos_m, own.vel_mps)
+
+
+def flight_row(enc: Encounter, law: str, flight: Flight, avoid_level: int, unequipped: metrics.PairMetrics) -> dict:
+    m = _pair_rows(enc, flight.t_s, flight.pos_m, flight.vel_mps)
+    nominal_pos, _ = enc.ownship.at(flight.t_s)
+    deviation = metrics.lateral_deviation(flight.pos_m, enc.ownship.pos_m)
+    alerted = bool(np.any(flight.max_level >= avoid_level))
+    rejoin = REJOIN_UNKNOWN
+    if flight.handback_t_s is not None and flight.rejoin_t_s is not None:
+        rejoin = flight.rejoin_t_s - flight.handback_t_s
+    return {
+        "encounter": enc.name, "weight": enc.weight, "law": law,
+        "min_horizontal_m": m.min_horizontal_m, "vertical_at_min_m": m.vertical_at_min_m,
+        "min_slant_m": m.min_slant_m, "nmac": m.nmac, "lowc_suas": m.lowc_suas, "lowc_dwc": m.lowc_dwc,
+        "alerted": alerted, "takeovers": flight.takeovers, "unnecessary_alert": alerted and not unequipped.lowc_suas,
+        "max_lateral_deviation_m": float(deviation.max()) if len(deviation) else 0.0,
+        "extra_path_m": metrics.extra_path_m(flight.pos_m, nominal_pos),
+        "time_to_rejoin_s": rejoin,
+        "unequipped_min_horizontal_m": unequipped.min_horizontal_m,
+        "unequipped_vertical_at_min_m": unequipped.vertical_at_min_m,
+        "unequipped_nmac": unequipped.nmac, "unequipped_lowc_suas": unequipped.lowc_suas,
+        "unequipped_lowc_dwc": unequipped.lowc_dwc,
+        **{f"param_{k}": v for k, v in enc.params.items()},
+    }
+
+
+def run_encounter(enc: Encounter, index: int, laws: Sequence[str], cfg: Config, loop: LoopSpec,
+                  seed: int) -> tuple[list[dict], dict[str, Flight]]:
+    un = unequipped_metrics(enc)
+    rows, flights = [], {}
+    for law in laws:
+        law_cfg = config_mod.replace(cfg, resolution={"law": law})
+        flight = fly_equipped(enc, law_cfg, loop, np.random.default_rng([seed, index]))
+        avoid = _avoid_level(law_cfg)
+        rows.append(flight_row(enc, law, flight, avoid, un))
+        flights[law] = flight
+    return rows, flights
+
+
+def _avoid_level(cfg: Config) -> int:
+    from ..detection.detector import make_detector
+
+    return make_detector(cfg.detection).avoid_level
+
+
+def run_job(job: Job) -> list[dict]:
+    """A worker's chunk (top level so process pools and Dask can ship it)."""
+    logging.getLogger("daa_service").setLevel(logging.ERROR)  # thousands of take-overs are the point, not news
+    cfg = job.config
+    rows = []
+    for path, index in zip(job.paths, job.indices):
+        rows += run_encounter(load(path), index, job.laws, cfg, job.loop, job.seed)[0]
+    return rows
+
+
+# -- the summary ----------------------------------------------------------------------------------------------
+def _col(rows: list[dict], key: str) -> np.ndarray:
+    return np.array([r[key] for r in rows], dtype=float)
+
+
+def summarise(rows: list[dict], law: str, seed: int = 0) -> dict:
+    mine = [r for r in rows if r["law"] == law]
+    w = _col(mine, "weight")
+    rng = np.random.default_rng(seed)
+    nmac_rr = metrics.risk_ratio(_col(mine, "nmac"), _col(mine, "unequipped_nmac"), w, rng)
+    lowc_rr = metrics.risk_ratio(_col(mine, "lowc_suas"), _col(mine, "unequipped_lowc_suas"), w, rng)
+    dwc_rr = metrics.risk_ratio(_col(mine, "lowc_dwc"), _col(mine, "unequipped_lowc_dwc"), w, rng)
+    alerted = _col(mine, "alerted").astype(bool)
+    unnecessary = _col(mine, "unnecessary_alert").astype(bool)
+    clear_unequipped = ~_col(mine, "unequipped_lowc_suas").astype(bool)
+    rejoin = _col(mine, "time_to_rejoin_s")
+    dev = _col(mine, "max_lateral_deviation_m")
+
+    def weighted_rate(mask: np.ndarray, within: np.ndarray | None = None) -> float:
+        within = np.ones_like(mask, bool) if within is None else within
+        den = float(np.sum(w[within]))
+        return float(np.sum(w[mask & within])) / den if den > 0 else float("nan")
+
+    def rr(r: metrics.RiskRatio) -> dict:
+        return {"value": _finite(r.value), "ci95": [_finite(r.low), _finite(r.high)]}
+
+    return {
+        "law": law, "encounters": len(mine),
+        "nmac_equipped": int(_col(mine, "nmac").sum()), "nmac_unequipped": int(_col(mine, "unequipped_nmac").sum()),
+        "lowc_equipped": int(_col(mine, "lowc_suas").sum()),
+        "lowc_unequipped": int(_col(mine, "unequipped_lowc_suas").sum()),
+        "lowc_dwc_equipped": int(_col(mine, "lowc_dwc").sum()),
+        "lowc_dwc_unequipped": int(_col(mine, "unequipped_lowc_dwc").sum()),
+        "risk_ratio_nmac": _finite(nmac_rr.value), "risk_ratio_lowc": _finite(lowc_rr.value),
+        "risk_ratio_lowc_dwc": _finite(dwc_rr.value),
+        "risk_ratios": {"nmac": rr(nmac_rr), "lowc_suas": rr(lowc_rr), "lowc_dwc": rr(dwc_rr)},
+        "alerts": int(alerted.sum()), "alert_rate": weighted_rate(alerted),
+        "unnecessary_alerts": int(unnecessary.sum()),
+        "unnecessary_alert_rate": weighted_rate(alerted, clear_unequipped),
+        "mean_max_lateral_deviation_m": float(dev[alerted].mean()) if alerted.any() else 0.0,
+        "mean_extra_path_m": float(_col(mine, "extra_path_m")[alerted].mean()) if alerted.any() else 0.0,
+        "mean_time_to_rejoin_s": _finite(float(np.nanmean(rejoin))) if np.isfinite(rejoin).any() else None,
+        "min_horizontal_m": float(_col(mine, "min_horizontal_m").min()) if mine else None,
+    }
+
+
+def unequipped_summary(rows: list[dict], law: str) -> dict:
+    mine = [r for r in rows if r["law"] == law]
+    return {"law": UNEQUIPPED, "encounters": len(mine),
+            "nmac_unequipped": int(_col(mine, "unequipped_nmac").sum()),
+            "lowc_unequipped": int(_col(mine, "unequipped_lowc_suas").sum()),
+            "lowc_dwc_unequipped": int(_col(mine, "unequipped_lowc_dwc").sum()),
+            "risk_ratio_nmac": 1.0, "risk_ratio_lowc": 1.0,
+            "min_horizontal_m": float(_col(mine, "unequipped_min_horizontal_m").min()) if mine else None}
+
+
+def _finite(x: float) -> float | None:
+    return float(x) if x is not None and math.isfinite(x) else None
+
+
+# -- running --------------------------------------------------------------------------------------------------
+@dataclass(slots=True)
+class Progress:
+    total: int
+    stream: object = field(default_factory=lambda: sys.stderr)
+    done: int = 0
+    t0: float = field(default_factory=time.perf_counter)
+
+    def advance(self, n: int) -> None:
+        self.done += n
+        elapsed = time.perf_counter() - self.t0
+        rate = self.done / elapsed if elapsed > 0 else 0.0
+        eta = (self.total - self.done) / rate if rate > 0 else float("inf")
+        width = 30
+        filled = int(width * self.done / max(self.total, 1))
+        self.stream.write(f"\r[{'#' * filled}{'.' * (width - filled)}] {self.done}/{self.total} encounters "
+                          f"{rate:.1f}/s, {eta:.0f} s left ")
+        if self.done >= self.total:
+            self.stream.write("\n")
+        self.stream.flush()
+
+
+def chunks(paths: Sequence[Path], laws: Sequence[str], cfg: Config, loop: LoopSpec, seed: int,
+           size: int) -> list[Job]:
+    return [Job(tuple(map(str, paths[i:i + size])), tuple(range(i, min(i + size, len(paths)))), tuple(laws), cfg,
+                loop, seed) for i in range(0, len(paths), size)]
+
+
+def run_jobs(jobs: list[Job], workers: int, scheduler: str | None,
+             on_done: Callable[[int], None] = lambda n: None) -> list[dict]:
+    rows: list[dict] = []
+    if scheduler:
+        from distributed import Client, as_completed as dask_completed
+
+        with Client(scheduler) as client:
+            futures = client.map(run_job, jobs, pure=False)
+            for fut in dask_completed(futures):
+                part = fut.result()
+                rows += part
+                on_done(len({r["encounter"] for r in part}))
+    elif workers <= 1:
+        for job in jobs:
+            part = run_job(job)
+            rows += part
+            on_done(len(job.paths))
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            futures = {pool.submit(run_job, job): job for job in jobs}
+            for fut in as_completed(futures):
+                rows += fut.result()
+                on_done(len(futures[fut].paths))
+    return rows
+
+
+def write_csv(rows: list[dict], path: Path) -> None:
+    keys: list[str] = []
+    for r in rows:
+        keys += [k for k in r if k not in keys]
+    with open(path, "w", newline="", encoding="utf-8") as f:
+        w = csv.DictWriter(f, fieldnames=keys)
+        w.writeheader()
+        for r in rows:
+            w.writerow(r)
+
+
+@dataclass(frozen=True, slots=True)
+class Report:
+    summary: dict
+    rows: list[dict]
+
+
+def evaluate(paths: Iterable[str | Path], laws: Sequence[str], cfg: Config, out: Path | None,
+             loop: LoopSpec = LoopSpec(), workers: int | None = None, scheduler: str | None = None, seed: int = 0,
+             progress: bool = True, chunk_size: int = 0, plots: bool = True) -> Report:
+    logging.getLogger("daa_service").setLevel(logging.ERROR)
+    paths = [Path(p) for p in paths]
+    workers = workers or max(1, (os.cpu_count() or 1))
+    workers = min(workers, max(1, len(paths)))
+    size = chunk_size or max(1, min(50, math.ceil(len(paths) / (4 * workers))))
+    jobs = chunks(paths, laws, cfg, loop, seed, size)
+    bar = Progress(len(paths)) if progress else None
+    t0 = time.perf_counter()
+    rows = run_jobs(jobs, workers if not scheduler else 0, scheduler, bar.advance if bar else (lambda n: None))
+    wall = time.perf_counter() - t0
+    rank = {str(p.stem): i for i, p in enumerate(paths)}
+    law_rank = {law: i for i, law in enumerate(laws)}
+    rows.sort(key=lambda r: (rank.get(r["encounter"], 0), law_rank[r["law"]]))
+    cores = 1 if workers <= 1 and not scheduler else workers
+    flights = len(paths) * len(laws)
+    summary = {
+        "encounters": len(paths), "laws": list(laws), "law": laws[0],
+        "rows": [unequipped_summary(rows, laws[0])] + [summarise(rows, law, seed) for law in laws],
+        "wall_s": wall, "workers": cores, "scheduler": scheduler,
+        "flights": flights, "flights_per_s": flights / wall if wall > 0 else None,
+        "encounters_per_s": flights / wall / cores if wall > 0 else None,
+        "loop": asdict(loop),
+    }
+    best = summary["rows"][1]
+    summary.update({k: best[k] for k in ("nmac_equipped", "nmac_unequipped", "lowc_equipped", "lowc_unequipped",
+                                         "risk_ratio_nmac", "risk_ratio_lowc", "unnecessary_alerts",
+                                         "mean_max_lateral_deviation_m")})
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        write_csv(rows, out / "encounters.csv")
+        (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+        if plots:
+            from .eval_plots import plot_all
+
+            plot_all(rows, paths, laws, cfg, loop, seed, out)
+    return Report(summary, rows)
+
+
+def table(summary: dict) -> str:
+    head = f"{'law':<14}{'NMAC':>6}{'LoWC':>6}{'DWC':>6}{'RR NMAC':>10}{'RR LoWC':>10}{'alerts':>8}" \
+           f"{'unneeded':>10}{'lat dev m':>11}"
+    lines = [head, "-" * len(head)]
+    for r in summary["rows"]:
+        if r["law"] == UNEQUIPPED:
+            lines.append(f"{r['law']:<14}{r['nmac_unequipped']:>6}{r['lowc_unequipped']:>6}"
+                         f"{r['lowc_dwc_unequipped']:>6}{1.0:>10.3f}{1.0:>10.3f}")
+            continue
+
+        def fmt(x):
+            return f"{x:>10.3f}" if x is not None else f"{'n/a':>10}"
+        lines.append(f"{r['law']:<14}{r['nmac_equipped']:>6}{r['lowc_equipped']:>6}{r['lowc_dwc_equipped']:>6}"
+                     f"{fmt(r['risk_ratio_nmac'])}{fmt(r['risk_ratio_lowc'])}{r['alerts']:>8}"
+                     f"{r['unnecessary_alerts']:>10}{r['mean_max_lateral_deviation_m']:>11.0f}")
+    lines.append(f"{summary['encounters']} encounters × {len(summary['laws'])} laws in {summary['wall_s']:.1f} s on "
+                 f"{summary['workers']} worker(s): {summary['encounters_per_s']:.1f} encounters/s per core")
+    return "\n".join(lines)
