@@ -154,7 +154,7 @@ class GeneratorSpec:
     max_hmd_m: float = 1500.0  # horizontal miss distances up to here (most beyond the sUAS well clear)
     max_vmd_m: float = 150.0
     t_cpa_s: tuple[float, float] = (60.0, 90.0)
-    after_cpa_s: float = 40.0
+    after_cpa_s: float = 60.0  # long enough to see most avoidances rejoin their path
     turn_fraction: float = 0.2
     climb_fraction: float = 0.2
     proposal_power: float = 1.5  # x = max·u^p oversamples small miss distances
@@ -233,6 +233,7 @@ def generate_one(rng: np.random.Generator, spec: GeneratorSpec, name: str) -> En
     params = {"class": "ga" if ga else "drone", "own_speed_mps": round(own_speed, 3),
               "intruder_speed_mps": round(intr_speed, 3), "hmd_m": round(hmd, 3), "vmd_m": round(float(vmd), 3),
               "t_cpa_s": round(t_cpa, 3), "approach_deg": round(math.degrees(approach), 3), "manoeuvre": kind,
+              "manoeuvre_end_s": round(float(man_end), 3),
               "turn_degps": round(float(turn), 3), "climb_mps": round(float(climb), 3)}
     return Encounter(name, own, (intruder,), HOME, w_h * w_v, params)
 

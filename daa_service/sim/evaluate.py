@@ -250,9 +250,10 @@ class Report:
 
 
 def evaluate(paths: Iterable[str | Path], laws: Sequence[str], cfg: Config, out: Path | None,
-             loop: LoopSpec = LoopSpec(), workers: int | None = None, scheduler: str | None = None, seed: int = 0,
+             loop: LoopSpec | None = None, workers: int | None = None, scheduler: str | None = None, seed: int = 0,
              progress: bool = True, chunk_size: int = 0, plots: bool = True) -> Report:
     logging.getLogger("daa_service").setLevel(logging.ERROR)
+    loop = loop or LoopSpec()
     paths = [Path(p) for p in paths]
     workers = workers or max(1, (os.cpu_count() or 1))
     workers = min(workers, max(1, len(paths)))

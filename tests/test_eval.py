@@ -1,0 +1,212 @@
+"""Closed-loop evaluation: metrics with known answers, the generator, .daa round trips, risk ratios, the eval
+command on a process pool and on a Dask LocalCluster."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from daa_service import config as config_mod
+from daa_service.cli import main
+from daa_service.sim import encounters as E
+from daa_service.sim import evaluate, metrics
+from daa_service.sim.closed_loop import LoopSpec, fly_equipped
+
+HERE = Path(__file__).parent
+
+
+# -- metrics on hand-made geometry ----------------------------------------------------------------------------
+def test_a_fast_crossing_between_two_samples_is_still_an_nmac():
+    # 2 km in one step, straight through the ownship: the samples never come near, the segment does.
+    rel = np.array([[1000.0, 5.0, 0.0], [-1000.0, 5.0, 0.0]])
+    h, v, _ = metrics.min_horizontal(rel)
+    assert h == pytest.approx(5.0) and v == 0.0
+    assert metrics.cylinder_violated(rel, metrics.NMAC)
+    assert metrics.cylinder_violated(rel, metrics.SUAS_WELL_CLEAR)
+
+
+@pytest.mark.parametrize("offset, vertical, nmac, lowc", [
+    ([0, 200, 0], 0.0, False, True),  # 200 m abeam: outside 500 ft, inside 2000 ft
+    ([0, 100, 0], 0.0, True, True),
+    ([0, 0, 0], 40.0, False, True),  # overhead 40 m: outside 100 ft, inside 250 ft
+    ([0, 0, 0], 80.0, False, False),  # 80 m above: outside 250 ft
+    ([0, 700, 0], 0.0, False, False),
+])
+def test_cylinders_on_straight_passes(offset, vertical, nmac, lowc):
+    t = np.linspace(-30, 30, 61)
+    rel = np.column_stack([-40.0 * t, np.zeros_like(t), np.full_like(t, -vertical)]) + np.array(offset, float)
+    assert metrics.cylinder_violated(rel, metrics.NMAC) is nmac
+    assert metrics.cylinder_violated(rel, metrics.SUAS_WELL_CLEAR) is lowc
+    h, v, _ = metrics.min_horizontal(rel)
+    assert h == pytest.approx(np.hypot(*offset[:2]), abs=1e-9) and v == pytest.approx(vertical)
+
+
+def test_dwc_is_the_do365_taumod_test():
+    # 1.5 nmi away closing head-on at 100 m/s: modified tau = (DTHR² − r²)/(s·v) ≈ 23 s < 35 s → violation.
+    rel = np.array([[2778.0, 0.0, 0.0]])
+    assert metrics.dwc_violated(rel, np.array([[-100.0, 0.0, 0.0]]))
+    assert not metrics.dwc_violated(rel, np.array([[100.0, 0.0, 0.0]]))  # opening
+    assert not metrics.dwc_violated(rel + [0, 0, 200.0], np.array([[-100.0, 0.0, 0.0]]))  # 200 m > 450 ft below
+
+
+def test_manoeuvre_cost():
+    path = np.array([[0.0, 0, 0], [1000.0, 0, 0]])
+    flown = np.array([[0.0, 0, 0], [500.0, 50.0, 0], [1000.0, 0, 0]])
+    assert metrics.lateral_deviation(flown, path).max() == pytest.approx(50.0)
+    assert metrics.extra_path_m(flown, path) == pytest.approx(2 * math.hypot(500, 50) - 1000)
+    assert metrics.extra_path_m(path, path) == 0.0
+
+
+def test_weighted_risk_ratio_and_its_interval_on_a_toy_set():
+    rng = np.random.default_rng(0)
+    w = np.array([1.0, 1.0, 2.0, 4.0])
+    un = np.array([1, 1, 1, 0])
+    eq = np.array([0, 0, 1, 0])
+    rr = metrics.risk_ratio(eq, un, w, rng)
+    assert rr.value == pytest.approx(2.0 / 4.0)  # weights count: the one failure weighs half of all unequipped risk
+    assert rr.low <= rr.value <= rr.high and rr.high <= 1.0
+    assert math.isnan(metrics.risk_ratio(eq, np.zeros(4), w, rng).value)  # no unequipped risk: undefined
+
+
+# -- generator and files --------------------------------------------------------------------------------------
+def test_generated_sets_are_reproducible_and_fly_their_declared_geometry():
+    a, b = E.generate(30, 7), E.generate(30, 7)
+    for x, y in zip(a, b):
+        assert x.params == y.params and x.weight == y.weight
+        np.testing.assert_array_equal(x.intruders[0].pos_m, y.intruders[0].pos_m)
+    assert E.generate(31, 7)[30].params != a[0].params  # extendable: encounter i depends on (seed, i) only
+    for enc in a:
+        p = enc.params
+        intr, own = enc.intruders[0], enc.ownship
+        straight = own.t_s >= p["manoeuvre_end_s"]  # after its manoeuvre the intruder flies the declared CPA
+        rel = (intr.pos_m - own.pos_m)[straight]
+        h, v, _ = metrics.min_horizontal(rel)
+        assert h == pytest.approx(p["hmd_m"], abs=0.5)
+        assert v == pytest.approx(abs(p["vmd_m"]), abs=0.5)
+        own_speed = np.hypot(*own.vel_mps[0, :2])
+        assert 10 <= own_speed <= 30
+        lo, hi = (40, 80) if p["class"] == "ga" else (10, 30)
+        assert lo <= np.linalg.norm(intr.vel_mps[-1]) <= hi
+
+
+def test_importance_weights_are_unbiased():
+    w = np.array([e.weight for e in E.generate(600, 3)])
+    assert np.mean(w) == pytest.approx(1.0, abs=0.1)  # E[nominal/proposal] = 1
+    assert w.min() >= 0
+
+
+def test_daa_round_trip(tmp_path):
+    enc = E.generate(3, 11)[2]
+    E.save(enc, tmp_path / "e.daa")
+    back = E.load(tmp_path / "e.daa")
+    assert back.name == "e" and back.weight == enc.weight and back.params.keys() == enc.params.keys()
+    assert back.intruders[0].emitter_type == enc.intruders[0].emitter_type
+    for x, y in ((back.ownship, enc.ownship), (back.intruders[0], enc.intruders[0])):
+        np.testing.assert_allclose(x.t_s, y.t_s)
+        np.testing.assert_allclose(x.pos_m, y.pos_m, atol=1e-3)
+        np.testing.assert_allclose(x.vel_mps, y.vel_mps, atol=1e-4)
+
+
+def test_any_daidalus_file_is_an_encounter():
+    enc = E.load(HERE / "daidalus" / "scenarios" / "H1.daa")
+    assert enc.ownship.name.lower() == "ownship" and enc.intruders
+    assert enc.weight == 1.0
+    # the ownship starts at the frame origin; speeds are the file's, in m/s
+    np.testing.assert_allclose(enc.ownship.pos_m[0, :2], 0.0, atol=1e-6)
+    assert 20 < np.linalg.norm(enc.ownship.vel_mps[0]) < 400
+
+
+def test_a_malformed_weight_is_named(tmp_path):
+    enc = E.generate(1, 1)[0]
+    E.save(enc, tmp_path / "e.daa")
+    text = (tmp_path / "e.daa").read_text().replace(f"# weight = {enc.weight!r}", "# weight = -2")
+    (tmp_path / "e.daa").write_text(text)
+    with pytest.raises(E.daidalus.DaidalusFormatError, match="weight"):
+        E.load(tmp_path / "e.daa")
+
+
+# -- closed loop ----------------------------------------------------------------------------------------------
+def _head_on(hmd=0.0, speed=60.0) -> E.Encounter:
+    t = np.arange(0.0, 200.0, 1.0)  # long enough after the CPA to rejoin the path
+    own = E.Aircraft("ownship", t, np.column_stack([20.0 * t, 0 * t, -80 + 0 * t]),
+                     np.tile([20.0, 0, 0], (len(t), 1)))
+    start = 20.0 * 70 + speed * 70  # meet at t = 70 s
+    intr = E.Aircraft("ga", t, np.column_stack([start - speed * t, hmd + 0 * t, -80 + 0 * t]),
+                      np.tile([-speed, 0, 0], (len(t), 1)), 1)
+    return E.Encounter("head-on", own, (intr,), E.HOME)
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return evaluate.eval_config(config_mod.load())
+
+
+@pytest.mark.parametrize("law", ["perpendicular", "dg"])
+def test_a_head_on_is_resolved_and_the_mission_resumes(cfg, law):
+    enc = _head_on()
+    law_cfg = config_mod.replace(cfg, resolution={"law": law})
+    flight = fly_equipped(enc, law_cfg, LoopSpec(), np.random.default_rng(1))
+    row = evaluate.flight_row(enc, law, flight, 1, evaluate.unequipped_metrics(enc))
+    assert row["unequipped_nmac"] and row["unequipped_lowc_suas"]
+    assert not row["nmac"] and row["min_horizontal_m"] > 300
+    assert flight.takeovers == 1 and row["alerted"] and not row["unnecessary_alert"]
+    kinds = [e.kind for e in flight.events]
+    assert kinds.index("takeover") < kinds.index("handback") < kinds.index("handback_confirmed")
+    assert row["time_to_rejoin_s"] > 0  # back on the mission path after the hand-back
+    assert row["max_lateral_deviation_m"] > 100 and row["extra_path_m"] > 0
+
+
+def test_traffic_that_never_comes_near_leaves_the_mission_alone(cfg):
+    enc = _head_on(hmd=5000.0)
+    flight = fly_equipped(enc, cfg, LoopSpec(), np.random.default_rng(1))
+    assert flight.takeovers == 0 and flight.decisions == 0  # the range screen: nothing could alert
+    assert metrics.lateral_deviation(flight.pos_m, enc.ownship.pos_m).max() < 1.0
+
+
+# -- the command ----------------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def encounter_dir(tmp_path_factory):
+    d = tmp_path_factory.mktemp("encounters")
+    assert main(["encounters", "generate", "--count", "6", "--seed", "5", "--out", str(d)]) == 0
+    return d
+
+
+def test_eval_command_writes_summary_csv_and_plots(encounter_dir, tmp_path, capsys):
+    out = tmp_path / "eval"
+    assert main(["eval", str(encounter_dir), "--law", "perpendicular", "--out", str(out), "--workers", "2",
+                 "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    for key in ("encounters", "law", "nmac_equipped", "nmac_unequipped", "lowc_equipped", "lowc_unequipped",
+                "risk_ratio_nmac", "risk_ratio_lowc", "unnecessary_alerts", "mean_max_lateral_deviation_m",
+                "encounters_per_s"):
+        assert key in summary
+    assert summary["encounters"] == 6 and summary["law"] == "perpendicular" and summary["encounters_per_s"] > 0
+    assert [r["law"] for r in summary["rows"]] == ["unequipped", "perpendicular"]
+    assert json.loads((out / "summary.json").read_text())["encounters"] == 6
+    lines = (out / "encounters.csv").read_text().splitlines()
+    assert len(lines) == 1 + 6 and lines[0].startswith("encounter,weight,law,")
+    assert (out / "min_separation.png").stat().st_size > 10_000
+
+
+def test_unknown_law_is_refused(encounter_dir, capsys):
+    assert main(["eval", str(encounter_dir), "--law", "magic", "--out", "/tmp/x"]) == 2
+    assert "unknown law" in capsys.readouterr().err
+
+
+def test_the_same_rows_locally_and_on_a_dask_cluster(encounter_dir, cfg):
+    distributed = pytest.importorskip("distributed")
+    paths = E.expand([encounter_dir])[:3]
+    local = evaluate.evaluate(paths, ["perpendicular"], cfg, None, workers=1, progress=False)
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None,
+                                  host="127.0.0.1") as cluster:
+        remote = evaluate.evaluate(paths, ["perpendicular"], cfg, None, scheduler=cluster.scheduler_address,
+                                   progress=False, chunk_size=1)
+    assert remote.summary["scheduler"] == cluster.scheduler_address
+
+    def strip(rows):
+        return [{k: v for k, v in r.items() if not (isinstance(v, float) and math.isnan(v))} for r in rows]
+    assert strip(remote.rows) == strip(local.rows)
