@@ -109,10 +109,17 @@ class Decider:
         self._active_key = None
         self._last_advisory = None
 
-    def step(self, snap: Snapshot) -> Decision:
+    @property
+    def resume_velocity(self) -> np.ndarray | None:
+        """The velocity the vehicle will fly once handed back (the one it had at take-over), while avoiding."""
+        return self._resume_velocity
+
+    def step(self, snap: Snapshot, raw: object | None = None, resume_raw: object | None = None) -> Decision:
+        """``raw``: the detector's raw result for the snapshot's pairs at the ownship's velocity, and
+        ``resume_raw`` at the resume velocity, when computed ahead (batched in fast time); else computed here."""
         now = snap.t_s
         own_v = snap.own_velocity_mps
-        a = self.detector.assess(now, snap.keys, snap.rel_position_m, snap.velocity_mps - own_v)
+        a = self.detector.assess(now, snap.keys, snap.rel_position_m, snap.velocity_mps - own_v, raw)
         ranked = threats(snap, a)
         conflict = a.levels >= a.avoid_level
         if not self.avoiding:
@@ -124,7 +131,8 @@ class Decider:
             reason = f"{top.key} predicted inside the {a.volume} in {top.time_to_volume_s:.1f} s " \
                      f"(closest approach {top.horizontal_miss_m:.0f} m in {top.time_to_cpa_s:.1f} s)"
         else:
-            resume_clear = self.detector.clear(snap.rel_position_m, snap.velocity_mps - self._resume_velocity)
+            resume_clear = self.detector.clear(snap.rel_position_m, snap.velocity_mps - self._resume_velocity,
+                                               resume_raw)
             if conflict.any() or not resume_clear.all():
                 self._clear_since = None
                 reason = "avoiding"

@@ -6,7 +6,7 @@ avoid, and a "clear" test for handing back. Pure: state is only the alert filter
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, is_dataclass
 from importlib import resources
 from pathlib import Path
 from typing import Protocol
@@ -31,15 +31,22 @@ class Assessment:
 
 
 class Detector(Protocol):
+    """``raw`` is the pure, memoryless part of ``assess`` and ``clear``: it may be computed once for many pairs
+    (fast-time evaluation batches encounters) and handed in, sliced with ``take``."""
+
     name: str
     avoid_level: int
     lookahead_s: float  # nothing beyond this can raise an alert
     reach_m: float  # nor a pair whose horizontal closest approach within the lookahead is farther than this
 
-    def assess(self, now_s: float, keys: tuple[str, ...], rel_pos: np.ndarray, rel_vel: np.ndarray) -> Assessment:
-        """``rel_*``: intruder − ownship, NED, (N, 3)."""
+    def raw(self, rel_pos: np.ndarray, rel_vel: np.ndarray) -> object:
+        """Unfiltered levels (and what else the detector derives from geometry alone) for (N, 3) pairs."""
 
-    def clear(self, rel_pos: np.ndarray, rel_vel: np.ndarray) -> np.ndarray:
+    def assess(self, now_s: float, keys: tuple[str, ...], rel_pos: np.ndarray, rel_vel: np.ndarray,
+               raw: object | None = None) -> Assessment:
+        """``rel_*``: intruder − ownship, NED, (N, 3); ``raw`` precomputed for exactly these pairs, if given."""
+
+    def clear(self, rel_pos: np.ndarray, rel_vel: np.ndarray, raw: object | None = None) -> np.ndarray:
         """True where the pair is clear with margin (used on the resume velocity before handing back)."""
 
     def raw_levels(self, rel_pos: np.ndarray, rel_vel: np.ndarray) -> np.ndarray:
@@ -47,6 +54,13 @@ class Detector(Protocol):
 
     def forget(self, keys) -> None:
         """Drop the memory of intruders that are gone."""
+
+
+def take(raw, rows: slice):
+    """Rows of a ``raw`` result (a dataclass of per-pair arrays, possibly nested)."""
+    def part(x):
+        return take(x, rows) if is_dataclass(x) else x[rows]
+    return type(raw)(*(part(getattr(raw, f.name)) for f in fields(raw)))
 
 
 _RELEASE_MARGIN = 1.5
@@ -70,12 +84,12 @@ class CylinderDetector:
     def reach_m(self) -> float:
         return self._cfg.horizontal_protection_m
 
-    def _cpa(self, rel_pos, rel_vel):
+    def raw(self, rel_pos, rel_vel) -> Cpa:
         return horizontal_cpa(rel_pos, rel_vel, self._cfg.lookahead_s)
 
-    def assess(self, now_s, keys, rel_pos, rel_vel) -> Assessment:
+    def assess(self, now_s, keys, rel_pos, rel_vel, raw: Cpa | None = None) -> Assessment:
         c = self._cfg
-        cpa = self._cpa(rel_pos, rel_vel)
+        cpa = raw if raw is not None else self.raw(rel_pos, rel_vel)
         conflict = cylinder_conflict(cpa, rel_pos, c.horizontal_protection_m, c.vertical_protection_m)
         levels = np.where(conflict, np.where(cpa.time_s <= c.lookahead_s / 2, 2, 1), 0)
         ttv = np.where(conflict, cpa.time_s, np.inf)
@@ -88,13 +102,20 @@ class CylinderDetector:
     def raw_levels(self, rel_pos, rel_vel) -> np.ndarray:
         return self.assess(0.0, (), rel_pos, rel_vel).levels
 
-    def clear(self, rel_pos, rel_vel) -> np.ndarray:
+    def clear(self, rel_pos, rel_vel, raw: Cpa | None = None) -> np.ndarray:
         c = self._cfg
-        cpa = self._cpa(rel_pos, rel_vel)
+        cpa = raw if raw is not None else self.raw(rel_pos, rel_vel)
         conflict = cylinder_conflict(cpa, rel_pos, c.horizontal_protection_m, c.vertical_protection_m)
         converging = (cpa.time_s > 0) & (cpa.horizontal_m < _RELEASE_MARGIN * c.horizontal_protection_m) & \
             (cpa.vertical_m < _RELEASE_MARGIN * c.vertical_protection_m)
         return ~(conflict | converging)
+
+
+@dataclass(frozen=True, slots=True)
+class AlerterRaw:
+    levels: np.ndarray  # (N,) unfiltered alert level
+    time_to_volume_s: np.ndarray  # (N, L)
+    cpa: Cpa
 
 
 class AlerterDetector:
@@ -115,23 +136,25 @@ class AlerterDetector:
     def reach_m(self) -> float:
         return max(lvl.detector.dthr_m for lvl in self.alerter.levels)
 
-    def _raw(self, rel_pos, rel_vel):
+    def raw(self, rel_pos, rel_vel) -> AlerterRaw:
         s, v = geo.ned_to_daidalus_relative(rel_pos, rel_vel)
-        return assess(self.alerter, s, v, self.cfg.lookahead_s)
+        lv = assess(self.alerter, s, v, self.cfg.lookahead_s)
+        return AlerterRaw(lv.levels, lv.time_to_volume_s, horizontal_cpa(rel_pos, rel_vel, self.cfg.lookahead_s))
 
-    def assess(self, now_s, keys, rel_pos, rel_vel) -> Assessment:
-        raw = self._raw(rel_pos, rel_vel)
+    def assess(self, now_s, keys, rel_pos, rel_vel, raw: AlerterRaw | None = None) -> Assessment:
+        raw = raw if raw is not None else self.raw(rel_pos, rel_vel)
         levels = self._filters.update(keys, raw.levels, now_s) if len(keys) else raw.levels
-        cpa = horizontal_cpa(rel_pos, rel_vel, self.cfg.lookahead_s)
         lvl = self.alerter.levels[self.avoid_level - 1]
-        return Assessment(levels, raw.time_to_volume_s[:, self.avoid_level - 1], cpa, self.avoid_level,
+        return Assessment(levels, raw.time_to_volume_s[:, self.avoid_level - 1], raw.cpa, self.avoid_level,
                           f"{self.name} level {self.avoid_level} ({lvl.region}, {lvl.alerting_time_s:g} s)")
 
-    def clear(self, rel_pos, rel_vel) -> np.ndarray:
-        return self._raw(rel_pos, rel_vel).levels == 0  # not even the least severe level
+    def clear(self, rel_pos, rel_vel, raw: AlerterRaw | None = None) -> np.ndarray:
+        raw = raw if raw is not None else self.raw(rel_pos, rel_vel)
+        return raw.levels == 0  # not even the least severe level
 
     def raw_levels(self, rel_pos, rel_vel) -> np.ndarray:
-        return self._raw(rel_pos, rel_vel).levels
+        s, v = geo.ned_to_daidalus_relative(rel_pos, rel_vel)
+        return assess(self.alerter, s, v, self.cfg.lookahead_s).levels
 
     def forget(self, keys) -> None:
         self._filters.forget(keys)

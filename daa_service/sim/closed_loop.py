@@ -15,7 +15,6 @@ runs on every report regardless.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -26,10 +25,11 @@ from .. import geo
 from ..commander import Commander, ModeAck, SendSetpoint, SetMode
 from ..config import Config
 from ..detection.cpa import horizontal_cpa
+from ..detection.detector import take
 from ..decision import Decider, Decision, snapshot_from_tracks
 from ..model import AltitudeType, OwnshipState, TrafficReport, TrafficSource, VehicleStatus
-from ..tracking.manager import TrackManager
-from .dynamics import CopterState, Response, VelocityLoop
+from ..tracking.manager import TrackManager, predict_views
+from .dynamics import Response, _clip_norm, accelerate, limit_command
 from .encounters import Encounter
 from .trajectories import SensorSpec
 
@@ -100,39 +100,47 @@ def adsb_reports(enc: Encounter, spec: SensorSpec, rng: np.random.Generator) -> 
 
 
 class PathFollower:
-    """AUTO: fly the nominal path at the nominal speed, steering back onto it (intercept capped) when off it."""
+    """AUTO for many vehicles: fly each one's nominal path at its nominal speed, steering back onto it (intercept
+    capped) when off it. Paths are padded to one length so every vehicle is served in one vectorised step."""
 
-    def __init__(self, enc: Encounter, spec: LoopSpec) -> None:
-        own = enc.ownship
-        self._p = own.pos_m
-        self._v = own.vel_mps
-        self._seg = np.diff(own.pos_m, axis=0)
-        self._len2 = np.maximum(np.einsum("ij,ij->i", self._seg, self._seg), 1e-12)
+    _WINDOW = 8  # segments searched ahead of the last match (1 s segments, called every dynamics step)
+
+    def __init__(self, encs: list[Encounter], spec: LoopSpec) -> None:
+        k = max(len(e.ownship.t_s) for e in encs)
+        self._p = np.stack([_pad(e.ownship.pos_m, k) for e in encs])
+        self._v = np.stack([_pad(e.ownship.vel_mps, k) for e in encs])
+        self._seg = np.diff(self._p, axis=1)
+        self._len2 = np.maximum(np.einsum("mki,mki->mk", self._seg, self._seg), 1e-12)
         self._k = spec.path_gain_per_s
         self._tan = math.tan(math.radians(spec.max_intercept_deg))
-        self._i = 0
+        self._i = np.zeros(len(encs), dtype=int)
+        self._rows = np.arange(len(encs))
 
     def cross_track(self, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(closest path point, nominal velocity there) — searched forward from the last segment."""
-        lo, hi = self._i, min(self._i + 40, len(self._seg))
-        rel = pos - self._p[lo:hi]
-        s = np.clip(np.einsum("ij,ij->i", rel, self._seg[lo:hi]) / self._len2[lo:hi], 0.0, 1.0)
-        pts = self._p[lo:hi] + s[:, None] * self._seg[lo:hi]
-        j = int(np.argmin(np.einsum("ij,ij->i", pos - pts, pos - pts)))
-        self._i = lo + j
-        return pts[j], self._v[lo + j] + (self._v[min(lo + j + 1, len(self._v) - 1)] - self._v[lo + j]) * s[j]
+        """(closest path point, nominal velocity there) per vehicle — searched forward from the last match."""
+        m = self._rows
+        idx = np.minimum(self._i[:, None] + np.arange(self._WINDOW), self._seg.shape[1] - 1)
+        a, d = self._p[m[:, None], idx], self._seg[m[:, None], idx]
+        s = np.clip(np.einsum("mwi,mwi->mw", pos[:, None] - a, d) / self._len2[m[:, None], idx], 0.0, 1.0)
+        pts = a + s[..., None] * d
+        j = np.argmin(np.einsum("mwi,mwi->mw", pos[:, None] - pts, pos[:, None] - pts), axis=1)
+        self._i = idx[m, j]
+        v0, v1 = self._v[m, self._i], self._v[m, np.minimum(self._i + 1, self._v.shape[1] - 1)]
+        return pts[m, j], v0 + (v1 - v0) * s[m, j][:, None]
 
     def velocity(self, pos: np.ndarray) -> np.ndarray:
         point, v_nom = self.cross_track(pos)
-        err = point - pos
-        speed = float(np.linalg.norm(v_nom[:2]))
-        lateral = self._k * err
-        lateral[:2] = lateral[:2] - v_nom[:2] * (lateral[:2] @ v_nom[:2]) / max(speed * speed, 1e-9)
-        cap = self._tan * max(speed, 1.0)
-        n = float(np.hypot(lateral[0], lateral[1]))
-        if n > cap:
-            lateral[:2] *= cap / n
+        speed2 = np.maximum(np.einsum("mi,mi->m", v_nom[:, :2], v_nom[:, :2]), 1e-9)
+        lateral = self._k * (point - pos)
+        along = np.einsum("mi,mi->m", lateral[:, :2], v_nom[:, :2]) / speed2
+        lateral[:, :2] -= v_nom[:, :2] * along[:, None]
+        cap = self._tan * np.maximum(np.sqrt(speed2), 1.0)
+        lateral[:, :2] = _clip_norm(lateral[:, :2], cap)
         return v_nom + lateral
+
+
+def _pad(a: np.ndarray, k: int) -> np.ndarray:
+    return np.vstack([a, np.repeat(a[-1:], k - len(a), axis=0)]) if len(a) < k else a
 
 
 def _may_alert(view, own_velocity: np.ndarray, reach_m: float, lookahead_s: float) -> bool:
@@ -142,85 +150,167 @@ def _may_alert(view, own_velocity: np.ndarray, reach_m: float, lookahead_s: floa
     return bool(np.any(cpa.horizontal_m < reach_m))
 
 
+@dataclass(slots=True)
+class _World:
+    """One encounter's service-side objects and the autopilot's state that is not dynamics."""
+
+    enc: Encounter
+    cfg: Config
+    tracker: TrackManager
+    decider: Decider
+    commander: Commander
+    reports: list
+    n_ticks: int
+    next_report: int = 0
+    mode: str = _AUTO
+    pending_mode: tuple[str, float] | None = None
+    ack: ModeAck | None = None
+    last_setpoint_t: float = -math.inf
+    takeovers: int = 0
+    handback_t: float | None = None
+    rejoin_t: float | None = None
+    decisions: int = 0
+
+
 def fly_equipped(enc: Encounter, cfg: Config, spec: LoopSpec, rng: np.random.Generator,
                  response: Response | None = None) -> Flight:
-    cfg = encounter_config(cfg, enc)
-    cruise = cfg.resolution.max_speed_mps
-    r = response or Response.recorded()
-    r = dataclasses.replace(r, max_speed_mps=cruise, wp_speed_mps=cruise)
-    tracker = TrackManager(cfg.tracking)
-    decider = Decider(cfg.detection, cfg.resolution)
-    commander = Commander(cfg.commander, decider.law.collision_action)
-    follower = PathFollower(enc, spec)
-    reports = adsb_reports(enc, spec.sensor, rng)
-    p0, v0 = enc.ownship.at(enc.t0_s)
-    loop = VelocityLoop(r, CopterState(pos=p0.copy(), vel=v0.copy()))
-    detector = decider.detector
-    screen_m = detector.reach_m + spec.screen_margin_m
+    return fly_many([enc], cfg, spec, [rng], response)[0]
 
-    mode, pending, ack = _AUTO, None, None
-    last_setpoint_t = -math.inf
+
+def fly_many(encs: list[Encounter], cfg: Config, spec: LoopSpec, rngs: list[np.random.Generator],
+             response: Response | None = None) -> list[Flight]:
+    """Fly every encounter equipped, in lockstep: the service's objects are per encounter, while the dynamics,
+    the path following, the geodesy, the track prediction and the detector's raw geometry are computed for all
+    encounters at once. Encounter k's results do not depend on which others share its batch."""
+    r = response or Response.recorded()
     tick_dt = 1.0 / spec.tick_hz
     sub = max(1, int(round(tick_dt / spec.dynamics_dt_s)))
     dt = tick_dt / sub
-    times = np.arange(enc.t0_s, enc.t1_s + 1e-9, tick_dt)
-    n = len(times)
-    pos, vel = np.empty((n, 3)), np.empty((n, 3))
-    avoiding = np.zeros(n, bool)
-    level = np.zeros(n, int)
-    next_report, decisions, takeovers = 0, 0, 0
-    handback_t = rejoin_t = None
-    clear = None
-    for k, now in enumerate(times):
+    worlds = []
+    for enc, rng in zip(encs, rngs):
+        wcfg = encounter_config(cfg, enc)
+        decider = Decider(wcfg.detection, wcfg.resolution)
+        worlds.append(_World(enc, wcfg, TrackManager(wcfg.tracking), decider,
+                             Commander(wcfg.commander, decider.law.collision_action),
+                             adsb_reports(enc, spec.sensor, rng),
+                             int(math.floor((enc.t1_s - enc.t0_s) / tick_dt + 1e-9)) + 1))
+    m = len(worlds)
+    detector = worlds[0].decider.detector  # raw geometry only: every world's detector is configured alike
+    screen_m = detector.reach_m + spec.screen_margin_m
+    t0 = np.array([e.t0_s for e in encs])
+    top_speed = np.array([w.cfg.resolution.max_speed_mps for w in worlds])
+    origin = np.array([[e.origin.lat_deg, e.origin.lon_deg, e.origin.alt_m] for e in encs])
+    follower = PathFollower(encs, spec)
+    start = [e.ownship.at(e.t0_s) for e in encs]
+    pos = np.array([p for p, _ in start])
+    vel = np.array([v for _, v in start])
+    acc = np.zeros((m, 3))
+    active, pending = vel.copy(), vel.copy()
+    pending_t = np.full(m, math.inf)
+    n_ticks = max(w.n_ticks for w in worlds)
+    rec_pos = np.full((m, n_ticks, 3), np.nan)
+    rec_vel = np.full((m, n_ticks, 3), np.nan)
+    rec_avoid = np.zeros((m, n_ticks), bool)
+    rec_level = np.zeros((m, n_ticks), int)
+
+    for k in range(n_ticks):
         if k:
+            guided = np.array([w.mode == _GUIDED for w in worlds])
+            last_sp = np.array([w.last_setpoint_t for w in worlds])
             for j in range(sub):
-                t = now - tick_dt + j * dt
-                if mode == _GUIDED:
-                    if t - last_setpoint_t > r.guided_timeout_s:
-                        loop.command(t, np.zeros(3))  # ArduCopter stops when the setpoints stop
-                        last_setpoint_t = math.inf
-                else:
-                    loop.command(t, follower.velocity(loop.state.pos))
-                loop.step(t, dt)
-        s = loop.state
-        if pending is not None and now >= pending[1]:
-            mode, ack, pending = pending[0], ModeAck(now, True), None
-        pos[k], vel[k] = s.pos, s.vel
-        batch = []
-        while next_report < len(reports) and reports[next_report][0] <= now:
-            batch.append(reports[next_report][1])
-            next_report += 1
-        lat, lon, alt = geo.from_ned(enc.origin, float(s.pos[0]), float(s.pos[1]), float(s.pos[2]))
-        own = OwnshipState(float(now), float(lat), float(lon), float(alt), float(-s.pos[2]), float(s.vel[0]),
-                           float(s.vel[1]), float(s.vel[2]), None)
-        decider.detector.forget(tracker.step(now, batch, own))
-        view = tracker.predict_all(now, own)
-        if decider.avoiding or _may_alert(view, s.vel, screen_m, detector.lookahead_s):
-            decision = decider.step(snapshot_from_tracks(view, own))
-            decisions += 1
-            level[k] = max((t.alert_level for t in decision.threats), default=0)
-        else:
-            clear = clear or Decision(now, [], None, False, "clear")
-            decision = clear
-        status = VehicleStatus(float(now), cfg.mavlink.target_system, mode, 0, True, 3, 2)
-        was = commander.in_control
-        for cmd in commander.step(now, status, 0.0, decision, ack):
-            if isinstance(cmd, SetMode):
-                pending = (cmd.mode, now + spec.mode_delay_s)
-            elif isinstance(cmd, SendSetpoint) and mode == _GUIDED:
-                sp = cmd.setpoint
-                loop.command(now, np.array([sp.vn_mps, sp.ve_mps, sp.vd_mps]))
-                last_setpoint_t = now
-        if commander.in_control and not was:
-            takeovers += 1
-        if was and not commander.in_control:
-            handback_t, rejoin_t = float(now), None
-            if commander.state.name == "LOCKED_OUT":
-                decider.reset()
-        avoiding[k] = commander.in_control
-        if handback_t is not None and rejoin_t is None and not commander.in_control:
-            point, _ = follower.cross_track(s.pos)
-            if float(np.linalg.norm(point - s.pos)) < spec.rejoin_tolerance_m:
-                rejoin_t = float(now)
-    return Flight(times, pos, vel, avoiding, level, takeovers, handback_t, rejoin_t, list(commander.events),
-                  decisions)
+                t = t0 + (k - 1) * tick_dt + j * dt
+                due = t >= pending_t
+                active[due] = pending[due]
+                pending_t[due] = math.inf
+                auto_cmd = limit_command(follower.velocity(pos), r, top_speed)
+                stop = guided & (t - last_sp > r.guided_timeout_s)  # ArduCopter stops when the setpoints stop
+                issue = ~guided | stop
+                pending[issue] = np.where(stop[issue, None], 0.0, auto_cmd[issue])
+                pending_t[issue] = t[issue] + r.dead_time_s
+                last_sp[stop] = math.inf
+                pos, vel, acc = accelerate(pos, vel, acc, active, r, dt)
+            for w, ls in zip(worlds, last_sp):
+                w.last_setpoint_t = float(ls)
+        now = t0 + k * tick_dt
+        rec_pos[:, k], rec_vel[:, k] = pos, vel
+        lat, lon, alt = geo.from_ned(geo.Anchor(origin[:, 0], origin[:, 1], origin[:, 2]), pos[:, 0], pos[:, 1],
+                                     pos[:, 2])
+        live = [i for i, w in enumerate(worlds) if k < w.n_ticks]
+        owns = {}
+        for i in live:
+            w, tn = worlds[i], float(now[i])
+            if w.pending_mode is not None and tn >= w.pending_mode[1]:
+                w.mode, w.ack, w.pending_mode = w.pending_mode[0], ModeAck(tn, True), None
+            batch = []
+            while w.next_report < len(w.reports) and w.reports[w.next_report][0] <= tn:
+                batch.append(w.reports[w.next_report][1])
+                w.next_report += 1
+            own = OwnshipState(tn, float(lat[i]), float(lon[i]), float(alt[i]), float(-pos[i, 2]),
+                               float(vel[i, 0]), float(vel[i, 1]), float(vel[i, 2]), None)
+            owns[i] = own
+            w.decider.detector.forget(w.tracker.step(tn, batch, own))
+        # Every world's tracks at its own "now" (one per world; the lockstep keeps their offsets fixed)
+        views = {}
+        for t_now in np.unique(now[live]):
+            group = [i for i in live if now[i] == t_now]
+            for i, view in zip(group, predict_views([worlds[i].tracker for i in group], float(t_now),
+                                                    [owns[i] for i in group])):
+                views[i] = view
+        deciding = [i for i in live if worlds[i].decider.avoiding
+                    or _may_alert(views[i], vel[i], screen_m, detector.lookahead_s)]
+        raws = _batched_raw(detector, [(views[i].rel_position_m, views[i].velocity_mps - vel[i]) for i in deciding])
+        resuming = [i for i in deciding if worlds[i].decider.avoiding]
+        resume_raws = dict(zip(resuming, _batched_raw(
+            detector, [(views[i].rel_position_m, views[i].velocity_mps - worlds[i].decider.resume_velocity)
+                       for i in resuming])))
+        decisions = {i: worlds[i].decider.step(snapshot_from_tracks(views[i], owns[i]), raw, resume_raws.get(i))
+                     for i, raw in zip(deciding, raws)}
+        for i in live:
+            w, tn = worlds[i], float(now[i])
+            decision = decisions.get(i)
+            if decision is not None:
+                w.decisions += 1
+                rec_level[i, k] = max((t.alert_level for t in decision.threats), default=0)
+            else:
+                decision = Decision(tn, [], None, False, "clear")
+            status = VehicleStatus(tn, w.cfg.mavlink.target_system, w.mode, 0, True, 3, 2)
+            was = w.commander.in_control
+            for cmd in w.commander.step(tn, status, 0.0, decision, w.ack):
+                if isinstance(cmd, SetMode):
+                    w.pending_mode = (cmd.mode, tn + spec.mode_delay_s)
+                elif isinstance(cmd, SendSetpoint) and w.mode == _GUIDED:
+                    sp = cmd.setpoint
+                    pending[i] = limit_command(np.array([sp.vn_mps, sp.ve_mps, sp.vd_mps]), r, top_speed[i])
+                    pending_t[i] = tn + r.dead_time_s
+                    w.last_setpoint_t = tn
+            if w.commander.in_control and not was:
+                w.takeovers += 1
+            if was and not w.commander.in_control:
+                w.handback_t, w.rejoin_t = tn, None
+                if w.commander.state.name == "LOCKED_OUT":
+                    w.decider.reset()
+            rec_avoid[i, k] = w.commander.in_control
+        back = [i for i in live if worlds[i].handback_t is not None and worlds[i].rejoin_t is None
+                and not worlds[i].commander.in_control]
+        if back:
+            point, _ = follower.cross_track(pos)
+            for i in back:
+                if float(np.linalg.norm(point[i] - pos[i])) < spec.rejoin_tolerance_m:
+                    worlds[i].rejoin_t = float(now[i])
+    flights = []
+    for i, w in enumerate(worlds):
+        n = w.n_ticks
+        flights.append(Flight(t0[i] + np.arange(n) * tick_dt, rec_pos[i, :n], rec_vel[i, :n], rec_avoid[i, :n],
+                              rec_level[i, :n], w.takeovers, w.handback_t, w.rejoin_t, list(w.commander.events),
+                              w.decisions))
+    return flights
+
+
+def _batched_raw(detector, pairs: list[tuple[np.ndarray, np.ndarray]]) -> list:
+    """The detector's raw result for many snapshots in one vectorised call, split back per snapshot."""
+    if not pairs:
+        return []
+    counts = [len(p) for p, _ in pairs]
+    raw = detector.raw(np.concatenate([p for p, _ in pairs]), np.concatenate([v for _, v in pairs]))
+    bounds = np.concatenate([[0], np.cumsum(counts)])
+    return [take(raw, slice(int(a), int(b))) for a, b in zip(bounds[:-1], bounds[1:])]

@@ -53,8 +53,34 @@ class CopterState:
 
 
 def _clip_norm(v: np.ndarray, limit: float) -> np.ndarray:
-    n = float(np.hypot(v[0], v[1]))
-    return v * (limit / n) if n > limit else v
+    """``v`` scaled so that its horizontal part is at most ``limit`` long; (…, 2) or (…, 3) arrays."""
+    n = np.hypot(v[..., 0], v[..., 1])
+    scale = np.where(n > limit, limit / np.where(n > 0, n, 1.0), 1.0)  # limit: a number or one per vehicle
+    return v * scale[..., None]
+
+
+def limit_command(v_cmd: np.ndarray, r: Response, max_speed_mps=None) -> np.ndarray:
+    """A commanded NED velocity (…, 3) within the vehicle's speed (``r``'s, or per vehicle) and climb/descent
+    limits."""
+    v = _clip_norm(np.array(v_cmd, dtype=float), r.max_speed_mps if max_speed_mps is None else max_speed_mps)
+    v[..., 2] = np.clip(v[..., 2], -r.max_climb_mps, r.max_descent_mps)
+    return v
+
+
+def accelerate(pos: np.ndarray, vel: np.ndarray, acc: np.ndarray, target: np.ndarray, r: Response,
+               dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One step of the velocity loop toward ``target``: acceleration from the velocity error within the
+    acceleration limit, reached within the jerk limit. Works on one vehicle (3,) or many (M, 3) at once."""
+    err = target - vel
+    a_des = np.empty_like(err)
+    a_des[..., :2] = _clip_norm(r.velocity_gain_per_s * err[..., :2], r.max_accel_mps2)
+    a_des[..., 2] = np.clip(r.vertical_gain_per_s * err[..., 2], -r.max_vertical_accel_mps2, r.max_vertical_accel_mps2)
+    da = a_des - acc
+    da[..., :2] = _clip_norm(da[..., :2], r.max_jerk_mps3 * dt)
+    da[..., 2] = np.clip(da[..., 2], -r.max_vertical_jerk_mps3 * dt, r.max_vertical_jerk_mps3 * dt)
+    acc = acc + da
+    vel = vel + acc * dt
+    return pos + vel * dt, vel, acc
 
 
 class VelocityLoop:
@@ -68,26 +94,13 @@ class VelocityLoop:
         self._t = 0.0
 
     def command(self, t_s: float, v_cmd: np.ndarray) -> None:
-        r = self.r
-        v = np.array(v_cmd, dtype=float)
-        v[:2] = _clip_norm(v[:2], r.max_speed_mps)
-        v[2] = min(max(v[2], -r.max_climb_mps), r.max_descent_mps)
-        self._queue.append((t_s + r.dead_time_s, v))
+        self._queue.append((t_s + self.r.dead_time_s, limit_command(v_cmd, self.r)))
 
     def step(self, t_s: float, dt: float, yaw_target_rad: float | None = None) -> CopterState:
         r, s = self.r, self.state
         while self._queue and self._queue[0][0] <= t_s:
             self._active = self._queue.popleft()[1]
-        err = self._active - s.vel
-        a_des = np.empty(3)
-        a_des[:2] = _clip_norm(r.velocity_gain_per_s * err[:2], r.max_accel_mps2)
-        a_des[2] = np.clip(r.vertical_gain_per_s * err[2], -r.max_vertical_accel_mps2, r.max_vertical_accel_mps2)
-        da = a_des - s.acc
-        da[:2] = _clip_norm(da[:2], r.max_jerk_mps3 * dt)
-        da[2] = np.clip(da[2], -r.max_vertical_jerk_mps3 * dt, r.max_vertical_jerk_mps3 * dt)
-        s.acc = s.acc + da
-        s.vel = s.vel + s.acc * dt
-        s.pos = s.pos + s.vel * dt
+        s.pos, s.vel, s.acc = accelerate(s.pos, s.vel, s.acc, self._active, r, dt)
         if yaw_target_rad is not None:
             diff = (yaw_target_rad - s.yaw_rad + math.pi) % (2 * math.pi) - math.pi
             s.yaw_rad = (s.yaw_rad + max(-r.yaw_rate_radps * dt, min(r.yaw_rate_radps * dt, diff))) % (2 * math.pi)

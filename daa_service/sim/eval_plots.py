@@ -59,12 +59,12 @@ def _histogram(plt, rows: list[dict], laws: Sequence[str], path: Path) -> Path:
 
 def _samples(plt, picks: list[tuple[int, Path]], laws: Sequence[str], cfg: Config, loop: LoopSpec, seed: int,
              path: Path) -> Path:
-    from .evaluate import run_encounter
+    from .evaluate import run_encounters
 
     fig, axes = plt.subplots(1, len(picks), figsize=(4.5 * len(picks), 4.5), squeeze=False)
     for ax, (index, p) in zip(axes[0], picks):
         enc = load(p)
-        _, flights = run_encounter(enc, index, laws, cfg, loop, seed)
+        flights = {law: f[0] for law, f in run_encounters([enc], [index], laws, cfg, loop, seed)[1].items()}
         own = enc.ownship.pos_m
         ax.plot(own[:, 1], own[:, 0], "k--", lw=1, label="ownship unequipped")
         for ac in enc.intruders:

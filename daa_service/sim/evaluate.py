@@ -25,7 +25,8 @@ import numpy as np
 from .. import config as config_mod
 from ..config import Config
 from . import metrics
-from .closed_loop import Flight, LoopSpec, fly_equipped
+from ..detection.detector import make_detector
+from .closed_loop import Flight, LoopSpec, fly_many
 from .encounters import Encounter, load
 
 UNEQUIPPED = "unequipped"
@@ -89,33 +90,23 @@ def flight_row(enc: Encounter, law: str, flight: Flight, avoid_level: int, unequ
     }
 
 
-def run_encounter(enc: Encounter, index: int, laws: Sequence[str], cfg: Config, loop: LoopSpec,
-                  seed: int) -> tuple[list[dict], dict[str, Flight]]:
-    un = unequipped_metrics(enc)
+def run_encounters(encs: Sequence[Encounter], indices: Sequence[int], laws: Sequence[str], cfg: Config,
+                   loop: LoopSpec, seed: int) -> tuple[list[dict], dict[str, list[Flight]]]:
+    """Every law over ``encs`` (flown in lockstep), each encounter with the sensor noise of (seed, its index)."""
+    un = [unequipped_metrics(e) for e in encs]
     rows, flights = [], {}
     for law in laws:
         law_cfg = config_mod.replace(cfg, resolution={"law": law})
-        flight = fly_equipped(enc, law_cfg, loop, np.random.default_rng([seed, index]))
-        avoid = _avoid_level(law_cfg)
-        rows.append(flight_row(enc, law, flight, avoid, un))
-        flights[law] = flight
+        avoid = make_detector(law_cfg.detection).avoid_level
+        flights[law] = fly_many(list(encs), law_cfg, loop, [np.random.default_rng([seed, i]) for i in indices])
+        rows += [flight_row(e, law, f, avoid, u) for e, f, u in zip(encs, flights[law], un)]
     return rows, flights
-
-
-def _avoid_level(cfg: Config) -> int:
-    from ..detection.detector import make_detector
-
-    return make_detector(cfg.detection).avoid_level
 
 
 def run_job(job: Job) -> list[dict]:
     """A worker's chunk (top level so process pools and Dask can ship it)."""
     logging.getLogger("daa_service").setLevel(logging.ERROR)  # thousands of take-overs are the point, not news
-    cfg = job.config
-    rows = []
-    for path, index in zip(job.paths, job.indices):
-        rows += run_encounter(load(path), index, job.laws, cfg, job.loop, job.seed)[0]
-    return rows
+    return run_encounters([load(p) for p in job.paths], job.indices, job.laws, job.config, job.loop, job.seed)[0]
 
 
 # -- the summary ----------------------------------------------------------------------------------------------
@@ -257,7 +248,8 @@ def evaluate(paths: Iterable[str | Path], laws: Sequence[str], cfg: Config, out:
     paths = [Path(p) for p in paths]
     workers = workers or max(1, (os.cpu_count() or 1))
     workers = min(workers, max(1, len(paths)))
-    size = chunk_size or max(1, min(50, math.ceil(len(paths) / (4 * workers))))
+    # Big chunks vectorise better (encounters fly in lockstep); a few per worker keep the progress bar moving.
+    size = chunk_size or max(1, min(100, math.ceil(len(paths) / (4 * workers))))
     jobs = chunks(paths, laws, cfg, loop, seed, size)
     bar = Progress(len(paths)) if progress else None
     t0 = time.perf_counter()

@@ -239,26 +239,48 @@ class TrackManager:
     # -- the decision interface -------------------------------------------------------------------------------
     def predict_all(self, now_s: float, ownship: OwnshipState) -> TrackView:
         """Every confirmed or coasting track at ``now_s``, relative to the ownship, vectorised."""
-        live = [t for t in self.tracks.values() if t.status is not Status.TENTATIVE]
-        n = len(live)
-        if n == 0 or self.anchor is None:
-            z3 = np.zeros((0, 3))
-            return TrackView(now_s, (), (), z3, z3, np.zeros((0, 3, 3)), np.zeros((0, 3, 3)), np.zeros(0, bool))
-        x = np.array([t.filter.x for t in live])
-        p = np.array([t.filter.P for t in live])
-        dt = np.maximum(0.0, now_s - np.array([t.filter.t_s for t in live]))
-        f = np.broadcast_to(np.eye(DIM), (n, DIM, DIM)).copy()
-        f[:, 0, 3] = f[:, 1, 4] = f[:, 2, 5] = dt
-        q = process_noise(dt, self.cfg.accel_density_m2ps3, self.cfg.vertical_accel_density_m2ps3)
-        x = np.einsum("nij,nj->ni", f, x)
-        p = f @ p @ f.transpose(0, 2, 1) + q
-        own = np.array(geo.to_ned(self.anchor, ownship.lat_deg, ownship.lon_deg, ownship.alt_msl_m), dtype=float)
-        own = own + np.array([ownship.vn_mps, ownship.ve_mps, ownship.vd_mps]) * max(0.0, now_s - ownship.t_s)
-        return TrackView(now_s, tuple(t.key for t in live), tuple(t.icao for t in live), x[:, :3] - own, x[:, 3:],
-                         p[:, :3, :3], p[:, 3:, 3:], np.array([t.status is Status.COASTING for t in live]))
+        return predict_views([self], now_s, [ownship])[0]
+
+    def live(self) -> list[Track]:
+        return [t for t in self.tracks.values() if t.status is not Status.TENTATIVE]
 
     def summary(self) -> dict:
         by = Counter(t.status.value for t in self.tracks.values())
         return {"tracks": dict(by), "rejected": dict(self.rejected), **{k: v for k, v in self.counts.items()
                                                                          if k != "anon"}}
 
+
+
+def predict_views(managers: list[TrackManager], now_s: float, ownships: list[OwnshipState]) -> list[TrackView]:
+    """``predict_all`` for many trackers at once (one per ownship, as fast-time evaluation runs them): the
+    constant-velocity prediction of every live track in one vectorised step, then split per tracker."""
+    lives = [m.live() if m.anchor is not None else [] for m in managers]
+    flat = [t for live in lives for t in live]
+    z3 = np.zeros((0, 3))
+    empty = TrackView(now_s, (), (), z3, z3, np.zeros((0, 3, 3)), np.zeros((0, 3, 3)), np.zeros(0, bool))
+    if not flat:
+        return [empty] * len(managers)
+    n = len(flat)
+    cfg = managers[0].cfg
+    x = np.array([t.filter.x for t in flat])
+    p = np.array([t.filter.P for t in flat])
+    dt = np.maximum(0.0, now_s - np.array([t.filter.t_s for t in flat]))
+    f = np.broadcast_to(np.eye(DIM), (n, DIM, DIM)).copy()
+    f[:, 0, 3] = f[:, 1, 4] = f[:, 2, 5] = dt
+    q = process_noise(dt, cfg.accel_density_m2ps3, cfg.vertical_accel_density_m2ps3)
+    x = np.einsum("nij,nj->ni", f, x)
+    p = f @ p @ f.transpose(0, 2, 1) + q
+    views, i = [], 0
+    for m, live, own in zip(managers, lives, ownships):
+        k = len(live)
+        if k == 0:
+            views.append(empty)
+            continue
+        sl = slice(i, i + k)
+        i += k
+        o = np.array(geo.to_ned(m.anchor, own.lat_deg, own.lon_deg, own.alt_msl_m), dtype=float)
+        o = o + np.array([own.vn_mps, own.ve_mps, own.vd_mps]) * max(0.0, now_s - own.t_s)
+        views.append(TrackView(now_s, tuple(t.key for t in live), tuple(t.icao for t in live), x[sl, :3] - o,
+                               x[sl, 3:], p[sl, :3, :3], p[sl, 3:, 3:],
+                               np.array([t.status is Status.COASTING for t in live])))
+    return views
