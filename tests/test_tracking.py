@@ -198,3 +198,56 @@ def test_imm_beats_constant_velocity_on_a_turning_aircraft():
                 err.append(np.linalg.norm(tm.tracks["icao:AA0001"].filter.x[:2] - pos[:2]))
         errors[bool(imm_types)] = np.sqrt(np.mean(np.square(err)))
     assert errors[True] < errors[False]
+
+
+def test_stacked_imm_is_filterpys_imm_estimator():
+    """The tracker's IMM does filterpy's IMMEstimator cycle with stacked modes: same estimates, step by step."""
+    from filterpy.kalman import IMMEstimator, KalmanFilter
+
+    from daa_service.tracking.models import (DIM, H_FULL, H_POS, StackedImm, TrackFilter, ct_transition,
+                                             process_noise)
+
+    rng = np.random.default_rng(4)
+    x0, p0 = np.array([0, 0, -300, 40.0, 10.0, 0]), np.diag([200.0] * 3 + [25.0] * 3)
+    omegas = (0.0, np.radians(3.0), -np.radians(3.0))
+    kfs = []
+    for _ in omegas:
+        kf = KalmanFilter(DIM, DIM)
+        kf.x, kf.P = x0.copy(), p0.copy()
+        kfs.append(kf)
+    mu, trans = np.array(TrackFilter.MODE_PROBABILITIES), np.array(TrackFilter.MODE_TRANSITIONS)
+    ref = IMMEstimator(kfs, mu.copy(), trans)
+    mine = StackedImm(x0, p0, mu, trans)
+    truth = x0.copy()
+    for step in range(40):
+        dt = float(rng.uniform(0.5, 2.0))
+        turn = ct_transition(dt, np.radians(2.5) if 10 <= step < 25 else 0.0)
+        truth = turn @ truth
+        q = process_noise(dt, 0.1, 0.03)
+        fs = np.array([ct_transition(dt, w) for w in omegas])
+        for kf, f in zip(kfs, fs):
+            kf.F, kf.Q = f, q
+        ref.predict()
+        mine.predict(fs, q)
+        h = H_POS if step % 3 == 0 else H_FULL  # reports with and without velocity
+        r = np.diag([225.0, 225.0, 100.0, 2.25, 2.25, 1.0])[: len(h), : len(h)]
+        z = h @ truth + rng.normal(0, 1, len(h)) * np.sqrt(np.diag(r))
+        for kf in kfs:
+            kf.H, kf.R, kf.dim_z = h, r, len(z)
+        ref.update(z)
+        d2 = mine.update(z, h, r)
+        np.testing.assert_allclose(mine.x, ref.x, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(mine.P, ref.P, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(mine.mu, ref.mu, rtol=1e-9, atol=1e-12)
+        assert d2 == pytest.approx(float(kfs[0].mahalanobis) ** 2, rel=1e-9)
+
+
+@pytest.mark.parametrize("imm", [False, True])
+def test_position_only_reports_update_the_track(imm):
+    from daa_service.tracking.models import H_POS
+
+    f = TrackFilter(np.array([0, 0, 0, 30.0, 0, 0]), np.diag([100.0] * 3 + [9.0] * 3), 0.0, TrackingConfig(), imm)
+    before = np.trace(f.P[:3, :3])
+    accepted, d2 = f.gated_update(1.0, np.array([31.0, 1.0, 0.0]), H_POS, np.diag([100.0, 100.0, 50.0]), 30.0)
+    assert accepted and d2 < 30.0
+    assert f.x[0] == pytest.approx(30.0, abs=2.0) and np.trace(f.P[:3, :3]) < before + 3 * 0.1

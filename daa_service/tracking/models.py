@@ -1,4 +1,4 @@
-"""Motion and measurement models, with filterpy's KalmanFilter and IMMEstimator.
+"""Motion and measurement models: filterpy's KalmanFilter, and the IMM cycle of filterpy's IMMEstimator.
 
 State: [n, e, d, vn, ve, vd] in the tracker's local NED frame. Process noise is continuous white-noise
 acceleration with separate horizontal and vertical densities. The IMM mixes constant velocity with two
@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import numpy as np
-from filterpy.kalman import IMMEstimator, KalmanFilter
+from filterpy.kalman import KalmanFilter
 
 from ..config import TrackingConfig
 from ..model import TrafficReport, TrafficSource
@@ -86,33 +86,91 @@ def measurement(cfg: TrackingConfig, report: TrafficReport, pos_ned: np.ndarray,
     return np.concatenate([pos_ned, vel_ned]), H_FULL, np.diag([sp ** 2, sp ** 2, sa ** 2, sv ** 2, sv ** 2, sz ** 2])
 
 
-class _FastLikelihoodKF(KalmanFilter):
-    """filterpy's KalmanFilter with the measurement likelihood from numpy instead of scipy's logpdf (the IMM
-    asks for it on every update; the generic path dominates its cost)."""
+class StackedImm:
+    """The IMM cycle of filterpy's ``IMMEstimator`` (mixing, mode-matched predict and update, combination), with
+    the mode filters stacked as (M, 6) / (M, 6, 6) arrays so one numpy call serves every mode. Tested equal to
+    ``IMMEstimator`` over filterpy ``KalmanFilter`` modes; several times cheaper per update, which is what lets a
+    tracker carry hundreds of manoeuvring aircraft. Updates use filterpy's Joseph form."""
 
-    @property
-    def log_likelihood(self) -> float:
-        y, si = np.atleast_1d(self.y), np.atleast_2d(self.SI)  # filterpy already inverted S in update()
+    def __init__(self, x0: np.ndarray, p0: np.ndarray, mu: np.ndarray, transition: np.ndarray) -> None:
+        m = len(mu)
+        self.xs = np.repeat(x0[None].astype(float), m, axis=0)
+        self.ps = np.repeat(p0[None].astype(float), m, axis=0)
+        self.mu = np.array(mu, dtype=float)
+        self.trans = np.array(transition, dtype=float)
+        self._mix()
+        self._combine()
+
+    def _mix(self) -> None:
+        self.cbar = self.mu @ self.trans
+        self.omega = self.trans * self.mu[:, None] / self.cbar[None, :]  # ω[i, j] = P(mode i before | j now)
+
+    def _combine(self) -> None:
+        self.x = self.mu @ self.xs
+        y = self.xs - self.x
+        self.P = np.einsum("m,mij->ij", self.mu, np.einsum("mi,mj->mij", y, y) + self.ps)
+
+    def predict(self, fs: np.ndarray, q: np.ndarray) -> None:
+        """``fs``: each mode's transition (M, 6, 6); ``q``: the process noise (6, 6)."""
+        x0 = self.omega.T @ self.xs  # mixed initial state per mode
+        y = self.xs[None, :, :] - x0[:, None, :]  # (j, i, 6)
+        p0 = np.einsum("ij,jikl->jkl", self.omega, np.einsum("jik,jil->jikl", y, y) + self.ps[None])
+        self.xs = np.einsum("mij,mj->mi", fs, x0)
+        self.ps = fs @ p0 @ fs.transpose(0, 2, 1) + q
+        self._combine()
+
+    def update(self, z: np.ndarray, h: np.ndarray, r: np.ndarray) -> float:
+        """Update every mode with ``z``; returns the first (constant-velocity) mode's innovation Mahalanobis²."""
+        y = z[None] - self.xs @ h.T  # (M, k)
+        pht = self.ps @ h.T  # (M, 6, k)
+        s = h @ pht + r  # (M, k, k)
+        si = np.linalg.inv(s)
+        k = pht @ si
+        self.xs = self.xs + np.einsum("mik,mk->mi", k, y)
+        ikh = _EYE[None] - k @ h
+        self.ps = ikh @ self.ps @ ikh.transpose(0, 2, 1) + k @ r @ k.transpose(0, 2, 1)
+        d2 = np.einsum("mi,mij,mj->m", y, si, y)
         _, logdet_si = np.linalg.slogdet(si)
-        return -0.5 * (float(y @ si @ y) - logdet_si + len(y) * math.log(2 * math.pi))
+        log_l = -0.5 * (d2 - logdet_si + len(z) * math.log(2 * math.pi))
+        w = self.cbar * np.exp(log_l - log_l.max())  # in logs: far-off modes must not underflow to 0/0
+        self.mu = w / w.sum()
+        self._mix()
+        self._combine()
+        return float(d2[0])
+
+    def state(self) -> tuple:
+        return self.xs.copy(), self.ps.copy(), self.mu.copy(), self.x.copy(), self.P.copy()
+
+    def restore(self, saved: tuple) -> None:
+        self.xs, self.ps, self.mu, self.x, self.P = (a.copy() for a in saved)
+        self._mix()
+
+    def reframe(self, position: np.ndarray, rotation: np.ndarray) -> None:
+        big = np.zeros((DIM, DIM))
+        big[:3, :3] = big[3:, 3:] = rotation
+        self.xs = np.column_stack([np.repeat(position[None], len(self.xs), axis=0), self.xs[:, 3:] @ rotation.T])
+        self.ps = big @ self.ps @ big.T
+        self._combine()
 
 
 class TrackFilter:
-    """One track's estimator: a constant-velocity KF, or an IMM of CV and ±coordinated turns."""
+    """One track's estimator: filterpy's constant-velocity KF, or an IMM of CV and ±coordinated turns."""
+
+    MODE_PROBABILITIES = (0.8, 0.1, 0.1)
+    MODE_TRANSITIONS = ((0.96, 0.02, 0.02), (0.1, 0.9, 0.0), (0.1, 0.0, 0.9))
 
     def __init__(self, x0: np.ndarray, p0: np.ndarray, t_s: float, cfg: TrackingConfig, imm: bool) -> None:
         self.t_s = t_s
         self._cfg = cfg
-        self._omegas = (0.0,) if not imm else (0.0, math.radians(cfg.turn_rate_degps),
-                                                -math.radians(cfg.turn_rate_degps))
-        self._kfs = []
-        for _ in self._omegas:
-            kf = _FastLikelihoodKF(DIM, DIM) if imm else KalmanFilter(DIM, DIM)
-            kf.x = x0.copy()
-            kf.P = p0.copy()
-            self._kfs.append(kf)
-        self._imm = IMMEstimator(self._kfs, np.array([0.8, 0.1, 0.1]),
-                                 np.array([[0.96, 0.02, 0.02], [0.1, 0.9, 0.0], [0.1, 0.0, 0.9]])) if imm else None
+        w = math.radians(cfg.turn_rate_degps)
+        self._omegas = (0.0, w, -w)
+        self._imm = StackedImm(x0, p0, np.array(self.MODE_PROBABILITIES), np.array(self.MODE_TRANSITIONS)) \
+            if imm else None
+        self._kf = None
+        if not imm:
+            self._kf = KalmanFilter(DIM, DIM)
+            self._kf.x = x0.copy()
+            self._kf.P = p0.copy()
 
     @property
     def is_imm(self) -> bool:
@@ -120,74 +178,71 @@ class TrackFilter:
 
     @property
     def x(self) -> np.ndarray:
-        return (self._imm or self._kfs[0]).x
+        return (self._imm or self._kf).x
 
     @property
     def P(self) -> np.ndarray:  # noqa: N802 - the filter literature's name
-        return (self._imm or self._kfs[0]).P
+        return (self._imm or self._kf).P
+
+    def _q(self, dt: float) -> np.ndarray:
+        return process_noise(dt, self._cfg.accel_density_m2ps3, self._cfg.vertical_accel_density_m2ps3)
 
     def predict_to(self, t_s: float) -> None:
         dt = t_s - self.t_s
         if dt <= 0:
             return
-        q = process_noise(dt, self._cfg.accel_density_m2ps3, self._cfg.vertical_accel_density_m2ps3)
-        for kf, omega in zip(self._kfs, self._omegas):
-            kf.F = ct_transition(dt, omega)
-            kf.Q = q
-        (self._imm or self._kfs[0]).predict()
+        if self._imm is not None:
+            self._imm.predict(np.array([ct_transition(dt, w) for w in self._omegas]), self._q(dt))
+        else:
+            self._kf.F, self._kf.Q = cv_transition(dt), self._q(dt)
+            self._kf.predict()
         self.t_s = t_s
 
     def predicted(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
         """(x, P) extrapolated to ``t_s`` at constant velocity, without changing the filter."""
         dt = max(0.0, t_s - self.t_s)
         f = cv_transition(dt)
-        q = process_noise(dt, self._cfg.accel_density_m2ps3, self._cfg.vertical_accel_density_m2ps3)
-        return f @ self.x, f @ self.P @ f.T + q
+        return f @ self.x, f @ self.P @ f.T + self._q(dt)
 
     def reframe(self, position: np.ndarray, rotation: np.ndarray) -> None:
         """Move the state into another tangent plane: new position, velocity and covariance rotated."""
+        if self._imm is not None:
+            self._imm.reframe(position, rotation)
+            return
         big = np.zeros((DIM, DIM))
         big[:3, :3] = big[3:, 3:] = rotation
-        for kf in self._kfs:
-            kf.x = np.concatenate([position, rotation @ kf.x[3:]])
-            kf.P = big @ kf.P @ big.T
-        if self._imm is not None:
-            self._imm.x = np.concatenate([position, rotation @ self._imm.x[3:]])
-            self._imm.P = big @ self._imm.P @ big.T
+        kf = self._kf
+        kf.x = np.concatenate([position, rotation @ kf.x[3:]])
+        kf.P = big @ kf.P @ big.T
 
     def update(self, z: np.ndarray, h: np.ndarray, r: np.ndarray) -> None:
-        for kf in self._kfs:
-            kf.H, kf.R = h, r
-        (self._imm or self._kfs[0]).update(z)
+        if self._imm is not None:
+            self._imm.update(z, h, r)
+            return
+        self._kf.H, self._kf.R, self._kf.dim_z = h, r, len(z)
+        self._kf.update(z)
 
     def gated_update(self, t_s: float, z: np.ndarray, h: np.ndarray, r: np.ndarray,
                      threshold: float) -> tuple[bool, float]:
         """Predict to ``t_s`` and update, unless the innovation's Mahalanobis² exceeds ``threshold``.
 
-        For a plain KF the gate reads filterpy's own innovation statistics after the update and rolls back on
-        rejection (rare), so the common path does the Kalman algebra once. Returns (accepted, d²).
+        The gate reads the update's own innovation statistics and rolls back on rejection (rare), so the
+        common path does the Kalman algebra once. Returns (accepted, d²).
         """
         if self._imm is not None:
-            imm = self._imm
-            # copies: filterpy's IMM updates its x, P and mu in place
-            saved = ([(kf.x.copy(), kf.P.copy()) for kf in self._kfs], imm.x.copy(), imm.P.copy(), imm.mu.copy(),
-                     self.t_s, imm.cbar.copy(), imm.omega.copy())
+            saved, t_saved = self._imm.state(), self.t_s
             self.predict_to(t_s)
-            self.update(z, h, r)
-            d2 = float(self._kfs[0].mahalanobis) ** 2  # the constant-velocity mode's innovation
+            d2 = self._imm.update(z, h, r)  # the constant-velocity mode's innovation
             if d2 > threshold:
-                for kf, (x, p) in zip(self._kfs, saved[0]):
-                    kf.x, kf.P = x, p
-                imm.x[:], imm.P[:], imm.mu[:] = saved[1], saved[2], saved[3]
-                self.t_s = saved[4]
-                imm.cbar[:], imm.omega[:] = saved[5], saved[6]  # the mixing that the next predict uses
+                self._imm.restore(saved)
+                self.t_s = t_saved
                 return False, d2
             return True, d2
-        kf = self._kfs[0]
+        kf = self._kf
         saved = (kf.x, kf.P, self.t_s)
         x, p = self.predicted(t_s)
         kf.x, kf.P = x, p
-        kf.H, kf.R = h, r
+        kf.H, kf.R, kf.dim_z = h, r, len(z)  # position-only reports have 3 measurements, full ones 6
         kf.update(z)
         d2 = float(kf.mahalanobis) ** 2
         if d2 > threshold:
