@@ -12,6 +12,9 @@ import numpy as np
 import pymap3d
 
 
+WGS84 = pymap3d.Ellipsoid.from_name("wgs84")  # built once: pymap3d would build it again on every call
+
+
 @dataclass(frozen=True, slots=True)
 class Anchor:
     lat_deg: float
@@ -21,12 +24,12 @@ class Anchor:
 
 def to_ned(anchor: Anchor, lat_deg, lon_deg, alt_m):
     """Geodetic → (north, east, down) metres in the anchor's tangent plane."""
-    return pymap3d.geodetic2ned(lat_deg, lon_deg, alt_m, anchor.lat_deg, anchor.lon_deg, anchor.alt_m)
+    return pymap3d.geodetic2ned(lat_deg, lon_deg, alt_m, anchor.lat_deg, anchor.lon_deg, anchor.alt_m, ell=WGS84)
 
 
 def from_ned(anchor: Anchor, n_m, e_m, d_m):
     """(north, east, down) metres in the anchor's tangent plane → geodetic (lat°, lon°, alt m)."""
-    return pymap3d.ned2geodetic(n_m, e_m, d_m, anchor.lat_deg, anchor.lon_deg, anchor.alt_m)
+    return pymap3d.ned2geodetic(n_m, e_m, d_m, anchor.lat_deg, anchor.lon_deg, anchor.alt_m, ell=WGS84)
 
 
 def frame_rotation(old: Anchor, new: Anchor) -> np.ndarray:

@@ -143,11 +143,18 @@ def _pad(a: np.ndarray, k: int) -> np.ndarray:
     return np.vstack([a, np.repeat(a[-1:], k - len(a), axis=0)]) if len(a) < k else a
 
 
-def _may_alert(view, own_velocity: np.ndarray, reach_m: float, lookahead_s: float) -> bool:
-    if not len(view.keys):
-        return False
-    cpa = horizontal_cpa(view.rel_position_m, view.velocity_mps - own_velocity, lookahead_s)
-    return bool(np.any(cpa.horizontal_m < reach_m))
+def _may_alert(views: list, own_velocity: np.ndarray, reach_m: float, lookahead_s: float) -> np.ndarray:
+    """Per world: could any of its tracks raise an alert? (horizontal CPA within the lookahead within reach)"""
+    counts = np.array([len(v.keys) for v in views])
+    out = np.zeros(len(views), bool)
+    if counts.sum() == 0:
+        return out
+    rel = np.concatenate([v.rel_position_m for v in views])
+    vel = np.concatenate([v.velocity_mps for v in views]) - np.repeat(own_velocity, counts, axis=0)
+    near = horizontal_cpa(rel, vel, lookahead_s).horizontal_m < reach_m
+    owner = np.repeat(np.arange(len(views)), counts)
+    out[np.unique(owner[near])] = True
+    return out
 
 
 @dataclass(slots=True)
@@ -256,8 +263,8 @@ def fly_many(encs: list[Encounter], cfg: Config, spec: LoopSpec, rngs: list[np.r
             for i, view in zip(group, predict_views([worlds[i].tracker for i in group], float(t_now),
                                                     [owns[i] for i in group])):
                 views[i] = view
-        deciding = [i for i in live if worlds[i].decider.avoiding
-                    or _may_alert(views[i], vel[i], screen_m, detector.lookahead_s)]
+        may = _may_alert([views[i] for i in live], vel[live], screen_m, detector.lookahead_s)
+        deciding = [i for i, near in zip(live, may) if near or worlds[i].decider.avoiding]
         raws = _batched_raw(detector, [(views[i].rel_position_m, views[i].velocity_mps - vel[i]) for i in deciding])
         resuming = [i for i in deciding if worlds[i].decider.avoiding]
         resume_raws = dict(zip(resuming, _batched_raw(

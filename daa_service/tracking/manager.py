@@ -134,6 +134,7 @@ class TrackManager:
         self.rejected = Counter()
         self.counts = Counter()
         self.deleted: deque[str] = deque(maxlen=100)
+        self._own_local: tuple[OwnshipState, geo.Anchor, np.ndarray] | None = None
 
     # The whole loop: place, associate, gate, update (or start a track), then sweep and cap.
     def step(self, now_s: float, reports: list[TrafficReport], ownship: OwnshipState | None = None) -> list[str]:
@@ -223,7 +224,7 @@ class TrackManager:
         if self.anchor is None:
             self.anchor = geo.Anchor(own.lat_deg, own.lon_deg, own.alt_msl_m)
             return
-        n, e, _ = geo.to_ned(self.anchor, own.lat_deg, own.lon_deg, own.alt_msl_m)
+        n, e, _ = self.ownship_local(own)
         if math.hypot(n, e) <= self.cfg.reanchor_distance_m:
             return
         new = geo.Anchor(own.lat_deg, own.lon_deg, own.alt_msl_m)
@@ -241,6 +242,15 @@ class TrackManager:
         """Every confirmed or coasting track at ``now_s``, relative to the ownship, vectorised."""
         return predict_views([self], now_s, [ownship])[0]
 
+    def ownship_local(self, own: OwnshipState) -> np.ndarray:
+        """The ownship's position in the tracker's frame (remembered: step and predict ask for the same one)."""
+        memo = self._own_local
+        if memo is not None and memo[0] is own and memo[1] is self.anchor:
+            return memo[2]
+        ned = np.array(geo.to_ned(self.anchor, own.lat_deg, own.lon_deg, own.alt_msl_m), dtype=float)
+        self._own_local = (own, self.anchor, ned)
+        return ned
+
     def live(self) -> list[Track]:
         return [t for t in self.tracks.values() if t.status is not Status.TENTATIVE]
 
@@ -252,8 +262,8 @@ class TrackManager:
 
 
 def predict_views(managers: list[TrackManager], now_s: float, ownships: list[OwnshipState]) -> list[TrackView]:
-    """``predict_all`` for many trackers at once (one per ownship, as fast-time evaluation runs them): the
-    constant-velocity prediction of every live track in one vectorised step, then split per tracker."""
+    """``predict_all`` for many trackers at once (one per ownship, as fast-time evaluation runs them; configured
+    alike): the constant-velocity prediction of every live track in one vectorised step, then split per tracker."""
     lives = [m.live() if m.anchor is not None else [] for m in managers]
     flat = [t for live in lives for t in live]
     z3 = np.zeros((0, 3))
@@ -278,8 +288,7 @@ def predict_views(managers: list[TrackManager], now_s: float, ownships: list[Own
             continue
         sl = slice(i, i + k)
         i += k
-        o = np.array(geo.to_ned(m.anchor, own.lat_deg, own.lon_deg, own.alt_msl_m), dtype=float)
-        o = o + np.array([own.vn_mps, own.ve_mps, own.vd_mps]) * max(0.0, now_s - own.t_s)
+        o = m.ownship_local(own) + np.array([own.vn_mps, own.ve_mps, own.vd_mps]) * max(0.0, now_s - own.t_s)
         views.append(TrackView(now_s, tuple(t.key for t in live), tuple(t.icao for t in live), x[sl, :3] - o,
                                x[sl, 3:], p[sl, :3, :3], p[sl, 3:, 3:],
                                np.array([t.status is Status.COASTING for t in live])))
