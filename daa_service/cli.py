@@ -116,11 +116,15 @@ def cmd_eval(args: argparse.Namespace) -> int:
     import json
     from pathlib import Path
 
-    from .resolution import LAWS
+    from .resolution import LAWS, OUR_LAWS
+    from .resolution.bluesky_mvp import LAW_NAME as BLUESKY, available
     from .sim import encounters, evaluate
     from .sim.closed_loop import LoopSpec
 
-    laws = list(LAWS) if args.law == "all" else [x.strip() for x in args.law.split(",") if x.strip()]
+    if args.law == "all":  # every law of ours, and BlueSky's MVP as a reference row when it is installed
+        laws = list(OUR_LAWS) + ([BLUESKY] if available() else [])
+    else:
+        laws = [x.strip() for x in args.law.split(",") if x.strip()]
     unknown = [x for x in laws if x not in LAWS]
     if unknown:
         print(f"daa-service: unknown law(s) {', '.join(unknown)} (known: {', '.join(LAWS)}, all)", file=sys.stderr)
@@ -219,7 +223,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("eval", help="closed-loop evaluation over encounters: risk ratios, CSV, plots")
     p.add_argument("encounters", nargs="+", help=".daa files or directories of them")
-    p.add_argument("--law", default="all", help="a law, a comma-separated list, or all (default)")
+    p.add_argument("--law", default="all",
+                   help="a law, a comma-separated list, or all (default; adds bluesky_mvp if BlueSky is installed)")
     p.add_argument("--out", default="eval", help="directory for summary.json, encounters.csv and the plots")
     p.add_argument("--workers", type=int, help="local processes (default: one per core)")
     p.add_argument("--scheduler", help="a Dask distributed scheduler, tcp://HOST:PORT")

@@ -210,3 +210,21 @@ def test_the_same_rows_locally_and_on_a_dask_cluster(encounter_dir, cfg):
     def strip(rows):
         return [{k: v for k, v in r.items() if not (isinstance(v, float) and math.isnan(v))} for r in rows]
     assert strip(remote.rows) == strip(local.rows)
+
+
+def test_bluesky_mvp_row_resolves_a_head_on_with_blueskys_own_function(cfg):
+    pytest.importorskip("bluesky")
+    from daa_service.resolution import Encounter as LawEncounter, make_law
+    from daa_service.resolution.bluesky_mvp import load_mvp
+
+    law = make_law(config_mod.replace(cfg, resolution={"law": "bluesky_mvp"}).resolution)
+    assert load_mvp().__module__ == "bluesky.traffic.asas.mvp"
+    # 3 km ahead, closing head-on 20 m off the line: MVP pushes us sideways, away from the intruder's side
+    sp = law.resolve(0.0, LawEncounter(np.array([3000.0, 20.0, 0.0]), np.array([-60.0, 0, 0]),
+                                       np.array([20.0, 0, 0]), 80.0))
+    assert sp.ve_mps < -1.0 and sp.vd_mps == 0.0
+    enc = _head_on(hmd=20.0)
+    flight = fly_equipped(enc, config_mod.replace(cfg, resolution={"law": "bluesky_mvp"}), LoopSpec(),
+                          np.random.default_rng(1))
+    row = evaluate.flight_row(enc, "bluesky_mvp", flight, 1, evaluate.unequipped_metrics(enc))
+    assert row["unequipped_nmac"] and not row["nmac"] and flight.takeovers >= 1

@@ -53,12 +53,20 @@ def _adrc(cfg: ResolutionConfig) -> Law:
     return AdrcCone(cfg)
 
 
+def _bluesky_mvp(cfg: ResolutionConfig) -> Law:
+    from .bluesky_mvp import BlueSkyMvp
+
+    return BlueSkyMvp(cfg)
+
+
 LAWS: dict[str, Callable[[ResolutionConfig], Law]] = {
     "perpendicular": _perpendicular,
     "ndi": _ndi,
     "adrc": _adrc,
     "dg": _dg,
+    "bluesky_mvp": _bluesky_mvp,  # a reference peer, when BlueSky is installed
 }
+OUR_LAWS = ("perpendicular", "ndi", "adrc", "dg")
 
 
 def make_law(cfg: ResolutionConfig) -> Law:
