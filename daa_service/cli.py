@@ -133,7 +133,9 @@ def cmd_eval(args: argparse.Namespace) -> int:
     if not paths:
         print("daa-service: no .daa encounter files given", file=sys.stderr)
         return 2
-    cfg = evaluate.eval_config(config_mod.load(args.config))
+    # A config file is taken as it is; without one, the embedded default with the evaluation's settings.
+    cfg = config_mod.load(args.config) if args.config else evaluate.eval_config(config_mod.load())
+    cfg = config_mod.replace(cfg, status={"enabled": False})
     loop = LoopSpec(tick_hz=args.tick_hz) if args.tick_hz else LoopSpec()
     report = evaluate.evaluate(paths, laws, cfg, Path(args.out), loop, workers=args.workers,
                                scheduler=args.scheduler, seed=args.seed, progress=not args.json,
@@ -232,7 +234,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tick-hz", type=float, help="decision tick in fast time (default 2)")
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
-    p.add_argument("--config", help="TOML config (default: the embedded default; eval sets sUAS alerting)")
+    p.add_argument("--config", help="TOML config, used as it is (default: the embedded default with sUAS "
+                                    "alerting from level 1, a 700 m aim and vertical escape)")
     p.set_defaults(func=cmd_eval)
 
     p = sub.add_parser("bench", help="benchmarks that print numbers")

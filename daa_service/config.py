@@ -132,7 +132,7 @@ class DetectionConfig:
 class ResolutionConfig:
     law: str = "perpendicular"
     avoid_speed_mps: float = 10.0  # ArduPilot flies its perpendicular escape at WPNAV_SPEED
-    vertical_escape: bool = False
+    vertical_escape: bool = False  # climb/descend away from the threat as well as the law's turn
     climb_speed_mps: float = 2.5
     descent_speed_mps: float = 1.5
     min_alt_rel_m: float = 10.0

@@ -165,12 +165,16 @@ class Decider:
         """The law resolves the most urgent threat ``i`` (over time: its first step need not clear it yet). Accept
         its manoeuvre only if it keeps every *other* intruder below the avoid level over the lookahead; otherwise
         try it with a vertical escape, then the vertical escape alone, and fly the one that leaves the others the
-        least conflict. All within the vehicle's limits (guidance.limit)."""
+        least conflict. With ``vertical_escape`` configured, a horizontal law's request comes with the vertical
+        escape from the start. All within the vehicle's limits (guidance.limit)."""
         own = snap.ownship
         candidates = [("", request)]
         vertical = guidance.vertical_escape(request, snap.rel_position_m[i], own.alt_rel_m, self._res)
         if vertical is not None:
-            candidates.append((" + vertical escape", vertical))
+            if self._res.vertical_escape and abs(request.vd_mps) < 1e-6:
+                candidates.insert(0, (" + vertical escape", vertical))  # configured: climb/descend as well
+            else:
+                candidates.append((" + vertical escape", vertical))
             level = Setpoint(own.vn_mps, own.ve_mps, vertical.vd_mps, request.yaw_rad)
             candidates.append((" → vertical escape only", level))
         best, best_score = None, None

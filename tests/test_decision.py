@@ -95,6 +95,17 @@ def test_arbiter_refuses_a_manoeuvre_that_conflicts_with_another_intruder():
     assert sp.vd_mps != 0.0
 
 
+@pytest.mark.parametrize("law", ["ndi", "dg", "perpendicular"])
+def test_configured_vertical_escape_goes_with_every_laws_turn(law):
+    from daa_service.config import ResolutionConfig as RC
+
+    d = Decider(DetectionConfig(), RC(law=law, vertical_escape=True))
+    dec = d.step(snap(0.0, [500, 0, -5], [-15, 0, 0]))  # threat ahead, 5 m above: descend
+    assert dec.advisory is not None and dec.advisory.setpoint.vd_mps > 0.0
+    level = Decider(DetectionConfig(), RC(law=law, vertical_escape=False)).step(snap(0.0, [500, 0, -5], [-15, 0, 0]))
+    assert level.advisory.setpoint.vd_mps == 0.0
+
+
 def test_guidance_keeps_setpoints_within_vehicle_limits():
     from daa_service import guidance
     from daa_service.config import ResolutionConfig as RC
