@@ -92,16 +92,25 @@ def _parse_rows(p: Path, rows: list[tuple[int, str]], cols: list[str], name_col:
     n, width = len(rows), len(cols)
     names = np.empty(n, dtype=object)
     if name_col == 0:
-        split = [_FIRST.split(line.strip(), 1) for _, line in rows]
         # Comma-separated rows must each hold width−1 commas, so a short row and a long one cannot cancel out.
         commas_ok = "," in rows[0][1] and all(line.count(",") == width - 1 for _, line in rows)
-        if commas_ok and all(len(parts) == 2 for parts in split):
-            names[:] = [parts[0] for parts in split]
-            body = " ".join(parts[1] for parts in split).replace(",", " ")
+        split = None
+        if commas_ok:
+            heads, _, tails = zip(*(line.partition(",") for _, line in rows))
+            names[:] = [h.strip() for h in heads]
+            body, sep = ",".join(tails), ","
+        else:
+            split = [_FIRST.split(line.strip(), 1) for _, line in rows]
+            if all(len(parts) == 2 for parts in split):
+                names[:] = [parts[0] for parts in split]
+                body, sep = " ".join(parts[1] for parts in split), " "
+            else:
+                body, sep = "", " "
+        if body:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", DeprecationWarning)  # fromstring stops at a non-number
                 try:
-                    flat = np.fromstring(body, sep=" ")
+                    flat = np.fromstring(body, sep=sep)
                 except ValueError:
                     flat = np.zeros(0)
             if flat.size == n * (width - 1):
@@ -133,7 +142,7 @@ def read_daa(path: str | Path) -> Encounter:
         text = p.read_text(encoding="utf-8", errors="replace")
     except OSError as exc:
         raise DaidalusFormatError(f"{p}: cannot read: {exc.strerror}") from None
-    lines = [(i + 1, ln) for i, ln in enumerate(text.splitlines()) if ln.strip() and not ln.lstrip().startswith("#")]
+    lines = [(i + 1, ln) for i, ln in enumerate(text.splitlines()) if (s := ln.lstrip()) and s[0] != "#"]
     if len(lines) < 2:
         raise DaidalusFormatError(f"{p}: no header and units lines")
     (hline, header), (uline, units_line) = lines[0], lines[1]
