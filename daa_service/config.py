@@ -126,6 +126,9 @@ class DetectionConfig:
     lookahead_s: float = 30.0
     horizontal_protection_m: float = 150.0
     vertical_protection_m: float = 40.0
+    # Alerters: grow the thresholds by z-scores of each track's position/velocity covariance (DO-365 sensor
+    # uncertainty mitigation, the alerter's z-scores)
+    sensor_uncertainty: bool = True
 
 
 @dataclass(frozen=True, slots=True)

@@ -32,6 +32,8 @@ class Snapshot:
     icaos: tuple[int | None, ...]
     rel_position_m: np.ndarray  # (N, 3) NED
     velocity_mps: np.ndarray  # (N, 3) NED, absolute
+    position_cov: np.ndarray | None = None  # (N, 3, 3) from the tracker, for sensor-uncertainty mitigation
+    velocity_cov: np.ndarray | None = None
 
     @property
     def own_velocity_mps(self) -> np.ndarray:
@@ -60,7 +62,8 @@ def snapshot(now_s: float, ownship: OwnshipState, traffic: list[TrafficReport]) 
 
 def snapshot_from_tracks(view: TrackView, ownship: OwnshipState) -> Snapshot:
     """The tracker's confirmed tracks at the tick time (positions already relative to the ownship)."""
-    return Snapshot(view.t_s, ownship, view.keys, view.icaos, view.rel_position_m, view.velocity_mps)
+    return Snapshot(view.t_s, ownship, view.keys, view.icaos, view.rel_position_m, view.velocity_mps,
+                    view.position_cov, view.velocity_cov)
 
 
 def threats(snap: Snapshot, a: Assessment) -> list[Threat]:
@@ -119,6 +122,9 @@ class Decider:
         ``resume_raw`` at the resume velocity, when computed ahead (batched in fast time); else computed here."""
         now = snap.t_s
         own_v = snap.own_velocity_mps
+        if raw is None:
+            raw = self.detector.raw(snap.rel_position_m, snap.velocity_mps - own_v, snap.position_cov,
+                                    snap.velocity_cov)
         a = self.detector.assess(now, snap.keys, snap.rel_position_m, snap.velocity_mps - own_v, raw)
         ranked = threats(snap, a)
         conflict = a.levels >= a.avoid_level
@@ -131,8 +137,11 @@ class Decider:
             reason = f"{top.key} predicted inside the {a.volume} in {top.time_to_volume_s:.1f} s " \
                      f"(closest approach {top.horizontal_miss_m:.0f} m in {top.time_to_cpa_s:.1f} s)"
         else:
-            resume_clear = self.detector.clear(snap.rel_position_m, snap.velocity_mps - self._resume_velocity,
-                                               resume_raw)
+            resume_rel_v = snap.velocity_mps - self._resume_velocity
+            if resume_raw is None:
+                resume_raw = self.detector.raw(snap.rel_position_m, resume_rel_v, snap.position_cov,
+                                               snap.velocity_cov)
+            resume_clear = self.detector.clear(snap.rel_position_m, resume_rel_v, resume_raw)
             if conflict.any() or not resume_clear.all():
                 self._clear_since = None
                 reason = "avoiding"

@@ -100,3 +100,25 @@ def test_filter_bank_reuses_the_slots_of_forgotten_intruders():
         bank.forget([f"k{i}"])
     assert len(bank._last) == 2  # never grew
     assert bank.update(["k3"], np.array([2]), 100.0)[0] == 2  # a returning key starts over
+
+
+def _suas(sensor_uncertainty=True):
+    return make_detector(DetectionConfig(alerter="sUAS", sensor_uncertainty=sensor_uncertainty))
+
+
+def test_track_covariance_grows_the_well_clear_in_the_tick():
+    """An intruder 640 m abeam, co-altitude, flying with us: outside the 2000 ft (609.6 m) well clear when its
+    position is certain; with a 30 m σ track, DTHR grows by 1.5·30 m and it is inside."""
+    rel, vel = np.array([[0.0, 640.0, 0.0]]), np.array([[20.0, 0.0, 0.0]])
+    own = OwnshipState(0.0, 51.5, -0.1, 80.0, 50.0, 20.0, 0.0, 0.0, None)
+    tight = np.diag([1.0, 1.0, 1.0])[None]
+    loose = np.diag([900.0, 900.0, 100.0])[None]
+    levels = {}
+    for name, pos_cov in (("tight", tight), ("loose", loose)):
+        snap = Snapshot(0.0, own, ("a",), (1,), rel, vel, pos_cov, tight)
+        levels[name] = max(t.alert_level for t in Decider(DetectionConfig(alerter="sUAS"),
+                                                           ResolutionConfig()).step(snap).threats)
+    assert levels["tight"] == 0 and levels["loose"] > 0
+    det = _suas(sensor_uncertainty=False)  # switched off: the covariance is ignored
+    assert det.raw(rel, np.zeros((1, 3)), loose, tight).levels[0] == 0
+    assert _suas().raw(rel, np.zeros((1, 3)), loose, tight).levels[0] > 0

@@ -15,7 +15,7 @@ import numpy as np
 
 from .. import geo
 from ..config import ConfigError, DetectionConfig
-from .alerting import AlertFilterBank, AlertingConfig, assess, load_conf
+from .alerting import AlertFilterBank, AlertingConfig, assess, inflate, load_conf
 from .cpa import Cpa, cylinder_conflict, horizontal_cpa
 
 PRESETS = ("sUAS", "DO_365A", "DO_365B")
@@ -39,8 +39,10 @@ class Detector(Protocol):
     lookahead_s: float  # nothing beyond this can raise an alert
     reach_m: float  # nor a pair whose horizontal closest approach within the lookahead is farther than this
 
-    def raw(self, rel_pos: np.ndarray, rel_vel: np.ndarray) -> object:
-        """Unfiltered levels (and what else the detector derives from geometry alone) for (N, 3) pairs."""
+    def raw(self, rel_pos: np.ndarray, rel_vel: np.ndarray, pos_cov: np.ndarray | None = None,
+            vel_cov: np.ndarray | None = None) -> object:
+        """Unfiltered levels (and what else the detector derives from geometry alone) for (N, 3) pairs;
+        ``*_cov``: each track's (N, 3, 3) position and velocity covariance, for sensor-uncertainty mitigation."""
 
     def assess(self, now_s: float, keys: tuple[str, ...], rel_pos: np.ndarray, rel_vel: np.ndarray,
                raw: object | None = None) -> Assessment:
@@ -84,7 +86,7 @@ class CylinderDetector:
     def reach_m(self) -> float:
         return self._cfg.horizontal_protection_m
 
-    def raw(self, rel_pos, rel_vel) -> Cpa:
+    def raw(self, rel_pos, rel_vel, pos_cov=None, vel_cov=None) -> Cpa:
         return horizontal_cpa(rel_pos, rel_vel, self._cfg.lookahead_s)
 
     def assess(self, now_s, keys, rel_pos, rel_vel, raw: Cpa | None = None) -> Assessment:
@@ -121,8 +123,10 @@ class AlerterRaw:
 class AlerterDetector:
     """An alerter (DO-365A/B, sUAS or any DAIDALUS .conf): levels with hysteresis, persistence and M-of-N."""
 
-    def __init__(self, alerting: AlertingConfig, avoid_at_level: int = 0, name: str = "") -> None:
+    def __init__(self, alerting: AlertingConfig, avoid_at_level: int = 0, name: str = "",
+                 sensor_uncertainty: bool = True) -> None:
         self.cfg = alerting
+        self.sensor_uncertainty = sensor_uncertainty
         self.alerter = alerting.alerters[0]
         self.avoid_level = avoid_at_level or self.alerter.corrective_level(alerting.corrective_region)
         self.name = name or self.alerter.name
@@ -136,9 +140,12 @@ class AlerterDetector:
     def reach_m(self) -> float:
         return max(lvl.detector.dthr_m for lvl in self.alerter.levels)
 
-    def raw(self, rel_pos, rel_vel) -> AlerterRaw:
+    def raw(self, rel_pos, rel_vel, pos_cov=None, vel_cov=None) -> AlerterRaw:
         s, v = geo.ned_to_daidalus_relative(rel_pos, rel_vel)
-        lv = assess(self.alerter, s, v, self.cfg.lookahead_s)
+        detectors = None
+        if self.sensor_uncertainty and pos_cov is not None and vel_cov is not None and len(rel_pos):
+            detectors = self._inflated(rel_pos, pos_cov, vel_cov)
+        lv = assess(self.alerter, s, v, self.cfg.lookahead_s, detectors)
         return AlerterRaw(lv.levels, lv.time_to_volume_s, horizontal_cpa(rel_pos, rel_vel, self.cfg.lookahead_s))
 
     def assess(self, now_s, keys, rel_pos, rel_vel, raw: AlerterRaw | None = None) -> Assessment:
@@ -147,6 +154,15 @@ class AlerterDetector:
         lvl = self.alerter.levels[self.avoid_level - 1]
         return Assessment(levels, raw.time_to_volume_s[:, self.avoid_level - 1], raw.cpa, self.avoid_level,
                           f"{self.name} level {self.avoid_level} ({lvl.region}, {lvl.alerting_time_s:g} s)")
+
+    def _inflated(self, rel_pos: np.ndarray, pos_cov: np.ndarray, vel_cov: np.ndarray) -> tuple:
+        """Each level's detector with per-intruder thresholds grown by the tracks' uncertainty: horizontal σ is
+        the covariance ellipse's semi-major axis, vertical σ the down variance's root."""
+        rng = np.hypot(rel_pos[:, 0], rel_pos[:, 1])
+        pos_h, vel_h = (np.sqrt(np.linalg.eigvalsh(c[:, :2, :2])[:, -1]) for c in (pos_cov, vel_cov))
+        pos_v, vel_v = np.sqrt(pos_cov[:, 2, 2]), np.sqrt(vel_cov[:, 2, 2])
+        return tuple(inflate(lvl.detector, self.cfg.sum, rng, pos_h, pos_v, vel_h, vel_v)
+                     for lvl in self.alerter.levels)
 
     def clear(self, rel_pos, rel_vel, raw: AlerterRaw | None = None) -> np.ndarray:
         raw = raw if raw is not None else self.raw(rel_pos, rel_vel)
@@ -178,4 +194,4 @@ def make_detector(cfg: DetectionConfig) -> Detector:
     if cfg.avoid_at_level > alerting.alerters[0].most_severe:
         raise ConfigError(f"key 'detection.avoid_at_level': got {cfg.avoid_at_level}, expected at most "
                           f"{alerting.alerters[0].most_severe} for alerter {cfg.alerter}")
-    return AlerterDetector(alerting, cfg.avoid_at_level, Path(path).stem)
+    return AlerterDetector(alerting, cfg.avoid_at_level, Path(path).stem, cfg.sensor_uncertainty)

@@ -265,11 +265,10 @@ def fly_many(encs: list[Encounter], cfg: Config, spec: LoopSpec, rngs: list[np.r
                 views[i] = view
         may = _may_alert([views[i] for i in live], vel[live], screen_m, detector.lookahead_s)
         deciding = [i for i, near in zip(live, may) if near or worlds[i].decider.avoiding]
-        raws = _batched_raw(detector, [(views[i].rel_position_m, views[i].velocity_mps - vel[i]) for i in deciding])
+        raws = _batched_raw(detector, [(views[i], views[i].velocity_mps - vel[i]) for i in deciding])
         resuming = [i for i in deciding if worlds[i].decider.avoiding]
         resume_raws = dict(zip(resuming, _batched_raw(
-            detector, [(views[i].rel_position_m, views[i].velocity_mps - worlds[i].decider.resume_velocity)
-                       for i in resuming])))
+            detector, [(views[i], views[i].velocity_mps - worlds[i].decider.resume_velocity) for i in resuming])))
         decisions = {i: worlds[i].decider.step(snapshot_from_tracks(views[i], owns[i]), raw, resume_raws.get(i))
                      for i, raw in zip(deciding, raws)}
         for i in live:
@@ -313,11 +312,14 @@ def fly_many(encs: list[Encounter], cfg: Config, spec: LoopSpec, rngs: list[np.r
     return flights
 
 
-def _batched_raw(detector, pairs: list[tuple[np.ndarray, np.ndarray]]) -> list:
-    """The detector's raw result for many snapshots in one vectorised call, split back per snapshot."""
+def _batched_raw(detector, pairs: list) -> list:
+    """The detector's raw result for many snapshots in one vectorised call, split back per snapshot.
+    ``pairs``: (track view, relative velocity) per snapshot."""
     if not pairs:
         return []
-    counts = [len(p) for p, _ in pairs]
-    raw = detector.raw(np.concatenate([p for p, _ in pairs]), np.concatenate([v for _, v in pairs]))
+    counts = [len(v.keys) for v, _ in pairs]
+    raw = detector.raw(np.concatenate([v.rel_position_m for v, _ in pairs]), np.concatenate([r for _, r in pairs]),
+                       np.concatenate([v.position_cov for v, _ in pairs]),
+                       np.concatenate([v.velocity_cov for v, _ in pairs]))
     bounds = np.concatenate([[0], np.cumsum(counts)])
     return [take(raw, slice(int(a), int(b))) for a, b in zip(bounds[:-1], bounds[1:])]
