@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 from .config import CommanderConfig
 from .decision import Decision
-from .model import Setpoint, Threat, ThreatLevel, VehicleStatus
+from .model import GuidedTarget, Setpoint, Threat, ThreatLevel, VehicleStatus
 
 log = logging.getLogger(__name__)
 
@@ -33,6 +33,9 @@ class State(enum.Enum):
     LOCKED_OUT = "locked_out"
 
 
+_TARGET_FRESH_S = 3.0  # a GUIDED target reported longer ago than this is not the flight we interrupt
+
+
 @dataclass(frozen=True, slots=True)
 class SetMode:
     mode: str
@@ -44,12 +47,19 @@ class SendSetpoint:
 
 
 @dataclass(frozen=True, slots=True)
+class SendPositionTarget:
+    """Resume a GUIDED flight: the position target it was flying to when we took over."""
+
+    target: GuidedTarget
+
+
+@dataclass(frozen=True, slots=True)
 class ReportCollision:
     threat: Threat
     action: str  # MAV_COLLISION_ACTION name without the prefix: "REPORT", "MOVE_PERPENDICULAR", …
 
 
-Command = SetMode | SendSetpoint | ReportCollision
+Command = SetMode | SendSetpoint | SendPositionTarget | ReportCollision
 
 
 @dataclass(frozen=True, slots=True)
@@ -74,6 +84,7 @@ class Commander:
         self._collision_action = collision_action
         self.state = State.MONITORING
         self.origin_mode: str | None = None
+        self.origin_target: GuidedTarget | None = None  # a GUIDED flight's position target at take-over
         self._requested_at = 0.0
         self._tries = 0
         self._heartbeat_confirmed = False
@@ -108,8 +119,9 @@ class Commander:
 
     # -- the step -------------------------------------------------------------------------------------------
     def step(self, now: float, status: VehicleStatus | None, ownship_age_s: float, decision: Decision | None,
-             mode_ack: ModeAck | None = None) -> list[Command]:
-        """Advance one tick. ``mode_ack`` is the latest DO_SET_MODE acknowledgement, if any."""
+             mode_ack: ModeAck | None = None, guided_target: GuidedTarget | None = None) -> list[Command]:
+        """Advance one tick. ``mode_ack`` is the latest DO_SET_MODE acknowledgement, if any; ``guided_target``
+        the autopilot's latest reported target (a GUIDED flight resumes it when we hand back)."""
         cmds: list[Command] = []
         advisory = decision.advisory if decision is not None else None
         fresh = ownship_age_s <= self._cfg.ownship_max_age_s
@@ -139,6 +151,9 @@ class Commander:
                 self._tries = 0
                 self._heartbeat_confirmed = False
                 self.record(now, "takeover", advisory.reason, status.mode)
+                fresh_target = guided_target is not None and guided_target.uses_position \
+                    and now - guided_target.t_s <= _TARGET_FRESH_S
+                self.origin_target = guided_target if status.mode == GUIDED and fresh_target else None
                 if status.mode == GUIDED:
                     self._heartbeat_confirmed = True
                     self.state = State.AVOIDING
@@ -182,7 +197,14 @@ class Commander:
             elif advisory is None:
                 reason = decision.reason if decision is not None else "no decision"
                 if self.origin_mode == GUIDED:
+                    # Nothing to switch back to: rejoin the GUIDED flight by giving the autopilot back its target.
+                    target = self.origin_target
+                    if target is not None:
+                        cmds.append(SendPositionTarget(target))
+                        reason += f"; resuming the GUIDED target ({target.n_m:.0f}, {target.e_m:.0f}, " \
+                                  f"{target.d_m:.0f}) m NED"
                     self.record(now, "handback", reason, GUIDED)
+                    self.origin_target = None
                     self.state = State.MONITORING
                 else:
                     self._tries = 0

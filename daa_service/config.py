@@ -73,6 +73,7 @@ class MavlinkConfig:
     # Streams asked for with SET_MESSAGE_INTERVAL: ArduPilot streams nothing on a companion port by default.
     position_rate_hz: float = 10.0
     attitude_rate_hz: float = 10.0
+    target_rate_hz: float = 2.0  # POSITION_TARGET_LOCAL_NED: a GUIDED flight's target, resumed on hand-back
     adsb_rate_hz: float = 2.0
     request_streams_every_s: float = 15.0
 

@@ -21,6 +21,17 @@ class VehicleStatus:
 
 
 @dataclass(frozen=True, slots=True)
+class GuidedTarget:
+    """What the autopilot says it is flying to (POSITION_TARGET_LOCAL_NED), in its local NED frame."""
+
+    t_s: float
+    n_m: float
+    e_m: float
+    d_m: float
+    uses_position: bool  # False for velocity targets (ours while we avoid, or anyone's)
+
+
+@dataclass(frozen=True, slots=True)
 class OwnshipState:
     """Position and velocity from GLOBAL_POSITION_INT, timestamped on the service clock."""
 

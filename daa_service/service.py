@@ -18,7 +18,7 @@ from collections import deque
 from dataclasses import dataclass
 
 from .clock import Clock, Ticker
-from .commander import Commander, ModeAck, ReportCollision, SendSetpoint, SetMode, State
+from .commander import Commander, ModeAck, ReportCollision, SendPositionTarget, SendSetpoint, SetMode, State
 from . import config as config_mod
 from .config import Config
 from .decision import Decider, Decision, snapshot, snapshot_from_tracks
@@ -39,6 +39,7 @@ _STREAMS = (
     ("LOCAL_POSITION_NED", "position_rate_hz"),
     ("ATTITUDE", "attitude_rate_hz"),
     ("ADSB_VEHICLE", "adsb_rate_hz"),
+    ("POSITION_TARGET_LOCAL_NED", "target_rate_hz"),  # what a GUIDED flight is flying to, to resume it
 )
 _INPUT_QUEUE = 4096
 
@@ -114,6 +115,11 @@ class Service:
         if isinstance(cmd, SendSetpoint):
             self._send_autopilot(lambda mav: outbound.velocity_setpoint(
                 mav, m.target_system, m.target_component, cmd.setpoint, self._boot_ms()))
+        elif isinstance(cmd, SendPositionTarget):
+            tg = cmd.target
+            log.info("resuming GUIDED target (%.0f, %.0f, %.0f) m NED", tg.n_m, tg.e_m, tg.d_m)
+            self._send_autopilot(lambda mav: outbound.position_target(
+                mav, m.target_system, m.target_component, tg.n_m, tg.e_m, tg.d_m, self._boot_ms()))
         elif isinstance(cmd, SetMode):
             log.info("requesting mode %s", cmd.mode)
             self._send_autopilot(lambda mav: outbound.set_mode(mav, m.target_system, m.target_component, cmd.mode))
@@ -188,7 +194,7 @@ class Service:
                         if a.command == dialect.MAV_CMD_DO_SET_MODE), None)
             was_in_control = self.commander.in_control
             for cmd in self.commander.step(now, self.ingest.status, self.ingest.ownship_age_s(now),
-                                           self.decision, ack):
+                                           self.decision, ack, self.ingest.guided_target):
                 self._execute(cmd)
             if was_in_control and self.commander.state is State.LOCKED_OUT:
                 self.decider.reset()  # the encounter is no longer ours to judge from the take-over velocity

@@ -2,10 +2,11 @@
 
 import pytest
 
-from daa_service.commander import Commander, ModeAck, ReportCollision, SendSetpoint, SetMode, State
+from daa_service.commander import (Commander, ModeAck, ReportCollision, SendPositionTarget, SendSetpoint, SetMode,
+                                   State)
 from daa_service.config import CommanderConfig
 from daa_service.decision import Decision
-from daa_service.model import Advisory, Setpoint, Threat, ThreatLevel, VehicleStatus
+from daa_service.model import Advisory, GuidedTarget, Setpoint, Threat, ThreatLevel, VehicleStatus
 
 THREAT = Threat("icao:ABC123", 0xABC123, ThreatLevel.HIGH, 500.0, 20.0, 10.0, 0.0)
 ADVISE = Decision(0.0, [THREAT], Advisory("perpendicular", Setpoint(0.0, 6.0, 0.0, 1.57), THREAT, "conflict"),
@@ -137,3 +138,21 @@ def test_collision_reports_on_level_change_and_at_a_steady_rate(cmd):
     assert again and again[0].action == "MOVE_PERPENDICULAR"
     cleared = kinds(cmd.step(2.2, status(2.1, "GUIDED"), 0.1, CLEAR), ReportCollision)
     assert cleared and cleared[0].threat.level == ThreatLevel.NONE
+
+
+@pytest.mark.parametrize("target, resumed", [
+    (GuidedTarget(0.8, 700.0, 0.0, -30.0, True), True),  # the flight's position target, fresh
+    (GuidedTarget(0.8, 0.0, 0.0, 0.0, False), False),  # a velocity target: nothing to go back to
+    (GuidedTarget(-5.0, 700.0, 0.0, -30.0, True), False),  # too old to be the flight we interrupted
+    (None, False),
+])
+def test_hand_back_in_guided_resumes_the_flights_target(cmd, target, resumed):
+    cmd.step(1.0, status(0.9, "GUIDED"), 0.1, ADVISE, guided_target=target)
+    assert cmd.state is State.AVOIDING
+    # while we avoid, the autopilot reports our own velocity targets: they must not replace the flight's
+    ours = GuidedTarget(1.5, 0.0, 0.0, 0.0, False)
+    cmd.step(1.6, status(1.5, "GUIDED"), 0.1, ADVISE, guided_target=ours)
+    out = cmd.step(2.0, status(1.9, "GUIDED"), 0.1, CLEAR, guided_target=ours)
+    assert cmd.state is State.MONITORING and kinds(out, SetMode) == []
+    assert kinds(out, SendPositionTarget) == ([SendPositionTarget(target)] if resumed else [])
+    assert ("resuming the GUIDED target" in cmd.events[-1].reason) is resumed

@@ -67,6 +67,24 @@ def test_encounter_is_resolved_and_the_mission_resumes(name):
     assert all(m.id == s.intruders[0].icao and m.src == D.MAV_COLLISION_SRC_ADSB for m in reports)
 
 
+def test_a_guided_flight_resumes_its_target_after_the_avoidance():
+    s = scenario("guided_headon")
+    res = asyncio.run(fly(s, CFG, time_scale=SCALE))
+    assert not res.separation(H, V).lost
+    kinds = [e.kind for e in res.events]
+    assert kinds.count("takeover") == 1 and kinds.count("handback") == 1, kinds
+    handback = next(e for e in res.events if e.kind == "handback")
+    assert "resuming the GUIDED target (700, 0, -30)" in handback.reason and handback.mode == "GUIDED"
+    assert res.final_mode == "GUIDED"
+    # After the hand-back the vehicle flies on toward its target at its own speed: the flight resumed.
+    target = np.array(s.vehicle.guided_target[:2])
+    t_back = handback.t_s
+    at_back = next(r for r in res.trace if r.t_s >= t_back + 1.0)
+    end = res.trace[-1]
+    closed = np.linalg.norm(target - at_back.pos[:2]) - np.linalg.norm(target - end.pos[:2])
+    assert closed > 0.8 * s.vehicle.wp_speed_mps * (end.t_s - at_back.t_s - 5.0), (closed, at_back.pos, end.pos)
+
+
 def test_pilot_mode_change_mid_avoidance_ends_our_control():
     seen = {}
 

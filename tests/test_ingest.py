@@ -140,3 +140,18 @@ def test_traffic_expires(ing, autopilot_mav):
     assert "icao:ABC123" in ing.traffic
     ing.expire_traffic(41.0)
     assert ing.traffic == {}
+
+
+def test_the_autopilots_guided_target(ing, autopilot_mav):
+    m = autopilot_mav.mav
+    feed(ing, autopilot_mav, m.position_target_local_ned_encode(1000, D.MAV_FRAME_LOCAL_NED, 0b0000_1101_1111_1000,
+                                                                 700.0, 5.0, -30.0, 0, 0, 0, 0, 0, 0, 0, 0), 2.0)
+    tg = ing.guided_target
+    assert tg.uses_position and (tg.n_m, tg.e_m, tg.d_m) == (700.0, 5.0, -30.0)
+    feed(ing, autopilot_mav, m.position_target_local_ned_encode(1100, D.MAV_FRAME_LOCAL_NED, 0b0000_1101_1100_0111,
+                                                                 0, 0, 0, 3.0, 0, 0, 0, 0, 0, 0, 0), 2.1)
+    assert not ing.guided_target.uses_position  # a velocity target is not a place to go back to
+    nan = float("nan")
+    feed(ing, autopilot_mav, m.position_target_local_ned_encode(1200, D.MAV_FRAME_LOCAL_NED, 0b0000_1101_1111_1000,
+                                                                 nan, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0), 2.2)
+    assert ing.rejected["target_nan"] == 1 and not ing.guided_target.uses_position

@@ -13,9 +13,11 @@ from dataclasses import dataclass
 from ..config import IngestConfig, MavlinkConfig
 from ..geo import horizontal_distance_m
 from ..model import (
-    AltitudeType, Attitude, HomePosition, LocalPosition, OwnshipState, Rejection, TrafficReport, TrafficSource,
-    VehicleStatus,
+    AltitudeType, Attitude, GuidedTarget, HomePosition, LocalPosition, OwnshipState, Rejection, TrafficReport,
+    TrafficSource, VehicleStatus,
 )
+
+_POSITION_IGNORED = 0b111  # POSITION_TARGET_LOCAL_NED type_mask: x, y, z ignored
 from .mav import dialect, mode_name
 
 _ADSB_COORDS = dialect.ADSB_FLAGS_VALID_COORDS
@@ -77,6 +79,7 @@ class Ingest:
         self.local: LocalPosition | None = None
         self.attitude: Attitude | None = None
         self.home: HomePosition | None = None
+        self.guided_target: GuidedTarget | None = None
         self.traffic: dict[str, TrafficReport] = {}  # latest per key
         self.new_reports: deque[TrafficReport] = deque(maxlen=10_000)  # every accepted report, for the tracker
         self.acks: deque[CommandAck] = deque(maxlen=32)
@@ -91,6 +94,7 @@ class Ingest:
             "LOCAL_POSITION_NED": self._local_position,
             "ATTITUDE": self._attitude,
             "HOME_POSITION": self._home,
+            "POSITION_TARGET_LOCAL_NED": self._position_target,
             "ADSB_VEHICLE": self._adsb,
             "COMMAND_ACK": self._ack,
         }
@@ -177,6 +181,16 @@ class Ingest:
     def _home(self, msg, t_s: float) -> None:
         if self._from_autopilot(msg):
             self.home = HomePosition(t_s, msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude / 1000.0)
+
+    def _position_target(self, msg, t_s: float) -> None:
+        if not self._from_autopilot(msg):
+            return
+        uses_position = not msg.type_mask & _POSITION_IGNORED
+        if uses_position and not _finite(msg.x, msg.y, msg.z):
+            self.reject(t_s, "target_nan", "POSITION_TARGET_LOCAL_NED")
+            return
+        self.guided_target = GuidedTarget(self._boot_time(msg, msg.time_boot_ms, t_s), msg.x, msg.y, msg.z,
+                                          uses_position)
 
     def _ack(self, msg, t_s: float) -> None:
         if self._from_autopilot(msg):

@@ -34,6 +34,17 @@ def velocity_setpoint(mav, target_system: int, target_component: int, sp: Setpoi
         0, 0, 0, sp.vn_mps, sp.ve_mps, sp.vd_mps, 0, 0, 0, sp.yaw_rad or 0.0, 0)
 
 
+POSITION_MASK = 0b0000_1101_1111_1000  # position only: velocity, acceleration, yaw and yaw rate ignored
+
+
+def position_target(mav, target_system: int, target_component: int, n_m: float, e_m: float, d_m: float,
+                    time_boot_ms: int):
+    """A GUIDED position target in the autopilot's local NED frame (no timeout, unlike velocity setpoints)."""
+    return mav.set_position_target_local_ned_encode(
+        time_boot_ms & 0xFFFFFFFF, target_system, target_component, dialect.MAV_FRAME_LOCAL_NED, POSITION_MASK,
+        n_m, e_m, d_m, 0, 0, 0, 0, 0, 0, 0, 0)
+
+
 def collision(mav, threat: Threat, action: str):
     src = dialect.MAV_COLLISION_SRC_ADSB if threat.icao is not None else \
         dialect.MAV_COLLISION_SRC_MAVLINK_GPS_GLOBAL_INT

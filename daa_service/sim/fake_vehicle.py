@@ -80,6 +80,9 @@ class FakeVehicle:
         self.guided_velocity: np.ndarray | None = None
         self.guided_position: np.ndarray | None = None
         self.guided_yaw: float | None = None
+        if v.airborne and v.start_mode == "GUIDED" and v.guided_target is not None:
+            n, e, alt = v.guided_target  # as if a ground station had sent the vehicle there
+            self.guided_position = np.array([n, e, -alt], dtype=float)
         self.last_setpoint_t = -math.inf
         self.takeoff_alt_m: float | None = None
         self.rng = np.random.default_rng(v.seed)
@@ -286,9 +289,9 @@ class FakeVehicle:
                 self.hold_at = s.pos.copy()
             return waypoint_velocity(s.pos, target, r), None
         if self.mode == "GUIDED":
-            if t - self.last_setpoint_t > r.guided_timeout_s:
-                return np.zeros(3), None  # ArduCopter: no setpoint for 3 s → velocity target zero
             if self.guided_velocity is not None:
+                if t - self.last_setpoint_t > r.guided_timeout_s:
+                    return np.zeros(3), None  # ArduCopter: no velocity setpoint for 3 s → velocity target zero
                 return self.guided_velocity, self.guided_yaw
             if self.guided_position is not None:
                 return waypoint_velocity(s.pos, self.guided_position, r), self.guided_yaw
@@ -375,6 +378,17 @@ class FakeVehicle:
             return mav.vfr_hud_encode(float(np.hypot(*s.vel[:2])), float(np.hypot(*s.vel[:2])),
                                       int(math.degrees(s.yaw_rad)) % 360, 50 if self.armed else 0,
                                       float(self.home.alt_m - s.pos[2]), float(-s.vel[2]))
+        if name == "POSITION_TARGET_LOCAL_NED":  # ArduCopter reports its target in GUIDED only
+            if self.mode != "GUIDED":
+                return None
+            if self.guided_velocity is not None:
+                return mav.position_target_local_ned_encode(self._boot_ms(), D.MAV_FRAME_LOCAL_NED,
+                                                            0b0000_1101_1100_0111, 0, 0, 0,
+                                                            *self.guided_velocity.tolist(), 0, 0, 0, 0, 0)
+            target = self.guided_position if self.guided_position is not None else self.hold_at
+            return mav.position_target_local_ned_encode(self._boot_ms(), D.MAV_FRAME_LOCAL_NED,
+                                                        0b0000_1101_1111_1000, *target.tolist(), 0, 0, 0,
+                                                        0, 0, 0, 0, 0)
         if name == "SYS_STATUS":
             sensors = D.MAV_SYS_STATUS_SENSOR_3D_GYRO | D.MAV_SYS_STATUS_SENSOR_3D_ACCEL | \
                 D.MAV_SYS_STATUS_SENSOR_GPS | D.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE

@@ -58,6 +58,8 @@ class VehicleSpec:
     wp_speed_mps: float = 5.0
     # Mission as local offsets from home: [[north_m, east_m, alt_rel_m], ...]
     mission: tuple[tuple[float, float, float], ...] = ((600.0, 0.0, 30.0), (600.0, 300.0, 30.0))
+    # Starting in GUIDED: the position target a ground station gave it, [north_m, east_m, alt_rel_m]
+    guided_target: tuple[float, float, float] | None = None
     # Streams start at 10 Hz, or stay quiet until SET_MESSAGE_INTERVAL (ArduPilot's companion ports)
     quiet_until_asked: bool = False
     seed: int = 1
@@ -87,9 +89,16 @@ def load(path: str | Path) -> Scenario:
             raise ConfigError(f"{p}: key 'vehicle.mission': expected a list of [north_m, east_m, alt_rel_m]") from None
         mission = tuple(vehicle.pop("mission"))
     else:
-        mission = VehicleSpec.mission
+        mission = VehicleSpec().mission
+    target = vehicle.pop("guided_target", None)
+    if target is not None:
+        try:
+            target = tuple(float(x) for x in target)
+            assert len(target) == 3
+        except (TypeError, ValueError, AssertionError):
+            raise ConfigError(f"{p}: key 'vehicle.guided_target': expected [north_m, east_m, alt_rel_m]") from None
     v = build_dataclass(VehicleSpec, vehicle, "vehicle.", str(p))
-    v = dataclasses.replace(v, mission=mission)
+    v = dataclasses.replace(v, mission=mission, guided_target=target)
     specs = tuple(build_dataclass(IntruderSpec, d, f"intruder[{i}].", str(p)) for i, d in enumerate(intruders))
     top = build_dataclass(Scenario, {k: data[k] for k in data if k in ("name", "duration_s")}, "", str(p))
     unknown = set(data) - {"name", "duration_s"}
@@ -99,11 +108,14 @@ def load(path: str | Path) -> Scenario:
 
 
 def nominal_start(v: VehicleSpec) -> tuple[np.ndarray, np.ndarray]:
-    """Ownship start position (NED from home) and its nominal velocity along the first mission leg."""
+    """Ownship start position (NED from home) and its nominal velocity along the first mission leg (or toward
+    its GUIDED target, when it starts in GUIDED with one)."""
     start = np.array([0.0, 0.0, -v.start_alt_rel_m])
-    if not v.mission:
+    first = v.guided_target if v.start_mode == "GUIDED" and v.guided_target is not None else \
+        (v.mission[0] if v.mission else None)
+    if first is None:
         return start, np.zeros(3)
-    n, e, alt = v.mission[0]
+    n, e, alt = first
     leg = np.array([n, e, -alt]) - start
     leg[2] = 0.0
     norm = float(np.linalg.norm(leg))
