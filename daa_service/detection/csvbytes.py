@@ -38,25 +38,24 @@ def integers(x: np.ndarray) -> Cell:
     return np.hstack([sign, digits]), np.hstack([neg[:, None], keep])
 
 
-_TABLES: dict[str, np.ndarray] = {}
+# Digits and trailing zeros of 0…999: a few kilobytes that stay in cache, so a six-digit group is two gathers
+# (a million-entry table would be as fast to index but miss the cache on every row).
+_D3 = ((np.arange(1000)[:, None] // np.array([100, 10, 1])[None, :]) % 10).astype(np.uint8) + _ZERO
+_TZ3 = np.array([3 if v == 0 else len(f"{v:03d}") - len(f"{v:03d}".rstrip("0")) for v in range(1000)], np.int8)
 
 
-def _tables() -> dict[str, np.ndarray]:
-    """Digit and trailing-zero tables for 0…999 999, built once: formatting becomes a few gathers."""
-    if not _TABLES:
-        v = np.arange(1_000_000, dtype=np.int64)
-        _TABLES["digits6"] = _digits(v, 6)
-        trailing = np.zeros(len(v), dtype=np.int8)
-        for k in range(1, 7):
-            trailing += (v % 10 ** k == 0).astype(np.int8)
-        _TABLES["nfrac"] = np.maximum(1, 6 - trailing).astype(np.int8)
-    return _TABLES
+def _six_digits(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Zero-padded digits (N, 6) of 0 ≤ v < 10⁶, and how many trailing zeros they end with."""
+    hi, lo = np.divmod(v, 1000)
+    digits = np.empty((len(v), 6), np.uint8)
+    digits[:, :3] = _D3[hi]
+    digits[:, 3:] = _D3[lo]
+    return digits, np.where(lo == 0, 3 + _TZ3[hi], _TZ3[lo])
 
 
 def fixed6(x: np.ndarray) -> Cell:
     x = np.asarray(x, dtype=float)
     n = len(x)
-    tab = _tables()
     finite = np.isfinite(x)
     xf = np.where(finite, x, 0.0)
     m = np.rint(np.abs(xf) * 1e6).astype(np.int64)
@@ -64,15 +63,21 @@ def fixed6(x: np.ndarray) -> Cell:
     ip, fp = np.divmod(m, 1_000_000)
     top = int(ip.max()) if n else 0
     width = max(1, len(str(top)))
+    w = 1 + width + 1 + 6
+    chars = np.empty((n, w), np.uint8)
+    keep = np.empty((n, w), bool)
+    chars[:, 0] = ord("-")
+    keep[:, 0] = neg
     if width <= 6:
-        int_digits = tab["digits6"][ip][:, 6 - width:]
+        chars[:, 1:1 + width] = _six_digits(ip)[0][:, 6 - width:]
     else:
-        int_digits = _digits(ip, width)
-    int_keep = np.arange(width)[None, :] >= (width - _count_digits(ip, width))[:, None]
-    frac_keep = np.arange(6)[None, :] < tab["nfrac"][fp][:, None]
-    chars = np.hstack([np.full((n, 1), ord("-"), np.uint8), int_digits, np.full((n, 1), ord("."), np.uint8),
-                       tab["digits6"][fp]])
-    keep = np.hstack([neg[:, None], int_keep, np.ones((n, 1), bool), frac_keep])
+        chars[:, 1:1 + width] = _digits(ip, width)
+    keep[:, 1:1 + width] = np.arange(width)[None, :] >= (width - _count_digits(ip, width))[:, None]
+    chars[:, 1 + width] = ord(".")
+    keep[:, 1 + width] = True
+    frac, trailing = _six_digits(fp)
+    chars[:, 2 + width:] = frac
+    keep[:, 2 + width:] = np.arange(6)[None, :] < np.maximum(1, 6 - trailing)[:, None]
     if not finite.all():
         chars, keep = _specials(x, chars, keep)
     return chars, keep
