@@ -107,22 +107,24 @@ def strings(values) -> Cell:
     return chars, chars != 0
 
 
-def literal(text: str, n: int) -> Cell:
-    b = np.frombuffer(text.encode(), np.uint8)
-    return np.tile(b, (n, 1)), np.ones((n, len(b)), bool)
-
-
 def table(cells: list[Cell], sep: str = ", ") -> bytes:
-    """Rows of ``cells`` joined by ``sep``, one line each."""
+    """Rows of ``cells`` joined by ``sep``, one line each: one byte matrix filled in place, then compacted."""
     if not cells or len(cells[0][0]) == 0:
         return b""
     n = len(cells[0][0])
-    parts: list[Cell] = []
-    for i, cell in enumerate(cells):
+    sep_b, nl = np.frombuffer(sep.encode(), np.uint8), np.frombuffer(b"\n", np.uint8)
+    width = sum(c.shape[1] for c, _ in cells) + len(sep_b) * (len(cells) - 1) + 1
+    chars = np.empty((n, width), np.uint8)
+    keep = np.empty((n, width), bool)
+    at = 0
+    for i, (c, k) in enumerate(cells):
         if i:
-            parts.append(literal(sep, n))
-        parts.append(cell)
-    parts.append(literal("\n", n))
-    chars = np.hstack([c for c, _ in parts])
-    keep = np.hstack([k for _, k in parts])
+            chars[:, at:at + len(sep_b)] = sep_b
+            keep[:, at:at + len(sep_b)] = True
+            at += len(sep_b)
+        chars[:, at:at + c.shape[1]] = c
+        keep[:, at:at + c.shape[1]] = k
+        at += c.shape[1]
+    chars[:, at:] = nl
+    keep[:, at:] = True
     return chars[keep].tobytes()
