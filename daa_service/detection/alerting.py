@@ -250,7 +250,10 @@ class AlertFilterBank:
 
     def update(self, keys, levels: np.ndarray, now_s: float) -> np.ndarray:
         """Filtered levels for ``keys`` (distinct) whose raw levels at ``now_s`` are ``levels``."""
-        idx = self.slots(keys)
+        return self.update_slots(self.slots(keys), levels, now_s)
+
+    def update_slots(self, idx: np.ndarray, levels: np.ndarray, now_s: float) -> np.ndarray:
+        """``update`` for keys already given their slots (``slots(keys)``, once for a whole file)."""
         lv = np.asarray(levels, dtype=np.int64)
         last_t = self._last_t[idx]
         reset = np.isnan(last_t) | (now_s <= last_t) | (now_s - last_t > self._hyst)

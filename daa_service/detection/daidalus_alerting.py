@@ -77,11 +77,13 @@ def run(enc: Encounter, cfg: AlertingConfig, ownship: str | None = None) -> Aler
             ttv[rows, :alerter.most_severe] = res.time_to_volume_s
     filters = AlertFilterBank(cfg)
     names = enc.names
+    traffic_names, which = np.unique(names[tr].astype(str), return_inverse=True)
+    slot = filters.slots(traffic_names)[which]  # one slot per traffic aircraft, looked up once
     level = np.empty(len(t), dtype=int)
     bounds = np.flatnonzero(np.diff(t) != 0) + 1  # rows come grouped by time step
     for rows in np.split(np.arange(len(t)), bounds):
         if len(rows):
-            level[rows] = filters.update(names[tr[rows]], raw[rows], float(t[rows[0]]))
+            level[rows] = filters.update_slots(slot[rows], raw[rows], float(t[rows[0]]))
     valid = (alerter_idx >= 1) & (alerter_idx <= len(cfg.alerters))
     level = np.where(valid, level, -1)
     return AlertingResult(t, names[own], names[tr], alerter_idx, level, ttv, s, v)
