@@ -58,11 +58,17 @@ class Detector(Protocol):
         """Drop the memory of intruders that are gone."""
 
 
+_FIELDS: dict[type, tuple[str, ...]] = {}
+
+
 def take(raw, rows: slice):
     """Rows of a ``raw`` result (a dataclass of per-pair arrays, possibly nested)."""
-    def part(x):
-        return take(x, rows) if is_dataclass(x) else x[rows]
-    return type(raw)(*(part(getattr(raw, f.name)) for f in fields(raw)))
+    cls = type(raw)
+    names = _FIELDS.get(cls)
+    if names is None:
+        names = _FIELDS[cls] = tuple(f.name for f in fields(raw))
+    parts = [getattr(raw, n) for n in names]
+    return cls(*[take(x, rows) if is_dataclass(x) else x[rows] for x in parts])
 
 
 _RELEASE_MARGIN = 1.5
