@@ -228,3 +228,15 @@ def test_bluesky_mvp_row_resolves_a_head_on_with_blueskys_own_function(cfg):
                           np.random.default_rng(1))
     row = evaluate.flight_row(enc, "bluesky_mvp", flight, 1, evaluate.unequipped_metrics(enc))
     assert row["unequipped_nmac"] and not row["nmac"] and flight.takeovers >= 1
+
+
+def test_a_malformed_encounter_file_is_named_and_nothing_is_written(tmp_path, capsys):
+    enc_dir = tmp_path / "encs"
+    enc_dir.mkdir()
+    E.save(E.generate(1, 2)[0], enc_dir / "good.daa")
+    lines = (enc_dir / "good.daa").read_text().splitlines()
+    (enc_dir / "bad.daa").write_text("\n".join(lines[:20] + ["ownship, 1.0, 2.0, abc, 1, 2, 3, 4"]) + "\n")
+    out = tmp_path / "eval"
+    assert main(["eval", str(enc_dir), "--law", "perpendicular", "--out", str(out), "--workers", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "bad.daa:21" in err and "column alt" in err and not out.exists()
