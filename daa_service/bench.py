@@ -124,7 +124,8 @@ def main(args: argparse.Namespace) -> int:
                   f"1000 tracks at 2 Hz use {r['core_fraction_1000_tracks_2hz_cv_only'] * 100:.1f}% of a core "
                   f"(target ≤ 20%)")
             print(f"  with {r['imm_share'] * 100:.0f}% of them IMM: {r['updates_per_s']:,} updates/s, "
-                  f"{r['core_fraction_1000_tracks_2hz'] * 100:.1f}% of a core")
+                  f"{r['core_fraction_1000_tracks_2hz'] * 100:.1f}% of a core; all IMM: "
+                  f"{r['updates_per_s_imm_only']:,} updates/s, {r['core_fraction_1000_tracks_2hz_imm_only'] * 100:.1f}%")
         return 0
     if args.what == "ingest":
         result = bench_ingest(args.frames)
@@ -268,9 +269,12 @@ def bench_tracking(runs_per_kind: int = 12, seed: int = 11, tracking=None, n_tra
     result["vel_rmse_ratio"] = round(result["vel_rmse_mps"] / result["raw_vel_rmse_mps"], 3)
     mixed = _tracking_throughput(rng, anchor, own, 0.15, n_tracks)
     cv = _tracking_throughput(rng, anchor, own, 0.0, n_tracks)
+    imm = _tracking_throughput(rng, anchor, own, 1.0, n_tracks)
     result.update(mixed)
     result["updates_per_s_cv_only"] = cv["updates_per_s"]
     result["core_fraction_1000_tracks_2hz_cv_only"] = cv["core_fraction_1000_tracks_2hz"]
+    result["updates_per_s_imm_only"] = imm["updates_per_s"]
+    result["core_fraction_1000_tracks_2hz_imm_only"] = imm["core_fraction_1000_tracks_2hz"]
     return result
 
 
