@@ -251,3 +251,32 @@ def test_position_only_reports_update_the_track(imm):
     accepted, d2 = f.gated_update(1.0, np.array([31.0, 1.0, 0.0]), H_POS, np.diag([100.0, 100.0, 50.0]), 30.0)
     assert accepted and d2 < 30.0
     assert f.x[0] == pytest.approx(30.0, abs=2.0) and np.trace(f.P[:3, :3]) < before + 3 * 0.1
+
+
+def test_batched_imm_updates_equal_one_by_one():
+    import copy
+
+    from daa_service.tracking.models import H_FULL, imm_gated_updates
+
+    rng = np.random.default_rng(9)
+    cfg = TrackingConfig()
+    filters = [TrackFilter(np.array([0, 0, -300, 40.0, 5.0 * k, 0]), np.diag([200.0] * 3 + [25.0] * 3), 0.0, cfg,
+                           True) for k in range(6)]
+    for f in filters:  # give each its own history and mode probabilities
+        for t in (1.0, 2.0, 3.0):
+            f.gated_update(t + rng.uniform(0, 0.5), f.x + rng.normal(0, 5, 6), H_FULL, np.eye(6) * 25, 1e9)
+    singles = copy.deepcopy(filters)
+    t = np.array([4.0, 4.5, 5.0, 4.2, f.t_s, 6.0])  # one at its own time: no prediction
+    z = np.array([f.predicted(tk)[0] for f, tk in zip(filters, t)]) + rng.normal(0, 5, (6, 6))
+    z[3, :3] += 2000.0  # a spoofed jump: rejected, left untouched
+    r = np.repeat((np.eye(6) * 25)[None], 6, axis=0)
+    before = copy.deepcopy(filters[3])
+    accepted, d2 = imm_gated_updates(filters, t, z, H_FULL, r, 30.0)
+    for f, s, tk, zk, ok, dk in zip(filters, singles, t, z, accepted, d2):
+        ok1, d1 = s.gated_update(float(tk), zk, H_FULL, np.eye(6) * 25, 30.0)
+        assert ok == ok1 and dk == pytest.approx(d1, rel=1e-9)
+        np.testing.assert_allclose(f.x, s.x, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(f.P, s.P, rtol=1e-9, atol=1e-9)
+        assert f.t_s == s.t_s
+    assert list(accepted) == [True, True, True, False, True, True]
+    np.testing.assert_array_equal(filters[3].x, before.x)

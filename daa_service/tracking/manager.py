@@ -18,7 +18,7 @@ from scipy.stats import chi2
 from .. import geo
 from ..config import TrackingConfig
 from ..model import OwnshipState, TrafficReport
-from .models import DIM, TrackFilter, mahalanobis2, measurement, process_noise
+from .models import DIM, TrackFilter, imm_gated_updates, mahalanobis2, measurement, process_noise
 
 
 class Status(enum.Enum):
@@ -144,9 +144,14 @@ class TrackManager:
         reports = sorted(reports, key=lambda r: r.t_s)
         if reports and self.anchor is None:
             self.anchor = geo.Anchor(reports[0].lat_deg, reports[0].lon_deg, reports[0].alt_m)
+        batch: dict[str, tuple] = {}  # IMM updates, done together (one per track; a second one flushes first)
         for report, ned in zip(reports, self._place(reports)):
             z, h, r = self._measure(report, ned)
             track = self.associator.associate(report, self.tracks, self.gate, z, h, r)
+            if track is not None and track.key in batch:
+                self._update_imm(list(batch.values()))
+                batch.clear()
+                track = self.tracks.get(track.key)
             if track is None:
                 key = report.key or f"anon:{self.counts['anon']}"
                 self.counts["anon"] += not report.key
@@ -154,8 +159,11 @@ class TrackManager:
                 self.counts["initiated"] += 1
             elif report.t_s <= track.filter.t_s:
                 self.rejected["older_than_track"] += 1
+            elif track.filter.is_imm:
+                batch[track.key] = (track, report, z, h, r)
             else:
                 self._update(track, report, z, h, r)
+        self._update_imm(list(batch.values()))
         gone = self.deleter.sweep(self.tracks, now_s) + self._cap()
         self.deleted.extend(gone)
         return gone
@@ -177,6 +185,25 @@ class TrackManager:
 
     def _update(self, track: Track, report: TrafficReport, z, h, r) -> None:
         accepted, _ = track.filter.gated_update(report.t_s, z, h, r, self.gate.threshold(len(z)))
+        self._updated(track, report, z, h, r, accepted)
+
+    def _update_imm(self, items: list[tuple]) -> None:
+        """Gated updates of many IMM tracks in one vectorised step per measurement size (with and without
+        velocity), then each track's bookkeeping in report order."""
+        if not items:
+            return
+        results: dict[int, bool] = {}
+        for dim in {len(it[2]) for it in items}:
+            group = [i for i, it in enumerate(items) if len(it[2]) == dim]
+            accepted, _ = imm_gated_updates(
+                [items[i][0].filter for i in group], np.array([items[i][1].t_s for i in group]),
+                np.array([items[i][2] for i in group]), items[group[0]][3], np.array([items[i][4] for i in group]),
+                self.gate.threshold(dim))
+            results.update(zip(group, accepted.tolist()))
+        for i, (track, report, z, h, r) in enumerate(items):
+            self._updated(track, report, z, h, r, results[i])
+
+    def _updated(self, track: Track, report: TrafficReport, z, h, r, accepted: bool) -> None:
         if not accepted:
             track.outliers.append((report.t_s, z, h, r))
             self.rejected["gate"] += 1

@@ -86,11 +86,67 @@ def measurement(cfg: TrackingConfig, report: TrafficReport, pos_ned: np.ndarray,
     return np.concatenate([pos_ned, vel_ned]), H_FULL, np.diag([sp ** 2, sp ** 2, sa ** 2, sv ** 2, sv ** 2, sz ** 2])
 
 
+def ct_transitions(dt: np.ndarray, omegas) -> np.ndarray:
+    """``ct_transition`` for many time steps and modes at once: (T, M, 6, 6)."""
+    dt = np.asarray(dt, dtype=float)
+    f = np.broadcast_to(_EYE, (len(dt), len(omegas), DIM, DIM)).copy()
+    for m, w in enumerate(omegas):
+        if abs(w) < 1e-9:
+            f[:, m, 0, 3] = f[:, m, 1, 4] = dt
+        else:
+            s, c = np.sin(w * dt), np.cos(w * dt)
+            f[:, m, 0, 3], f[:, m, 0, 4] = s / w, (c - 1) / w
+            f[:, m, 1, 3], f[:, m, 1, 4] = (1 - c) / w, s / w
+            f[:, m, 3, 3], f[:, m, 3, 4] = c, -s
+            f[:, m, 4, 3], f[:, m, 4, 4] = s, c
+        f[:, m, 2, 5] = dt
+    return f
+
+
+# The IMM cycle on stacks of tracks: T tracks × M modes. One implementation for one track and for many.
+def imm_mix(mu: np.ndarray, trans: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(c̄, ω) from mode probabilities (T, M): c̄ = μ·Π and ω[i, j] = P(mode i before | mode j now)."""
+    cbar = mu @ trans
+    return cbar, trans[None] * mu[:, :, None] / cbar[:, None, :]
+
+
+def imm_predict(xs, ps, omega, fs, q) -> tuple[np.ndarray, np.ndarray]:
+    """Mix each mode's initial condition, then predict it with its own transition (T, M, 6, 6) and Q (T, 6, 6)."""
+    x0 = np.einsum("tij,tik->tjk", omega, xs)
+    y = xs[:, None, :, :] - x0[:, :, None, :]  # (t, j now, i before, 6)
+    p0 = np.einsum("tij,tjikl->tjkl", omega, y[..., :, None] * y[..., None, :] + ps[:, None])
+    return np.einsum("tmij,tmj->tmi", fs, x0), fs @ p0 @ fs.transpose(0, 1, 3, 2) + q[:, None]
+
+
+def imm_update(xs, ps, cbar, z, h, r):
+    """Every mode of every track updated with its measurement (filterpy's Joseph form); new mode probabilities
+    from the likelihoods, in logs so that far-off modes cannot underflow to 0/0. Returns xs, ps, μ, d² (T, M)."""
+    y = z[:, None, :] - xs @ h.T  # (T, M, k)
+    pht = ps @ h.T
+    s = h @ pht + r[:, None]
+    si = np.linalg.inv(s)
+    k = pht @ si
+    xs = xs + np.einsum("tmik,tmk->tmi", k, y)
+    ikh = _EYE - k @ h
+    ps = ikh @ ps @ ikh.transpose(0, 1, 3, 2) + k @ r[:, None] @ k.transpose(0, 1, 3, 2)
+    d2 = np.einsum("tmi,tmij,tmj->tm", y, si, y)
+    _, logdet_si = np.linalg.slogdet(si)
+    log_l = -0.5 * (d2 - logdet_si + z.shape[1] * math.log(2 * math.pi))
+    w = cbar * np.exp(log_l - log_l.max(axis=1, keepdims=True))
+    return xs, ps, w / w.sum(axis=1, keepdims=True), d2
+
+
+def imm_combine(mu, xs, ps) -> tuple[np.ndarray, np.ndarray]:
+    x = np.einsum("tm,tmi->ti", mu, xs)
+    y = xs - x[:, None]
+    return x, np.einsum("tm,tmij->tij", mu, y[..., :, None] * y[..., None, :] + ps)
+
+
 class StackedImm:
     """The IMM cycle of filterpy's ``IMMEstimator`` (mixing, mode-matched predict and update, combination), with
-    the mode filters stacked as (M, 6) / (M, 6, 6) arrays so one numpy call serves every mode. Tested equal to
-    ``IMMEstimator`` over filterpy ``KalmanFilter`` modes; several times cheaper per update, which is what lets a
-    tracker carry hundreds of manoeuvring aircraft. Updates use filterpy's Joseph form."""
+    the mode filters stacked as (M, 6) / (M, 6, 6) arrays so one numpy call serves every mode — and, through
+    ``imm_gated_updates``, every track of a tracker step at once. Tested equal to ``IMMEstimator`` over
+    filterpy ``KalmanFilter`` modes. Updates use filterpy's Joseph form."""
 
     def __init__(self, x0: np.ndarray, p0: np.ndarray, mu: np.ndarray, transition: np.ndarray) -> None:
         m = len(mu)
@@ -102,41 +158,29 @@ class StackedImm:
         self._combine()
 
     def _mix(self) -> None:
-        self.cbar = self.mu @ self.trans
-        self.omega = self.trans * self.mu[:, None] / self.cbar[None, :]  # ω[i, j] = P(mode i before | j now)
+        cbar, omega = imm_mix(self.mu[None], self.trans)
+        self.cbar, self.omega = cbar[0], omega[0]
 
     def _combine(self) -> None:
-        self.x = self.mu @ self.xs
-        y = self.xs - self.x
-        self.P = np.einsum("m,mij->ij", self.mu, np.einsum("mi,mj->mij", y, y) + self.ps)
+        x, p = imm_combine(self.mu[None], self.xs[None], self.ps[None])
+        self.x, self.P = x[0], p[0]
+
+    def set(self, xs, ps, mu) -> None:
+        self.xs, self.ps, self.mu = xs, ps, mu
+        self._mix()
+        self._combine()
 
     def predict(self, fs: np.ndarray, q: np.ndarray) -> None:
         """``fs``: each mode's transition (M, 6, 6); ``q``: the process noise (6, 6)."""
-        x0 = self.omega.T @ self.xs  # mixed initial state per mode
-        y = self.xs[None, :, :] - x0[:, None, :]  # (j, i, 6)
-        p0 = np.einsum("ij,jikl->jkl", self.omega, np.einsum("jik,jil->jikl", y, y) + self.ps[None])
-        self.xs = np.einsum("mij,mj->mi", fs, x0)
-        self.ps = fs @ p0 @ fs.transpose(0, 2, 1) + q
+        xs, ps = imm_predict(self.xs[None], self.ps[None], self.omega[None], fs[None], q[None])
+        self.xs, self.ps = xs[0], ps[0]
         self._combine()
 
     def update(self, z: np.ndarray, h: np.ndarray, r: np.ndarray) -> float:
         """Update every mode with ``z``; returns the first (constant-velocity) mode's innovation Mahalanobis²."""
-        y = z[None] - self.xs @ h.T  # (M, k)
-        pht = self.ps @ h.T  # (M, 6, k)
-        s = h @ pht + r  # (M, k, k)
-        si = np.linalg.inv(s)
-        k = pht @ si
-        self.xs = self.xs + np.einsum("mik,mk->mi", k, y)
-        ikh = _EYE[None] - k @ h
-        self.ps = ikh @ self.ps @ ikh.transpose(0, 2, 1) + k @ r @ k.transpose(0, 2, 1)
-        d2 = np.einsum("mi,mij,mj->m", y, si, y)
-        _, logdet_si = np.linalg.slogdet(si)
-        log_l = -0.5 * (d2 - logdet_si + len(z) * math.log(2 * math.pi))
-        w = self.cbar * np.exp(log_l - log_l.max())  # in logs: far-off modes must not underflow to 0/0
-        self.mu = w / w.sum()
-        self._mix()
-        self._combine()
-        return float(d2[0])
+        xs, ps, mu, d2 = imm_update(self.xs[None], self.ps[None], self.cbar[None], z[None], h, r[None])
+        self.set(xs[0], ps[0], mu[0])
+        return float(d2[0, 0])
 
     def state(self) -> tuple:
         return self.xs.copy(), self.ps.copy(), self.mu.copy(), self.x.copy(), self.P.copy()
@@ -151,6 +195,31 @@ class StackedImm:
         self.xs = np.column_stack([np.repeat(position[None], len(self.xs), axis=0), self.xs[:, 3:] @ rotation.T])
         self.ps = big @ self.ps @ big.T
         self._combine()
+
+
+def imm_gated_updates(filters: list["TrackFilter"], t_s: np.ndarray, z: np.ndarray, h: np.ndarray, r: np.ndarray,
+                      threshold: float) -> tuple[np.ndarray, np.ndarray]:
+    """``gated_update`` for many IMM track filters (configured alike, one measurement model ``h``) in one
+    vectorised step; a rejected track is left untouched. Returns (accepted, d²) per track."""
+    imms = [f._imm for f in filters]
+    cfg = filters[0]._cfg
+    xs, ps = np.stack([m.xs for m in imms]), np.stack([m.ps for m in imms])
+    mu, trans = np.stack([m.mu for m in imms]), imms[0].trans
+    dt = np.asarray(t_s, dtype=float) - np.array([f.t_s for f in filters])
+    moving = dt > 0  # as predict_to: no prediction (and no mixing) for a report at the track's own time
+    step = np.where(moving, dt, 0.0)
+    cbar, omega = imm_mix(mu, trans)
+    xp, pp = imm_predict(xs, ps, omega, ct_transitions(step, filters[0]._omegas),
+                         process_noise(step, cfg.accel_density_m2ps3, cfg.vertical_accel_density_m2ps3))
+    xp = np.where(moving[:, None, None], xp, xs)
+    pp = np.where(moving[:, None, None, None], pp, ps)
+    xu, pu, mu_u, d2 = imm_update(xp, pp, cbar, z, h, r)
+    accepted = d2[:, 0] <= threshold
+    for i in np.flatnonzero(accepted):
+        imms[i].set(xu[i], pu[i], mu_u[i])
+        if moving[i]:
+            filters[i].t_s = float(t_s[i])
+    return accepted, d2[:, 0]
 
 
 class TrackFilter:
