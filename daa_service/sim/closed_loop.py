@@ -28,7 +28,7 @@ from ..detection.cpa import horizontal_cpa
 from ..detection.detector import take
 from ..decision import Decider, Decision, snapshot_from_tracks
 from ..model import AltitudeType, OwnshipState, TrafficReport, TrafficSource, VehicleStatus
-from ..tracking.manager import TrackManager, predict_views
+from ..tracking.manager import TrackManager, predict_views, step_many
 from .dynamics import Response, _clip_norm, accelerate, limit_command
 from .encounters import Encounter
 from .trajectories import SensorSpec
@@ -187,8 +187,8 @@ def fly_equipped(enc: Encounter, cfg: Config, spec: LoopSpec, rng: np.random.Gen
 def fly_many(encs: list[Encounter], cfg: Config, spec: LoopSpec, rngs: list[np.random.Generator],
              response: Response | None = None) -> list[Flight]:
     """Fly every encounter equipped, in lockstep: the service's objects are per encounter, while the dynamics,
-    the path following, the geodesy, the track prediction and the detector's raw geometry are computed for all
-    encounters at once. Encounter k's results do not depend on which others share its batch."""
+    the path following, the geodesy, the tracks' IMM updates and prediction and the detector's raw geometry are
+    computed for all encounters at once. Encounter k's results do not depend on which others share its batch."""
     r = response or Response.recorded()
     tick_dt = 1.0 / spec.tick_hz
     sub = max(1, int(round(tick_dt / spec.dynamics_dt_s)))
@@ -243,7 +243,7 @@ def fly_many(encs: list[Encounter], cfg: Config, spec: LoopSpec, rngs: list[np.r
         lat, lon, alt = geo.from_ned(geo.Anchor(origin[:, 0], origin[:, 1], origin[:, 2]), pos[:, 0], pos[:, 1],
                                      pos[:, 2])
         live = [i for i, w in enumerate(worlds) if k < w.n_ticks]
-        owns = {}
+        owns, batches = {}, []
         for i in live:
             w, tn = worlds[i], float(now[i])
             if w.pending_mode is not None and tn >= w.pending_mode[1]:
@@ -255,7 +255,10 @@ def fly_many(encs: list[Encounter], cfg: Config, spec: LoopSpec, rngs: list[np.r
             own = OwnshipState(tn, float(lat[i]), float(lon[i]), float(alt[i]), float(-pos[i, 2]),
                                float(vel[i, 0]), float(vel[i, 1]), float(vel[i, 2]), None)
             owns[i] = own
-            w.decider.detector.forget(w.tracker.step(tn, batch, own))
+            batches.append(batch)
+        for i, gone in zip(live, step_many([worlds[i].tracker for i in live], [float(now[i]) for i in live],
+                                           batches, [owns[i] for i in live])):
+            worlds[i].decider.detector.forget(gone)
         # Every world's tracks at its own "now" (one per world; the lockstep keeps their offsets fixed)
         views = {}
         for t_now in np.unique(now[live]):

@@ -139,12 +139,18 @@ class TrackManager:
     # The whole loop: place, associate, gate, update (or start a track), then sweep and cap.
     def step(self, now_s: float, reports: list[TrafficReport], ownship: OwnshipState | None = None) -> list[str]:
         """Advance to ``now_s`` with ``reports``; returns the keys of tracks deleted on the way."""
+        self._update_imm(self._associate(reports, ownship))
+        return self._sweep(now_s)
+
+    def _associate(self, reports: list[TrafficReport], ownship: OwnshipState | None) -> list[tuple]:
+        """Place and associate every report, start tracks and update constant-velocity ones; the IMM updates are
+        returned to be done together (one per track: a second report for a track first flushes the others)."""
         if ownship is not None:
             self._maybe_reanchor(ownship)
         reports = sorted(reports, key=lambda r: r.t_s)
         if reports and self.anchor is None:
             self.anchor = geo.Anchor(reports[0].lat_deg, reports[0].lon_deg, reports[0].alt_m)
-        batch: dict[str, tuple] = {}  # IMM updates, done together (one per track; a second one flushes first)
+        batch: dict[str, tuple] = {}
         for report, ned in zip(reports, self._place(reports)):
             z, h, r = self._measure(report, ned)
             track = self.associator.associate(report, self.tracks, self.gate, z, h, r)
@@ -163,7 +169,9 @@ class TrackManager:
                 batch[track.key] = (track, report, z, h, r)
             else:
                 self._update(track, report, z, h, r)
-        self._update_imm(list(batch.values()))
+        return list(batch.values())
+
+    def _sweep(self, now_s: float) -> list[str]:
         gone = self.deleter.sweep(self.tracks, now_s) + self._cap()
         self.deleted.extend(gone)
         return gone
@@ -188,20 +196,7 @@ class TrackManager:
         self._updated(track, report, z, h, r, accepted)
 
     def _update_imm(self, items: list[tuple]) -> None:
-        """Gated updates of many IMM tracks in one vectorised step per measurement size (with and without
-        velocity), then each track's bookkeeping in report order."""
-        if not items:
-            return
-        results: dict[int, bool] = {}
-        for dim in {len(it[2]) for it in items}:
-            group = [i for i, it in enumerate(items) if len(it[2]) == dim]
-            accepted, _ = imm_gated_updates(
-                [items[i][0].filter for i in group], np.array([items[i][1].t_s for i in group]),
-                np.array([items[i][2] for i in group]), items[group[0]][3], np.array([items[i][4] for i in group]),
-                self.gate.threshold(dim))
-            results.update(zip(group, accepted.tolist()))
-        for i, (track, report, z, h, r) in enumerate(items):
-            self._updated(track, report, z, h, r, results[i])
+        _update_imm_many([(self, it) for it in items])
 
     def _updated(self, track: Track, report: TrafficReport, z, h, r, accepted: bool) -> None:
         if not accepted:
@@ -320,3 +315,30 @@ def predict_views(managers: list[TrackManager], now_s: float, ownships: list[Own
                                x[sl, 3:], p[sl, :3, :3], p[sl, 3:, 3:],
                                np.array([t.status is Status.COASTING for t in live])))
     return views
+
+
+def _update_imm_many(items: list[tuple[TrackManager, tuple]]) -> None:
+    """Gated updates of many IMM tracks (of one tracker or of several configured alike) in one vectorised step
+    per measurement size (with and without velocity), then each track's bookkeeping in report order."""
+    if not items:
+        return
+    gate = items[0][0].gate
+    results: dict[int, bool] = {}
+    for dim in {len(it[2]) for _, it in items}:
+        group = [i for i, (_, it) in enumerate(items) if len(it[2]) == dim]
+        accepted, _ = imm_gated_updates(
+            [items[i][1][0].filter for i in group], np.array([items[i][1][1].t_s for i in group]),
+            np.array([items[i][1][2] for i in group]), items[group[0]][1][3],
+            np.array([items[i][1][4] for i in group]), gate.threshold(dim))
+        results.update(zip(group, accepted.tolist()))
+    for i, (manager, (track, report, z, h, r)) in enumerate(items):
+        manager._updated(track, report, z, h, r, results[i])
+
+
+def step_many(managers: list[TrackManager], now_s: list[float], reports: list[list[TrafficReport]],
+              ownships: list[OwnshipState | None]) -> list[list[str]]:
+    """``step`` for many trackers at once (fast-time evaluation: one per encounter, configured alike, each at its
+    own ``now``): each associates its own reports, the IMM updates of all of them run as one vectorised step."""
+    pending = [(m, it) for m, rep, own in zip(managers, reports, ownships) for it in m._associate(rep, own)]
+    _update_imm_many(pending)
+    return [m._sweep(t) for m, t in zip(managers, now_s)]
