@@ -1,5 +1,5 @@
-"""One encounter in fast time, no sockets: the service's own tracking → alerting → resolution → guidance →
-commander code around a simulated ownship and an ADS-B sensor.
+"""Encounters in fast time, no sockets: the service's own tracking → alerting → resolution → guidance →
+commander code around a simulated ownship and an ADS-B sensor, many encounters in lockstep (``fly_many``).
 
 Same pieces as ``Service.decide`` and the commander task, fed directly: ADS-B reports (sampled from the
 intruders' trajectories with noise, dropouts and latency) go to the ``TrackManager``; its ``predict_all`` view goes
@@ -29,7 +29,7 @@ from ..detection.detector import take
 from ..decision import Decider, Decision, snapshot_from_tracks
 from ..model import AltitudeType, OwnshipState, TrafficReport, TrafficSource, VehicleStatus
 from ..tracking.manager import TrackManager, predict_views, step_many
-from .dynamics import Response, _clip_norm, accelerate, limit_command
+from .dynamics import Response, accelerate, clip_horizontal, limit_command
 from .encounters import Encounter
 from .trajectories import SensorSpec
 
@@ -135,7 +135,7 @@ class PathFollower:
         along = np.einsum("mi,mi->m", lateral[:, :2], v_nom[:, :2]) / speed2
         lateral[:, :2] -= v_nom[:, :2] * along[:, None]
         cap = self._tan * np.maximum(np.sqrt(speed2), 1.0)
-        lateral[:, :2] = _clip_norm(lateral[:, :2], cap)
+        lateral[:, :2] = clip_horizontal(lateral[:, :2], cap)
         return v_nom + lateral
 
 

@@ -52,7 +52,7 @@ class CopterState:
     yaw_rad: float = 0.0
 
 
-def _clip_norm(v: np.ndarray, limit: float) -> np.ndarray:
+def clip_horizontal(v: np.ndarray, limit: float) -> np.ndarray:
     """``v`` scaled so that its horizontal part is at most ``limit`` long; (…, 2) or (…, 3) arrays."""
     n = np.hypot(v[..., 0], v[..., 1])
     scale = np.where(n > limit, limit / np.where(n > 0, n, 1.0), 1.0)  # limit: a number or one per vehicle
@@ -62,7 +62,7 @@ def _clip_norm(v: np.ndarray, limit: float) -> np.ndarray:
 def limit_command(v_cmd: np.ndarray, r: Response, max_speed_mps=None) -> np.ndarray:
     """A commanded NED velocity (…, 3) within the vehicle's speed (``r``'s, or per vehicle) and climb/descent
     limits."""
-    v = _clip_norm(np.array(v_cmd, dtype=float), r.max_speed_mps if max_speed_mps is None else max_speed_mps)
+    v = clip_horizontal(np.array(v_cmd, dtype=float), r.max_speed_mps if max_speed_mps is None else max_speed_mps)
     v[..., 2] = np.clip(v[..., 2], -r.max_climb_mps, r.max_descent_mps)
     return v
 
@@ -73,10 +73,10 @@ def accelerate(pos: np.ndarray, vel: np.ndarray, acc: np.ndarray, target: np.nda
     acceleration limit, reached within the jerk limit. Works on one vehicle (3,) or many (M, 3) at once."""
     err = target - vel
     a_des = np.empty_like(err)
-    a_des[..., :2] = _clip_norm(r.velocity_gain_per_s * err[..., :2], r.max_accel_mps2)
+    a_des[..., :2] = clip_horizontal(r.velocity_gain_per_s * err[..., :2], r.max_accel_mps2)
     a_des[..., 2] = np.clip(r.vertical_gain_per_s * err[..., 2], -r.max_vertical_accel_mps2, r.max_vertical_accel_mps2)
     da = a_des - acc
-    da[..., :2] = _clip_norm(da[..., :2], r.max_jerk_mps3 * dt)
+    da[..., :2] = clip_horizontal(da[..., :2], r.max_jerk_mps3 * dt)
     da[..., 2] = np.clip(da[..., 2], -r.max_vertical_jerk_mps3 * dt, r.max_vertical_jerk_mps3 * dt)
     acc = acc + da
     vel = vel + acc * dt
