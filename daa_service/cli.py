@@ -235,7 +235,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.add_argument("--config", help="TOML config, used as it is (default: the embedded default with sUAS "
-                                    "alerting from level 1, a 700 m aim and vertical escape)")
+                                    "alerting from its corrective level, a 700 m aim and vertical escape)")
     p.set_defaults(func=cmd_eval)
 
     p = sub.add_parser("bench", help="benchmarks that print numbers")

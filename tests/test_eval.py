@@ -145,12 +145,21 @@ def cfg():
     return evaluate.eval_config(config_mod.load())
 
 
+AVOID_LEVEL = 2  # the sUAS alerter's corrective level, where the evaluation's defaults start avoiding
+
+
+def test_the_evaluation_avoids_at_the_alerters_corrective_level(cfg):
+    from daa_service.detection.detector import make_detector
+
+    assert make_detector(cfg.detection).avoid_level == AVOID_LEVEL
+
+
 @pytest.mark.parametrize("law", ["perpendicular", "dg"])
 def test_a_head_on_is_resolved_and_the_mission_resumes(cfg, law):
     enc = _head_on()
     law_cfg = config_mod.replace(cfg, resolution={"law": law})
     flight = fly_equipped(enc, law_cfg, LoopSpec(), np.random.default_rng(1))
-    row = evaluate.flight_row(enc, law, flight, 1, evaluate.unequipped_metrics(enc))
+    row = evaluate.flight_row(enc, law, flight, AVOID_LEVEL, evaluate.unequipped_metrics(enc))
     assert row["unequipped_nmac"] and row["unequipped_lowc_suas"]
     assert not row["nmac"] and row["min_horizontal_m"] > 300
     assert flight.takeovers == 1 and row["alerted"] and not row["unnecessary_alert"]
@@ -226,7 +235,7 @@ def test_bluesky_mvp_row_resolves_a_head_on_with_blueskys_own_function(cfg):
     enc = _head_on(hmd=20.0)
     flight = fly_equipped(enc, config_mod.replace(cfg, resolution={"law": "bluesky_mvp"}), LoopSpec(),
                           np.random.default_rng(1))
-    row = evaluate.flight_row(enc, "bluesky_mvp", flight, 1, evaluate.unequipped_metrics(enc))
+    row = evaluate.flight_row(enc, "bluesky_mvp", flight, AVOID_LEVEL, evaluate.unequipped_metrics(enc))
     assert row["unequipped_nmac"] and not row["nmac"] and flight.takeovers >= 1
 
 
