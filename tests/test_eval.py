@@ -214,7 +214,7 @@ def test_the_same_rows_locally_and_on_a_dask_cluster(encounter_dir, cfg):
                                   host="127.0.0.1") as cluster:
         remote = evaluate.evaluate(paths, ["perpendicular"], cfg, None, scheduler=cluster.scheduler_address,
                                    progress=False, chunk_size=1)
-    assert remote.summary["scheduler"] == cluster.scheduler_address
+    assert remote.summary["scheduler"] == cluster.scheduler_address and remote.summary["workers"] == 1
 
     def strip(rows):
         return [{k: v for k, v in r.items() if not (isinstance(v, float) and math.isnan(v))} for r in rows]

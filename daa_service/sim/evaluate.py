@@ -201,29 +201,30 @@ def chunks(paths: Sequence[Path], laws: Sequence[str], cfg: Config, loop: LoopSp
 
 
 def run_jobs(jobs: list[Job], workers: int, scheduler: str | None,
-             on_done: Callable[[int], None] = lambda n: None) -> list[dict]:
+             on_done: Callable[[int], None] = lambda n: None) -> tuple[list[dict], int]:
+    """Every job's rows, and how many cores did the work (a Dask cluster's worker threads)."""
     rows: list[dict] = []
     if scheduler:
         from distributed import Client, as_completed as dask_completed
 
         with Client(scheduler) as client:
-            futures = client.map(run_job, jobs, pure=False)
-            for fut in dask_completed(futures):
-                part = fut.result()
-                rows += part
-                on_done(len({r["encounter"] for r in part}))
-    elif workers <= 1:
-        for job in jobs:
-            part = run_job(job)
-            rows += part
-            on_done(len(job.paths))
-    else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            futures = {pool.submit(run_job, job): job for job in jobs}
-            for fut in as_completed(futures):
+            cores = max(1, sum(client.nthreads().values()))
+            futures = dict(zip(client.map(run_job, jobs, pure=False), jobs))
+            for fut in dask_completed(list(futures)):
                 rows += fut.result()
                 on_done(len(futures[fut].paths))
-    return rows
+        return rows, cores
+    if workers <= 1:
+        for job in jobs:
+            rows += run_job(job)
+            on_done(len(job.paths))
+        return rows, 1
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        futures = {pool.submit(run_job, job): job for job in jobs}
+        for fut in as_completed(futures):
+            rows += fut.result()
+            on_done(len(futures[fut].paths))
+    return rows, workers
 
 
 def write_csv(rows: list[dict], path: Path) -> None:
@@ -256,12 +257,11 @@ def evaluate(paths: Iterable[str | Path], laws: Sequence[str], cfg: Config, out:
     jobs = chunks(paths, laws, cfg, loop, seed, size)
     bar = Progress(len(paths)) if progress else None
     t0 = time.perf_counter()
-    rows = run_jobs(jobs, workers if not scheduler else 0, scheduler, bar.advance if bar else (lambda n: None))
+    rows, cores = run_jobs(jobs, workers, scheduler, bar.advance if bar else (lambda n: None))
     wall = time.perf_counter() - t0
     rank = {str(p.stem): i for i, p in enumerate(paths)}
     law_rank = {law: i for i, law in enumerate(laws)}
     rows.sort(key=lambda r: (rank.get(r["encounter"], 0), law_rank[r["law"]]))
-    cores = 1 if workers <= 1 and not scheduler else workers
     flights = len(paths) * len(laws)
     summary = {
         "encounters": len(paths), "laws": list(laws), "law": laws[0],
