@@ -249,3 +249,15 @@ def test_a_malformed_encounter_file_is_named_and_nothing_is_written(tmp_path, ca
     assert main(["eval", str(enc_dir), "--law", "perpendicular", "--out", str(out), "--workers", "1"]) == 2
     err = capsys.readouterr().err
     assert "bad.daa:21" in err and "column alt" in err and not out.exists()
+
+
+def test_an_encounters_flight_does_not_depend_on_its_batch(cfg):
+    from daa_service.sim.closed_loop import fly_many
+
+    encs = E.generate(4, 21)
+    alone = fly_equipped(encs[2], cfg, LoopSpec(), np.random.default_rng([0, 2]))
+    together = fly_many(encs, cfg, LoopSpec(), [np.random.default_rng([0, i]) for i in range(4)])[2]
+    np.testing.assert_array_equal(alone.t_s, together.t_s)
+    np.testing.assert_allclose(alone.pos_m, together.pos_m, rtol=0, atol=1e-9)
+    assert [(e.t_s, e.kind) for e in alone.events] == [(e.t_s, e.kind) for e in together.events]
+    assert alone.takeovers == together.takeovers >= 1 and alone.decisions == together.decisions  # it avoided
