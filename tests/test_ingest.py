@@ -6,6 +6,7 @@ import pytest
 
 from daa_service.config import IngestConfig, MavlinkConfig
 from daa_service.link.codec import MavCodec
+from daa_service.link import outbound
 from daa_service.link.ingest import BootClock, Ingest
 from daa_service.link.mav import dialect as D
 from daa_service.model import AltitudeType, TrafficSource
@@ -144,14 +145,14 @@ def test_traffic_expires(ing, autopilot_mav):
 
 def test_the_autopilots_guided_target(ing, autopilot_mav):
     m = autopilot_mav.mav
-    feed(ing, autopilot_mav, m.position_target_local_ned_encode(1000, D.MAV_FRAME_LOCAL_NED, 0b0000_1101_1111_1000,
+    feed(ing, autopilot_mav, m.position_target_local_ned_encode(1000, D.MAV_FRAME_LOCAL_NED, outbound.POSITION_MASK,
                                                                  700.0, 5.0, -30.0, 0, 0, 0, 0, 0, 0, 0, 0), 2.0)
     tg = ing.guided_target
     assert tg.uses_position and (tg.n_m, tg.e_m, tg.d_m) == (700.0, 5.0, -30.0)
-    feed(ing, autopilot_mav, m.position_target_local_ned_encode(1100, D.MAV_FRAME_LOCAL_NED, 0b0000_1101_1100_0111,
+    feed(ing, autopilot_mav, m.position_target_local_ned_encode(1100, D.MAV_FRAME_LOCAL_NED, outbound.VELOCITY_MASK,
                                                                  0, 0, 0, 3.0, 0, 0, 0, 0, 0, 0, 0), 2.1)
     assert not ing.guided_target.uses_position  # a velocity target is not a place to go back to
     nan = float("nan")
-    feed(ing, autopilot_mav, m.position_target_local_ned_encode(1200, D.MAV_FRAME_LOCAL_NED, 0b0000_1101_1111_1000,
+    feed(ing, autopilot_mav, m.position_target_local_ned_encode(1200, D.MAV_FRAME_LOCAL_NED, outbound.POSITION_MASK,
                                                                  nan, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0), 2.2)
     assert ing.rejected["target_nan"] == 1 and not ing.guided_target.uses_position

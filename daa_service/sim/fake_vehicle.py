@@ -23,7 +23,7 @@ import numpy as np
 
 from .. import geo
 from ..clock import Clock, Ticker
-from ..link import tlog
+from ..link import outbound, tlog
 from ..link.codec import MavCodec
 from ..link.mav import dialect, mode_name, mode_number
 from ..link.transport import Endpoint
@@ -383,11 +383,11 @@ class FakeVehicle:
                 return None
             if self.guided_velocity is not None:
                 return mav.position_target_local_ned_encode(self._boot_ms(), D.MAV_FRAME_LOCAL_NED,
-                                                            0b0000_1101_1100_0111, 0, 0, 0,
+                                                            outbound.VELOCITY_MASK, 0, 0, 0,
                                                             *self.guided_velocity.tolist(), 0, 0, 0, 0, 0)
             target = self.guided_position if self.guided_position is not None else self.hold_at
             return mav.position_target_local_ned_encode(self._boot_ms(), D.MAV_FRAME_LOCAL_NED,
-                                                        0b0000_1101_1111_1000, *target.tolist(), 0, 0, 0,
+                                                        outbound.POSITION_MASK, *target.tolist(), 0, 0, 0,
                                                         0, 0, 0, 0, 0)
         if name == "SYS_STATUS":
             sensors = D.MAV_SYS_STATUS_SENSOR_3D_GYRO | D.MAV_SYS_STATUS_SENSOR_3D_ACCEL | \
