@@ -95,23 +95,23 @@ def load_conf(path: str | Path) -> AlertingConfig:
     conf = read_conf(path)
     p = str(path)
 
-    def num(key: str, default: float | None = None) -> float:
+    def entry(key: str, default):
         v = conf.get(key.lower())
+        if v is None and default is None:
+            raise DaidalusFormatError(f"{p}: missing key {key}")
+        return v
+
+    def num(key: str, default: float | None = None) -> float:
+        v = entry(key, default)
         if v is None:
-            if default is None:
-                raise DaidalusFormatError(f"{p}: missing key {key}")
             return default
         if v.value is None:
             raise DaidalusFormatError(f"{p}:{v.line}: {key}: {v.raw!r} is not a number")
         return v.value
 
     def text(key: str, default: str | None = None) -> str:
-        v = conf.get(key.lower())
-        if v is None:
-            if default is None:
-                raise DaidalusFormatError(f"{p}: missing key {key}")
-            return default
-        return v.raw
+        v = entry(key, default)
+        return default if v is None else v.raw
 
     names = [n.strip() for n in text("alerters").split(",") if n.strip()]
     if not names:

@@ -31,7 +31,7 @@ from ..model import AltitudeType, OwnshipState, TrafficReport, TrafficSource, Ve
 from ..tracking.manager import TrackManager, predict_views, step_many
 from .dynamics import Response, accelerate, clip_horizontal, limit_command
 from .encounters import Encounter
-from .trajectories import SensorSpec
+from .trajectories import SensorSpec, observe
 
 _GUIDED, _AUTO = "GUIDED", "AUTO"
 
@@ -81,13 +81,9 @@ def adsb_reports(enc: Encounter, spec: SensorSpec, rng: np.random.Generator) -> 
     with a random phase, position/velocity noise, dropouts, and latency (the report's own time is the sample's)."""
     out: list[tuple[float, TrafficReport]] = []
     for k, ac in enumerate(enc.intruders):
-        t = np.arange(ac.t_s[0] + rng.uniform(0, 1.0 / spec.rate_hz), ac.t_s[-1], 1.0 / spec.rate_hz)
-        t = t[rng.random(len(t)) >= spec.dropout]
-        pos, vel = ac.at(t)
-        pos = pos + rng.normal(0, 1, pos.shape) * [spec.pos_sigma_m, spec.pos_sigma_m, spec.alt_sigma_m]
-        vel = vel + rng.normal(0, 1, vel.shape) * [spec.vel_sigma_mps, spec.vel_sigma_mps, spec.vs_sigma_mps]
+        times = np.arange(ac.t_s[0] + rng.uniform(0, 1.0 / spec.rate_hz), ac.t_s[-1], 1.0 / spec.rate_hz)
+        arrival, t, pos, vel = observe(times, ac.at, spec, rng)
         lat, lon, alt = geo.from_ned(enc.origin, pos[:, 0], pos[:, 1], pos[:, 2])
-        arrival = t + spec.latency_s * rng.uniform(0.5, 1.5, len(t))
         icao = 0xA00000 + k
         key = f"icao:{icao:06X}"
         for i in range(len(t)):

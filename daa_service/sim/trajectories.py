@@ -81,17 +81,26 @@ def random_truth(rng: np.random.Generator, kind: str, duration_s: float = 120.0,
     return Truth(t, p, v, kind, 1 if ga else 14)
 
 
+def observe(times: np.ndarray, truth_at, spec: SensorSpec, rng: np.random.Generator):
+    """The sensor at ``times``: dropouts, then position/velocity noise on ``truth_at(t) -> (pos, vel)``, then
+    latency. Returns (arrival time, sample time, position, velocity) arrays."""
+    t = times[rng.random(len(times)) >= spec.dropout]
+    pos, vel = truth_at(t)
+    pos = pos + rng.normal(0, 1, (len(t), 3)) * np.array([spec.pos_sigma_m, spec.pos_sigma_m, spec.alt_sigma_m])
+    vel = vel + rng.normal(0, 1, (len(t), 3)) * np.array([spec.vel_sigma_mps, spec.vel_sigma_mps, spec.vs_sigma_mps])
+    arrival = t + spec.latency_s * rng.uniform(0.5, 1.5, len(t))
+    return arrival, t, pos, vel
+
+
 def sense(truth: Truth, spec: SensorSpec, rng: np.random.Generator):
-    """ADS-B-like samples: (arrival time, sample time, position, velocity) lists, noisy, with dropouts."""
+    """ADS-B-like samples of a finely integrated truth, at its nearest steps: (arrival, sample time, position,
+    velocity, truth index), noisy, with dropouts."""
     period = 1.0 / spec.rate_hz
-    sample_times = np.arange(truth.t_s[0], truth.t_s[-1], period)
-    idx = np.searchsorted(truth.t_s, sample_times)
-    idx = np.clip(idx, 0, len(truth.t_s) - 1)
-    keep = rng.random(len(idx)) >= spec.dropout
-    idx, sample_times = idx[keep], truth.t_s[idx[keep]]
-    pos = truth.pos[idx] + rng.normal(0, 1, (len(idx), 3)) * np.array([spec.pos_sigma_m, spec.pos_sigma_m,
-                                                                         spec.alt_sigma_m])
-    vel = truth.vel[idx] + rng.normal(0, 1, (len(idx), 3)) * np.array([spec.vel_sigma_mps, spec.vel_sigma_mps,
-                                                                         spec.vs_sigma_mps])
-    arrival = sample_times + spec.latency_s * rng.uniform(0.5, 1.5, len(idx))
-    return arrival, sample_times, pos, vel, idx
+    idx = np.clip(np.searchsorted(truth.t_s, np.arange(truth.t_s[0], truth.t_s[-1], period)), 0, len(truth.t_s) - 1)
+
+    def at(t):  # t are truth times: their own indices
+        k = np.searchsorted(truth.t_s, t)
+        return truth.pos[k], truth.vel[k]
+
+    arrival, t, pos, vel = observe(truth.t_s[idx], at, spec, rng)
+    return arrival, t, pos, vel, np.searchsorted(truth.t_s, t)
