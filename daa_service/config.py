@@ -145,9 +145,13 @@ class ResolutionConfig:
     clear_hold_s: float = 3.0
     required_miss_m: float = 200.0  # the closest approach the geometric laws aim for (dg)
     dg_gain_per_s: float = 1.0  # K of the DG Lyapunov heading law
+    dg_course: str = "arc"  # "arc": the AC constant-curvature evasion (seed 000 §4–5); "straight": the CAD course
     max_bank_deg: float = 35.0  # coordinated-turn limit: κmax = g·tan φmax / V²
     cone_gain_per_s: float = 1.5  # k of the collision-cone NDI and ADRC laws
     max_speed_mps: float = 10.0  # vehicle limit for avoidance setpoints (ArduCopter WPNAV_SPEED)
+
+
+DG_COURSES = ("arc", "straight")
 
 
 @dataclass(frozen=True, slots=True)
@@ -282,6 +286,9 @@ def _validate(cfg: Config, source: str) -> None:
     if cfg.resolution.law not in LAWS:
         raise ConfigError(f"{source}: key 'resolution.law': got {cfg.resolution.law!r}, expected one of "
                           f"{', '.join(sorted(LAWS))}")
+    if cfg.resolution.dg_course not in DG_COURSES:
+        raise ConfigError(f"{source}: key 'resolution.dg_course': got {cfg.resolution.dg_course!r}, expected "
+                          "\"arc\" (constant-curvature evasion) or \"straight\" (the straight CAD course)")
     if cfg.status.mode not in ("peer", "client"):
         raise ConfigError(f"{source}: key 'status.mode': got {cfg.status.mode!r}, expected \"peer\" or \"client\"")
     for key in ("status_hz", "tracks_hz", "alerts_hz", "advisory_hz", "health_hz"):

@@ -133,6 +133,7 @@ class Decider:
                 return Decision(now, ranked, None, False, "clear")
             self._resume_velocity = own_v.copy()
             self._clear_since = None
+            self.law.reset()
             top = ranked[0]
             reason = f"{top.key} predicted inside the {a.volume} in {top.time_to_volume_s:.1f} s " \
                      f"(closest approach {top.horizontal_miss_m:.0f} m in {top.time_to_cpa_s:.1f} s)"
@@ -163,6 +164,8 @@ class Decider:
         top = ranked[0]
         if self._active_key in index and ranked[0].alert_level < a.avoid_level:
             top = next(t for t in ranked if t.key == self._active_key)
+        if top.key != self._active_key and self._active_key is not None:
+            self.law.reset()  # a different threat: the law's side, observer and κu were for the other one
         self._active_key = top.key
         i = index[top.key]
         enc = Encounter(snap.rel_position_m[i], snap.velocity_mps[i], own_v, snap.ownship.alt_rel_m)

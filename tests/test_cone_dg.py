@@ -103,3 +103,76 @@ def test_ac_solution_turns_just_enough_for_the_required_miss():
         assert dg.curved_miss(r_vec, v_a, t_u, 50.0, kappa) == pytest.approx(25.0, abs=0.1)
         assert 1e-4 < abs(kappa) < 1e-2  # the paper's order of magnitude
     assert dg.avoidance_curvature(r_vec, v_a, t_u, 50.0, 500.0, k_max, 1) is None  # beyond what a turn can do
+
+
+# -- the AC algorithm (eqs 30–33) ----------------------------------------------------------------------------
+def paper_case():
+    t_meet = 200.0 / math.hypot(50.0, 30.0)
+    return np.array([50.0 * t_meet, 30.0 * t_meet]), np.array([0.0, -30.0])
+
+
+def test_ac_algorithm_without_curvature_is_the_straight_cad_solution():
+    from daa_service.resolution.dg import cad_tangents
+
+    r_vec, v_a = paper_case()
+    g = dg.geometry(r_vec, v_a, 50.0)
+    straight = cad_tangents(r_vec, v_a, 50.0, 25.0)
+    for side in ("cw", "acw"):
+        sol = dg.avoidance_condition(g, 0.0, 25.0, side)
+        assert sol.converged and sol.evaluations == 1  # step (1) is already the answer
+        assert sol.triangle.t_u == pytest.approx(straight[side], abs=1e-9)
+        assert math.acos(sol.triangle.cos_theta_m) == pytest.approx(math.pi / 2)
+
+
+def test_ac_solution_on_the_papers_case_grazes_the_miss_circle_on_the_arc():
+    r_vec, v_a = paper_case()
+    g = dg.geometry(r_vec, v_a, 50.0)
+    for kappa in (-0.006, -0.003, 0.003, 0.006):
+        for side in ("cw", "acw"):
+            sol = dg.avoidance_condition(g, kappa, 25.0, side)
+            assert sol is not None and sol.converged
+            assert dg.curved_miss(r_vec, v_a, sol.triangle.t_u, 50.0, kappa) == pytest.approx(25.0, abs=0.05)
+            # the arc angle flown to M is κu times the UAV's path length there (θcu = κu·su, eq. 17)
+            assert math.copysign(1, sol.triangle.theta_cu) == math.copysign(1, kappa)
+
+
+def test_ac_sides_pass_the_aircraft_on_opposite_hands():
+    r_vec, v_a = paper_case()
+    g = dg.geometry(r_vec, v_a, 50.0)
+    passes = {}
+    for side in ("cw", "acw"):
+        t_u = dg.avoidance_condition(g, 0.004, 25.0, side).triangle.t_u
+        t = np.linspace(0, 10, 4001)
+        rel = r_vec + np.outer(t, v_a) - dg.arc_positions(t_u, 50.0, 0.004, t)  # UAV → aircraft
+        k = int(np.argmin(np.linalg.norm(rel, axis=1)))
+        v_rel = (rel[k + 1] - rel[k - 1])
+        passes[side] = math.copysign(1, rel[k][0] * v_rel[1] - rel[k][1] * v_rel[0])
+    assert passes["cw"] == -passes["acw"]
+
+
+def test_ac_has_no_solution_turning_too_hard_away_from_a_side():
+    r_vec, v_a = paper_case()
+    g = dg.geometry(r_vec, v_a, 50.0)
+    assert dg.avoidance_condition(g, 0.02, 25.0, "cw") is None and dg.avoidance_condition(g, 0.02, 25.0, "acw") is None
+    assert dg.avoidance_condition(dg.geometry(np.array([20.0, 0.0]), v_a, 50.0), 0.0, 25.0, "cw") is None  # inside dm
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.floats(-math.pi, math.pi), st.floats(-math.pi, math.pi), st.floats(5.0, 80.0), st.floats(10.0, 60.0),
+       st.floats(-0.01, 0.01), st.sampled_from(["cw", "acw"]), st.floats(300.0, 2000.0), st.floats(20.0, 150.0))
+def test_ac_solution_flown_on_the_exact_arc_misses_by_dm(bearing, track, v_int, v_uav, kappa, side, range_m, dm):
+    r_vec = range_m * np.array([math.cos(bearing), math.sin(bearing)])
+    v_a = v_int * np.array([math.cos(track), math.sin(track)])
+    sol = dg.avoidance_condition(dg.geometry(r_vec, v_a, v_uav), kappa, dm, side)
+    assume(sol is not None)
+    assert sol.converged
+    # the closest approach of the manoeuvre, up to M (a constant turn kept for ever would come round again)
+    t_m = r_vec_to_m(r_vec, dm, sol) / (sol.triangle.dr_over_sa * v_int)
+    assert dg.curved_miss(r_vec, v_a, sol.triangle.t_u, v_uav, kappa, horizon_s=1.02 * t_m) == pytest.approx(
+        dm, rel=2e-3, abs=0.05)
+
+
+def r_vec_to_m(r_vec, dm, sol):
+    """dr, the length of U → M (eq. 26's dr generalised to any M on the circle)."""
+    m_hat = dg.rotate(-dg.unit(r_vec), sol.theta_ms)
+    return float(np.linalg.norm(r_vec + dm * m_hat))

@@ -40,6 +40,7 @@ def test_path_from_environment(tmp_path, monkeypatch):
     ('[mavlink]\ncomponent_id = 1.5\n', ["mavlink.component_id", "1.5", "an integer"]),
     ('[detection]\nlookahed_s = 3\n', ["unknown key", "detection.lookahed_s"]),
     ('[resolution]\nlaw = "magic"\n', ["resolution.law", "magic", "perpendicular"]),
+    ('[resolution]\ndg_course = "spiral"\n', ["resolution.dg_course", "spiral", "arc", "straight"]),
     ('[links]\nautopilot = "carrier-pigeon:1"\n', ["links.autopilot", "unknown scheme"]),
     ('[commander]\nsetpoint_hz = 2.0\n', ["commander.setpoint_hz", "at least 5 hertz"]),
     ('[detection]\nhorizontal_protection_m = -5\n', ["detection.horizontal_protection_m", "positive", "metres"]),

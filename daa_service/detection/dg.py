@@ -1,4 +1,4 @@
-"""Differential-geometry collision conditions (seed 000: White, Shin, Tsourdos, IFAC 2011, eqs 10–23).
+"""Differential-geometry collision and avoidance conditions (seed 000: White, Shin, Tsourdos, IFAC 2011, eqs 10–33).
 
 2-D, constant speeds. Vectors are (north, east); angles follow the paper's sense of rotation in a right-handed
 (east, north) frame, i.e. counter-clockwise seen from above is positive. ``r_vec`` is the sightline from the UAV
@@ -12,6 +12,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.optimize import brentq
 
 
 def _ccw(v: np.ndarray) -> float:
@@ -122,7 +123,127 @@ def terminal_approach(g: Geometry, theta_ua: float, theta_cu: float) -> tuple[fl
     return b, math.asin(max(-1.0, min(1.0, math.sin(theta_ua) / b))) if b > 0 else 0.0
 
 
-# -- avoidance on constant curvature (the AC solution) ---------------------------------------------------------
+# -- avoidance on constant curvature: the AC algorithm (eqs 30–33) -------------------------------------------
+@dataclass(frozen=True, slots=True)
+class AvoidanceTriangle:
+    """The MIU avoidance triangle for one point M on the ``dm`` circle, with its terminal triangle TAM."""
+
+    theta_cu: float  # arc angle flown to M (signed like κu)
+    dr_over_sa: float  # eq. (32)
+    t_lu: np.ndarray  # chord tangent (eq. 30)
+    t_u: np.ndarray  # the UAV tangent now: the chord turned back by θcu/2
+    cos_theta_m: float  # eq. (33): 0 when the relative path grazes the circle at M
+
+
+def avoidance_triangle(g: Geometry, kappa_u: float, dm: float, theta_ms: float, tol: float = 1e-12,
+                       max_iter: int = 300) -> AvoidanceTriangle | None:
+    """Steps 2–3 of the AC algorithm: solve triangle MIU for the UAV on curvature κu, then θm of triangle TAM.
+
+    M lies on the ``dm`` circle round the aircraft, ``theta_ms`` from the sightline back to the UAV
+    (counter-clockwise positive). The arc angle comes from the CC-style fixed point θcu = κu·su = γ·κu·dr/(dr/sa)
+    (eqs 18, 32). None when the triangle has no solution (no real root, or M not ahead in time).
+    """
+    m_hat = rotate(-g.t_s, theta_ms)
+    um = g.r_m * g.t_s + dm * m_hat  # U → M: length dr, direction td
+    dr = float(np.linalg.norm(um))
+    t_d = um / dr
+    theta_ad = angle_between(g.t_a, t_d)
+    theta, k = 0.0, math.nan
+    for _ in range(max_iter):
+        disc = (chord_factor(theta) * g.gamma) ** 2 - math.sin(theta_ad) ** 2
+        if disc < 0:
+            return None
+        k = -math.cos(theta_ad) + math.sqrt(disc)  # eq. (32)
+        if k <= 1e-12:
+            return None
+        new = g.gamma * kappa_u * dr / k
+        if abs(new) > 2 * math.pi:
+            return None  # M reached only after a full circle: not this manoeuvre's closest approach
+        done = abs(new - theta) < tol
+        theta = new
+        if done:
+            break
+    else:
+        return None  # the fixed point oscillates: past the edge of the domain where it contracts
+    t_lu = (k * t_d + g.t_a) / (g.gamma * chord_factor(theta))  # eq. (30)
+    # Terminal triangle TAM: MT along the relative velocity at M (UAV tangent there minus ta/γ, |MT| = b of
+    # eq. 22), MA the radius. Cosine rule (eq. 33), with the sides in metres so the angle is the triangle's.
+    rel = rotate(t_lu, theta / 2) - g.t_a / g.gamma
+    mt = float(np.linalg.norm(rel)) * dm
+    da2 = float(np.sum((dm * m_hat + mt * unit(rel)) ** 2))
+    cos_m = (da2 - dm * dm - mt * mt) / (2 * dm * mt)
+    return AvoidanceTriangle(theta, k, t_lu, rotate(t_lu, -theta / 2), cos_m)
+
+
+@dataclass(frozen=True, slots=True)
+class AvoidanceSolution:
+    side: str  # "cw" (M clockwise of the sightline, passing with the aircraft on the left) or "acw"
+    theta_ms: float
+    triangle: AvoidanceTriangle
+    evaluations: int  # triangle solutions the search took
+    converged: bool
+
+
+def avoidance_condition(g: Geometry, kappa_u: float, dm: float, side: str, start_ms: float | None = None,
+                        tol_rad: float = 1e-9) -> AvoidanceSolution | None:
+    """The AC algorithm: the UAV tangent that, flying curvature κu, passes the aircraft at exactly ``dm``.
+
+    (1) θms starts at the straight solution (the tangent point of eqs 26–29, exact for κu = 0) or at
+    ``start_ms`` (the last solution, when tracking it tick to tick); (2–3) solve the triangles for that M;
+    (4) stop when θm = π/2; (5) step θms up while θm > π/2, down while θm < π/2, θms measured in the side's own
+    sense as in the paper's figures. Once a step crosses π/2 the bracket is closed with Brent's method rather
+    than ever-smaller steps. None when no solution exists on that side (e.g. turning hard away from it).
+    """
+    if g.r_m <= dm:
+        return None
+    sense = 1.0 if side == "cw" else -1.0
+
+    def tri(ms: float) -> AvoidanceTriangle | None:
+        return avoidance_triangle(g, kappa_u, dm, sense * ms)
+
+    ms = math.pi / 2 - math.asin(dm / g.r_m) if start_ms is None else sense * start_ms
+    t = tri(ms)
+    evaluations = 1
+    while t is None:  # outside the triangles' domain: walk from the tangent point towards the sightline
+        ms -= 0.05
+        if ms < -math.pi / 2:
+            return None
+        t, evaluations = tri(ms), evaluations + 1
+    step = 0.05
+    while abs(t.cos_theta_m) >= tol_rad:
+        direction = 1.0 if t.cos_theta_m < 0 else -1.0  # θm > π/2 ⇔ cos θm < 0 → increase θms
+        nxt = ms + direction * step
+        if abs(nxt) >= math.pi:
+            return None
+        t_next, evaluations = tri(nxt), evaluations + 1
+        if t_next is None:
+            step /= 2  # stepped off the domain: a shorter step; a root beyond its edge is no solution
+            if step < 1e-9:
+                return None
+            continue
+        if (t_next.cos_theta_m < 0) != (t.cos_theta_m < 0):
+            lo, hi = sorted((ms, nxt))
+            try:
+                ms = brentq(lambda x: _cos_m(tri(x)), lo, hi, xtol=1e-13)
+            except _OffDomain:
+                return None  # the domain has a hole between two solved ends: a numerical edge, no solution
+            t, evaluations = tri(ms), evaluations + 1
+            break
+        ms, t = nxt, t_next
+    return AvoidanceSolution(side, sense * ms, t, evaluations, abs(t.cos_theta_m) < 1e-6)
+
+
+class _OffDomain(Exception):
+    pass
+
+
+def _cos_m(t: AvoidanceTriangle | None) -> float:
+    if t is None:
+        raise _OffDomain
+    return t.cos_theta_m
+
+
+# -- avoidance on constant curvature, by the exact arc ---------------------------------------------------------
 def arc_positions(t_u: np.ndarray, speed: float, kappa: float, times: np.ndarray) -> np.ndarray:
     """UAV positions (north, east) from the origin along a constant-curvature arc (κ > 0 counter-clockwise)."""
     t_u = unit(np.asarray(t_u, float))

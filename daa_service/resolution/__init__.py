@@ -28,6 +28,9 @@ class Law(Protocol):
 
     def resolve(self, now_s: float, encounter: Encounter) -> Setpoint: ...
 
+    def reset(self) -> None:
+        """Forget the manoeuvre: the next ``resolve`` starts one against a new threat (side, observer, κu)."""
+
 
 def _perpendicular(cfg: ResolutionConfig) -> Law:
     from .perpendicular import MovePerpendicular

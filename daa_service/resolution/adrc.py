@@ -103,6 +103,10 @@ class AdrcCone:
         self._side: int | None = None
         self._a = 0.0
 
+    def reset(self) -> None:
+        self.eso = ExtendedStateObserver(self.gains)
+        self._side, self._a = None, 0.0
+
     def lateral_accel(self, t_s: float, d, v_own, v_ob) -> float:
         cfg, g = self._cfg, self.gains
         ce = cone_error(d, v_own, v_ob, cfg.required_miss_m, self._side)

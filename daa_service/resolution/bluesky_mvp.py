@@ -55,6 +55,9 @@ class BlueSkyMvp:
         self._cfg = cfg
         self._hold: Setpoint | None = None
 
+    def reset(self) -> None:
+        self._hold = None
+
     def resolve(self, now_s: float, enc: Encounter) -> Setpoint:
         rel = enc.rel_position_m  # NED, intruder − ownship
         vo, vi = enc.own_velocity_mps, enc.intruder_velocity_mps

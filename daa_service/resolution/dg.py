@@ -1,11 +1,14 @@
-"""Differential-geometry evasion (seed 000: White, Shin, Tsourdos, IFAC 2011), eqs 24–29 and 34–54.
+"""Differential-geometry evasion (seed 000: White, Shin, Tsourdos, IFAC 2011), eqs 24–54.
 
-The desired course is the straight intercept course that makes the closest approach exactly ``dm`` (the CAD
-solution): the relative displacement must run along the sightline turned by θd = asin(dm/r) (eqs 26–28), so
-γ·tu = (dr/sa)·td + ta (eq. 24) with dr/sa = −cos θad ± √(γ² − sin²θad) (eq. 29). The guidance law then steers
-the heading error θε = θ̂u − θu to zero with κ = (dθ̂u/dt + K·θε)/Vu, for which V = ½θε² has dV/dt = −K·θε²
-(eqs 35, 53–54); dθ̂u/dt is differentiated between calls (the digest's checked fallback to eqs 41–51).
-Angles are counter-clockwise in the (east, north) plane, as in detection/dg.py; κ > 0 turns left.
+The straight CAD solution (eqs 24–29): the course that makes the closest approach exactly ``dm`` flying
+straight — the relative displacement runs along the sightline turned by θd = asin(dm/r), so
+γ·tu = (dr/sa)·td + ta with dr/sa = −cos θad ± √(γ² − sin²θad). The constant-curvature evasion (§4–5): for a
+design curvature κu, the AC algorithm (detection/dg.avoidance_condition, eqs 30–33) gives the tangent t̂u from
+which the arc of curvature κu grazes the miss circle; κu is chosen so the manoeuvre starts on its solution. The
+guidance law steers the heading error θε = θ̂u − θu to zero with κ = (dθ̂u/dt + K·θε)/Vu, for which V = ½θε²
+has dV/dt = −K·θε² (eqs 35, 53–54); dθ̂u/dt, at fixed κu, is differentiated between calls (the digest's checked
+fallback to eqs 41–51). Angles are counter-clockwise in the (east, north) plane, as in detection/dg.py; κ > 0
+turns left.
 """
 
 from __future__ import annotations
@@ -14,6 +17,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.optimize import brentq
 
 from ..config import ResolutionConfig
 from ..detection import dg
@@ -52,6 +56,21 @@ def cad_tangents(r_vec: np.ndarray, v_aircraft: np.ndarray, speed_uav: float, dm
     return out
 
 
+def ac_tangents(r_vec: np.ndarray, v_aircraft: np.ndarray, speed_uav: float, dm: float, kappa_u: float,
+                start: dict[str, float] | None = None) -> dict[str, tuple[np.ndarray, float]]:
+    """The AC solutions for a UAV holding curvature κu: {side: (unit tangent now, θms)} for the sides that exist.
+
+    With κu = 0 these are ``cad_tangents``; ``start`` (θms by side, from the last call) warm-starts the search.
+    """
+    g = dg.geometry(r_vec, v_aircraft, speed_uav)
+    out = {}
+    for side in ("cw", "acw"):
+        sol = dg.avoidance_condition(g, kappa_u, dm, side, start_ms=(start or {}).get(side))
+        if sol is not None and sol.converged:
+            out[side] = (dg.unit(sol.triangle.t_u), sol.theta_ms)
+    return out
+
+
 @dataclass(slots=True)
 class DgGuidance:
     """The Lyapunov heading-error law with its memory of the previous desired heading."""
@@ -73,6 +92,83 @@ class DgGuidance:
         return max(-self.kappa_max_per_m, min(self.kappa_max_per_m, kappa)), err
 
 
+SIDE_TURN = {"acw": 1.0, "cw": -1.0}  # the turn (sign of κu) that goes with each side's solution
+
+
+def needed_curvature(r_vec: np.ndarray, v_aircraft: np.ndarray, t_u: np.ndarray, speed_uav: float, dm: float,
+                     side: str, kappa_max: float) -> float:
+    """The signed κu for which the current tangent is the side's AC solution: turn just enough, and no more.
+
+    0 when flying straight already clears ``dm`` on that side; κmax (signed) when even that is not enough.
+    """
+    g = dg.geometry(r_vec, v_aircraft, speed_uav)
+    sign = SIDE_TURN[side]
+
+    def short_of(k: float) -> float | None:  # > 0 while the solution still lies further into the turn
+        sol = dg.avoidance_condition(g, sign * k, dm, side)
+        return None if sol is None or not sol.converged else sign * dg.angle_between(t_u, sol.triangle.t_u)
+
+    if (f0 := short_of(0.0)) is None or f0 <= 0:
+        return 0.0
+    lo, f_lo = 0.0, f0
+    for hi in np.linspace(kappa_max / 8, kappa_max, 8):
+        f_hi = short_of(float(hi))
+        if f_hi is None:
+            break  # the solution vanished before the heading was reached: turn as hard as still solvable
+        if f_hi <= 0:
+            return sign * brentq(lambda k: short_of(k) if short_of(k) is not None else -1.0, lo, float(hi),
+                                 xtol=1e-9 * kappa_max)
+        lo, f_lo = float(hi), f_hi
+    return sign * lo if lo > 0 else sign * kappa_max
+
+
+@dataclass(slots=True)
+class AcEvasion:
+    """Constant-curvature evasion (seed 000 §5): the AC solution for a design curvature κu, tracked by the law.
+
+    κu is chosen when the manoeuvre starts, as the curvature that makes the current heading the AC solution
+    (or is a given design curvature, turned towards the chosen side).
+    Each tick the AC solution for that κu gives the desired tangent t̂u; the Lyapunov law steers onto it, so on
+    the solution κ → κu and the UAV flies the constant-curvature arc that grazes the miss circle. κu is
+    re-chosen when its solution disappears (the aircraft manoeuvred).
+    """
+
+    guidance: DgGuidance
+    design_kappa_per_m: float | None = None  # a fixed |κu| instead of the just-enough one
+    side: str | None = None
+    kappa_u: float = 0.0
+    _theta_ms: float | None = None
+
+    def reset(self) -> None:
+        self.side, self.kappa_u, self._theta_ms = None, 0.0, None
+        self.guidance._last_desired = self.guidance._last_t = None
+
+    def curvature(self, t_s: float, r_vec: np.ndarray, v_aircraft: np.ndarray, heading: float, speed: float,
+                  dm: float) -> tuple[float, float] | None:
+        """(κ, θε), or None when neither side has a solution (inside ``dm``, or no course at this speed)."""
+        t_u = np.array([math.sin(heading), math.cos(heading)])
+        if self.side is None:
+            self.side = choose_side(cad_tangents(r_vec, v_aircraft, speed, dm), heading)
+            if self.side is None:
+                return None
+            self.kappa_u = needed_curvature(r_vec, v_aircraft, t_u, speed, dm, self.side,
+                                            self.guidance.kappa_max_per_m) if self.design_kappa_per_m is None \
+                else SIDE_TURN[self.side] * self.design_kappa_per_m
+        g = dg.geometry(r_vec, v_aircraft, speed)
+        sol = dg.avoidance_condition(g, self.kappa_u, dm, self.side, start_ms=self._theta_ms)
+        if sol is None or not sol.converged:
+            self.kappa_u = needed_curvature(r_vec, v_aircraft, t_u, speed, dm, self.side,
+                                            self.guidance.kappa_max_per_m)
+            self.guidance._last_desired = None  # a new κu moves t̂u at once: not a rate to follow
+            sol = dg.avoidance_condition(g, self.kappa_u, dm, self.side)
+            if sol is None or not sol.converged:
+                self._theta_ms = None
+                return None
+        self._theta_ms = sol.theta_ms
+        t_hat = sol.triangle.t_u
+        return self.guidance.curvature(t_s, heading, speed, math.atan2(t_hat[0], t_hat[1]))
+
+
 def choose_side(tangents: dict[str, np.ndarray], heading: float) -> str | None:
     """The solution needing the smaller heading change."""
     if not tangents:
@@ -81,17 +177,23 @@ def choose_side(tangents: dict[str, np.ndarray], heading: float) -> str | None:
 
 
 class DifferentialGeometry:
-    """The DG evasion as a service law: curvature → a velocity setpoint one second along the turned course."""
+    """The DG evasion as a service law: the AC constant-curvature solution, flown by the Lyapunov heading law;
+    each tick's curvature becomes a velocity setpoint one second along the turned course."""
 
     name = "dg"
     collision_action = "MOVE_HORIZONTALLY"
 
     def __init__(self, cfg: ResolutionConfig) -> None:
         self._cfg = cfg
-        self._guidance = DgGuidance(cfg.dg_gain_per_s, 0.0)
+        # The straight course is the AC solution for κu = 0 (eqs 24–29), so one evasion flies both.
+        self._evasion = AcEvasion(DgGuidance(cfg.dg_gain_per_s, 0.0),
+                                  design_kappa_per_m=0.0 if cfg.dg_course == "straight" else None)
         from .perpendicular import MovePerpendicular
 
         self._fallback = MovePerpendicular(cfg)
+
+    def reset(self) -> None:
+        self._evasion.reset()
 
     def resolve(self, now_s: float, enc: Encounter) -> Setpoint:
         cfg = self._cfg
@@ -99,17 +201,15 @@ class DifferentialGeometry:
         speed = max(float(np.hypot(*v_own)), cfg.avoid_speed_mps)
         heading = math.atan2(v_own[0], v_own[1]) if np.hypot(*v_own) > 0.5 else \
             math.atan2(-enc.rel_position_m[0], -enc.rel_position_m[1])
-        tangents = cad_tangents(enc.rel_position_m[:2], enc.intruder_velocity_mps[:2], speed, cfg.required_miss_m)
-        self._guidance.kappa_max_per_m = G * math.tan(math.radians(cfg.max_bank_deg)) / speed ** 2
-        side = self._guidance.side if self._guidance.side in tangents else choose_side(tangents, heading)
-        self._guidance.side = side
-        if side is None:
-            # Inside the miss circle, or no CAD course at this speed (a faster intruder from behind): fly
-            # ArduPilot's perpendicular escape; running straight away from a faster aircraft only waits for it.
+        self._evasion.guidance.kappa_max_per_m = G * math.tan(math.radians(cfg.max_bank_deg)) / speed ** 2
+        out = self._evasion.curvature(now_s, enc.rel_position_m[:2], enc.intruder_velocity_mps[:2], heading, speed,
+                                      cfg.required_miss_m)
+        if out is None:
+            # Inside the miss circle, or no course at this speed (a faster intruder from behind): fly ArduPilot's
+            # perpendicular escape; running straight away from a faster aircraft only waits for it.
+            self._evasion.reset()
             return self._fallback.resolve(now_s, enc)
-        else:
-            desired = math.atan2(tangents[side][0], tangents[side][1])
-        kappa, _ = self._guidance.curvature(now_s, heading, speed, desired)
+        kappa, _ = out
         new_heading = heading + kappa * speed * 1.0  # one second of the commanded curvature
         vn, ve = speed * math.sin(new_heading), speed * math.cos(new_heading)
         return Setpoint(vn, ve, 0.0, yaw_rad=math.atan2(ve, vn))

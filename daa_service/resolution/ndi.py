@@ -41,6 +41,9 @@ class NdiCone:
         self._cfg = cfg
         self._side: int | None = None
 
+    def reset(self) -> None:
+        self._side = None
+
     def lateral_accel(self, d, v_own, v_ob) -> float:
         cfg = self._cfg
         ce = cone_error(d, v_own, v_ob, cfg.required_miss_m, self._side)

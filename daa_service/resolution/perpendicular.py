@@ -27,6 +27,9 @@ class MovePerpendicular:
     def __init__(self, cfg: ResolutionConfig) -> None:
         self._cfg = cfg
 
+    def reset(self) -> None:
+        """Stateless: each tick's escape depends only on that tick's geometry."""
+
     def resolve(self, now_s: float, enc: Encounter) -> Setpoint:
         away = -enc.rel_position_m[:2]  # intruder → ownship, horizontal
         v_int = enc.intruder_velocity_mps[:2]

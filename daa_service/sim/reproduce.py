@@ -14,18 +14,22 @@ from pathlib import Path
 
 import numpy as np
 
-from ..resolution.dg import G, DgGuidance, cad_tangents, choose_side
+from ..resolution.dg import G, AcEvasion, DgGuidance
 
 
 def dg_case(v_uav: float = 50.0, v_int: float = 30.0, range_m: float = 200.0, miss_m: float = 25.0,
-            gain: float = 1.0, max_bank_deg: float = 60.0, dt: float = 0.01, duration_s: float = 10.0) -> dict:
+            gain: float = 1.0, max_bank_deg: float = 60.0, dt: float = 0.01, duration_s: float = 10.0,
+            design_curvature_per_m: float | None = 0.001) -> dict:
+    """``design_curvature_per_m``: the evasion's κu, fixed as in the paper, so the heading starts off the AC
+    solution and the Lyapunov law brings it on; None chooses the just-enough κu, on the solution from the start."""
     # Collision geometry: the UAV flies north from the origin; the intruder flies west and would meet it at T.
     t_meet = range_m / math.hypot(v_uav, v_int)
     p_u = np.array([0.0, 0.0])  # (north, east)
     p_a = np.array([v_uav * t_meet, v_int * t_meet])
     v_a = np.array([0.0, -v_int])
     heading = math.pi / 2  # counter-clockwise from east: north
-    law = DgGuidance(gain, G * math.tan(math.radians(max_bank_deg)) / v_uav ** 2)
+    evasion = AcEvasion(DgGuidance(gain, G * math.tan(math.radians(max_bank_deg)) / v_uav ** 2),
+                        design_kappa_per_m=design_curvature_per_m)
     rows = []
     active = True
     for k in range(int(duration_s / dt) + 1):
@@ -36,14 +40,12 @@ def dg_case(v_uav: float = 50.0, v_int: float = 30.0, range_m: float = 200.0, mi
         closing = float(r_vec @ (v_a - v_u)) < 0
         kappa = err = 0.0
         if active and dist < 1.05 * miss_m:
-            active = False  # at the grazing point: the CAD course is flown, and θd → π/2 is singular
+            active = False  # at the grazing point: the arc is flown, and M coming round to U is singular
         if active:
             # aim 1 % wide: the heading law tracks its moving target with a small lag
-            tangents = cad_tangents(r_vec, v_a, v_uav, 1.01 * miss_m)
-            law.side = law.side if law.side in tangents else choose_side(tangents, heading)
-            if law.side is not None:
-                desired = math.atan2(tangents[law.side][0], tangents[law.side][1])
-                kappa, err = law.curvature(t, heading, v_uav, desired)
+            out = evasion.curvature(t, r_vec, v_a, heading, v_uav, 1.01 * miss_m)
+            if out is not None:
+                kappa, err = out
             if not closing:
                 active = False  # past closest approach: resume (hold heading here)
         rows.append({"t_s": round(t, 3), "uav_n_m": p_u[0], "uav_e_m": p_u[1], "int_n_m": p_a[0], "int_e_m": p_a[1],
@@ -61,7 +63,8 @@ def dg_case(v_uav: float = 50.0, v_int: float = 30.0, range_m: float = 200.0, mi
             "t_min_distance_s": rows[int(d.argmin())]["t_s"],
             "max_abs_curvature_per_m": round(max((abs(r["curvature_per_m"]) for r in active_rows), default=0.0), 5),
             "lyapunov_initial": round(float(lyap[0]), 5), "lyapunov_final": round(float(lyap[-1]), 8),
-            "lyapunov_below_1e-4_at_s": t_settle, "side": law.side, "rows": rows}
+            "lyapunov_below_1e-4_at_s": t_settle, "side": evasion.side,
+            "design_curvature_per_m": round(evasion.kappa_u, 6), "rows": rows}
 
 
 def plot_dg(result: dict, out: Path) -> Path:
@@ -79,7 +82,9 @@ def plot_dg(result: dict, out: Path) -> Path:
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("east (m)"), ax.set_ylabel("north (m)"), ax.legend(), ax.set_title(
         f"closest approach {result['min_distance_m']:.1f} m (required {result['required_miss_m']:g} m)")
-    axes[1].plot(t, [r["curvature_per_m"] for r in rows])
+    axes[1].plot(t, [r["curvature_per_m"] for r in rows], label="commanded κ")
+    axes[1].axhline(result["design_curvature_per_m"], ls=":", color="grey", label="design κu (AC solution)")
+    axes[1].legend()
     axes[1].set_xlabel("time (s)"), axes[1].set_ylabel("curvature κ (1/m)"), axes[1].set_title("curvature")
     axes[2].semilogy(t, [max(r["lyapunov"], 1e-12) for r in rows])
     axes[2].set_xlabel("time (s)"), axes[2].set_ylabel("V = ½ θε²"), axes[2].set_title("Lyapunov function")
