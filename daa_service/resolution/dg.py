@@ -99,7 +99,8 @@ def needed_curvature(r_vec: np.ndarray, v_aircraft: np.ndarray, t_u: np.ndarray,
                      side: str, kappa_max: float) -> float:
     """The signed κu for which the current tangent is the side's AC solution: turn just enough, and no more.
 
-    0 when flying straight already clears ``dm`` on that side; κmax (signed) when even that is not enough.
+    0 when flying straight already clears ``dm`` on that side; when the current heading is beyond reach, the
+    hardest turn that still has a solution (κmax when even that is not enough).
     """
     g = dg.geometry(r_vec, v_aircraft, speed_uav)
     sign = SIDE_TURN[side]
@@ -110,16 +111,16 @@ def needed_curvature(r_vec: np.ndarray, v_aircraft: np.ndarray, t_u: np.ndarray,
 
     if (f0 := short_of(0.0)) is None or f0 <= 0:
         return 0.0
-    lo, f_lo = 0.0, f0
+    lo = 0.0
     for hi in np.linspace(kappa_max / 8, kappa_max, 8):
         f_hi = short_of(float(hi))
         if f_hi is None:
             break  # the solution vanished before the heading was reached: turn as hard as still solvable
         if f_hi <= 0:
-            return sign * brentq(lambda k: short_of(k) if short_of(k) is not None else -1.0, lo, float(hi),
+            return sign * brentq(lambda k: -1.0 if (f := short_of(k)) is None else f, lo, float(hi),
                                  xtol=1e-9 * kappa_max)
-        lo, f_lo = float(hi), f_hi
-    return sign * lo if lo > 0 else sign * kappa_max
+        lo = float(hi)
+    return sign * lo
 
 
 @dataclass(slots=True)
