@@ -129,3 +129,22 @@ def test_a_short_row_and_a_long_row_do_not_cancel_out(tmp_path):
         .replace("-100.0, 0.0, 0.0", "-100.0, 0.0, 0.0, 7.0")
     with pytest.raises(DaidalusFormatError, match=":3: 7 values for 8 columns"):
         daidalus.read_daa(write(tmp_path, "bad.daa", text))
+
+
+@pytest.mark.parametrize("scenario", sorted(p.name for p in (REF / "scenarios").glob("*.daa")))
+def test_the_fast_reader_reads_what_the_careful_one_does(scenario, monkeypatch):
+    """pandas' C parser (the fast path) against the line-by-line reader that names bad lines."""
+    fast = daidalus.read_daa(REF / "scenarios" / scenario)
+    monkeypatch.setattr(daidalus, "_parse_body_pandas", lambda body, width: None)
+    careful = daidalus.read_daa(REF / "scenarios" / scenario)
+    assert list(fast.names) == list(careful.names)
+    for a in ("time_s", "lat_deg", "lon_deg", "x_m", "y_m", "alt_m", "v_east", "v_north", "v_up"):
+        np.testing.assert_array_equal(getattr(fast, a), getattr(careful, a))  # bit for bit
+
+
+def test_comment_lines_inside_the_rows_keep_line_numbers_right(tmp_path):
+    text = GOOD_DAA.replace("\nIntr", "\n# a note\n\nIntr").replace("-100.0", "fast")
+    with pytest.raises(DaidalusFormatError, match=":6: column vy: 'fast' is not a number"):
+        daidalus.read_daa(write(tmp_path, "bad.daa", text))
+    good = daidalus.read_daa(write(tmp_path, "good.daa", GOOD_DAA.replace("\nIntr", "\n# a note\n\nIntr")))
+    assert list(good.names) == list(daidalus.read_daa(write(tmp_path, "plain.daa", GOOD_DAA)).names)

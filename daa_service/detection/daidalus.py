@@ -9,6 +9,7 @@ Errors name the file and line.
 
 from __future__ import annotations
 
+import io
 import math
 import re
 import warnings
@@ -136,13 +137,57 @@ def _parse_rows(p: Path, rows: list[tuple[int, str]], cols: list[str], name_col:
 _FIRST = re.compile(r"\s*,\s*|\s+")
 
 
+def _header_lines(text: str, count: int = 2) -> tuple[list[tuple[int, str]], int]:
+    """The first ``count`` lines that are not blank or comments (with their numbers), and the offset after them."""
+    found, at, lineno = [], 0, 0
+    while len(found) < count and at < len(text):
+        end = text.find("\n", at)
+        end = len(text) if end < 0 else end + 1
+        lineno += 1
+        ln = text[at:end]
+        at = end
+        if (s := ln.lstrip()) and s[0] != "#":
+            found.append((lineno, ln.rstrip("\r\n")))
+    return found, at
+
+
+def _parse_body_pandas(body: str, width: int) -> tuple[np.ndarray, np.ndarray] | None:
+    """Names and the (R, C) float array by pandas' C parser (its floats are correctly rounded, as float()'s);
+    None whenever the body is not a clean table of numbers, so the careful reader names the bad line."""
+    try:
+        import pandas as pd
+    except ImportError:
+        return None
+    first = _header_lines(body, 1)[0]
+    first = first[0][1] if first else ""
+    try:
+        df = pd.read_csv(io.StringIO(body), header=None, sep="," if "," in first else r"\s+", skipinitialspace=True,
+                         comment="#" if "#" in body else None, dtype={0: str}, engine="c")
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, ValueError):
+        return None
+    if df.shape[1] != width:
+        return None
+    values = df.iloc[:, 1:]
+    if not all(dt.kind in "fi" for dt in values.dtypes):
+        return None
+    data = np.empty((len(df), width))
+    data[:, 0] = np.nan
+    data[:, 1:] = values.to_numpy(dtype=float)
+    if np.isnan(data[:, 1:]).any():  # a short row or an empty cell
+        return None
+    if df.iloc[:, 0].isna().any() or " ," in body or "\t," in body:  # a missing name, or spaces before a comma
+        return None
+    names = df.iloc[:, 0].to_numpy(dtype=object)
+    return names, data
+
+
 def read_daa(path: str | Path) -> Encounter:
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8", errors="replace")
     except OSError as exc:
         raise DaidalusFormatError(f"{p}: cannot read: {exc.strerror}") from None
-    lines = [(i + 1, ln) for i, ln in enumerate(text.splitlines()) if (s := ln.lstrip()) and s[0] != "#"]
+    lines, body_at = _header_lines(text)
     if len(lines) < 2:
         raise DaidalusFormatError(f"{p}: no header and units lines")
     (hline, header), (uline, units_line) = lines[0], lines[1]
@@ -166,9 +211,13 @@ def read_daa(path: str | Path) -> Encounter:
     for c, u in zip(cols, units):
         if u not in UNITS:
             raise DaidalusFormatError(f"{p}:{uline}: unknown unit [{u}] for column {c}")
-    rows = lines[2:]
-    n = len(rows)
-    names, data = _parse_rows(p, rows, cols, index["name"], need)
+    parsed = _parse_body_pandas(text[body_at:], len(cols)) if index["name"] == 0 else None
+    if parsed is None:
+        rows = [(uline + i + 1, ln) for i, ln in enumerate(text[body_at:].splitlines())
+                if (s := ln.lstrip()) and s[0] != "#"]
+        parsed = _parse_rows(p, rows, cols, index["name"], need)
+    names, data = parsed
+    n = len(names)
     scale = np.array([UNITS[u] for u in units])
 
     def col(name: str) -> np.ndarray:
