@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import geo
-from . import csvbytes
+from . import chunks, csvbytes
 from .alerting import AlertFilterBank, AlertingConfig, assess
 from .daidalus import UNITS, Encounter, read_daa
 from .wellclear import tcpa_s
@@ -30,8 +30,8 @@ class AlertingResult:
     v: np.ndarray  # (R, 3)
 
 
-def relative_states(enc: Encounter, ownship: str | None = None):
-    """(time, own row, traffic row) for every traffic row, and ownship − intruder s, v in the ownship's frame."""
+def step_rows(enc: Encounter, ownship: str | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(time, own row, traffic row) for every traffic row, grouped by time step."""
     times, owns, trafs = [], [], []
     for t, own, traffic in enc.steps(ownship):
         times.append(np.full(len(traffic), t))
@@ -40,7 +40,11 @@ def relative_states(enc: Encounter, ownship: str | None = None):
     t = np.concatenate(times) if times else np.zeros(0)
     own = np.concatenate(owns).astype(int) if owns else np.zeros(0, int)
     tr = np.concatenate(trafs).astype(int) if trafs else np.zeros(0, int)
+    return t, own, tr
 
+
+def relative(enc: Encounter, own: np.ndarray, tr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Ownship − intruder s, v in each row's ownship frame, for rows (own row, traffic row) of ``enc``."""
     # DAIDALUS works in air velocities: the ownship's wind (ground − air) is applied to every aircraft.
     ve, vn = enc.v_east, enc.v_north
     if enc.air_east is not None:
@@ -61,20 +65,27 @@ def relative_states(enc: Encounter, ownship: str | None = None):
 
     so, vo = state(own, own, own_ve, own_vn)
     si, vi = state(tr, own, tr_ve, tr_vn)
-    return t, own, tr, so - si, vo - vi
+    return so - si, vo - vi
 
 
 def run(enc: Encounter, cfg: AlertingConfig, ownship: str | None = None) -> AlertingResult:
-    t, own, tr, s, v = relative_states(enc, ownship)
+    t, own, tr = step_rows(enc, ownship)
     alerter_idx = enc.alerter[own] if cfg.ownship_centric else enc.alerter[tr]
-    raw = np.zeros(len(t), dtype=int)
-    ttv = np.full((len(t), cfg.max_alert_level), np.inf)
-    for a, alerter in enumerate(cfg.alerters, 1):
-        rows = np.flatnonzero(alerter_idx == a)
-        if len(rows):
-            res = assess(alerter, s[rows], v[rows], cfg.lookahead_s)
-            raw[rows] = res.levels
-            ttv[rows, :alerter.most_severe] = res.time_to_volume_s
+
+    def raw_levels(rows: slice):
+        # rows are independent until the filters: project and assess a chunk of them
+        s, v = relative(enc, own[rows], tr[rows])
+        raw = np.zeros(len(s), dtype=int)
+        ttv = np.full((len(s), cfg.max_alert_level), np.inf)
+        for a, alerter in enumerate(cfg.alerters, 1):
+            mine = np.flatnonzero(alerter_idx[rows] == a)
+            if len(mine):
+                res = assess(alerter, s[mine], v[mine], cfg.lookahead_s)
+                raw[mine] = res.levels
+                ttv[mine, :alerter.most_severe] = res.time_to_volume_s
+        return s, v, raw, ttv
+
+    s, v, raw, ttv = (np.concatenate(parts) for parts in zip(*chunks.map_rows(raw_levels, len(t))))
     filters = AlertFilterBank(cfg)
     names = enc.names
     traffic_names, which = np.unique(names[tr].astype(str), return_inverse=True)
@@ -95,12 +106,27 @@ def write_csv(res: AlertingResult, cfg: AlertingConfig, path: str | Path) -> Non
     uv = cfg.units.get("min_vertical_recovery", "ft")
     uhs = cfg.units.get("step_hs", "knot")
     uvs = cfg.units.get("step_vs", "fpm")
-    kh, kv, khs, kvs = (1.0 / UNITS[u] for u in (uh, uv, uhs, uvs))
     lvls = cfg.max_alert_level
+    header = (" Time, Ownship, Traffic, Alerter, Alert Level"
+              + "".join(f", Time to Volume of Alert({k})" for k in range(1, lvls + 1))
+              + ", Horizontal Separation, Vertical Separation, Horizontal Closure Rate, Vertical Closure Rate, "
+                "Projected HMD, Projected VMD, Projected TCPA, Projected DCPA, Projected TCOA, "
+                "Projected TAUMOD (WCV*)\n"
+              + "[s],,,," + ", [s]" * lvls + f", [{uh}], [{uv}], [{uhs}], [{uvs}], [{uh}], [{uv}], [s], [{uh}], [s], [s]\n")
+    scales = tuple(1.0 / UNITS[u] for u in (uh, uv, uhs, uvs))
+    with open(path, "wb") as f:
+        f.write(header.encode())
+        for part in chunks.map_rows(lambda rows: _csv_rows(res, cfg, scales, rows), len(res.time_s)):
+            f.write(part)
+
+
+def _csv_rows(res: AlertingResult, cfg: AlertingConfig, scales: tuple[float, ...], rows: slice) -> bytes:
+    """The CSV text of ``rows``: DaidalusAlerting's columns, every cell of a column formatted at once."""
+    kh, kv, khs, kvs = scales
     corrective = cfg.alerters[0].levels[cfg.alerters[0].corrective_level(cfg.corrective_region) - 1].detector
     T = cfg.lookahead_s
-    s2, v2 = res.s[:, :2], res.v[:, :2]
-    sz, vz = res.s[:, 2], res.v[:, 2]
+    s2, v2 = res.s[rows, :2], res.v[rows, :2]
+    sz, vz = res.s[rows, 2], res.v[rows, 2]
     tcpa = np.maximum(0.0, tcpa_s(s2, v2))
     hmd_t = np.minimum(tcpa, T)
     hmd = np.hypot(*(s2 + v2 * hmd_t[:, None]).T)
@@ -111,23 +137,14 @@ def write_csv(res: AlertingResult, cfg: AlertingConfig, path: str | Path) -> Non
     taumod = corrective.taumod_s(s2, v2)
     cols = [np.hypot(s2[:, 0], s2[:, 1]) * kh, np.abs(sz) * kv, np.hypot(v2[:, 0], v2[:, 1]) * khs,
             np.abs(vz) * kvs, hmd * kh, vmd * kv, tcpa, dcpa * kh]
-    n = len(res.time_s)
-    cells = [csvbytes.fixed6(res.time_s), csvbytes.strings(res.ownship), csvbytes.strings(res.traffic),
-             csvbytes.integers(res.alerter), csvbytes.integers(res.level)]
-    cells += [csvbytes.fixed6(res.time_to_volume_s[:, k]) for k in range(lvls)]
+    cells = [csvbytes.fixed6(res.time_s[rows]), csvbytes.strings(res.ownship[rows]),
+             csvbytes.strings(res.traffic[rows]), csvbytes.integers(res.alerter[rows]),
+             csvbytes.integers(res.level[rows])]
+    cells += [csvbytes.fixed6(res.time_to_volume_s[rows, k]) for k in range(cfg.max_alert_level)]
     cells += [csvbytes.fixed6(c) for c in cols]
     cells.append(csvbytes.fixed6(np.where(tcoa >= 0, tcoa, np.nan)))  # blank unless closing vertically
     cells.append(csvbytes.fixed6(np.where(taumod > 0, taumod, np.nan)))  # blank unless closing horizontally
-    header = (" Time, Ownship, Traffic, Alerter, Alert Level"
-              + "".join(f", Time to Volume of Alert({k})" for k in range(1, lvls + 1))
-              + ", Horizontal Separation, Vertical Separation, Horizontal Closure Rate, Vertical Closure Rate, "
-                "Projected HMD, Projected VMD, Projected TCPA, Projected DCPA, Projected TCOA, "
-                "Projected TAUMOD (WCV*)\n"
-              + "[s],,,," + ", [s]" * lvls + f", [{uh}], [{uv}], [{uhs}], [{uvs}], [{uh}], [{uv}], [s], [{uh}], [s], [s]\n")
-    with open(path, "wb") as f:
-        f.write(header.encode())
-        if n:
-            f.write(csvbytes.table(cells))
+    return csvbytes.table(cells)
 
 
 def alerting_command(conf: str, daa: str, out: str | None, nohys: bool, ownship: str | None) -> AlertingResult:
