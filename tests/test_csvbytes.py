@@ -41,3 +41,11 @@ def test_rows_join_integer_string_and_number_cells(ints, names):
     x = np.linspace(-3.25, 7.5, n)
     text = csvbytes.table([csvbytes.integers(np.array(ints)), csvbytes.strings(names), csvbytes.fixed6(x)]).decode()
     assert text.split("\n")[:-1] == [f"{i}, {s}, {reference(v)}" for i, s, v in zip(ints, names, x)]
+
+
+@given(st.lists(st.text(min_size=1, max_size=9).filter(lambda s: "\x00" not in s), min_size=1, max_size=30))
+def test_string_cells_are_utf8_from_lists_and_str_arrays(names):
+    expected = [n.encode() for n in names]
+    for values in (names, np.array(names)):
+        chars, keep = csvbytes.strings(values)
+        assert [bytes(row[k]) for row, k in zip(chars, keep)] == expected

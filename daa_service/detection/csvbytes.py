@@ -39,17 +39,24 @@ def integers(x: np.ndarray) -> Cell:
 
 
 # Digits and trailing zeros of 0…999: a few kilobytes that stay in cache, so a six-digit group is two gathers
-# (a million-entry table would be as fast to index but miss the cache on every row).
+# (a million-entry table would be as fast to index but miss the cache on every row). Each entry's three digit
+# characters are packed in one uint32, because numpy gathers a 1-D word array several times faster than rows
+# of a 2-D byte table.
 _D3 = ((np.arange(1000)[:, None] // np.array([100, 10, 1])[None, :]) % 10).astype(np.uint8) + _ZERO
+_P3 = np.zeros((1000, 4), np.uint8)
+_P3[:, :3] = _D3
+_P3 = _P3.view(np.uint32).ravel()
 _TZ3 = np.array([3 if v == 0 else len(f"{v:03d}") - len(f"{v:03d}".rstrip("0")) for v in range(1000)], np.int8)
+_SIX = [0, 1, 2, 4, 5, 6]  # the digit bytes of two packed words
 
 
 def _six_digits(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Zero-padded digits (N, 6) of 0 ≤ v < 10⁶, and how many trailing zeros they end with."""
     hi, lo = np.divmod(v, 1000)
-    digits = np.empty((len(v), 6), np.uint8)
-    digits[:, :3] = _D3[hi]
-    digits[:, 3:] = _D3[lo]
+    packed = np.empty((len(v), 2), np.uint32)
+    packed[:, 0] = _P3[hi]
+    packed[:, 1] = _P3[lo]
+    digits = packed.view(np.uint8).reshape(len(v), 8)[:, _SIX]
     return digits, np.where(lo == 0, 3 + _TZ3[hi], _TZ3[lo])
 
 
@@ -57,7 +64,8 @@ def fixed6(x: np.ndarray) -> Cell:
     x = np.asarray(x, dtype=float)
     n = len(x)
     finite = np.isfinite(x)
-    xf = np.where(finite, x, 0.0)
+    all_finite = bool(finite.all())
+    xf = x if all_finite else np.where(finite, x, 0.0)
     m = np.rint(np.abs(xf) * 1e6).astype(np.int64)
     neg = (xf < 0) & (m != 0)
     ip, fp = np.divmod(m, 1_000_000)
@@ -78,7 +86,7 @@ def fixed6(x: np.ndarray) -> Cell:
     frac, trailing = _six_digits(fp)
     chars[:, 2 + width:] = frac
     keep[:, 2 + width:] = np.arange(6)[None, :] < np.maximum(1, 6 - trailing)[:, None]
-    if not finite.all():
+    if not all_finite:
         chars, keep = _specials(x, chars, keep)
     return chars, keep
 
@@ -99,8 +107,13 @@ def _specials(x: np.ndarray, chars: np.ndarray, keep: np.ndarray) -> Cell:
 
 
 def strings(values) -> Cell:
-    arr = np.asarray([str(v) for v in values] if not isinstance(values, np.ndarray) or values.dtype == object
-                     else values, dtype="S")
+    """UTF-8 text cells. A numpy str array of ASCII text is read straight from its UCS-4 code points."""
+    if isinstance(values, np.ndarray) and values.dtype.kind == "U" and len(values) and values.dtype.itemsize:
+        codes = np.ascontiguousarray(values).view(np.uint32).reshape(len(values), -1)
+        if int(codes.max()) < 128:
+            chars = codes.astype(np.uint8)
+            return chars, chars != 0
+    arr = np.asarray([str(v).encode() for v in values], dtype="S")
     width = max(arr.dtype.itemsize, 1)
     chars = np.frombuffer(arr.tobytes(), np.uint8).reshape(len(arr), width) if len(arr) else \
         np.zeros((0, width), np.uint8)

@@ -47,13 +47,9 @@ def relative(enc: Encounter, own: np.ndarray, tr: np.ndarray) -> tuple[np.ndarra
     """Ownship − intruder s, v in each row's ownship frame, for rows (own row, traffic row) of ``enc``."""
     # DAIDALUS works in air velocities: the ownship's wind (ground − air) is applied to every aircraft.
     ve, vn = enc.v_east, enc.v_north
-    if enc.air_east is not None:
-        wind_e = enc.v_east[own] - enc.air_east[own]
-        wind_n = enc.v_north[own] - enc.air_north[own]
-        own_ve, own_vn = enc.air_east[own], enc.air_north[own]
-        tr_ve, tr_vn = ve[tr] - wind_e, vn[tr] - wind_n
-    else:
-        own_ve, own_vn, tr_ve, tr_vn = ve[own], vn[own], ve[tr], vn[tr]
+    own_e, own_n = (enc.air_east, enc.air_north) if enc.air_east is not None else (ve, vn)
+    wind_e, wind_n = ve[own] - own_e[own], vn[own] - own_n[own]
+    tr_ve, tr_vn = ve[tr] - wind_e, vn[tr] - wind_n
 
     def state(rows: np.ndarray, ref: np.ndarray, v_e: np.ndarray, v_n: np.ndarray):
         if enc.latlon:
@@ -63,9 +59,10 @@ def relative(enc: Encounter, own: np.ndarray, tr: np.ndarray) -> tuple[np.ndarra
         vel = np.stack([v_e, v_n, enc.v_up[rows]], axis=-1)
         return pos, vel
 
-    so, vo = state(own, own, own_ve, own_vn)
+    steps, at = np.unique(own, return_inverse=True)  # one ownship per time step: project it once per step
+    so, vo = state(steps, steps, own_e[steps], own_n[steps])
     si, vi = state(tr, own, tr_ve, tr_vn)
-    return so - si, vo - vi
+    return so[at] - si, vo[at] - vi
 
 
 def run(enc: Encounter, cfg: AlertingConfig, ownship: str | None = None) -> AlertingResult:
@@ -88,7 +85,8 @@ def run(enc: Encounter, cfg: AlertingConfig, ownship: str | None = None) -> Aler
     s, v, raw, ttv = (np.concatenate(parts) for parts in zip(*chunks.map_rows(raw_levels, len(t))))
     filters = AlertFilterBank(cfg)
     names = enc.names
-    traffic_names, which = np.unique(names[tr].astype(str), return_inverse=True)
+    traffic = names[tr].astype(str)
+    traffic_names, which = np.unique(traffic, return_inverse=True)
     slot = filters.slots(traffic_names)[which]  # one slot per traffic aircraft, looked up once
     level = np.empty(len(t), dtype=int)
     bounds = np.flatnonzero(np.diff(t) != 0) + 1  # rows come grouped by time step
@@ -97,7 +95,7 @@ def run(enc: Encounter, cfg: AlertingConfig, ownship: str | None = None) -> Aler
             level[rows] = filters.update_slots(slot[rows], raw[rows], float(t[rows[0]]))
     valid = (alerter_idx >= 1) & (alerter_idx <= len(cfg.alerters))
     level = np.where(valid, level, -1)
-    return AlertingResult(t, names[own], names[tr], alerter_idx, level, ttv, s, v)
+    return AlertingResult(t, names[own].astype(str), traffic, alerter_idx, level, ttv, s, v)
 
 
 # -- output ----------------------------------------------------------------------------------------------------
