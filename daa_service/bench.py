@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import subprocess
+import sys
 import time
 
 import numpy as np
@@ -98,8 +100,9 @@ def main(args: argparse.Namespace) -> int:
         else:
             print(f"alerting: {result['us_per_intruder_step']:.2f} µs per intruder-step for the whole command "
                   f"({result['intruders']} intruders × {result['steps']} steps, read + alert + write CSV in "
-                  f"{result['seconds']:.3f} s); DaidalusAlerting (C++) ≈ 33 µs, target ≤ "
-                  f"{result['target_us_per_intruder_step']} µs")
+                  f"{result['seconds']:.3f} s on {result['threads']} thread(s), {result['cpu_seconds']:.3f} s of CPU); "
+                  f"DaidalusAlerting (C++) ≈ 33 µs, target ≤ {result['target_us_per_intruder_step']} µs. As a fresh "
+                  f"process, start-up included: {result['process_seconds']:.2f} s")
         return 0
     if args.what == "decide":
         r = bench_decide(args.law or "adrc")
@@ -177,8 +180,9 @@ def synthetic_daa(path, intruders: int = 200, steps: int = 121, seed: int = 7) -
     write_daa(path, names, t_col, lat, lon, alt, c_ve, c_vn, c_vu)
 
 
-def bench_alerting(daa_path: str | None, conf: str | None, repeats: int = 3) -> dict:
-    """The whole `daa-service alerting` command (read .daa, alert, write CSV) per intruder-step, best of N."""
+def bench_alerting(daa_path: str | None, conf: str | None, repeats: int = 5) -> dict:
+    """The whole `daa-service alerting` command (read .daa, alert, write CSV) per intruder-step, best of N in
+    this process (with the CPU time its threads used), and once as a fresh process for the fixed start-up cost."""
     import tempfile
     from importlib import resources
     from pathlib import Path
@@ -191,17 +195,28 @@ def bench_alerting(daa_path: str | None, conf: str | None, repeats: int = 3) -> 
         synthetic_daa(daa_path)
     if conf is None:
         conf = str(resources.files("daa_service.presets").joinpath("alerting/DO_365A.conf"))
-    best = math.inf
+    best, best_cpu = math.inf, math.inf
     rows = 0
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         res = alerting_command(conf, daa_path, str(tmp / "out.csv"), False, None)
-        best = min(best, time.perf_counter() - t0)
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        if wall < best:
+            best, best_cpu = wall, cpu
         rows = len(res.level)
+    # The same command as a fresh process, interpreter and imports included (a fixed cost, not per row).
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "daa_service", "alerting", "--conf", conf, daa_path, "-o",
+                    str(tmp / "out_process.csv")], check=True, capture_output=True)
+    process_s = time.perf_counter() - t0
     intruders = len(set(res.traffic.tolist()))
     steps = len(set(res.time_s.tolist()))
+    from .detection import chunks
+
     return {"file": daa_path, "intruders": intruders, "steps": steps, "rows": rows,
             "us_per_intruder_step": round(best / rows * 1e6, 3), "seconds": round(best, 4),
+            "cpu_seconds": round(best_cpu, 4), "threads": chunks.workers(),
+            "process_seconds": round(process_s, 3),
             "daidalus_cpp_us_per_intruder_step": 33.0, "target_us_per_intruder_step": round(33.0 / 6, 2)}
 
 

@@ -148,3 +148,20 @@ def test_comment_lines_inside_the_rows_keep_line_numbers_right(tmp_path):
         daidalus.read_daa(write(tmp_path, "bad.daa", text))
     good = daidalus.read_daa(write(tmp_path, "good.daa", GOOD_DAA.replace("\nIntr", "\n# a note\n\nIntr")))
     assert list(good.names) == list(daidalus.read_daa(write(tmp_path, "plain.daa", GOOD_DAA)).names)
+
+
+def test_chunked_threads_write_the_same_bytes_as_one_pass(tmp_path, monkeypatch):
+    from daa_service.bench import synthetic_daa
+    from daa_service.detection import chunks
+    from daa_service.detection.daidalus_alerting import alerting_command
+
+    daa = tmp_path / "t.daa"
+    synthetic_daa(daa, intruders=30, steps=40)
+    conf = str(REF / "configs" / "DO_365A_no_SUM.conf")
+    monkeypatch.setattr(chunks, "workers", lambda: 1)
+    alerting_command(conf, str(daa), str(tmp_path / "one.csv"), False, None)
+    monkeypatch.setattr(chunks, "workers", lambda: 3)
+    monkeypatch.setattr(chunks, "MIN_ROWS", 100)
+    assert len(chunks.row_slices(30 * 40)) == 3
+    alerting_command(conf, str(daa), str(tmp_path / "three.csv"), False, None)
+    assert (tmp_path / "three.csv").read_bytes() == (tmp_path / "one.csv").read_bytes()

@@ -26,13 +26,13 @@ def workers() -> int:
     return max(1, min(4, cpus))
 
 
-def row_slices(n: int, min_rows: int = MIN_ROWS) -> list[slice]:
-    k = max(1, min(workers(), n // min_rows))
+def row_slices(n: int, min_rows: int | None = None) -> list[slice]:
+    k = max(1, min(workers(), n // (min_rows or MIN_ROWS)))
     edges = [n * i // k for i in range(k + 1)]
     return [slice(a, b) for a, b in zip(edges, edges[1:])]
 
 
-def map_rows(fn: Callable[[slice], T], n: int, min_rows: int = MIN_ROWS) -> list[T]:
+def map_rows(fn: Callable[[slice], T], n: int, min_rows: int | None = None) -> list[T]:
     """``fn`` over consecutive row slices covering range(n), in parallel when there are enough rows."""
     global _pool
     slices = row_slices(n, min_rows)
