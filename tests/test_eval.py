@@ -9,6 +9,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from daa_service import config as config_mod
 from daa_service.cli import main
@@ -261,3 +263,13 @@ def test_an_encounters_flight_does_not_depend_on_its_batch(cfg):
     np.testing.assert_allclose(alone.pos_m, together.pos_m, rtol=0, atol=1e-9)
     assert [(e.t_s, e.kind) for e in alone.events] == [(e.t_s, e.kind) for e in together.events]
     assert alone.takeovers == together.takeovers >= 1 and alone.decisions == together.decisions  # it avoided
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(2, 60), st.integers(1, 120), st.floats(0.0, 800.0), st.integers(0, 2 ** 32 - 1))
+def test_max_lateral_deviation_is_exactly_the_all_pairs_maximum(n_path, n_pos, wander, seed):
+    rng = np.random.default_rng(seed)
+    path = np.cumsum(rng.normal(0, 30, (n_path, 3)), axis=0)  # a random polyline
+    along = path[np.minimum(np.arange(n_pos) * n_path // n_pos, n_path - 1)]
+    pos = along + rng.normal(0, 1, (n_pos, 3)) * rng.uniform(0, wander)  # flown near it, sometimes far off
+    assert metrics.max_lateral_deviation(pos, path) == metrics.lateral_deviation(pos, path).max()

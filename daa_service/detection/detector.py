@@ -6,6 +6,8 @@ avoid, and a "clear" test for handing back. Pure: state is only the alert filter
 
 from __future__ import annotations
 
+import functools
+
 from dataclasses import dataclass, fields, is_dataclass
 from importlib import resources
 from pathlib import Path
@@ -189,6 +191,13 @@ def alerter_path(name_or_path: str) -> Path:
     return Path(name_or_path)
 
 
+@functools.lru_cache(maxsize=16)
+def _load_conf_cached(path: str, mtime_ns: int) -> AlertingConfig:
+    """An alerter read once per file version: fast-time evaluation makes a detector per encounter, and the
+    config is frozen data, safe to share."""
+    return load_conf(path)
+
+
 def make_detector(cfg: DetectionConfig) -> Detector:
     if cfg.alerter == "cylinder":
         return CylinderDetector(cfg)
@@ -196,7 +205,7 @@ def make_detector(cfg: DetectionConfig) -> Detector:
     if not path.is_file():
         raise ConfigError(f"key 'detection.alerter': got {cfg.alerter!r}, expected 'cylinder', one of "
                           f"{', '.join(PRESETS)} or a DAIDALUS .conf file")
-    alerting = load_conf(path)
+    alerting = _load_conf_cached(str(path.resolve()), path.stat().st_mtime_ns)
     if cfg.avoid_at_level > alerting.alerters[0].most_severe:
         raise ConfigError(f"key 'detection.avoid_at_level': got {cfg.avoid_at_level}, expected at most "
                           f"{alerting.alerters[0].most_severe} for alerter {cfg.alerter}")

@@ -72,7 +72,6 @@ def unequipped_metrics(enc: Encounter) -> metrics.PairMetrics:
 def flight_row(enc: Encounter, law: str, flight: Flight, avoid_level: int, unequipped: metrics.PairMetrics) -> dict:
     m = _pair_rows(enc, flight.t_s, flight.pos_m, flight.vel_mps)
     nominal_pos, _ = enc.ownship.at(flight.t_s)
-    deviation = metrics.lateral_deviation(flight.pos_m, enc.ownship.pos_m)
     alerted = bool(np.any(flight.max_level >= avoid_level))
     rejoin = REJOIN_UNKNOWN
     if flight.handback_t_s is not None and flight.rejoin_t_s is not None:
@@ -82,7 +81,7 @@ def flight_row(enc: Encounter, law: str, flight: Flight, avoid_level: int, unequ
         "min_horizontal_m": m.min_horizontal_m, "vertical_at_min_m": m.vertical_at_min_m,
         "min_slant_m": m.min_slant_m, "nmac": m.nmac, "lowc_suas": m.lowc_suas, "lowc_dwc": m.lowc_dwc,
         "alerted": alerted, "takeovers": flight.takeovers, "unnecessary_alert": alerted and not unequipped.lowc_suas,
-        "max_lateral_deviation_m": float(deviation.max()) if len(deviation) else 0.0,
+        "max_lateral_deviation_m": metrics.max_lateral_deviation(flight.pos_m, enc.ownship.pos_m),
         "extra_path_m": metrics.extra_path_m(flight.pos_m, nominal_pos),
         "time_to_rejoin_s": rejoin,
         "unequipped_min_horizontal_m": unequipped.min_horizontal_m,

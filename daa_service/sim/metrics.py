@@ -119,6 +119,33 @@ def lateral_deviation(pos: np.ndarray, path: np.ndarray) -> np.ndarray:
     return dist.min(axis=0)
 
 
+def max_lateral_deviation(pos: np.ndarray, path: np.ndarray, window: int = 6) -> float:
+    """``lateral_deviation(pos, path).max()`` without the all-pairs distance matrix (exact, not approximate).
+
+    A point's distance to the few segments around its own index bounds its true distance from above; the
+    points are then settled in order of that bound, exactly, until the next bound cannot beat the best found.
+    """
+    if len(pos) == 0:
+        return 0.0
+    if len(path) < 2:
+        return float(lateral_deviation(pos, path).max()) if len(path) else 0.0
+    nseg = len(path) - 1
+    idx = np.minimum(np.arange(len(pos)) * nseg // max(len(pos) - 1, 1), nseg - 1)
+    near = np.clip(idx[:, None] + np.arange(-window, window + 1)[None, :], 0, nseg - 1)
+    a, d = path[near, :2], (path[near + 1] - path[near])[..., :2]
+    p = pos[:, None, :2]
+    s = np.clip(np.sum((p - a) * d, axis=2) / np.maximum(np.sum(d * d, axis=2), 1e-12), 0.0, 1.0)
+    bound = np.linalg.norm(p - (a + s[..., None] * d), axis=2).min(axis=1)
+    order = np.argsort(-bound)
+    best = -1.0
+    for start in range(0, len(order), 16):
+        batch = order[start:start + 16]
+        if bound[batch[0]] <= best:
+            break
+        best = max(best, float(lateral_deviation(pos[batch], path).max()))
+    return best
+
+
 def extra_path_m(pos: np.ndarray, nominal: np.ndarray) -> float:
     """Extra distance flown: the equipped path plus the way back to where the nominal flight ended, minus the
     nominal path (0 when it flew the nominal)."""

@@ -145,13 +145,21 @@ class TrackManager:
     def _associate(self, reports: list[TrafficReport], ownship: OwnshipState | None) -> list[tuple]:
         """Place and associate every report, start tracks and update constant-velocity ones; the IMM updates are
         returned to be done together (one per track: a second report for a track first flushes the others)."""
+        reports = self._prepare(reports, ownship)
+        return self._associate_placed(reports, self._place(reports))
+
+    def _prepare(self, reports: list[TrafficReport], ownship: OwnshipState | None) -> list[TrafficReport]:
+        """Settle the frame (re-anchor near the ownship, or anchor at the first report); the reports in time order."""
         if ownship is not None:
             self._maybe_reanchor(ownship)
         reports = sorted(reports, key=lambda r: r.t_s)
         if reports and self.anchor is None:
             self.anchor = geo.Anchor(reports[0].lat_deg, reports[0].lon_deg, reports[0].alt_m)
+        return reports
+
+    def _associate_placed(self, reports: list[TrafficReport], placed: np.ndarray) -> list[tuple]:
         batch: dict[str, tuple] = {}
-        for report, ned in zip(reports, self._place(reports)):
+        for report, ned in zip(reports, placed):
             z, h, r = self._measure(report, ned)
             track = self.associator.associate(report, self.tracks, self.gate, z, h, r)
             if track is not None and track.key in batch:
@@ -339,6 +347,38 @@ def step_many(managers: list[TrackManager], now_s: list[float], reports: list[li
               ownships: list[OwnshipState | None]) -> list[list[str]]:
     """``step`` for many trackers at once (fast-time evaluation: one per encounter, configured alike, each at its
     own ``now``): each associates its own reports, the IMM updates of all of them run as one vectorised step."""
-    pending = [(m, it) for m, rep, own in zip(managers, reports, ownships) for it in m._associate(rep, own)]
+    _remember_ownships(managers, ownships)
+    prepared = [m._prepare(rep, own) for m, rep, own in zip(managers, reports, ownships)]
+    placed = _place_many(managers, prepared)
+    pending = [(m, it) for m, rep, ned in zip(managers, prepared, placed) for it in m._associate_placed(rep, ned)]
     _update_imm_many(pending)
     return [m._sweep(t) for m, t in zip(managers, now_s)]
+
+
+def _anchors(anchors: list[geo.Anchor]) -> geo.Anchor:
+    return geo.Anchor(np.array([a.lat_deg for a in anchors]), np.array([a.lon_deg for a in anchors]),
+                      np.array([a.alt_m for a in anchors]))
+
+
+def _remember_ownships(managers: list[TrackManager], ownships: list[OwnshipState | None]) -> None:
+    """Every anchored tracker's ownship position in its frame, in one geodetic conversion (what
+    ``ownship_local`` would compute one by one)."""
+    todo = [(m, o) for m, o in zip(managers, ownships) if o is not None and m.anchor is not None]
+    if not todo:
+        return
+    n, e, d = geo.to_ned(_anchors([m.anchor for m, _ in todo]), np.array([o.lat_deg for _, o in todo]),
+                         np.array([o.lon_deg for _, o in todo]), np.array([o.alt_msl_m for _, o in todo]))
+    for (m, o), ned in zip(todo, np.column_stack([n, e, d])):
+        m._own_local = (o, m.anchor, ned)
+
+
+def _place_many(managers: list[TrackManager], reports: list[list[TrafficReport]]) -> list[np.ndarray]:
+    """``_place`` for many trackers in one geodetic conversion, each report in its own tracker's frame."""
+    counts = [len(r) for r in reports]
+    flat = [r for rs in reports for r in rs]
+    if not flat:
+        return [np.zeros((0, 3)) for _ in reports]
+    anchors = _anchors([m.anchor for m, c in zip(managers, counts) for _ in range(c)])
+    ned = np.column_stack(geo.to_ned(anchors, np.array([r.lat_deg for r in flat]), np.array([r.lon_deg for r in flat]),
+                                     np.array([r.alt_m for r in flat])))
+    return np.split(ned, np.cumsum(counts)[:-1])
