@@ -117,15 +117,17 @@ class Decider:
         """The velocity the vehicle will fly once handed back (the one it had at take-over), while avoiding."""
         return self._resume_velocity
 
-    def step(self, snap: Snapshot, raw: object | None = None, resume_raw: object | None = None) -> Decision:
+    def step(self, snap: Snapshot, raw: object | None = None, resume_raw: object | None = None,
+             levels: np.ndarray | None = None) -> Decision:
         """``raw``: the detector's raw result for the snapshot's pairs at the ownship's velocity, and
-        ``resume_raw`` at the resume velocity, when computed ahead (batched in fast time); else computed here."""
+        ``resume_raw`` at the resume velocity, when computed ahead (batched in fast time); else computed here.
+        ``levels``: the pairs' filtered alert levels, when filtered ahead (batched over many deciders)."""
         now = snap.t_s
         own_v = snap.own_velocity_mps
         if raw is None:
             raw = self.detector.raw(snap.rel_position_m, snap.velocity_mps - own_v, snap.position_cov,
                                     snap.velocity_cov)
-        a = self.detector.assess(now, snap.keys, snap.rel_position_m, snap.velocity_mps - own_v, raw)
+        a = self.detector.assess(now, snap.keys, snap.rel_position_m, snap.velocity_mps - own_v, raw, levels)
         ranked = threats(snap, a)
         conflict = a.levels >= a.avoid_level
         if not self.avoiding:

@@ -47,8 +47,9 @@ class Detector(Protocol):
         ``*_cov``: each track's (N, 3, 3) position and velocity covariance, for sensor-uncertainty mitigation."""
 
     def assess(self, now_s: float, keys: tuple[str, ...], rel_pos: np.ndarray, rel_vel: np.ndarray,
-               raw: object | None = None) -> Assessment:
-        """``rel_*``: intruder − ownship, NED, (N, 3); ``raw`` precomputed for exactly these pairs, if given."""
+               raw: object | None = None, levels: np.ndarray | None = None) -> Assessment:
+        """``rel_*``: intruder − ownship, NED, (N, 3); ``raw`` precomputed for exactly these pairs, if given;
+        ``levels``: these keys' levels already filtered (by ``filters``, batched over many detectors)."""
 
     def clear(self, rel_pos: np.ndarray, rel_vel: np.ndarray, raw: object | None = None) -> np.ndarray:
         """True where the pair is clear with margin (used on the resume velocity before handing back)."""
@@ -60,17 +61,16 @@ class Detector(Protocol):
         """Drop the memory of intruders that are gone."""
 
 
-_FIELDS: dict[type, tuple[str, ...]] = {}
+_FIELDS: dict[type, tuple[tuple[str, bool], ...]] = {}
 
 
 def take(raw, rows: slice):
     """Rows of a ``raw`` result (a dataclass of per-pair arrays, possibly nested)."""
     cls = type(raw)
-    names = _FIELDS.get(cls)
-    if names is None:
-        names = _FIELDS[cls] = tuple(f.name for f in fields(raw))
-    parts = [getattr(raw, n) for n in names]
-    return cls(*[take(x, rows) if is_dataclass(x) else x[rows] for x in parts])
+    layout = _FIELDS.get(cls)
+    if layout is None:  # which fields nest, found once per class
+        layout = _FIELDS[cls] = tuple((f.name, is_dataclass(getattr(raw, f.name))) for f in fields(raw))
+    return cls(*[take(getattr(raw, n), rows) if nested else getattr(raw, n)[rows] for n, nested in layout])
 
 
 _RELEASE_MARGIN = 1.5
@@ -97,7 +97,9 @@ class CylinderDetector:
     def raw(self, rel_pos, rel_vel, pos_cov=None, vel_cov=None) -> Cpa:
         return horizontal_cpa(rel_pos, rel_vel, self._cfg.lookahead_s)
 
-    def assess(self, now_s, keys, rel_pos, rel_vel, raw: Cpa | None = None) -> Assessment:
+    filters = None  # the cylinder keeps no memory
+
+    def assess(self, now_s, keys, rel_pos, rel_vel, raw: Cpa | None = None, levels=None) -> Assessment:
         c = self._cfg
         cpa = raw if raw is not None else self.raw(rel_pos, rel_vel)
         conflict = cylinder_conflict(cpa, rel_pos, c.horizontal_protection_m, c.vertical_protection_m)
@@ -138,7 +140,7 @@ class AlerterDetector:
         self.alerter = alerting.alerters[0]
         self.avoid_level = avoid_at_level or self.alerter.corrective_level(alerting.corrective_region)
         self.name = name or self.alerter.name
-        self._filters = AlertFilterBank(alerting)
+        self.filters = AlertFilterBank(alerting)
 
     @property
     def lookahead_s(self) -> float:
@@ -156,9 +158,11 @@ class AlerterDetector:
         lv = assess(self.alerter, s, v, self.cfg.lookahead_s, detectors)
         return AlerterRaw(lv.levels, lv.time_to_volume_s, horizontal_cpa(rel_pos, rel_vel, self.cfg.lookahead_s))
 
-    def assess(self, now_s, keys, rel_pos, rel_vel, raw: AlerterRaw | None = None) -> Assessment:
+    def assess(self, now_s, keys, rel_pos, rel_vel, raw: AlerterRaw | None = None,
+               levels: np.ndarray | None = None) -> Assessment:
         raw = raw if raw is not None else self.raw(rel_pos, rel_vel)
-        levels = self._filters.update(keys, raw.levels, now_s) if len(keys) else raw.levels
+        if levels is None:
+            levels = self.filters.update(keys, raw.levels, now_s) if len(keys) else raw.levels
         lvl = self.alerter.levels[self.avoid_level - 1]
         return Assessment(levels, raw.time_to_volume_s[:, self.avoid_level - 1], raw.cpa, self.avoid_level,
                           f"{self.name} level {self.avoid_level} ({lvl.region}, {lvl.alerting_time_s:g} s)")
@@ -181,7 +185,7 @@ class AlerterDetector:
         return assess(self.alerter, s, v, self.cfg.lookahead_s).levels
 
     def forget(self, keys) -> None:
-        self._filters.forget(keys)
+        self.filters.forget(keys)
 
 
 def alerter_path(name_or_path: str) -> Path:

@@ -24,6 +24,7 @@ from .. import config as config_mod
 from .. import geo
 from ..commander import Commander, ModeAck, SendSetpoint, SetMode
 from ..config import Config
+from ..detection.alerting import AlertFilterBank
 from ..detection.cpa import horizontal_cpa
 from ..detection.detector import take
 from ..decision import Decider, Decision, snapshot_from_tracks
@@ -199,6 +200,9 @@ def fly_many(encs: list[Encounter], cfg: Config, spec: LoopSpec, rngs: list[np.r
                              int(math.floor((enc.t1_s - enc.t0_s) / tick_dt + 1e-9)) + 1))
     m = len(worlds)
     detector = worlds[0].decider.detector  # raw geometry only: every world's detector is configured alike
+    # One alert-filter bank for every world (keys (world, track)): per-key rows are independent, so one
+    # vectorised update per tick filters exactly as each decider's own bank would.
+    bank = AlertFilterBank(detector.cfg) if detector.filters is not None else None
     screen_m = detector.reach_m + spec.screen_margin_m
     t0 = np.array([e.t0_s for e in encs])
     top_speed = np.array([w.cfg.resolution.max_speed_mps for w in worlds])
@@ -255,6 +259,8 @@ def fly_many(encs: list[Encounter], cfg: Config, spec: LoopSpec, rngs: list[np.r
         for i, gone in zip(live, step_many([worlds[i].tracker for i in live], [float(now[i]) for i in live],
                                            batches, [owns[i] for i in live])):
             worlds[i].decider.detector.forget(gone)
+            if bank is not None and gone:
+                bank.forget([(i, key) for key in gone])
         # Every world's tracks at its own "now" (one per world; the lockstep keeps their offsets fixed)
         views = {}
         for t_now in np.unique(now[live]):
@@ -268,8 +274,9 @@ def fly_many(encs: list[Encounter], cfg: Config, spec: LoopSpec, rngs: list[np.r
         resuming = [i for i in deciding if worlds[i].decider.avoiding]
         resume_raws = dict(zip(resuming, _batched_raw(
             detector, [(views[i], views[i].velocity_mps - worlds[i].decider.resume_velocity) for i in resuming])))
-        decisions = {i: worlds[i].decider.step(snapshot_from_tracks(views[i], owns[i]), raw, resume_raws.get(i))
-                     for i, raw in zip(deciding, raws)}
+        filtered = _filtered_levels(bank, deciding, views, raws, now) if bank is not None else {}
+        decisions = {i: worlds[i].decider.step(snapshot_from_tracks(views[i], owns[i]), raw, resume_raws.get(i),
+                                               filtered.get(i)) for i, raw in zip(deciding, raws)}
         for i in live:
             w, tn = worlds[i], float(now[i])
             decision = decisions.get(i)
@@ -309,6 +316,19 @@ def fly_many(encs: list[Encounter], cfg: Config, spec: LoopSpec, rngs: list[np.r
                               rec_level[i, :n], w.takeovers, w.handback_t, w.rejoin_t, list(w.commander.events),
                               w.decisions))
     return flights
+
+
+def _filtered_levels(bank: AlertFilterBank, deciding: list[int], views: dict, raws: list,
+                     now: np.ndarray) -> dict[int, np.ndarray]:
+    """Every deciding world's alert levels through the shared filter bank, in one update."""
+    keys = [(i, key) for i in deciding for key in views[i].keys]
+    if not keys:
+        return {}
+    counts = [len(views[i].keys) for i in deciding]
+    t = np.repeat(now[deciding], counts)
+    levels = bank.update_slots(bank.slots(keys), np.concatenate([r.levels for r in raws]), t)
+    bounds = np.concatenate([[0], np.cumsum(counts)])
+    return {i: levels[a:b] for i, a, b in zip(deciding, bounds[:-1], bounds[1:])}
 
 
 def _batched_raw(detector, pairs: list) -> list:
