@@ -170,6 +170,10 @@ class StackedImm:
         self._mix()
         self._combine()
 
+    def assign(self, xs, ps, mu, cbar, omega, x, p) -> None:
+        """``set`` with the mixing and the combination already computed (for many filters at once)."""
+        self.xs, self.ps, self.mu, self.cbar, self.omega, self.x, self.P = xs, ps, mu, cbar, omega, x, p
+
     def predict(self, fs: np.ndarray, q: np.ndarray) -> None:
         """``fs``: each mode's transition (M, 6, 6); ``q``: the process noise (6, 6)."""
         xs, ps = imm_predict(self.xs[None], self.ps[None], self.omega[None], fs[None], q[None])
@@ -215,10 +219,15 @@ def imm_gated_updates(filters: list["TrackFilter"], t_s: np.ndarray, z: np.ndarr
     pp = np.where(moving[:, None, None, None], pp, ps)
     xu, pu, mu_u, d2 = imm_update(xp, pp, cbar, z, h, r)
     accepted = d2[:, 0] <= threshold
-    for i in np.flatnonzero(accepted):
-        imms[i].set(xu[i], pu[i], mu_u[i])
-        if moving[i]:
-            filters[i].t_s = float(t_s[i])
+    take = np.flatnonzero(accepted)
+    if len(take):
+        xu, pu, mu_u = xu[take], pu[take], mu_u[take]
+        cbar_u, omega_u = imm_mix(mu_u, trans)  # what each filter's set() would compute, all at once
+        x_u, p_u = imm_combine(mu_u, xu, pu)
+        for k, i in enumerate(take.tolist()):
+            imms[i].assign(xu[k], pu[k], mu_u[k], cbar_u[k], omega_u[k], x_u[k], p_u[k])
+            if moving[i]:
+                filters[i].t_s = float(t_s[i])
     return accepted, d2[:, 0]
 
 
