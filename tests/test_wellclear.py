@@ -7,8 +7,8 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from daa_service.detection.wellclear import (FT, NMAC, NMI, SUAS_WELL_CLEAR, WcvTaumod, innermost_violated,
-                                             time_to_violation)
+from daa_service.detection.wellclear import (FT, NMAC, NMI, SUAS_WELL_CLEAR, WcvTaumod, almost_less,
+                                             innermost_violated, time_to_violation)
 
 DWC = WcvTaumod()  # DO-365 DWC: 0.66 nmi, 450 ft, 35 s, TCOA 0
 T = 120.0
@@ -104,3 +104,19 @@ def test_nmac_and_suas_volumes():
     assert SUAS_WELL_CLEAR.inside(s).tolist() == [True, True, False, False]
     assert innermost_violated(s).tolist() == [1, 2, -1, -1]
     assert SUAS_WELL_CLEAR.horizontal_m == pytest.approx(2000 * FT)
+
+
+@given(st.lists(st.floats(-20000, 20000), min_size=3, max_size=3),
+       st.lists(st.floats(-300, 300), min_size=3, max_size=3), st.floats(0.5, 74.0), st.booleans())
+def test_the_lookahead_interval_clipped_is_detection_within_the_alerting_time(s, v, horizon, level_flight):
+    """Alerting reuses the [0, lookahead] interval for each level's shorter alerting time (alerting.assess)."""
+    s, v = np.array([s]), np.array([v])
+    if level_flight:
+        v[0, 2] = 0.0
+    det = WcvTaumod()
+    t_in, t_out = det.interval(s, v, 0.0, 75.0)
+    a_in, a_out = det.interval(s, v, 0.0, horizon)
+    clipped = almost_less(t_in, np.minimum(t_out, horizon))
+    assert clipped[0] == almost_less(a_in, a_out)[0]
+    if clipped[0]:
+        assert t_in[0] == pytest.approx(a_in[0], abs=1e-9)

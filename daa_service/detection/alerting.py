@@ -178,8 +178,10 @@ def assess(alerter: Alerter, s: np.ndarray, v: np.ndarray, lookahead_s: float,
         det = detectors[i] if detectors is not None else lvl.detector
         t_in, t_out = det.interval(s, v, 0.0, lookahead_s)
         ttv[:, i] = np.where(almost_less(t_in, t_out), t_in, np.inf)
+        # Within the alerting time: the lookahead's violation interval clipped to it. Relative motion is straight,
+        # so the violation times form one interval and clipping equals detecting over [0, alerting time].
         horizon = min(lookahead_s, lvl.alerting_time_s)
-        a_in, a_out = det.interval(s, v, 0.0, horizon) if horizon != lookahead_s else (t_in, t_out)
+        a_in, a_out = (t_in, np.minimum(t_out, horizon)) if horizon != lookahead_s else (t_in, t_out)
         hit = almost_less(a_in, a_out) | det.violation(s, v)
         levels = np.where(hit, i + 1, levels)  # later (more severe) levels overwrite
     return LevelAssessment(levels, ttv)
