@@ -270,10 +270,13 @@ def fly_many(encs: list[Encounter], cfg: Config, spec: LoopSpec, rngs: list[np.r
                 views[i] = view
         may = _may_alert([views[i] for i in live], vel[live], screen_m, detector.lookahead_s)
         deciding = [i for i, near in zip(live, may) if near or worlds[i].decider.avoiding]
-        raws = _batched_raw(detector, [(views[i], views[i].velocity_mps - vel[i]) for i in deciding])
+        # The raw geometry at the ownship's velocity and, for worlds avoiding, at the velocity it will resume,
+        # in one vectorised call.
         resuming = [i for i in deciding if worlds[i].decider.avoiding]
-        resume_raws = dict(zip(resuming, _batched_raw(
-            detector, [(views[i], views[i].velocity_mps - worlds[i].decider.resume_velocity) for i in resuming])))
+        raws = _batched_raw(detector, [(views[i], views[i].velocity_mps - vel[i]) for i in deciding]
+                            + [(views[i], views[i].velocity_mps - worlds[i].decider.resume_velocity)
+                               for i in resuming])
+        raws, resume_raws = raws[:len(deciding)], dict(zip(resuming, raws[len(deciding):]))
         filtered = _filtered_levels(bank, deciding, views, raws, now) if bank is not None else {}
         decisions = {i: worlds[i].decider.step(snapshot_from_tracks(views[i], owns[i]), raw, resume_raws.get(i),
                                                filtered.get(i)) for i, raw in zip(deciding, raws)}
