@@ -252,7 +252,7 @@ def evaluate(paths: Iterable[str | Path], laws: Sequence[str], cfg: Config, out:
     workers = workers or max(1, (os.cpu_count() or 1))
     workers = min(workers, max(1, len(paths)))
     # Big chunks vectorise better (encounters fly in lockstep); a few per worker keep the progress bar moving.
-    size = chunk_size or max(1, min(300, math.ceil(len(paths) / (4 * workers))))
+    size = chunk_size or max(1, min(100, math.ceil(len(paths) / (4 * workers))))
     jobs = chunks(paths, laws, cfg, loop, seed, size)
     bar = Progress(len(paths)) if progress else None
     t0 = time.perf_counter()
