@@ -78,3 +78,27 @@ def test_just_enough_evasion_flies_a_constant_curvature_from_the_start():
     kappas = [row["curvature_per_m"] for row in r["rows"] if 0.05 < row["t_s"] < 3.0]
     assert max(kappas) - min(kappas) < 0.1 * r["design_curvature_per_m"]
     assert r["required_miss_m"] <= r["min_distance_m"] < r["required_miss_m"] + 1.0
+
+
+@pytest.mark.parametrize("name", ["perpendicular", "ndi", "adrc", "dg", "bluesky_mvp"])
+def test_every_law_steers_clear_of_a_hovering_drone(name):
+    """A hovering intruder (zero velocity: no tangent, γ = ∞ in the DG geometry) gets a finite escape that
+    keeps the required miss, flying each law's setpoints as velocities."""
+    from daa_service.config import ResolutionConfig
+    from daa_service.resolution import Encounter, bluesky_mvp, make_law
+
+    if name == "bluesky_mvp" and not bluesky_mvp.available():
+        pytest.skip("BlueSky not installed")
+    law = make_law(ResolutionConfig(law=name, required_miss_m=100.0, avoid_speed_mps=10.0))
+    law.reset()
+    own, vel, hover = np.array([0.0, 0.0]), np.array([10.0, 0.0]), np.array([600.0, 10.0])
+    dmin, dt = math.inf, 0.1
+    for k in range(900):
+        rel = hover - own
+        if float(rel @ -vel) < 0 and np.hypot(*rel) < 400.0:  # closing and near: the law flies
+            sp = law.resolve(k * dt, Encounter(np.r_[rel, 0.0], np.zeros(3), np.r_[vel, 0.0], 50.0))
+            vel = np.array([sp.vn_mps, sp.ve_mps])
+            assert np.all(np.isfinite(vel))
+        own = own + vel * dt
+        dmin = min(dmin, float(np.hypot(*(hover - own))))
+    assert dmin >= 90.0  # the required 100 m, less the lag of flying each setpoint for one tick

@@ -46,10 +46,18 @@ class Geometry:
     theta_as: float  # angle from t_a to t_s
 
 
+MIN_AIRCRAFT_SPEED_MPS = 0.05  # below this an aircraft is taken as creeping towards the UAV (γ large, finite)
+
+
 def geometry(r_vec, v_aircraft, speed_uav: float) -> Geometry:
     r_vec, v_aircraft = np.asarray(r_vec, float), np.asarray(v_aircraft, float)
+    t_s = unit(r_vec)
     va = float(np.linalg.norm(v_aircraft))
-    t_s, t_a = unit(r_vec), unit(v_aircraft)
+    if va < MIN_AIRCRAFT_SPEED_MPS:
+        # A hovering aircraft has no tangent and γ = ∞; the geometry of one creeping straight at the UAV is the
+        # same to within its speed, and keeps every equation finite.
+        v_aircraft, va = -t_s * MIN_AIRCRAFT_SPEED_MPS, MIN_AIRCRAFT_SPEED_MPS
+    t_a = v_aircraft / va
     return Geometry(float(np.linalg.norm(r_vec)), t_s, t_a, speed_uav / va, angle_between(t_a, t_s))
 
 
