@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import assume, given
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from daa_service.detection.cpa import horizontal_cpa
@@ -102,3 +102,24 @@ def test_every_law_steers_clear_of_a_hovering_drone(name):
         own = own + vel * dt
         dmin = min(dmin, float(np.hypot(*(hover - own))))
     assert dmin >= 90.0  # the required 100 m, less the lag of flying each setpoint for one tick
+
+
+_vec = st.one_of(st.just((0.0, 0.0, 0.0)), st.tuples(*[st.floats(-2000, 2000)] * 3))
+_vel = st.one_of(st.just((0.0, 0.0, 0.0)), st.tuples(*[st.floats(-80, 80)] * 3))
+
+
+@settings(max_examples=60, deadline=None)
+@given(_vec, _vel, _vel, st.sampled_from(["perpendicular", "ndi", "adrc", "dg"]))
+def test_every_law_answers_any_geometry_with_a_finite_setpoint(rel, v_int, v_own, name):
+    """Zero range, zero velocities, intruder right overhead, equal velocities: never an exception or a NaN."""
+    import warnings
+
+    from daa_service.config import ResolutionConfig
+    from daa_service.resolution import Encounter, make_law
+
+    law = make_law(ResolutionConfig(law=name))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a 0/0 on the way is a bug even when the answer comes out finite
+        for t in (0.0, 0.5, 1.0):
+            sp = law.resolve(t, Encounter(np.array(rel), np.array(v_int), np.array(v_own), 50.0))
+            assert np.all(np.isfinite([sp.vn_mps, sp.ve_mps, sp.vd_mps]))

@@ -36,9 +36,9 @@ def cad_tangents(r_vec: np.ndarray, v_aircraft: np.ndarray, speed_uav: float, dm
 
     Inside ``dm`` already, or with no solution of eq. 29 for a side, that side is missing.
     """
-    g = dg.geometry(r_vec, v_aircraft, speed_uav)
-    if g.r_m <= dm:
+    if float(np.hypot(*r_vec[:2])) <= dm:
         return {}
+    g = dg.geometry(r_vec, v_aircraft, speed_uav)
     theta_d = math.asin(dm / g.r_m)  # eq. (26)
     out = {}
     for side, sign in (("cw", -1.0), ("acw", 1.0)):
@@ -148,6 +148,8 @@ class AcEvasion:
                   dm: float) -> tuple[float, float] | None:
         """(κ, θε), or None when neither side has a solution (inside ``dm``, or no course at this speed)."""
         t_u = np.array([math.sin(heading), math.cos(heading)])
+        if float(np.hypot(*r_vec[:2])) <= dm:
+            return None  # inside the miss circle (or right above or below): no course grazes it
         if self.side is None:
             self.side = choose_side(cad_tangents(r_vec, v_aircraft, speed, dm), heading)
             if self.side is None:
