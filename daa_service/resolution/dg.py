@@ -56,21 +56,6 @@ def cad_tangents(r_vec: np.ndarray, v_aircraft: np.ndarray, speed_uav: float, dm
     return out
 
 
-def ac_tangents(r_vec: np.ndarray, v_aircraft: np.ndarray, speed_uav: float, dm: float, kappa_u: float,
-                start: dict[str, float] | None = None) -> dict[str, tuple[np.ndarray, float]]:
-    """The AC solutions for a UAV holding curvature κu: {side: (unit tangent now, θms)} for the sides that exist.
-
-    With κu = 0 these are ``cad_tangents``; ``start`` (θms by side, from the last call) warm-starts the search.
-    """
-    g = dg.geometry(r_vec, v_aircraft, speed_uav)
-    out = {}
-    for side in ("cw", "acw"):
-        sol = dg.avoidance_condition(g, kappa_u, dm, side, start_ms=(start or {}).get(side))
-        if sol is not None and sol.converged:
-            out[side] = (dg.unit(sol.triangle.t_u), sol.theta_ms)
-    return out
-
-
 @dataclass(slots=True)
 class DgGuidance:
     """The Lyapunov heading-error law with its memory of the previous desired heading."""
@@ -90,6 +75,10 @@ class DgGuidance:
         err = wrap(desired - heading)
         kappa = (rate + self.gain_per_s * err) / max(speed, 1e-3)  # eqs (53)–(54)
         return max(-self.kappa_max_per_m, min(self.kappa_max_per_m, kappa)), err
+
+    def forget_rate(self) -> None:
+        """The desired heading is about to jump (a new manoeuvre, a new κu): not a rate to follow."""
+        self._last_desired = self._last_t = None
 
 
 SIDE_TURN = {"acw": 1.0, "cw": -1.0}  # the turn (sign of κu) that goes with each side's solution
@@ -142,7 +131,11 @@ class AcEvasion:
 
     def reset(self) -> None:
         self.side, self.kappa_u, self._theta_ms = None, 0.0, None
-        self.guidance._last_desired = self.guidance._last_t = None
+        self.guidance.forget_rate()
+
+    def _just_enough(self, r_vec: np.ndarray, v_aircraft: np.ndarray, t_u: np.ndarray, speed: float,
+                     dm: float) -> float:
+        return needed_curvature(r_vec, v_aircraft, t_u, speed, dm, self.side, self.guidance.kappa_max_per_m)
 
     def curvature(self, t_s: float, r_vec: np.ndarray, v_aircraft: np.ndarray, heading: float, speed: float,
                   dm: float) -> tuple[float, float] | None:
@@ -154,15 +147,13 @@ class AcEvasion:
             self.side = choose_side(cad_tangents(r_vec, v_aircraft, speed, dm), heading)
             if self.side is None:
                 return None
-            self.kappa_u = needed_curvature(r_vec, v_aircraft, t_u, speed, dm, self.side,
-                                            self.guidance.kappa_max_per_m) if self.design_kappa_per_m is None \
+            self.kappa_u = self._just_enough(r_vec, v_aircraft, t_u, speed, dm) if self.design_kappa_per_m is None \
                 else SIDE_TURN[self.side] * self.design_kappa_per_m
         g = dg.geometry(r_vec, v_aircraft, speed)
         sol = dg.avoidance_condition(g, self.kappa_u, dm, self.side, start_ms=self._theta_ms)
         if sol is None or not sol.converged:
-            self.kappa_u = needed_curvature(r_vec, v_aircraft, t_u, speed, dm, self.side,
-                                            self.guidance.kappa_max_per_m)
-            self.guidance._last_desired = None  # a new κu moves t̂u at once: not a rate to follow
+            self.kappa_u = self._just_enough(r_vec, v_aircraft, t_u, speed, dm)
+            self.guidance.forget_rate()
             sol = dg.avoidance_condition(g, self.kappa_u, dm, self.side)
             if sol is None or not sol.converged:
                 self._theta_ms = None
