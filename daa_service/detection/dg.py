@@ -193,14 +193,15 @@ class AvoidanceSolution:
 
 
 def avoidance_condition(g: Geometry, kappa_u: float, dm: float, side: str, start_ms: float | None = None,
-                        tol_rad: float = 1e-9) -> AvoidanceSolution | None:
+                        tol_rad: float = 1e-9, max_steps: int = 400) -> AvoidanceSolution | None:
     """The AC algorithm: the UAV tangent that, flying curvature κu, passes the aircraft at exactly ``dm``.
 
     (1) θms starts at the straight solution (the tangent point of eqs 26–29, exact for κu = 0) or at
     ``start_ms`` (the last solution, when tracking it tick to tick); (2–3) solve the triangles for that M;
     (4) stop when θm = π/2; (5) step θms up while θm > π/2, down while θm < π/2, θms measured in the side's own
     sense as in the paper's figures. Once a step crosses π/2 the bracket is closed with Brent's method rather
-    than ever-smaller steps. None when no solution exists on that side (e.g. turning hard away from it).
+    than ever-smaller steps. None when no solution exists on that side (e.g. turning hard away from it), or
+    none is bracketed within ``max_steps`` (the law runs in the decision tick: its time must be bounded).
     """
     if g.r_m <= dm:
         return None
@@ -219,6 +220,8 @@ def avoidance_condition(g: Geometry, kappa_u: float, dm: float, side: str, start
         t, evaluations = tri(ms), evaluations + 1
     step = 0.05
     while abs(t.cos_theta_m) >= tol_rad:
+        if evaluations > max_steps:
+            return None
         direction = 1.0 if t.cos_theta_m < 0 else -1.0  # θm > π/2 ⇔ cos θm < 0 → increase θms
         nxt = ms + direction * step
         if abs(nxt) >= math.pi:

@@ -186,12 +186,7 @@ class TrackManager:
 
     def _place(self, reports: list[TrafficReport]) -> np.ndarray:
         """Every report's position in the local frame, in one vectorised conversion."""
-        if not reports:
-            return np.zeros((0, 3))
-        lat = np.array([r.lat_deg for r in reports])
-        lon = np.array([r.lon_deg for r in reports])
-        alt = np.array([r.alt_m for r in reports])
-        return np.column_stack(geo.to_ned(self.anchor, lat, lon, alt))
+        return _place_many([self], [reports])[0]
 
     def _measure(self, report: TrafficReport, ned: np.ndarray | None = None):
         if ned is None:
