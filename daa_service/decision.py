@@ -112,6 +112,11 @@ class Decider:
         self._active_key = None
         self._last_advisory = None
 
+    def stays_clear(self, levels: np.ndarray) -> bool:
+        """Would a step with these filtered alert levels answer "clear" and change nothing? (not avoiding, and no
+        intruder at the avoid level) — lets fast time skip building the snapshot and the threat list."""
+        return not self.avoiding and not (levels >= self.detector.avoid_level).any()
+
     @property
     def resume_velocity(self) -> np.ndarray | None:
         """The velocity the vehicle will fly once handed back (the one it had at take-over), while avoiding."""

@@ -29,7 +29,7 @@ from ..detection.cpa import horizontal_cpa
 from ..detection.detector import take
 from ..decision import Decider, Decision, snapshot_from_tracks
 from ..model import AltitudeType, OwnshipState, TrafficReport, TrafficSource, VehicleStatus
-from ..tracking.manager import TrackManager, predict_views, step_many
+from ..tracking.manager import Prediction, TrackManager, step_many
 from .dynamics import Response, accelerate, clip_horizontal, limit_command
 from .encounters import Encounter
 from .trajectories import SensorSpec, observe
@@ -140,17 +140,13 @@ def _pad(a: np.ndarray, k: int) -> np.ndarray:
     return np.vstack([a, np.repeat(a[-1:], k - len(a), axis=0)]) if len(a) < k else a
 
 
-def _may_alert(views: list, own_velocity: np.ndarray, reach_m: float, lookahead_s: float) -> np.ndarray:
-    """Per world: could any of its tracks raise an alert? (horizontal CPA within the lookahead within reach)"""
-    counts = np.array([len(v.keys) for v in views])
-    out = np.zeros(len(views), bool)
-    if counts.sum() == 0:
-        return out
-    rel = np.concatenate([v.rel_position_m for v in views])
-    vel = np.concatenate([v.velocity_mps for v in views]) - np.repeat(own_velocity, counts, axis=0)
-    near = horizontal_cpa(rel, vel, lookahead_s).horizontal_m < reach_m
-    owner = np.repeat(np.arange(len(views)), counts)
-    out[np.unique(owner[near])] = True
+def _may_alert(pred: Prediction, reach_m: float, lookahead_s: float) -> np.ndarray:
+    """Per tracker of ``pred``: could any of its tracks raise an alert? (horizontal CPA within the lookahead
+    within reach)"""
+    out = np.zeros(pred.size, bool)
+    rel_p, rel_v = pred.relative()
+    if len(rel_p):
+        out[np.unique(pred.owner[horizontal_cpa(rel_p, rel_v, lookahead_s).horizontal_m < reach_m])] = True
     return out
 
 
@@ -261,31 +257,47 @@ def fly_many(encs: list[Encounter], cfg: Config, spec: LoopSpec, rngs: list[np.r
             worlds[i].decider.detector.forget(gone)
             if bank is not None and gone:
                 bank.forget([(i, key) for key in gone])
-        # Every world's tracks at its own "now" (one per world; the lockstep keeps their offsets fixed)
-        views = {}
+        # Every world's tracks at its own "now" (the lockstep keeps their offsets fixed), screened as flat arrays;
+        # full views only for the worlds that decide.
+        views, deciding = {}, []
         for t_now in np.unique(now[live]):
             group = [i for i in live if now[i] == t_now]
-            for i, view in zip(group, predict_views([worlds[i].tracker for i in group], float(t_now),
-                                                    [owns[i] for i in group])):
-                views[i] = view
-        may = _may_alert([views[i] for i in live], vel[live], screen_m, detector.lookahead_s)
-        deciding = [i for i, near in zip(live, may) if near or worlds[i].decider.avoiding]
+            pred = Prediction([worlds[i].tracker for i in group], float(t_now), [owns[i] for i in group])
+            near = _may_alert(pred, screen_m, detector.lookahead_s)
+            for j, i in enumerate(group):
+                if near[j] or worlds[i].decider.avoiding:
+                    views[i] = pred.view(j)
+                    deciding.append(i)
+        deciding.sort()
         # The raw geometry at the ownship's velocity and, for worlds avoiding, at the velocity it will resume,
         # in one vectorised call.
         resuming = [i for i in deciding if worlds[i].decider.avoiding]
-        raws = _batched_raw(detector, [(views[i], views[i].velocity_mps - vel[i]) for i in deciding]
-                            + [(views[i], views[i].velocity_mps - worlds[i].decider.resume_velocity)
-                               for i in resuming])
-        raws, resume_raws = raws[:len(deciding)], dict(zip(resuming, raws[len(deciding):]))
-        filtered = _filtered_levels(bank, deciding, views, raws, now) if bank is not None else {}
-        decisions = {i: worlds[i].decider.step(snapshot_from_tracks(views[i], owns[i]), raw, resume_raws.get(i),
-                                               filtered.get(i)) for i, raw in zip(deciding, raws)}
+        raw, bounds = _batched_raw(detector, [(views[i], views[i].velocity_mps - vel[i]) for i in deciding]
+                                   + [(views[i], views[i].velocity_mps - worlds[i].decider.resume_velocity)
+                                      for i in resuming])
+        spans = [slice(a, b) for a, b in zip(bounds[:-1].tolist(), bounds[1:].tolist())]
+        own_rows, resume_rows = dict(zip(deciding, spans)), dict(zip(resuming, spans[len(deciding):]))
+        filtered = _filtered_levels(bank, deciding, views, raw.levels[:bounds[len(deciding)]], now) \
+            if bank is not None and deciding else {}
+        decisions, clear_levels = {}, {}
+        for i in deciding:
+            d, levels = worlds[i].decider, filtered.get(i)
+            if levels is not None and d.stays_clear(levels):
+                clear_levels[i] = int(levels.max(initial=0))  # the step's answer: clear, nothing changed
+                continue
+            resume = resume_rows.get(i)
+            decisions[i] = d.step(snapshot_from_tracks(views[i], owns[i]), take(raw, own_rows[i]),
+                                  take(raw, resume) if resume else None, levels)
         for i in live:
             w, tn = worlds[i], float(now[i])
             decision = decisions.get(i)
             if decision is not None:
                 w.decisions += 1
                 rec_level[i, k] = max((t.alert_level for t in decision.threats), default=0)
+            elif i in clear_levels:
+                w.decisions += 1
+                rec_level[i, k] = clear_levels[i]
+                decision = Decision(tn, [], None, False, "clear")  # its threats only feed COLLISION reports
             else:
                 decision = Decision(tn, [], None, False, "clear")
             status = VehicleStatus(tn, w.cfg.mavlink.target_system, w.mode, 0, True, 3, 2)
@@ -321,27 +333,27 @@ def fly_many(encs: list[Encounter], cfg: Config, spec: LoopSpec, rngs: list[np.r
     return flights
 
 
-def _filtered_levels(bank: AlertFilterBank, deciding: list[int], views: dict, raws: list,
+def _filtered_levels(bank: AlertFilterBank, deciding: list[int], views: dict, raw_levels: np.ndarray,
                      now: np.ndarray) -> dict[int, np.ndarray]:
-    """Every deciding world's alert levels through the shared filter bank, in one update."""
+    """Every deciding world's alert levels through the shared filter bank, in one update (``raw_levels``: the
+    worlds' pairs in ``deciding`` order)."""
     keys = [(i, key) for i in deciding for key in views[i].keys]
     if not keys:
         return {}
     counts = [len(views[i].keys) for i in deciding]
-    t = np.repeat(now[deciding], counts)
-    levels = bank.update_slots(bank.slots(keys), np.concatenate([r.levels for r in raws]), t)
+    levels = bank.update_slots(bank.slots(keys), raw_levels, np.repeat(now[deciding], counts))
     bounds = np.concatenate([[0], np.cumsum(counts)])
     return {i: levels[a:b] for i, a, b in zip(deciding, bounds[:-1], bounds[1:])}
 
 
-def _batched_raw(detector, pairs: list) -> list:
-    """The detector's raw result for many snapshots in one vectorised call, split back per snapshot.
-    ``pairs``: (track view, relative velocity) per snapshot."""
-    if not pairs:
-        return []
+def _batched_raw(detector, pairs: list) -> tuple[object, np.ndarray]:
+    """The detector's raw result for many snapshots in one vectorised call, and each snapshot's row bounds
+    (snapshot k is rows ``bounds[k]:bounds[k + 1]``). ``pairs``: (track view, relative velocity) per snapshot."""
     counts = [len(v.keys) for v, _ in pairs]
+    bounds = np.concatenate([[0], np.cumsum(counts, dtype=int)]).astype(int)
+    if not pairs:
+        return None, bounds
     raw = detector.raw(np.concatenate([v.rel_position_m for v, _ in pairs]), np.concatenate([r for _, r in pairs]),
                        np.concatenate([v.position_cov for v, _ in pairs]),
                        np.concatenate([v.velocity_cov for v, _ in pairs]))
-    bounds = np.concatenate([[0], np.cumsum(counts)])
-    return [take(raw, slice(int(a), int(b))) for a, b in zip(bounds[:-1], bounds[1:])]
+    return raw, bounds

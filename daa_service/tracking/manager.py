@@ -286,38 +286,53 @@ class TrackManager:
 
 
 
+class Prediction:
+    """Every live track of many trackers (one per ownship, configured alike) predicted to one ``now`` at
+    constant velocity in one vectorised step; ``relative`` gives all of them against their ownships as flat
+    arrays (for screening), ``view(j)`` tracker j's ``TrackView`` (made only for the trackers that need one)."""
+
+    def __init__(self, managers: list[TrackManager], now_s: float, ownships: list[OwnshipState]) -> None:
+        self.t_s = now_s
+        self.size = len(managers)
+        self._lives = [m.live() if m.anchor is not None else [] for m in managers]
+        counts = np.array([len(live) for live in self._lives])
+        self._bounds = np.concatenate([[0], np.cumsum(counts)])
+        self.owner = np.repeat(np.arange(len(managers)), counts)
+        flat = [t for live in self._lives for t in live]
+        self._own_v = np.array([[o.vn_mps, o.ve_mps, o.vd_mps] for o in ownships]).reshape(-1, 3)
+        self._own_p = np.zeros((len(managers), 3))
+        if not flat:
+            self.x, self.p = np.zeros((0, DIM)), np.zeros((0, DIM, DIM))
+            return
+        has = counts > 0
+        ages = np.array([max(0.0, now_s - o.t_s) for o in ownships])
+        self._own_p[has] = np.array([m.ownship_local(o) for m, o, h in zip(managers, ownships, has) if h]) \
+            + self._own_v[has] * ages[has, None]
+        n = len(flat)
+        cfg = managers[0].cfg
+        dt = np.maximum(0.0, now_s - np.array([t.filter.t_s for t in flat]))
+        f = np.broadcast_to(np.eye(DIM), (n, DIM, DIM)).copy()
+        f[:, 0, 3] = f[:, 1, 4] = f[:, 2, 5] = dt
+        q = process_noise(dt, cfg.accel_density_m2ps3, cfg.vertical_accel_density_m2ps3)
+        self.x = np.einsum("nij,nj->ni", f, np.array([t.filter.x for t in flat]))
+        self.p = f @ np.array([t.filter.P for t in flat]) @ f.transpose(0, 2, 1) + q
+
+    def relative(self) -> tuple[np.ndarray, np.ndarray]:
+        """(position, velocity) of every track relative to its own ownship, (N, 3) each, in ``owner`` order."""
+        return self.x[:, :3] - self._own_p[self.owner], self.x[:, 3:] - self._own_v[self.owner]
+
+    def view(self, j: int) -> TrackView:
+        live = self._lives[j]
+        sl = slice(int(self._bounds[j]), int(self._bounds[j + 1]))
+        return TrackView(self.t_s, tuple(t.key for t in live), tuple(t.icao for t in live),
+                         self.x[sl, :3] - self._own_p[j], self.x[sl, 3:], self.p[sl, :3, :3], self.p[sl, 3:, 3:],
+                         np.array([t.status is Status.COASTING for t in live], dtype=bool))
+
+
 def predict_views(managers: list[TrackManager], now_s: float, ownships: list[OwnshipState]) -> list[TrackView]:
-    """``predict_all`` for many trackers at once (one per ownship, as fast-time evaluation runs them; configured
-    alike): the constant-velocity prediction of every live track in one vectorised step, then split per tracker."""
-    lives = [m.live() if m.anchor is not None else [] for m in managers]
-    flat = [t for live in lives for t in live]
-    z3 = np.zeros((0, 3))
-    empty = TrackView(now_s, (), (), z3, z3, np.zeros((0, 3, 3)), np.zeros((0, 3, 3)), np.zeros(0, bool))
-    if not flat:
-        return [empty] * len(managers)
-    n = len(flat)
-    cfg = managers[0].cfg
-    x = np.array([t.filter.x for t in flat])
-    p = np.array([t.filter.P for t in flat])
-    dt = np.maximum(0.0, now_s - np.array([t.filter.t_s for t in flat]))
-    f = np.broadcast_to(np.eye(DIM), (n, DIM, DIM)).copy()
-    f[:, 0, 3] = f[:, 1, 4] = f[:, 2, 5] = dt
-    q = process_noise(dt, cfg.accel_density_m2ps3, cfg.vertical_accel_density_m2ps3)
-    x = np.einsum("nij,nj->ni", f, x)
-    p = f @ p @ f.transpose(0, 2, 1) + q
-    views, i = [], 0
-    for m, live, own in zip(managers, lives, ownships):
-        k = len(live)
-        if k == 0:
-            views.append(empty)
-            continue
-        sl = slice(i, i + k)
-        i += k
-        o = m.ownship_local(own) + np.array([own.vn_mps, own.ve_mps, own.vd_mps]) * max(0.0, now_s - own.t_s)
-        views.append(TrackView(now_s, tuple(t.key for t in live), tuple(t.icao for t in live), x[sl, :3] - o,
-                               x[sl, 3:], p[sl, :3, :3], p[sl, 3:, 3:],
-                               np.array([t.status is Status.COASTING for t in live])))
-    return views
+    """``predict_all`` for many trackers at once."""
+    pred = Prediction(managers, now_s, ownships)
+    return [pred.view(j) for j in range(len(managers))]
 
 
 def _update_imm_many(items: list[tuple[TrackManager, tuple]]) -> None:
