@@ -93,6 +93,18 @@ def test_sensor_uncertainty_inflation_turns_a_near_miss_into_an_alert():
     assert assess(alerter, s, v, cfg.lookahead_s, dets).levels[0] >= 2
 
 
+def test_a_copied_filter_state_goes_on_exactly_as_the_original():
+    bank = AlertFilterBank(load_conf(alerter_path("DO_365A")), capacity=2)
+    for t, lvl in [(0, 0), (1, 0), (2, 3), (3, 3)]:
+        bank.update(["a"], np.array([lvl]), float(t))
+    bank.copy([("a", "b"), ("never seen", "c")])
+    rest = [(4, 0), (5, 0), (6, 1), (7, 0), (8, 0), (9, 0)]
+    a = [int(bank.update(["a"], np.array([lvl]), float(t))[0]) for t, lvl in rest]
+    b = [int(bank.update(["b"], np.array([lvl]), float(t))[0]) for t, lvl in rest]
+    assert a == b and a[0] == 3  # the copy holds the raised level through the persistence time, as "a" does
+    assert bank.update(["c"], np.array([0]), 10.0)[0] == 0  # an unknown source copies nothing: "c" starts fresh
+
+
 def test_filter_bank_reuses_the_slots_of_forgotten_intruders():
     bank = AlertFilterBank(load_conf(alerter_path("DO_365A")), capacity=2)
     for i in range(50):

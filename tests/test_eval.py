@@ -265,6 +265,30 @@ def test_an_encounters_flight_does_not_depend_on_its_batch(cfg):
     assert alone.takeovers == together.takeovers >= 1 and alone.decisions == together.decisions  # it avoided
 
 
+def test_laws_flown_together_fly_exactly_as_each_alone(cfg):
+    """The laws share an encounter's flight until one takes over, then fork: each law's flight must be the one it
+    flies alone — the avoided head-on (a fork), a far pass (never forked) and a generated pair."""
+    from daa_service.sim.closed_loop import fly_laws, fly_many
+
+    encs = [_head_on(), _head_on(hmd=5000.0)] + E.generate(2, 21)
+    laws = ["dg", "perpendicular", "adrc"]
+    rngs = lambda: [np.random.default_rng([3, i]) for i in range(len(encs))]  # noqa: E731
+    together = fly_laws(encs, cfg, laws, LoopSpec(), rngs())
+    for law in laws:
+        alone = fly_many(encs, config_mod.replace(cfg, resolution={"law": law}), LoopSpec(), rngs())
+        for a, b in zip(alone, together[law]):
+            np.testing.assert_array_equal(a.pos_m, b.pos_m)
+            np.testing.assert_array_equal(a.max_level, b.max_level)
+            np.testing.assert_array_equal(a.avoiding, b.avoiding)
+            assert (a.takeovers, a.handback_t_s, a.rejoin_t_s, a.decisions) == \
+                (b.takeovers, b.handback_t_s, b.rejoin_t_s, b.decisions)
+            assert [(e.t_s, e.kind, e.reason) for e in a.events] == [(e.t_s, e.kind, e.reason) for e in b.events]
+    assert together["dg"][0].takeovers == 1 and together["dg"][1].takeovers == 0
+    # the laws really fly differently once forked (else this test could not tell a missed fork)
+    assert not np.array_equal(together["dg"][0].pos_m, together["perpendicular"][0].pos_m)
+    np.testing.assert_array_equal(together["dg"][1].pos_m, together["perpendicular"][1].pos_m)
+
+
 @settings(max_examples=60, deadline=None)
 @given(st.integers(2, 60), st.integers(1, 120), st.floats(0.0, 800.0), st.integers(0, 2 ** 32 - 1))
 def test_max_lateral_deviation_is_exactly_the_all_pairs_maximum(n_path, n_pos, wander, seed):

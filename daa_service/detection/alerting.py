@@ -250,6 +250,17 @@ class AlertFilterBank:
             out[i] = slot
         return out
 
+    def copy(self, pairs) -> None:
+        """For each (known key, new key): the new key starts with the known key's filter state (unknown keys are
+        skipped)."""
+        pairs = [(self._slots[a], b) for a, b in pairs if a in self._slots]
+        if not pairs:
+            return
+        src = np.array([a for a, _ in pairs])
+        dst = self.slots([b for _, b in pairs])
+        for a in (self._queue, self._max, self._init_t, self._last_t, self._last):
+            a[dst] = a[src]
+
     def update(self, keys, levels: np.ndarray, now_s: float) -> np.ndarray:
         """Filtered levels for ``keys`` (distinct) whose raw levels at ``now_s`` are ``levels``."""
         return self.update_slots(self.slots(keys), levels, now_s)

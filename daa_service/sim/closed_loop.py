@@ -1,5 +1,6 @@
 """Encounters in fast time, no sockets: the service's own tracking → alerting → resolution → guidance →
-commander code around a simulated ownship and an ADS-B sensor, many encounters in lockstep (``fly_many``).
+commander code around a simulated ownship and an ADS-B sensor, many encounters in lockstep (``fly_many``), and
+many laws over the same encounters (``fly_laws``: the laws share each encounter's flight until one acts).
 
 Same pieces as ``Service.decide`` and the commander task, fed directly: ADS-B reports (sampled from the
 intruders' trajectories with noise, dropouts and latency) go to the ``TrackManager``; its ``predict_all`` view goes
@@ -15,6 +16,7 @@ runs on every report regardless.
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass
 
@@ -110,19 +112,24 @@ class PathFollower:
         self._len2 = np.maximum(np.einsum("mki,mki->mk", self._seg, self._seg), 1e-12)
         self._k = spec.path_gain_per_s
         self._tan = math.tan(math.radians(spec.max_intercept_deg))
-        self._i = np.zeros(len(encs), dtype=int)
-        self._rows = np.arange(len(encs))
+        self._path = np.arange(len(encs))  # each vehicle's path (encounter)
+        self._i = np.zeros(len(encs), dtype=int)  # and the segment it was last matched to
+
+    def fork(self, vehicle: int) -> None:
+        """One more vehicle: a copy of ``vehicle``, on the same path at the same point."""
+        self._path = np.append(self._path, self._path[vehicle])
+        self._i = np.append(self._i, self._i[vehicle])
 
     def cross_track(self, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(closest path point, nominal velocity there) per vehicle — searched forward from the last match."""
-        m = self._rows
+        e, m = self._path, np.arange(len(self._path))
         idx = np.minimum(self._i[:, None] + np.arange(self._WINDOW), self._seg.shape[1] - 1)
-        a, d = self._p[m[:, None], idx], self._seg[m[:, None], idx]
-        s = np.clip(np.einsum("mwi,mwi->mw", pos[:, None] - a, d) / self._len2[m[:, None], idx], 0.0, 1.0)
+        a, d = self._p[e[:, None], idx], self._seg[e[:, None], idx]
+        s = np.clip(np.einsum("mwi,mwi->mw", pos[:, None] - a, d) / self._len2[e[:, None], idx], 0.0, 1.0)
         pts = a + s[..., None] * d
         j = np.argmin(np.einsum("mwi,mwi->mw", pos[:, None] - pts, pos[:, None] - pts), axis=1)
         self._i = idx[m, j]
-        v0, v1 = self._v[m, self._i], self._v[m, np.minimum(self._i + 1, self._v.shape[1] - 1)]
+        v0, v1 = self._v[e, self._i], self._v[e, np.minimum(self._i + 1, self._v.shape[1] - 1)]
         return pts[m, j], v0 + (v1 - v0) * s[m, j][:, None]
 
     def velocity(self, pos: np.ndarray) -> np.ndarray:
@@ -152,10 +159,12 @@ def _may_alert(pred: Prediction, reach_m: float, lookahead_s: float) -> np.ndarr
 
 @dataclass(slots=True)
 class _World:
-    """One encounter's service-side objects and the autopilot's state that is not dynamics."""
+    """One encounter's service-side objects and the autopilot's state that is not dynamics, standing for every
+    law in ``laws`` (more than one only until the first take-over: before a law acts, all fly alike)."""
 
-    enc: Encounter
-    cfg: Config
+    enc_index: int
+    laws: tuple[str, ...]
+    cfgs: dict[str, Config]  # per law
     tracker: TrackManager
     decider: Decider
     commander: Commander
@@ -171,6 +180,47 @@ class _World:
     rejoin_t: float | None = None
     decisions: int = 0
 
+    @property
+    def cfg(self) -> Config:
+        return self.cfgs[self.laws[0]]
+
+
+def _service(cfg: Config) -> tuple[Decider, Commander]:
+    """A new decider and commander, as the service makes them."""
+    decider = Decider(cfg.detection, cfg.resolution)
+    return decider, Commander(cfg.commander, decider.law.collision_action)
+
+
+@dataclass(slots=True)
+class _Vehicles:
+    """Every world's simulated vehicle, one row per world, and what was recorded at each tick (rows for every
+    world there may come to be)."""
+
+    t0: np.ndarray  # (W,)
+    origin: np.ndarray  # (W, 3) lat, lon, alt of the encounter frame
+    top_speed: np.ndarray  # (W,)
+    pos: np.ndarray  # (W, 3) NED in the encounter frame
+    vel: np.ndarray
+    acc: np.ndarray
+    active: np.ndarray  # the velocity command the autopilot is flying
+    pending: np.ndarray  # and the one it will fly after the dead time
+    pending_t: np.ndarray  # (W,)
+    rec_pos: np.ndarray  # (capacity, ticks, 3)
+    rec_vel: np.ndarray
+    rec_avoid: np.ndarray  # (capacity, ticks)
+    rec_level: np.ndarray
+
+    _ROWS = ("t0", "origin", "top_speed", "pos", "vel", "acc", "active", "pending", "pending_t")
+
+    def fork(self, i: int) -> None:
+        """One more world: a copy of world ``i``'s vehicle and records."""
+        for name in self._ROWS:
+            a = getattr(self, name)
+            setattr(self, name, np.concatenate([a, a[i:i + 1]]))
+        j = len(self.pos) - 1
+        for rec in (self.rec_pos, self.rec_vel, self.rec_avoid, self.rec_level):
+            rec[j] = rec[i]
+
 
 def fly_equipped(enc: Encounter, cfg: Config, spec: LoopSpec, rng: np.random.Generator,
                  response: Response | None = None) -> Flight:
@@ -179,19 +229,30 @@ def fly_equipped(enc: Encounter, cfg: Config, spec: LoopSpec, rng: np.random.Gen
 
 def fly_many(encs: list[Encounter], cfg: Config, spec: LoopSpec, rngs: list[np.random.Generator],
              response: Response | None = None) -> list[Flight]:
-    """Fly every encounter equipped, in lockstep: the service's objects are per encounter, while the dynamics,
-    the path following, the geodesy, the tracks' IMM updates and prediction and the detector's raw geometry are
-    computed for all encounters at once. Encounter k's results do not depend on which others share its batch."""
+    """Fly every encounter equipped with ``cfg``, in lockstep (``fly_laws`` for its one law)."""
+    return fly_laws(encs, cfg, [cfg.resolution.law], spec, rngs, response)[cfg.resolution.law]
+
+
+def fly_laws(encs: list[Encounter], cfg: Config, laws: list[str], spec: LoopSpec, rngs: list[np.random.Generator],
+             response: Response | None = None) -> dict[str, list[Flight]]:
+    """Fly every encounter equipped with each of ``laws`` (``cfg`` otherwise), in lockstep: the service's objects
+    are per flight, while the dynamics, the path following, the geodesy, the tracks' IMM updates and prediction
+    and the detector's raw geometry are computed for all flights at once.
+
+    Each encounter's ADS-B reports are drawn once from its ``rng``, so every law sees the same sensor noise; then
+    its flights are one and the same until a law first acts (the first take-over), and that common part is flown
+    once: one world per encounter, forked into one per law the tick a take-over starts. Encounter k's flight
+    with a law does not depend on which other encounters or laws share its batch."""
     r = response or Response.recorded()
     tick_dt = 1.0 / spec.tick_hz
     sub = max(1, int(round(tick_dt / spec.dynamics_dt_s)))
     dt = tick_dt / sub
+    law_cfgs = {law: config_mod.replace(cfg, resolution={"law": law}) for law in laws}
     worlds = []
-    for enc, rng in zip(encs, rngs):
-        wcfg = encounter_config(cfg, enc)
-        decider = Decider(wcfg.detection, wcfg.resolution)
-        worlds.append(_World(enc, wcfg, TrackManager(wcfg.tracking), decider,
-                             Commander(wcfg.commander, decider.law.collision_action),
+    for e, (enc, rng) in enumerate(zip(encs, rngs)):
+        cfgs = {law: encounter_config(c, enc) for law, c in law_cfgs.items()}
+        decider, commander = _service(cfgs[laws[0]])
+        worlds.append(_World(e, tuple(laws), cfgs, TrackManager(cfgs[laws[0]].tracking), decider, commander,
                              adsb_reports(enc, spec.sensor, rng),
                              int(math.floor((enc.t1_s - enc.t0_s) / tick_dt + 1e-9)) + 1))
     m = len(worlds)
@@ -200,44 +261,60 @@ def fly_many(encs: list[Encounter], cfg: Config, spec: LoopSpec, rngs: list[np.r
     # vectorised update per tick filters exactly as each decider's own bank would.
     bank = AlertFilterBank(detector.cfg) if detector.filters is not None else None
     screen_m = detector.reach_m + spec.screen_margin_m
-    t0 = np.array([e.t0_s for e in encs])
-    top_speed = np.array([w.cfg.resolution.max_speed_mps for w in worlds])
-    origin = np.array([[e.origin.lat_deg, e.origin.lon_deg, e.origin.alt_m] for e in encs])
     follower = PathFollower(encs, spec)
     start = [e.ownship.at(e.t0_s) for e in encs]
-    pos = np.array([p for p, _ in start])
-    vel = np.array([v for _, v in start])
-    acc = np.zeros((m, 3))
-    active, pending = vel.copy(), vel.copy()
-    pending_t = np.full(m, math.inf)
+    vel0 = np.array([v for _, v in start])
     n_ticks = max(w.n_ticks for w in worlds)
-    rec_pos = np.full((m, n_ticks, 3), np.nan)
-    rec_vel = np.full((m, n_ticks, 3), np.nan)
-    rec_avoid = np.zeros((m, n_ticks), bool)
-    rec_level = np.zeros((m, n_ticks), int)
+    rows = m * len(laws)
+    veh = _Vehicles(np.array([e.t0_s for e in encs]),
+                    np.array([[e.origin.lat_deg, e.origin.lon_deg, e.origin.alt_m] for e in encs]),
+                    np.array([w.cfg.resolution.max_speed_mps for w in worlds]), np.array([p for p, _ in start]),
+                    vel0, np.zeros((m, 3)), vel0.copy(), vel0.copy(), np.full(m, math.inf),
+                    np.full((rows, n_ticks, 3), np.nan), np.full((rows, n_ticks, 3), np.nan),
+                    np.zeros((rows, n_ticks), bool), np.zeros((rows, n_ticks), int))
+
+    def fork(i: int) -> list[int]:
+        """World ``i`` keeps its first law; a world for each other law, identical so far: tracks, alert-filter
+        rows and vehicle copied; decider and commander new, as they are until a take-over."""
+        w = worlds[i]
+        born = []
+        for law in w.laws[1:]:
+            decider, commander = _service(w.cfgs[law])
+            j = len(worlds)
+            tracker = copy.deepcopy(w.tracker, {id(w.tracker.cfg): w.tracker.cfg})
+            worlds.append(_World(w.enc_index, (law,), w.cfgs, tracker, decider, commander, w.reports, w.n_ticks, w.next_report, w.mode, w.pending_mode, w.ack,
+                                 w.last_setpoint_t, w.takeovers, w.handback_t, w.rejoin_t, w.decisions))
+            veh.fork(i)
+            follower.fork(i)
+            if bank is not None:
+                bank.copy([((i, key), (j, key)) for key in w.tracker.tracks])
+            born.append(j)
+        w.laws = w.laws[:1]
+        return born
 
     for k in range(n_ticks):
         if k:
             guided = np.array([w.mode == _GUIDED for w in worlds])
             last_sp = np.array([w.last_setpoint_t for w in worlds])
             for j in range(sub):
-                t = t0 + (k - 1) * tick_dt + j * dt
-                due = t >= pending_t
-                active[due] = pending[due]
-                pending_t[due] = math.inf
-                auto_cmd = limit_command(follower.velocity(pos), r, top_speed)
+                t = veh.t0 + (k - 1) * tick_dt + j * dt
+                due = t >= veh.pending_t
+                veh.active[due] = veh.pending[due]
+                veh.pending_t[due] = math.inf
+                auto_cmd = limit_command(follower.velocity(veh.pos), r, veh.top_speed)
                 stop = guided & (t - last_sp > r.guided_timeout_s)  # ArduCopter stops when the setpoints stop
                 issue = ~guided | stop
-                pending[issue] = np.where(stop[issue, None], 0.0, auto_cmd[issue])
-                pending_t[issue] = t[issue] + r.dead_time_s
+                veh.pending[issue] = np.where(stop[issue, None], 0.0, auto_cmd[issue])
+                veh.pending_t[issue] = t[issue] + r.dead_time_s
                 last_sp[stop] = math.inf
-                pos, vel, acc = accelerate(pos, vel, acc, active, r, dt)
+                veh.pos, veh.vel, veh.acc = accelerate(veh.pos, veh.vel, veh.acc, veh.active, r, dt)
             for w, ls in zip(worlds, last_sp):
                 w.last_setpoint_t = float(ls)
-        now = t0 + k * tick_dt
-        rec_pos[:, k], rec_vel[:, k] = pos, vel
-        lat, lon, alt = geo.from_ned(geo.Anchor(origin[:, 0], origin[:, 1], origin[:, 2]), pos[:, 0], pos[:, 1],
-                                     pos[:, 2])
+        now = veh.t0 + k * tick_dt
+        pos, vel = veh.pos, veh.vel
+        veh.rec_pos[:len(worlds), k], veh.rec_vel[:len(worlds), k] = pos, vel
+        lat, lon, alt = geo.from_ned(geo.Anchor(veh.origin[:, 0], veh.origin[:, 1], veh.origin[:, 2]), pos[:, 0],
+                                     pos[:, 1], pos[:, 2])
         live = [i for i, w in enumerate(worlds) if k < w.n_ticks]
         owns, batches = {}, []
         for i in live:
@@ -270,33 +347,38 @@ def fly_many(encs: list[Encounter], cfg: Config, spec: LoopSpec, rngs: list[np.r
                     deciding.append(i)
         deciding.sort()
         # The raw geometry at the ownship's velocity and, for worlds avoiding, at the velocity it will resume,
-        # in one vectorised call.
+        # in one vectorised call; then every deciding world's alert levels.
         resuming = [i for i in deciding if worlds[i].decider.avoiding]
         raw, bounds = _batched_raw(detector, [(views[i], views[i].velocity_mps - vel[i]) for i in deciding]
                                    + [(views[i], views[i].velocity_mps - worlds[i].decider.resume_velocity)
                                       for i in resuming])
         spans = [slice(a, b) for a, b in zip(bounds[:-1].tolist(), bounds[1:].tolist())]
         own_rows, resume_rows = dict(zip(deciding, spans)), dict(zip(resuming, spans[len(deciding):]))
-        filtered = _filtered_levels(bank, deciding, views, raw.levels[:bounds[len(deciding)]], now) \
-            if bank is not None and deciding else {}
+        levels = _levels(detector, bank, deciding, views, vel, raw, own_rows, now) if deciding else {}
         decisions, clear_levels = {}, {}
         for i in deciding:
-            d, levels = worlds[i].decider, filtered.get(i)
-            if levels is not None and d.stays_clear(levels):
-                clear_levels[i] = int(levels.max(initial=0))  # the step's answer: clear, nothing changed
+            if worlds[i].decider.stays_clear(levels[i]):
+                clear_levels[i] = int(levels[i].max(initial=0))  # the step's answer: clear, nothing changed
                 continue
             resume = resume_rows.get(i)
-            decisions[i] = d.step(snapshot_from_tracks(views[i], owns[i]), take(raw, own_rows[i]),
-                                  take(raw, resume) if resume else None, levels)
+            # A take-over starts in a world standing for several laws: from here on each law flies its own.
+            for j in [i] + (fork(i) if len(worlds[i].laws) > 1 else []):
+                if j != i:
+                    live.append(j)
+                decisions[j] = worlds[j].decider.step(snapshot_from_tracks(views[i], owns[i]),
+                                                      take(raw, own_rows[i]), take(raw, resume) if resume else None,
+                                                      levels[i])
+        now = veh.t0 + k * tick_dt  # forked worlds included
+        pos, vel = veh.pos, veh.vel
         for i in live:
             w, tn = worlds[i], float(now[i])
             decision = decisions.get(i)
             if decision is not None:
                 w.decisions += 1
-                rec_level[i, k] = max((t.alert_level for t in decision.threats), default=0)
+                veh.rec_level[i, k] = max((t.alert_level for t in decision.threats), default=0)
             elif i in clear_levels:
                 w.decisions += 1
-                rec_level[i, k] = clear_levels[i]
+                veh.rec_level[i, k] = clear_levels[i]
                 decision = Decision(tn, [], None, False, "clear")  # its threats only feed COLLISION reports
             else:
                 decision = Decision(tn, [], None, False, "clear")
@@ -307,8 +389,8 @@ def fly_many(encs: list[Encounter], cfg: Config, spec: LoopSpec, rngs: list[np.r
                     w.pending_mode = (cmd.mode, tn + spec.mode_delay_s)
                 elif isinstance(cmd, SendSetpoint) and w.mode == _GUIDED:
                     sp = cmd.setpoint
-                    pending[i] = limit_command(np.array([sp.vn_mps, sp.ve_mps, sp.vd_mps]), r, top_speed[i])
-                    pending_t[i] = tn + r.dead_time_s
+                    veh.pending[i] = limit_command(np.array([sp.vn_mps, sp.ve_mps, sp.vd_mps]), r, veh.top_speed[i])
+                    veh.pending_t[i] = tn + r.dead_time_s
                     w.last_setpoint_t = tn
             if w.commander.in_control and not was:
                 w.takeovers += 1
@@ -316,7 +398,7 @@ def fly_many(encs: list[Encounter], cfg: Config, spec: LoopSpec, rngs: list[np.r
                 w.handback_t, w.rejoin_t = tn, None
                 if w.commander.state.name == "LOCKED_OUT":
                     w.decider.reset()
-            rec_avoid[i, k] = w.commander.in_control
+            veh.rec_avoid[i, k] = w.commander.in_control
         back = [i for i in live if worlds[i].handback_t is not None and worlds[i].rejoin_t is None
                 and not worlds[i].commander.in_control]
         if back:
@@ -324,13 +406,24 @@ def fly_many(encs: list[Encounter], cfg: Config, spec: LoopSpec, rngs: list[np.r
             for i in back:
                 if float(np.linalg.norm(point[i] - pos[i])) < spec.rejoin_tolerance_m:
                     worlds[i].rejoin_t = float(now[i])
-    flights = []
+    flights: dict[str, list] = {law: [None] * m for law in laws}
     for i, w in enumerate(worlds):
         n = w.n_ticks
-        flights.append(Flight(t0[i] + np.arange(n) * tick_dt, rec_pos[i, :n], rec_vel[i, :n], rec_avoid[i, :n],
-                              rec_level[i, :n], w.takeovers, w.handback_t, w.rejoin_t, list(w.commander.events),
-                              w.decisions))
+        for law in w.laws:
+            flights[law][w.enc_index] = Flight(
+                veh.t0[i] + np.arange(n) * tick_dt, veh.rec_pos[i, :n], veh.rec_vel[i, :n], veh.rec_avoid[i, :n],
+                veh.rec_level[i, :n], w.takeovers, w.handback_t, w.rejoin_t, list(w.commander.events), w.decisions)
     return flights
+
+
+def _levels(detector, bank: AlertFilterBank | None, deciding: list[int], views: dict, vel: np.ndarray, raw,
+            own_rows: dict, now: np.ndarray) -> dict[int, np.ndarray]:
+    """Every deciding world's alert levels: through the shared filter bank (one update), or straight from the
+    raw geometry for a detector without memory."""
+    if bank is not None:
+        return _filtered_levels(bank, deciding, views, raw.levels[:own_rows[deciding[-1]].stop], now)
+    return {i: detector.assess(float(now[i]), views[i].keys, views[i].rel_position_m, views[i].velocity_mps - vel[i],
+                               take(raw, own_rows[i])).levels for i in deciding}
 
 
 def _filtered_levels(bank: AlertFilterBank, deciding: list[int], views: dict, raw_levels: np.ndarray,

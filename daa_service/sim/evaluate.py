@@ -26,7 +26,7 @@ from .. import config as config_mod
 from ..config import Config
 from . import metrics
 from ..detection.detector import make_detector
-from .closed_loop import Flight, LoopSpec, fly_many
+from .closed_loop import Flight, LoopSpec, fly_laws
 from .encounters import Encounter, load
 
 UNEQUIPPED = "unequipped"
@@ -96,12 +96,9 @@ def run_encounters(encs: Sequence[Encounter], indices: Sequence[int], laws: Sequ
                    loop: LoopSpec, seed: int) -> tuple[list[dict], dict[str, list[Flight]]]:
     """Every law over ``encs`` (flown in lockstep), each encounter with the sensor noise of (seed, its index)."""
     un = [unequipped_metrics(e) for e in encs]
-    rows, flights = [], {}
-    for law in laws:
-        law_cfg = config_mod.replace(cfg, resolution={"law": law})
-        avoid = make_detector(law_cfg.detection).avoid_level
-        flights[law] = fly_many(list(encs), law_cfg, loop, [np.random.default_rng([seed, i]) for i in indices])
-        rows += [flight_row(e, law, f, avoid, u) for e, f, u in zip(encs, flights[law], un)]
+    avoid = make_detector(cfg.detection).avoid_level
+    flights = fly_laws(list(encs), cfg, list(laws), loop, [np.random.default_rng([seed, i]) for i in indices])
+    rows = [flight_row(e, law, f, avoid, u) for law in laws for e, f, u in zip(encs, flights[law], un)]
     return rows, flights
 
 
