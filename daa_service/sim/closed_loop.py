@@ -409,10 +409,11 @@ def fly_laws(encs: list[Encounter], cfg: Config, laws: list[str], spec: LoopSpec
     flights: dict[str, list] = {law: [None] * m for law in laws}
     for i, w in enumerate(worlds):
         n = w.n_ticks
-        for law in w.laws:
-            flights[law][w.enc_index] = Flight(
-                veh.t0[i] + np.arange(n) * tick_dt, veh.rec_pos[i, :n], veh.rec_vel[i, :n], veh.rec_avoid[i, :n],
-                veh.rec_level[i, :n], w.takeovers, w.handback_t, w.rejoin_t, list(w.commander.events), w.decisions)
+        flight = Flight(veh.t0[i] + np.arange(n) * tick_dt, veh.rec_pos[i, :n], veh.rec_vel[i, :n],
+                        veh.rec_avoid[i, :n], veh.rec_level[i, :n], w.takeovers, w.handback_t, w.rejoin_t,
+                        list(w.commander.events), w.decisions)
+        for law in w.laws:  # laws that never acted share one flight (one object: its metrics are computed once)
+            flights[law][w.enc_index] = flight
     return flights
 
 

@@ -98,7 +98,13 @@ def run_encounters(encs: Sequence[Encounter], indices: Sequence[int], laws: Sequ
     un = [unequipped_metrics(e) for e in encs]
     avoid = make_detector(cfg.detection).avoid_level
     flights = fly_laws(list(encs), cfg, list(laws), loop, [np.random.default_rng([seed, i]) for i in indices])
-    rows = [flight_row(e, law, f, avoid, u) for law in laws for e, f, u in zip(encs, flights[law], un)]
+    rows, done = [], {}
+    for law in laws:
+        for e, f, u in zip(encs, flights[law], un):
+            row = done.get(id(f))  # the same flight for several laws (none of them acted): the same row
+            if row is None:
+                row = done[id(f)] = flight_row(e, law, f, avoid, u)
+            rows.append({**row, "law": law})
     return rows, flights
 
 

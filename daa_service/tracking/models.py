@@ -7,7 +7,9 @@ coordinated turns (±turn rate, the horizontal velocity rotating at a fixed rate
 
 from __future__ import annotations
 
+import functools
 import math
+
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
@@ -17,6 +19,8 @@ from ..model import TrafficReport, TrafficSource
 DIM = 6
 H_POS = np.hstack([np.eye(3), np.zeros((3, 3))])
 H_FULL = np.eye(DIM)
+H_POS.setflags(write=False)
+H_FULL.setflags(write=False)
 
 
 _SHIFT = np.zeros((DIM, DIM))
@@ -76,14 +80,25 @@ def process_noise(dt, horizontal_density: float, vertical_density: float) -> np.
 def measurement(cfg: TrackingConfig, report: TrafficReport, pos_ned: np.ndarray, vel_ned: np.ndarray | None):
     """(z, H, R) for a report already placed in the local frame; noise per source from the config, since
     ADSB_VEHICLE carries no accuracy fields."""
-    adsb = report.source is TrafficSource.ADSB
+    h, r = _measurement_model(cfg, report.source is TrafficSource.ADSB, vel_ned is not None)
+    return (pos_ned if vel_ned is None else np.concatenate([pos_ned, vel_ned])), h, r
+
+
+@functools.lru_cache(maxsize=64)
+def _measurement_model(cfg: TrackingConfig, adsb: bool, with_velocity: bool) -> tuple[np.ndarray, np.ndarray]:
+    """(H, R) per source and report kind: a few constant matrices, shared (read-only) by every report."""
     sp = cfg.adsb_pos_sigma_m if adsb else cfg.mavlink_pos_sigma_m
     sa = cfg.adsb_alt_sigma_m if adsb else cfg.mavlink_alt_sigma_m
-    if vel_ned is None:
-        return pos_ned, H_POS, np.diag([sp ** 2, sp ** 2, sa ** 2])
-    sv = cfg.adsb_vel_sigma_mps if adsb else cfg.mavlink_vel_sigma_mps
-    sz = cfg.adsb_vs_sigma_mps if adsb else cfg.mavlink_vs_sigma_mps
-    return np.concatenate([pos_ned, vel_ned]), H_FULL, np.diag([sp ** 2, sp ** 2, sa ** 2, sv ** 2, sv ** 2, sz ** 2])
+    if not with_velocity:
+        r = np.diag([sp ** 2, sp ** 2, sa ** 2])
+        h = H_POS
+    else:
+        sv = cfg.adsb_vel_sigma_mps if adsb else cfg.mavlink_vel_sigma_mps
+        sz = cfg.adsb_vs_sigma_mps if adsb else cfg.mavlink_vs_sigma_mps
+        r = np.diag([sp ** 2, sp ** 2, sa ** 2, sv ** 2, sv ** 2, sz ** 2])
+        h = H_FULL
+    r.setflags(write=False)
+    return h, r
 
 
 def ct_transitions(dt: np.ndarray, omegas) -> np.ndarray:
