@@ -151,14 +151,21 @@ def avoidance_triangle(g: Geometry, kappa_u: float, dm: float, theta_ms: float, 
     (counter-clockwise positive). The arc angle comes from the CC-style fixed point θcu = κu·su = γ·κu·dr/(dr/sa)
     (eqs 18, 32). None when the triangle has no solution (no real root, or M not ahead in time).
     """
-    m_hat = rotate(-g.t_s, theta_ms)
-    um = g.r_m * g.t_s + dm * m_hat  # U → M: length dr, direction td
-    dr = float(np.linalg.norm(um))
-    t_d = um / dr
-    theta_ad = angle_between(g.t_a, t_d)
+    # In plain floats: this runs tens of times per decision tick inside the AC search. Each operation is the one
+    # numpy's 2-vector code does, and lengths keep numpy's dot, so the results are bit for bit the same.
+    c, s = math.cos(theta_ms), math.sin(theta_ms)
+    tsn, tse = float(g.t_s[0]), float(g.t_s[1])
+    tan, tae = float(g.t_a[0]), float(g.t_a[1])
+    mn, me = -tse * s + -tsn * c, -tse * c - -tsn * s  # m̂: the sightline back to the UAV, turned by θms
+    un, ue = g.r_m * tsn + dm * mn, g.r_m * tse + dm * me  # U → M: length dr, direction td
+    dr = _length(un, ue)
+    tdn, tde = un / dr, ue / dr
+    d = math.atan2(tdn, tde) - math.atan2(tan, tae)
+    theta_ad = math.atan2(math.sin(d), math.cos(d))  # angle_between(ta, td)
+    sin2_ad = math.sin(theta_ad) ** 2
     theta, k = 0.0, math.nan
     for _ in range(max_iter):
-        disc = (chord_factor(theta) * g.gamma) ** 2 - math.sin(theta_ad) ** 2
+        disc = (chord_factor(theta) * g.gamma) ** 2 - sin2_ad
         if disc < 0:
             return None
         k = -math.cos(theta_ad) + math.sqrt(disc)  # eq. (32)
@@ -173,14 +180,23 @@ def avoidance_triangle(g: Geometry, kappa_u: float, dm: float, theta_ms: float, 
             break
     else:
         return None  # the fixed point oscillates: past the edge of the domain where it contracts
-    t_lu = (k * t_d + g.t_a) / (g.gamma * chord_factor(theta))  # eq. (30)
+    scale = g.gamma * chord_factor(theta)
+    ln, le = (k * tdn + tan) / scale, (k * tde + tae) / scale  # t_lu, eq. (30)
     # Terminal triangle TAM: MT along the relative velocity at M (UAV tangent there minus ta/γ, |MT| = b of
     # eq. 22), MA the radius. Cosine rule (eq. 33), with the sides in metres so the angle is the triangle's.
-    rel = rotate(t_lu, theta / 2) - g.t_a / g.gamma
-    mt = float(np.linalg.norm(rel)) * dm
-    da2 = float(np.sum((dm * m_hat + mt * unit(rel)) ** 2))
-    cos_m = (da2 - dm * dm - mt * mt) / (2 * dm * mt)
+    c, s = math.cos(theta / 2), math.sin(theta / 2)
+    rn, re = le * s + ln * c - tan / g.gamma, le * c - ln * s - tae / g.gamma
+    rel_len = _length(rn, re)
+    mt = rel_len * dm
+    an, ae = dm * mn + mt * (rn / rel_len), dm * me + mt * (re / rel_len)  # A → T
+    cos_m = (an * an + ae * ae - dm * dm - mt * mt) / (2 * dm * mt)
+    t_lu = np.array([ln, le])
     return AvoidanceTriangle(theta, k, t_lu, rotate(t_lu, -theta / 2), cos_m)
+
+
+def _length(n: float, e: float) -> float:
+    v = np.array([n, e])
+    return math.sqrt(float(v.dot(v)))  # what np.linalg.norm computes, without its checks
 
 
 @dataclass(frozen=True, slots=True)
