@@ -101,6 +101,12 @@ class Commander:
     def in_control(self) -> bool:
         return self.state in (State.TAKING_OVER, State.AVOIDING, State.HANDING_BACK)
 
+    @property
+    def idle(self) -> bool:
+        """Monitoring with nothing pending: a step with no advisory and no threats would change nothing and send
+        nothing (fast time skips it)."""
+        return self.state is State.MONITORING and not self._last_report and not self._blocked_reason
+
     def record(self, now: float, kind: str, reason: str, mode: str = "") -> None:
         self.events.append(ControlEvent(now, kind, reason, mode))
         log.warning("%s: %s%s", kind, reason, f" (mode {mode})" if mode else "")

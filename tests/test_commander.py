@@ -156,3 +156,19 @@ def test_hand_back_in_guided_resumes_the_flights_target(cmd, target, resumed):
     assert cmd.state is State.MONITORING and kinds(out, SetMode) == []
     assert kinds(out, SendPositionTarget) == ([SendPositionTarget(target)] if resumed else [])
     assert ("resuming the GUIDED target" in cmd.events[-1].reason) is resumed
+
+
+def test_idle_means_a_clear_step_would_change_and_send_nothing(cmd):
+    """Fast time skips an idle commander's clear steps: idle must hold only when such a step is a no-op."""
+    empty = Decision(0.0, [], None, False, "clear")
+    assert cmd.idle and cmd.step(1.0, status(0.9), 0.1, empty) == []
+    take_over(cmd, 2.0)
+    assert not cmd.idle  # in control
+    low = Threat("icao:ABC123", 0xABC123, ThreatLevel.LOW, 900.0, 30.0, 800.0, 0.0)
+    watcher = Commander(CommanderConfig())
+    watcher.step(5.0, status(4.9), 0.1, Decision(5.0, [low], None, False, "clear"))
+    assert not watcher.idle  # a reported threat: the next clear step forgets it
+    assert kinds(watcher.step(5.5, status(5.4), 0.1, empty), ReportCollision) == [] and watcher.idle
+    blocked = Commander(CommanderConfig())
+    blocked.step(6.0, status(5.9, "LAND"), 0.1, ADVISE)  # conflict, but not a mode we take over from
+    assert not blocked.idle  # the next clear step clears the reason it logged

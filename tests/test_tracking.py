@@ -280,3 +280,29 @@ def test_batched_imm_updates_equal_one_by_one():
         assert f.t_s == s.t_s
     assert list(accepted) == [True, True, True, False, True, True]
     np.testing.assert_array_equal(filters[3].x, before.x)
+
+
+class _SweepEveryTick(TrackManager):
+    """The reference: the deleter consulted on every step, no shortcut."""
+
+    def _sweep(self, now_s):
+        self._quiet_until_s = -math.inf
+        return super()._sweep(now_s)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.tuples(st.sampled_from(["icao:A", "icao:B", "icao:C"]), st.floats(0.0, 2.5)), max_size=60),
+       st.lists(st.floats(0.0, 6.0), min_size=60, max_size=60))
+def test_the_sweep_shortcut_keeps_track_life_exactly(reports, gaps):
+    """Tracks coast and go at the same ticks whether or not the deleter is skipped while nothing can be due —
+    with late reports (latency up to 2.5 s) starting tracks, and silences long enough to coast and delete."""
+    fast, ref = TrackManager(TrackingConfig()), _SweepEveryTick(TrackingConfig())
+    t = 0.0
+    for (key, latency), gap in zip(reports, gaps):
+        t += gap
+        rep = [report(t - latency, (1000.0 + 40 * (t - latency), 0.0, -200.0), key=key)]
+        for now in (t, t + 0.5 * gap, t + gap):
+            gone = (fast.step(now, rep, own(now)), ref.step(now, rep, own(now)))
+            rep = []
+            assert gone[0] == gone[1]
+            assert {k: tr.status for k, tr in fast.tracks.items()} == {k: tr.status for k, tr in ref.tracks.items()}

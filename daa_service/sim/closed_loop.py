@@ -376,12 +376,13 @@ def fly_laws(encs: list[Encounter], cfg: Config, laws: list[str], spec: LoopSpec
             if decision is not None:
                 w.decisions += 1
                 veh.rec_level[i, k] = max((t.alert_level for t in decision.threats), default=0)
-            elif i in clear_levels:
-                w.decisions += 1
-                veh.rec_level[i, k] = clear_levels[i]
-                decision = Decision(tn, [], None, False, "clear")  # its threats only feed COLLISION reports
             else:
-                decision = Decision(tn, [], None, False, "clear")
+                if i in clear_levels:
+                    w.decisions += 1
+                    veh.rec_level[i, k] = clear_levels[i]
+                if w.commander.idle:
+                    continue  # "clear" to an idle commander: nothing would change (records stay False)
+                decision = Decision(tn, [], None, False, "clear")  # the threats would only feed COLLISION reports
             status = VehicleStatus(tn, w.cfg.mavlink.target_system, w.mode, 0, True, 3, 2)
             was = w.commander.in_control
             for cmd in w.commander.step(tn, status, 0.0, decision, w.ack):

@@ -134,6 +134,9 @@ class TrackManager:
         self.rejected = Counter()
         self.counts = Counter()
         self.deleted: deque[str] = deque(maxlen=100)
+        # No track can coast or be deleted before this time (a lower bound: updates only push it later), so a
+        # sweep before it has nothing to do.
+        self._quiet_until_s = math.inf
         self._own_local: tuple[OwnshipState, geo.Anchor, np.ndarray] | None = None
 
     # The whole loop: place, associate, gate, update (or start a track), then sweep and cap.
@@ -169,7 +172,7 @@ class TrackManager:
             if track is None:
                 key = report.key or f"anon:{self.counts['anon']}"
                 self.counts["anon"] += not report.key
-                self.tracks[key] = self.initiator.initiate(key, report, z, r)
+                self._start(key, report, z, r)
                 self.counts["initiated"] += 1
             elif report.t_s <= track.filter.t_s:
                 self.rejected["older_than_track"] += 1
@@ -179,9 +182,22 @@ class TrackManager:
                 self._update(track, report, z, h, r)
         return list(batch.values())
 
+    def _start(self, key: str, report: TrafficReport, z, r) -> None:
+        self.tracks[key] = self.initiator.initiate(key, report, z, r)
+        self._quiet_until_s = min(self._quiet_until_s, report.t_s + self._silence_s)
+
+    @property
+    def _silence_s(self) -> float:
+        """The shortest silence after which the deleter acts on a track."""
+        return min(self.cfg.coast_after_s, self.cfg.delete_after_s)
+
     def _sweep(self, now_s: float) -> list[str]:
+        if now_s <= self._quiet_until_s and len(self.tracks) <= self.cfg.max_tracks:
+            return []
         gone = self.deleter.sweep(self.tracks, now_s) + self._cap()
         self.deleted.extend(gone)
+        self._quiet_until_s = min((t.last_report_t_s for t in self.tracks.values()), default=math.inf) \
+            + self._silence_s
         return gone
 
     def _place(self, reports: list[TrafficReport]) -> np.ndarray:
@@ -207,7 +223,7 @@ class TrackManager:
             self.rejected["gate"] += 1
             if self._outliers_consistent(track):
                 # N consistent "outliers": the aircraft really is there (or the address was reused) — start over.
-                self.tracks[track.key] = self.initiator.initiate(track.key, report, z, r)
+                self._start(track.key, report, z, r)
                 self.counts["reinitiated"] += 1
             return
         track.outliers.clear()
