@@ -82,14 +82,16 @@ class ExtendedStateObserver:
         self._t = t_s
         steps = max(1, int(math.ceil(dt / 0.005)))  # sub-steps keep the fast observer stable
         h = dt / steps
-        g = self.g
+        beta1, beta2, alpha, delta = self.g.beta1, self.g.beta2, self.g.alpha, self.g.delta  # loop-invariant
+        z1, z2 = self.z1, self.z2
         for _ in range(steps):
-            eps = math.atan2(math.sin(self.z1 - e), math.cos(self.z1 - e))
-            dz1 = self.z2 + known - g.beta1 * eps + b * a_prev
-            dz2 = -g.beta2 * fal(eps, g.alpha, g.delta)
-            self.z1 += h * dz1
-            self.z2 += h * dz2
-        return self.z1, self.z2
+            eps = math.atan2(math.sin(z1 - e), math.cos(z1 - e))
+            dz1 = z2 + known - beta1 * eps + b * a_prev
+            dz2 = -beta2 * fal(eps, alpha, delta)
+            z1 += h * dz1
+            z2 += h * dz2
+        self.z1, self.z2 = z1, z2
+        return z1, z2
 
 
 class AdrcCone:
