@@ -108,14 +108,19 @@ def path_length(pos: np.ndarray) -> float:
     return float(np.sum(np.linalg.norm(np.diff(pos, axis=0), axis=1))) if len(pos) > 1 else 0.0
 
 
+def _distances(pn, pe, an, ae, dn, de) -> np.ndarray:
+    """Horizontal distance from points (pn, pe) to segments from (an, ae) along (dn, de), broadcast; the north
+    and east components kept apart (numpy reduces a length-2 axis slowly; the sums are the same)."""
+    s = np.clip(((pn - an) * dn + (pe - ae) * de) / np.maximum(dn * dn + de * de, 1e-12), 0.0, 1.0)
+    xn, xe = pn - (an + s * dn), pe - (ae + s * de)
+    return np.sqrt(xn * xn + xe * xe)
+
+
 def lateral_deviation(pos: np.ndarray, path: np.ndarray) -> np.ndarray:
     """Horizontal distance of each point of ``pos`` from the polyline ``path`` (both (K, 3))."""
-    a = path[:-1, None, :2]
-    d = np.diff(path, axis=0)[:, None, :2]
-    p = pos[None, :, :2]
-    dd = np.maximum(np.sum(d * d, axis=2), 1e-12)
-    s = np.clip(np.sum((p - a) * d, axis=2) / dd, 0.0, 1.0)
-    dist = np.linalg.norm(p - (a + s[..., None] * d), axis=2)
+    d = np.diff(path[:, :2], axis=0)
+    dist = _distances(pos[None, :, 0], pos[None, :, 1], path[:-1, 0, None], path[:-1, 1, None], d[:, 0, None],
+                      d[:, 1, None])
     return dist.min(axis=0)
 
 
@@ -132,10 +137,9 @@ def max_lateral_deviation(pos: np.ndarray, path: np.ndarray, window: int = 6) ->
     nseg = len(path) - 1
     idx = np.minimum(np.arange(len(pos)) * nseg // max(len(pos) - 1, 1), nseg - 1)
     near = np.clip(idx[:, None] + np.arange(-window, window + 1)[None, :], 0, nseg - 1)
-    a, d = path[near, :2], (path[near + 1] - path[near])[..., :2]
-    p = pos[:, None, :2]
-    s = np.clip(np.sum((p - a) * d, axis=2) / np.maximum(np.sum(d * d, axis=2), 1e-12), 0.0, 1.0)
-    bound = np.linalg.norm(p - (a + s[..., None] * d), axis=2).min(axis=1)
+    d = np.diff(path[:, :2], axis=0)
+    bound = _distances(pos[:, 0, None], pos[:, 1, None], path[near, 0], path[near, 1], d[near, 0],
+                       d[near, 1]).min(axis=1)
     order = np.argsort(-bound)
     best = -1.0
     for start in range(0, len(order), 16):
