@@ -89,11 +89,11 @@ def adsb_reports(enc: Encounter, spec: SensorSpec, rng: np.random.Generator) -> 
         lat, lon, alt = geo.from_ned(enc.origin, pos[:, 0], pos[:, 1], pos[:, 2])
         icao = 0xA00000 + k
         key = f"icao:{icao:06X}"
-        for i in range(len(t)):
-            out.append((float(arrival[i]), TrafficReport(
-                float(t[i]), key, TrafficSource.ADSB, icao, ac.name[:8], float(lat[i]), float(lon[i]),
-                float(alt[i]), AltitudeType.GEOMETRIC, float(vel[i, 0]), float(vel[i, 1]), float(vel[i, 2]),
-                ac.emitter_type)))
+        name = ac.name[:8]
+        for a, ti, la, lo, al, (vn, ve, vd) in zip(arrival.tolist(), t.tolist(), lat.tolist(), lon.tolist(),
+                                                    alt.tolist(), vel.tolist()):
+            out.append((a, TrafficReport(ti, key, TrafficSource.ADSB, icao, name, la, lo, al, AltitudeType.GEOMETRIC,
+                                         vn, ve, vd, ac.emitter_type)))
     out.sort(key=lambda x: x[0])
     return out
 
