@@ -335,39 +335,41 @@ def fly_laws(encs: list[Encounter], cfg: Config, laws: list[str], spec: LoopSpec
             if bank is not None and gone:
                 bank.forget([(i, key) for key in gone])
         # Every world's tracks at its own "now" (the lockstep keeps their offsets fixed), screened as flat arrays;
-        # full views only for the worlds that decide.
-        views, deciding = {}, []
+        # the deciding worlds' rows gathered from them for the raw geometry at the ownship's velocity and, for
+        # worlds avoiding, at the velocity it will resume (one vectorised call); then their alert levels.
+        groups, deciding, resuming, at = [], [], [], {}
         for t_now in np.unique(now[live]):
             group = [i for i in live if now[i] == t_now]
             pred = Prediction([worlds[i].tracker for i in group], float(t_now), [owns[i] for i in group])
             near = _may_alert(pred, screen_m, detector.lookahead_s)
-            for j, i in enumerate(group):
-                if near[j] or worlds[i].decider.avoiding:
-                    views[i] = pred.view(j)
-                    deciding.append(i)
-        deciding.sort()
-        # The raw geometry at the ownship's velocity and, for worlds avoiding, at the velocity it will resume,
-        # in one vectorised call; then every deciding world's alert levels.
-        resuming = [i for i in deciding if worlds[i].decider.avoiding]
-        raw, bounds = _batched_raw(detector, [(views[i], views[i].velocity_mps - vel[i]) for i in deciding]
-                                   + [(views[i], views[i].velocity_mps - worlds[i].decider.resume_velocity)
-                                      for i in resuming])
+            js = [j for j, i in enumerate(group) if near[j] or worlds[i].decider.avoiding]
+            back_js = [j for j in js if worlds[group[j]].decider.avoiding]
+            groups.append((pred, js, back_js, [worlds[group[j]].decider.resume_velocity for j in back_js]))
+            deciding += [group[j] for j in js]
+            resuming += [group[j] for j in back_js]
+            at.update((group[j], (pred, j)) for j in js)
+        feeds = [pred.gather(js) for pred, js, _, _ in groups] + \
+            [pred.gather(back_js, np.array(v).reshape(-1, 3)) for pred, _, back_js, v in groups]
+        rel_p, rel_v, pos_cov, vel_cov, counts = (np.concatenate(parts) for parts in zip(*feeds))
+        bounds = np.concatenate([[0], np.cumsum(counts)]).astype(int)
         spans = [slice(a, b) for a, b in zip(bounds[:-1].tolist(), bounds[1:].tolist())]
         own_rows, resume_rows = dict(zip(deciding, spans)), dict(zip(resuming, spans[len(deciding):]))
-        levels = _levels(detector, bank, deciding, views, vel, raw, own_rows, now) if deciding else {}
+        raw = detector.raw(rel_p, rel_v, pos_cov, vel_cov) if deciding else None
+        keys = {i: at[i][0].keys(at[i][1]) for i in deciding}
+        levels = _levels(detector, bank, deciding, keys, rel_p, rel_v, raw, own_rows, now) if deciding else {}
         decisions, clear_levels = {}, {}
         for i in deciding:
             if worlds[i].decider.stays_clear(levels[i]):
                 clear_levels[i] = int(levels[i].max(initial=0))  # the step's answer: clear, nothing changed
                 continue
             resume = resume_rows.get(i)
+            view = at[i][0].view(at[i][1])
             # A take-over starts in a world standing for several laws: from here on each law flies its own.
             for j in [i] + (fork(i) if len(worlds[i].laws) > 1 else []):
                 if j != i:
                     live.append(j)
-                decisions[j] = worlds[j].decider.step(snapshot_from_tracks(views[i], owns[i]),
-                                                      take(raw, own_rows[i]), take(raw, resume) if resume else None,
-                                                      levels[i])
+                decisions[j] = worlds[j].decider.step(snapshot_from_tracks(view, owns[i]), take(raw, own_rows[i]),
+                                                      take(raw, resume) if resume else None, levels[i])
         now = veh.t0 + k * tick_dt  # forked worlds included
         pos, vel = veh.pos, veh.vel
         for i in live:
@@ -418,37 +420,16 @@ def fly_laws(encs: list[Encounter], cfg: Config, laws: list[str], spec: LoopSpec
     return flights
 
 
-def _levels(detector, bank: AlertFilterBank | None, deciding: list[int], views: dict, vel: np.ndarray, raw,
-            own_rows: dict, now: np.ndarray) -> dict[int, np.ndarray]:
-    """Every deciding world's alert levels: through the shared filter bank (one update), or straight from the
-    raw geometry for a detector without memory."""
-    if bank is not None:
-        return _filtered_levels(bank, deciding, views, raw.levels[:own_rows[deciding[-1]].stop], now)
-    return {i: detector.assess(float(now[i]), views[i].keys, views[i].rel_position_m, views[i].velocity_mps - vel[i],
-                               take(raw, own_rows[i])).levels for i in deciding}
-
-
-def _filtered_levels(bank: AlertFilterBank, deciding: list[int], views: dict, raw_levels: np.ndarray,
-                     now: np.ndarray) -> dict[int, np.ndarray]:
-    """Every deciding world's alert levels through the shared filter bank, in one update (``raw_levels``: the
-    worlds' pairs in ``deciding`` order)."""
-    keys = [(i, key) for i in deciding for key in views[i].keys]
-    if not keys:
-        return {}
-    counts = [len(views[i].keys) for i in deciding]
-    levels = bank.update_slots(bank.slots(keys), raw_levels, np.repeat(now[deciding], counts))
-    bounds = np.concatenate([[0], np.cumsum(counts)])
-    return {i: levels[a:b] for i, a, b in zip(deciding, bounds[:-1], bounds[1:])}
-
-
-def _batched_raw(detector, pairs: list) -> tuple[object, np.ndarray]:
-    """The detector's raw result for many snapshots in one vectorised call, and each snapshot's row bounds
-    (snapshot k is rows ``bounds[k]:bounds[k + 1]``). ``pairs``: (track view, relative velocity) per snapshot."""
-    counts = [len(v.keys) for v, _ in pairs]
-    bounds = np.concatenate([[0], np.cumsum(counts, dtype=int)]).astype(int)
-    if not pairs:
-        return None, bounds
-    raw = detector.raw(np.concatenate([v.rel_position_m for v, _ in pairs]), np.concatenate([r for _, r in pairs]),
-                       np.concatenate([v.position_cov for v, _ in pairs]),
-                       np.concatenate([v.velocity_cov for v, _ in pairs]))
-    return raw, bounds
+def _levels(detector, bank: AlertFilterBank | None, deciding: list[int], keys: dict, rel_p: np.ndarray,
+            rel_v: np.ndarray, raw, own_rows: dict, now: np.ndarray) -> dict[int, np.ndarray]:
+    """Every deciding world's alert levels: through the shared filter bank (one update over the worlds' rows, in
+    ``deciding`` order), or straight from the raw geometry for a detector without memory."""
+    if bank is None:
+        return {i: detector.assess(float(now[i]), keys[i], rel_p[own_rows[i]], rel_v[own_rows[i]],
+                                   take(raw, own_rows[i])).levels for i in deciding}
+    flat = [(i, key) for i in deciding for key in keys[i]]
+    stop = own_rows[deciding[-1]].stop
+    filtered = bank.update_slots(bank.slots(flat), raw.levels[:stop],
+                                 np.repeat(now[deciding], [len(keys[i]) for i in deciding])) if flat \
+        else np.zeros(0, dtype=int)
+    return {i: filtered[own_rows[i]] for i in deciding}

@@ -337,6 +337,22 @@ class Prediction:
         """(position, velocity) of every track relative to its own ownship, (N, 3) each, in ``owner`` order."""
         return self.x[:, :3] - self._own_p[self.owner], self.x[:, 3:] - self._own_v[self.owner]
 
+    def keys(self, j: int) -> list[str]:
+        return [t.key for t in self._lives[j]]
+
+    def gather(self, js: list[int], velocities: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
+        """Trackers ``js``' tracks as flat rows, in that order: positions and velocities relative to each one's
+        ownship (or to ``velocities``, one per tracker), the position and velocity covariances, and the number
+        of rows of each tracker."""
+        starts, stops = self._bounds[js].astype(int), self._bounds[np.asarray(js, dtype=int) + 1].astype(int)
+        counts = stops - starts
+        rows = np.repeat(starts - np.cumsum(counts) + counts, counts) + np.arange(counts.sum())
+        owner = self.owner[rows]
+        own_v = self._own_v[owner] if velocities is None else np.repeat(velocities, counts, axis=0)
+        p = self.p[rows]
+        return (self.x[rows, :3] - self._own_p[owner], self.x[rows, 3:] - own_v, p[:, :3, :3], p[:, 3:, 3:],
+                counts)
+
     def view(self, j: int) -> TrackView:
         live = self._lives[j]
         sl = slice(int(self._bounds[j]), int(self._bounds[j + 1]))
