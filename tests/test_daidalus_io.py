@@ -19,6 +19,13 @@ Intr, 40.1, -74.0, 1000.0, 0.0, -100.0, 0.0, 0.0
 """
 
 
+@pytest.fixture(autouse=True, params=["pandas", "line by line"])
+def reader(request, monkeypatch):
+    """Every test with both readers: pandas' C parser (used for large files) and the line-by-line one."""
+    monkeypatch.setattr(daidalus, "_PANDAS_MIN_ROWS", 0 if request.param == "pandas" else 10 ** 9)
+    return request.param
+
+
 def write(tmp_path, name, text):
     p = tmp_path / name
     p.write_text(text)
@@ -134,6 +141,7 @@ def test_a_short_row_and_a_long_row_do_not_cancel_out(tmp_path):
 @pytest.mark.parametrize("scenario", sorted(p.name for p in (REF / "scenarios").glob("*.daa")))
 def test_the_fast_reader_reads_what_the_careful_one_does(scenario, monkeypatch):
     """pandas' C parser (the fast path) against the line-by-line reader that names bad lines."""
+    monkeypatch.setattr(daidalus, "_PANDAS_MIN_ROWS", 0)
     fast = daidalus.read_daa(REF / "scenarios" / scenario)
     monkeypatch.setattr(daidalus, "_parse_body_pandas", lambda body, width: None)
     careful = daidalus.read_daa(REF / "scenarios" / scenario)

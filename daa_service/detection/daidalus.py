@@ -151,6 +151,9 @@ def _header_lines(text: str, count: int = 2) -> tuple[list[tuple[int, str]], int
     return found, at
 
 
+_PANDAS_MIN_ROWS = 700
+
+
 def _parse_body_pandas(body: str, width: int) -> tuple[np.ndarray, np.ndarray] | None:
     """Names and the (R, C) float array by pandas' C parser (its floats are correctly rounded, as float()'s);
     None whenever the body is not a clean table of numbers, so the careful reader names the bad line."""
@@ -211,9 +214,12 @@ def read_daa(path: str | Path) -> Encounter:
     for c, u in zip(cols, units):
         if u not in UNITS:
             raise DaidalusFormatError(f"{p}:{uline}: unknown unit [{u}] for column {c}")
-    parsed = _parse_body_pandas(text[body_at:], len(cols)) if index["name"] == 0 else None
+    body = text[body_at:]
+    # pandas' parser has a fixed cost: below some 700 rows the line-by-line reader is the faster (same numbers)
+    parsed = _parse_body_pandas(body, len(cols)) if index["name"] == 0 and body.count("\n") > _PANDAS_MIN_ROWS \
+        else None
     if parsed is None:
-        rows = [(uline + i + 1, ln) for i, ln in enumerate(text[body_at:].splitlines())
+        rows = [(uline + i + 1, ln) for i, ln in enumerate(body.splitlines())
                 if (s := ln.lstrip()) and s[0] != "#"]
         parsed = _parse_rows(p, rows, cols, index["name"], need)
     names, data = parsed
