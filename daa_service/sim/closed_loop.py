@@ -282,8 +282,9 @@ def fly_laws(encs: list[Encounter], cfg: Config, laws: list[str], spec: LoopSpec
             decider, commander = _service(w.cfgs[law])
             j = len(worlds)
             tracker = copy.deepcopy(w.tracker, {id(w.tracker.cfg): w.tracker.cfg})
-            worlds.append(_World(w.enc_index, (law,), w.cfgs, tracker, decider, commander, w.reports, w.n_ticks, w.next_report, w.mode, w.pending_mode, w.ack,
-                                 w.last_setpoint_t, w.takeovers, w.handback_t, w.rejoin_t, w.decisions))
+            worlds.append(_World(w.enc_index, (law,), w.cfgs, tracker, decider, commander, w.reports, w.n_ticks,
+                                 w.next_report, w.mode, w.pending_mode, w.ack, w.last_setpoint_t, w.takeovers,
+                                 w.handback_t, w.rejoin_t, w.decisions))
             veh.fork(i)
             follower.fork(i)
             if bank is not None:
@@ -317,17 +318,16 @@ def fly_laws(encs: list[Encounter], cfg: Config, laws: list[str], spec: LoopSpec
                                      pos[:, 1], pos[:, 2])
         live = [i for i, w in enumerate(worlds) if k < w.n_ticks]
         owns, batches = {}, []
+        states = list(zip(now.tolist(), lat.tolist(), lon.tolist(), alt.tolist(), (-pos[:, 2]).tolist(), vel.tolist()))
         for i in live:
-            w, tn = worlds[i], float(now[i])
+            w, (tn, la, lo, al, height, (vn, ve, vd)) = worlds[i], states[i]
             if w.pending_mode is not None and tn >= w.pending_mode[1]:
                 w.mode, w.ack, w.pending_mode = w.pending_mode[0], ModeAck(tn, True), None
             batch = []
             while w.next_report < len(w.reports) and w.reports[w.next_report][0] <= tn:
                 batch.append(w.reports[w.next_report][1])
                 w.next_report += 1
-            own = OwnshipState(tn, float(lat[i]), float(lon[i]), float(alt[i]), float(-pos[i, 2]),
-                               float(vel[i, 0]), float(vel[i, 1]), float(vel[i, 2]), None)
-            owns[i] = own
+            owns[i] = OwnshipState(tn, la, lo, al, height, vn, ve, vd, None)
             batches.append(batch)
         for i, gone in zip(live, step_many([worlds[i].tracker for i in live], [float(now[i]) for i in live],
                                            batches, [owns[i] for i in live])):
