@@ -305,7 +305,8 @@ class TrackManager:
 class Prediction:
     """Every live track of many trackers (one per ownship, configured alike) predicted to one ``now`` at
     constant velocity in one vectorised step; ``relative`` gives all of them against their ownships as flat
-    arrays (for screening), ``view(j)`` tracker j's ``TrackView`` (made only for the trackers that need one)."""
+    arrays (for screening), ``gather`` the rows of some trackers (for batched alerting), ``view(j)`` tracker j's
+    ``TrackView`` (made only for the trackers that need one)."""
 
     def __init__(self, managers: list[TrackManager], now_s: float, ownships: list[OwnshipState]) -> None:
         self.t_s = now_s
