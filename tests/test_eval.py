@@ -265,11 +265,13 @@ def test_an_encounters_flight_does_not_depend_on_its_batch(cfg):
     assert alone.takeovers == together.takeovers >= 1 and alone.decisions == together.decisions  # it avoided
 
 
-def test_laws_flown_together_fly_exactly_as_each_alone(cfg):
+@pytest.mark.parametrize("alerter", ["sUAS", "cylinder"])  # with the shared alert-filter bank, and without
+def test_laws_flown_together_fly_exactly_as_each_alone(cfg, alerter):
     """The laws share an encounter's flight until one takes over, then fork: each law's flight must be the one it
     flies alone — the avoided head-on (a fork), a far pass (never forked) and a generated pair."""
     from daa_service.sim.closed_loop import fly_laws, fly_many
 
+    cfg = config_mod.replace(cfg, detection={"alerter": alerter})
     encs = [_head_on(), _head_on(hmd=5000.0)] + E.generate(2, 21)
     laws = ["dg", "perpendicular", "adrc"]
     rngs = lambda: [np.random.default_rng([3, i]) for i in range(len(encs))]  # noqa: E731

@@ -337,7 +337,7 @@ def fly_laws(encs: list[Encounter], cfg: Config, laws: list[str], spec: LoopSpec
         # Every world's tracks at its own "now" (the lockstep keeps their offsets fixed), screened as flat arrays;
         # the deciding worlds' rows gathered from them for the raw geometry at the ownship's velocity and, for
         # worlds avoiding, at the velocity it will resume (one vectorised call); then their alert levels.
-        groups, deciding, resuming, at = [], [], [], {}
+        groups, deciding, resuming, where = [], [], [], {}  # where: world → (prediction, index)
         for t_now in np.unique(now[live]):
             group = [i for i in live if now[i] == t_now]
             pred = Prediction([worlds[i].tracker for i in group], float(t_now), [owns[i] for i in group])
@@ -347,7 +347,7 @@ def fly_laws(encs: list[Encounter], cfg: Config, laws: list[str], spec: LoopSpec
             groups.append((pred, js, back_js, [worlds[group[j]].decider.resume_velocity for j in back_js]))
             deciding += [group[j] for j in js]
             resuming += [group[j] for j in back_js]
-            at.update((group[j], (pred, j)) for j in js)
+            where.update((group[j], (pred, j)) for j in js)
         feeds = [pred.gather(js) for pred, js, _, _ in groups] + \
             [pred.gather(back_js, np.array(v).reshape(-1, 3)) for pred, _, back_js, v in groups]
         rel_p, rel_v, pos_cov, vel_cov, counts = (np.concatenate(parts) for parts in zip(*feeds))
@@ -355,7 +355,7 @@ def fly_laws(encs: list[Encounter], cfg: Config, laws: list[str], spec: LoopSpec
         spans = [slice(a, b) for a, b in zip(bounds[:-1].tolist(), bounds[1:].tolist())]
         own_rows, resume_rows = dict(zip(deciding, spans)), dict(zip(resuming, spans[len(deciding):]))
         raw = detector.raw(rel_p, rel_v, pos_cov, vel_cov) if deciding else None
-        keys = {i: at[i][0].keys(at[i][1]) for i in deciding}
+        keys = {i: where[i][0].keys(where[i][1]) for i in deciding}
         levels = _levels(detector, bank, deciding, keys, rel_p, rel_v, raw, own_rows, now) if deciding else {}
         decisions, clear_levels = {}, {}
         for i in deciding:
@@ -363,7 +363,7 @@ def fly_laws(encs: list[Encounter], cfg: Config, laws: list[str], spec: LoopSpec
                 clear_levels[i] = int(levels[i].max(initial=0))  # the step's answer: clear, nothing changed
                 continue
             resume = resume_rows.get(i)
-            view = at[i][0].view(at[i][1])
+            view = where[i][0].view(where[i][1])
             # A take-over starts in a world standing for several laws: from here on each law flies its own.
             for j in [i] + (fork(i) if len(worlds[i].laws) > 1 else []):
                 if j != i:
