@@ -281,7 +281,7 @@ class TrackManager:
     # -- the decision interface -------------------------------------------------------------------------------
     def predict_all(self, now_s: float, ownship: OwnshipState) -> TrackView:
         """Every confirmed or coasting track at ``now_s``, relative to the ownship, vectorised."""
-        return predict_views([self], now_s, [ownship])[0]
+        return Prediction([self], now_s, [ownship]).view(0)
 
     def ownship_local(self, own: OwnshipState) -> np.ndarray:
         """The ownship's position in the tracker's frame (remembered: step and predict ask for the same one)."""
@@ -360,12 +360,6 @@ class Prediction:
         return TrackView(self.t_s, tuple(t.key for t in live), tuple(t.icao for t in live),
                          self.x[sl, :3] - self._own_p[j], self.x[sl, 3:], self.p[sl, :3, :3], self.p[sl, 3:, 3:],
                          np.array([t.status is Status.COASTING for t in live], dtype=bool))
-
-
-def predict_views(managers: list[TrackManager], now_s: float, ownships: list[OwnshipState]) -> list[TrackView]:
-    """``predict_all`` for many trackers at once."""
-    pred = Prediction(managers, now_s, ownships)
-    return [pred.view(j) for j in range(len(managers))]
 
 
 def _update_imm_many(items: list[tuple[TrackManager, tuple]]) -> None:
