@@ -268,11 +268,17 @@ def test_an_encounters_flight_does_not_depend_on_its_batch(cfg):
 @pytest.mark.parametrize("alerter", ["sUAS", "cylinder"])  # with the shared alert-filter bank, and without
 def test_laws_flown_together_fly_exactly_as_each_alone(cfg, alerter):
     """The laws share an encounter's flight until one takes over, then fork: each law's flight must be the one it
-    flies alone — the avoided head-on (a fork), a far pass (never forked) and a generated pair."""
+    flies alone — the avoided head-on (a fork), a far pass (never forked), a generated pair, and three intruders
+    at once (several tracks and filter rows copied at the fork)."""
+    import dataclasses
+
     from daa_service.sim.closed_loop import fly_laws, fly_many
 
     cfg = config_mod.replace(cfg, detection={"alerter": alerter})
-    encs = [_head_on(), _head_on(hmd=5000.0)] + E.generate(2, 21)
+    gen = E.generate(3, 21)
+    crowd = dataclasses.replace(gen[0], name="crowd", intruders=tuple(
+        dataclasses.replace(g.intruders[0], name=f"i{k}") for k, g in enumerate(gen)))
+    encs = [_head_on(), _head_on(hmd=5000.0)] + gen[1:] + [crowd]
     laws = ["dg", "perpendicular", "adrc"]
     rngs = lambda: [np.random.default_rng([3, i]) for i in range(len(encs))]  # noqa: E731
     together = fly_laws(encs, cfg, laws, LoopSpec(), rngs())
@@ -286,6 +292,7 @@ def test_laws_flown_together_fly_exactly_as_each_alone(cfg, alerter):
                 (b.takeovers, b.handback_t_s, b.rejoin_t_s, b.decisions)
             assert [(e.t_s, e.kind, e.reason) for e in a.events] == [(e.t_s, e.kind, e.reason) for e in b.events]
     assert together["dg"][0].takeovers == 1 and together["dg"][1].takeovers == 0
+    assert together["perpendicular"][-1].takeovers >= 1  # the crowd forks too
     # the laws really fly differently once forked (else this test could not tell a missed fork)
     assert not np.array_equal(together["dg"][0].pos_m, together["perpendicular"][0].pos_m)
     np.testing.assert_array_equal(together["dg"][1].pos_m, together["perpendicular"][1].pos_m)
