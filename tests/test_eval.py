@@ -292,7 +292,8 @@ def test_laws_flown_together_fly_exactly_as_each_alone(cfg, alerter):
                 (b.takeovers, b.handback_t_s, b.rejoin_t_s, b.decisions)
             assert [(e.t_s, e.kind, e.reason) for e in a.events] == [(e.t_s, e.kind, e.reason) for e in b.events]
     assert together["dg"][0].takeovers == 1 and together["dg"][1].takeovers == 0
-    assert together["perpendicular"][-1].takeovers >= 1  # the crowd forks too
+    if alerter == "sUAS":
+        assert together["perpendicular"][-1].takeovers >= 1  # the crowd forks too (2000 ft well clear)
     # the laws really fly differently once forked (else this test could not tell a missed fork)
     assert not np.array_equal(together["dg"][0].pos_m, together["perpendicular"][0].pos_m)
     np.testing.assert_array_equal(together["dg"][1].pos_m, together["perpendicular"][1].pos_m)
