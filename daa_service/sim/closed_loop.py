@@ -17,6 +17,7 @@ runs on every report regardless.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -282,9 +283,7 @@ def fly_laws(encs: list[Encounter], cfg: Config, laws: list[str], spec: LoopSpec
             decider, commander = _service(w.cfgs[law])
             j = len(worlds)
             tracker = copy.deepcopy(w.tracker, {id(w.tracker.cfg): w.tracker.cfg})
-            worlds.append(_World(w.enc_index, (law,), w.cfgs, tracker, decider, commander, w.reports, w.n_ticks,
-                                 w.next_report, w.mode, w.pending_mode, w.ack, w.last_setpoint_t, w.takeovers,
-                                 w.handback_t, w.rejoin_t, w.decisions))
+            worlds.append(dataclasses.replace(w, laws=(law,), tracker=tracker, decider=decider, commander=commander))
             veh.fork(i)
             follower.fork(i)
             if bank is not None:
