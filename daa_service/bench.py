@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import logging
 import json
 import math
 import subprocess
@@ -12,7 +13,7 @@ import time
 import numpy as np
 
 from .config import Config
-from .decision import Decider, snapshot
+from .decision import Decider, snapshot_from_tracks
 from .link.codec import MavCodec
 from .link.ingest import Ingest
 from .link.mav import dialect as D
@@ -84,11 +85,16 @@ def bench_tick(intruders: int, repeats: int = 200) -> float:
         lon = -0.1 + rng_m * math.sin(brg) / 69_300
         reports.append(TrafficReport(-0.5, f"icao:{i:06X}", TrafficSource.ADSB, i, "", lat, lon, 80.0,
                                      AltitudeType.GEOMETRIC, -15 * math.cos(brg), -15 * math.sin(brg), 0.0))
+    from .pipeline import decide
+    from .tracking.dead_reckoning import DeadReckoning
+
     cfg = Config()
     decider = Decider(cfg.detection, cfg.resolution)
+    latest = DeadReckoning(cfg.ingest.traffic_timeout_s)
+    latest.step(0.0, reports, own)
     t0 = time.process_time()
     for k in range(repeats):
-        decider.step(snapshot(0.1 * k, own, reports))
+        decide(decider, snapshot_from_tracks(latest.predict_all(0.1 * k, own), own))
     return (time.process_time() - t0) / repeats * 1000
 
 
@@ -325,12 +331,14 @@ def _tracking_throughput(rng, anchor, own, imm_share: float = 0.15, n_tracks: in
 
 
 def bench_decide(law: str = "adrc", alerter: str = "sUAS", repeats: int = 100) -> dict:
-    """The service's whole decision tick — tracks predicted to now, detection/alerting, the law — per intruder
-    count, in CPU milliseconds (tracks already confirmed; the tick's own work only)."""
+    """The service's whole pipeline tick — tracks predicted to now, detection/alerting, the law, the commander —
+    per intruder count, in CPU milliseconds (tracks already confirmed; the tick's own work only)."""
+    import dataclasses
+
     from . import config as config_mod
     from . import geo
     from .config import Config
-    from .decision import Decider, snapshot_from_tracks
+    from .pipeline import Autopilot, Pipeline
     from .tracking.manager import TrackManager
 
     cfg = config_mod.replace(Config(), resolution={"law": law}, detection={"alerter": alerter})
@@ -349,10 +357,11 @@ def bench_decide(law: str = "adrc", alerter: str = "sUAS", repeats: int = 100) -
                                      float(alt[i]), AltitudeType.GEOMETRIC, float(-15 * math.cos(brg[i])),
                                      float(-15 * math.sin(brg[i])), 0.0, emitter_type=3) for i in range(n)]
             tm.step(t, reports, own)
-        decider = Decider(cfg.detection, cfg.resolution)
+        pipeline = Pipeline(cfg, tracker=tm)
+        logging.getLogger("daa_service.commander").setLevel(logging.ERROR)  # no autopilot here: it says so once
         t0 = time.process_time()
         for k in range(repeats):
             now = 1.0 + 0.1 * k
-            decider.step(snapshot_from_tracks(tm.predict_all(now, own), own))
+            pipeline.step(now, [], dataclasses.replace(own, t_s=now), Autopilot(None))
         out[str(n)] = round((time.process_time() - t0) / repeats * 1000, 3)
     return {"law": law, "alerter": alerter, "tick_ms": out, "target_ms_200": 20.0}

@@ -94,7 +94,7 @@ def cmd_zenoh_router(args: argparse.Namespace) -> int:
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
-    from .sim import reproduce
+    from .evaluation import reproduce
 
     return reproduce.run_dg(args.out, args.json) if args.what == "dg" else reproduce.run_adrc(args.out, args.json)
 
@@ -102,7 +102,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 def cmd_encounters(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from .sim import encounters
+    from .evaluation import encounters
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -118,8 +118,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
     from .resolution import LAWS, OUR_LAWS
     from .resolution.bluesky_mvp import LAW_NAME as BLUESKY, available
-    from .sim import encounters, evaluate
-    from .sim.closed_loop import LoopSpec
+    from .evaluation import encounters, evaluate
+    from .evaluation.closed_loop import LoopSpec
 
     if args.law == "all":  # every law of ours, and BlueSky's MVP as a reference row when it is installed
         laws = list(OUR_LAWS) + ([BLUESKY] if available() else [])

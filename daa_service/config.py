@@ -45,7 +45,7 @@ def unit_of(key: str) -> str | None:
 @dataclass(frozen=True, slots=True)
 class ServiceConfig:
     vehicle_id: str = "uav1"
-    tick_hz: float = 10.0
+    tick_hz: float = 10.0  # the pipeline's tick; GUIDED setpoints go out with it
     log_level: str = "INFO"
     health_period_s: float = 10.0
     # Fast-time factor for tests and demos: 1.0 is real time. Every process in a run must use the same factor.
@@ -157,7 +157,6 @@ DG_COURSES = ("arc", "straight")
 @dataclass(frozen=True, slots=True)
 class CommanderConfig:
     ownship_max_age_s: float = 1.0
-    setpoint_hz: float = 10.0
     mode_confirm_timeout_s: float = 2.0
     mode_retries: int = 3
     takeover_from_modes: tuple[str, ...] = ("AUTO", "GUIDED", "LOITER")
@@ -260,7 +259,6 @@ def _validate(cfg: Config, source: str) -> None:
         "service.tick_hz": cfg.service.tick_hz,
         "service.time_scale": cfg.service.time_scale,
         "mavlink.heartbeat_hz": cfg.mavlink.heartbeat_hz,
-        "commander.setpoint_hz": cfg.commander.setpoint_hz,
         "commander.ownship_max_age_s": cfg.commander.ownship_max_age_s,
         "detection.lookahead_s": cfg.detection.lookahead_s,
         "detection.horizontal_protection_m": cfg.detection.horizontal_protection_m,
@@ -275,9 +273,9 @@ def _validate(cfg: Config, source: str) -> None:
         if not value > 0:
             raise ConfigError(f"{source}: key '{key}': got {value!r}, expected a positive number"
                               + (f" in {unit_of(key)}" if unit_of(key) else ""))
-    if cfg.commander.setpoint_hz < 5.0:
-        raise ConfigError(f"{source}: key 'commander.setpoint_hz': got {cfg.commander.setpoint_hz!r}, expected "
-                          "at least 5 hertz (ArduCopter needs a steady GUIDED setpoint stream)")
+    if cfg.service.tick_hz < 5.0:
+        raise ConfigError(f"{source}: key 'service.tick_hz': got {cfg.service.tick_hz!r}, expected at least 5 hertz "
+                          "(setpoints go out with the tick, and ArduCopter needs a steady GUIDED setpoint stream)")
     if cfg.resolution.min_alt_rel_m >= cfg.resolution.max_alt_rel_m:
         raise ConfigError(f"{source}: key 'resolution.min_alt_rel_m': got {cfg.resolution.min_alt_rel_m!r}, "
                           f"expected metres below resolution.max_alt_rel_m ({cfg.resolution.max_alt_rel_m})")

@@ -12,12 +12,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import geo
 from .config import DetectionConfig, ResolutionConfig
 from .detection.alerting import most_urgent_order
 from .detection.detector import Assessment, Detector, make_detector
 from . import guidance
-from .model import Advisory, OwnshipState, Setpoint, Threat, ThreatLevel, TrafficReport
+from .model import Advisory, OwnshipState, Setpoint, Threat, ThreatLevel
 from .resolution import Encounter, Law, make_law
 from .tracking.manager import TrackView
 
@@ -41,25 +40,6 @@ class Snapshot:
         return np.array([o.vn_mps, o.ve_mps, o.vd_mps])
 
 
-def snapshot(now_s: float, ownship: OwnshipState, traffic: list[TrafficReport]) -> Snapshot:
-    """Dead-reckon each intruder's latest report to ``now_s`` (the tracking issue replaces this with filters)."""
-    anchor = geo.Anchor(ownship.lat_deg, ownship.lon_deg, ownship.alt_msl_m)
-    n = len(traffic)
-    vel = np.zeros((n, 3))
-    pos = np.zeros((n, 3))
-    if n:
-        lat = np.array([r.lat_deg for r in traffic])
-        lon = np.array([r.lon_deg for r in traffic])
-        alt = np.array([r.alt_m for r in traffic])
-        pos = np.column_stack(geo.to_ned(anchor, lat, lon, alt))
-        vel = np.array([[r.vn_mps, r.ve_mps, r.vd_mps] if r.has_velocity else [0.0, 0.0, 0.0] for r in traffic])
-        age = np.array([now_s - r.t_s for r in traffic])
-        own_age = now_s - ownship.t_s
-        own_v = np.array([ownship.vn_mps, ownship.ve_mps, ownship.vd_mps])
-        pos = pos + vel * age[:, None] - own_v * own_age
-    return Snapshot(now_s, ownship, tuple(r.key for r in traffic), tuple(r.icao for r in traffic), pos, vel)
-
-
 def snapshot_from_tracks(view: TrackView, ownship: OwnshipState) -> Snapshot:
     """The tracker's confirmed tracks at the tick time (positions already relative to the ownship)."""
     return Snapshot(view.t_s, ownship, view.keys, view.icaos, view.rel_position_m, view.velocity_mps,
@@ -68,15 +48,20 @@ def snapshot_from_tracks(view: TrackView, ownship: OwnshipState) -> Snapshot:
 
 def threats(snap: Snapshot, a: Assessment) -> list[Threat]:
     """Most urgent first: higher alert level, then sooner into the volume, then nearer."""
-    order = most_urgent_order(a.levels, a.time_to_volume_s, a.cpa.range_m)
-    out = []
-    for i in order:
-        lvl = int(a.levels[i])
-        mav = ThreatLevel.HIGH if lvl >= a.avoid_level else ThreatLevel.LOW if lvl > 0 else ThreatLevel.NONE
-        out.append(Threat(snap.keys[i], snap.icaos[i], mav, float(a.cpa.range_m[i]), float(a.cpa.time_s[i]),
-                          float(a.cpa.horizontal_m[i]), float(a.cpa.vertical_m[i]), lvl,
-                          float(a.time_to_volume_s[i]), a.volume))
-    return out
+    if not len(snap.keys):
+        return []
+    c = a.cpa
+    cols = (a.levels, c.range_m, c.time_s, c.horizontal_m, c.vertical_m, a.time_to_volume_s)
+    if len(snap.keys) > 1:
+        order = most_urgent_order(a.levels, a.time_to_volume_s, c.range_m)
+        columns = zip(order.tolist(), *(x[order].tolist() for x in cols))
+    else:
+        columns = zip((0,), *(x.tolist() for x in cols))
+    avoid = a.avoid_level
+    return [Threat(snap.keys[i], snap.icaos[i],
+                   ThreatLevel.HIGH if lvl >= avoid else ThreatLevel.LOW if lvl > 0 else ThreatLevel.NONE,
+                   rng, tcpa, hmiss, vmiss, lvl, ttv, a.volume)
+            for i, lvl, rng, tcpa, hmiss, vmiss, ttv in columns]
 
 
 @dataclass(frozen=True, slots=True)
@@ -112,27 +97,17 @@ class Decider:
         self._active_key = None
         self._last_advisory = None
 
-    def stays_clear(self, levels: np.ndarray) -> bool:
-        """Would a step with these filtered alert levels answer "clear" and change nothing? (not avoiding, and no
-        intruder at the avoid level) — lets fast time skip building the snapshot and the threat list."""
-        return not self.avoiding and not (levels >= self.detector.avoid_level).any()
-
     @property
     def resume_velocity(self) -> np.ndarray | None:
-        """The velocity the vehicle will fly once handed back (the one it had at take-over), while avoiding."""
+        """The velocity the vehicle will fly once handed back (the one it had at take-over), while avoiding: the
+        detector judges the hand-back against it."""
         return self._resume_velocity
 
-    def step(self, snap: Snapshot, raw: object | None = None, resume_raw: object | None = None,
-             levels: np.ndarray | None = None) -> Decision:
-        """``raw``: the detector's raw result for the snapshot's pairs at the ownship's velocity, and
-        ``resume_raw`` at the resume velocity, when computed ahead (batched in fast time); else computed here.
-        ``levels``: the pairs' filtered alert levels, when filtered ahead (batched over many deciders)."""
+    def step(self, snap: Snapshot, a: Assessment, resume_clear: np.ndarray | None = None) -> Decision:
+        """``a``: the detector's assessment of the snapshot's pairs at the ownship's velocity; ``resume_clear``:
+        per pair, clear with margin at ``resume_velocity`` (given while avoiding)."""
         now = snap.t_s
         own_v = snap.own_velocity_mps
-        if raw is None:
-            raw = self.detector.raw(snap.rel_position_m, snap.velocity_mps - own_v, snap.position_cov,
-                                    snap.velocity_cov)
-        a = self.detector.assess(now, snap.keys, snap.rel_position_m, snap.velocity_mps - own_v, raw, levels)
         ranked = threats(snap, a)
         conflict = a.levels >= a.avoid_level
         if not self.avoiding:
@@ -145,11 +120,8 @@ class Decider:
             reason = f"{top.key} predicted inside the {a.volume} in {top.time_to_volume_s:.1f} s " \
                      f"(closest approach {top.horizontal_miss_m:.0f} m in {top.time_to_cpa_s:.1f} s)"
         else:
-            resume_rel_v = snap.velocity_mps - self._resume_velocity
-            if resume_raw is None:
-                resume_raw = self.detector.raw(snap.rel_position_m, resume_rel_v, snap.position_cov,
-                                               snap.velocity_cov)
-            resume_clear = self.detector.clear(snap.rel_position_m, resume_rel_v, resume_raw)
+            if resume_clear is None:
+                raise ValueError("avoiding: the step needs the pairs' clearance at the resume velocity")
             if conflict.any() or not resume_clear.all():
                 self._clear_since = None
                 reason = "avoiding"
@@ -201,7 +173,7 @@ class Decider:
             sp = guidance.limit(cand, snap.own_velocity_mps, own.alt_rel_m, self._res)
             v = np.array([sp.vn_mps, sp.ve_mps, sp.vd_mps])
             others = np.arange(len(snap.keys)) != i
-            levels = self.detector.raw_levels(snap.rel_position_m[others], snap.velocity_mps[others] - v) \
+            levels = self.detector.geometry(snap.rel_position_m[others], snap.velocity_mps[others] - v).levels \
                 if others.any() else np.zeros(0, dtype=int)
             worst = int(levels.max()) if len(levels) else 0
             if worst < avoid_level:

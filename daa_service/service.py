@@ -1,9 +1,10 @@
 """The asyncio supervisor: named tasks under one TaskGroup, graceful stop in reverse order of start-up.
 
 Tasks: ``link:<name>`` per MAVLink endpoint, ``ingest`` (decode → domain types), ``streams`` (ask the autopilot
-for what we need), ``heartbeat`` (1 Hz companion heartbeat), ``tick`` (fixed-rate decision), ``commander``
-(setpoints and mode changes) and ``health`` (periodic summary). Inputs flow through a bounded queue that drops
-the oldest frame when full (latest wins, drops counted); commands go out through the commander alone.
+for what we need), ``heartbeat`` (1 Hz companion heartbeat), ``tick`` (the vehicle's ``Pipeline`` stepped at a
+fixed rate: tracks, alerting, decision, commands, which this task sends), ``status`` and ``health``. Inputs flow
+through a bounded queue that drops the oldest frame when full (latest wins, drops counted); commands come from
+the pipeline's commander alone.
 """
 
 from __future__ import annotations
@@ -18,10 +19,10 @@ from collections import deque
 from dataclasses import dataclass
 
 from .clock import Clock, Ticker
-from .commander import Commander, ModeAck, ReportCollision, SendPositionTarget, SendSetpoint, SetMode, State
+from .commander import Commander, ModeAck, ReportCollision, SendPositionTarget, SendSetpoint, SetMode
 from . import config as config_mod
 from .config import Config
-from .decision import Decider, Decision, snapshot, snapshot_from_tracks
+from .decision import Decider, Decision
 from .link import outbound
 from .link.codec import MavCodec
 from .link.ingest import Ingest
@@ -29,8 +30,8 @@ from .link.mav import dialect
 from .link.transport import Endpoint
 from .systemd import Notifier
 from .status import payloads
+from .pipeline import Autopilot, Pipeline, Tick
 from .status.bus import StatusBus
-from .tracking.manager import TrackManager
 
 log = logging.getLogger(__name__)
 
@@ -56,14 +57,10 @@ class Service:
         self.cfg = cfg
         self.clock = clock or Clock(cfg.service.time_scale)
         self.ingest = Ingest(cfg.mavlink, cfg.ingest)
-        self.decider = Decider(cfg.detection, cfg.resolution)
-        self.tracker = TrackManager(cfg.tracking) if cfg.tracking.enabled else None
-        self.last_view = None
+        self.pipeline = Pipeline(cfg)
         self.status_errors = 0
         self.bus = StatusBus(cfg.status, cfg.service.vehicle_id, config_mod.to_dict(cfg)) if cfg.status.enabled \
             else None
-        self.commander = Commander(cfg.commander, self.decider.law.collision_action)
-        self.decision: Decision | None = None
         self.tick_stats = TickStats()
         self.queue_drops = 0
         self._inbox: deque = deque(maxlen=_INPUT_QUEUE)
@@ -82,6 +79,19 @@ class Service:
         self.tasks: dict[str, asyncio.Task] = {}
         self._stop = asyncio.Event()
         self.started = asyncio.Event()
+
+    @property
+    def decider(self) -> Decider:
+        return self.pipeline.decider
+
+    @property
+    def commander(self) -> Commander:
+        return self.pipeline.commander
+
+    @property
+    def decision(self) -> Decision | None:
+        last = self.pipeline.last
+        return last.decision if last is not None else None
 
     # -- inputs ---------------------------------------------------------------------------------------------
     def _received(self, endpoint: Endpoint, msg, t_s: float) -> None:
@@ -162,7 +172,8 @@ class Service:
         last_kick = -math.inf
         while True:
             t0 = loop.time()
-            self.decision = self.decide(self.clock.now())
+            for cmd in self.step(self.clock.now()).commands:
+                self._execute(cmd)
             ms = (loop.time() - t0) * 1000
             st = self.tick_stats
             st.ticks += 1
@@ -173,32 +184,13 @@ class Service:
                 last_kick = loop.time()
             await ticker.wait()
 
-    def decide(self, now: float) -> Decision | None:
+    def step(self, now: float) -> Tick:
+        """One pipeline tick on what ingest holds now (the commands are the caller's to send)."""
         ing = self.ingest
         ing.expire_traffic(now)
-        reports = ing.drain_reports()
-        if self.tracker is not None:
-            self.decider.detector.forget(self.tracker.step(now, reports, ing.ownship))
-        if ing.ownship is None:
-            return None
-        if self.tracker is None:
-            return self.decider.step(snapshot(now, ing.ownship, list(ing.traffic.values())))
-        self.last_view = self.tracker.predict_all(now, ing.ownship)
-        return self.decider.step(snapshot_from_tracks(self.last_view, ing.ownship))
-
-    async def _commander(self) -> None:
-        ticker = Ticker(self.clock, self.cfg.commander.setpoint_hz)
-        while True:
-            now = self.clock.now()
-            ack = next((ModeAck(a.t_s, a.result == dialect.MAV_RESULT_ACCEPTED) for a in reversed(self.ingest.acks)
-                        if a.command == dialect.MAV_CMD_DO_SET_MODE), None)
-            was_in_control = self.commander.in_control
-            for cmd in self.commander.step(now, self.ingest.status, self.ingest.ownship_age_s(now),
-                                           self.decision, ack, self.ingest.guided_target):
-                self._execute(cmd)
-            if was_in_control and self.commander.state is State.LOCKED_OUT:
-                self.decider.reset()  # the encounter is no longer ours to judge from the take-over velocity
-            await ticker.wait()
+        ack = next((ModeAck(a.t_s, a.result == dialect.MAV_RESULT_ACCEPTED) for a in reversed(ing.acks)
+                    if a.command == dialect.MAV_CMD_DO_SET_MODE), None)
+        return self.pipeline.step(now, ing.drain_reports(), ing.ownship, Autopilot(ing.status, ack, ing.guided_target))
 
     async def _status(self) -> None:
         """Publish at each topic's rate; building payloads is cheap, the bus's thread does the I/O."""
@@ -231,7 +223,8 @@ class Service:
                                    self.decider.detector.name)
         if topic == "tracks":
             levels = {t.key: t.alert_level for t in dec.threats} if dec is not None else {}
-            return payloads.tracks(vid, now, wall, ing.ownship, self.last_view, levels)
+            view = self.pipeline.last.view if self.pipeline.last is not None else None
+            return payloads.tracks(vid, now, wall, ing.ownship, view, levels)
         if topic == "alerts":
             return payloads.alerts(vid, now, wall, dec)
         if topic == "advisory":
@@ -252,7 +245,7 @@ class Service:
             "ownship_age_s": round(self.ingest.ownship_age_s(now), 3),
             "mode": self.ingest.status.mode if self.ingest.status else None,
             "traffic": len(self.ingest.traffic),
-            "tracking": self.tracker.summary() if self.tracker is not None else None,
+            "tracking": self.pipeline.tracker.summary(),
             "accepted": dict(self.ingest.accepted),
             "rejected": dict(self.ingest.rejected),
             "links": {n: {"connected": ep.connected, "reconnects": ep.reconnects, **ep.counters.as_dict()}
@@ -281,7 +274,7 @@ class Service:
             async with asyncio.TaskGroup() as tg:
                 order = [(f"link:{n}", ep.run) for n, ep in self.endpoints.items()] + [
                     ("ingest", self._ingest), ("streams", self._streams), ("heartbeat", self._heartbeat),
-                    ("tick", self._tick), ("commander", self._commander), ("status", self._status),
+                    ("tick", self._tick), ("status", self._status),
                     ("health", self._health)]
                 for name, fn in order:
                     self.tasks[name] = tg.create_task(fn(), name=name)
@@ -298,10 +291,10 @@ class Service:
                     loop.remove_signal_handler(sig)
 
     async def _shutdown(self) -> None:
-        # The commander stops first; a vehicle we control is handed back before the links close.
+        # The tick (and with it the commander) stops first; a vehicle we control is handed back before the links close.
         for name in reversed(list(self.tasks)):
             task = self.tasks[name]
-            if name == "commander" and self.commander.in_control and self.commander.origin_mode:
+            if name == "tick" and self.commander.in_control and self.commander.origin_mode:
                 task.cancel()
                 with contextlib.suppress(asyncio.CancelledError):
                     await task

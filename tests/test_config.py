@@ -36,13 +36,13 @@ def test_path_from_environment(tmp_path, monkeypatch):
 
 @pytest.mark.parametrize("text, must_say", [
     ('[detection]\nlookahead_s = "thirty"\n', ["detection.lookahead_s", "'thirty'", "a number in seconds"]),
-    ('[commander]\nsetpoint_hz = true\n', ["commander.setpoint_hz", "True", "hertz"]),
+    ('[service]\ntick_hz = true\n', ["service.tick_hz", "True", "hertz"]),
     ('[mavlink]\ncomponent_id = 1.5\n', ["mavlink.component_id", "1.5", "an integer"]),
     ('[detection]\nlookahed_s = 3\n', ["unknown key", "detection.lookahed_s"]),
     ('[resolution]\nlaw = "magic"\n', ["resolution.law", "magic", "perpendicular"]),
     ('[resolution]\ndg_course = "spiral"\n', ["resolution.dg_course", "spiral", "arc", "straight"]),
     ('[links]\nautopilot = "carrier-pigeon:1"\n', ["links.autopilot", "unknown scheme"]),
-    ('[commander]\nsetpoint_hz = 2.0\n', ["commander.setpoint_hz", "at least 5 hertz"]),
+    ('[service]\ntick_hz = 2.0\n', ["service.tick_hz", "at least 5 hertz"]),
     ('[detection]\nhorizontal_protection_m = -5\n', ["detection.horizontal_protection_m", "positive", "metres"]),
     ('detection = 3\n', ["detection", "table"]),
     ('[service\n', ["not valid TOML"]),

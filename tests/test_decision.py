@@ -4,7 +4,9 @@ import numpy as np
 import pytest
 
 from daa_service.config import DetectionConfig, ResolutionConfig
-from daa_service.decision import Decider, Snapshot, snapshot
+from daa_service.decision import Decider, Snapshot
+from daa_service.pipeline import decide
+from daa_service.tracking.dead_reckoning import DeadReckoning
 from daa_service.model import AltitudeType, OwnshipState, TrafficReport, TrafficSource
 
 
@@ -18,8 +20,8 @@ def snap(t, rel, v_int, vn=5.0, ve=0.0):
 
 def test_escalates_on_the_first_conflicting_tick():
     d = Decider(DetectionConfig(), ResolutionConfig())
-    assert d.step(snap(0.0, [2000, 0, 0], [-15, 0, 0])).advisory is None  # CPA beyond the 30 s lookahead
-    dec = d.step(snap(0.1, [500, 0, 0], [-15, 0, 0]))
+    assert decide(d, snap(0.0, [2000, 0, 0], [-15, 0, 0])).advisory is None  # CPA beyond the 30 s lookahead
+    dec = decide(d, snap(0.1, [500, 0, 0], [-15, 0, 0]))
     assert dec.advisory is not None and dec.avoiding
     assert dec.advisory.threat.key == "icao:A" and "predicted inside the 150 m / 40 m cylinder" in dec.advisory.reason
 
@@ -27,37 +29,37 @@ def test_escalates_on_the_first_conflicting_tick():
 def test_holds_while_the_resume_velocity_would_still_conflict_then_releases_after_the_hold():
     res = ResolutionConfig(clear_hold_s=3.0)
     d = Decider(DetectionConfig(), res)
-    d.step(snap(0.0, [500, 0, 0], [-15, 0, 0]))
+    decide(d, snap(0.0, [500, 0, 0], [-15, 0, 0]))
     # Now flying east at 6 m/s, 100 m off the intruder's line: the current velocity is conflict-free,
     # but resuming north would still meet it → keep avoiding.
-    dec = d.step(snap(5.0, [300, -100, 0], [-15, 0, 0], vn=0.0, ve=6.0))
+    dec = decide(d, snap(5.0, [300, -100, 0], [-15, 0, 0], vn=0.0, ve=6.0))
     assert dec.advisory is not None
     # Intruder has passed (behind us, moving away): clear, but only after 3 s of clear.
     times = [10.0, 11.0, 12.0, 12.9]
     for t in times:
-        assert d.step(snap(t, [-200, -250, 0], [-15, 0, 0], vn=0.0, ve=6.0)).advisory is not None
-    dec = d.step(snap(13.0, [-215, -256, 0], [-15, 0, 0], vn=0.0, ve=6.0))
+        assert decide(d, snap(t, [-200, -250, 0], [-15, 0, 0], vn=0.0, ve=6.0)).advisory is not None
+    dec = decide(d, snap(13.0, [-215, -256, 0], [-15, 0, 0], vn=0.0, ve=6.0))
     assert dec.advisory is None and not dec.avoiding and "clear" in dec.reason
 
 
 def test_a_new_conflict_during_the_hold_restarts_it():
     d = Decider(DetectionConfig(), ResolutionConfig(clear_hold_s=3.0))
-    d.step(snap(0.0, [500, 0, 0], [-15, 0, 0]))
-    d.step(snap(1.0, [-300, -250, 0], [-15, 0, 0], vn=0.0, ve=6.0))
-    d.step(snap(3.0, [400, 0, 0], [-15, 0, 0], vn=0.0, ve=6.0))  # conflict again
-    assert d.step(snap(4.5, [-300, -250, 0], [-15, 0, 0], vn=0.0, ve=6.0)).advisory is not None
-    assert d.step(snap(7.4, [-300, -250, 0], [-15, 0, 0], vn=0.0, ve=6.0)).advisory is not None
-    assert d.step(snap(7.6, [-300, -250, 0], [-15, 0, 0], vn=0.0, ve=6.0)).advisory is None
+    decide(d, snap(0.0, [500, 0, 0], [-15, 0, 0]))
+    decide(d, snap(1.0, [-300, -250, 0], [-15, 0, 0], vn=0.0, ve=6.0))
+    decide(d, snap(3.0, [400, 0, 0], [-15, 0, 0], vn=0.0, ve=6.0))  # conflict again
+    assert decide(d, snap(4.5, [-300, -250, 0], [-15, 0, 0], vn=0.0, ve=6.0)).advisory is not None
+    assert decide(d, snap(7.4, [-300, -250, 0], [-15, 0, 0], vn=0.0, ve=6.0)).advisory is not None
+    assert decide(d, snap(7.6, [-300, -250, 0], [-15, 0, 0], vn=0.0, ve=6.0)).advisory is None
 
 
 def test_a_track_lost_mid_manoeuvre_holds_the_last_escape_then_hands_back():
     d = Decider(DetectionConfig(), ResolutionConfig(clear_hold_s=3.0))
-    first = d.step(snap(0.0, [500, 0, 0], [-15, 0, 0])).advisory
+    first = decide(d, snap(0.0, [500, 0, 0], [-15, 0, 0])).advisory
     empty = Snapshot(1.0, own(1.0), (), (), np.zeros((0, 3)), np.zeros((0, 3)))
-    dec = d.step(empty)
+    dec = decide(d, empty)
     assert dec.avoiding and dec.advisory.setpoint == first.setpoint and "no traffic" in dec.reason
-    assert d.step(Snapshot(3.9, own(3.9), (), (), np.zeros((0, 3)), np.zeros((0, 3)))).advisory is not None
-    dec = d.step(Snapshot(4.1, own(4.1), (), (), np.zeros((0, 3)), np.zeros((0, 3))))
+    assert decide(d, Snapshot(3.9, own(3.9), (), (), np.zeros((0, 3)), np.zeros((0, 3)))).advisory is not None
+    dec = decide(d, Snapshot(4.1, own(4.1), (), (), np.zeros((0, 3)), np.zeros((0, 3))))
     assert dec.advisory is None and not dec.avoiding
 
 
@@ -66,18 +68,22 @@ def test_most_urgent_threat_first():
     s = Snapshot(0.0, own(0.0), ("far", "near", "none"), (1, 2, 3),
                  np.array([[550, 0, 0], [200, 0, 0], [0, 3000, 0]], float),
                  np.array([[-15, 0, 0], [-15, 0, 0], [0, 10, 0]], float))
-    dec = d.step(s)
+    dec = decide(d, s)
     assert [t.key for t in dec.threats] == ["near", "far", "none"]
     assert dec.advisory.threat.key == "near"
 
 
-def test_snapshot_dead_reckons_reports_to_now():
+def test_without_tracking_reports_are_dead_reckoned_to_now_and_dropped_when_silent():
     o = own(10.0, vn=0.0)
     r = TrafficReport(8.0, "icao:A", TrafficSource.ADSB, 0xA, "", 51.501, -0.1, 80.0, AltitudeType.GEOMETRIC,
                       -10.0, 0.0, 0.0)
-    s = snapshot(10.0, o, [r])
+    dr = DeadReckoning(timeout_s=10.0)
+    dr.step(10.0, [r], o)
+    s = dr.predict_all(10.0, o)
     assert s.rel_position_m[0, 0] == pytest.approx(111.26 - 20.0, abs=0.5)
     assert s.rel_position_m[0, 2] == pytest.approx(0.0, abs=0.1)
+    assert dr.step(17.9, [], o) == [] and dr.step(18.1, [], o) == ["icao:A"]  # the report is from t = 8 s
+    assert dr.predict_all(18.1, o).keys == ()
 
 
 def test_arbiter_refuses_a_manoeuvre_that_conflicts_with_another_intruder():
@@ -88,7 +94,7 @@ def test_arbiter_refuses_a_manoeuvre_that_conflicts_with_another_intruder():
     # clear of our present course but not of the turn. Climbing away from the first clears the second too.
     s = Snapshot(0.0, own(0.0), ("ahead", "east"), (1, 2), np.array([[500, 0, 5], [60, 170, 0]], float),
                  np.array([[-15, 0, 0], [0, 0, 0]], float))
-    dec = d.step(s)
+    dec = decide(d, s)
     assert dec.advisory is not None and dec.advisory.threat.key == "ahead"
     sp = dec.advisory.setpoint
     assert "vertical escape" in dec.advisory.reason  # the right turn was refused
@@ -100,9 +106,9 @@ def test_configured_vertical_escape_goes_with_every_laws_turn(law):
     from daa_service.config import ResolutionConfig as RC
 
     d = Decider(DetectionConfig(), RC(law=law, vertical_escape=True))
-    dec = d.step(snap(0.0, [500, 0, -5], [-15, 0, 0]))  # threat ahead, 5 m above: descend
+    dec = decide(d, snap(0.0, [500, 0, -5], [-15, 0, 0]))  # threat ahead, 5 m above: descend
     assert dec.advisory is not None and dec.advisory.setpoint.vd_mps > 0.0
-    level = Decider(DetectionConfig(), RC(law=law, vertical_escape=False)).step(snap(0.0, [500, 0, -5], [-15, 0, 0]))
+    level = decide(Decider(DetectionConfig(), RC(law=law, vertical_escape=False)), snap(0.0, [500, 0, -5], [-15, 0, 0]))
     assert level.advisory.setpoint.vd_mps == 0.0
 
 

@@ -6,6 +6,7 @@ import pytest
 from daa_service import config
 from daa_service.config import ConfigError, DetectionConfig, ResolutionConfig
 from daa_service.decision import Decider, Snapshot
+from daa_service.pipeline import decide
 from daa_service.detection.alerting import AlertFilterBank, load_conf, seed_threat_levels
 from daa_service.detection.detector import AlerterDetector, CylinderDetector, alerter_path, make_detector
 from daa_service.model import OwnshipState, ThreatLevel
@@ -39,12 +40,12 @@ def test_suas_alerter_escalates_at_its_corrective_time_and_says_why():
     d = Decider(SUAS, ResolutionConfig())
     # Head-on, closing at 30 m/s; sUAS corrective (level 2) at 30 s before the 2000 ft cylinder.
     far = 610 + 30 * 30 + 250  # ~8 s before the corrective alerting time, inside the preventive one
-    dec = d.step(snap(0.0, [far, 0, 0], [-20, 0, 0]))
+    dec = decide(d, snap(0.0, [far, 0, 0], [-20, 0, 0]))
     assert dec.advisory is None and dec.threats[0].alert_level == 1  # preventive (40 s) already
     near = 610 + 30 * 29
-    dec1 = d.step(snap(0.1, [near, 0, 0], [-20, 0, 0]))
+    dec1 = decide(d, snap(0.1, [near, 0, 0], [-20, 0, 0]))
     assert dec1.advisory is None  # M-of-N: one tick at level 2 is not yet two of four
-    dec2 = d.step(snap(0.2, [near - 3, 0, 0], [-20, 0, 0]))
+    dec2 = decide(d, snap(0.2, [near - 3, 0, 0], [-20, 0, 0]))
     assert dec2.advisory is not None
     t = dec2.advisory.threat
     assert t.alert_level == 2 and t.level == ThreatLevel.HIGH
@@ -128,9 +129,9 @@ def test_track_covariance_grows_the_well_clear_in_the_tick():
     levels = {}
     for name, pos_cov in (("tight", tight), ("loose", loose)):
         snap = Snapshot(0.0, own, ("a",), (1,), rel, vel, pos_cov, tight)
-        levels[name] = max(t.alert_level for t in Decider(DetectionConfig(alerter="sUAS"),
-                                                           ResolutionConfig()).step(snap).threats)
+        levels[name] = max(t.alert_level for t in decide(Decider(DetectionConfig(alerter="sUAS"),
+                                                                  ResolutionConfig()), snap).threats)
     assert levels["tight"] == 0 and levels["loose"] > 0
     det = _suas(sensor_uncertainty=False)  # switched off: the covariance is ignored
-    assert det.raw(rel, np.zeros((1, 3)), loose, tight).levels[0] == 0
-    assert _suas().raw(rel, np.zeros((1, 3)), loose, tight).levels[0] > 0
+    assert det.geometry(rel, np.zeros((1, 3)), loose, tight).levels[0] == 0
+    assert _suas().geometry(rel, np.zeros((1, 3)), loose, tight).levels[0] > 0

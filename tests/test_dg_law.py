@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 from daa_service.detection.cpa import horizontal_cpa
 from daa_service.resolution.dg import DgGuidance, cad_tangents
-from daa_service.sim.reproduce import dg_case
+from daa_service.evaluation.reproduce import dg_case
 
 
 @given(st.floats(200, 3000), st.floats(-math.pi, math.pi), st.floats(-math.pi, math.pi), st.floats(5, 60),

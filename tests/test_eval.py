@@ -14,9 +14,9 @@ from hypothesis import strategies as st
 
 from daa_service import config as config_mod
 from daa_service.cli import main
-from daa_service.sim import encounters as E
-from daa_service.sim import evaluate, metrics
-from daa_service.sim.closed_loop import LoopSpec, fly_equipped
+from daa_service.evaluation import encounters as E
+from daa_service.evaluation import evaluate, metrics
+from daa_service.evaluation.closed_loop import LoopSpec, fly_equipped
 
 HERE = Path(__file__).parent
 
@@ -174,7 +174,7 @@ def test_a_head_on_is_resolved_and_the_mission_resumes(cfg, law):
 def test_traffic_that_never_comes_near_leaves_the_mission_alone(cfg):
     enc = _head_on(hmd=5000.0)
     flight = fly_equipped(enc, cfg, LoopSpec(), np.random.default_rng(1))
-    assert flight.takeovers == 0 and flight.decisions == 0  # the range screen: nothing could alert
+    assert flight.takeovers == 0 and flight.max_level.max() == 0  # nothing alerted
     assert metrics.lateral_deviation(flight.pos_m, enc.ownship.pos_m).max() < 1.0
 
 
@@ -254,7 +254,7 @@ def test_a_malformed_encounter_file_is_named_and_nothing_is_written(tmp_path, ca
 
 
 def test_an_encounters_flight_does_not_depend_on_its_batch(cfg):
-    from daa_service.sim.closed_loop import fly_many
+    from daa_service.evaluation.closed_loop import fly_many
 
     encs = E.generate(4, 21)
     alone = fly_equipped(encs[2], cfg, LoopSpec(), np.random.default_rng([0, 2]))
@@ -262,7 +262,7 @@ def test_an_encounters_flight_does_not_depend_on_its_batch(cfg):
     np.testing.assert_array_equal(alone.t_s, together.t_s)
     np.testing.assert_allclose(alone.pos_m, together.pos_m, rtol=0, atol=1e-9)
     assert [(e.t_s, e.kind) for e in alone.events] == [(e.t_s, e.kind) for e in together.events]
-    assert alone.takeovers == together.takeovers >= 1 and alone.decisions == together.decisions  # it avoided
+    assert alone.takeovers == together.takeovers >= 1  # it avoided
 
 
 @pytest.mark.parametrize("alerter", ["sUAS", "cylinder"])  # with the shared alert-filter bank, and without
@@ -272,7 +272,7 @@ def test_laws_flown_together_fly_exactly_as_each_alone(cfg, alerter):
     at once (several tracks and filter rows copied at the fork)."""
     import dataclasses
 
-    from daa_service.sim.closed_loop import fly_laws, fly_many
+    from daa_service.evaluation.closed_loop import fly_laws, fly_many
 
     cfg = config_mod.replace(cfg, detection={"alerter": alerter})
     gen = E.generate(3, 21)
@@ -288,8 +288,7 @@ def test_laws_flown_together_fly_exactly_as_each_alone(cfg, alerter):
             np.testing.assert_array_equal(a.pos_m, b.pos_m)
             np.testing.assert_array_equal(a.max_level, b.max_level)
             np.testing.assert_array_equal(a.avoiding, b.avoiding)
-            assert (a.takeovers, a.handback_t_s, a.rejoin_t_s, a.decisions) == \
-                (b.takeovers, b.handback_t_s, b.rejoin_t_s, b.decisions)
+            assert (a.takeovers, a.handback_t_s, a.rejoin_t_s) == (b.takeovers, b.handback_t_s, b.rejoin_t_s)
             assert [(e.t_s, e.kind, e.reason) for e in a.events] == [(e.t_s, e.kind, e.reason) for e in b.events]
     assert together["dg"][0].takeovers == 1 and together["dg"][1].takeovers == 0
     if alerter == "sUAS":

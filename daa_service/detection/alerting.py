@@ -297,6 +297,11 @@ class AlertFilterBank:
         self._last_t[idx] = now_s
         return last
 
+    def scope(self, owner: object) -> "FilterScope":
+        """One vehicle's filters in this bank (its keys become ``(owner, key)``), for a bank shared by many
+        vehicles: their updates can then be one vectorised call."""
+        return FilterScope(self, owner)
+
     def forget(self, keys) -> None:
         """Drop keys (deleted tracks); their slots are reused from scratch."""
         for key in keys:
@@ -304,6 +309,28 @@ class AlertFilterBank:
             if slot is not None:
                 self._last_t[slot] = np.nan  # its next user starts over
                 self._free.append(slot)
+
+
+class FilterScope:
+    """A vehicle's alert filters kept in a shared bank (see ``AlertFilterBank.scope``)."""
+
+    __slots__ = ("bank", "owner")
+
+    def __init__(self, bank: AlertFilterBank, owner: object) -> None:
+        self.bank, self.owner = bank, owner
+
+    def keys(self, keys) -> list[tuple]:
+        return [(self.owner, k) for k in keys]
+
+    def update(self, keys, levels: np.ndarray, now_s: float) -> np.ndarray:
+        return self.bank.update(self.keys(keys), levels, now_s)
+
+    def forget(self, keys) -> None:
+        self.bank.forget(self.keys(keys))
+
+    def copy_to(self, other: "FilterScope", keys) -> None:
+        """``other`` (same bank) starts these keys with this scope's filter state."""
+        self.bank.copy([((self.owner, k), (other.owner, k)) for k in keys])
 
 
 # -- the seed's threat levels (seed 002) -----------------------------------------------------------------------

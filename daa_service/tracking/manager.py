@@ -49,8 +49,8 @@ class TrackView:
     icaos: tuple[int | None, ...]
     rel_position_m: np.ndarray  # (N, 3) NED, intruder − ownship
     velocity_mps: np.ndarray  # (N, 3) NED, absolute
-    position_cov: np.ndarray  # (N, 3, 3)
-    velocity_cov: np.ndarray  # (N, 3, 3)
+    position_cov: np.ndarray | None  # (N, 3, 3); None without filters (dead reckoning)
+    velocity_cov: np.ndarray | None
     coasting: np.ndarray  # (N,) bool
 
 
@@ -304,17 +304,14 @@ class TrackManager:
 
 class Prediction:
     """Every live track of many trackers (one per ownship, configured alike) predicted to one ``now`` at
-    constant velocity in one vectorised step; ``relative`` gives all of them against their ownships as flat
-    arrays (for screening), ``gather`` the rows of some trackers (for batched alerting), ``view(j)`` tracker j's
-    ``TrackView`` (made only for the trackers that need one)."""
+    constant velocity in one vectorised step; ``view(j)`` is tracker j's ``TrackView``."""
 
     def __init__(self, managers: list[TrackManager], now_s: float, ownships: list[OwnshipState]) -> None:
         self.t_s = now_s
         self.size = len(managers)
         self._lives = [m.live() if m.anchor is not None else [] for m in managers]
         counts = np.array([len(live) for live in self._lives])
-        self._bounds = np.concatenate([[0], np.cumsum(counts)])
-        self.owner = np.repeat(np.arange(len(managers)), counts)
+        self._bounds = np.concatenate([[0], np.cumsum(counts)]).tolist()
         flat = [t for live in self._lives for t in live]
         self._own_v = np.array([[o.vn_mps, o.ve_mps, o.vd_mps] for o in ownships]).reshape(-1, 3)
         self._own_p = np.zeros((len(managers), 3))
@@ -334,32 +331,18 @@ class Prediction:
         self.x = np.einsum("nij,nj->ni", f, np.array([t.filter.x for t in flat]))
         self.p = f @ np.array([t.filter.P for t in flat]) @ f.transpose(0, 2, 1) + q
 
-    def relative(self) -> tuple[np.ndarray, np.ndarray]:
-        """(position, velocity) of every track relative to its own ownship, (N, 3) each, in ``owner`` order."""
-        return self.x[:, :3] - self._own_p[self.owner], self.x[:, 3:] - self._own_v[self.owner]
-
-    def keys(self, j: int) -> list[str]:
-        return [t.key for t in self._lives[j]]
-
-    def gather(self, js: list[int], velocities: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
-        """Trackers ``js``' tracks as flat rows, in that order: positions and velocities relative to each one's
-        ownship (or to ``velocities``, one per tracker), the position and velocity covariances, and the number
-        of rows of each tracker."""
-        starts, stops = self._bounds[js].astype(int), self._bounds[np.asarray(js, dtype=int) + 1].astype(int)
-        counts = stops - starts
-        rows = np.repeat(starts - np.cumsum(counts) + counts, counts) + np.arange(counts.sum())
-        owner = self.owner[rows]
-        own_v = self._own_v[owner] if velocities is None else np.repeat(velocities, counts, axis=0)
-        p = self.p[rows]
-        return (self.x[rows, :3] - self._own_p[owner], self.x[rows, 3:] - own_v, p[:, :3, :3], p[:, 3:, 3:],
-                counts)
-
     def view(self, j: int) -> TrackView:
         live = self._lives[j]
-        sl = slice(int(self._bounds[j]), int(self._bounds[j + 1]))
-        return TrackView(self.t_s, tuple(t.key for t in live), tuple(t.icao for t in live),
-                         self.x[sl, :3] - self._own_p[j], self.x[sl, 3:], self.p[sl, :3, :3], self.p[sl, 3:, 3:],
+        a, b = self._bounds[j], self._bounds[j + 1]
+        if a == b:
+            return TrackView(self.t_s, (), (), _EMPTY3, _EMPTY3, _EMPTY33, _EMPTY33, _NONE)
+        x, p = self.x[a:b], self.p[a:b]
+        return TrackView(self.t_s, tuple([t.key for t in live]), tuple([t.icao for t in live]),
+                         x[:, :3] - self._own_p[j], x[:, 3:], p[:, :3, :3], p[:, 3:, 3:],
                          np.array([t.status is Status.COASTING for t in live], dtype=bool))
+
+
+_EMPTY3, _EMPTY33, _NONE = np.zeros((0, 3)), np.zeros((0, 3, 3)), np.zeros(0, dtype=bool)
 
 
 def _update_imm_many(items: list[tuple[TrackManager, tuple]]) -> None:

@@ -1,17 +1,14 @@
-"""Encounters in fast time, no sockets: the service's own tracking → alerting → resolution → guidance →
-commander code around a simulated ownship and an ADS-B sensor, many encounters in lockstep (``fly_many``), and
-many laws over the same encounters (``fly_laws``: the laws share each encounter's flight until one acts).
+"""Encounters in fast time, no sockets: the service's own ``Pipeline`` (tracking → alerting → resolution →
+guidance → commander) around a simulated ownship and an ADS-B sensor, many encounters in lockstep
+(``fly_many``), and many laws over the same encounters (``fly_laws``: the laws share each encounter's flight
+until one acts).
 
-Same pieces as ``Service.decide`` and the commander task, fed directly: ADS-B reports (sampled from the
-intruders' trajectories with noise, dropouts and latency) go to the ``TrackManager``; its ``predict_all`` view goes
-to the ``Decider``; the ``Commander`` turns decisions into mode changes and GUIDED setpoints. The ownship is the
-fake vehicle's fitted GUIDED velocity loop (``dynamics.VelocityLoop``); in AUTO it flies its mission — the
-encounter's nominal ownship trajectory — by following that path and rejoining it after an avoidance. The
-unequipped flight is the nominal trajectory itself.
-
-While no track's horizontal closest approach within the lookahead comes within the detector's reach (plus a
-margin), the decider is not consulted: every alert level would be 0 and it could only answer "clear". Tracking
-runs on every report regardless.
+Each vehicle's pipeline is stepped as the service steps it, with ADS-B reports (sampled from the intruders'
+trajectories with noise, dropouts and latency) and the simulated autopilot's mode; ``batch.run_ticks`` does the
+pipelines' work together. The loop here is only the world: the ownship is the fake vehicle's fitted GUIDED
+velocity loop (``sim.dynamics``); in AUTO it flies its mission — the encounter's nominal ownship trajectory — by
+following that path and rejoining it after an avoidance; the autopilot switches mode ``mode_delay_s`` after
+being asked. The unequipped flight is the nominal trajectory itself.
 """
 
 from __future__ import annotations
@@ -25,17 +22,16 @@ import numpy as np
 
 from .. import config as config_mod
 from .. import geo
-from ..commander import Commander, ModeAck, SendSetpoint, SetMode
+from ..commander import ModeAck, SendSetpoint, SetMode
 from ..config import Config
 from ..detection.alerting import AlertFilterBank
-from ..detection.cpa import horizontal_cpa
-from ..detection.detector import take
-from ..decision import Decider, Decision, snapshot_from_tracks
+from ..detection.detector import make_detector
 from ..model import AltitudeType, OwnshipState, TrafficReport, TrafficSource, VehicleStatus
-from ..tracking.manager import Prediction, TrackManager, step_many
-from .dynamics import Response, accelerate, clip_horizontal, limit_command
+from ..pipeline import Autopilot, Pipeline, Tick
+from ..sim.dynamics import Response, accelerate, clip_horizontal, limit_command
+from ..sim.trajectories import SensorSpec, observe
+from .batch import run_ticks
 from .encounters import Encounter
-from .trajectories import SensorSpec, observe
 
 _GUIDED, _AUTO = "GUIDED", "AUTO"
 
@@ -50,7 +46,6 @@ class LoopSpec:
     path_gain_per_s: float = 0.4  # mission path following: cross-track error → lateral velocity
     max_intercept_deg: float = 45.0  # rejoining the path at most this steeply
     rejoin_tolerance_m: float = 10.0  # back on the path within this cross-track distance
-    screen_margin_m: float = 300.0  # beyond the detector's reach: tracking error, the ownship's own manoeuvres
     sensor: SensorSpec = SensorSpec()
 
 
@@ -67,7 +62,6 @@ class Flight:
     handback_t_s: float | None  # the last hand-back
     rejoin_t_s: float | None  # back on the mission path after the last hand-back
     events: list
-    decisions: int
 
 
 def encounter_config(base: Config, enc: Encounter) -> Config:
@@ -148,27 +142,15 @@ def _pad(a: np.ndarray, k: int) -> np.ndarray:
     return np.vstack([a, np.repeat(a[-1:], k - len(a), axis=0)]) if len(a) < k else a
 
 
-def _may_alert(pred: Prediction, reach_m: float, lookahead_s: float) -> np.ndarray:
-    """Per tracker of ``pred``: could any of its tracks raise an alert? (horizontal CPA within the lookahead
-    within reach)"""
-    out = np.zeros(pred.size, bool)
-    rel_p, rel_v = pred.relative()
-    if len(rel_p):
-        out[np.unique(pred.owner[horizontal_cpa(rel_p, rel_v, lookahead_s).horizontal_m < reach_m])] = True
-    return out
-
-
 @dataclass(slots=True)
 class _World:
-    """One encounter's service-side objects and the autopilot's state that is not dynamics, standing for every
+    """One encounter's vehicle: its pipeline and the autopilot's state that is not dynamics, standing for every
     law in ``laws`` (more than one only until the first take-over: before a law acts, all fly alike)."""
 
     enc_index: int
     laws: tuple[str, ...]
     cfgs: dict[str, Config]  # per law
-    tracker: TrackManager
-    decider: Decider
-    commander: Commander
+    pipeline: Pipeline
     reports: list
     n_ticks: int
     next_report: int = 0
@@ -176,20 +158,14 @@ class _World:
     pending_mode: tuple[str, float] | None = None
     ack: ModeAck | None = None
     last_setpoint_t: float = -math.inf
+    in_control: bool = False  # the commander, after the last tick
     takeovers: int = 0
     handback_t: float | None = None
     rejoin_t: float | None = None
-    decisions: int = 0
 
     @property
     def cfg(self) -> Config:
         return self.cfgs[self.laws[0]]
-
-
-def _service(cfg: Config) -> tuple[Decider, Commander]:
-    """A new decider and commander, as the service makes them."""
-    decider = Decider(cfg.detection, cfg.resolution)
-    return decider, Commander(cfg.commander, decider.law.collision_action)
 
 
 @dataclass(slots=True)
@@ -206,12 +182,13 @@ class _Vehicles:
     active: np.ndarray  # the velocity command the autopilot is flying
     pending: np.ndarray  # and the one it will fly after the dead time
     pending_t: np.ndarray  # (W,)
+    pending_setpoint: np.ndarray  # (W,) bool: the pending command is a GUIDED setpoint
     rec_pos: np.ndarray  # (capacity, ticks, 3)
     rec_vel: np.ndarray
     rec_avoid: np.ndarray  # (capacity, ticks)
     rec_level: np.ndarray
 
-    _ROWS = ("t0", "origin", "top_speed", "pos", "vel", "acc", "active", "pending", "pending_t")
+    _ROWS = ("t0", "origin", "top_speed", "pos", "vel", "acc", "active", "pending", "pending_t", "pending_setpoint")
 
     def fork(self, i: int) -> None:
         """One more world: a copy of world ``i``'s vehicle and records."""
@@ -236,9 +213,9 @@ def fly_many(encs: list[Encounter], cfg: Config, spec: LoopSpec, rngs: list[np.r
 
 def fly_laws(encs: list[Encounter], cfg: Config, laws: list[str], spec: LoopSpec, rngs: list[np.random.Generator],
              response: Response | None = None) -> dict[str, list[Flight]]:
-    """Fly every encounter equipped with each of ``laws`` (``cfg`` otherwise), in lockstep: the service's objects
-    are per flight, while the dynamics, the path following, the geodesy, the tracks' IMM updates and prediction
-    and the detector's raw geometry are computed for all flights at once.
+    """Fly every encounter equipped with each of ``laws`` (``cfg`` otherwise), in lockstep: a pipeline per
+    flight, while the dynamics, the path following, the geodesy and the pipelines' work (``batch``) are computed
+    for all flights at once.
 
     Each encounter's ADS-B reports are drawn once from its ``rng``, so every law sees the same sensor noise; then
     its flights are one and the same until a law first acts (the first take-over), and that common part is flown
@@ -249,19 +226,19 @@ def fly_laws(encs: list[Encounter], cfg: Config, laws: list[str], spec: LoopSpec
     sub = max(1, int(round(tick_dt / spec.dynamics_dt_s)))
     dt = tick_dt / sub
     law_cfgs = {law: config_mod.replace(cfg, resolution={"law": law}) for law in laws}
+    # One alert-filter bank for every vehicle (each pipeline's filters are its scope of it): one vectorised
+    # update a tick filters exactly as each pipeline's own bank would.
+    bank = AlertFilterBank(make_detector(cfg.detection).cfg) if cfg.detection.alerter != "cylinder" else None
+
+    def pipeline(c: Config, w: int) -> Pipeline:
+        return Pipeline(c, detector=make_detector(c.detection, bank.scope(w) if bank is not None else None))
+
     worlds = []
     for e, (enc, rng) in enumerate(zip(encs, rngs)):
         cfgs = {law: encounter_config(c, enc) for law, c in law_cfgs.items()}
-        decider, commander = _service(cfgs[laws[0]])
-        worlds.append(_World(e, tuple(laws), cfgs, TrackManager(cfgs[laws[0]].tracking), decider, commander,
-                             adsb_reports(enc, spec.sensor, rng),
+        worlds.append(_World(e, tuple(laws), cfgs, pipeline(cfgs[laws[0]], e), adsb_reports(enc, spec.sensor, rng),
                              int(math.floor((enc.t1_s - enc.t0_s) / tick_dt + 1e-9)) + 1))
     m = len(worlds)
-    detector = worlds[0].decider.detector  # raw geometry only: every world's detector is configured alike
-    # One alert-filter bank for every world (keys (world, track)): per-key rows are independent, so one
-    # vectorised update per tick filters exactly as each decider's own bank would.
-    bank = AlertFilterBank(detector.cfg) if detector.filters is not None else None
-    screen_m = detector.reach_m + spec.screen_margin_m
     follower = PathFollower(encs, spec)
     start = [e.ownship.at(e.t0_s) for e in encs]
     vel0 = np.array([v for _, v in start])
@@ -270,25 +247,26 @@ def fly_laws(encs: list[Encounter], cfg: Config, laws: list[str], spec: LoopSpec
     veh = _Vehicles(np.array([e.t0_s for e in encs]),
                     np.array([[e.origin.lat_deg, e.origin.lon_deg, e.origin.alt_m] for e in encs]),
                     np.array([w.cfg.resolution.max_speed_mps for w in worlds]), np.array([p for p, _ in start]),
-                    vel0, np.zeros((m, 3)), vel0.copy(), vel0.copy(), np.full(m, math.inf),
+                    vel0, np.zeros((m, 3)), vel0.copy(), vel0.copy(), np.full(m, math.inf), np.zeros(m, bool),
                     np.full((rows, n_ticks, 3), np.nan), np.full((rows, n_ticks, 3), np.nan),
                     np.zeros((rows, n_ticks), bool), np.zeros((rows, n_ticks), int))
 
-    def fork(i: int) -> list[int]:
-        """World ``i`` keeps its first law; a world for each other law, identical so far: tracks, alert-filter
-        rows and vehicle copied; decider and commander new, as they are until a take-over."""
+    def fork(i: int, autopilot: Autopilot) -> list[tuple[int, Tick]]:
+        """World ``i`` keeps its first law; a world for each other law, with the same past: the vehicle, the
+        tracks and their alert filters copied, and this tick decided again by the law's own pipeline."""
         w = worlds[i]
         born = []
         for law in w.laws[1:]:
-            decider, commander = _service(w.cfgs[law])
             j = len(worlds)
-            tracker = copy.deepcopy(w.tracker, {id(w.tracker.cfg): w.tracker.cfg})
-            worlds.append(dataclasses.replace(w, laws=(law,), tracker=tracker, decider=decider, commander=commander))
+            tracker = copy.deepcopy(w.pipeline.tracker, {id(w.cfg.tracking): w.cfg.tracking})
+            detector = make_detector(w.cfgs[law].detection, bank.scope(j) if bank is not None else None)
+            if bank is not None:
+                w.pipeline.detector.filters.copy_to(detector.filters, w.pipeline.tracker.tracks)
+            forked, tick = w.pipeline.fork(w.cfgs[law], tracker, detector, autopilot)
+            worlds.append(dataclasses.replace(w, laws=(law,), pipeline=forked))
             veh.fork(i)
             follower.fork(i)
-            if bank is not None:
-                bank.copy([((i, key), (j, key)) for key in w.tracker.tracks])
-            born.append(j)
+            born.append((j, tick))
         w.laws = w.laws[:1]
         return born
 
@@ -306,6 +284,7 @@ def fly_laws(encs: list[Encounter], cfg: Config, laws: list[str], spec: LoopSpec
                 issue = ~guided | stop
                 veh.pending[issue] = np.where(stop[issue, None], 0.0, auto_cmd[issue])
                 veh.pending_t[issue] = t[issue] + r.dead_time_s
+                veh.pending_setpoint[issue] = False
                 last_sp[stop] = math.inf
                 veh.pos, veh.vel, veh.acc = accelerate(veh.pos, veh.vel, veh.acc, veh.active, r, dt)
             for w, ls in zip(worlds, last_sp):
@@ -316,8 +295,8 @@ def fly_laws(encs: list[Encounter], cfg: Config, laws: list[str], spec: LoopSpec
         lat, lon, alt = geo.from_ned(geo.Anchor(veh.origin[:, 0], veh.origin[:, 1], veh.origin[:, 2]), pos[:, 0],
                                      pos[:, 1], pos[:, 2])
         live = [i for i, w in enumerate(worlds) if k < w.n_ticks]
-        owns, batches = {}, []
         states = list(zip(now.tolist(), lat.tolist(), lon.tolist(), alt.tolist(), (-pos[:, 2]).tolist(), vel.tolist()))
+        gens, autopilots = [], {}
         for i in live:
             w, (tn, la, lo, al, height, (vn, ve, vd)) = worlds[i], states[i]
             if w.pending_mode is not None and tn >= w.pending_mode[1]:
@@ -326,83 +305,40 @@ def fly_laws(encs: list[Encounter], cfg: Config, laws: list[str], spec: LoopSpec
             while w.next_report < len(w.reports) and w.reports[w.next_report][0] <= tn:
                 batch.append(w.reports[w.next_report][1])
                 w.next_report += 1
-            owns[i] = OwnshipState(tn, la, lo, al, height, vn, ve, vd, None)
-            batches.append(batch)
-        for i, gone in zip(live, step_many([worlds[i].tracker for i in live], [float(now[i]) for i in live],
-                                           batches, [owns[i] for i in live])):
-            worlds[i].decider.detector.forget(gone)
-            if bank is not None and gone:
-                bank.forget([(i, key) for key in gone])
-        # Every world's tracks at its own "now" (the lockstep keeps their offsets fixed), screened as flat arrays;
-        # the deciding worlds' rows gathered from them for the raw geometry at the ownship's velocity and, for
-        # worlds avoiding, at the velocity it will resume (one vectorised call); then their alert levels.
-        groups, deciding, resuming, where = [], [], [], {}  # where: world → (prediction, index)
-        for t_now in np.unique(now[live]):
-            group = [i for i in live if now[i] == t_now]
-            pred = Prediction([worlds[i].tracker for i in group], float(t_now), [owns[i] for i in group])
-            near = _may_alert(pred, screen_m, detector.lookahead_s)
-            js = [j for j, i in enumerate(group) if near[j] or worlds[i].decider.avoiding]
-            back_js = [j for j in js if worlds[group[j]].decider.avoiding]
-            groups.append((pred, js, back_js, [worlds[group[j]].decider.resume_velocity for j in back_js]))
-            deciding += [group[j] for j in js]
-            resuming += [group[j] for j in back_js]
-            where.update((group[j], (pred, j)) for j in js)
-        feeds = [pred.gather(js) for pred, js, _, _ in groups] + \
-            [pred.gather(back_js, np.array(v).reshape(-1, 3)) for pred, _, back_js, v in groups]
-        rel_p, rel_v, pos_cov, vel_cov, counts = (np.concatenate(parts) for parts in zip(*feeds))
-        bounds = np.concatenate([[0], np.cumsum(counts)]).astype(int)
-        spans = [slice(a, b) for a, b in zip(bounds[:-1].tolist(), bounds[1:].tolist())]
-        own_rows, resume_rows = dict(zip(deciding, spans)), dict(zip(resuming, spans[len(deciding):]))
-        raw = detector.raw(rel_p, rel_v, pos_cov, vel_cov) if deciding else None
-        keys = {i: where[i][0].keys(where[i][1]) for i in deciding}
-        levels = _levels(detector, bank, deciding, keys, rel_p, rel_v, raw, own_rows, now) if deciding else {}
-        decisions, clear_levels = {}, {}
-        for i in deciding:
-            if worlds[i].decider.stays_clear(levels[i]):
-                clear_levels[i] = int(levels[i].max(initial=0))  # the step's answer: clear, nothing changed
-                continue
-            resume = resume_rows.get(i)
-            view = where[i][0].view(where[i][1])
-            # A take-over starts in a world standing for several laws: from here on each law flies its own.
-            for j in [i] + (fork(i) if len(worlds[i].laws) > 1 else []):
-                if j != i:
+            autopilots[i] = Autopilot(VehicleStatus(tn, w.cfg.mavlink.target_system, w.mode, 0, True, 3, 2), w.ack)
+            gens.append(w.pipeline.tick(tn, batch, OwnshipState(tn, la, lo, al, height, vn, ve, vd, None),
+                                        autopilots[i]))
+        ticks = dict(zip(live, run_ticks(gens)))
+        for i in list(live):  # a take-over in a world standing for several laws: from here on each flies its own
+            if len(worlds[i].laws) > 1 and ticks[i].decision is not None and ticks[i].decision.avoiding:
+                for j, tick in fork(i, autopilots[i]):
                     live.append(j)
-                decisions[j] = worlds[j].decider.step(snapshot_from_tracks(view, owns[i]), take(raw, own_rows[i]),
-                                                      take(raw, resume) if resume else None, levels[i])
+                    ticks[j] = tick
         now = veh.t0 + k * tick_dt  # forked worlds included
-        pos, vel = veh.pos, veh.vel
+        pos = veh.pos
         for i in live:
-            w, tn = worlds[i], float(now[i])
-            decision = decisions.get(i)
-            if decision is not None:
-                w.decisions += 1
-                veh.rec_level[i, k] = max((t.alert_level for t in decision.threats), default=0)
-            else:
-                if i in clear_levels:
-                    w.decisions += 1
-                    veh.rec_level[i, k] = clear_levels[i]
-                if w.commander.idle:
-                    continue  # "clear" to an idle commander: nothing would change (records stay False)
-                decision = Decision(tn, [], None, False, "clear")  # the threats would only feed COLLISION reports
-            status = VehicleStatus(tn, w.cfg.mavlink.target_system, w.mode, 0, True, 3, 2)
-            was = w.commander.in_control
-            for cmd in w.commander.step(tn, status, 0.0, decision, w.ack):
+            w, tn, tick = worlds[i], float(now[i]), ticks[i]
+            if tick.decision is not None:
+                veh.rec_level[i, k] = max((t.alert_level for t in tick.decision.threats), default=0)
+            for cmd in tick.commands:
                 if isinstance(cmd, SetMode):
                     w.pending_mode = (cmd.mode, tn + spec.mode_delay_s)
                 elif isinstance(cmd, SendSetpoint) and w.mode == _GUIDED:
+                    if veh.pending_setpoint[i] and tn >= veh.pending_t[i]:
+                        veh.active[i] = veh.pending[i]  # the last setpoint took effect before this one arrived
+                    veh.pending_setpoint[i] = True
                     sp = cmd.setpoint
                     veh.pending[i] = limit_command(np.array([sp.vn_mps, sp.ve_mps, sp.vd_mps]), r, veh.top_speed[i])
                     veh.pending_t[i] = tn + r.dead_time_s
                     w.last_setpoint_t = tn
-            if w.commander.in_control and not was:
+            was, w.in_control = w.in_control, w.pipeline.commander.in_control
+            if w.in_control and not was:
                 w.takeovers += 1
-            if was and not w.commander.in_control:
+            if was and not w.in_control:
                 w.handback_t, w.rejoin_t = tn, None
-                if w.commander.state.name == "LOCKED_OUT":
-                    w.decider.reset()
-            veh.rec_avoid[i, k] = w.commander.in_control
+            veh.rec_avoid[i, k] = w.in_control
         back = [i for i in live if worlds[i].handback_t is not None and worlds[i].rejoin_t is None
-                and not worlds[i].commander.in_control]
+                and not worlds[i].pipeline.commander.in_control]
         if back:
             point, _ = follower.cross_track(pos)
             for i in back:
@@ -413,22 +349,7 @@ def fly_laws(encs: list[Encounter], cfg: Config, laws: list[str], spec: LoopSpec
         n = w.n_ticks
         flight = Flight(veh.t0[i] + np.arange(n) * tick_dt, veh.rec_pos[i, :n], veh.rec_vel[i, :n],
                         veh.rec_avoid[i, :n], veh.rec_level[i, :n], w.takeovers, w.handback_t, w.rejoin_t,
-                        list(w.commander.events), w.decisions)
+                        list(w.pipeline.commander.events))
         for law in w.laws:  # laws that never acted share one flight (one object: its metrics are computed once)
             flights[law][w.enc_index] = flight
     return flights
-
-
-def _levels(detector, bank: AlertFilterBank | None, deciding: list[int], keys: dict, rel_p: np.ndarray,
-            rel_v: np.ndarray, raw, own_rows: dict, now: np.ndarray) -> dict[int, np.ndarray]:
-    """Every deciding world's alert levels: through the shared filter bank (one update over the worlds' rows, in
-    ``deciding`` order), or straight from the raw geometry for a detector without memory."""
-    if bank is None:
-        return {i: detector.assess(float(now[i]), keys[i], rel_p[own_rows[i]], rel_v[own_rows[i]],
-                                   take(raw, own_rows[i])).levels for i in deciding}
-    flat = [(i, key) for i in deciding for key in keys[i]]
-    stop = own_rows[deciding[-1]].stop
-    filtered = bank.update_slots(bank.slots(flat), raw.levels[:stop],
-                                 np.repeat(now[deciding], [len(keys[i]) for i in deciding])) if flat \
-        else np.zeros(0, dtype=int)
-    return {i: filtered[own_rows[i]] for i in deciding}

@@ -282,7 +282,7 @@ def evaluate(paths: Iterable[str | Path], laws: Sequence[str], cfg: Config, out:
         write_csv(rows, out / "encounters.csv")
         (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
         if plots:
-            from .eval_plots import plot_all
+            from .plots import plot_all
 
             plot_all(rows, paths, laws, cfg, loop, seed, out)
     return Report(summary, rows)

@@ -1,0 +1,172 @@
+"""One vehicle's decision tick, written once: tracker → detector → decider → commander.
+
+``Pipeline.tick`` is the whole tick as a generator. It yields the three pieces of work that batch well across
+vehicles — ``TrackStep`` (associate and filter the new reports), ``Predict`` (every track at now, relative to the
+ownship) and ``Detect`` (geometry and alert filters) — is resumed with each one's result, and returns the
+``Tick``: the decision and the commands to send. ``Pipeline.step`` does each piece of work at once, for this one
+vehicle: that is the service. The fast-time evaluation (``evaluation/batch.py``) steps thousands of pipelines in
+lockstep and does each piece of work for all of them in one vectorised call. Either way, what is decided and
+commanded comes from this code alone.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Generator
+from dataclasses import dataclass
+
+import numpy as np
+
+from .commander import Command, Commander, ModeAck, State
+from .config import Config
+from .decision import Decider, Decision, Snapshot, snapshot_from_tracks
+from .detection.detector import Assessment, Detector, assess, make_detector
+from .model import GuidedTarget, OwnshipState, TrafficReport, VehicleStatus
+from .tracking.dead_reckoning import DeadReckoning
+from .tracking.manager import TrackManager, TrackView
+
+
+@dataclass(frozen=True, slots=True)
+class Autopilot:
+    """What the commander needs to know of the autopilot this tick."""
+
+    status: VehicleStatus | None
+    mode_ack: ModeAck | None = None  # the latest DO_SET_MODE acknowledgement
+    guided_target: GuidedTarget | None = None  # the position target a GUIDED flight is flying to
+
+
+@dataclass(frozen=True, slots=True)
+class Tick:
+    t_s: float
+    decision: Decision | None  # None until the ownship is known
+    commands: list[Command]
+    view: TrackView | None  # the tracks the decision was made on
+
+
+# -- the work a tick yields ------------------------------------------------------------------------------------
+@dataclass(slots=True)  # a message of the tick's, made tens of thousands of times a second in fast time
+class TrackStep:
+    """Advance the tracker to ``t_s`` with the new reports; the answer is the keys of tracks deleted."""
+
+    tracker: TrackManager | DeadReckoning
+    t_s: float
+    reports: list[TrafficReport]
+    ownship: OwnshipState | None
+
+    def run(self) -> list[str]:
+        return self.tracker.step(self.t_s, self.reports, self.ownship)
+
+
+@dataclass(slots=True)
+class Predict:
+    """Every confirmed track at ``t_s`` relative to the ownship (a ``TrackView``)."""
+
+    tracker: TrackManager | DeadReckoning
+    t_s: float
+    ownship: OwnshipState
+
+    def run(self) -> TrackView:
+        return self.tracker.predict_all(self.t_s, self.ownship)
+
+
+@dataclass(slots=True)
+class Detect:
+    """The snapshot's assessment at the ownship's velocity (alert filters advanced), and — while avoiding —
+    which pairs are clear at the velocity the vehicle will resume: ``(Assessment, clear or None)``."""
+
+    detector: Detector
+    snapshot: Snapshot
+    resume_velocity: np.ndarray | None
+
+    def run(self) -> tuple[Assessment, np.ndarray | None]:
+        return detect(self.detector, self.snapshot, self.resume_velocity)
+
+
+Work = TrackStep | Predict | Detect
+
+
+def detect(detector: Detector, snap: Snapshot, resume_velocity: np.ndarray | None) -> tuple[Assessment,
+                                                                                           np.ndarray | None]:
+    """``Detect`` for one vehicle."""
+    a = assess(detector, snap.t_s, snap.keys, snap.rel_position_m, snap.velocity_mps - snap.own_velocity_mps,
+               snap.position_cov, snap.velocity_cov)
+    if resume_velocity is None:
+        return a, None
+    return a, detector.geometry(snap.rel_position_m, snap.velocity_mps - resume_velocity, snap.position_cov,
+                                snap.velocity_cov).clear
+
+
+def decide(decider: Decider, snap: Snapshot) -> Decision:
+    """The decision on one snapshot, its detection done at once (benchmarks and tests of the decider)."""
+    return decider.step(snap, *detect(decider.detector, snap, decider.resume_velocity))
+
+
+def make_tracker(cfg: Config) -> TrackManager | DeadReckoning:
+    return TrackManager(cfg.tracking) if cfg.tracking.enabled else DeadReckoning(cfg.ingest.traffic_timeout_s)
+
+
+# -- the pipeline ----------------------------------------------------------------------------------------------
+class Pipeline:
+    """One vehicle's tracker, detector, decider and commander, and its one tick."""
+
+    def __init__(self, cfg: Config, tracker: TrackManager | DeadReckoning | None = None,
+                 detector: Detector | None = None) -> None:
+        self.cfg = cfg
+        self.tracker = tracker if tracker is not None else make_tracker(cfg)
+        self.detector = detector if detector is not None else make_detector(cfg.detection)
+        self.decider = Decider(cfg.detection, cfg.resolution, detector=self.detector)
+        self.commander = Commander(cfg.commander, self.decider.law.collision_action)
+        self.last: Tick | None = None
+        self._picture: tuple[Snapshot, Assessment, np.ndarray | None, OwnshipState] | None = None
+        self._engaged_before = False  # a decision to avoid before the last tick
+
+    def step(self, t_s: float, reports: list[TrafficReport], ownship: OwnshipState | None,
+             autopilot: Autopilot) -> Tick:
+        """The tick with its work done at once (the service: one vehicle)."""
+        gen = self.tick(t_s, reports, ownship, autopilot)
+        answer = None
+        try:
+            while True:
+                answer = gen.send(answer).run()
+        except StopIteration as done:
+            return done.value
+
+    def tick(self, t_s: float, reports: list[TrafficReport], ownship: OwnshipState | None,
+             autopilot: Autopilot) -> Generator[Work, object, Tick]:
+        """The whole tick; yields its work and is resumed with the answers (see the module's docstring)."""
+        self._engaged_before = self._engaged_before or self.decider.avoiding
+        gone = yield TrackStep(self.tracker, t_s, reports, ownship)
+        self.detector.forget(gone)
+        decision, view = None, None
+        if ownship is not None:
+            view = yield Predict(self.tracker, t_s, ownship)
+            snap = snapshot_from_tracks(view, ownship)
+            resume = self.decider.resume_velocity
+            assessment, resume_clear = yield Detect(self.detector, snap, resume)
+            self._picture = (snap, assessment, resume_clear, ownship)
+            decision = self.decider.step(snap, assessment, resume_clear)
+        return self._command(t_s, ownship, autopilot, decision, view)
+
+    def _command(self, t_s: float, ownship: OwnshipState | None, autopilot: Autopilot, decision: Decision | None,
+                 view: TrackView | None) -> Tick:
+        age = math.inf if ownship is None else t_s - ownship.t_s
+        was_in_control = self.commander.in_control
+        commands = self.commander.step(t_s, autopilot.status, age, decision, autopilot.mode_ack,
+                                       autopilot.guided_target)
+        if was_in_control and self.commander.state is State.LOCKED_OUT:
+            self.decider.reset()  # the encounter is no longer ours to judge from the take-over velocity
+        self.last = Tick(t_s, decision, commands, view)
+        return self.last
+
+    def fork(self, cfg: Config, tracker: TrackManager | DeadReckoning, detector: Detector,
+             autopilot: Autopilot) -> tuple[Pipeline, Tick]:
+        """The same vehicle flying ``cfg`` (another law) instead, at a tick whose decision was this pipeline's
+        first to avoid: ``tracker`` and ``detector`` are copies of this one's perception; the decider and
+        commander are new — as this pipeline's were until this tick — and decide this tick again from the same
+        snapshot and assessment. (The evaluation flies every law's common past once and forks here.)"""
+        if self._engaged_before or self._picture is None or self.last is None:
+            raise RuntimeError("fork: only at the first tick that decided to avoid")
+        other = Pipeline(cfg, tracker, detector)
+        snap, assessment, resume_clear, ownship = self._picture
+        decision = other.decider.step(snap, assessment, resume_clear)
+        return other, other._command(snap.t_s, ownship, autopilot, decision, self.last.view)
