@@ -9,14 +9,15 @@ import logging
 import sys
 
 from . import config as config_mod
+from . import settings
 from .config import ConfigError
 from .detection.daidalus import DaidalusFormatError
 
 
 def _config(args: argparse.Namespace) -> config_mod.Config:
-    cfg = config_mod.load(args.config)
+    cfg = settings.load(args.config)
     if getattr(args, "law", None):
-        cfg = config_mod.replace(cfg, resolution={"law": args.law})
+        cfg = settings.replace(cfg, resolution={"law": args.law})
     return cfg
 
 
@@ -134,7 +135,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
         print("daa-service: no .daa encounter files given", file=sys.stderr)
         return 2
     # A config file is taken as it is; without one, the embedded default with the evaluation's settings.
-    cfg = config_mod.load(args.config) if args.config else evaluate.eval_config(config_mod.load())
+    cfg = settings.load(args.config) if args.config else evaluate.eval_config(settings.load())
     cfg = config_mod.replace(cfg, status={"enabled": False})
     loop = LoopSpec(tick_hz=args.tick_hz) if args.tick_hz else LoopSpec()
     report = evaluate.evaluate(paths, laws, cfg, Path(args.out), loop, workers=args.workers,

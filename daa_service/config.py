@@ -1,8 +1,10 @@
-"""Configuration: TOML files loaded into frozen dataclasses.
+"""Configuration: TOML files loaded into frozen dataclasses of plain data.
 
 Units live in key names (``lookahead_s``, ``max_speed_mps``). The dataclass defaults are the embedded default
 configuration; ``configs/default.toml`` spells the same values out for people to copy and edit. A bad file stops
-start-up with a :class:`ConfigError` that names the key, the value and the expected type and unit.
+start-up with a :class:`ConfigError` that names the key, the value and the expected type and unit. This module
+checks types and ranges; the keys that name a registry's entry (laws, alerters, connection strings) are checked
+by their registries — ``settings.load`` runs both, and imports nothing of this package but what it checks.
 """
 
 from __future__ import annotations
@@ -151,9 +153,6 @@ class ResolutionConfig:
     max_speed_mps: float = 10.0  # vehicle limit for avoidance setpoints (ArduCopter WPNAV_SPEED)
 
 
-DG_COURSES = ("arc", "straight")
-
-
 @dataclass(frozen=True, slots=True)
 class CommanderConfig:
     ownship_max_age_s: float = 1.0
@@ -279,37 +278,15 @@ def _validate(cfg: Config, source: str) -> None:
     if cfg.resolution.min_alt_rel_m >= cfg.resolution.max_alt_rel_m:
         raise ConfigError(f"{source}: key 'resolution.min_alt_rel_m': got {cfg.resolution.min_alt_rel_m!r}, "
                           f"expected metres below resolution.max_alt_rel_m ({cfg.resolution.max_alt_rel_m})")
-    from .resolution import LAWS  # late: resolution imports config types
-
-    if cfg.resolution.law not in LAWS:
-        raise ConfigError(f"{source}: key 'resolution.law': got {cfg.resolution.law!r}, expected one of "
-                          f"{', '.join(sorted(LAWS))}")
-    if cfg.resolution.dg_course not in DG_COURSES:
-        raise ConfigError(f"{source}: key 'resolution.dg_course': got {cfg.resolution.dg_course!r}, expected "
-                          "\"arc\" (constant-curvature evasion) or \"straight\" (the straight CAD course)")
     if cfg.status.mode not in ("peer", "client"):
         raise ConfigError(f"{source}: key 'status.mode': got {cfg.status.mode!r}, expected \"peer\" or \"client\"")
     for key in ("status_hz", "tracks_hz", "alerts_hz", "advisory_hz", "health_hz"):
         if not getattr(cfg.status, key) > 0:
             raise ConfigError(f"{source}: key 'status.{key}': got {getattr(cfg.status, key)!r}, expected a positive "
                               "number in hertz")
-    from .detection.detector import PRESETS, alerter_path
-
-    if cfg.detection.alerter != "cylinder" and not alerter_path(cfg.detection.alerter).is_file():
-        raise ConfigError(f"{source}: key 'detection.alerter': got {cfg.detection.alerter!r}, expected "
-                          f"'cylinder', one of {', '.join(PRESETS)} or the path of a DAIDALUS .conf file")
     if cfg.detection.avoid_at_level < 0:
         raise ConfigError(f"{source}: key 'detection.avoid_at_level': got {cfg.detection.avoid_at_level}, "
                           "expected 0 (the corrective level) or a positive alert level")
-    from .link.connstr import ConnectionStringError, parse_connection_string
-
-    for key in ("autopilot", "adsb", "gcs"):
-        value = getattr(cfg.links, key)
-        if key == "autopilot" or value:
-            try:
-                parse_connection_string(value)
-            except ConnectionStringError as exc:
-                raise ConfigError(f"{source}: key 'links.{key}': {exc}") from None
 
 
 def from_dict(data: dict, source: str = "<dict>") -> Config:
@@ -318,21 +295,27 @@ def from_dict(data: dict, source: str = "<dict>") -> Config:
     return cfg
 
 
-def load(path: str | os.PathLike | None = None) -> Config:
-    """Load from ``path``, else from $DAA_SERVICE_CONFIG, else the embedded default."""
+def read(path: str | os.PathLike | None = None) -> tuple[dict, str]:
+    """The TOML of ``path``, else of $DAA_SERVICE_CONFIG, else nothing (the embedded default), and its source."""
     path = path or os.environ.get(CONFIG_ENV) or None
     if path is None:
-        return from_dict({}, "<embedded default>")
+        return {}, "<embedded default>"
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")
     except OSError as exc:
         raise ConfigError(f"{p}: cannot read config file: {exc.strerror}") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{p}: not UTF-8 text (byte {exc.start})") from None
     try:
-        data = tomllib.loads(text)
+        return tomllib.loads(text), str(p)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{p}: not valid TOML: {exc}") from None
-    return from_dict(data, str(p))
+
+
+def load(path: str | os.PathLike | None = None) -> Config:
+    """Types and ranges checked (``settings.load`` checks the registries' keys as well)."""
+    return from_dict(*read(path))
 
 
 def to_dict(cfg: Config) -> dict:

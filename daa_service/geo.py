@@ -11,6 +11,8 @@ from dataclasses import dataclass
 import numpy as np
 import pymap3d
 
+G = 9.80665  # standard gravity, m/s² (coordinated turns, the laws' accelerations)
+
 
 WGS84 = pymap3d.Ellipsoid.from_name("wgs84")  # built once: pymap3d would build it again on every call
 

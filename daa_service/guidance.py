@@ -12,10 +12,10 @@ import math
 
 import numpy as np
 
+from .geo import G
 from .config import ResolutionConfig
 from .model import Setpoint
 
-G = 9.80665
 HORIZON_S = 0.5  # the setpoint looks this far ahead (matches the velocity loop's response)
 
 

@@ -4,18 +4,18 @@ import typing
 
 import pytest
 
-from daa_service import config
+from daa_service import config, settings
 from daa_service.config import ConfigError
 
 from conftest import ROOT
 
 
 def test_shipped_default_file_is_the_embedded_default():
-    assert config.load(ROOT / "configs" / "default.toml") == config.Config()
+    assert settings.load(ROOT / "configs" / "default.toml") == config.Config()
 
 
 def test_sitl_config_loads_and_points_at_sitl():
-    cfg = config.load(ROOT / "configs" / "arducopter-sitl.toml")
+    cfg = settings.load(ROOT / "configs" / "arducopter-sitl.toml")
     assert cfg.links.autopilot.startswith("tcp:127.0.0.1:")
     assert cfg.mavlink.component_id == 191
 
@@ -31,7 +31,7 @@ def test_path_from_environment(tmp_path, monkeypatch):
     p = tmp_path / "c.toml"
     p.write_text('[service]\nvehicle_id = "from-env"\n')
     monkeypatch.setenv(config.CONFIG_ENV, str(p))
-    assert config.load().service.vehicle_id == "from-env"
+    assert settings.load().service.vehicle_id == "from-env"
 
 
 @pytest.mark.parametrize("text, must_say", [
@@ -51,7 +51,7 @@ def test_bad_file_names_key_value_and_unit(tmp_path, text, must_say):
     p = tmp_path / "bad.toml"
     p.write_text(text)
     with pytest.raises(ConfigError) as exc:
-        config.load(p)
+        settings.load(p)
     for fragment in must_say:
         assert fragment in str(exc.value)
     assert str(p) in str(exc.value)
@@ -59,7 +59,7 @@ def test_bad_file_names_key_value_and_unit(tmp_path, text, must_say):
 
 def test_missing_file_is_a_clear_error(tmp_path):
     with pytest.raises(ConfigError, match="cannot read config file"):
-        config.load(tmp_path / "nope.toml")
+        settings.load(tmp_path / "nope.toml")
 
 
 def test_config_is_frozen():

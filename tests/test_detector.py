@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from daa_service import config
+from daa_service import settings
 from daa_service.config import ConfigError, DetectionConfig, ResolutionConfig
 from daa_service.decision import Decider, Snapshot
 from daa_service.pipeline import decide
@@ -30,10 +30,10 @@ def test_bad_alerter_in_config_names_the_key(tmp_path):
     p = tmp_path / "c.toml"
     p.write_text('[detection]\nalerter = "DO_999"\n')
     with pytest.raises(ConfigError, match="detection.alerter.*DO_999.*sUAS"):
-        config.load(p)
+        settings.load(p)
     p.write_text(f'[detection]\nalerter = "{alerter_path("sUAS")}"\navoid_at_level = -1\n')
     with pytest.raises(ConfigError, match="avoid_at_level"):
-        config.load(p)
+        settings.load(p)
 
 
 def test_suas_alerter_escalates_at_its_corrective_time_and_says_why():

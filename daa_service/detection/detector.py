@@ -176,6 +176,13 @@ class AlerterDetector:
         self.filters.forget(keys)
 
 
+def check(cfg: DetectionConfig, source: str) -> None:
+    """The detection section's registry key: the cylinder, a preset or a DAIDALUS .conf that exists."""
+    if cfg.alerter != "cylinder" and not alerter_path(cfg.alerter).is_file():
+        raise ConfigError(f"{source}: key 'detection.alerter': got {cfg.alerter!r}, expected "
+                          f"'cylinder', one of {', '.join(PRESETS)} or the path of a DAIDALUS .conf file")
+
+
 def alerter_path(name_or_path: str) -> Path:
     if name_or_path in PRESETS:
         with resources.as_file(resources.files("daa_service.presets").joinpath(f"alerting/{name_or_path}.conf")) as p:

@@ -9,7 +9,7 @@ import numpy as np
 
 from ..config import Config
 from ..detection.wellclear import NMAC, SUAS_WELL_CLEAR
-from .closed_loop import LoopSpec
+from .closed_loop import LoopSpec, fly_laws
 from .encounters import load
 
 SAMPLES = 4
@@ -59,12 +59,11 @@ def _histogram(plt, rows: list[dict], laws: Sequence[str], path: Path) -> Path:
 
 def _samples(plt, picks: list[tuple[int, Path]], laws: Sequence[str], cfg: Config, loop: LoopSpec, seed: int,
              path: Path) -> Path:
-    from .evaluate import run_encounters
-
     fig, axes = plt.subplots(1, len(picks), figsize=(4.5 * len(picks), 4.5), squeeze=False)
     for ax, (index, p) in zip(axes[0], picks):
         enc = load(p)
-        flights = {law: f[0] for law, f in run_encounters([enc], [index], laws, cfg, loop, seed)[1].items()}
+        rng = np.random.default_rng([seed, index])  # the sensor noise its rows were flown with
+        flights = {law: f[0] for law, f in fly_laws([enc], cfg, list(laws), loop, [rng]).items()}
         own = enc.ownship.pos_m
         ax.plot(own[:, 1], own[:, 0], "k--", lw=1, label="ownship unequipped")
         for ac in enc.intruders:

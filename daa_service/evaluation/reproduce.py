@@ -14,7 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..resolution.dg import G, AcEvasion, DgGuidance
+from ..geo import G
+from ..resolution.dg import AcEvasion, DgGuidance
 
 
 def dg_case(v_uav: float = 50.0, v_int: float = 30.0, range_m: float = 200.0, miss_m: float = 25.0,

@@ -10,6 +10,8 @@ from __future__ import annotations
 import enum
 from dataclasses import dataclass
 
+from ..config import ConfigError, LinksConfig
+
 
 class ConnectionStringError(ValueError):
     pass
@@ -71,3 +73,14 @@ def _number(text: str, whole: str, what: str) -> int:
         return int(text)
     except ValueError:
         raise ConnectionStringError(f"{whole!r}: {what} {text!r} is not a number") from None
+
+
+def check(links: LinksConfig, source: str) -> None:
+    """The links section: every connection string given parses (the autopilot's is required)."""
+    for key in ("autopilot", "adsb", "gcs"):
+        value = getattr(links, key)
+        if key == "autopilot" or value:
+            try:
+                parse_connection_string(value)
+            except ConnectionStringError as exc:
+                raise ConfigError(f"{source}: key 'links.{key}': {exc}") from None

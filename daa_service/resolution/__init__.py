@@ -3,33 +3,11 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
-from typing import Protocol
 
-import numpy as np
+from ..config import ConfigError, ResolutionConfig
+from .base import Encounter, Law
 
-from ..config import ResolutionConfig
-from ..model import Setpoint
-
-
-@dataclass(frozen=True, slots=True)
-class Encounter:
-    """What a law sees of one threat: NED vectors, intruder relative to the ownship."""
-
-    rel_position_m: np.ndarray  # (3,) p_intruder − p_ownship
-    intruder_velocity_mps: np.ndarray  # (3,) absolute
-    own_velocity_mps: np.ndarray  # (3,) absolute
-    own_alt_rel_m: float
-
-
-class Law(Protocol):
-    name: str
-    collision_action: str  # MAV_COLLISION_ACTION_<this>, reported while the law flies
-
-    def resolve(self, now_s: float, encounter: Encounter) -> Setpoint: ...
-
-    def reset(self) -> None:
-        """Forget the manoeuvre: the next ``resolve`` starts one against a new threat (side, observer, κu)."""
+__all__ = ["DG_COURSES", "LAWS", "OUR_LAWS", "Encounter", "Law", "check", "make_law"]
 
 
 def _perpendicular(cfg: ResolutionConfig) -> Law:
@@ -72,5 +50,18 @@ LAWS: dict[str, Callable[[ResolutionConfig], Law]] = {
 OUR_LAWS = ("perpendicular", "ndi", "adrc", "dg")
 
 
+DG_COURSES = ("arc", "straight")
+
+
+def check(cfg: ResolutionConfig, source: str) -> None:
+    """The resolution section's registry keys: a known law, a known DG course."""
+    if cfg.law not in LAWS:
+        raise ConfigError(f"{source}: key 'resolution.law': got {cfg.law!r}, expected one of {', '.join(sorted(LAWS))}")
+    if cfg.dg_course not in DG_COURSES:
+        raise ConfigError(f"{source}: key 'resolution.dg_course': got {cfg.dg_course!r}, expected \"arc\" "
+                          "(constant-curvature evasion) or \"straight\" (the straight CAD course)")
+
+
 def make_law(cfg: ResolutionConfig) -> Law:
+    check(cfg, "<resolution>")
     return LAWS[cfg.law](cfg)

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 from ..config import ResolutionConfig
 from ..model import Setpoint
-from . import Encounter
+from .base import Encounter
 from .cone_error import cone_error
 from .ndi import G, lateral_to_setpoint
 

@@ -21,7 +21,7 @@ import numpy as np
 
 from ..config import ConfigError, ResolutionConfig
 from ..model import Setpoint
-from . import Encounter
+from .base import Encounter
 
 LAW_NAME = "bluesky_mvp"
 _ZONE_MARGIN = 1.01  # BlueSky's asas_marh / asas_marv defaults

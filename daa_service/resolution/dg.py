@@ -19,12 +19,12 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import brentq
 
+from ..geo import G
 from ..config import ResolutionConfig
 from ..detection import dg
 from ..model import Setpoint
-from . import Encounter
+from .base import Encounter
 
-G = 9.80665
 
 
 def wrap(a: float) -> float:

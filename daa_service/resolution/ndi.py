@@ -10,12 +10,12 @@ import math
 
 import numpy as np
 
+from ..geo import G
 from ..config import ResolutionConfig
 from ..model import Setpoint
-from . import Encounter
+from .base import Encounter
 from .cone_error import cone_error
 
-G = 9.80665
 
 
 # ArduCopter's velocity loop turns the velocity toward its setpoint at ≈ 2 /s (the fitted velocity_gain_per_s),

@@ -15,7 +15,7 @@ import numpy as np
 
 from ..config import ResolutionConfig
 from ..model import Setpoint
-from . import Encounter
+from .base import Encounter
 
 _MIN_LEVER_M = 1.0
 

@@ -1,0 +1,33 @@
+"""The configuration the service runs: ``config`` loads and checks types and ranges, then each registry checks
+the keys that name one of its entries (``resolution``: the law and its options; ``detection``: the alerter;
+``link.connstr``: the connection strings). Everything started from a file or the command line loads through here.
+"""
+
+from __future__ import annotations
+
+import os
+
+from . import config
+from .config import Config
+from .detection import detector
+from .link import connstr
+from . import resolution
+
+
+def check(cfg: Config, source: str) -> Config:
+    resolution.check(cfg.resolution, source)
+    detector.check(cfg.detection, source)
+    connstr.check(cfg.links, source)
+    return cfg
+
+
+def load(path: str | os.PathLike | None = None) -> Config:
+    """From ``path``, else $DAA_SERVICE_CONFIG, else the embedded default; a bad key stops with a
+    ``ConfigError`` naming the file, the key, the value and what was expected."""
+    data, source = config.read(path)
+    return check(config.from_dict(data, source), source)
+
+
+def replace(cfg: Config, **sections: dict) -> Config:
+    """``config.replace`` with the registries' keys checked too."""
+    return check(config.replace(cfg, **sections), "<override>")
