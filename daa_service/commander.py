@@ -17,7 +17,7 @@ import logging
 from dataclasses import dataclass
 
 from .config import CommanderConfig
-from .decision import Decision
+from .decision import Decision, none_reported
 from .model import GuidedTarget, Setpoint, Threat, ThreatLevel, VehicleStatus
 
 log = logging.getLogger(__name__)
@@ -264,8 +264,8 @@ class Commander:
 
     def _reports(self, now: float, decision: Decision | None) -> list[Command]:
         """COLLISION messages as ArduPilot sends them: on a change of threat level, and at a steady rate."""
-        if decision is None:
-            return []
+        if decision is None or not self._last_report and none_reported(decision.threats):
+            return []  # nothing reported and nothing to report
         out: list[Command] = []
         period = 1.0 / self._cfg.collision_report_hz
         avoided = decision.advisory.threat.key if decision.advisory is not None and self.in_control else None

@@ -132,6 +132,10 @@ class DetectionConfig:
     # Alerters: grow the thresholds by z-scores of each track's position/velocity covariance (DO-365 sensor
     # uncertainty mitigation, the alerter's z-scores)
     sensor_uncertainty: bool = True
+    # Traffic screen: while not avoiding, a tick whose every track's straight-line horizontal closest approach
+    # within the lookahead stays this far beyond the detector's reach is not assessed (nothing could alert; the
+    # margin covers tracking error, sensor-uncertainty growth and the ownship's own manoeuvres)
+    screen_margin_m: float = 300.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -262,6 +266,7 @@ def _validate(cfg: Config, source: str) -> None:
         "detection.lookahead_s": cfg.detection.lookahead_s,
         "detection.horizontal_protection_m": cfg.detection.horizontal_protection_m,
         "detection.vertical_protection_m": cfg.detection.vertical_protection_m,
+        "detection.screen_margin_m": cfg.detection.screen_margin_m,
         "resolution.avoid_speed_mps": cfg.resolution.avoid_speed_mps,
         "tracking.delete_after_s": cfg.tracking.delete_after_s,
         "tracking.adsb_pos_sigma_m": cfg.tracking.adsb_pos_sigma_m,

@@ -8,6 +8,7 @@ AUTO ↔ AVOID_ADSB flip-flop seen in ArduPilot SITL that this avoids.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -64,10 +65,49 @@ def threats(snap: Snapshot, a: Assessment) -> list[Threat]:
             for i, lvl, rng, tcpa, hmiss, vmiss, ttv in columns]
 
 
+class RankedThreats(Sequence):
+    """``threats(snap, a)``, built on first use: most ticks are clear, and then only the highest level is asked."""
+
+    __slots__ = ("_snap", "_a", "_items", "max_alert_level")
+
+    def __init__(self, snap: Snapshot, a: Assessment) -> None:
+        self._snap, self._a, self._items = snap, a, None
+        self.max_alert_level = int(a.levels.max()) if len(a.levels) else 0
+
+    def _built(self) -> list[Threat]:
+        if self._items is None:
+            self._items = threats(self._snap, self._a)
+        return self._items
+
+    def __getitem__(self, i):
+        return self._built()[i]
+
+    def __len__(self) -> int:
+        return len(self._snap.keys)
+
+    def __eq__(self, other) -> bool:
+        return isinstance(other, Sequence) and list(self) == list(other)
+
+    def __repr__(self) -> str:
+        return repr(self._built())
+
+
+def none_reported(threats: Sequence[Threat]) -> bool:
+    """Every threat at MAVLink threat level NONE (nothing for a COLLISION report)."""
+    if isinstance(threats, RankedThreats):
+        return threats.max_alert_level == 0  # NONE exactly when the alert level is 0
+    return all(t.level == ThreatLevel.NONE for t in threats)
+
+
+def max_alert_level(threats: Sequence[Threat]) -> int:
+    level = getattr(threats, "max_alert_level", None)
+    return level if level is not None else max((t.alert_level for t in threats), default=0)
+
+
 @dataclass(frozen=True, slots=True)
 class Decision:
     t_s: float
-    threats: list[Threat]
+    threats: Sequence[Threat]  # most urgent first
     advisory: Advisory | None
     avoiding: bool
     reason: str
@@ -108,7 +148,7 @@ class Decider:
         per pair, clear with margin at ``resume_velocity`` (given while avoiding)."""
         now = snap.t_s
         own_v = snap.own_velocity_mps
-        ranked = threats(snap, a)
+        ranked = RankedThreats(snap, a)
         conflict = a.levels >= a.avoid_level
         if not self.avoiding:
             if not conflict.any():

@@ -1,9 +1,9 @@
 """One vehicle's decision tick, written once: tracker → detector → decider → commander.
 
-``Pipeline.tick`` is the whole tick as a generator. It yields the three pieces of work that batch well across
+``Pipeline.tick`` is the whole tick as a generator. It yields the pieces of work that batch well across
 vehicles — ``TrackStep`` (associate and filter the new reports), ``Predict`` (every track at now, relative to the
-ownship) and ``Detect`` (geometry and alert filters) — is resumed with each one's result, and returns the
-``Tick``: the decision and the commands to send. ``Pipeline.step`` does each piece of work at once, for this one
+ownship), ``Screen`` (could any track alert?) and ``Detect`` (geometry and alert filters) — is resumed with each
+one's result, and returns the ``Tick``: the decision and the commands to send. ``Pipeline.step`` does each piece of work at once, for this one
 vehicle: that is the service. The fast-time evaluation (``evaluation/batch.py``) steps thousands of pipelines in
 lockstep and does each piece of work for all of them in one vectorised call. Either way, what is decided and
 commanded comes from this code alone.
@@ -20,6 +20,7 @@ import numpy as np
 from .commander import Command, Commander, ModeAck, State
 from .config import Config
 from .decision import Decider, Decision, Snapshot, snapshot_from_tracks
+from .detection.cpa import horizontal_cpa
 from .detection.detector import Assessment, Detector, assess, make_detector
 from .model import GuidedTarget, OwnshipState, TrafficReport, VehicleStatus
 from .tracking.dead_reckoning import DeadReckoning
@@ -70,6 +71,21 @@ class Predict:
 
 
 @dataclass(slots=True)
+class Screen:
+    """Could any of the snapshot's tracks alert? False when every one's straight-line horizontal closest approach
+    within the lookahead is farther than the detector's reach plus ``margin_m``."""
+
+    detector: Detector
+    snapshot: Snapshot
+    margin_m: float
+
+    def run(self) -> bool:
+        s = self.snapshot
+        cpa = horizontal_cpa(s.rel_position_m, s.velocity_mps - s.own_velocity_mps, self.detector.lookahead_s)
+        return bool((cpa.horizontal_m < self.detector.reach_m + self.margin_m).any())
+
+
+@dataclass(slots=True)
 class Detect:
     """The snapshot's assessment at the ownship's velocity (alert filters advanced), and — while avoiding —
     which pairs are clear at the velocity the vehicle will resume: ``(Assessment, clear or None)``."""
@@ -82,7 +98,7 @@ class Detect:
         return detect(self.detector, self.snapshot, self.resume_velocity)
 
 
-Work = TrackStep | Predict | Detect
+Work = TrackStep | Predict | Screen | Detect
 
 
 def detect(detector: Detector, snap: Snapshot, resume_velocity: np.ndarray | None) -> tuple[Assessment,
@@ -117,6 +133,7 @@ class Pipeline:
         self.decider = Decider(cfg.detection, cfg.resolution, detector=self.detector)
         self.commander = Commander(cfg.commander, self.decider.law.collision_action)
         self.last: Tick | None = None
+        self._margin_m = cfg.detection.screen_margin_m
         self._picture: tuple[Snapshot, Assessment, np.ndarray | None, OwnshipState] | None = None
         self._engaged_before = False  # a decision to avoid before the last tick
 
@@ -141,10 +158,16 @@ class Pipeline:
         if ownship is not None:
             view = yield Predict(self.tracker, t_s, ownship)
             snap = snapshot_from_tracks(view, ownship)
-            resume = self.decider.resume_velocity
-            assessment, resume_clear = yield Detect(self.detector, snap, resume)
-            self._picture = (snap, assessment, resume_clear, ownship)
-            decision = self.decider.step(snap, assessment, resume_clear)
+            if self.decider.avoiding or len(view.keys) and (yield Screen(self.detector, snap, self._margin_m)):
+                resume = self.decider.resume_velocity
+                assessment, resume_clear = yield Detect(self.detector, snap, resume)
+                self._picture = (snap, assessment, resume_clear, ownship)
+                decision = self.decider.step(snap, assessment, resume_clear)
+            else:  # nothing within reach: not assessed (its alert filters wait), and the answer is "clear"
+                decision = Decision(t_s, [], None, False, "clear")
+                if self.commander.idle:  # and a clear tick would change nothing of the commander's
+                    self.last = Tick(t_s, decision, [], view)
+                    return self.last
         return self._command(t_s, ownship, autopilot, decision, view)
 
     def _command(self, t_s: float, ownship: OwnshipState | None, autopilot: Autopilot, decision: Decision | None,

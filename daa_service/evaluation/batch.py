@@ -2,7 +2,8 @@
 
 ``run_ticks`` advances every pipeline's ``tick`` generator to its next piece of work, does all pending work of
 one kind in one vectorised call — every tracker's IMM updates (``tracking.manager.step_many``), every track's
-prediction (``Prediction``), every pair's detector geometry and the alert filters of every vehicle (one shared
+prediction (``Prediction``), every track's closest approach for the traffic screen, every pair's detector
+geometry and the alert filters of every vehicle (one shared
 ``AlertFilterBank``) — and resumes the generators with their answers, until every tick has returned. Nothing
 here decides anything: the answers are what each piece of work's own ``run`` would give, computed for many.
 """
@@ -15,7 +16,8 @@ import numpy as np
 
 from ..detection.alerting import AlertFilterBank, FilterScope
 from ..detection.detector import filtered
-from ..pipeline import Detect, Predict, Tick, TrackStep, Work
+from ..detection.cpa import horizontal_cpa
+from ..pipeline import Detect, Predict, Screen, Tick, TrackStep, Work
 from ..tracking.manager import Prediction, TrackManager, step_many
 
 
@@ -26,14 +28,11 @@ def run_ticks(ticks: list[Generator[Work, object, Tick]]) -> list[Tick]:
     for i, gen in enumerate(ticks):
         _advance(i, gen, None, pending, out)
     while pending:
-        kinds: dict[type, list[int]] = {}
-        for i, work in pending.items():
-            kinds.setdefault(type(work), []).append(i)
-        answers: dict[int, object] = {}
-        for kind, idx in kinds.items():
-            answers.update(zip(idx, _DO[kind]([pending[i] for i in idx])))
-        pending = {}
-        for i, answer in answers.items():
+        # The earliest kind of work first: a tick that skips a step (no traffic to screen, say) waits for the
+        # others, so each kind is one batch per round of ticks.
+        kind = next(k for k in _DO if any(type(w) is k for w in pending.values()))
+        idx = [i for i, w in pending.items() if type(w) is kind]
+        for i, answer in zip(idx, _DO[kind]([pending.pop(i) for i in idx])):
             _advance(i, ticks[i], answer, pending, out)
     return out  # type: ignore[return-value]
 
@@ -68,6 +67,24 @@ def _predict(works: list[Predict]) -> list:
         for j, k in enumerate(ks):
             answers[k] = pred.view(j)
     return answers
+
+
+def _screen(works: list[Screen]) -> list[bool]:
+    """One closest-approach call over every vehicle's tracks."""
+    counts = [len(w.snapshot.keys) for w in works]
+    if not sum(counts):
+        return [False] * len(works)
+    snaps = [w.snapshot for w in works]
+    own_v = np.array([(s.ownship.vn_mps, s.ownship.ve_mps, s.ownship.vd_mps) for s in snaps])
+    rel_p = np.concatenate([s.rel_position_m for s in snaps])
+    rel_v = np.concatenate([s.velocity_mps for s in snaps]) - np.repeat(own_v, counts, axis=0)
+    d = works[0].detector  # every detector is alike
+    near = horizontal_cpa(rel_p, rel_v, d.lookahead_s).horizontal_m < d.reach_m + np.repeat(
+        [w.margin_m for w in works], counts)
+    owner = np.repeat(np.arange(len(works)), counts)
+    out = np.zeros(len(works), bool)
+    out[owner[near]] = True
+    return out.tolist()
 
 
 def _detect(works: list[Detect]) -> list:
@@ -113,4 +130,4 @@ def _filtered(works: list[Detect], raw_levels: np.ndarray, spans: list[slice]) -
     return [levels[sp] for sp in spans[:len(works)]]
 
 
-_DO = {TrackStep: _track, Predict: _predict, Detect: _detect}
+_DO = {TrackStep: _track, Predict: _predict, Screen: _screen, Detect: _detect}

@@ -25,6 +25,7 @@ from .. import geo
 from ..commander import ModeAck, SendSetpoint, SetMode
 from ..config import Config
 from ..detection.alerting import AlertFilterBank
+from ..decision import max_alert_level
 from ..detection.detector import make_detector
 from ..model import AltitudeType, OwnshipState, TrafficReport, TrafficSource, VehicleStatus
 from ..pipeline import Autopilot, Pipeline, Tick
@@ -319,7 +320,7 @@ def fly_laws(encs: list[Encounter], cfg: Config, laws: list[str], spec: LoopSpec
         for i in live:
             w, tn, tick = worlds[i], float(now[i]), ticks[i]
             if tick.decision is not None:
-                veh.rec_level[i, k] = max((t.alert_level for t in tick.decision.threats), default=0)
+                veh.rec_level[i, k] = max_alert_level(tick.decision.threats)
             for cmd in tick.commands:
                 if isinstance(cmd, SetMode):
                     w.pending_mode = (cmd.mode, tn + spec.mode_delay_s)
