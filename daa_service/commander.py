@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 from .config import CommanderConfig
 from .decision import Decision, none_reported
-from .model import GuidedTarget, Setpoint, Threat, ThreatLevel, VehicleStatus
+from .model import Advisory, GuidedTarget, Setpoint, Threat, ThreatLevel, VehicleStatus
 
 log = logging.getLogger(__name__)
 
@@ -78,6 +78,20 @@ class ModeAck:
     accepted: bool
 
 
+@dataclass(frozen=True, slots=True)
+class _Tick:
+    """One step's inputs, as the state handlers see them."""
+
+    now: float
+    status: VehicleStatus | None
+    ownship_age_s: float
+    fresh: bool  # ownship no older than ownship_max_age_s
+    decision: Decision | None
+    advisory: Advisory | None
+    mode_ack: ModeAck | None
+    guided_target: GuidedTarget | None
+
+
 class Commander:
     def __init__(self, cfg: CommanderConfig, collision_action: str = "REPORT") -> None:
         self._cfg = cfg
@@ -127,129 +141,144 @@ class Commander:
     def step(self, now: float, status: VehicleStatus | None, ownship_age_s: float, decision: Decision | None,
              mode_ack: ModeAck | None = None, guided_target: GuidedTarget | None = None) -> list[Command]:
         """Advance one tick. ``mode_ack`` is the latest DO_SET_MODE acknowledgement, if any; ``guided_target``
-        the autopilot's latest reported target (a GUIDED flight resumes it when we hand back)."""
+        the autopilot's latest reported target (a GUIDED flight resumes it when we hand back).
+
+        Each state has its handler; a state entered during the tick is handled in the same tick when it comes
+        later in the order (a take-over from GUIDED avoids at once), except that a hand-back is only confirmed
+        from the next tick on."""
+        tick = _Tick(now, status, ownship_age_s, ownship_age_s <= self._cfg.ownship_max_age_s, decision,
+                     decision.advisory if decision is not None else None, mode_ack, guided_target)
         cmds: list[Command] = []
-        advisory = decision.advisory if decision is not None else None
-        fresh = ownship_age_s <= self._cfg.ownship_max_age_s
-        s = self.state
-
-        if s is State.LOCKED_OUT:
-            if status is not None and not status.armed:
-                self._saw_disarmed = True
-            rearmed = self._cfg.stay_out_until_rearmed and self._saw_disarmed and status is not None \
-                and status.armed
-            encounter_over = not self._cfg.stay_out_until_rearmed and advisory is None
-            if rearmed or encounter_over:
-                self.record(now, "unlocked", "re-armed" if rearmed else "encounter over")
-                self.state = State.MONITORING
-            s = self.state
-
-        if s is State.MONITORING and advisory is not None:
-            why_not = self._why_not_take_over(status, fresh)
-            if why_not:
-                if why_not != self._blocked_reason:
-                    log.warning("conflict but not taking over: %s", why_not)
-                self._blocked_reason = why_not
-            else:
-                self._blocked_reason = ""
-                assert status is not None
-                self.origin_mode = status.mode
-                self._tries = 0
-                self._heartbeat_confirmed = False
-                self.record(now, "takeover", advisory.reason, status.mode)
-                fresh_target = guided_target is not None and guided_target.uses_position \
-                    and now - guided_target.t_s <= _TARGET_FRESH_S
-                self.origin_target = guided_target if status.mode == GUIDED and fresh_target else None
-                if status.mode == GUIDED:
-                    self._heartbeat_confirmed = True
-                    self.state = State.AVOIDING
-                else:
-                    cmds += self._request(now, GUIDED)
-                    self.state = State.TAKING_OVER
-        elif s is State.MONITORING:
-            self._blocked_reason = ""
-
-        s = self.state
-        if s is State.TAKING_OVER:
-            assert status is not None
-            acked = mode_ack is not None and mode_ack.t_s >= self._requested_at
-            if status.mode == GUIDED or (acked and mode_ack.accepted):
-                self._heartbeat_confirmed = status.mode == GUIDED
-                self.state = State.AVOIDING
-                self.record(now, "guided", "GUIDED confirmed" if self._heartbeat_confirmed else "GUIDED acknowledged")
-            elif status.mode != self.origin_mode:
-                self._lose_control(now, status)
-            elif (acked and not mode_ack.accepted) or now - self._requested_at > self._cfg.mode_confirm_timeout_s:
-                if self._tries >= self._cfg.mode_retries:
-                    self.record(now, "gave_up", f"GUIDED refused or not confirmed after {self._tries} tries")
-                    self.state = State.LOCKED_OUT
-                    self._saw_disarmed = False
-                else:
-                    cmds += self._request(now, GUIDED)
-
-        s = self.state
-        if s is State.AVOIDING:
-            assert status is not None
-            if status.mode == GUIDED:
-                if not self._heartbeat_confirmed:
-                    self._heartbeat_confirmed = True
-            elif self._heartbeat_confirmed or status.mode != self.origin_mode \
-                    or now - self._requested_at > self._cfg.mode_confirm_timeout_s:
-                self._lose_control(now, status)
-                return cmds + self._reports(now, decision)
-            if not status.armed:
-                self.record(now, "released", "vehicle disarmed")
-                self.state = State.MONITORING
-            elif advisory is None:
-                reason = decision.reason if decision is not None else "no decision"
-                if self.origin_mode == GUIDED:
-                    # Nothing to switch back to: rejoin the GUIDED flight by giving the autopilot back its target.
-                    target = self.origin_target
-                    if target is not None:
-                        cmds.append(SendPositionTarget(target))
-                        reason += f"; resuming the GUIDED target ({target.n_m:.0f}, {target.e_m:.0f}, " \
-                                  f"{target.d_m:.0f}) m NED"
-                    self.record(now, "handback", reason, GUIDED)
-                    self.origin_target = None
-                    self.state = State.MONITORING
-                else:
-                    self._tries = 0
-                    self.record(now, "handback", reason, self.origin_mode or "")
-                    cmds += self._request(now, self.origin_mode or "LOITER")
-                    self.state = State.HANDING_BACK
-            elif fresh:
-                if self._stale:
-                    log.warning("ownship fresh again: setpoints resume")
-                self._stale = False
-                cmds.append(SendSetpoint(advisory.setpoint))
-                self.setpoints_sent += 1
-            else:
-                if not self._stale:
-                    log.error("ownship %.1f s old: setpoints suspended", ownship_age_s)
-                self._stale = True
-                self.setpoints_withheld_stale += 1
-
-        elif s is State.HANDING_BACK:
-            assert status is not None
-            fresh_status = status.t_s >= self._requested_at
-            if status.mode == self.origin_mode and fresh_status:
-                self.record(now, "handback_confirmed", f"{status.mode} confirmed", status.mode)
-                self.origin_mode = None
-                self.state = State.MONITORING
-            elif status.mode not in (GUIDED, self.origin_mode):
-                self.record(now, "handback_superseded", f"mode changed to {status.mode} during hand-back",
-                            status.mode)
-                self.origin_mode = None
-                self.state = State.MONITORING
-            elif now - self._requested_at > self._cfg.mode_confirm_timeout_s:
-                if self._tries >= self._cfg.mode_retries:
-                    self.record(now, "gave_up", f"hand-back to {self.origin_mode} not confirmed")
-                    self.state = State.LOCKED_OUT
-                    self._saw_disarmed = False
-                else:
-                    cmds += self._request(now, self.origin_mode or "LOITER")
-
+        avoided = False
+        for state, handle in ((State.LOCKED_OUT, self._locked_out), (State.MONITORING, self._monitoring),
+                              (State.TAKING_OVER, self._taking_over), (State.AVOIDING, self._avoiding),
+                              (State.HANDING_BACK, self._handing_back)):
+            if self.state is state and not (state is State.HANDING_BACK and avoided):
+                cmds += handle(tick)
+                avoided = avoided or state is State.AVOIDING
         return cmds + self._reports(now, decision)
+
+    def _locked_out(self, t: _Tick) -> list[Command]:
+        status = t.status
+        if status is not None and not status.armed:
+            self._saw_disarmed = True
+        rearmed = self._cfg.stay_out_until_rearmed and self._saw_disarmed and status is not None and status.armed
+        encounter_over = not self._cfg.stay_out_until_rearmed and t.advisory is None
+        if rearmed or encounter_over:
+            self.record(t.now, "unlocked", "re-armed" if rearmed else "encounter over")
+            self.state = State.MONITORING
+        return []
+
+    def _monitoring(self, t: _Tick) -> list[Command]:
+        if t.advisory is None:
+            self._blocked_reason = ""
+            return []
+        why_not = self._why_not_take_over(t.status, t.fresh)
+        if why_not:
+            if why_not != self._blocked_reason:
+                log.warning("conflict but not taking over: %s", why_not)
+            self._blocked_reason = why_not
+            return []
+        status, target = t.status, t.guided_target
+        assert status is not None
+        self._blocked_reason = ""
+        self.origin_mode = status.mode
+        self._tries = 0
+        self._heartbeat_confirmed = False
+        self.record(t.now, "takeover", t.advisory.reason, status.mode)
+        fresh_target = target is not None and target.uses_position and t.now - target.t_s <= _TARGET_FRESH_S
+        self.origin_target = target if status.mode == GUIDED and fresh_target else None
+        if status.mode == GUIDED:  # already ours to steer: avoid at once
+            self._heartbeat_confirmed = True
+            self.state = State.AVOIDING
+            return []
+        self.state = State.TAKING_OVER
+        return self._request(t.now, GUIDED)
+
+    def _taking_over(self, t: _Tick) -> list[Command]:
+        status, ack = t.status, t.mode_ack
+        assert status is not None
+        acked = ack is not None and ack.t_s >= self._requested_at
+        if status.mode == GUIDED or (acked and ack.accepted):
+            self._heartbeat_confirmed = status.mode == GUIDED
+            self.state = State.AVOIDING
+            self.record(t.now, "guided", "GUIDED confirmed" if self._heartbeat_confirmed else "GUIDED acknowledged")
+        elif status.mode != self.origin_mode:
+            self._lose_control(t.now, status)
+        elif (acked and not ack.accepted) or t.now - self._requested_at > self._cfg.mode_confirm_timeout_s:
+            if self._tries >= self._cfg.mode_retries:
+                self.record(t.now, "gave_up", f"GUIDED refused or not confirmed after {self._tries} tries")
+                self.state = State.LOCKED_OUT
+                self._saw_disarmed = False
+            else:
+                return self._request(t.now, GUIDED)
+        return []
+
+    def _avoiding(self, t: _Tick) -> list[Command]:
+        status = t.status
+        assert status is not None
+        if status.mode == GUIDED:
+            self._heartbeat_confirmed = True
+        elif self._heartbeat_confirmed or status.mode != self.origin_mode \
+                or t.now - self._requested_at > self._cfg.mode_confirm_timeout_s:
+            self._lose_control(t.now, status)
+            return []
+        if not status.armed:
+            self.record(t.now, "released", "vehicle disarmed")
+            self.state = State.MONITORING
+            return []
+        if t.advisory is None:
+            return self._hand_back(t)
+        if not t.fresh:
+            if not self._stale:
+                log.error("ownship %.1f s old: setpoints suspended", t.ownship_age_s)
+            self._stale = True
+            self.setpoints_withheld_stale += 1
+            return []
+        if self._stale:
+            log.warning("ownship fresh again: setpoints resume")
+        self._stale = False
+        self.setpoints_sent += 1
+        return [SendSetpoint(t.advisory.setpoint)]
+
+    def _hand_back(self, t: _Tick) -> list[Command]:
+        reason = t.decision.reason if t.decision is not None else "no decision"
+        if self.origin_mode == GUIDED:
+            # Nothing to switch back to: rejoin the GUIDED flight by giving the autopilot back its target.
+            cmds: list[Command] = []
+            target = self.origin_target
+            if target is not None:
+                cmds.append(SendPositionTarget(target))
+                reason += f"; resuming the GUIDED target ({target.n_m:.0f}, {target.e_m:.0f}, {target.d_m:.0f}) m NED"
+            self.record(t.now, "handback", reason, GUIDED)
+            self.origin_target = None
+            self.state = State.MONITORING
+            return cmds
+        self._tries = 0
+        self.record(t.now, "handback", reason, self.origin_mode or "")
+        self.state = State.HANDING_BACK
+        return self._request(t.now, self.origin_mode or "LOITER")
+
+    def _handing_back(self, t: _Tick) -> list[Command]:
+        status = t.status
+        assert status is not None
+        fresh_status = status.t_s >= self._requested_at
+        if status.mode == self.origin_mode and fresh_status:
+            self.record(t.now, "handback_confirmed", f"{status.mode} confirmed", status.mode)
+            self.origin_mode = None
+            self.state = State.MONITORING
+        elif status.mode not in (GUIDED, self.origin_mode):
+            self.record(t.now, "handback_superseded", f"mode changed to {status.mode} during hand-back", status.mode)
+            self.origin_mode = None
+            self.state = State.MONITORING
+        elif t.now - self._requested_at > self._cfg.mode_confirm_timeout_s:
+            if self._tries >= self._cfg.mode_retries:
+                self.record(t.now, "gave_up", f"hand-back to {self.origin_mode} not confirmed")
+                self.state = State.LOCKED_OUT
+                self._saw_disarmed = False
+            else:
+                return self._request(t.now, self.origin_mode or "LOITER")
+        return []
 
     def _why_not_take_over(self, status: VehicleStatus | None, fresh: bool) -> str:
         if status is None:
