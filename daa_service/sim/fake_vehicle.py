@@ -1,9 +1,10 @@
 """A MAVLink endpoint that looks like ArduCopter to a companion computer.
 
-Heartbeats with ArduCopter custom modes, arming, GUIDED take-off, AUTO along a waypoint list (re-entering AUTO
-resumes the current item), GUIDED velocity/position setpoints with the recorded ArduCopter response (and its
-3 s setpoint timeout), LOITER/BRAKE holds, RTL and LAND, COMMAND_ACKs, SET_MESSAGE_INTERVAL-driven streams
-(optionally quiet until asked, like ArduPilot's companion ports) and scripted intruders as ADSB_VEHICLE.
+This module is the MAVLink side: heartbeats with ArduCopter custom modes, COMMAND_LONG / SET_MODE /
+SET_POSITION_TARGET_LOCAL_NED handling and their COMMAND_ACKs, SET_MESSAGE_INTERVAL-driven streams (optionally
+quiet until asked, like ArduPilot's companion ports) and ADSB_VEHICLE. What it reports and obeys is
+``copter.Copter`` (the flight modes over the GUIDED response fitted to SITL) and ``traffic.ScriptedTraffic`` (the
+scenario's intruders).
 
 *Recorded-MAVLink* mode replays a real log's autopilot frames as the ownship stream until the first command,
 then continues from the last recorded state under its own dynamics. Any session can be recorded to a .tlog.
@@ -28,7 +29,9 @@ from ..link.codec import MavCodec
 from ..link.mav import dialect, mode_name, mode_number
 from ..link.transport import Endpoint
 from . import scenario as sc
-from .dynamics import CopterState, Response, VelocityLoop, hold_velocity, stopping_point, waypoint_velocity
+from .copter import Copter
+from .dynamics import Response
+from .traffic import ScriptedTraffic
 
 log = logging.getLogger(__name__)
 
@@ -40,11 +43,6 @@ _DEFAULT_STREAMS_HZ = {
     "GLOBAL_POSITION_INT": 10.0, "LOCAL_POSITION_NED": 10.0, "ATTITUDE": 10.0, "VFR_HUD": 4.0,
     "SYS_STATUS": 1.0, "HOME_POSITION": 0.5, "EXTENDED_SYS_STATE": 1.0, "ADSB_VEHICLE": 2.0,
 }
-_HOLD_MODES = {"LOITER", "BRAKE", "POSHOLD", "ALT_HOLD", "STABILIZE", "AVOID_ADSB"}
-_MODES_ACCEPTED = {"STABILIZE", "ALT_HOLD", "AUTO", "GUIDED", "LOITER", "RTL", "LAND", "BRAKE", "POSHOLD",
-                   "AVOID_ADSB", "SMART_RTL"}
-
-
 @dataclass(slots=True)
 class TraceRow:
     t_s: float
@@ -67,27 +65,8 @@ class FakeVehicle:
         self.codec = MavCodec(system_id, 1)
         self.endpoint = Endpoint("fake-vehicle", connection, self.codec, self._received, self.clock.now)
         self.home = geo.Anchor(v.home_lat_deg, v.home_lon_deg, v.home_alt_msl_m)
-        self.mission = [np.array([n, e, -alt]) for n, e, alt in v.mission]
-        self.wp_index = 0
-        state = CopterState()
-        if v.airborne:
-            state.pos = np.array([0.0, 0.0, -v.start_alt_rel_m])
-        self.loop = VelocityLoop(self.r, state)
-        self.mode = v.start_mode if v.airborne else "STABILIZE"
-        self.armed = v.airborne
-        self.landed = not v.airborne
-        self.hold_at = state.pos.copy()
-        self.guided_velocity: np.ndarray | None = None
-        self.guided_position: np.ndarray | None = None
-        self.guided_yaw: float | None = None
-        if v.airborne and v.start_mode == "GUIDED" and v.guided_target is not None:
-            n, e, alt = v.guided_target  # as if a ground station had sent the vehicle there
-            self.guided_position = np.array([n, e, -alt], dtype=float)
-        self.last_setpoint_t = -math.inf
-        self.takeoff_alt_m: float | None = None
-        self.rng = np.random.default_rng(v.seed)
-        self.intruders = [(spec, sc.initial_state(spec, v)) for spec in scenario.intruders]
-        self._next_report = [spec.appears_s for spec in scenario.intruders]
+        self.copter = Copter(v, self.r)
+        self.traffic = ScriptedTraffic(scenario, v.seed)
         quiet = v.quiet_until_asked
         self.stream_hz: dict[str, float] = {} if quiet else dict(_DEFAULT_STREAMS_HZ)
         self._next_stream: dict[str, float] = {}
@@ -103,6 +82,14 @@ class FakeVehicle:
         self._recorder = tlog.Writer(record) if record else None
         self._wall0 = time.time()
         self._drop_ownship_until = -math.inf
+
+    # The flight state, as tests and the encounter runner read it.
+    mode = property(lambda self: self.copter.mode)
+    armed = property(lambda self: self.copter.armed)
+    landed = property(lambda self: self.copter.landed)
+    wp_index = property(lambda self: self.copter.wp_index)
+    loop = property(lambda self: self.copter.loop)
+    guided_velocity = property(lambda self: self.copter.guided_velocity)
 
     # -- time -----------------------------------------------------------------------------------------------
     @property
@@ -140,7 +127,7 @@ class FakeVehicle:
                 self._command(msg)
         elif kind == "SET_MODE":
             self._leave_replay()
-            self._set_mode(mode_name(msg.custom_mode), "SET_MODE")
+            self.copter.set_mode(mode_name(msg.custom_mode), "SET_MODE")
         elif kind == "SET_POSITION_TARGET_LOCAL_NED":
             self._setpoint(msg)
         elif kind == "COLLISION":
@@ -167,65 +154,29 @@ class FakeVehicle:
         elif c == D.MAV_CMD_DO_SET_MODE:
             self._leave_replay()
             self.commands_seen.append((self.t, f"DO_SET_MODE {mode_name(int(msg.param2))} from {src}/{comp}"))
-            if not self._set_mode(mode_name(int(msg.param2)), "DO_SET_MODE"):
+            if not self.copter.set_mode(mode_name(int(msg.param2)), "DO_SET_MODE"):
                 result = D.MAV_RESULT_DENIED
         elif c == D.MAV_CMD_COMPONENT_ARM_DISARM:
             self._leave_replay()
-            result = self._arm(msg.param1 >= 0.5, force=msg.param2 == 21196)
+            if not self.copter.arm(msg.param1 >= 0.5, force=msg.param2 == 21196):
+                result = D.MAV_RESULT_DENIED
         elif c == D.MAV_CMD_NAV_TAKEOFF:
             self._leave_replay()
-            if self.mode != "GUIDED" or not self.armed:
+            if not self.copter.takeoff(msg.param7):
                 result = D.MAV_RESULT_DENIED
-            else:
-                self.takeoff_alt_m = max(msg.param7, 1.0)
-                self.landed = False
-                self.hold_at = self.loop.state.pos.copy()
         else:
             result = D.MAV_RESULT_UNSUPPORTED
         self._ack(c, result, src, comp)
-
-    def _arm(self, arm: bool, force: bool) -> int:
-        D = dialect
-        if arm:
-            self.armed = True
-            return D.MAV_RESULT_ACCEPTED
-        if not self.landed and not force:
-            return D.MAV_RESULT_DENIED  # ArduCopter refuses to disarm in flight unless forced
-        self.armed = False
-        return D.MAV_RESULT_ACCEPTED
-
-    def _set_mode(self, mode: str, how: str) -> bool:
-        if mode not in _MODES_ACCEPTED:
-            return False
-        if mode == "AUTO" and (not self.mission or self.landed):
-            return False
-        if mode != self.mode:
-            log.info("fake vehicle: %s -> %s (%s)", self.mode, mode, how)
-        self.mode = mode
-        s = self.loop.state
-        self.hold_at = stopping_point(s, self.r)  # holds begin where the vehicle can stop, as ArduPilot's do
-        if mode == "GUIDED":
-            self.guided_velocity = None
-            self.guided_position = None
-            self.last_setpoint_t = -math.inf
-        return True
 
     def _setpoint(self, msg) -> None:
         if msg.target_system not in (0, self.codec.mav.srcSystem):
             return
         self._leave_replay()
         self.setpoints_received += 1
-        if self.mode != "GUIDED" or self.takeoff_alt_m is not None:
-            return  # ArduCopter ignores setpoints outside GUIDED and while a GUIDED take-off still climbs
         mask = msg.type_mask
-        self.last_setpoint_t = self.t
-        if not mask & _VEL_IGNORED:
-            self.guided_velocity = np.array([msg.vx, msg.vy, msg.vz])
-            self.guided_position = None
-        elif not mask & _POS_IGNORED:
-            self.guided_position = np.array([msg.x, msg.y, msg.z])
-            self.guided_velocity = None
-        self.guided_yaw = None if mask & _YAW_IGNORED else msg.yaw
+        velocity = np.array([msg.vx, msg.vy, msg.vz]) if not mask & _VEL_IGNORED else None
+        position = np.array([msg.x, msg.y, msg.z]) if velocity is None and not mask & _POS_IGNORED else None
+        self.copter.setpoint(self.t, velocity, position, None if mask & _YAW_IGNORED else msg.yaw)
 
     # -- replay ---------------------------------------------------------------------------------------------
     @staticmethod
@@ -257,12 +208,13 @@ class FakeVehicle:
         elif lp is not None:
             s.pos = np.array([lp.x, lp.y, lp.z])
             s.vel = np.array([lp.vx, lp.vy, lp.vz])
+        c = self.copter
         if hb is not None:
-            self.mode = mode_name(hb.custom_mode)
-            self.armed = bool(hb.base_mode & dialect.MAV_MODE_FLAG_SAFETY_ARMED)
-        self.landed = -s.pos[2] < 0.3
-        self.hold_at = s.pos.copy()
-        self.loop.command(self.t, s.vel)
+            c.mode = mode_name(hb.custom_mode)
+            c.armed = bool(hb.base_mode & dialect.MAV_MODE_FLAG_SAFETY_ARMED)
+        c.landed = -s.pos[2] < 0.3
+        c.hold_at = s.pos.copy()
+        c.loop.command(self.t, s.vel)
         log.info("fake vehicle: replay ends at t=%.1f s, continuing in %s at %s", self.t, self.mode, s.pos.round(1))
 
     async def _replay(self) -> None:
@@ -276,48 +228,7 @@ class FakeVehicle:
             self._send_bytes(bytes(msg.get_msgbuf()))
         self._leave_replay()
 
-    # -- simulation -----------------------------------------------------------------------------------------
-    def _demand(self) -> tuple[np.ndarray, float | None]:
-        s, r, t = self.loop.state, self.r, self.t
-        if not self.armed or self.landed and self.takeoff_alt_m is None:
-            return np.zeros(3), None
-        if self.takeoff_alt_m is not None:
-            target = self.hold_at.copy()
-            target[2] = -self.takeoff_alt_m
-            if -s.pos[2] >= self.takeoff_alt_m - 0.3:
-                self.takeoff_alt_m = None
-                self.hold_at = s.pos.copy()
-            return waypoint_velocity(s.pos, target, r), None
-        if self.mode == "GUIDED":
-            if self.guided_velocity is not None:
-                if t - self.last_setpoint_t > r.guided_timeout_s:
-                    return np.zeros(3), None  # ArduCopter: no velocity setpoint for 3 s → velocity target zero
-                return self.guided_velocity, self.guided_yaw
-            if self.guided_position is not None:
-                return waypoint_velocity(s.pos, self.guided_position, r), self.guided_yaw
-            return hold_velocity(s.pos, self.hold_at, r), None
-        if self.mode == "AUTO":
-            if self.wp_index >= len(self.mission):
-                return hold_velocity(s.pos, self.mission[-1], r), None
-            target = self.mission[self.wp_index]
-            if np.linalg.norm(target - s.pos) < r.wp_radius_m:
-                self.wp_index += 1
-                return self._demand()
-            v = waypoint_velocity(s.pos, target, r)
-            return v, math.atan2(v[1], v[0]) if np.hypot(v[0], v[1]) > 1 else None
-        if self.mode in ("RTL", "SMART_RTL"):
-            target = np.array([0.0, 0.0, min(s.pos[2], -15.0)])
-            if np.hypot(s.pos[0], s.pos[1]) < r.wp_radius_m:
-                self.mode = "LAND"
-                return self._demand()
-            return waypoint_velocity(s.pos, target if abs(s.pos[2] - target[2]) < 1 else
-                                     np.array([s.pos[0], s.pos[1], target[2]]), r), None
-        if self.mode == "LAND":
-            v = hold_velocity(s.pos, self.hold_at, r)
-            v[2] = 0.5
-            return v, None
-        return hold_velocity(s.pos, self.hold_at, r), None  # LOITER, BRAKE and other holds
-
+    # -- simulation ---------------------------------------------------------------------------------------
     async def _physics(self) -> None:
         ticker = Ticker(self.clock, PHYSICS_HZ)
         step = 1.0 / PHYSICS_HZ
@@ -331,22 +242,13 @@ class FakeVehicle:
                 self._integrate(simulated, step)
             if self.trace == [] or t - self.trace[-1].t_s >= 0.1 - 1e-9:
                 self.trace.append(TraceRow(t, self.loop.state.pos.copy(), self.loop.state.vel.copy(), self.mode,
-                                           [st.pos.copy() for _, st in self.intruders]))
+                                           self.traffic.positions()))
             await ticker.wait()
 
     def _integrate(self, t: float, dt: float) -> None:
         if not self.replaying:
-            v_cmd, yaw = self._demand()
-            self.loop.command(t, v_cmd)
-            self.loop.step(t, dt, yaw)
-            s = self.loop.state
-            if s.pos[2] > 0.0:  # the ground
-                s.pos[2] = 0.0
-                s.vel[2] = min(s.vel[2], 0.0)
-                if self.mode == "LAND" and self.armed:
-                    self.landed, self.armed = True, False
-        for spec, st in self.intruders:
-            sc.step_intruder(st, spec, t, dt)
+            self.copter.integrate(t, dt, self.t)
+        self.traffic.step(t, dt)
 
     # -- telemetry ------------------------------------------------------------------------------------------
     def _heartbeat_msg(self):
@@ -385,7 +287,8 @@ class FakeVehicle:
                 return mav.position_target_local_ned_encode(self._boot_ms(), D.MAV_FRAME_LOCAL_NED,
                                                             outbound.VELOCITY_MASK, 0, 0, 0,
                                                             *self.guided_velocity.tolist(), 0, 0, 0, 0, 0)
-            target = self.guided_position if self.guided_position is not None else self.hold_at
+            c = self.copter
+            target = c.guided_position if c.guided_position is not None else c.hold_at
             return mav.position_target_local_ned_encode(self._boot_ms(), D.MAV_FRAME_LOCAL_NED,
                                                         outbound.POSITION_MASK, *target.tolist(), 0, 0, 0,
                                                         0, 0, 0, 0, 0)
@@ -440,30 +343,19 @@ class FakeVehicle:
             await ticker.wait()
 
     def _traffic(self, t: float) -> None:
-        """Scripted intruders as ADSB_VEHICLE, each at its own rate, with noise, dropouts and latency."""
+        """The scripted intruders' reports due now, as ADSB_VEHICLE."""
         if "ADSB_VEHICLE" not in self.stream_hz:
             return  # quiet until asked, as ArduPilot on a companion port
         D = dialect
-        for i, (spec, st) in enumerate(self.intruders):
-            if t < self._next_report[i]:
-                continue
-            self._next_report[i] = t + 1.0 / spec.report_hz
-            if spec.dropout_probability and self.rng.random() < spec.dropout_probability:
-                continue
-            pos = st.pos - sc.velocity(st) * spec.latency_s  # the report describes where it was
-            vel = sc.velocity(st)
-            if spec.position_noise_m:
-                pos = pos + self.rng.normal(0.0, spec.position_noise_m, 3) * np.array([1.0, 1.0, 0.5])
-            if spec.velocity_noise_mps:
-                vel = vel + self.rng.normal(0.0, spec.velocity_noise_mps, 3)
-            lat, lon, alt = geo.from_ned(self.home, *pos)
-            hdg = math.degrees(math.atan2(vel[1], vel[0])) % 360.0
-            flags = D.ADSB_FLAGS_VALID_COORDS | D.ADSB_FLAGS_VALID_ALTITUDE | D.ADSB_FLAGS_VALID_HEADING | \
-                D.ADSB_FLAGS_VALID_VELOCITY | D.ADSB_FLAGS_VALID_CALLSIGN | D.ADSB_FLAGS_VALID_SQUAWK
+        flags = D.ADSB_FLAGS_VALID_COORDS | D.ADSB_FLAGS_VALID_ALTITUDE | D.ADSB_FLAGS_VALID_HEADING | \
+            D.ADSB_FLAGS_VALID_VELOCITY | D.ADSB_FLAGS_VALID_CALLSIGN | D.ADSB_FLAGS_VALID_SQUAWK
+        for r in self.traffic.reports(t, self.home):
+            spec = r.spec
             self._send(self.codec.mav.adsb_vehicle_encode(
-                spec.icao, int(lat * 1e7), int(lon * 1e7), D.ADSB_ALTITUDE_TYPE_GEOMETRIC, int(alt * 1000),
-                int(hdg * 100) % 36000, int(np.hypot(vel[0], vel[1]) * 100), int(-vel[2] * 100),
-                spec.callsign.encode()[:8], spec.emitter_type, int(round(spec.latency_s)), flags, 1200))
+                spec.icao, int(r.lat_deg * 1e7), int(r.lon_deg * 1e7), D.ADSB_ALTITUDE_TYPE_GEOMETRIC,
+                int(r.alt_msl_m * 1000), int(r.heading_deg * 100) % 36000, int(r.ground_speed_mps * 100),
+                int(r.climb_mps * 100), spec.callsign.encode()[:8], spec.emitter_type, int(round(spec.latency_s)),
+                flags, 1200))
 
     # -- lifecycle ------------------------------------------------------------------------------------------
     async def run(self) -> None:
