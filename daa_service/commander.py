@@ -173,6 +173,8 @@ class Commander:
         if t.advisory is None:
             self._blocked_reason = ""
             return []
+        if not t.decision.conflict:
+            return []  # an encounter we could not take over and that is clearing now is not one to take over
         why_not = self._why_not_take_over(t.status, t.fresh)
         if why_not:
             if why_not != self._blocked_reason:
@@ -279,6 +281,22 @@ class Commander:
             else:
                 return self._request(t.now, self.origin_mode or "LOITER")
         return []
+
+    def hand_back_now(self, now: float, reason: str) -> list[Command]:
+        """Give control back at once, outside the tick (the tick failed, the service stops): the mode we took
+        over from, or a GUIDED flight's target. The hand-back is then confirmed by the next ticks as usual."""
+        if not self.in_control:
+            return []
+        if self.origin_mode == GUIDED or self.origin_mode is None:
+            target = self.origin_target
+            self.record(now, "handback", reason, GUIDED)
+            self.origin_target = None
+            self.state = State.MONITORING
+            return [SendPositionTarget(target)] if target is not None else []
+        self._tries = 0
+        self.record(now, "handback", reason, self.origin_mode)
+        self.state = State.HANDING_BACK
+        return self._request(now, self.origin_mode)
 
     def _why_not_take_over(self, status: VehicleStatus | None, fresh: bool) -> str:
         if status is None:

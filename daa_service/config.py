@@ -280,6 +280,11 @@ def _validate(cfg: Config, source: str) -> None:
     if cfg.service.tick_hz < 5.0:
         raise ConfigError(f"{source}: key 'service.tick_hz': got {cfg.service.tick_hz!r}, expected at least 5 hertz "
                           "(setpoints go out with the tick, and ArduCopter needs a steady GUIDED setpoint stream)")
+    for key, low in (("system_id", 1), ("component_id", 1), ("target_system", 1), ("target_component", 0)):
+        value = getattr(cfg.mavlink, key)
+        if not low <= value <= 255:
+            raise ConfigError(f"{source}: key 'mavlink.{key}': got {value!r}, expected an integer from {low} to 255 "
+                              "(a MAVLink id is one byte" + (", 0 is broadcast)" if low else ")"))
     if cfg.resolution.min_alt_rel_m >= cfg.resolution.max_alt_rel_m:
         raise ConfigError(f"{source}: key 'resolution.min_alt_rel_m': got {cfg.resolution.min_alt_rel_m!r}, "
                           f"expected metres below resolution.max_alt_rel_m ({cfg.resolution.max_alt_rel_m})")

@@ -111,6 +111,7 @@ class Decision:
     advisory: Advisory | None
     avoiding: bool
     reason: str
+    conflict: bool = False  # an intruder at the avoid level this tick (only that starts a take-over)
 
 
 class Decider:
@@ -177,7 +178,7 @@ class Decider:
                 self.reset()
                 return Decision(now, ranked, None, False, "no traffic left")
             return Decision(now, ranked, Advisory(last.law, last.setpoint, last.threat, reason + " (no traffic)"),
-                            True, reason + " (no traffic)")
+                            True, reason + " (no traffic)", False)
         # Resolve the most urgent threat; keep flying against the one we started with while it still holds us.
         index = {k: i for i, k in enumerate(snap.keys)}
         top = ranked[0]
@@ -190,7 +191,7 @@ class Decider:
         enc = Encounter(snap.rel_position_m[i], snap.velocity_mps[i], own_v, snap.ownship.alt_rel_m)
         setpoint, note = self._arbitrate(snap, i, self.law.resolve(now, enc), a.avoid_level)
         self._last_advisory = Advisory(self.law.name, setpoint, top, reason + note)
-        return Decision(now, ranked, self._last_advisory, True, reason + note)
+        return Decision(now, ranked, self._last_advisory, True, reason + note, bool(conflict.any()))
 
     def _arbitrate(self, snap: Snapshot, i: int, request: Setpoint, avoid_level: int) -> tuple[Setpoint, str]:
         """The law resolves the most urgent threat ``i`` (over time: its first step need not clear it yet). Accept

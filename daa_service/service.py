@@ -43,6 +43,7 @@ _STREAMS = (
     ("POSITION_TARGET_LOCAL_NED", "target_rate_hz"),  # what a GUIDED flight is flying to, to resume it
 )
 _INPUT_QUEUE = 4096
+_RESTART_INITIAL_S, _RESTART_MAX_S, _RESTART_RESET_S = 0.2, 5.0, 30.0
 
 
 @dataclass(slots=True)
@@ -77,6 +78,7 @@ class Service:
                     name, conn, MavCodec(cfg.mavlink.system_id, cfg.mavlink.component_id), self._received,
                     self.clock.now, cfg.links.reconnect_initial_s, cfg.links.reconnect_max_s)
         self.tasks: dict[str, asyncio.Task] = {}
+        self.task_failures: dict[str, int] = {}
         self._stop = asyncio.Event()
         self.started = asyncio.Event()
 
@@ -251,6 +253,7 @@ class Service:
             "links": {n: {"connected": ep.connected, "reconnects": ep.reconnects, **ep.counters.as_dict()}
                       for n, ep in self.endpoints.items()},
             "input_queue_drops": self.queue_drops,
+            "task_failures": dict(self.task_failures),
             "ticks": st.ticks,
             "tick_mean_ms": round(st.total_ms / st.ticks, 3) if st.ticks else None,
             "tick_max_ms": round(st.max_ms, 3),
@@ -277,7 +280,7 @@ class Service:
                     ("tick", self._tick), ("status", self._status),
                     ("health", self._health)]
                 for name, fn in order:
-                    self.tasks[name] = tg.create_task(fn(), name=name)
+                    self.tasks[name] = tg.create_task(self._supervised(name, fn), name=name)
                 self._notifier.ready()
                 self.started.set()
                 log.info("daa-service %s running: law %s, links %s", self.cfg.service.vehicle_id,
@@ -290,17 +293,45 @@ class Service:
                 for sig in (signal.SIGTERM, signal.SIGINT):
                     loop.remove_signal_handler(sig)
 
+    async def _supervised(self, name: str, fn) -> None:
+        """Run a task; if it fails, log it with its traceback, count it, contain it and restart it with backoff.
+        While the tick is down the commander is too: a vehicle under our control is handed back at once."""
+        backoff = _RESTART_INITIAL_S
+        while True:
+            started = self.clock.now()
+            try:
+                await fn()
+                return
+            except asyncio.CancelledError:
+                raise
+            except Exception as exc:
+                self.task_failures[name] = self.task_failures.get(name, 0) + 1
+                log.exception("task %s failed (%d so far); restarting in %.1f s", name, self.task_failures[name],
+                              backoff)
+                if name == "tick":
+                    self._emergency_hand_back(f"decision tick failed: {type(exc).__name__}: {exc}")
+            if self.clock.now() - started > _RESTART_RESET_S:
+                backoff = _RESTART_INITIAL_S  # it ran well for a while: a new failure starts the backoff over
+            await self.clock.sleep(backoff)
+            backoff = min(2 * backoff, _RESTART_MAX_S)
+
+    def _emergency_hand_back(self, reason: str) -> None:
+        try:
+            for cmd in self.commander.hand_back_now(self.clock.now(), reason):
+                self._execute(cmd)
+            self.decider.reset()
+        except Exception:  # nothing more we can send: stop the setpoints, the autopilot's GUIDED timeout applies
+            log.exception("hand-back after a failed tick could not be sent")
+
     async def _shutdown(self) -> None:
         # The tick (and with it the commander) stops first; a vehicle we control is handed back before the links close.
         for name in reversed(list(self.tasks)):
             task = self.tasks[name]
-            if name == "tick" and self.commander.in_control and self.commander.origin_mode:
+            if name == "tick" and self.commander.in_control:
                 task.cancel()
                 with contextlib.suppress(asyncio.CancelledError):
                     await task
-                origin = self.commander.origin_mode
-                self.commander.record(self.clock.now(), "handback", "service stopping", origin)
-                self._execute(SetMode(origin))
+                self._emergency_hand_back("service stopping")
                 await asyncio.sleep(0.05)  # let the transport flush the mode change
                 continue
             task.cancel()

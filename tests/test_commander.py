@@ -10,7 +10,7 @@ from daa_service.model import Advisory, GuidedTarget, Setpoint, Threat, ThreatLe
 
 THREAT = Threat("icao:ABC123", 0xABC123, ThreatLevel.HIGH, 500.0, 20.0, 10.0, 0.0)
 ADVISE = Decision(0.0, [THREAT], Advisory("perpendicular", Setpoint(0.0, 6.0, 0.0, 1.57), THREAT, "conflict"),
-                  True, "conflict")
+                  True, "conflict", conflict=True)
 CLEAR = Decision(0.0, [Threat("icao:ABC123", 0xABC123, ThreatLevel.NONE, 900.0, 0.0, 800.0, 0.0)], None, False,
                  "clear of conflict for 3 s")
 
@@ -172,3 +172,12 @@ def test_idle_means_a_clear_step_would_change_and_send_nothing(cmd):
     blocked = Commander(CommanderConfig())
     blocked.step(6.0, status(5.9, "LAND"), 0.1, ADVISE)  # conflict, but not a mode we take over from
     assert not blocked.idle  # the next clear step clears the reason it logged
+
+
+def test_takes_over_only_for_a_conflict_in_this_tick(cmd):
+    """Blocked in STABILIZE during a conflict, the pilot selects AUTO as it clears: no take-over for an encounter
+    that is only holding clear (the decision still advises, but nothing is at the avoid level now)."""
+    assert kinds(cmd.step(1.0, status(0.9, "STABILIZE"), 0.1, ADVISE), SetMode) == []
+    holding = Decision(2.0, [THREAT], ADVISE.advisory, True, "clear, holding", conflict=False)
+    assert kinds(cmd.step(2.0, status(1.9, "AUTO"), 0.1, holding), SetMode) == [] and cmd.state is State.MONITORING
+    assert kinds(cmd.step(3.0, status(2.9, "AUTO"), 0.1, ADVISE), SetMode) == [SetMode("GUIDED")]

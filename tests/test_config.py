@@ -38,6 +38,8 @@ def test_path_from_environment(tmp_path, monkeypatch):
     ('[detection]\nlookahead_s = "thirty"\n', ["detection.lookahead_s", "'thirty'", "a number in seconds"]),
     ('[service]\ntick_hz = true\n', ["service.tick_hz", "True", "hertz"]),
     ('[mavlink]\ncomponent_id = 1.5\n', ["mavlink.component_id", "1.5", "an integer"]),
+    ('[mavlink]\nsystem_id = 300\n', ["mavlink.system_id", "300", "from 1 to 255"]),
+    ('[mavlink]\ntarget_component = 256\n', ["mavlink.target_component", "256", "from 0 to 255"]),
     ('[detection]\nlookahed_s = 3\n', ["unknown key", "detection.lookahed_s"]),
     ('[resolution]\nlaw = "magic"\n', ["resolution.law", "magic", "perpendicular"]),
     ('[resolution]\ndg_course = "spiral"\n', ["resolution.dg_course", "spiral", "arc", "straight"]),

@@ -1,0 +1,104 @@
+"""Never leave the vehicle stranded: failing tasks are contained and restarted, a failed tick hands the vehicle
+back, and a take-over needs a conflict now. Against the fake vehicle over loopback, in fast time."""
+
+import asyncio
+
+import numpy as np
+import pytest
+
+from daa_service import config as config_mod
+from daa_service.commander import State
+from daa_service.config import Config
+from daa_service.model import AltitudeType, OwnshipState, TrafficReport, TrafficSource, VehicleStatus
+from daa_service.pipeline import Autopilot, Pipeline
+from daa_service.sim import scenario as sc
+from daa_service.sim.encounter import fly
+
+from conftest import FIXTURES
+
+CFG = config_mod.replace(Config(), status={"enabled": False})
+SCALE = 8.0
+
+
+async def until(cond, clock, timeout_s):
+    t0 = clock.now()
+    while not cond():
+        if clock.now() - t0 > timeout_s:
+            raise AssertionError("condition not reached in time")
+        await clock.sleep(0.05)
+
+
+def _fail_once(obj, name, exc):
+    """Make ``obj.name`` raise ``exc`` on its next call, then behave again."""
+    original = getattr(obj, name)
+    state = {"raised": False}
+
+    def wrapper(*args, **kwargs):
+        if not state["raised"]:
+            state["raised"] = True
+            raise exc
+        return original(*args, **kwargs)
+
+    setattr(obj, name, wrapper)
+    return state
+
+
+@pytest.mark.e2e
+def test_a_failing_law_tracker_commander_and_ingest_are_contained_and_the_vehicle_is_handed_back():
+    seen = {}
+
+    async def faults(vehicle, service, clock):
+        await until(lambda: service.commander.state is State.AVOIDING, clock, 40)
+        law = _fail_once(service.decider.law, "resolve", ValueError("f(a) and f(b) must have different signs"))
+        await until(lambda: law["raised"], clock, 5)
+        await until(lambda: vehicle.mode == "AUTO", clock, 5)  # handed back while the tick restarts
+        seen["mode_after_law_failure"] = vehicle.mode
+        await until(lambda: service.commander.state is State.AVOIDING, clock, 10)  # and avoiding again
+        seen["avoiding_again"] = True
+        for obj, name in ((service.pipeline.tracker, "step"), (service.commander, "step"),
+                          (service.ingest, "handle")):
+            state = _fail_once(obj, name, np.linalg.LinAlgError("Singular matrix"))
+            await until(lambda: state["raised"], clock, 5)
+        seen["ticks_before"] = service.tick_stats.ticks
+        await clock.sleep(2.0)
+        seen["ticks_after"] = service.tick_stats.ticks
+
+    res = asyncio.run(fly(sc.load(FIXTURES / "scenarios" / "headon.toml"), CFG, time_scale=SCALE, duration_s=90.0,
+                          hook=faults))
+    assert seen["mode_after_law_failure"] == "AUTO" and seen["avoiding_again"]
+    failures = res.health["task_failures"]
+    assert failures == {"tick": 3, "ingest": 1}, failures  # law, tracker and commander all fail in the tick
+    handbacks = [e for e in res.events if e.kind == "handback" and "decision tick failed: ValueError" in e.reason]
+    assert len(handbacks) == 1
+    assert seen["ticks_after"] > seen["ticks_before"] + 5  # the tick runs on
+    assert res.final_mode == "AUTO" and not res.separation(CFG.detection.horizontal_protection_m,
+                                                           CFG.detection.vertical_protection_m).lost
+
+
+def _report(t, north_m, vn):
+    lat = 51.5 + north_m / 111_250.0
+    return TrafficReport(t, "icao:A0C001", TrafficSource.ADSB, 0xA0C001, "X", lat, -0.1, 80.0,
+                         AltitudeType.GEOMETRIC, vn, 0.0, 0.0, 14)
+
+
+def test_no_take_over_for_an_encounter_already_clearing_when_the_pilot_selects_auto():
+    """A conflict while in STABILIZE (no take-over), the intruder turns away, and the pilot selects AUTO while the
+    decision still holds clear: no GUIDED for that encounter."""
+    p = Pipeline(CFG)
+    own = lambda t: OwnshipState(t, 51.5, -0.1, 80.0, 30.0, 0.0, 0.0, 0.0, None)  # noqa: E731  hovering
+    mode, modes, blocked = "STABILIZE", [], False
+    for k in range(80):
+        t = 0.5 * k
+        # head-on from 400 m at 15 m/s; from 4 s on the intruder climbs away at 20 m/s, 100 m higher already
+        up = 0.0 if t < 4.0 else 100.0 + 20.0 * (t - 4.0)
+        r = _report(t, 400.0 - 15.0 * t, -15.0)
+        r = TrafficReport(r.t_s, r.key, r.source, r.icao, r.callsign, r.lat_deg, r.lon_deg, 80.0 + up, r.alt_type,
+                          r.vn_mps, r.ve_mps, 0.0 if t < 4.0 else -20.0, r.emitter_type)
+        tick = p.step(t, [r], own(t), Autopilot(VehicleStatus(t, 1, mode, 0, True, 3, 2)))
+        modes += [c.mode for c in tick.commands if hasattr(c, "mode")]
+        d = tick.decision
+        blocked = blocked or (d is not None and d.conflict and p.commander.state is State.MONITORING)
+        if d is not None and d.reason.startswith("clear, holding"):
+            mode = "AUTO"  # the pilot's switch, while the encounter is clearing
+    assert blocked and mode == "AUTO"  # the scene happened as described
+    assert modes == [] and not [e for e in p.commander.events if e.kind == "takeover"]
