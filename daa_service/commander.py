@@ -105,6 +105,7 @@ class Commander:
         self._saw_disarmed = False
         self._blocked_reason = ""
         self._stale = False
+        self._silent_since: float | None = None
         self.events: list[ControlEvent] = []
         self.setpoints_sent = 0
         self.setpoints_withheld_stale = 0
@@ -175,7 +176,7 @@ class Commander:
             return []
         if not t.decision.conflict:
             return []  # an encounter we could not take over and that is clearing now is not one to take over
-        why_not = self._why_not_take_over(t.status, t.fresh)
+        why_not = self._why_not_take_over(t.status, t.fresh, t.now)
         if why_not:
             if why_not != self._blocked_reason:
                 log.warning("conflict but not taking over: %s", why_not)
@@ -201,12 +202,15 @@ class Commander:
         status, ack = t.status, t.mode_ack
         assert status is not None
         acked = ack is not None and ack.t_s >= self._requested_at
+        heard = status.t_s >= self._requested_at  # a heartbeat sent after our request: the mode now
         if status.mode == GUIDED or (acked and ack.accepted):
             self._heartbeat_confirmed = status.mode == GUIDED
             self.state = State.AVOIDING
             self.record(t.now, "guided", "GUIDED confirmed" if self._heartbeat_confirmed else "GUIDED acknowledged")
-        elif status.mode != self.origin_mode:
+        elif heard and status.mode != self.origin_mode:
             self._lose_control(t.now, status)
+        elif not heard and t.now - status.t_s > self._cfg.heartbeat_timeout_s:
+            self._silent(t.now, status)
         elif (acked and not ack.accepted) or t.now - self._requested_at > self._cfg.mode_confirm_timeout_s:
             if self._tries >= self._cfg.mode_retries:
                 self.record(t.now, "gave_up", f"GUIDED refused or not confirmed after {self._tries} tries")
@@ -219,8 +223,11 @@ class Commander:
     def _avoiding(self, t: _Tick) -> list[Command]:
         status = t.status
         assert status is not None
+        heard = status.t_s >= self._requested_at
         if status.mode == GUIDED:
             self._heartbeat_confirmed = True
+        elif not heard:
+            self._silent(t.now, status)  # only the heartbeat from before our request: the mode is not known yet
         elif self._heartbeat_confirmed or status.mode != self.origin_mode \
                 or t.now - self._requested_at > self._cfg.mode_confirm_timeout_s:
             self._lose_control(t.now, status)
@@ -269,10 +276,12 @@ class Commander:
             self.record(t.now, "handback_confirmed", f"{status.mode} confirmed", status.mode)
             self.origin_mode = None
             self.state = State.MONITORING
-        elif status.mode not in (GUIDED, self.origin_mode):
+        elif fresh_status and status.mode not in (GUIDED, self.origin_mode):
             self.record(t.now, "handback_superseded", f"mode changed to {status.mode} during hand-back", status.mode)
             self.origin_mode = None
             self.state = State.MONITORING
+        elif not fresh_status and t.now - status.t_s > self._cfg.heartbeat_timeout_s:
+            self._silent(t.now, status)  # keep asking when it is heard again, not give up on a cut link
         elif t.now - self._requested_at > self._cfg.mode_confirm_timeout_s:
             if self._tries >= self._cfg.mode_retries:
                 self.record(t.now, "gave_up", f"hand-back to {self.origin_mode} not confirmed")
@@ -281,6 +290,17 @@ class Commander:
             else:
                 return self._request(t.now, self.origin_mode or "LOITER")
         return []
+
+    def adopt(self, now: float, status: VehicleStatus, origin_mode: str, reason: str) -> bool:
+        """Resume control a previous run of ours held (its control record says from ``origin_mode``): only of a
+        vehicle still in GUIDED. The next ticks avoid or, clear, hand back to ``origin_mode``."""
+        if self.state is not State.MONITORING or status.mode != GUIDED:
+            return False
+        self.origin_mode, self.origin_target = origin_mode, None
+        self._requested_at, self._tries, self._heartbeat_confirmed = status.t_s, 0, True
+        self.state = State.AVOIDING
+        self.record(now, "resumed", reason, origin_mode)
+        return True
 
     def hand_back_now(self, now: float, reason: str) -> list[Command]:
         """Give control back at once, outside the tick (the tick failed, the service stops): the mode we took
@@ -298,9 +318,18 @@ class Commander:
         self.state = State.HANDING_BACK
         return self._request(now, self.origin_mode)
 
-    def _why_not_take_over(self, status: VehicleStatus | None, fresh: bool) -> str:
+    def _silent(self, now: float, status: VehicleStatus) -> None:
+        """The autopilot has not been heard since our request (a link cut, a reboot): log it once per silence."""
+        if now - status.t_s > self._cfg.heartbeat_timeout_s and self._silent_since != status.t_s:
+            self._silent_since = status.t_s
+            log.error("no autopilot heartbeat for %.1f s: mode unknown, waiting for it (%s)", now - status.t_s,
+                      self.state.value)
+
+    def _why_not_take_over(self, status: VehicleStatus | None, fresh: bool, now: float) -> str:
         if status is None:
             return "no heartbeat from the autopilot"
+        if now - status.t_s > self._cfg.heartbeat_timeout_s:
+            return f"no autopilot heartbeat for {self._cfg.heartbeat_timeout_s:g} s"
         if not status.armed:
             return "vehicle disarmed"
         if status.mode not in self._cfg.takeover_from_modes:

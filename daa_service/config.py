@@ -52,6 +52,9 @@ class ServiceConfig:
     health_period_s: float = 10.0
     # Fast-time factor for tests and demos: 1.0 is real time. Every process in a run must use the same factor.
     time_scale: float = 1.0
+    # Where the control record lives while we hold the vehicle (a restart hands it back to the recorded mode);
+    # empty: systemd's $STATE_DIRECTORY, else nothing is persisted
+    state_dir: str = ""
 
 
 @dataclass(frozen=True, slots=True)
@@ -160,6 +163,9 @@ class ResolutionConfig:
 @dataclass(frozen=True, slots=True)
 class CommanderConfig:
     ownship_max_age_s: float = 1.0
+    # No autopilot heartbeat for this long: its mode is unknown — no take-over, and no mode change is judged
+    # until a heartbeat newer than our last request arrives (a link cut is not the pilot's override)
+    heartbeat_timeout_s: float = 3.0
     mode_confirm_timeout_s: float = 2.0
     mode_retries: int = 3
     takeover_from_modes: tuple[str, ...] = ("AUTO", "GUIDED", "LOITER")
@@ -263,6 +269,7 @@ def _validate(cfg: Config, source: str) -> None:
         "service.time_scale": cfg.service.time_scale,
         "mavlink.heartbeat_hz": cfg.mavlink.heartbeat_hz,
         "commander.ownship_max_age_s": cfg.commander.ownship_max_age_s,
+        "commander.heartbeat_timeout_s": cfg.commander.heartbeat_timeout_s,
         "detection.lookahead_s": cfg.detection.lookahead_s,
         "detection.horizontal_protection_m": cfg.detection.horizontal_protection_m,
         "detection.vertical_protection_m": cfg.detection.vertical_protection_m,

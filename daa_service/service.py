@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from .clock import Clock, Ticker
 from .commander import Commander, ModeAck, ReportCollision, SendPositionTarget, SendSetpoint, SetMode
 from . import config as config_mod
+from . import control_record
 from .config import Config
 from .decision import Decider, Decision
 from .link import outbound
@@ -79,6 +80,10 @@ class Service:
                     self.clock.now, cfg.links.reconnect_initial_s, cfg.links.reconnect_max_s)
         self.tasks: dict[str, asyncio.Task] = {}
         self.task_failures: dict[str, int] = {}
+        self._state_dir = control_record.state_dir(cfg.service.state_dir)
+        self._recorded: str | None = None  # the origin mode our control record on disk says
+        self._inherited = control_record.load(self._state_dir, cfg.service.vehicle_id) \
+            if self._state_dir is not None else None
         self._stop = asyncio.Event()
         self.started = asyncio.Event()
 
@@ -190,9 +195,43 @@ class Service:
         """One pipeline tick on what ingest holds now (the commands are the caller's to send)."""
         ing = self.ingest
         ing.expire_traffic(now)
+        if self._inherited is not None and ing.status is not None:
+            self._inherit(now, ing.status)
         ack = next((ModeAck(a.t_s, a.result == dialect.MAV_RESULT_ACCEPTED) for a in reversed(ing.acks)
                     if a.command == dialect.MAV_CMD_DO_SET_MODE), None)
-        return self.pipeline.step(now, ing.drain_reports(), ing.ownship, Autopilot(ing.status, ack, ing.guided_target))
+        tick = self.pipeline.step(now, ing.drain_reports(), ing.ownship, Autopilot(ing.status, ack, ing.guided_target))
+        self._keep_record()
+        return tick
+
+    def _inherit(self, now: float, status) -> None:
+        """A record from a run of ours that ended while it held the vehicle: take it up if still in GUIDED."""
+        record, self._inherited = self._inherited, None
+        if self.commander.adopt(now, status, record.origin_mode, f"control record of a previous run "
+                                f"({time.time() - record.wall_time:.0f} s old): back to {record.origin_mode} once clear"):
+            self._recorded = record.origin_mode
+        else:
+            log.warning("control record found, but the vehicle is in %s: not ours any more", status.mode)
+            self._write_record(None)
+
+    def _keep_record(self) -> None:
+        """On disk while we hold the vehicle: the mode to hand back to."""
+        c = self.commander
+        origin = c.origin_mode if c.in_control else None
+        if origin != self._recorded:
+            self._write_record(origin)
+
+    def _write_record(self, origin: str | None) -> None:
+        self._recorded = origin
+        if self._state_dir is None:
+            return
+        try:
+            if origin is None:
+                control_record.clear(self._state_dir)
+            else:
+                control_record.save(self._state_dir, control_record.ControlRecord(
+                    self.cfg.service.vehicle_id, origin, time.time(), "take-over"))
+        except OSError as exc:  # a full or read-only disk must not stop the avoidance
+            log.error("control record in %s not written: %s", self._state_dir, exc)
 
     async def _status(self) -> None:
         """Publish at each topic's rate; building payloads is cheap, the bus's thread does the I/O."""
@@ -246,6 +285,9 @@ class Service:
             "commander": self.commander.state.value,
             "ownship_age_s": round(self.ingest.ownship_age_s(now), 3),
             "mode": self.ingest.status.mode if self.ingest.status else None,
+            "heartbeat_age_s": round(now - self.ingest.status.t_s, 3) if self.ingest.status else None,
+            "autopilot_silent": self.ingest.status is None
+            or now - self.ingest.status.t_s > self.cfg.commander.heartbeat_timeout_s,
             "traffic": len(self.ingest.traffic),
             "tracking": self.pipeline.tracker.summary(),
             "accepted": dict(self.ingest.accepted),

@@ -1,5 +1,6 @@
 """The commander's rules of control, as a pure state machine."""
 
+import numpy as np
 import pytest
 
 from daa_service.commander import (Commander, ModeAck, ReportCollision, SendPositionTarget, SendSetpoint, SetMode,
@@ -181,3 +182,24 @@ def test_takes_over_only_for_a_conflict_in_this_tick(cmd):
     holding = Decision(2.0, [THREAT], ADVISE.advisory, True, "clear, holding", conflict=False)
     assert kinds(cmd.step(2.0, status(1.9, "AUTO"), 0.1, holding), SetMode) == [] and cmd.state is State.MONITORING
     assert kinds(cmd.step(3.0, status(2.9, "AUTO"), 0.1, ADVISE), SetMode) == [SetMode("GUIDED")]
+
+
+def test_a_link_cut_after_the_guided_request_is_not_the_pilots_override(cmd):
+    """The ACK for GUIDED arrives, then the link drops for 5 s before any new heartbeat: the last heartbeat (from
+    before our request) still says AUTO. That is no override; once heard again in GUIDED, the avoidance goes on."""
+    assert kinds(cmd.step(1.0, status(0.9), 0.1, ADVISE), SetMode) == [SetMode("GUIDED")]
+    cmd.step(1.1, status(0.9), 0.1, ADVISE, ModeAck(1.05, True))
+    assert cmd.state is State.AVOIDING
+    for t in np.arange(1.2, 6.2, 0.1):  # silence: ownship fresh (say, another link), heartbeat from t = 0.9
+        cmd.step(float(t), status(0.9), 0.1, ADVISE, ModeAck(1.05, True))
+    assert cmd.state is State.AVOIDING and "override" not in [e.kind for e in cmd.events]
+    assert kinds(cmd.step(6.3, status(6.25, "GUIDED"), 0.1, ADVISE), SendSetpoint)  # heard again: still ours
+    # A fresh heartbeat in another mode is the pilot's: control ends.
+    cmd.step(7.0, status(6.9, "LOITER"), 0.1, ADVISE)
+    assert cmd.state is State.LOCKED_OUT
+
+
+def test_no_take_over_while_the_autopilot_is_silent(cmd):
+    assert cmd.step(10.0, status(6.5), 0.1, ADVISE) == [ReportCollision(THREAT, "REPORT")]  # 3.5 s of silence
+    assert cmd.state is State.MONITORING
+    assert kinds(cmd.step(10.1, status(10.05), 0.1, ADVISE), SetMode) == [SetMode("GUIDED")]  # heard again

@@ -102,3 +102,56 @@ def test_no_take_over_for_an_encounter_already_clearing_when_the_pilot_selects_a
             mode = "AUTO"  # the pilot's switch, while the encounter is clearing
     assert blocked and mode == "AUTO"  # the scene happened as described
     assert modes == [] and not [e for e in p.commander.events if e.kind == "takeover"]
+
+
+@pytest.mark.e2e
+def test_a_service_killed_mid_avoidance_is_followed_by_one_that_gives_the_mission_back(tmp_path):
+    """SIGKILL (no hand-back) while avoiding leaves the vehicle in GUIDED; the restarted service finds its
+    control record, takes the vehicle up again and hands it back to AUTO — not to GUIDED."""
+    from daa_service.clock import Clock
+    from daa_service.service import Service
+    from daa_service.sim.encounter import loopback_config
+    from daa_service.sim.fake_vehicle import FakeVehicle
+
+    async def scene():
+        clock = Clock(SCALE)
+        vehicle = FakeVehicle(sc.load(FIXTURES / "scenarios" / "headon.toml"), "tcpin:127.0.0.1:0", clock)
+        vtask = asyncio.create_task(vehicle.run())
+        await vehicle.endpoint.ready.wait()
+        cfg = loopback_config(config_mod.replace(CFG, service={"state_dir": str(tmp_path)}),
+                              vehicle.endpoint.bound_port, SCALE)
+        first = Service(cfg, clock)
+        run1 = asyncio.create_task(first.run())
+        await until(lambda: first.commander.state is State.AVOIDING and vehicle.mode == "GUIDED", clock, 40)
+        await until(lambda: (tmp_path / "control.json").exists(), clock, 2)
+        run1.cancel()  # killed: nothing handed back
+        await asyncio.gather(run1, return_exceptions=True)
+        assert vehicle.mode == "GUIDED"
+        second = Service(cfg, clock)
+        run2 = asyncio.create_task(second.run())
+        await until(lambda: vehicle.mode == "AUTO", clock, 60)
+        await until(lambda: not (tmp_path / "control.json").exists(), clock, 5)
+        second.stop()
+        await run2
+        vtask.cancel()
+        await asyncio.gather(vtask, return_exceptions=True)
+        return second.commander.events
+
+    events = asyncio.run(scene())
+    kinds = [(e.kind, e.mode) for e in events]
+    assert kinds[0] == ("resumed", "AUTO") and ("handback", "AUTO") in kinds and ("handback_confirmed", "AUTO") in kinds
+
+
+def test_a_control_record_is_trusted_only_when_it_is_this_vehicles_and_recent(tmp_path):
+    from daa_service import control_record as cr
+
+    cr.save(tmp_path, cr.ControlRecord("uav1", "AUTO", 1000.0))
+    assert cr.load(tmp_path, "uav1", now_wall=1010.0).origin_mode == "AUTO"
+    assert cr.load(tmp_path, "uav2", now_wall=1010.0) is None
+    assert cr.load(tmp_path, "uav1", now_wall=1000.0 + cr.MAX_AGE_S + 1) is None
+    assert (tmp_path / cr.FILE_NAME).stat().st_mode & 0o077 == 0  # not readable by others
+    (tmp_path / cr.FILE_NAME).write_text("{not json")
+    assert cr.load(tmp_path, "uav1") is None
+    cr.clear(tmp_path)
+    cr.clear(tmp_path)  # twice is fine
+    assert cr.load(tmp_path, "uav1") is None
