@@ -289,6 +289,8 @@ class Service:
             "autopilot_silent": self.ingest.status is None
             or now - self.ingest.status.t_s > self.cfg.commander.heartbeat_timeout_s,
             "traffic": len(self.ingest.traffic),
+            "clock_rate": {sys_id: round(c.rate, 3) for sys_id, c in self.ingest.boot_clocks.items()
+                           if c.rate is not None},  # vehicle s per our s; far from 1: time_scale mismatch
             "tracking": self.pipeline.tracker.summary(),
             "accepted": dict(self.ingest.accepted),
             "rejected": dict(self.ingest.rejected),

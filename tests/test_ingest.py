@@ -76,6 +76,20 @@ def test_boot_clock_detects_reboot():
     assert c.reboots == 1
 
 
+def test_a_vehicle_clock_at_another_rate_than_ours_is_a_time_scale_mismatch(ing, autopilot_mav, caplog):
+    """A SITL at 5× against time_scale 1: its time_boot_ms runs five times ours. Said once, loudly, and in health."""
+    for k in range(150):  # 15 s of ours at 10 Hz; 75 s of the vehicle's
+        ownship(ing, autopilot_mav, t=100.0 + 0.1 * k + 0.01 * (k % 3), boot_ms=20_000 + 500 * k)
+    clock = ing.boot_clocks[1]
+    assert clock.rate == pytest.approx(5.0, rel=0.01) and clock.rate_mismatch
+    said = [r for r in caplog.records if "time_scale must equal" in r.getMessage()]
+    assert len(said) == 1 and "5.00×" in said[0].getMessage()
+    same = BootClock()
+    for k in range(150):  # our rate, with 0–20 ms of link jitter: no mismatch
+        same.to_service(20_000 + 100 * k, 100.0 + 0.1 * k + 0.01 * (k % 3))
+    assert same.rate == pytest.approx(1.0, abs=0.01) and not same.rate_mismatch
+
+
 def test_adsb_decoded_with_velocity_and_backdated_by_tslc(ing, autopilot_mav):
     feed(ing, autopilot_mav, adsb(autopilot_mav, tslc=2), 50.0)
     r = ing.traffic["icao:ABC123"]

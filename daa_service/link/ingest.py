@@ -6,6 +6,7 @@ never raises on bad input. ``t_s`` arguments are receive times on the service cl
 
 from __future__ import annotations
 
+import logging
 import math
 from collections import Counter, deque
 from dataclasses import dataclass
@@ -19,6 +20,8 @@ from ..model import (
 
 _POSITION_IGNORED = 0b111  # POSITION_TARGET_LOCAL_NED type_mask: x, y, z ignored
 from .mav import dialect, mode_name
+
+log = logging.getLogger(__name__)
 
 _ADSB_COORDS = dialect.ADSB_FLAGS_VALID_COORDS
 _ADSB_ALT = dialect.ADSB_FLAGS_VALID_ALTITUDE
@@ -37,17 +40,36 @@ class BootClock:
     """
 
     DRIFT_ALLOWANCE = 1e-3  # s of offset creep per s, far above any crystal's drift
+    RATE_WINDOW_S = 10.0  # the vehicle's clock rate is measured over this much of ours
+    RATE_TOLERANCE = 0.2  # beyond ±20%: not drift — a simulator at another speed-up than our time_scale
 
     def __init__(self) -> None:
         self._offset: float | None = None
         self._last_boot_s = -math.inf
         self._last_t = 0.0
         self.reboots = 0
+        self.rate: float | None = None  # vehicle seconds per service second, over the last window
+        self._rate_ref: tuple[float, float] | None = None
+
+    @property
+    def rate_mismatch(self) -> bool:
+        return self.rate is not None and abs(self.rate - 1.0) > self.RATE_TOLERANCE
+
+    def _measure_rate(self, boot_s: float, t_recv_s: float, rebooted: bool) -> None:
+        if rebooted or self._rate_ref is None:
+            self._rate_ref = (t_recv_s, boot_s)
+            return
+        t0, b0 = self._rate_ref
+        if t_recv_s - t0 >= self.RATE_WINDOW_S:
+            self.rate = (boot_s - b0) / (t_recv_s - t0)
+            self._rate_ref = (t_recv_s, boot_s)
 
     def to_service(self, boot_ms: int, t_recv_s: float) -> float:
         boot_s = boot_ms / 1000.0
         candidate = t_recv_s - boot_s
-        if self._offset is None or boot_s < self._last_boot_s - 1.0:
+        rebooted = self._offset is None or boot_s < self._last_boot_s - 1.0
+        self._measure_rate(boot_s, t_recv_s, rebooted)
+        if rebooted:
             if self._offset is not None:
                 self.reboots += 1
             self._offset = candidate
@@ -127,8 +149,16 @@ class Ingest:
         return (msg.get_srcSystem(), msg.get_srcComponent()) == self._autopilot
 
     def _boot_time(self, msg, boot_ms: int, t_s: float) -> float:
-        clock = self.boot_clocks.setdefault(msg.get_srcSystem(), BootClock())
-        return clock.to_service(boot_ms, t_s)
+        system = msg.get_srcSystem()
+        clock = self.boot_clocks.setdefault(system, BootClock())
+        was = clock.rate_mismatch
+        t = clock.to_service(boot_ms, t_s)
+        if clock.rate_mismatch and not was:
+            log.error("system %d's clock runs at %.2f× ours: against a simulator, [service] time_scale must equal its "
+                      "speed-up (tracks and closest approaches are wrong until it does)", system, clock.rate)
+        elif was and not clock.rate_mismatch:
+            log.warning("system %d's clock runs at our rate again (%.2f×)", system, clock.rate)
+        return t
 
     # -- ownship --------------------------------------------------------------------------------------------
     def _heartbeat(self, msg, t_s: float) -> None:
