@@ -10,6 +10,7 @@ by their registries — ``settings.load`` runs both, and imports nothing of this
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 import tomllib
 import types
@@ -263,47 +264,85 @@ def build_dataclass(cls: type, data: dict, prefix: str, source: str) -> object:
     return cls(**kwargs)
 
 
+# Every number's range: (low, high, low excluded). A reason (_WHY) says why a bound is where it is where it helps.
+_RANGES: dict[str, tuple[float, float, bool]] = {
+    "service.tick_hz": (5.0, 200.0, False), "service.health_period_s": (0.0, 86_400.0, True),
+    "service.time_scale": (0.0, 1000.0, True),
+    "links.reconnect_initial_s": (0.0, 60.0, True), "links.reconnect_max_s": (0.0, 3600.0, True),
+    "mavlink.system_id": (1, 255, False), "mavlink.component_id": (1, 255, False),
+    "mavlink.target_system": (1, 255, False), "mavlink.target_component": (0, 255, False),
+    "mavlink.heartbeat_hz": (0.0, 50.0, True), "mavlink.position_rate_hz": (0.0, 400.0, True),
+    "mavlink.attitude_rate_hz": (0.0, 400.0, True), "mavlink.target_rate_hz": (0.0, 400.0, True),
+    "mavlink.adsb_rate_hz": (0.0, 400.0, True), "mavlink.request_streams_every_s": (0.0, 3600.0, True),
+    "ingest.own_icao": (0, 0xFFFFFF, False), "ingest.max_traffic_range_m": (0.0, 1e6, True),
+    "ingest.max_report_age_s": (0.0, 600.0, True), "ingest.max_horizontal_speed_mps": (0.0, 1000.0, True),
+    "ingest.max_vertical_speed_mps": (0.0, 300.0, True), "ingest.min_alt_msl_m": (-1000.0, 100_000.0, False),
+    "ingest.max_alt_msl_m": (-1000.0, 100_000.0, False), "ingest.traffic_timeout_s": (0.0, 600.0, True),
+    "tracking.accel_density_m2ps3": (0.0, 1e4, True), "tracking.vertical_accel_density_m2ps3": (0.0, 1e4, True),
+    "tracking.adsb_pos_sigma_m": (0.0, 1e4, True), "tracking.adsb_alt_sigma_m": (0.0, 1e4, True),
+    "tracking.adsb_vel_sigma_mps": (0.0, 1e3, True), "tracking.adsb_vs_sigma_mps": (0.0, 1e3, True),
+    "tracking.mavlink_pos_sigma_m": (0.0, 1e4, True), "tracking.mavlink_alt_sigma_m": (0.0, 1e4, True),
+    "tracking.mavlink_vel_sigma_mps": (0.0, 1e3, True), "tracking.mavlink_vs_sigma_mps": (0.0, 1e3, True),
+    "tracking.unknown_speed_sigma_mps": (0.0, 1e3, True), "tracking.turn_rate_degps": (0.0, 90.0, True),
+    "tracking.confirm_reports": (1, 100, False), "tracking.coast_after_s": (0.0, 600.0, True),
+    "tracking.delete_after_s": (0.0, 600.0, True), "tracking.gate_probability": (0.0, 1.0, True),
+    "tracking.reinit_after_outliers": (2, 100, False), "tracking.max_tracks": (1, 100_000, False),
+    "tracking.reanchor_distance_m": (0.0, 1e6, True),
+    "detection.avoid_at_level": (0, 10, False), "detection.lookahead_s": (0.0, 600.0, True),
+    "detection.horizontal_protection_m": (0.0, 1e5, True), "detection.vertical_protection_m": (0.0, 1e5, True),
+    "detection.screen_margin_m": (0.0, 1e5, False),
+    "resolution.avoid_speed_mps": (0.0, 400.0, True), "resolution.climb_speed_mps": (0.0, 100.0, True),
+    "resolution.descent_speed_mps": (0.0, 100.0, True), "resolution.min_alt_rel_m": (-1000.0, 100_000.0, False),
+    "resolution.max_alt_rel_m": (-1000.0, 100_000.0, False), "resolution.clear_hold_s": (0.0, 600.0, False),
+    "resolution.required_miss_m": (0.0, 1e5, True), "resolution.dg_gain_per_s": (0.0, 100.0, True),
+    "resolution.max_bank_deg": (0.0, 80.0, True), "resolution.cone_gain_per_s": (0.0, 100.0, True),
+    "resolution.max_speed_mps": (0.0, 400.0, True),
+    "commander.ownship_max_age_s": (0.0, 60.0, True), "commander.heartbeat_timeout_s": (0.0, 60.0, True),
+    "commander.mode_confirm_timeout_s": (0.0, 60.0, True), "commander.mode_retries": (0, 100, False),
+    "commander.collision_report_hz": (0.0, 50.0, True),
+    "status.status_hz": (0.0, 100.0, True), "status.tracks_hz": (0.0, 100.0, True),
+    "status.alerts_hz": (0.0, 100.0, True), "status.advisory_hz": (0.0, 100.0, True),
+    "status.health_hz": (0.0, 100.0, True), "status.queue_size": (1, 100_000, False),
+}
+_STRICT_HIGH = {"tracking.gate_probability"}  # a probability below 1: a gate that takes everything is no gate
+_WHY = {"service.tick_hz": " (setpoints go out with the tick, and ArduCopter needs a steady GUIDED setpoint stream)",
+        "mavlink.system_id": " (a MAVLink id is one byte, 0 is broadcast)",
+        "mavlink.component_id": " (a MAVLink id is one byte, 0 is broadcast)",
+        "mavlink.target_system": " (a MAVLink id is one byte, 0 is broadcast)",
+        "tracking.reinit_after_outliers": " (a straight line needs at least two)"}
+_ZENOH_KEY_FORBIDDEN = set("/*$#?") | {" "}
+
+
+def _numbers(cfg: Config):
+    for sec in dataclasses.fields(cfg):
+        section = getattr(cfg, sec.name)
+        for f in dataclasses.fields(section):
+            value = getattr(section, f.name)
+            if isinstance(value, (int, float)) and not isinstance(value, bool):
+                yield f"{sec.name}.{f.name}", value
+
+
 def _validate(cfg: Config, source: str) -> None:
-    positive = {
-        "service.tick_hz": cfg.service.tick_hz,
-        "service.time_scale": cfg.service.time_scale,
-        "mavlink.heartbeat_hz": cfg.mavlink.heartbeat_hz,
-        "commander.ownship_max_age_s": cfg.commander.ownship_max_age_s,
-        "commander.heartbeat_timeout_s": cfg.commander.heartbeat_timeout_s,
-        "detection.lookahead_s": cfg.detection.lookahead_s,
-        "detection.horizontal_protection_m": cfg.detection.horizontal_protection_m,
-        "detection.vertical_protection_m": cfg.detection.vertical_protection_m,
-        "detection.screen_margin_m": cfg.detection.screen_margin_m,
-        "resolution.avoid_speed_mps": cfg.resolution.avoid_speed_mps,
-        "tracking.delete_after_s": cfg.tracking.delete_after_s,
-        "tracking.adsb_pos_sigma_m": cfg.tracking.adsb_pos_sigma_m,
-        "tracking.mavlink_pos_sigma_m": cfg.tracking.mavlink_pos_sigma_m,
-        "links.reconnect_initial_s": cfg.links.reconnect_initial_s,
-    }
-    for key, value in positive.items():
-        if not value > 0:
-            raise ConfigError(f"{source}: key '{key}': got {value!r}, expected a positive number"
-                              + (f" in {unit_of(key)}" if unit_of(key) else ""))
-    if cfg.service.tick_hz < 5.0:
-        raise ConfigError(f"{source}: key 'service.tick_hz': got {cfg.service.tick_hz!r}, expected at least 5 hertz "
-                          "(setpoints go out with the tick, and ArduCopter needs a steady GUIDED setpoint stream)")
-    for key, low in (("system_id", 1), ("component_id", 1), ("target_system", 1), ("target_component", 0)):
-        value = getattr(cfg.mavlink, key)
-        if not low <= value <= 255:
-            raise ConfigError(f"{source}: key 'mavlink.{key}': got {value!r}, expected an integer from {low} to 255 "
-                              "(a MAVLink id is one byte" + (", 0 is broadcast)" if low else ")"))
+    for key, value in _numbers(cfg):
+        low, high, low_excluded = _RANGES[key]  # every number has its range: a new key without one fails at once
+        high_excluded = key in _STRICT_HIGH
+        if not (math.isfinite(value) and (value > low if low_excluded else value >= low)
+                and (value < high if high_excluded else value <= high)):
+            unit = f" {unit_of(key)}" if unit_of(key) else ""
+            kind = "an integer" if isinstance(value, int) else "a number"
+            top = f"below {high:g}" if high_excluded else f"up to {high:g}"
+            want = f"a positive number {top}{unit}" if low_excluded and low == 0 else \
+                f"{kind} from {low:g} to {high:g}{unit}"
+            raise ConfigError(f"{source}: key '{key}': got {value!r}, expected {want}{_WHY.get(key, '')}")
+    vid = cfg.service.vehicle_id
+    if not vid or set(vid) & _ZENOH_KEY_FORBIDDEN:
+        raise ConfigError(f"{source}: key 'service.vehicle_id': got {vid!r}, expected one Zenoh key chunk: not empty, "
+                          "no '/', '*', '$', '#', '?' or spaces")
     if cfg.resolution.min_alt_rel_m >= cfg.resolution.max_alt_rel_m:
         raise ConfigError(f"{source}: key 'resolution.min_alt_rel_m': got {cfg.resolution.min_alt_rel_m!r}, "
                           f"expected metres below resolution.max_alt_rel_m ({cfg.resolution.max_alt_rel_m})")
     if cfg.status.mode not in ("peer", "client"):
         raise ConfigError(f"{source}: key 'status.mode': got {cfg.status.mode!r}, expected \"peer\" or \"client\"")
-    for key in ("status_hz", "tracks_hz", "alerts_hz", "advisory_hz", "health_hz"):
-        if not getattr(cfg.status, key) > 0:
-            raise ConfigError(f"{source}: key 'status.{key}': got {getattr(cfg.status, key)!r}, expected a positive "
-                              "number in hertz")
-    if cfg.detection.avoid_at_level < 0:
-        raise ConfigError(f"{source}: key 'detection.avoid_at_level': got {cfg.detection.avoid_at_level}, "
-                          "expected 0 (the corrective level) or a positive alert level")
 
 
 def from_dict(data: dict, source: str = "<dict>") -> Config:

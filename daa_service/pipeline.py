@@ -3,8 +3,8 @@
 ``Pipeline.tick`` is the whole tick as a generator. It yields the pieces of work that batch well across
 vehicles — ``TrackStep`` (associate and filter the new reports), ``Predict`` (every track at now, relative to the
 ownship), ``Screen`` (could any track alert?) and ``Detect`` (geometry and alert filters) — is resumed with each
-one's result, and returns the ``Tick``: the decision and the commands to send. ``Pipeline.step`` does each piece of work at once, for this one
-vehicle: that is the service. The fast-time evaluation (``evaluation/batch.py``) steps thousands of pipelines in
+one's result, and returns the ``Tick``: the decision and the commands to send. ``Pipeline.step`` does each piece
+of work at once, for this one vehicle: that is the service. The fast-time evaluation (``evaluation/batch.py``) steps thousands of pipelines in
 lockstep and does each piece of work for all of them in one vectorised call. Either way, what is decided and
 commanded comes from this code alone.
 """

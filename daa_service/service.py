@@ -206,8 +206,9 @@ class Service:
     def _inherit(self, now: float, status) -> None:
         """A record from a run of ours that ended while it held the vehicle: take it up if still in GUIDED."""
         record, self._inherited = self._inherited, None
-        if self.commander.adopt(now, status, record.origin_mode, f"control record of a previous run "
-                                f"({time.time() - record.wall_time:.0f} s old): back to {record.origin_mode} once clear"):
+        age = time.time() - record.wall_time
+        if self.commander.adopt(now, status, record.origin_mode, f"control record of a previous run ({age:.0f} s "
+                                f"old): back to {record.origin_mode} once clear"):
             self._recorded = record.origin_mode
         else:
             log.warning("control record found, but the vehicle is in %s: not ours any more", status.mode)

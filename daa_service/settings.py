@@ -1,6 +1,6 @@
 """The configuration the service runs: ``config`` loads and checks types and ranges, then each registry checks
 the keys that name one of its entries (``resolution``: the law and its options; ``detection``: the alerter;
-``link.connstr``: the connection strings). Everything started from a file or the command line loads through here.
+``link.connstr``: the connection strings; ``link.mav``: the autopilot's mode names). Everything started from a file or the command line loads through here.
 """
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ import os
 from . import config
 from .config import Config
 from .detection import detector
-from .link import connstr
+from .link import connstr, mav
 from . import resolution
 
 
@@ -18,6 +18,7 @@ def check(cfg: Config, source: str) -> Config:
     resolution.check(cfg.resolution, source)
     detector.check(cfg.detection, source)
     connstr.check(cfg.links, source)
+    mav.check(cfg.commander, source)
     return cfg
 
 

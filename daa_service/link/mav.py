@@ -6,7 +6,9 @@ MAVLink 1 frames, and a MAVLink 1 peer is answered in MAVLink 1 (see :class:`daa
 
 from pymavlink.dialects.v20 import ardupilotmega as dialect
 
-__all__ = ["dialect", "COPTER_MODES", "COPTER_MODE_NUMBERS", "mode_name", "mode_number"]
+from ..config import CommanderConfig, ConfigError
+
+__all__ = ["dialect", "COPTER_MODES", "COPTER_MODE_NUMBERS", "check", "mode_name", "mode_number"]
 
 # ArduCopter custom modes (ArduCopter/mode.h), the ones a companion needs to name.
 COPTER_MODES: dict[int, str] = {
@@ -29,3 +31,11 @@ def mode_number(name: str) -> int:
         if name.startswith("MODE_") and name[5:].isdigit():
             return int(name[5:])
         raise ValueError(f"unknown ArduCopter mode {name!r}") from None
+
+
+def check(commander: CommanderConfig, source: str) -> None:
+    """The modes we may take over from are ArduCopter's."""
+    unknown = [m for m in commander.takeover_from_modes if m not in COPTER_MODE_NUMBERS]
+    if unknown:
+        raise ConfigError(f"{source}: key 'commander.takeover_from_modes': got {unknown[0]!r}, expected ArduCopter "
+                          f"mode names ({', '.join(sorted(COPTER_MODE_NUMBERS))})")
