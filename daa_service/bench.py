@@ -119,6 +119,16 @@ def main(args: argparse.Namespace) -> int:
                   + ", ".join(f"{n} intruders {ms:.2f} ms" for n, ms in r["tick_ms"].items())
                   + f" (target ≤ {r['target_ms_200']:g} ms at 200)")
         return 0
+    if args.what == "flood":
+        r = bench_flood()
+        if args.json:
+            print(json.dumps(r))
+        else:
+            print(f"flood of {r['new_addresses_per_s']:,} new addresses/s for {r['seconds']:g} s: pipeline tick "
+                  f"max {r['tick_max_ms']} ms, p99 {r['tick_p99_ms']} ms, mean {r['tick_mean_ms']} ms (target ≤ "
+                  f"{r['target_ms']:g} ms); {r['tracks']} tracks kept, {r['waited']:,} reports over the initiation "
+                  f"budget, the nearby intruder tracked: {r['near_intruder_tracked']}")
+        return 0
     if args.what == "tracking":
         r = bench_tracking(runs_per_kind=1, n_tracks=100) if args.quick else bench_tracking()
         if args.json:
@@ -328,6 +338,48 @@ def _tracking_throughput(rng, anchor, own, imm_share: float = 0.15, n_tracks: in
     updates = tm.counts["updates"] + tm.counts["initiated"]
     return {"updates_per_s": round(updates / cpu), "tracks": len(tm.tracks), "gate_rejections": tm.rejected["gate"],
             "core_fraction_1000_tracks_2hz": round(cpu / seconds * 1000 / n_tracks, 3), "imm_share": imm_share}
+
+
+def bench_flood(new_per_s: int = 1000, seconds: float = 13.0, tick_hz: float = 10.0) -> dict:
+    """The service's pipeline tick (sUAS alerting) under a flood of new ICAO addresses, each reporting twice (so
+    the ones tracked confirm), spread over 0.5–20 km, plus one real intruder 2 km ahead among them."""
+    from . import config as config_mod
+    from .config import Config
+    from .model import VehicleStatus
+    from .pipeline import Autopilot, Pipeline
+
+    logging.getLogger("daa_service.commander").setLevel(logging.ERROR)
+    cfg = config_mod.replace(Config(), status={"enabled": False}, detection={"alerter": "sUAS"})
+    pipeline = Pipeline(cfg)
+    from .service import freeze_startup_objects
+
+    freeze_startup_objects()  # as the service does once it has started
+    rng = np.random.default_rng(3)
+    icao, previous, ticks = 0x100000, [], []
+    per_tick = int(new_per_s / tick_hz)
+    for k in range(int(seconds * tick_hz)):
+        t = k / tick_hz
+        own = OwnshipState(t, 51.5, -0.1, 80.0, 30.0, 5.0, 0.0, 0.0, None)
+        fresh = []
+        for _ in range(per_tick):
+            icao += 1
+            brg, dist = rng.uniform(0, 2 * math.pi), rng.uniform(500, 20_000)
+            fresh.append((icao, 51.5 + dist * math.cos(brg) / 111_250, -0.1 + dist * math.sin(brg) / 69_300))
+        real = (0xA0C001, 51.5 + (2000 - 20 * t) / 111_250, -0.1)
+        reports = [TrafficReport(t, f"icao:{a:06X}", TrafficSource.ADSB, a, "", la, lo, 80.0, AltitudeType.GEOMETRIC,
+                                 10.0, 0.0, 0.0, 1) for a, la, lo in previous + fresh]
+        reports.append(TrafficReport(t, f"icao:{real[0]:06X}", TrafficSource.ADSB, real[0], "", real[1], real[2], 80.0,
+                                     AltitudeType.GEOMETRIC, -15.0, 0.0, 0.0, 1))
+        previous = fresh
+        t0 = time.perf_counter()
+        pipeline.step(t, reports, own, Autopilot(VehicleStatus(t, 1, "AUTO", 0, True, 3, 2)))
+        ticks.append((time.perf_counter() - t0) * 1000)
+    summary = pipeline.tracker.summary()
+    return {"new_addresses_per_s": new_per_s, "seconds": seconds, "tick_max_ms": round(max(ticks), 2),
+            "tick_p99_ms": round(float(np.percentile(ticks, 99)), 2), "tick_mean_ms": round(float(np.mean(ticks)), 2),
+            "target_ms": 20.0, "tracks": sum(summary["tracks"].values()),
+            "waited": summary["rejected"].get("initiation_budget", 0),
+            "near_intruder_tracked": "icao:A0C001" in pipeline.tracker.tracks}
 
 
 def bench_decide(law: str = "adrc", alerter: str = "sUAS", repeats: int = 100) -> dict:

@@ -121,6 +121,9 @@ class TrackingConfig:
     gate_probability: float = 0.9999
     reinit_after_outliers: int = 3
     max_tracks: int = 1000
+    # New tracks started per tracker step at most (nearest reports first; the others are counted and wait for
+    # their next report): a flood of new addresses cannot stall the tick
+    max_initiations_per_step: int = 20
     reanchor_distance_m: float = 20_000.0
 
 
@@ -287,6 +290,7 @@ _RANGES: dict[str, tuple[float, float, bool]] = {
     "tracking.confirm_reports": (1, 100, False), "tracking.coast_after_s": (0.0, 600.0, True),
     "tracking.delete_after_s": (0.0, 600.0, True), "tracking.gate_probability": (0.0, 1.0, True),
     "tracking.reinit_after_outliers": (2, 100, False), "tracking.max_tracks": (1, 100_000, False),
+    "tracking.max_initiations_per_step": (1, 100_000, False),
     "tracking.reanchor_distance_m": (0.0, 1e6, True),
     "detection.avoid_at_level": (0, 10, False), "detection.lookahead_s": (0.0, 600.0, True),
     "detection.horizontal_protection_m": (0.0, 1e5, True), "detection.vertical_protection_m": (0.0, 1e5, True),

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import gc
 import logging
 import math
 import signal
@@ -45,6 +46,14 @@ _STREAMS = (
 )
 _INPUT_QUEUE = 4096
 _RESTART_INITIAL_S, _RESTART_MAX_S, _RESTART_RESET_S = 0.2, 5.0, 30.0
+
+
+def freeze_startup_objects() -> None:
+    """Move everything alive after start-up (modules, numpy, scipy, the config) out of the garbage collector's
+    sight: its full collections then walk only what the service made since — tens of milliseconds less at the
+    worst tick under a flood of tracks (``daa-service bench flood``)."""
+    gc.collect()
+    gc.freeze()
 
 
 @dataclass(slots=True)
@@ -324,6 +333,7 @@ class Service:
                     ("ingest", self._ingest), ("streams", self._streams), ("heartbeat", self._heartbeat),
                     ("tick", self._tick), ("status", self._status),
                     ("health", self._health)]
+                freeze_startup_objects()
                 for name, fn in order:
                     self.tasks[name] = tg.create_task(self._supervised(name, fn), name=name)
                 self._notifier.ready()

@@ -306,3 +306,17 @@ def test_the_sweep_shortcut_keeps_track_life_exactly(reports, gaps):
             rep = []
             assert gone[0] == gone[1]
             assert {k: tr.status for k, tr in fast.tracks.items()} == {k: tr.status for k, tr in ref.tracks.items()}
+
+
+def test_a_flood_of_new_addresses_starts_only_the_nearest_within_the_budget():
+    """60 new addresses in one step with a budget of 20: the 20 nearest start tracks, the rest are counted and
+    start when they report again (here they do, and the budget takes the next nearest)."""
+    tm = TrackManager(TrackingConfig(max_initiations_per_step=20))
+    ranges = np.linspace(500.0, 30_000.0, 60)[::-1]  # farthest first in the stream
+    reports = lambda t: [report(t, (r, 0.0, -100.0), key=f"icao:{k:06X}") for k, r in enumerate(ranges)]  # noqa
+    tm.step(0.0, reports(0.0), own(0.0))
+    started = {int(k[5:], 16) for k in tm.tracks}
+    assert started == set(range(40, 60))  # the 20 nearest
+    assert tm.rejected["initiation_budget"] == 40
+    tm.step(1.0, reports(1.0), own(1.0))
+    assert len(tm.tracks) == 40 and {int(k[5:], 16) for k in tm.tracks} >= set(range(20, 60))

@@ -132,13 +132,16 @@ class AlerterDetector:
     """An alerter (DO-365A/B, sUAS or any DAIDALUS .conf): levels with hysteresis, persistence and M-of-N."""
 
     def __init__(self, alerting: AlertingConfig, avoid_at_level: int = 0, name: str = "",
-                 sensor_uncertainty: bool = True, filters: AlertFilters | None = None) -> None:
+                 sensor_uncertainty: bool = True, filters: AlertFilters | None = None,
+                 screen_margin_m: float | None = None) -> None:
         self.cfg = alerting
+        self._screen_margin_m = screen_margin_m
         self.sensor_uncertainty = sensor_uncertainty
         self.alerter = alerting.alerters[0]
         self.avoid_level = avoid_at_level or self.alerter.corrective_level(alerting.corrective_region)
         self.name = name or self.alerter.name
         self.filters = filters if filters is not None else AlertFilterBank(alerting)
+        self._reach_m = max(lvl.detector.dthr_m for lvl in self.alerter.levels)
         lvl = self.alerter.levels[self.avoid_level - 1]
         self.volume = f"{self.name} level {self.avoid_level} ({lvl.region}, {lvl.alerting_time_s:g} s)"
 
@@ -148,17 +151,24 @@ class AlerterDetector:
 
     @property
     def reach_m(self) -> float:
-        return max(lvl.detector.dthr_m for lvl in self.alerter.levels)
+        return self._reach_m
 
     def geometry(self, rel_pos, rel_vel, pos_cov=None, vel_cov=None) -> Geometry:
-        s, v = geo.ned_to_daidalus_relative(rel_pos, rel_vel)
-        detectors = None
-        if self.sensor_uncertainty and pos_cov is not None and vel_cov is not None and len(rel_pos):
-            detectors = self._inflated(rel_pos, pos_cov, vel_cov)
-        lv = alerting.assess(self.alerter, s, v, self.cfg.lookahead_s, detectors)
-        return Geometry(lv.levels, lv.time_to_volume_s[:, self.avoid_level - 1],
-                        horizontal_cpa(rel_pos, rel_vel, self.cfg.lookahead_s),
-                        lv.levels == 0)  # clear: not even the least severe level
+        cpa = horizontal_cpa(rel_pos, rel_vel, self.cfg.lookahead_s)
+        n = len(cpa.time_s)
+        levels, ttv = np.zeros(n, dtype=int), np.full(n, np.inf)
+        # The traffic screen, pair by pair: beyond the reach plus the margin nothing can alert (level 0, clear).
+        near = cpa.horizontal_m < self.reach_m + self._screen_margin_m if self._screen_margin_m is not None \
+            else np.ones(n, bool)
+        if near.any():
+            p, w = np.asarray(rel_pos, dtype=float)[near], np.asarray(rel_vel, dtype=float)[near]
+            s, v = geo.ned_to_daidalus_relative(p, w)
+            detectors = None
+            if self.sensor_uncertainty and pos_cov is not None and vel_cov is not None:
+                detectors = self._inflated(p, pos_cov[near], vel_cov[near])
+            lv = alerting.assess(self.alerter, s, v, self.cfg.lookahead_s, detectors)
+            levels[near], ttv[near] = lv.levels, lv.time_to_volume_s[:, self.avoid_level - 1]
+        return Geometry(levels, ttv, cpa, levels == 0)  # clear: not even the least severe level
 
     def assessment(self, geometry: Geometry, levels: np.ndarray) -> Assessment:
         return Assessment(levels, geometry.time_to_volume_s, geometry.cpa, self.avoid_level, self.volume)
@@ -209,4 +219,5 @@ def make_detector(cfg: DetectionConfig, filters: AlertFilters | None = None) -> 
     if cfg.avoid_at_level > alerting.alerters[0].most_severe:
         raise ConfigError(f"key 'detection.avoid_at_level': got {cfg.avoid_at_level}, expected at most "
                           f"{alerting.alerters[0].most_severe} for alerter {cfg.alerter}")
-    return AlerterDetector(alerting, cfg.avoid_at_level, Path(path).stem, cfg.sensor_uncertainty, filters)
+    return AlerterDetector(alerting, cfg.avoid_at_level, Path(path).stem, cfg.sensor_uncertainty, filters,
+                           cfg.screen_margin_m)

@@ -8,6 +8,7 @@ conversions go through geo.py. Nothing here reads a clock: ``now`` comes in.
 from __future__ import annotations
 
 import enum
+import heapq
 import math
 from collections import Counter, deque
 from dataclasses import dataclass, field
@@ -160,9 +161,23 @@ class TrackManager:
             self.anchor = geo.Anchor(reports[0].lat_deg, reports[0].lon_deg, reports[0].alt_m)
         return reports
 
+    def _over_budget(self, reports: list[TrafficReport], placed: np.ndarray) -> set[str]:
+        """Addresses not tracked yet beyond this step's initiation budget: all but the nearest to the ownship."""
+        new: dict[str, float] = {}
+        own = self._own_local[2] if self._own_local is not None else np.zeros(3)
+        for report, ned in zip(reports, placed):
+            if report.key and report.key not in self.tracks and report.key not in new:
+                new[report.key] = float(np.hypot(ned[0] - own[0], ned[1] - own[1]))
+        budget = self.cfg.max_initiations_per_step
+        return set(sorted(new, key=new.get)[budget:]) if len(new) > budget else set()
+
     def _associate_placed(self, reports: list[TrafficReport], placed: np.ndarray) -> list[tuple]:
         batch: dict[str, tuple] = {}
+        waiting = self._over_budget(reports, placed)
         for report, ned in zip(reports, placed):
+            if report.key in waiting:
+                self.rejected["initiation_budget"] += 1
+                continue
             z, h, r = self._measure(report, ned)
             track = self.associator.associate(report, self.tracks, self.gate, z, h, r)
             if track is not None and track.key in batch:
@@ -254,8 +269,8 @@ class TrackManager:
         excess = len(self.tracks) - self.cfg.max_tracks
         if excess <= 0:
             return []
-        dist = {k: float(np.hypot(*t.filter.x[:2])) for k, t in self.tracks.items()}  # anchor ≈ ownship
-        evicted = sorted(dist, key=dist.get, reverse=True)[:excess]
+        # the farthest from the anchor (≈ the ownship) go
+        evicted = heapq.nlargest(excess, self.tracks, key=lambda k: math.hypot(*self.tracks[k].filter.x[:2]))
         for key in evicted:
             del self.tracks[key]
             self.counts["evicted_far"] += 1
