@@ -82,11 +82,17 @@ class MavlinkConfig:
     target_rate_hz: float = 2.0  # POSITION_TARGET_LOCAL_NED: a GUIDED flight's target, resumed on hand-back
     adsb_rate_hz: float = 2.0
     request_streams_every_s: float = 15.0
+    # MAVLink 2 signing on the autopilot link: a 32-byte key (raw or 64 hex digits) in a file only we can read;
+    # then everything we send is signed and the autopilot's frames must be signed with it. Empty: no signing
+    signing_key_file: str = ""
 
 
 @dataclass(frozen=True, slots=True)
 class IngestConfig:
     own_icao: int = 0  # 0: we carry no transponder; reports with this address are our own reflection
+    # Who may send ADSB_VEHICLE: "system:component" or "system:*". Empty: the autopilot's system, and anyone
+    # on the adsb link (a receiver of its own)
+    adsb_sources: tuple[str, ...] = ()
     max_traffic_range_m: float = 50_000.0
     max_report_age_s: float = 5.0
     max_horizontal_speed_mps: float = 350.0
@@ -338,6 +344,11 @@ def _validate(cfg: Config, source: str) -> None:
             want = f"a positive number {top}{unit}" if low_excluded and low == 0 else \
                 f"{kind} from {low:g} to {high:g}{unit}"
             raise ConfigError(f"{source}: key '{key}': got {value!r}, expected {want}{_WHY.get(key, '')}")
+    for entry in cfg.ingest.adsb_sources:
+        sys_id, _, comp = entry.partition(":")
+        if not (sys_id.isdigit() and 1 <= int(sys_id) <= 255 and (comp == "*" or comp.isdigit() and int(comp) <= 255)):
+            raise ConfigError(f"{source}: key 'ingest.adsb_sources': got {entry!r}, expected \"system:component\" or "
+                              "\"system:*\" (system 1–255, component 0–255)")
     vid = cfg.service.vehicle_id
     if not vid or set(vid) & _ZENOH_KEY_FORBIDDEN:
         raise ConfigError(f"{source}: key 'service.vehicle_id': got {vid!r}, expected one Zenoh key chunk: not empty, "

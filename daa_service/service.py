@@ -26,6 +26,7 @@ from . import control_record
 from .config import Config
 from .decision import Decider, Decision
 from .link import outbound
+from .link import signing
 from .link.codec import MavCodec
 from .link.ingest import Ingest
 from .link.mav import dialect
@@ -81,12 +82,16 @@ class Service:
         self._streams_requested_at: float | None = None
         self._reboots_seen = 0
         self.endpoints: dict[str, Endpoint] = {}
+        m = cfg.mavlink
+        key = signing.load_key(m.signing_key_file, "[mavlink]") if m.signing_key_file else None
         for name in ("autopilot", "adsb", "gcs"):
             conn = getattr(cfg.links, name)
             if conn:
-                self.endpoints[name] = Endpoint(
-                    name, conn, MavCodec(cfg.mavlink.system_id, cfg.mavlink.component_id), self._received,
-                    self.clock.now, cfg.links.reconnect_initial_s, cfg.links.reconnect_max_s)
+                # On the autopilot's link only its own frames set our MAVLink version, and the key signs.
+                codec = MavCodec(m.system_id, m.component_id, (m.target_system, m.target_component), key) \
+                    if name == "autopilot" else MavCodec(m.system_id, m.component_id)
+                self.endpoints[name] = Endpoint(name, conn, codec, self._received, self.clock.now,
+                                                cfg.links.reconnect_initial_s, cfg.links.reconnect_max_s)
         self.tasks: dict[str, asyncio.Task] = {}
         self.task_failures: dict[str, int] = {}
         self._state_dir = control_record.state_dir(cfg.service.state_dir)
@@ -113,7 +118,7 @@ class Service:
     def _received(self, endpoint: Endpoint, msg, t_s: float) -> None:
         if len(self._inbox) == self._inbox.maxlen:
             self.queue_drops += 1
-        self._inbox.append((msg, t_s))
+        self._inbox.append((msg, t_s, endpoint.name))
         self._inbox_ready.set()
 
     async def _ingest(self) -> None:
@@ -121,8 +126,8 @@ class Service:
             await self._inbox_ready.wait()
             self._inbox_ready.clear()
             while self._inbox:
-                msg, t_s = self._inbox.popleft()
-                self.ingest.handle(msg, t_s)
+                msg, t_s, link = self._inbox.popleft()
+                self.ingest.handle(msg, t_s, link)
 
     # -- outputs --------------------------------------------------------------------------------------------
     @property

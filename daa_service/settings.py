@@ -10,7 +10,7 @@ import os
 from . import config
 from .config import Config
 from .detection import detector
-from .link import connstr, mav
+from .link import connstr, mav, signing
 from . import resolution
 
 
@@ -19,6 +19,8 @@ def check(cfg: Config, source: str) -> Config:
     detector.check(cfg.detection, source)
     connstr.check(cfg.links, source)
     mav.check(cfg.commander, source)
+    if cfg.mavlink.signing_key_file:
+        signing.load_key(cfg.mavlink.signing_key_file, source)  # present, private and 32 bytes
     return cfg
 
 

@@ -65,3 +65,39 @@ def test_mavlink1_is_accepted_and_answered_in_mavlink1(autopilot_mav):
     autopilot_mav.peer_mavlink1 = False
     rx.decode(hb(autopilot_mav))
     assert rx.encode(rx.mav.heartbeat_encode(18, 8, 0, 0, 4))[0] == 0xFD
+
+
+def test_only_the_autopilots_own_mavlink1_frames_switch_our_replies_to_mavlink1(autopilot_mav):
+    rx = MavCodec(1, 191, follow=(1, 1))
+    stranger = MavCodec(42, 1)
+    v1 = bytes(stranger.mav.heartbeat_encode(2, 3, 0, 4, 4).pack(stranger.mav, force_mavlink1=True))
+    assert rx.decode(v1) and not rx.peer_mavlink1  # someone else's MAVLink 1 frame: we stay on MAVLink 2
+    ap_v1 = bytes(autopilot_mav.mav.heartbeat_encode(2, 3, 0, 4, 4).pack(autopilot_mav.mav, force_mavlink1=True))
+    assert rx.decode(ap_v1) and rx.peer_mavlink1  # the autopilot's own: we answer in its version
+
+
+def test_signed_links_accept_only_frames_signed_with_the_key(tmp_path):
+    import os
+
+    import pytest
+
+    from daa_service.config import ConfigError
+    from daa_service.link import signing
+
+    path = tmp_path / "key"
+    signing.write_key(path, bytes(range(32)))
+    key = signing.load_key(str(path), "c.toml")
+    ap, us = MavCodec(1, 1, signing_key=key), MavCodec(1, 191, follow=(1, 1), signing_key=key)
+    signed = hb(ap)
+    assert signed[2] & 0x01 and len(signed) == len(hb(MavCodec(1, 1))) + 13  # MAVLINK_IFLAG_SIGNED, 13-byte block
+    assert [m.get_type() for m in us.decode(signed)] == ["HEARTBEAT"]
+    unsigned, foreign = hb(MavCodec(1, 1)), hb(MavCodec(1, 1, signing_key=bytes(range(1, 33))))
+    assert us.decode(unsigned + foreign) == [] and us.counters.bad_signature == 2
+    assert MavCodec(1, 1, signing_key=key).decode(hb(us))  # and what we send is signed with it
+    os.chmod(path, 0o644)
+    with pytest.raises(ConfigError, match="mavlink.signing_key_file.*readable by others"):
+        signing.load_key(str(path), "c.toml")
+    short = tmp_path / "short"
+    signing.write_key(short, b"x" * 16)
+    with pytest.raises(ConfigError, match="32-byte key"):
+        signing.load_key(str(short), "c.toml")

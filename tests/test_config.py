@@ -49,6 +49,8 @@ def test_path_from_environment(tmp_path, monkeypatch):
     ('[tracking]\ngate_probability = 1.0\n', ["tracking.gate_probability", "below 1"]),
     ('[status]\nqueue_size = 0\n', ["status.queue_size", "from 1 to 100000"]),
     ('[service]\nvehicle_id = "uav/1"\n', ["service.vehicle_id", "Zenoh key chunk"]),
+    ('[ingest]\nadsb_sources = ["1-156"]\n', ["ingest.adsb_sources", "1-156", "system:component"]),
+    ('[mavlink]\nsigning_key_file = "/nonexistent/key"\n', ["mavlink.signing_key_file", "cannot read"]),
     ('[commander]\ntakeover_from_modes = ["AUTO", "MISSION"]\n', ["takeover_from_modes", "MISSION", "GUIDED"]),
     ('[detection]\nhorizontal_protection_m = -5\n', ["detection.horizontal_protection_m", "positive", "metres"]),
     ('detection = 3\n', ["detection", "table"]),

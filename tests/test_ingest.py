@@ -170,3 +170,16 @@ def test_the_autopilots_guided_target(ing, autopilot_mav):
     feed(ing, autopilot_mav, m.position_target_local_ned_encode(1200, D.MAV_FRAME_LOCAL_NED, outbound.POSITION_MASK,
                                                                  nan, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0), 2.2)
     assert ing.rejected["target_nan"] == 1 and not ing.guided_target.uses_position
+
+
+def test_adsb_only_from_the_autopilot_or_the_adsb_link_unless_listed(ing, autopilot_mav):
+    stranger = MavCodec(42, 1)  # another system on the autopilot link: not an ADS-B source
+    ing.handle(roundtrip(stranger, adsb(stranger)), 30.0)
+    ing.handle(roundtrip(MavCodec(255, 190), adsb(MavCodec(255, 190))), 30.0)  # a ground station: neither
+    assert "icao:ABC123" not in ing.traffic and ing.rejected["adsb_source"] == 2
+    ing.handle(roundtrip(stranger, adsb(stranger)), 30.5, link="adsb")  # a receiver on its own link
+    assert "icao:ABC123" in ing.traffic
+    listed = Ingest(MavlinkConfig(), IngestConfig(adsb_sources=("42:*",)))
+    listed.handle(roundtrip(stranger, adsb(stranger)), 30.0)
+    listed.handle(roundtrip(autopilot_mav, adsb(autopilot_mav, icao=0xABC124)), 30.0)
+    assert set(listed.traffic) == {"icao:ABC123"} and listed.rejected["adsb_source"] == 1

@@ -155,3 +155,47 @@ def test_a_control_record_is_trusted_only_when_it_is_this_vehicles_and_recent(tm
     cr.clear(tmp_path)
     cr.clear(tmp_path)  # twice is fine
     assert cr.load(tmp_path, "uav1") is None
+
+
+@pytest.mark.e2e
+@pytest.mark.parametrize("same_key", [True, False])
+def test_a_signed_autopilot_link_over_loopback(tmp_path, same_key):
+    """The vehicle signs with its key (as ArduPilot after SETUP_SIGNING); a service with that key hears it and is
+    heard; with another key every frame is refused and counted, and nothing is believed."""
+    from daa_service.clock import Clock
+    from daa_service.link import signing
+    from daa_service.service import Service
+    from daa_service.sim.encounter import loopback_config
+    from daa_service.sim.fake_vehicle import FakeVehicle
+
+    key = bytes(range(32))
+    signing.write_key(tmp_path / "key", key if same_key else bytes(range(100, 132)))
+
+    async def scene():
+        clock = Clock(SCALE)
+        vehicle = FakeVehicle(sc.load(FIXTURES / "scenarios" / "headon.toml"), "tcpin:127.0.0.1:0", clock,
+                              signing_key=key)
+        vtask = asyncio.create_task(vehicle.run())
+        await vehicle.endpoint.ready.wait()
+        cfg = loopback_config(config_mod.replace(CFG, mavlink={"signing_key_file": str(tmp_path / "key")}),
+                              vehicle.endpoint.bound_port, SCALE)
+        service = Service(cfg, clock)
+        run = asyncio.create_task(service.run())
+        counters = service.autopilot.codec.counters
+        if same_key:
+            await until(lambda: service.ingest.ownship is not None and service.ingest.status is not None, clock, 10)
+            await until(lambda: vehicle.codec.counters.frames > 3, clock, 5)  # our heartbeats, signed, accepted
+        else:
+            await until(lambda: counters.bad_signature > 3, clock, 10)  # its heartbeats (streams wait to be asked)
+        heard = (service.ingest.status is not None, counters.bad_signature, vehicle.codec.counters.bad_signature)
+        service.stop()
+        await run
+        vtask.cancel()
+        await asyncio.gather(vtask, return_exceptions=True)
+        return heard
+
+    status_seen, refused_by_us, refused_by_vehicle = asyncio.run(scene())
+    if same_key:
+        assert status_seen and refused_by_us == 0 and refused_by_vehicle == 0
+    else:
+        assert not status_seen and refused_by_us > 3 and refused_by_vehicle > 0

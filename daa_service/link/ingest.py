@@ -96,6 +96,7 @@ class Ingest:
     def __init__(self, mavlink: MavlinkConfig, cfg: IngestConfig) -> None:
         self._cfg = cfg
         self._autopilot = (mavlink.target_system, mavlink.target_component)
+        self._adsb_sources = {tuple(e.split(":")) for e in cfg.adsb_sources}
         self.status: VehicleStatus | None = None
         self.ownship: OwnshipState | None = None
         self.local: LocalPosition | None = None
@@ -122,10 +123,20 @@ class Ingest:
         }
 
     # -- entry points ---------------------------------------------------------------------------------------
-    def handle(self, msg, t_s: float) -> None:
+    def handle(self, msg, t_s: float, link: str = "autopilot") -> None:
+        """``link``: the name of the endpoint the frame came in on (an ADS-B receiver's own link is "adsb")."""
         handler = self._handlers.get(msg.get_type())
-        if handler is not None:
-            handler(msg, t_s)
+        if handler is None:
+            return
+        if handler == self._adsb and not self._adsb_source_ok(msg, link):
+            return self.reject(t_s, "adsb_source", f"{msg.get_srcSystem()}:{msg.get_srcComponent()} on {link}")
+        handler(msg, t_s)
+
+    def _adsb_source_ok(self, msg, link: str) -> bool:
+        sys_id, comp = str(msg.get_srcSystem()), str(msg.get_srcComponent())
+        if self._adsb_sources:
+            return (sys_id, comp) in self._adsb_sources or (sys_id, "*") in self._adsb_sources
+        return link == "adsb" or msg.get_srcSystem() == self._autopilot[0]
 
     def reject(self, t_s: float, reason: str, detail: str = "") -> None:
         self.rejected[reason] += 1

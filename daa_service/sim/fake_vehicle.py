@@ -55,14 +55,14 @@ class TraceRow:
 class FakeVehicle:
     def __init__(self, scenario: sc.Scenario, connection: str, clock: Clock | None = None,
                  response: Response | None = None, replay: str | None = None, record: str | None = None,
-                 system_id: int = 1) -> None:
+                 system_id: int = 1, signing_key: bytes | None = None) -> None:
         self.scenario = scenario
         self.clock = clock or Clock()
         self.r = response or Response.recorded()
         v = scenario.vehicle
         if v.wp_speed_mps:
             self.r = dataclasses.replace(self.r, wp_speed_mps=v.wp_speed_mps)
-        self.codec = MavCodec(system_id, 1)
+        self.codec = MavCodec(system_id, 1, signing_key=signing_key)  # signing: as ArduPilot after SETUP_SIGNING
         self.endpoint = Endpoint("fake-vehicle", connection, self.codec, self._received, self.clock.now)
         self.home = geo.Anchor(v.home_lat_deg, v.home_lon_deg, v.home_alt_msl_m)
         self.copter = Copter(v, self.r)
