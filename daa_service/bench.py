@@ -119,6 +119,18 @@ def main(args: argparse.Namespace) -> int:
                   + ", ".join(f"{n} intruders {ms:.2f} ms" for n, ms in r["tick_ms"].items())
                   + f" (target ≤ {r['target_ms_200']:g} ms at 200)")
         return 0
+    if args.what == "fuzz":
+        from .fuzz import bench_fuzz
+
+        r = bench_fuzz(args.frames if args.frames != 200_000 else 1_000_000)
+        if args.json:
+            print(json.dumps(r))
+        else:
+            print(f"fuzz: {r['frames']:,} frames at {r['frames_per_s']:,}/s: {r['unhandled_exceptions']} unhandled "
+                  f"exceptions, {r['commands_caused']} commands caused, RSS growth {r['rss_growth_mb']} MB "
+                  f"(targets 0, 0, ≤ 20 MB); {r['decoded']:,} decoded, {r['bad_crc']:,} bad CRC, "
+                  f"{r['bad_data']:,} bad data; rejected {r['rejected']}")
+        return 0 if r["unhandled_exceptions"] == 0 and r["commands_caused"] == 0 else 1
     if args.what == "flood":
         r = bench_flood()
         if args.json:

@@ -389,9 +389,16 @@ def load(path: str | os.PathLike | None = None) -> Config:
     return from_dict(*read(path))
 
 
-def to_dict(cfg: Config) -> dict:
-    """Plain data, e.g. for the status bus's config queryable."""
-    return dataclasses.asdict(cfg)
+_SECRETS = (("mavlink", "signing_key_file"),)  # where a secret lives is not for the bus either
+
+
+def to_dict(cfg: Config, redact: bool = True) -> dict:
+    """Plain data, e.g. for the status bus's config queryable: secrets only as whether they are set."""
+    out = dataclasses.asdict(cfg)
+    if redact:
+        for section, key in _SECRETS:
+            out[section][key] = "<set>" if out[section][key] else ""
+    return out
 
 
 def replace(cfg: Config, **sections: dict) -> Config:

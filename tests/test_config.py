@@ -81,3 +81,10 @@ def test_every_default_key_is_documented_in_default_toml():
     data = tomllib.loads((ROOT / "configs" / "default.toml").read_text())
     for name, cls in typing.get_type_hints(config.Config).items():
         assert set(data[name]) == {f.name for f in dataclasses.fields(cls)}, name
+
+
+def test_the_config_shown_on_the_bus_keeps_secrets_out():
+    cfg = config.replace(config.Config(), mavlink={"signing_key_file": "/etc/daa-service/signing.key"})
+    shown = config.to_dict(cfg)
+    assert shown["mavlink"]["signing_key_file"] == "<set>" and "signing.key" not in repr(shown)
+    assert config.to_dict(config.Config())["mavlink"]["signing_key_file"] == ""

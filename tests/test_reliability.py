@@ -199,3 +199,14 @@ def test_a_signed_autopilot_link_over_loopback(tmp_path, same_key):
         assert status_seen and refused_by_us == 0 and refused_by_vehicle == 0
     else:
         assert not status_seen and refused_by_us > 3 and refused_by_vehicle > 0
+
+
+def test_a_hostile_link_of_100k_frames_raises_nothing_and_commands_nothing():
+    """The suite's short version of `daa-service bench fuzz` (1,000,000 frames there)."""
+    from daa_service.fuzz import bench_fuzz
+
+    r = bench_fuzz(100_000, seed=1)
+    assert r["unhandled_exceptions"] == 0, r["first_exception"]
+    assert r["commands_caused"] == 0 and r["rss_growth_mb"] < 20
+    assert r["ownship_known"] and r["mode"] == "AUTO"  # the autopilot's own stream still believed
+    assert r["bad_crc"] > 1000 and r["rejected"]["adsb_source"] > 100  # and the hostile part really was hostile
