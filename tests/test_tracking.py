@@ -320,3 +320,37 @@ def test_a_flood_of_new_addresses_starts_only_the_nearest_within_the_budget():
     assert tm.rejected["initiation_budget"] == 40
     tm.step(1.0, reports(1.0), own(1.0))
     assert len(tm.tracks) == 40 and {int(k[5:], 16) for k in tm.tracks} >= set(range(20, 60))
+
+
+def test_a_reported_vertical_rate_the_positions_contradict_is_not_believed():
+    """Descending at 2.5 m/s while its ADS-B says +2.5 m/s (climbing): the positions win, the track descends."""
+    rng = np.random.default_rng(4)
+    tm = TrackManager(TrackingConfig())
+    for k in range(60):  # 30 s at 2 Hz
+        t = 0.5 * k
+        truth = np.array([3000.0 - 40.0 * t, 0.0, -300.0 + 2.5 * t])  # NED: down is positive
+        noisy = truth + rng.normal(0.0, [15.0, 15.0, 10.0])
+        tm.step(t, [report(t, noisy, vel=(-40.0 + rng.normal(0, 1.5), rng.normal(0, 1.5), -2.5), emitter=1)],
+                own(t))
+    track = tm.tracks["icao:AA0001"]
+    assert tm.counts["velocity_doubted_vertical"] == 1 and "horizontal" not in track.velocity_check.doubted
+    assert track.filter.x[5] == pytest.approx(2.5, abs=0.8)  # it descends, as its positions say
+    assert track.filter.x[3] == pytest.approx(-40.0, abs=1.5)  # and the horizontal velocity is still the reports'
+
+
+def test_honest_noisy_reports_are_never_doubted():
+    """The evaluation's sensor (15 m / 10 m / 1.5 m/s / 1 m/s noise) on turning, climbing aircraft."""
+    rng = np.random.default_rng(5)
+    tm = TrackManager(TrackingConfig())
+    for k in range(40):
+        key = f"icao:{k:06X}"
+        turn, climb, speed = rng.uniform(-3, 3), rng.uniform(-5, 5), rng.uniform(20, 80)
+        for j in range(80):
+            t = 1.0 * j + 0.01 * k
+            hdg = math.radians(turn * t)
+            vel = np.array([speed * math.cos(hdg), speed * math.sin(hdg), -climb])
+            pos = (np.array([speed / math.radians(turn) * math.sin(hdg), speed / math.radians(turn) *
+                             (1 - math.cos(hdg)), -500.0 - climb * t]) if abs(turn) > 1e-3 else vel * t)
+            tm.step(t, [report(t, pos + rng.normal(0, [15, 15, 10]), vel=tuple(vel + rng.normal(0, [1.5, 1.5, 1.0])),
+                               key=key, emitter=1)], own(t))
+    assert not any(k.startswith("velocity_doubted") for k in tm.counts), dict(tm.counts)

@@ -18,7 +18,8 @@ from scipy.stats import chi2
 
 from .. import geo
 from ..config import TrackingConfig
-from ..model import OwnshipState, TrafficReport
+from ..model import OwnshipState, TrafficReport, TrafficSource
+from .consistency import GROUPS, VelocityCheck
 from .models import DIM, TrackFilter, imm_gated_updates, mahalanobis2, measurement, process_noise
 
 
@@ -39,6 +40,7 @@ class Track:
     hits: int = 1
     status: Status = Status.TENTATIVE
     outliers: list = field(default_factory=list)  # consecutive gate failures: (t, z, H, R) in the local frame
+    velocity_check: VelocityCheck | None = None  # reported velocity against the positions (made on first use)
 
 
 @dataclass(frozen=True, slots=True)
@@ -90,7 +92,7 @@ class Gate:
     """Mahalanobis χ² gate on the innovation of the track predicted to the report's time."""
 
     def __init__(self, probability: float) -> None:
-        self._thresholds = {n: float(chi2.ppf(probability, n)) for n in (3, 6)}
+        self._thresholds = {n: float(chi2.ppf(probability, n)) for n in range(1, 7)}
 
     def distance2(self, track: Track, t_s: float, z, h, r) -> float:
         x, p = track.filter.predicted(t_s)
@@ -184,6 +186,10 @@ class TrackManager:
                 self._update_imm(list(batch.values()))
                 batch.clear()
                 track = self.tracks.get(track.key)
+            if track is not None and len(z) == 6 and track.velocity_check is not None:
+                keep = track.velocity_check.trusted_rows()
+                if keep is not None:  # the reports' velocity on a doubted axis is left out
+                    z, h, r = z[keep], h[keep], r[np.ix_(keep, keep)]
             if track is None:
                 key = report.key or f"anon:{self.counts['anon']}"
                 self.counts["anon"] += not report.key
@@ -244,12 +250,27 @@ class TrackManager:
         track.outliers.clear()
         track.last_report_t_s = report.t_s
         track.hits += 1
+        if report.has_velocity:
+            self._check_velocity(track, report, z[:3])
         if report.callsign and report.callsign != track.callsign:
             track.callsign = report.callsign
             self.counts["callsign_changes"] += 1
         if track.status is not Status.CONFIRMED and track.hits >= self.cfg.confirm_reports:
             track.status = Status.CONFIRMED
         self.counts["updates"] += 1
+
+    def _check_velocity(self, track: Track, report: TrafficReport, pos: np.ndarray) -> None:
+        check = track.velocity_check
+        if check is None:
+            c, adsb = self.cfg, report.source is TrafficSource.ADSB
+            sp, sa = (c.adsb_pos_sigma_m, c.adsb_alt_sigma_m) if adsb else (c.mavlink_pos_sigma_m, c.mavlink_alt_sigma_m)
+            sv, sz = (c.adsb_vel_sigma_mps, c.adsb_vs_sigma_mps) if adsb else (c.mavlink_vel_sigma_mps,
+                                                                              c.mavlink_vs_sigma_mps)
+            check = track.velocity_check = VelocityCheck((sp, sp, sa), (sv, sv, sz))
+        for group in check.add(report.t_s, pos, np.array([report.vn_mps, report.ve_mps, report.vd_mps])):
+            self.counts[f"velocity_doubted_{group}"] += 1
+            # What the reports made of this velocity is doubtful too: let the positions re-determine it.
+            track.filter.doubt_velocity(list(GROUPS[group]), check.disagreement_mps[group] ** 2 + 1.0)
 
     def _outliers_consistent(self, track: Track) -> bool:
         """Enough recent outliers that agree with each other (a straight line through them fits)."""
