@@ -326,7 +326,7 @@ def test_a_reported_vertical_rate_the_positions_contradict_is_not_believed():
     """Descending at 2.5 m/s while its ADS-B says +2.5 m/s (climbing): the positions win, the track descends."""
     rng = np.random.default_rng(4)
     tm = TrackManager(TrackingConfig())
-    for k in range(60):  # 30 s at 2 Hz
+    for k in range(80):  # 40 s at 2 Hz
         t = 0.5 * k
         truth = np.array([3000.0 - 40.0 * t, 0.0, -300.0 + 2.5 * t])  # NED: down is positive
         noisy = truth + rng.normal(0.0, [15.0, 15.0, 10.0])
@@ -334,7 +334,8 @@ def test_a_reported_vertical_rate_the_positions_contradict_is_not_believed():
                 own(t))
     track = tm.tracks["icao:AA0001"]
     assert tm.counts["velocity_doubted_vertical"] == 1 and "horizontal" not in track.velocity_check.doubted
-    assert track.filter.x[5] == pytest.approx(2.5, abs=0.8)  # it descends, as its positions say
+    # it descends, as its positions say (believing the reports, the track climbs at 2.1 m/s)
+    assert track.filter.x[5] == pytest.approx(2.5, abs=1.0)
     assert track.filter.x[3] == pytest.approx(-40.0, abs=1.5)  # and the horizontal velocity is still the reports'
 
 

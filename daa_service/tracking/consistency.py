@@ -13,13 +13,12 @@ positions alone — until the statistic falls below the 99% level again.
 
 from __future__ import annotations
 
-from collections import deque
-
 import numpy as np
 from scipy.stats import chi2
 
 WINDOW = 20  # reports
 MIN_REPORTS = 10
+CHECK_EVERY = 4  # reports: the windows of neighbouring checks overlap almost wholly; this one costs ~20 µs
 MIN_SPAN_S = 6.0
 DOUBT_P, TRUST_P = 1e-6, 0.01
 _DOUBT = {dof: float(chi2.isf(DOUBT_P, dof)) for dof in (1, 2)}
@@ -29,22 +28,27 @@ GROUPS = {"horizontal": (0, 1), "vertical": (2,)}
 
 class VelocityCheck:
     def __init__(self, pos_sigma: tuple[float, float, float], vel_sigma: tuple[float, float, float]) -> None:
-        self._t: deque[float] = deque(maxlen=WINDOW)
-        self._p: deque[np.ndarray] = deque(maxlen=WINDOW)
-        self._v: deque[np.ndarray] = deque(maxlen=WINDOW)
-        self._sp = np.asarray(pos_sigma, dtype=float)
-        self._sv = np.asarray(vel_sigma, dtype=float)
+        self._t = np.zeros(WINDOW)
+        self._p = np.zeros((WINDOW, 3))
+        self._v = np.zeros((WINDOW, 3))
+        self._n = 0
+        self._added = 0
+        self._sp2 = np.asarray(pos_sigma, dtype=float) ** 2
+        self._sv2 = np.asarray(vel_sigma, dtype=float) ** 2
         self.doubted: set[str] = set()
         self.disagreement_mps: dict[str, float] = {}
 
     def add(self, t_s: float, pos: np.ndarray, vel: np.ndarray) -> set[str]:
         """One accepted report; returns the groups newly doubted by it."""
-        self._t.append(t_s)
-        self._p.append(np.asarray(pos, dtype=float))
-        self._v.append(np.asarray(vel, dtype=float))
-        n = len(self._t)
-        t = np.fromiter(self._t, float, n)
-        if n < MIN_REPORTS or t[-1] - t[0] < MIN_SPAN_S:
+        if self._n == WINDOW:  # the oldest leaves (the window stays in time order)
+            self._t[:-1], self._p[:-1], self._v[:-1] = self._t[1:], self._p[1:], self._v[1:]
+            self._n -= 1
+        k = self._n
+        self._t[k], self._p[k], self._v[k] = t_s, pos, vel
+        n = self._n = k + 1
+        self._added += 1
+        t = self._t[:n]
+        if n < MIN_REPORTS or t[-1] - t[0] < MIN_SPAN_S or self._added % CHECK_EVERY:
             return set()
         dt = t - t.mean()
         w = dt / float(dt @ dt)  # least-squares slope weights
@@ -55,12 +59,12 @@ class VelocityCheck:
         u = np.zeros(n)
         u[:-1] += half * tail[1:]
         u[1:] += half * tail[1:]
-        diff = w @ np.array(self._p) - u @ np.array(self._v)
-        var = self._sp ** 2 * float(w @ w) + self._sv ** 2 * float(u @ u)
+        diff = w @ self._p[:n] - u @ self._v[:n]
+        var = self._sp2 * float(w @ w) + self._sv2 * float(u @ u)
         newly = set()
         for name, axes in GROUPS.items():
-            stat = float(sum(diff[a] ** 2 / var[a] for a in axes))
-            self.disagreement_mps[name] = float(np.sqrt(sum(diff[a] ** 2 for a in axes)))
+            stat = sum(float(diff[a] ** 2 / var[a]) for a in axes)
+            self.disagreement_mps[name] = float(np.sqrt(sum(float(diff[a]) ** 2 for a in axes)))
             if name not in self.doubted and stat > _DOUBT[len(axes)]:
                 self.doubted.add(name)
                 newly.add(name)
