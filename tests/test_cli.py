@@ -5,6 +5,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 
 
@@ -37,9 +38,18 @@ def test_run_talks_to_a_fake_vehicle_on_loopback_and_stops_on_sigterm(tmp_path):
     try:
         service = subprocess.Popen(CLI + ["run", "--config", str(cfg)], stdout=subprocess.PIPE,
                                    stderr=subprocess.STDOUT, text=True)
-        time.sleep(4.0)
+        lines: list[str] = []
+        reader = threading.Thread(target=lambda: lines.extend(service.stdout), daemon=True)
+        reader.start()
+        deadline = time.monotonic() + 60
+        # Wait for the condition, not a fixed time: a health line that has heard the vehicle in AUTO.
+        while not any("health {" in ln and "'mode': 'AUTO'" in ln and "'connected': True" in ln for ln in lines):
+            assert time.monotonic() < deadline and service.poll() is None, "".join(lines)
+            time.sleep(0.05)
         service.send_signal(signal.SIGTERM)
-        out, _ = service.communicate(timeout=20)
+        service.wait(timeout=20)
+        reader.join(timeout=10)
+        out = "".join(lines)
         assert service.returncode == 0, out
         assert "daa-service uav1 running" in out and "daa-service stopped" in out
         health = [ln for ln in out.splitlines() if "health {" in ln]
