@@ -131,6 +131,17 @@ def main(args: argparse.Namespace) -> int:
                   f"(targets 0, 0, ≤ 20 MB); {r['decoded']:,} decoded, {r['bad_crc']:,} bad CRC, "
                   f"{r['bad_data']:,} bad data; rejected {r['rejected']}")
         return 0 if r["unhandled_exceptions"] == 0 and r["commands_caused"] == 0 else 1
+    if args.what == "soak":
+        from .fuzz import bench_soak
+
+        r = bench_soak(args.intruders, args.minutes)
+        if args.json:
+            print(json.dumps(r))
+        else:
+            print(f"soak: {r['intruders']} intruders for {r['minutes']:g} min in real time: {r['ticks']:,} ticks, "
+                  f"{r['tick_overruns']} overran ({r['overrun_fraction'] * 100:.3f}%, target < 0.1%), worst "
+                  f"{r['tick_max_ms']} ms; RSS growth after the first minute {r['rss_growth_mb']} MB (target < 5)")
+        return 0
     if args.what == "flood":
         r = bench_flood()
         if args.json:

@@ -136,3 +136,50 @@ def bench_fuzz(frames: int = 1_000_000, seed: int = 0) -> dict:
             "rejected": dict(ingest.rejected), "traffic_believed": len(ingest.traffic),
             "ownship_known": ingest.ownship is not None,
             "mode": ingest.status.mode if ingest.status is not None else None}
+
+
+def bench_soak(intruders: int = 500, minutes: float = 30.0, tick_hz: float = 10.0, seed: int = 0) -> dict:
+    """The service's pipeline in real time for ``minutes``: ``intruders`` aircraft (ADS-B at 1 Hz each, spread
+    over 0.5–30 km, coming and going) and the ownship flying its leg. RSS growth after the first minute (the
+    tracks and caches fill it) and ticks that overran their period."""
+    logging.getLogger("daa_service").setLevel(logging.CRITICAL)
+    from .model import AltitudeType, OwnshipState, TrafficReport, TrafficSource, VehicleStatus
+
+    rng = np.random.default_rng(seed)
+    cfg = config_mod.replace(Config(), status={"enabled": False}, detection={"alerter": "sUAS"})
+    pipeline = Pipeline(cfg)
+    period = 1.0 / tick_hz
+    brg, dist = rng.uniform(0, 2 * math.pi, intruders), rng.uniform(500, 30_000, intruders)
+    hdg, speed = rng.uniform(0, 2 * math.pi, intruders), rng.uniform(20, 80, intruders)
+    icao = 0xA00000 + np.arange(intruders)
+    t0 = time.monotonic()
+    warm, rss_warm, ticks, overruns, worst = 60.0, None, 0, 0, 0.0
+    next_t = t0
+    while (now := time.monotonic()) - t0 < minutes * 60:
+        t = now - t0
+        k = int(t * tick_hz)
+        due = np.arange(intruders) % int(tick_hz) == k % int(tick_hz)  # each intruder once a second
+        n, e = dist * np.cos(brg) + speed * np.cos(hdg) * t, dist * np.sin(brg) + speed * np.sin(hdg) * t
+        gone = np.hypot(n, e) > 35_000  # out of range: a new aircraft (address) takes its place
+        if gone.any():
+            icao[gone] += 0x1000 * (1 + k)
+            brg[gone], dist[gone] = rng.uniform(0, 2 * math.pi, gone.sum()), rng.uniform(500, 30_000, gone.sum())
+        reports = [TrafficReport(t, f"icao:{int(icao[i]) & 0xFFFFFF:06X}", TrafficSource.ADSB, int(icao[i]) & 0xFFFFFF,
+                                 "", 51.5 + n[i] / 111_250, -0.1 + e[i] / 69_300, 500.0, AltitudeType.GEOMETRIC,
+                                 float(speed[i] * np.cos(hdg[i])), float(speed[i] * np.sin(hdg[i])), 0.0, 1)
+                   for i in np.flatnonzero(due)]
+        own = OwnshipState(t, 51.5 + 10.0 * t / 111_250, -0.1, 120.0, 100.0, 10.0, 0.0, 0.0, None)
+        started = time.monotonic()
+        pipeline.step(t, reports, own, Autopilot(VehicleStatus(t, 1, "AUTO", 0, True, 3, 2)))
+        took = time.monotonic() - started
+        ticks += 1
+        overruns += took > period
+        worst = max(worst, took)
+        if rss_warm is None and t >= min(warm, minutes * 60 / 2):
+            rss_warm = _rss_mb()
+        next_t += period
+        time.sleep(max(0.0, next_t - time.monotonic()))
+    return {"intruders": intruders, "minutes": minutes, "ticks": ticks, "tick_overruns": overruns,
+            "overrun_fraction": round(overruns / max(ticks, 1), 5), "tick_max_ms": round(worst * 1000, 2),
+            "rss_growth_mb": round(_rss_mb() - (rss_warm or _rss_mb()), 2), "targets": {"rss_growth_mb": 5.0,
+                                                                                   "overrun_fraction": 0.001}}
