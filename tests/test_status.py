@@ -153,3 +153,13 @@ def test_payloads_carry_schema_and_turn_non_finite_numbers_into_null():
     assert p["health"] == {"ownship_age_s": None, "nested": [None, 1]}
     json.dumps(p, allow_nan=False)
     assert payloads.key("uav1", "tracks") == "daa/uav1/tracks" and payloads.alive_key("x") == "daa/x/alive"
+
+
+def test_a_peer_without_listen_endpoints_listens_on_loopback_only():
+    """Zenoh's default for a peer is every interface (tcp/[::]:0): the dashboard's peer must not open one."""
+    from daa_service.status.bus import zenoh_config
+
+    assert json.loads(zenoh_config("peer", connect=("tcp/127.0.0.1:7447",)).get_json("listen/endpoints")) == \
+        ["tcp/127.0.0.1:0"]
+    assert json.loads(zenoh_config("peer", listen=("tcp/10.0.0.2:7447",)).get_json("listen/endpoints")) == \
+        ["tcp/10.0.0.2:7447"]  # what is configured is kept

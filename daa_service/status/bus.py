@@ -24,6 +24,8 @@ def zenoh_config(mode: str, listen: tuple[str, ...] = (), connect: tuple[str, ..
 
     c = zenoh.Config()
     c.insert_json5("mode", json.dumps(mode))
+    if mode == "peer" and not listen:
+        listen = ("tcp/127.0.0.1:0",)  # a peer left to Zenoh's default would listen on every interface
     if listen:
         c.insert_json5("listen/endpoints", json.dumps(list(listen)))
     if connect:
