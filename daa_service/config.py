@@ -198,6 +198,11 @@ class StatusConfig:
     advisory_hz: float = 2.0
     health_hz: float = 0.5
     queue_size: int = 64
+    # TLS (endpoints "tls/host:port"): the CA that signed the peers' certificates, and — to listen on TLS — our
+    # certificate and its private key (PEM files). Empty: no TLS settings
+    tls_root_ca_file: str = ""
+    tls_certificate_file: str = ""
+    tls_private_key_file: str = ""
 
 
 @dataclass(frozen=True, slots=True)
@@ -349,6 +354,9 @@ def _validate(cfg: Config, source: str) -> None:
         if not (sys_id.isdigit() and 1 <= int(sys_id) <= 255 and (comp == "*" or comp.isdigit() and int(comp) <= 255)):
             raise ConfigError(f"{source}: key 'ingest.adsb_sources': got {entry!r}, expected \"system:component\" or "
                               "\"system:*\" (system 1–255, component 0–255)")
+    if bool(cfg.status.tls_certificate_file) != bool(cfg.status.tls_private_key_file):
+        raise ConfigError(f"{source}: key 'status.tls_private_key_file': a TLS listener needs both "
+                          "status.tls_certificate_file and status.tls_private_key_file")
     vid = cfg.service.vehicle_id
     if not vid or set(vid) & _ZENOH_KEY_FORBIDDEN:
         raise ConfigError(f"{source}: key 'service.vehicle_id': got {vid!r}, expected one Zenoh key chunk: not empty, "
@@ -389,7 +397,7 @@ def load(path: str | os.PathLike | None = None) -> Config:
     return from_dict(*read(path))
 
 
-_SECRETS = (("mavlink", "signing_key_file"),)  # where a secret lives is not for the bus either
+_SECRETS = (("mavlink", "signing_key_file"), ("status", "tls_private_key_file"))  # where a secret lives is not for the bus either
 
 
 def to_dict(cfg: Config, redact: bool = True) -> dict:

@@ -1,6 +1,6 @@
 """The configuration the service runs: ``config`` loads and checks types and ranges, then each registry checks
 the keys that name one of its entries (``resolution``: the law and its options; ``detection``: the alerter;
-``link.connstr``: the connection strings; ``link.mav``: the autopilot's mode names). Everything started from a file or the command line loads through here.
+``link.connstr``: the connection strings; ``link.mav``: the autopilot's mode names; ``status.bus``: the TLS files). Everything started from a file or the command line loads through here.
 """
 
 from __future__ import annotations
@@ -12,6 +12,7 @@ from .config import Config
 from .detection import detector
 from .link import connstr, mav, signing
 from . import resolution
+from .status import bus
 
 
 def check(cfg: Config, source: str) -> Config:
@@ -19,6 +20,7 @@ def check(cfg: Config, source: str) -> Config:
     detector.check(cfg.detection, source)
     connstr.check(cfg.links, source)
     mav.check(cfg.commander, source)
+    bus.check(cfg.status, source)
     if cfg.mavlink.signing_key_file:
         signing.load_key(cfg.mavlink.signing_key_file, source)  # present, private and 32 bytes
     return cfg

@@ -163,3 +163,40 @@ def test_a_peer_without_listen_endpoints_listens_on_loopback_only():
         ["tcp/127.0.0.1:0"]
     assert json.loads(zenoh_config("peer", listen=("tcp/10.0.0.2:7447",)).get_json("listen/endpoints")) == \
         ["tcp/10.0.0.2:7447"]  # what is configured is kept
+
+
+def test_the_status_bus_over_tls_on_loopback(tmp_path):
+    """A service bus listening on TLS with its certificate; a client trusting the CA hears it."""
+    import shutil
+    import subprocess
+
+    from daa_service.status.bus import StatusBus, Tls
+
+    if shutil.which("openssl") is None:
+        pytest.skip("openssl is needed to make the test certificates")
+    run = lambda *a: subprocess.run(["openssl", *a], check=True, capture_output=True, cwd=tmp_path)  # noqa: E731
+    run("req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", "ca.key", "-out", "ca.pem", "-days", "1",
+        "-subj", "/CN=daa-test-ca")
+    run("req", "-newkey", "rsa:2048", "-nodes", "-keyout", "bus.key", "-out", "bus.csr", "-subj", "/CN=localhost")
+    (tmp_path / "ext.cnf").write_text("subjectAltName=DNS:localhost,IP:127.0.0.1\n")
+    run("x509", "-req", "-in", "bus.csr", "-CA", "ca.pem", "-CAkey", "ca.key", "-CAcreateserial", "-out", "bus.pem",
+        "-days", "1", "-extfile", "ext.cnf")
+    port = free_port()
+    cfg = config_mod.replace(Config(), status={
+        "listen": [f"tls/localhost:{port}"], "tls_root_ca_file": str(tmp_path / "ca.pem"),
+        "tls_certificate_file": str(tmp_path / "bus.pem"), "tls_private_key_file": str(tmp_path / "bus.key")})
+    bus = StatusBus(cfg.status, "uav1", config_mod.to_dict(cfg))
+    bus.start()
+    got = []
+    client = open_session("client", connect=[f"tls/localhost:{port}"], tls=Tls(root_ca_file=str(tmp_path / "ca.pem")))
+    try:
+        client.declare_subscriber("daa/uav1/status", lambda s: got.append(json.loads(s.payload.to_string())))
+        deadline = time.monotonic() + 10
+        while not got and time.monotonic() < deadline:
+            bus.offer("status", {"schema": 1, "vehicle_id": "uav1"})
+            time.sleep(0.1)
+        assert got and got[0]["vehicle_id"] == "uav1"
+        assert config_mod.to_dict(cfg)["status"]["tls_private_key_file"] == "<set>"
+    finally:
+        client.close()
+        bus.stop()

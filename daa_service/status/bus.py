@@ -9,17 +9,43 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import threading
 from collections import deque
+from dataclasses import dataclass
 
-from ..config import StatusConfig
+from ..config import ConfigError, StatusConfig
 from . import payloads
 
 log = logging.getLogger(__name__)
 
 
+@dataclass(frozen=True, slots=True)
+class Tls:
+    """PEM files for Zenoh's TLS links: the CA to trust, and our certificate and key to listen with."""
+
+    root_ca_file: str = ""
+    certificate_file: str = ""
+    private_key_file: str = ""
+
+    @classmethod
+    def of(cls, cfg: StatusConfig) -> "Tls":
+        return cls(cfg.tls_root_ca_file, cfg.tls_certificate_file, cfg.tls_private_key_file)
+
+
+def check(cfg: StatusConfig, source: str) -> None:
+    """The TLS files named exist and are readable (the private key by us alone)."""
+    for key in ("tls_root_ca_file", "tls_certificate_file", "tls_private_key_file"):
+        path = getattr(cfg, key)
+        if path and not os.access(path, os.R_OK):
+            raise ConfigError(f"{source}: key 'status.{key}': cannot read {path}")
+    key = cfg.tls_private_key_file
+    if key and os.stat(key).st_mode & 0o077:
+        raise ConfigError(f"{source}: key 'status.tls_private_key_file': {key} is readable by others: chmod 600")
+
+
 def zenoh_config(mode: str, listen: tuple[str, ...] = (), connect: tuple[str, ...] = (),
-                 multicast_scouting: bool = False):
+                 multicast_scouting: bool = False, tls: Tls = Tls()):
     import zenoh
 
     c = zenoh.Config()
@@ -31,13 +57,17 @@ def zenoh_config(mode: str, listen: tuple[str, ...] = (), connect: tuple[str, ..
     if connect:
         c.insert_json5("connect/endpoints", json.dumps(list(connect)))
     c.insert_json5("scouting/multicast/enabled", json.dumps(multicast_scouting))
+    for key, path in (("root_ca_certificate", tls.root_ca_file), ("listen_certificate", tls.certificate_file),
+                      ("listen_private_key", tls.private_key_file)):
+        if path:
+            c.insert_json5(f"transport/link/tls/{key}", json.dumps(path))
     return c
 
 
-def open_session(mode: str, listen=(), connect=(), multicast_scouting: bool = False):
+def open_session(mode: str, listen=(), connect=(), multicast_scouting: bool = False, tls: Tls = Tls()):
     import zenoh
 
-    return zenoh.open(zenoh_config(mode, tuple(listen), tuple(connect), multicast_scouting))
+    return zenoh.open(zenoh_config(mode, tuple(listen), tuple(connect), multicast_scouting, tls))
 
 
 class StatusBus:
@@ -80,7 +110,7 @@ class StatusBus:
     def _run(self) -> None:
         c = self.cfg
         try:
-            session = open_session(c.mode, c.listen, c.connect, c.multicast_scouting)
+            session = open_session(c.mode, c.listen, c.connect, c.multicast_scouting, Tls.of(c))
         except Exception as exc:  # the bus is optional: the service flies on without it
             self.error = f"cannot open Zenoh session: {exc}"
             log.error("status bus: %s", self.error)

@@ -15,7 +15,7 @@ import sys
 import time
 from importlib import resources
 
-from .bus import open_session
+from .bus import Tls, open_session
 
 log = logging.getLogger(__name__)
 
@@ -108,8 +108,9 @@ async def _http(state: DashboardState, reader: asyncio.StreamReader, writer: asy
 
 class Dashboard:
     def __init__(self, connect: list[str], mode: str = "peer", http_host: str = "127.0.0.1", http_port: int = 8765,
-                 terminal: bool = True) -> None:
+                 terminal: bool = True, tls_root_ca_file: str = "") -> None:
         self.connect, self.mode = connect, mode
+        self._tls = Tls(root_ca_file=tls_root_ca_file)
         self.http_host, self.http_port = http_host, http_port
         self.terminal = terminal
         self.state = DashboardState()
@@ -118,7 +119,7 @@ class Dashboard:
 
     async def run(self, duration_s: float | None = None) -> None:
         loop = asyncio.get_running_loop()
-        session = await loop.run_in_executor(None, lambda: open_session(self.mode, connect=self.connect))
+        session = await loop.run_in_executor(None, lambda: open_session(self.mode, connect=self.connect, tls=self._tls))
 
         def on_sample(sample) -> None:  # Zenoh's thread
             try:
