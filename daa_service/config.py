@@ -203,6 +203,9 @@ class StatusConfig:
     tls_root_ca_file: str = ""
     tls_certificate_file: str = ""
     tls_private_key_file: str = ""
+    # Zenoh access control: a JSON5 file holding Zenoh's "access_control" object (rules, subjects, policies), e.g.
+    # to take puts only on the fleet's own keys. Empty: none
+    access_control_file: str = ""
 
 
 @dataclass(frozen=True, slots=True)

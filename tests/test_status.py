@@ -200,3 +200,29 @@ def test_the_status_bus_over_tls_on_loopback(tmp_path):
     finally:
         client.close()
         bus.stop()
+
+
+def test_access_control_keeps_a_spoofed_vehicle_off_the_dashboard(tmp_path):
+    """The docs' rules: subscriptions on daa/**, puts only on the fleet's own vehicle. A peer's 'uav9' is dropped."""
+    import re
+
+    from daa_service.status.bus import open_session as session_with
+
+    text = (FIXTURES.parent / "docs" / "STATUS.md").read_text()
+    rules = re.search(r"```json5\n(.*?)```", text, re.S).group(1)
+    (tmp_path / "acl.json5").write_text(rules)
+    port = free_port()
+    dash = session_with("peer", listen=[f"tcp/127.0.0.1:{port}"], access_control_file=str(tmp_path / "acl.json5"))
+    spoofer = open_session("peer", connect=[f"tcp/127.0.0.1:{port}"])
+    got = set()
+    try:
+        dash.declare_subscriber("daa/**", lambda s: got.add(str(s.key_expr)))
+        deadline = time.monotonic() + 10
+        while "daa/uav1/status" not in got and time.monotonic() < deadline:
+            spoofer.put("daa/uav1/status", "{}")
+            spoofer.put("daa/uav9/status", "{}")
+            time.sleep(0.1)
+        assert got == {"daa/uav1/status"}
+    finally:
+        spoofer.close()
+        dash.close()

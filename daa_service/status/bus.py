@@ -34,8 +34,8 @@ class Tls:
 
 
 def check(cfg: StatusConfig, source: str) -> None:
-    """The TLS files named exist and are readable (the private key by us alone)."""
-    for key in ("tls_root_ca_file", "tls_certificate_file", "tls_private_key_file"):
+    """The TLS and access-control files named exist and are readable (the private key by us alone)."""
+    for key in ("tls_root_ca_file", "tls_certificate_file", "tls_private_key_file", "access_control_file"):
         path = getattr(cfg, key)
         if path and not os.access(path, os.R_OK):
             raise ConfigError(f"{source}: key 'status.{key}': cannot read {path}")
@@ -45,7 +45,7 @@ def check(cfg: StatusConfig, source: str) -> None:
 
 
 def zenoh_config(mode: str, listen: tuple[str, ...] = (), connect: tuple[str, ...] = (),
-                 multicast_scouting: bool = False, tls: Tls = Tls()):
+                 multicast_scouting: bool = False, tls: Tls = Tls(), access_control_file: str = ""):
     import zenoh
 
     c = zenoh.Config()
@@ -61,13 +61,17 @@ def zenoh_config(mode: str, listen: tuple[str, ...] = (), connect: tuple[str, ..
                       ("listen_private_key", tls.private_key_file)):
         if path:
             c.insert_json5(f"transport/link/tls/{key}", json.dumps(path))
+    if access_control_file:
+        with open(access_control_file, encoding="utf-8") as f:
+            c.insert_json5("access_control", f.read())  # Zenoh checks its own rules' form
     return c
 
 
-def open_session(mode: str, listen=(), connect=(), multicast_scouting: bool = False, tls: Tls = Tls()):
+def open_session(mode: str, listen=(), connect=(), multicast_scouting: bool = False, tls: Tls = Tls(),
+                 access_control_file: str = ""):
     import zenoh
 
-    return zenoh.open(zenoh_config(mode, tuple(listen), tuple(connect), multicast_scouting, tls))
+    return zenoh.open(zenoh_config(mode, tuple(listen), tuple(connect), multicast_scouting, tls, access_control_file))
 
 
 class StatusBus:
@@ -110,7 +114,7 @@ class StatusBus:
     def _run(self) -> None:
         c = self.cfg
         try:
-            session = open_session(c.mode, c.listen, c.connect, c.multicast_scouting, Tls.of(c))
+            session = open_session(c.mode, c.listen, c.connect, c.multicast_scouting, Tls.of(c), c.access_control_file)
         except Exception as exc:  # the bus is optional: the service flies on without it
             self.error = f"cannot open Zenoh session: {exc}"
             log.error("status bus: %s", self.error)

@@ -108,9 +108,10 @@ async def _http(state: DashboardState, reader: asyncio.StreamReader, writer: asy
 
 class Dashboard:
     def __init__(self, connect: list[str], mode: str = "peer", http_host: str = "127.0.0.1", http_port: int = 8765,
-                 terminal: bool = True, tls_root_ca_file: str = "") -> None:
+                 terminal: bool = True, tls_root_ca_file: str = "", access_control_file: str = "") -> None:
         self.connect, self.mode = connect, mode
         self._tls = Tls(root_ca_file=tls_root_ca_file)
+        self._acl = access_control_file
         self.http_host, self.http_port = http_host, http_port
         self.terminal = terminal
         self.state = DashboardState()
@@ -119,7 +120,8 @@ class Dashboard:
 
     async def run(self, duration_s: float | None = None) -> None:
         loop = asyncio.get_running_loop()
-        session = await loop.run_in_executor(None, lambda: open_session(self.mode, connect=self.connect, tls=self._tls))
+        session = await loop.run_in_executor(None, lambda: open_session(
+            self.mode, connect=self.connect, tls=self._tls, access_control_file=self._acl))
 
         def on_sample(sample) -> None:  # Zenoh's thread
             try:
