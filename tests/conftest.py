@@ -27,3 +27,12 @@ from hypothesis import settings  # noqa: E402
 settings.register_profile("ci", deadline=None, derandomize=True, print_blob=True)
 settings.register_profile("dev", deadline=None, print_blob=True)
 settings.load_profile("ci" if os.environ.get("CI") else "dev")
+
+
+async def until(cond, clock, timeout_s):
+    """Wait (in the clock's time) for a condition, failing after ``timeout_s``."""
+    t0 = clock.now()
+    while not cond():
+        if clock.now() - t0 > timeout_s:
+            raise AssertionError("condition not reached in time")
+        await clock.sleep(0.05)

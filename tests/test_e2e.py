@@ -14,20 +14,12 @@ from daa_service.link.transport import Endpoint
 from daa_service.sim import scenario as sc
 from daa_service.sim.encounter import fly
 
-from conftest import FIXTURES
+from conftest import FIXTURES, until
 
 pytestmark = pytest.mark.e2e
 SCALE = 8.0
 CFG = config_mod.replace(Config(), status={"enabled": False})  # the status bus has its own tests
 H, V = CFG.detection.horizontal_protection_m, CFG.detection.vertical_protection_m
-
-
-async def until(cond, clock, timeout_s):
-    t0 = clock.now()
-    while not cond():
-        if clock.now() - t0 > timeout_s:
-            raise AssertionError("condition not reached in time")
-        await clock.sleep(0.05)
 
 
 def scenario(name):

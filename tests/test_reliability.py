@@ -14,18 +14,10 @@ from daa_service.pipeline import Autopilot, Pipeline
 from daa_service.sim import scenario as sc
 from daa_service.sim.encounter import fly
 
-from conftest import FIXTURES
+from conftest import FIXTURES, until
 
 CFG = config_mod.replace(Config(), status={"enabled": False})
 SCALE = 8.0
-
-
-async def until(cond, clock, timeout_s):
-    t0 = clock.now()
-    while not cond():
-        if clock.now() - t0 > timeout_s:
-            raise AssertionError("condition not reached in time")
-        await clock.sleep(0.05)
 
 
 def _fail_once(obj, name, exc):

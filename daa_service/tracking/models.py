@@ -208,17 +208,6 @@ class StackedImm:
         self.xs, self.ps, self.mu, self.x, self.P = (a.copy() for a in saved)
         self._mix()
 
-    def doubt_velocity(self, axes: list[int], variance: float) -> None:
-        """Grow the variance of these velocity components (3 + axis), so the positions that follow re-determine
-        them: the reports' velocity for them was found wrong."""
-        idx = [3 + a for a in axes]
-        if self._imm is not None:
-            ps = self._imm.ps.copy()
-            ps[:, idx, idx] += variance
-            self._imm.set(self._imm.xs, ps, self._imm.mu)
-        else:
-            self._kf.P[idx, idx] += variance
-
     def reframe(self, position: np.ndarray, rotation: np.ndarray) -> None:
         big = np.zeros((DIM, DIM))
         big[:3, :3] = big[3:, 3:] = rotation
