@@ -202,3 +202,37 @@ def test_a_hostile_link_of_100k_frames_raises_nothing_and_commands_nothing():
     assert r["commands_caused"] == 0 and r["rss_growth_mb"] < 20
     assert r["ownship_known"] and r["mode"] == "AUTO"  # the autopilot's own stream still believed
     assert r["bad_crc"] > 1000 and r["rejected"]["adsb_source"] > 100  # and the hostile part really was hostile
+
+
+@pytest.mark.e2e
+def test_a_failing_status_payload_is_contained_and_avoidance_goes_on():
+    """The status bus's payloads fail (a bug in one): counted, the bus goes on, the vehicle is still avoided."""
+    port = _free_tcp_port()
+    cfg = config_mod.replace(CFG, status={"enabled": True, "listen": [f"tcp/127.0.0.1:{port}"]})
+    seen = {}
+
+    async def broken_status(vehicle, service, clock):
+        original = service._payload
+
+        def payload(topic, now):
+            if topic == "alerts":
+                raise KeyError("a bug in the alerts payload")
+            return original(topic, now)
+
+        service._payload = payload
+        await until(lambda: service.status_errors >= 3 and service.bus.published > 5, clock, 30)
+        await until(lambda: service.commander.state is State.AVOIDING, clock, 40)
+        seen["errors"], seen["published"] = service.status_errors, service.bus.published
+
+    res = asyncio.run(fly(sc.load(FIXTURES / "scenarios" / "headon.toml"), cfg, time_scale=SCALE, duration_s=60.0,
+                          hook=broken_status))
+    assert seen["errors"] >= 3 and seen["published"] > 5
+    assert [e.kind for e in res.events].count("takeover") == 1 and res.final_mode == "AUTO"
+
+
+def _free_tcp_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
