@@ -200,7 +200,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mode", default="peer", choices=["peer", "client"])
     p.add_argument("--tls-root-ca", metavar="FILE", help="the CA (PEM) to trust for tls/ endpoints")
     p.add_argument("--access-control", metavar="FILE",
-                   help="Zenoh access-control rules (JSON5), e.g. to take only the fleet's own vehicles (docs/STATUS.md)")
+                   help="Zenoh access-control rules (JSON5), e.g. to take only the fleet's own vehicles "
+                        "(docs/STATUS.md)")
     p.add_argument("--http-port", type=int, default=8765, help="page on http://127.0.0.1:PORT/ (0: any free port)")
     p.add_argument("--no-terminal", action="store_true", help="no terminal view")
     p.add_argument("--duration", type=float, help="stop after this many seconds")

@@ -251,7 +251,10 @@ class Commander:
         return [SendSetpoint(t.advisory.setpoint)]
 
     def _hand_back(self, t: _Tick) -> list[Command]:
-        reason = t.decision.reason if t.decision is not None else "no decision"
+        return self._give_back(t.now, t.decision.reason if t.decision is not None else "no decision")
+
+    def _give_back(self, now: float, reason: str) -> list[Command]:
+        """Back to the mode we took over from; a GUIDED flight gets its position target back instead."""
         if self.origin_mode == GUIDED:
             # Nothing to switch back to: rejoin the GUIDED flight by giving the autopilot back its target.
             cmds: list[Command] = []
@@ -259,14 +262,14 @@ class Commander:
             if target is not None:
                 cmds.append(SendPositionTarget(target))
                 reason += f"; resuming the GUIDED target ({target.n_m:.0f}, {target.e_m:.0f}, {target.d_m:.0f}) m NED"
-            self.record(t.now, "handback", reason, GUIDED)
+            self.record(now, "handback", reason, GUIDED)
             self.origin_target = None
             self.state = State.MONITORING
             return cmds
         self._tries = 0
-        self.record(t.now, "handback", reason, self.origin_mode or "")
+        self.record(now, "handback", reason, self.origin_mode or "")
         self.state = State.HANDING_BACK
-        return self._request(t.now, self.origin_mode or "LOITER")
+        return self._request(now, self.origin_mode or "LOITER")
 
     def _handing_back(self, t: _Tick) -> list[Command]:
         status = t.status
@@ -303,20 +306,9 @@ class Commander:
         return True
 
     def hand_back_now(self, now: float, reason: str) -> list[Command]:
-        """Give control back at once, outside the tick (the tick failed, the service stops): the mode we took
-        over from, or a GUIDED flight's target. The hand-back is then confirmed by the next ticks as usual."""
-        if not self.in_control:
-            return []
-        if self.origin_mode == GUIDED or self.origin_mode is None:
-            target = self.origin_target
-            self.record(now, "handback", reason, GUIDED)
-            self.origin_target = None
-            self.state = State.MONITORING
-            return [SendPositionTarget(target)] if target is not None else []
-        self._tries = 0
-        self.record(now, "handback", reason, self.origin_mode)
-        self.state = State.HANDING_BACK
-        return self._request(now, self.origin_mode)
+        """Give control back at once, outside the tick (the tick failed, the service stops); the hand-back is
+        then confirmed by the next ticks as usual."""
+        return self._give_back(now, reason) if self.in_control else []
 
     def _silent(self, now: float, status: VehicleStatus) -> None:
         """The autopilot has not been heard since our request (a link cut, a reboot): log it once per silence."""

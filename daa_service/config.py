@@ -400,7 +400,8 @@ def load(path: str | os.PathLike | None = None) -> Config:
     return from_dict(*read(path))
 
 
-_SECRETS = (("mavlink", "signing_key_file"), ("status", "tls_private_key_file"))  # where a secret lives is not for the bus either
+# Where a secret lives is not for the bus either.
+_SECRETS = (("mavlink", "signing_key_file"), ("status", "tls_private_key_file"))
 
 
 def to_dict(cfg: Config, redact: bool = True) -> dict:

@@ -15,7 +15,6 @@ import numpy as np
 
 from .config import DetectionConfig, ResolutionConfig
 from .detection.alerting import most_urgent_order
-from .detection.cpa import horizontal_cpa
 from .detection.detector import Assessment, Detector, make_detector
 from . import guidance
 from .model import Advisory, OwnshipState, Setpoint, Threat, ThreatLevel
@@ -104,8 +103,9 @@ def none_reported(threats: Sequence[Threat]) -> bool:
 
 
 def max_alert_level(threats: Sequence[Threat]) -> int:
-    level = getattr(threats, "max_alert_level", None)
-    return level if level is not None else max((t.alert_level for t in threats), default=0)
+    if isinstance(threats, RankedThreats):
+        return threats.max_alert_level
+    return max((t.alert_level for t in threats), default=0)
 
 
 @dataclass(frozen=True, slots=True)
@@ -124,7 +124,6 @@ class Decider:
     def __init__(self, detection: DetectionConfig, resolution: ResolutionConfig, law: Law | None = None,
                  detector: Detector | None = None) -> None:
         self._res = resolution
-        self._screen_margin_m = detection.screen_margin_m
         self.detector = detector or make_detector(detection)
         self.law = law or make_law(resolution)
         self._resume_velocity: np.ndarray | None = None
@@ -219,11 +218,8 @@ class Decider:
             sp = guidance.limit(cand, snap.own_velocity_mps, own.alt_rel_m, self._res)
             v = np.array([sp.vn_mps, sp.ve_mps, sp.vd_mps])
             others = np.arange(len(snap.keys)) != i
-            rel_p, rel_v = snap.rel_position_m[others], snap.velocity_mps[others] - v
-            # only those the traffic screen would pass at this velocity can alert
-            near = horizontal_cpa(rel_p, rel_v, self.detector.lookahead_s).horizontal_m \
-                < self.detector.reach_m + self._screen_margin_m if len(rel_p) else np.zeros(0, bool)
-            levels = self.detector.geometry(rel_p[near], rel_v[near]).levels if near.any() else np.zeros(0, int)
+            levels = self.detector.geometry(snap.rel_position_m[others], snap.velocity_mps[others] - v).levels \
+                if others.any() else np.zeros(0, dtype=int)
             worst = int(levels.max()) if len(levels) else 0
             if worst < avoid_level:
                 return sp, note

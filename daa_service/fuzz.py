@@ -38,7 +38,9 @@ class _Hostile:
 
     def _f(self) -> float:
         r = self.rng
-        return float(_EXTREME[r.integers(len(_EXTREME))]) if r.random() < 0.3 else float(r.normal(0, 10 ** r.integers(0, 7)))
+        if r.random() < 0.3:
+            return float(_EXTREME[r.integers(len(_EXTREME))])
+        return float(r.normal(0, 10 ** r.integers(0, 7)))
 
     def _i(self, bits: int, signed: bool = False) -> int:
         lo, hi = (-(2 ** (bits - 1)), 2 ** (bits - 1) - 1) if signed else (0, 2 ** bits - 1)
@@ -104,9 +106,11 @@ def bench_fuzz(frames: int = 1_000_000, seed: int = 0) -> dict:
         t += 0.01
         boot_ms += 10
         if sent % 10 == 0:  # the autopilot's own: 10 % of the stream
-            genuine = ap.mav.global_position_int_encode(boot_ms, 515000000, -1000000, 80000, 30000, 500, 0, 0, 9000) \
-                if sent % 20 else ap.mav.heartbeat_encode(D.MAV_TYPE_QUADROTOR, D.MAV_AUTOPILOT_ARDUPILOTMEGA, 0x81 | 0x08,
-                                                          3, D.MAV_STATE_ACTIVE)
+            if sent % 20:
+                genuine = ap.mav.global_position_int_encode(boot_ms, 515000000, -1000000, 80000, 30000, 500, 0, 0, 9000)
+            else:  # armed, custom mode AUTO
+                genuine = ap.mav.heartbeat_encode(D.MAV_TYPE_QUADROTOR, D.MAV_AUTOPILOT_ARDUPILOTMEGA, 0x81 | 0x08, 3,
+                                                  D.MAV_STATE_ACTIVE)
             buf += ap.encode(genuine)
         else:
             data = hostile.frame()

@@ -4,9 +4,9 @@
 vehicles — ``TrackStep`` (associate and filter the new reports), ``Predict`` (every track at now, relative to the
 ownship), ``Screen`` (could any track alert?) and ``Detect`` (geometry and alert filters) — is resumed with each
 one's result, and returns the ``Tick``: the decision and the commands to send. ``Pipeline.step`` does each piece
-of work at once, for this one vehicle: that is the service. The fast-time evaluation (``evaluation/batch.py``) steps thousands of pipelines in
-lockstep and does each piece of work for all of them in one vectorised call. Either way, what is decided and
-commanded comes from this code alone.
+of work at once, for this one vehicle: that is the service. The fast-time evaluation (``evaluation/batch.py``)
+steps thousands of pipelines in lockstep and does each piece of work for all of them in one vectorised call.
+Either way, what is decided and commanded comes from this code alone.
 """
 
 from __future__ import annotations
@@ -20,8 +20,7 @@ import numpy as np
 from .commander import Command, Commander, ModeAck, State
 from .config import Config
 from .decision import Decider, Decision, Snapshot, snapshot_from_tracks
-from .detection.cpa import horizontal_cpa
-from .detection.detector import Assessment, Detector, assess, make_detector
+from .detection.detector import Assessment, Detector, assess, make_detector, within_screen
 from .model import GuidedTarget, OwnshipState, TrafficReport, VehicleStatus
 from .tracking.dead_reckoning import DeadReckoning
 from .tracking.manager import TrackManager, TrackView
@@ -72,17 +71,14 @@ class Predict:
 
 @dataclass(slots=True)
 class Screen:
-    """Could any of the snapshot's tracks alert? False when every one's straight-line horizontal closest approach
-    within the lookahead is farther than the detector's reach plus ``margin_m``."""
+    """Could any of the snapshot's tracks alert? (any within the detector's screen)"""
 
     detector: Detector
     snapshot: Snapshot
-    margin_m: float
 
     def run(self) -> bool:
         s = self.snapshot
-        cpa = horizontal_cpa(s.rel_position_m, s.velocity_mps - s.own_velocity_mps, self.detector.lookahead_s)
-        return bool((cpa.horizontal_m < self.detector.reach_m + self.margin_m).any())
+        return bool(within_screen(self.detector, s.rel_position_m, s.velocity_mps - s.own_velocity_mps).any())
 
 
 @dataclass(slots=True)
@@ -133,7 +129,6 @@ class Pipeline:
         self.decider = Decider(cfg.detection, cfg.resolution, detector=self.detector)
         self.commander = Commander(cfg.commander, self.decider.law.collision_action)
         self.last: Tick | None = None
-        self._margin_m = cfg.detection.screen_margin_m
         self._picture: tuple[Snapshot, Assessment, np.ndarray | None, OwnshipState] | None = None
         self._engaged_before = False  # a decision to avoid before the last tick
 
@@ -158,7 +153,7 @@ class Pipeline:
         if ownship is not None:
             view = yield Predict(self.tracker, t_s, ownship)
             snap = snapshot_from_tracks(view, ownship)
-            if self.decider.avoiding or len(view.keys) and (yield Screen(self.detector, snap, self._margin_m)):
+            if self.decider.avoiding or len(view.keys) and (yield Screen(self.detector, snap)):
                 resume = self.decider.resume_velocity
                 assessment, resume_clear = yield Detect(self.detector, snap, resume)
                 self._picture = (snap, assessment, resume_clear, ownship)

@@ -1,6 +1,7 @@
 """The configuration the service runs: ``config`` loads and checks types and ranges, then each registry checks
 the keys that name one of its entries (``resolution``: the law and its options; ``detection``: the alerter;
-``link.connstr``: the connection strings; ``link.mav``: the autopilot's mode names; ``status.bus``: the TLS files). Everything started from a file or the command line loads through here.
+``link.connstr``: the connection strings; ``link.mav``: the autopilot's mode names; ``status.bus``: the TLS and
+access-control files). Everything started from a file or the command line loads through here.
 """
 
 from __future__ import annotations

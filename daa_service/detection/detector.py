@@ -66,6 +66,7 @@ class Detector(Protocol):
     avoid_level: int
     lookahead_s: float  # nothing beyond this can raise an alert
     reach_m: float  # nor a pair whose horizontal closest approach within the lookahead is farther than this
+    screen_m: float  # reach plus the screen margin: pairs passing farther are not assessed (level 0, clear)
     filters: AlertFilters | None
 
     def geometry(self, rel_pos: np.ndarray, rel_vel: np.ndarray, pos_cov: np.ndarray | None = None,
@@ -82,6 +83,13 @@ def assess(detector: Detector, now_s: float, keys, rel_pos: np.ndarray, rel_vel:
     """One vehicle's assessment at ``now_s``: geometry, then the alert filters advanced with it."""
     g = detector.geometry(rel_pos, rel_vel, pos_cov, vel_cov)
     return detector.assessment(g, filtered(detector, keys, g.levels, now_s))
+
+
+def within_screen(detector: Detector, rel_pos: np.ndarray, rel_vel: np.ndarray) -> np.ndarray:
+    """Per pair: does its straight-line horizontal closest approach within the lookahead come inside the
+    detector's screen? The others cannot alert (the margin covers tracking error, sensor-uncertainty growth and
+    the ownship's own manoeuvres)."""
+    return horizontal_cpa(rel_pos, rel_vel, detector.lookahead_s).horizontal_m < detector.screen_m
 
 
 def filtered(detector: Detector, keys, levels: np.ndarray, now_s: float) -> np.ndarray:
@@ -103,6 +111,7 @@ class CylinderDetector:
     def __init__(self, cfg: DetectionConfig) -> None:
         self._cfg = cfg
         self.volume = f"{cfg.horizontal_protection_m:g} m / {cfg.vertical_protection_m:g} m cylinder"
+        self.screen_m = cfg.horizontal_protection_m + cfg.screen_margin_m
 
     @property
     def lookahead_s(self) -> float:
@@ -134,14 +143,15 @@ class AlerterDetector:
     def __init__(self, alerting: AlertingConfig, avoid_at_level: int = 0, name: str = "",
                  sensor_uncertainty: bool = True, filters: AlertFilters | None = None,
                  screen_margin_m: float | None = None) -> None:
+        """``screen_margin_m``: screen pairs beyond the reach plus this (None: assess every pair)."""
         self.cfg = alerting
-        self._screen_margin_m = screen_margin_m
         self.sensor_uncertainty = sensor_uncertainty
         self.alerter = alerting.alerters[0]
         self.avoid_level = avoid_at_level or self.alerter.corrective_level(alerting.corrective_region)
         self.name = name or self.alerter.name
         self.filters = filters if filters is not None else AlertFilterBank(alerting)
         self._reach_m = max(lvl.detector.dthr_m for lvl in self.alerter.levels)
+        self.screen_m = self._reach_m + screen_margin_m if screen_margin_m is not None else np.inf
         lvl = self.alerter.levels[self.avoid_level - 1]
         self.volume = f"{self.name} level {self.avoid_level} ({lvl.region}, {lvl.alerting_time_s:g} s)"
 
@@ -157,9 +167,7 @@ class AlerterDetector:
         cpa = horizontal_cpa(rel_pos, rel_vel, self.cfg.lookahead_s)
         n = len(cpa.time_s)
         levels, ttv = np.zeros(n, dtype=int), np.full(n, np.inf)
-        # The traffic screen, pair by pair: beyond the reach plus the margin nothing can alert (level 0, clear).
-        near = cpa.horizontal_m < self.reach_m + self._screen_margin_m if self._screen_margin_m is not None \
-            else np.ones(n, bool)
+        near = cpa.horizontal_m < self.screen_m  # the traffic screen, pair by pair (beyond: level 0, clear)
         if near.any():
             p, w = np.asarray(rel_pos, dtype=float)[near], np.asarray(rel_vel, dtype=float)[near]
             s, v = geo.ned_to_daidalus_relative(p, w)

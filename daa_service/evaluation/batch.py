@@ -15,8 +15,7 @@ from collections.abc import Generator
 import numpy as np
 
 from ..detection.alerting import AlertFilterBank, FilterScope
-from ..detection.detector import filtered
-from ..detection.cpa import horizontal_cpa
+from ..detection.detector import filtered, within_screen
 from ..pipeline import Detect, Predict, Screen, Tick, TrackStep, Work
 from ..tracking.manager import Prediction, TrackManager, step_many
 
@@ -78,9 +77,7 @@ def _screen(works: list[Screen]) -> list[bool]:
     own_v = np.array([(s.ownship.vn_mps, s.ownship.ve_mps, s.ownship.vd_mps) for s in snaps])
     rel_p = np.concatenate([s.rel_position_m for s in snaps])
     rel_v = np.concatenate([s.velocity_mps for s in snaps]) - np.repeat(own_v, counts, axis=0)
-    d = works[0].detector  # every detector is alike
-    near = horizontal_cpa(rel_p, rel_v, d.lookahead_s).horizontal_m < d.reach_m + np.repeat(
-        [w.margin_m for w in works], counts)
+    near = within_screen(works[0].detector, rel_p, rel_v)  # every detector is alike
     owner = np.repeat(np.arange(len(works)), counts)
     out = np.zeros(len(works), bool)
     out[owner[near]] = True

@@ -20,7 +20,7 @@ from .. import geo
 from ..config import TrackingConfig
 from ..model import OwnshipState, TrafficReport, TrafficSource
 from .consistency import GROUPS, VelocityCheck
-from .models import DIM, TrackFilter, imm_gated_updates, mahalanobis2, measurement, process_noise
+from .models import DIM, TrackFilter, imm_gated_updates, mahalanobis2, measurement, noise_sigmas, process_noise
 
 
 class Status(enum.Enum):
@@ -262,10 +262,7 @@ class TrackManager:
     def _check_velocity(self, track: Track, report: TrafficReport, pos: np.ndarray) -> None:
         check = track.velocity_check
         if check is None:
-            c, adsb = self.cfg, report.source is TrafficSource.ADSB
-            sp, sa = (c.adsb_pos_sigma_m, c.adsb_alt_sigma_m) if adsb else (c.mavlink_pos_sigma_m, c.mavlink_alt_sigma_m)
-            sv, sz = (c.adsb_vel_sigma_mps, c.adsb_vs_sigma_mps) if adsb else (c.mavlink_vel_sigma_mps,
-                                                                              c.mavlink_vs_sigma_mps)
+            sp, sa, sv, sz = noise_sigmas(self.cfg, report.source is TrafficSource.ADSB)
             check = track.velocity_check = VelocityCheck((sp, sp, sa), (sv, sv, sz))
         for group in check.add(report.t_s, pos, np.array([report.vn_mps, report.ve_mps, report.vd_mps])):
             self.counts[f"velocity_doubted_{group}"] += 1

@@ -84,17 +84,21 @@ def measurement(cfg: TrackingConfig, report: TrafficReport, pos_ned: np.ndarray,
     return (pos_ned if vel_ned is None else np.concatenate([pos_ned, vel_ned])), h, r
 
 
+def noise_sigmas(cfg: TrackingConfig, adsb: bool) -> tuple[float, float, float, float]:
+    """The configured report noise of a source: horizontal and vertical position, horizontal and vertical speed."""
+    if adsb:
+        return cfg.adsb_pos_sigma_m, cfg.adsb_alt_sigma_m, cfg.adsb_vel_sigma_mps, cfg.adsb_vs_sigma_mps
+    return cfg.mavlink_pos_sigma_m, cfg.mavlink_alt_sigma_m, cfg.mavlink_vel_sigma_mps, cfg.mavlink_vs_sigma_mps
+
+
 @functools.lru_cache(maxsize=64)
 def _measurement_model(cfg: TrackingConfig, adsb: bool, with_velocity: bool) -> tuple[np.ndarray, np.ndarray]:
     """(H, R) per source and report kind: a few constant matrices, shared (read-only) by every report."""
-    sp = cfg.adsb_pos_sigma_m if adsb else cfg.mavlink_pos_sigma_m
-    sa = cfg.adsb_alt_sigma_m if adsb else cfg.mavlink_alt_sigma_m
+    sp, sa, sv, sz = noise_sigmas(cfg, adsb)
     if not with_velocity:
         r = np.diag([sp ** 2, sp ** 2, sa ** 2])
         h = H_POS
     else:
-        sv = cfg.adsb_vel_sigma_mps if adsb else cfg.mavlink_vel_sigma_mps
-        sz = cfg.adsb_vs_sigma_mps if adsb else cfg.mavlink_vs_sigma_mps
         r = np.diag([sp ** 2, sp ** 2, sa ** 2, sv ** 2, sv ** 2, sz ** 2])
         h = H_FULL
     r.setflags(write=False)
