@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 
+from .angles import heading_of, wrap
 from .geo import G
 from .config import ResolutionConfig
 from .model import Setpoint
@@ -25,11 +26,11 @@ def limit(request: Setpoint, own_velocity: np.ndarray, own_alt_rel_m: float, cfg
     req_h = np.array([request.vn_mps, request.ve_mps])
     speed = float(np.hypot(*req_h))
     speed = min(max(speed, cfg.avoid_speed_mps), cfg.max_speed_mps)
-    want = math.atan2(req_h[1], req_h[0]) if np.hypot(*req_h) > 1e-6 else math.atan2(v_now[1], v_now[0])
+    want = heading_of(req_h) if np.hypot(*req_h) > 1e-6 else heading_of(v_now)
     if speed_now > 1.0:
-        have = math.atan2(v_now[1], v_now[0])
+        have = heading_of(v_now)
         max_turn = G * math.tan(math.radians(cfg.max_bank_deg)) / max(speed_now, 1.0) * HORIZON_S
-        diff = math.atan2(math.sin(want - have), math.cos(want - have))
+        diff = wrap(want - have)
         want = have + max(-max_turn, min(max_turn, diff))
     vn, ve = speed * math.cos(want), speed * math.sin(want)
     vd = min(max(request.vd_mps, -cfg.climb_speed_mps), cfg.descent_speed_mps)

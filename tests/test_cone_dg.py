@@ -7,6 +7,7 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
+from daa_service.angles import rotate, wrap
 from daa_service.detection import cone, dg
 from daa_service.detection.cpa import horizontal_cpa
 
@@ -39,7 +40,7 @@ def test_side_choice_and_its_boundary():
     psi0 = cone.relative_heading(v, v_ob)[0]
     turned = np.array([[20 * math.cos(0.05), 20 * math.sin(0.05)]])
     assert cone.relative_heading(turned, v_ob)[0] > psi0
-    assert abs(cone.wrap(mu - cone.relative_heading(turned, v_ob)[0])) < abs(cone.wrap(mu - psi0))
+    assert abs(wrap(mu - cone.relative_heading(turned, v_ob)[0])) < abs(wrap(mu - psi0))
 
 
 def test_inside_the_safety_distance_everything_collides():
@@ -52,11 +53,11 @@ def min_distance(p_u, t_u, vu, kappa, r_vec, v_a, horizon=60.0, dt=0.002):
     if abs(kappa) < 1e-12:
         pu = p_u + np.outer(t, t_u * vu)
     else:
-        ang = kappa * vu * t  # counter-clockwise arc in the (east, north) plane
-        pu = np.array([dg.rotate(t_u, a) for a in ang[:: int(round(0.05 / dt))]])  # coarse tangent samples
-        # integrate position exactly for a circle: centre to the left of travel (ccw)
-        n0 = dg.rotate(t_u, math.pi / 2) / kappa
-        pu = p_u + n0 + np.array([dg.rotate(-n0, a) for a in ang])
+        ang = kappa * vu * t  # κ > 0: a clockwise (right) arc
+        pu = np.array([rotate(t_u, a) for a in ang[:: int(round(0.05 / dt))]])  # coarse tangent samples
+        # integrate position exactly for a circle: centre to the right of travel for κ > 0
+        n0 = rotate(t_u, math.pi / 2) / kappa
+        pu = p_u + n0 + np.array([rotate(-n0, a) for a in ang])
     pa = r_vec + np.outer(t, v_a)
     return float(np.min(np.linalg.norm(pa - pu, axis=1)))
 
@@ -70,7 +71,7 @@ def test_straight_collision_tangent_really_collides():
     assert np.linalg.norm(t_u) == pytest.approx(1.0)
     assert min_distance(np.zeros(2), t_u, 50.0, 0.0, r_vec, v_a) < 0.5
     assert dg.leads_to_collision_straight(g, t_u)
-    assert not dg.leads_to_collision_straight(g, dg.rotate(t_u, 0.2))
+    assert not dg.leads_to_collision_straight(g, rotate(t_u, 0.2))
 
 
 @settings(max_examples=40, deadline=None)
@@ -174,5 +175,5 @@ def test_ac_solution_flown_on_the_exact_arc_misses_by_dm(bearing, track, v_int, 
 
 def r_vec_to_m(r_vec, dm, sol):
     """dr, the length of U → M (eq. 26's dr generalised to any M on the circle)."""
-    m_hat = dg.rotate(-dg.unit(r_vec), sol.theta_ms)
+    m_hat = rotate(-dg.unit(r_vec), sol.theta_ms)
     return float(np.linalg.norm(r_vec + dm * m_hat))

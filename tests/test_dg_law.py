@@ -7,6 +7,7 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
+from daa_service.angles import angle_between
 from daa_service.detection.cpa import horizontal_cpa
 from daa_service.resolution.dg import DgGuidance, cad_tangents
 from daa_service.evaluation.reproduce import dg_case
@@ -53,12 +54,12 @@ def test_just_enough_curvature_is_the_exact_arcs_and_starts_on_the_ac_solution()
     t_meet = 200.0 / math.hypot(50.0, 30.0)
     r_vec, v_a = np.array([50.0 * t_meet, 30.0 * t_meet]), np.array([0.0, -30.0])
     t_u, k_max = np.array([1.0, 0.0]), 9.80665 * math.tan(math.radians(60)) / 50.0 ** 2
-    for side, turn in (("acw", 1), ("cw", -1)):
+    for side, turn in (("cw", 1), ("acw", -1)):
         kappa = needed_curvature(r_vec, v_a, t_u, 50.0, 25.0, side, k_max)
         # the triangle-form AC answer agrees with bisection on the sampled arc
         assert kappa == pytest.approx(dg.avoidance_curvature(r_vec, v_a, t_u, 50.0, 25.0, k_max, turn), rel=1e-3)
         sol = dg.avoidance_condition(dg.geometry(r_vec, v_a, 50.0), kappa, 25.0, side)
-        assert abs(dg.angle_between(t_u, sol.triangle.t_u)) < 1e-6
+        assert abs(angle_between(t_u, sol.triangle.t_u)) < 1e-6
     clear = np.array([math.cos(-0.5), math.sin(-0.5)])  # north-west, beyond the acw solution: straight clears
     assert needed_curvature(r_vec, v_a, clear, 50.0, 25.0, "acw", k_max) == 0.0
 
@@ -68,7 +69,8 @@ def test_evasion_settles_on_its_design_curvature_and_v_decreases():
     active = [row for row in r["rows"] if row["curvature_per_m"] != 0.0]
     lyap = [row["lyapunov"] for row in active[1:]]  # from the second tick, when dθ̂/dt is known
     assert all(b <= a + 1e-12 for a, b in zip(lyap, lyap[1:]))
-    gap = [abs(row["curvature_per_m"] - 0.001) for row in active if 0.5 < row["t_s"] < 3.0]
+    assert r["side"] == "acw" and r["design_curvature_per_m"] == -0.001  # a left turn: κ < 0
+    gap = [abs(row["curvature_per_m"] + 0.001) for row in active if 0.5 < row["t_s"] < 3.0]
     assert all(b <= a for a, b in zip(gap, gap[1:])) and gap[-1] < 0.4e-3  # onto the constant-curvature arc
     assert r["min_distance_m"] >= r["required_miss_m"]
 
@@ -76,7 +78,7 @@ def test_evasion_settles_on_its_design_curvature_and_v_decreases():
 def test_just_enough_evasion_flies_a_constant_curvature_from_the_start():
     r = dg_case(design_curvature_per_m=None)
     kappas = [row["curvature_per_m"] for row in r["rows"] if 0.05 < row["t_s"] < 3.0]
-    assert max(kappas) - min(kappas) < 0.1 * r["design_curvature_per_m"]
+    assert max(kappas) - min(kappas) < 0.1 * abs(r["design_curvature_per_m"])
     assert r["required_miss_m"] <= r["min_distance_m"] < r["required_miss_m"] + 1.0
 
 

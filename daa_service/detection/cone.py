@@ -1,7 +1,7 @@
 """Collision cone (seed 001, eqs 1–5), vectorised over obstacles.
 
-Headings are clockwise from north (NED), in radians. ``d`` is the obstacle's position relative to the UAV
-(north, east), ``v`` the UAV's and ``v_ob`` the obstacle's velocity.
+Headings are clockwise from north (daa_service/angles.py), in radians. ``d`` is the obstacle's position
+relative to the UAV (north, east), ``v`` the UAV's and ``v_ob`` the obstacle's velocity.
 
 Side convention (eq. 5 leaves it open): a lateral acceleration a > 0 turns the UAV clockwise (to the right),
 which swings the relative velocity clockwise too, so a > 0 aims ψrel at the cone boundary μ = λ + γc and
@@ -12,26 +12,17 @@ from __future__ import annotations
 
 import numpy as np
 
-
-def wrap(angle):
-    """Into (−π, π]."""
-    return np.pi - np.mod(np.pi - np.asarray(angle, dtype=float), 2 * np.pi)
-
-
-def heading(vec):
-    """Clockwise-from-north heading of (north, east) vectors (rows)."""
-    vec = np.atleast_2d(vec)
-    return np.arctan2(vec[:, 1], vec[:, 0])
+from ..angles import headings, wrap
 
 
 def relative_heading(v, v_ob):
     """ψrel: heading of Vrel = V − Vob (eqs 1, 3)."""
-    return heading(np.atleast_2d(v) - np.atleast_2d(v_ob))
+    return headings(np.atleast_2d(v) - np.atleast_2d(v_ob))
 
 
 def line_of_sight(d):
     """λ: line-of-sight angle from the UAV to the obstacle (eq. 4)."""
-    return heading(d)
+    return headings(d)
 
 
 def half_angle(range_m, safety_m):

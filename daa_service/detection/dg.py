@@ -1,8 +1,10 @@
 """Differential-geometry collision and avoidance conditions (seed 000: White, Shin, Tsourdos, IFAC 2011, eqs 10–33).
 
-2-D, constant speeds. Vectors are (north, east); angles follow the paper's sense of rotation in a right-handed
-(east, north) frame, i.e. counter-clockwise seen from above is positive. ``r_vec`` is the sightline from the UAV
-to the aircraft (eq. 1), ``t_a`` the aircraft's unit tangent, γ = Vu/Va (eq. 11).
+2-D, constant speeds. Vectors are (north, east); angles, rotations and curvatures follow the project's one
+convention (daa_service/angles.py): clockwise seen from above is positive, so κ > 0 turns right. The paper draws
+its figures counter-clockwise; its equations hold in either sense, since every signed angle flips together.
+``r_vec`` is the sightline from the UAV to the aircraft (eq. 1), ``t_a`` the aircraft's unit tangent,
+γ = Vu/Va (eq. 11).
 These are the geometry the DG evasion law (resolution/dg.py) is built on.
 """
 
@@ -14,27 +16,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import brentq
 
-
-def _ccw(v: np.ndarray) -> float:
-    """Counter-clockwise angle of a (north, east) vector in the (east, north) plane."""
-    return math.atan2(v[0], v[1])
-
-
-def rotate(v: np.ndarray, angle: float) -> np.ndarray:
-    """Rotate a (north, east) vector counter-clockwise (seen from above) by ``angle``."""
-    c, s = math.cos(angle), math.sin(angle)
-    n, e = v
-    return np.array([e * s + n * c, e * c - n * s])
+from ..angles import angle_between, rotate, wrap
 
 
 def unit(v: np.ndarray) -> np.ndarray:
     return v / np.linalg.norm(v)
-
-
-def angle_between(a: np.ndarray, b: np.ndarray) -> float:
-    """Signed angle from a to b (counter-clockwise positive), in (−π, π]."""
-    d = _ccw(b) - _ccw(a)
-    return math.atan2(math.sin(d), math.cos(d))
 
 
 @dataclass(frozen=True, slots=True)
@@ -148,7 +134,7 @@ def avoidance_triangle(g: Geometry, kappa_u: float, dm: float, theta_ms: float, 
     """Steps 2–3 of the AC algorithm: solve triangle MIU for the UAV on curvature κu, then θm of triangle TAM.
 
     M lies on the ``dm`` circle round the aircraft, ``theta_ms`` from the sightline back to the UAV
-    (counter-clockwise positive). The arc angle comes from the CC-style fixed point θcu = κu·su = γ·κu·dr/(dr/sa)
+    (clockwise positive). The arc angle comes from the CC-style fixed point θcu = κu·su = γ·κu·dr/(dr/sa)
     (eqs 18, 32). None when the triangle has no solution (no real root, or M not ahead in time).
     """
     # In plain floats: this runs tens of times per decision tick inside the AC search. Each operation is the one
@@ -156,12 +142,11 @@ def avoidance_triangle(g: Geometry, kappa_u: float, dm: float, theta_ms: float, 
     c, s = math.cos(theta_ms), math.sin(theta_ms)
     tsn, tse = float(g.t_s[0]), float(g.t_s[1])
     tan, tae = float(g.t_a[0]), float(g.t_a[1])
-    mn, me = -tse * s + -tsn * c, -tse * c - -tsn * s  # m̂: the sightline back to the UAV, turned by θms
+    mn, me = -tsn * c + tse * s, -tsn * s - tse * c  # m̂: the sightline back to the UAV, turned by θms
     un, ue = g.r_m * tsn + dm * mn, g.r_m * tse + dm * me  # U → M: length dr, direction td
     dr = _length(un, ue)
     tdn, tde = un / dr, ue / dr
-    d = math.atan2(tdn, tde) - math.atan2(tan, tae)
-    theta_ad = math.atan2(math.sin(d), math.cos(d))  # angle_between(ta, td)
+    theta_ad = wrap(math.atan2(tde, tdn) - math.atan2(tae, tan))  # angle_between(ta, td)
     sin2_ad = math.sin(theta_ad) ** 2
     theta, k = 0.0, math.nan
     for _ in range(max_iter):
@@ -185,7 +170,7 @@ def avoidance_triangle(g: Geometry, kappa_u: float, dm: float, theta_ms: float, 
     # Terminal triangle TAM: MT along the relative velocity at M (UAV tangent there minus ta/γ, |MT| = b of
     # eq. 22), MA the radius. Cosine rule (eq. 33), with the sides in metres so the angle is the triangle's.
     c, s = math.cos(theta / 2), math.sin(theta / 2)
-    rn, re = le * s + ln * c - tan / g.gamma, le * c - ln * s - tae / g.gamma
+    rn, re = ln * c - le * s - tan / g.gamma, ln * s + le * c - tae / g.gamma
     rel_len = _length(rn, re)
     mt = rel_len * dm
     an, ae = dm * mn + mt * (rn / rel_len), dm * me + mt * (re / rel_len)  # A → T
@@ -201,7 +186,7 @@ def _length(n: float, e: float) -> float:
 
 @dataclass(frozen=True, slots=True)
 class AvoidanceSolution:
-    side: str  # "cw" (M clockwise of the sightline, passing with the aircraft on the left) or "acw"
+    side: str  # "cw": the UAV turns clockwise (right), passing with the aircraft on its left; or "acw"
     theta_ms: float
     triangle: AvoidanceTriangle
     evaluations: int  # triangle solutions the search took
@@ -221,7 +206,7 @@ def avoidance_condition(g: Geometry, kappa_u: float, dm: float, side: str, start
     """
     if g.r_m <= dm:
         return None
-    sense = 1.0 if side == "cw" else -1.0
+    sense = -1.0 if side == "cw" else 1.0  # θms of M, in the side's own sense as in the paper's figures
 
     def tri(ms: float) -> AvoidanceTriangle | None:
         return avoidance_triangle(g, kappa_u, dm, sense * ms)
@@ -272,7 +257,7 @@ def _cos_m(t: AvoidanceTriangle | None) -> float:
 
 # -- avoidance on constant curvature, by the exact arc ---------------------------------------------------------
 def arc_positions(t_u: np.ndarray, speed: float, kappa: float, times: np.ndarray) -> np.ndarray:
-    """UAV positions (north, east) from the origin along a constant-curvature arc (κ > 0 counter-clockwise)."""
+    """UAV positions (north, east) from the origin along a constant-curvature arc (κ > 0 turns right)."""
     t_u = unit(np.asarray(t_u, float))
     if abs(kappa) < 1e-12:
         return np.outer(times, t_u * speed)
@@ -293,7 +278,7 @@ def curved_miss(r_vec, v_aircraft, t_u, speed: float, kappa: float, horizon_s: f
 
 def avoidance_curvature(r_vec, v_aircraft, t_u, speed: float, dm: float, kappa_max: float, turn: int,
                         tol_m: float = 0.05) -> float | None:
-    """The constant curvature (sign ``turn``: +1 left, −1 right) whose closest approach is exactly ``dm``.
+    """The constant curvature (sign ``turn``: +1 right, −1 left) whose closest approach is exactly ``dm``.
 
     The AC iteration of seed 000 adjusts the manoeuvre until the terminal geometry is perpendicular
     (θm = π/2, eq. 33) — the closest-approach condition — at the required distance. Here the same condition is

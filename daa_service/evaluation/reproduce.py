@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..angles import direction
 from ..geo import G
 from ..resolution.dg import AcEvasion, DgGuidance
 
@@ -28,7 +29,7 @@ def dg_case(v_uav: float = 50.0, v_int: float = 30.0, range_m: float = 200.0, mi
     p_u = np.array([0.0, 0.0])  # (north, east)
     p_a = np.array([v_uav * t_meet, v_int * t_meet])
     v_a = np.array([0.0, -v_int])
-    heading = math.pi / 2  # counter-clockwise from east: north
+    heading = 0.0  # north
     evasion = AcEvasion(DgGuidance(gain, G * math.tan(math.radians(max_bank_deg)) / v_uav ** 2),
                         design_kappa_per_m=design_curvature_per_m)
     rows = []
@@ -37,7 +38,7 @@ def dg_case(v_uav: float = 50.0, v_int: float = 30.0, range_m: float = 200.0, mi
         t = k * dt
         r_vec = p_a - p_u
         dist = float(np.hypot(*r_vec))
-        v_u = v_uav * np.array([math.sin(heading), math.cos(heading)])
+        v_u = v_uav * direction(heading)
         closing = float(r_vec @ (v_a - v_u)) < 0
         kappa = err = 0.0
         if active and dist < 1.05 * miss_m:

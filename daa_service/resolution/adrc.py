@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from ..angles import wrap
 from ..config import ResolutionConfig
 from ..model import Setpoint
 from .base import Encounter
@@ -85,7 +86,7 @@ class ExtendedStateObserver:
         beta1, beta2, alpha, delta = self.g.beta1, self.g.beta2, self.g.alpha, self.g.delta  # loop-invariant
         z1, z2 = self.z1, self.z2
         for _ in range(steps):
-            eps = math.atan2(math.sin(z1 - e), math.cos(z1 - e))
+            eps = wrap(z1 - e)
             dz1 = z2 + known - beta1 * eps + b * a_prev
             dz2 = -beta2 * fal(eps, alpha, delta)
             z1 += h * dz1

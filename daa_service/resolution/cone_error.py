@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..angles import heading_of, wrap
 from ..detection import cone
 
 B_MIN = 0.02  # |b| floor (1/(m/s)): b → 0 when Vrel ⟂ V, where the model gives no authority
@@ -42,10 +43,7 @@ def cone_error(d: np.ndarray, v_own: np.ndarray, v_ob: np.ndarray, safety_m: flo
     d, v_own, v_ob = (np.asarray(x, dtype=float)[:2] for x in (d, v_own, v_ob))
     v_rel = v_own - v_ob
     r = float(np.hypot(*d))
-    psi = math.atan2(v_own[1], v_own[0])
-    psi_ob = math.atan2(v_ob[1], v_ob[0])
-    psi_rel = math.atan2(v_rel[1], v_rel[0])
-    lam = math.atan2(d[1], d[0])
+    psi, psi_ob, psi_rel, lam = heading_of(v_own), heading_of(v_ob), heading_of(v_rel), heading_of(d)
     gamma_c = float(cone.half_angle(r, safety_m))
     if side is None:
         side = int(cone.avoidance_side(psi, psi_ob)) if np.hypot(*v_ob) > 0.5 else 1
@@ -53,7 +51,7 @@ def cone_error(d: np.ndarray, v_own: np.ndarray, v_ob: np.ndarray, safety_m: flo
         if not reachable(lam + side * gamma_c, v_ob, float(np.hypot(*v_own))) and \
                 reachable(lam - side * gamma_c, v_ob, float(np.hypot(*v_own))):
             side = -side
-    mu = cone.wrap(lam + side * gamma_c)
+    mu = wrap(lam + side * gamma_c)
     speed_rel = max(float(np.hypot(*v_rel)), 1e-6)
     b = math.cos(psi - psi_rel) / speed_rel
     if abs(b) < B_MIN:
@@ -65,4 +63,4 @@ def cone_error(d: np.ndarray, v_own: np.ndarray, v_ob: np.ndarray, safety_m: flo
     gamma_dot = 0.0 if r <= safety_m else -safety_m * r_dot / (r * r * math.cos(gamma_c))
     mu_dot = lam_dot + side * gamma_dot
     in_cone = bool(cone.collision_predicted(d[None], v_own[None], v_ob[None], safety_m)[0])
-    return ConeError(float(cone.wrap(psi_rel - mu)), b, -mu_dot, mu, side, r <= safety_m, in_cone)
+    return ConeError(float(wrap(psi_rel - mu)), b, -mu_dot, mu, side, r <= safety_m, in_cone)

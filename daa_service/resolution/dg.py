@@ -7,8 +7,8 @@ design curvature κu, the AC algorithm (detection/dg.avoidance_condition, eqs 30
 which the arc of curvature κu grazes the miss circle; κu is chosen so the manoeuvre starts on its solution. The
 guidance law steers the heading error θε = θ̂u − θu to zero with κ = (dθ̂u/dt + K·θε)/Vu, for which V = ½θε²
 has dV/dt = −K·θε² (eqs 35, 53–54); dθ̂u/dt, at fixed κu, is differentiated between calls (the digest's checked
-fallback to eqs 41–51). Angles are counter-clockwise in the (east, north) plane, as in detection/dg.py; κ > 0
-turns left.
+fallback to eqs 41–51). Angles are the project's (daa_service/angles.py): headings clockwise from north, κ > 0
+turns right.
 """
 
 from __future__ import annotations
@@ -19,16 +19,12 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import brentq
 
-from ..geo import G
+from ..angles import angle_between, direction, heading_of, rotate, wrap
 from ..config import ResolutionConfig
 from ..detection import dg
+from ..geo import G
 from ..model import Setpoint
 from .base import Encounter
-
-
-
-def wrap(a: float) -> float:
-    return math.atan2(math.sin(a), math.cos(a))
 
 
 def cad_tangents(r_vec: np.ndarray, v_aircraft: np.ndarray, speed_uav: float, dm: float) -> dict[str, np.ndarray]:
@@ -41,9 +37,9 @@ def cad_tangents(r_vec: np.ndarray, v_aircraft: np.ndarray, speed_uav: float, dm
     g = dg.geometry(r_vec, v_aircraft, speed_uav)
     theta_d = math.asin(dm / g.r_m)  # eq. (26)
     out = {}
-    for side, sign in (("cw", -1.0), ("acw", 1.0)):
-        t_d = dg.rotate(g.t_s, sign * theta_d)  # the relative path grazes the dm circle on this side
-        theta_ad = dg.angle_between(g.t_a, t_d)  # eq. (28)
+    for side, sign in (("cw", 1.0), ("acw", -1.0)):
+        t_d = rotate(g.t_s, sign * theta_d)  # the relative path grazes the dm circle on this side
+        theta_ad = angle_between(g.t_a, t_d)  # eq. (28)
         disc = g.gamma ** 2 - math.sin(theta_ad) ** 2
         if disc < 0:
             continue
@@ -67,7 +63,7 @@ class DgGuidance:
     _last_t: float | None = None
 
     def curvature(self, t_s: float, heading: float, speed: float, desired: float) -> tuple[float, float]:
-        """(κ, θε) for the current heading and the desired one (both counter-clockwise radians)."""
+        """(κ, θε) for the current heading and the desired one (radians, clockwise from north)."""
         rate = 0.0
         if self._last_desired is not None and self._last_t is not None and t_s > self._last_t:
             rate = wrap(desired - self._last_desired) / (t_s - self._last_t)
@@ -81,7 +77,7 @@ class DgGuidance:
         self._last_desired = self._last_t = None
 
 
-SIDE_TURN = {"acw": 1.0, "cw": -1.0}  # the turn (sign of κu) that goes with each side's solution
+SIDE_TURN = {"cw": 1.0, "acw": -1.0}  # the turn (sign of κu) that goes with each side's solution
 
 
 def needed_curvature(r_vec: np.ndarray, v_aircraft: np.ndarray, t_u: np.ndarray, speed_uav: float, dm: float,
@@ -96,7 +92,7 @@ def needed_curvature(r_vec: np.ndarray, v_aircraft: np.ndarray, t_u: np.ndarray,
 
     def short_of(k: float) -> float | None:  # > 0 while the solution still lies further into the turn
         sol = dg.avoidance_condition(g, sign * k, dm, side)
-        return None if sol is None or not sol.converged else sign * dg.angle_between(t_u, sol.triangle.t_u)
+        return None if sol is None or not sol.converged else sign * angle_between(t_u, sol.triangle.t_u)
 
     if (f0 := short_of(0.0)) is None or f0 <= 0:
         return 0.0
@@ -140,7 +136,7 @@ class AcEvasion:
     def curvature(self, t_s: float, r_vec: np.ndarray, v_aircraft: np.ndarray, heading: float, speed: float,
                   dm: float) -> tuple[float, float] | None:
         """(κ, θε), or None when neither side has a solution (inside ``dm``, or no course at this speed)."""
-        t_u = np.array([math.sin(heading), math.cos(heading)])
+        t_u = direction(heading)
         if float(np.hypot(*r_vec[:2])) <= dm:
             return None  # inside the miss circle (or right above or below): no course grazes it
         if self.side is None:
@@ -160,14 +156,14 @@ class AcEvasion:
                 return None
         self._theta_ms = sol.theta_ms
         t_hat = sol.triangle.t_u
-        return self.guidance.curvature(t_s, heading, speed, math.atan2(t_hat[0], t_hat[1]))
+        return self.guidance.curvature(t_s, heading, speed, heading_of(t_hat))
 
 
 def choose_side(tangents: dict[str, np.ndarray], heading: float) -> str | None:
     """The solution needing the smaller heading change."""
     if not tangents:
         return None
-    return min(tangents, key=lambda s: abs(wrap(math.atan2(tangents[s][0], tangents[s][1]) - heading)))
+    return min(tangents, key=lambda s: abs(wrap(heading_of(tangents[s]) - heading)))
 
 
 class DifferentialGeometry:
@@ -193,8 +189,7 @@ class DifferentialGeometry:
         cfg = self._cfg
         v_own = enc.own_velocity_mps[:2]
         speed = max(float(np.hypot(*v_own)), cfg.avoid_speed_mps)
-        heading = math.atan2(v_own[0], v_own[1]) if np.hypot(*v_own) > 0.5 else \
-            math.atan2(-enc.rel_position_m[0], -enc.rel_position_m[1])
+        heading = heading_of(v_own) if np.hypot(*v_own) > 0.5 else heading_of(-enc.rel_position_m[:2])
         self._evasion.guidance.kappa_max_per_m = G * math.tan(math.radians(cfg.max_bank_deg)) / speed ** 2
         out = self._evasion.curvature(now_s, enc.rel_position_m[:2], enc.intruder_velocity_mps[:2], heading, speed,
                                       cfg.required_miss_m)
@@ -205,5 +200,5 @@ class DifferentialGeometry:
             return self._fallback.resolve(now_s, enc)
         kappa, _ = out
         new_heading = heading + kappa * speed * 1.0  # one second of the commanded curvature
-        vn, ve = speed * math.sin(new_heading), speed * math.cos(new_heading)
+        vn, ve = speed * math.cos(new_heading), speed * math.sin(new_heading)
         return Setpoint(vn, ve, 0.0, yaw_rad=math.atan2(ve, vn))

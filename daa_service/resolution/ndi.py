@@ -10,8 +10,9 @@ import math
 
 import numpy as np
 
-from ..geo import G
+from ..angles import heading_of
 from ..config import ResolutionConfig
+from ..geo import G
 from ..model import Setpoint
 from .base import Encounter
 from .cone_error import cone_error
@@ -27,7 +28,7 @@ def lateral_to_setpoint(v_own: np.ndarray, a: float, min_speed: float,
                         horizon_s: float = SETPOINT_HORIZON_S) -> Setpoint:
     """Lateral acceleration (positive right) → the velocity ``horizon_s`` along the turned course."""
     speed = max(float(np.hypot(v_own[0], v_own[1])), min_speed)
-    psi = math.atan2(v_own[1], v_own[0]) if np.hypot(v_own[0], v_own[1]) > 0.5 else 0.0
+    psi = heading_of(v_own) if np.hypot(v_own[0], v_own[1]) > 0.5 else 0.0
     psi += a / speed * horizon_s
     vn, ve = speed * math.cos(psi), speed * math.sin(psi)
     return Setpoint(vn, ve, 0.0, yaw_rad=math.atan2(ve, vn))
