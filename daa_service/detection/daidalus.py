@@ -18,13 +18,15 @@ from pathlib import Path
 
 import numpy as np
 
+from ..geo import G
+
 UNITS = {  # to SI
     "m": 1.0, "meter": 1.0, "km": 1000.0, "ft": 0.3048, "nmi": 1852.0, "nm": 1852.0, "NM": 1852.0, "mi": 1609.344,
     "s": 1.0, "sec": 1.0, "min": 60.0, "h": 3600.0, "hr": 3600.0, "ms": 1e-3,
     "knot": 1852.0 / 3600.0, "kn": 1852.0 / 3600.0, "kts": 1852.0 / 3600.0, "m/s": 1.0, "fpm": 0.3048 / 60.0,
     "ft/min": 0.3048 / 60.0, "nmi/s": 1852.0, "ft/s": 0.3048, "km/h": 1000.0 / 3600.0, "mph": 1609.344 / 3600.0,
     "deg": 1.0, "rad": 180.0 / math.pi,  # angles are kept in degrees
-    "m/s^2": 1.0, "G": 9.80665, "deg/s": 1.0,
+    "m/s^2": 1.0, "G": G, "deg/s": 1.0,
     "none": 1.0, "unitless": 1.0, "unspecified": 1.0, "": 1.0,
 }
 

@@ -16,6 +16,8 @@ from importlib import resources
 
 import numpy as np
 
+from ..angles import wrap
+
 
 @dataclass(frozen=True, slots=True)
 class Response:
@@ -102,7 +104,7 @@ class VelocityLoop:
             self._active = self._queue.popleft()[1]
         s.pos, s.vel, s.acc = accelerate(s.pos, s.vel, s.acc, self._active, r, dt)
         if yaw_target_rad is not None:
-            diff = (yaw_target_rad - s.yaw_rad + math.pi) % (2 * math.pi) - math.pi
+            diff = wrap(yaw_target_rad - s.yaw_rad)
             s.yaw_rad = (s.yaw_rad + max(-r.yaw_rate_radps * dt, min(r.yaw_rate_radps * dt, diff))) % (2 * math.pi)
         self._t = t_s
         return s

@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import geo
+from ..angles import wrap
 from ..clock import Clock, Ticker
 from ..link import outbound, tlog
 from ..link.codec import MavCodec
@@ -274,8 +275,8 @@ class FakeVehicle:
             # Tilt that produces the current acceleration (small-angle, yaw-rotated).
             c, sn = math.cos(s.yaw_rad), math.sin(s.yaw_rad)
             fwd, right = s.acc[0] * c + s.acc[1] * sn, -s.acc[0] * sn + s.acc[1] * c
-            return mav.attitude_encode(self._boot_ms(), math.atan2(right, 9.81), -math.atan2(fwd, 9.81),
-                                       (s.yaw_rad + math.pi) % (2 * math.pi) - math.pi, 0, 0, 0)
+            return mav.attitude_encode(self._boot_ms(), math.atan2(right, geo.G), -math.atan2(fwd, geo.G),
+                                       wrap(s.yaw_rad), 0, 0, 0)
         if name == "VFR_HUD":
             return mav.vfr_hud_encode(float(np.hypot(*s.vel[:2])), float(np.hypot(*s.vel[:2])),
                                       int(math.degrees(s.yaw_rad)) % 360, 50 if self.armed else 0,
