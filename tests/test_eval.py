@@ -171,6 +171,30 @@ def test_a_head_on_is_resolved_and_the_mission_resumes(cfg, law):
     assert row["max_lateral_deviation_m"] > 100 and row["extra_path_m"] > 0
 
 
+def _flown(enc: E.Encounter, east_offset_m: float):
+    """A hand-made flight: the nominal path shifted sideways (what an escape would leave)."""
+    from daa_service.evaluation.closed_loop import Flight
+
+    own = enc.ownship
+    pos = own.pos_m + np.array([0.0, east_offset_m, 0.0])
+    k = len(own.t_s)
+    return Flight(own.t_s, pos, own.vel_mps, np.zeros(k, bool), np.full(k, AVOID_LEVEL), 1, None, None, [])
+
+
+def test_events_are_told_apart_as_induced_or_unresolved():
+    collision, clear = _head_on(), _head_on(hmd=1000.0)
+    unresolved = evaluate.flight_row(collision, "x", _flown(collision, 0.0), AVOID_LEVEL,
+                                     evaluate.unequipped_metrics(collision))
+    assert unresolved["nmac"] and unresolved["nmac_unresolved"] and not unresolved["nmac_induced"]
+    assert not unresolved["lowc_induced"]
+    induced = evaluate.flight_row(clear, "x", _flown(clear, 1000.0), AVOID_LEVEL, evaluate.unequipped_metrics(clear))
+    assert induced["nmac_induced"] and induced["lowc_induced"] and not induced["nmac_unresolved"]
+    assert induced["unnecessary_alert"]
+    summary = evaluate.summarise([unresolved, induced], "x")
+    assert (summary["nmac_induced"], summary["nmac_unresolved"], summary["lowc_induced"]) == (1, 1, 1)
+    assert summary["unnecessary_alert_rate"] == 1.0  # the one encounter kept clear unequipped was alerted
+
+
 def test_traffic_that_never_comes_near_leaves_the_mission_alone(cfg):
     enc = _head_on(hmd=5000.0)
     flight = fly_equipped(enc, cfg, LoopSpec(), np.random.default_rng(1))
@@ -193,7 +217,7 @@ def test_eval_command_writes_summary_csv_and_plots(encounter_dir, tmp_path, caps
     summary = json.loads(capsys.readouterr().out)
     for key in ("encounters", "law", "nmac_equipped", "nmac_unequipped", "lowc_equipped", "lowc_unequipped",
                 "risk_ratio_nmac", "risk_ratio_lowc", "unnecessary_alerts", "mean_max_lateral_deviation_m",
-                "encounters_per_s"):
+                "encounters_per_s", "unnecessary_alert_rate", "nmac_induced", "nmac_unresolved", "lowc_induced"):
         assert key in summary
     assert summary["encounters"] == 6 and summary["law"] == "perpendicular" and summary["encounters_per_s"] > 0
     assert [r["law"] for r in summary["rows"]] == ["unequipped", "perpendicular"]

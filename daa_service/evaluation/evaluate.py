@@ -81,6 +81,9 @@ def flight_row(enc: Encounter, law: str, flight: Flight, avoid_level: int, unequ
         "min_horizontal_m": m.min_horizontal_m, "vertical_at_min_m": m.vertical_at_min_m,
         "min_slant_m": m.min_slant_m, "nmac": m.nmac, "lowc_suas": m.lowc_suas, "lowc_dwc": m.lowc_dwc,
         "alerted": alerted, "takeovers": flight.takeovers, "unnecessary_alert": alerted and not unequipped.lowc_suas,
+        # an event the unequipped flight did not have was made by the avoidance; one it had was not resolved
+        "nmac_induced": m.nmac and not unequipped.nmac, "nmac_unresolved": m.nmac and unequipped.nmac,
+        "lowc_induced": m.lowc_suas and not unequipped.lowc_suas,
         "max_lateral_deviation_m": metrics.max_lateral_deviation(flight.pos_m, enc.ownship.pos_m),
         "extra_path_m": metrics.extra_path_m(flight.pos_m, nominal_pos),
         "time_to_rejoin_s": rejoin,
@@ -145,6 +148,9 @@ def summarise(rows: list[dict], law: str, seed: int = 0) -> dict:
         "nmac_equipped": int(_col(mine, "nmac").sum()), "nmac_unequipped": int(_col(mine, "unequipped_nmac").sum()),
         "lowc_equipped": int(_col(mine, "lowc_suas").sum()),
         "lowc_unequipped": int(_col(mine, "unequipped_lowc_suas").sum()),
+        "nmac_induced": int(_col(mine, "nmac_induced").sum()),
+        "nmac_unresolved": int(_col(mine, "nmac_unresolved").sum()),
+        "lowc_induced": int(_col(mine, "lowc_induced").sum()),
         "lowc_dwc_equipped": int(_col(mine, "lowc_dwc").sum()),
         "lowc_dwc_unequipped": int(_col(mine, "unequipped_lowc_dwc").sum()),
         "risk_ratio_nmac": _finite(nmac_rr.value), "risk_ratio_lowc": _finite(lowc_rr.value),
@@ -152,7 +158,7 @@ def summarise(rows: list[dict], law: str, seed: int = 0) -> dict:
         "risk_ratios": {"nmac": rr(nmac_rr), "lowc_suas": rr(lowc_rr), "lowc_dwc": rr(dwc_rr)},
         "alerts": int(alerted.sum()), "alert_rate": weighted_rate(alerted),
         "unnecessary_alerts": int(unnecessary.sum()),
-        "unnecessary_alert_rate": weighted_rate(alerted, clear_unequipped),
+        "unnecessary_alert_rate": _finite(weighted_rate(alerted, clear_unequipped)),
         "mean_max_lateral_deviation_m": float(dev[alerted].mean()) if alerted.any() else 0.0,
         "mean_extra_path_m": float(_col(mine, "extra_path_m")[alerted].mean()) if alerted.any() else 0.0,
         "mean_time_to_rejoin_s": _finite(float(np.nanmean(rejoin))) if np.isfinite(rejoin).any() else None,
@@ -275,8 +281,9 @@ def evaluate(paths: Iterable[str | Path], laws: Sequence[str], cfg: Config, out:
     }
     best = summary["rows"][1]
     summary.update({k: best[k] for k in ("nmac_equipped", "nmac_unequipped", "lowc_equipped", "lowc_unequipped",
-                                         "risk_ratio_nmac", "risk_ratio_lowc", "unnecessary_alerts",
-                                         "mean_max_lateral_deviation_m")})
+                                         "risk_ratio_nmac", "risk_ratio_lowc", "risk_ratios", "unnecessary_alerts",
+                                         "unnecessary_alert_rate", "nmac_induced", "nmac_unresolved",
+                                         "lowc_induced", "mean_max_lateral_deviation_m")})
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         write_csv(rows, out / "encounters.csv")
@@ -289,20 +296,26 @@ def evaluate(paths: Iterable[str | Path], laws: Sequence[str], cfg: Config, out:
 
 
 def table(summary: dict) -> str:
-    head = f"{'law':<14}{'NMAC':>6}{'LoWC':>6}{'DWC':>6}{'RR NMAC':>10}{'RR LoWC':>10}{'alerts':>8}" \
-           f"{'unneeded':>10}{'lat dev m':>11}"
+    """NMAC and LoWC as counts (induced: the unequipped flight had none), risk ratios with their 95 % intervals,
+    alerts, unnecessary alerts (and their rate among the encounters the unequipped flight kept well clear)."""
+    head = f"{'law':<14}{'NMAC':>5}{'ind':>4}{'LoWC':>6}{'ind':>5}{'DWC':>6}   {'RR NMAC [95% CI]':<22}" \
+           f"{'RR LoWC [95% CI]':<22}{'alerts':>6}{'unneeded':>14}{'lat dev m':>10}"
     lines = [head, "-" * len(head)]
     for r in summary["rows"]:
         if r["law"] == UNEQUIPPED:
-            lines.append(f"{r['law']:<14}{r['nmac_unequipped']:>6}{r['lowc_unequipped']:>6}"
-                         f"{r['lowc_dwc_unequipped']:>6}{1.0:>10.3f}{1.0:>10.3f}")
+            lines.append(f"{r['law']:<14}{r['nmac_unequipped']:>5}{'':>4}{r['lowc_unequipped']:>6}{'':>5}"
+                         f"{r['lowc_dwc_unequipped']:>6}   {1.0:<22.3f}{1.0:<22.3f}")
             continue
 
-        def fmt(x):
-            return f"{x:>10.3f}" if x is not None else f"{'n/a':>10}"
-        lines.append(f"{r['law']:<14}{r['nmac_equipped']:>6}{r['lowc_equipped']:>6}{r['lowc_dwc_equipped']:>6}"
-                     f"{fmt(r['risk_ratio_nmac'])}{fmt(r['risk_ratio_lowc'])}{r['alerts']:>8}"
-                     f"{r['unnecessary_alerts']:>10}{r['mean_max_lateral_deviation_m']:>11.0f}")
+        def rr(key: str) -> str:
+            v, (lo, hi) = r["risk_ratios"][key]["value"], r["risk_ratios"][key]["ci95"]
+            f = (lambda x: "n/a" if x is None else f"{x:.3f}")
+            return f"{f(v)} [{f(lo)}, {f(hi)}]"
+        rate = r["unnecessary_alert_rate"]
+        unneeded = f"{r['unnecessary_alerts']} ({'n/a' if rate is None else f'{rate:.2f}'})"
+        lines.append(f"{r['law']:<14}{r['nmac_equipped']:>5}{r['nmac_induced']:>4}{r['lowc_equipped']:>6}"
+                     f"{r['lowc_induced']:>5}{r['lowc_dwc_equipped']:>6}   {rr('nmac'):<22}{rr('lowc_suas'):<22}"
+                     f"{r['alerts']:>6}{unneeded:>14}{r['mean_max_lateral_deviation_m']:>10.0f}")
     lines.append(f"{summary['encounters']} encounters × {len(summary['laws'])} laws in {summary['wall_s']:.1f} s on "
                  f"{summary['workers']} worker(s): {summary['encounters_per_s']:.1f} encounters/s per core")
     return "\n".join(lines)
