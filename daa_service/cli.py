@@ -123,7 +123,12 @@ def cmd_eval(args: argparse.Namespace) -> int:
     from .evaluation import encounters, evaluate
     from .evaluation.closed_loop import LoopSpec
 
-    if args.law == "all":  # every law of ours, and BlueSky's MVP as a reference row when it is installed
+    # A config file is taken as it is; without one, the embedded default, exactly as the service ships it.
+    cfg = settings.load(args.config)
+    cfg = config_mod.replace(cfg, status={"enabled": False})
+    if args.law is None:
+        laws = [cfg.resolution.law]
+    elif args.law == "all":  # every law of ours, and BlueSky's MVP as a reference row when it is installed
         laws = list(OUR_LAWS) + ([BLUESKY] if available() else [])
     else:
         laws = [x.strip() for x in args.law.split(",") if x.strip()]
@@ -135,9 +140,6 @@ def cmd_eval(args: argparse.Namespace) -> int:
     if not paths:
         print("daa-service: no .daa encounter files given", file=sys.stderr)
         return 2
-    # A config file is taken as it is; without one, the embedded default with the evaluation's settings.
-    cfg = settings.load(args.config) if args.config else evaluate.eval_config(settings.load())
-    cfg = config_mod.replace(cfg, status={"enabled": False})
     loop = LoopSpec(tick_hz=args.tick_hz) if args.tick_hz else LoopSpec()
     report = evaluate.evaluate(paths, laws, cfg, Path(args.out), loop, workers=args.workers,
                                scheduler=args.scheduler, seed=args.seed, progress=not args.json,
@@ -231,8 +233,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("eval", help="closed-loop evaluation over encounters: risk ratios, CSV, plots")
     p.add_argument("encounters", nargs="+", help=".daa files or directories of them")
-    p.add_argument("--law", default="all",
-                   help="a law, a comma-separated list, or all (default; adds bluesky_mvp if BlueSky is installed)")
+    p.add_argument("--law", help="a law, a comma-separated list, or all (every law, and bluesky_mvp if BlueSky is "
+                                 "installed); default: the configuration's law")
     p.add_argument("--out", default="eval", help="directory for summary.json, encounters.csv and the plots")
     p.add_argument("--workers", type=int, help="local processes (default: one per core)")
     p.add_argument("--scheduler", help="a Dask distributed scheduler, tcp://HOST:PORT")
@@ -240,8 +242,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tick-hz", type=float, help="decision tick in fast time (default 2)")
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
-    p.add_argument("--config", help="TOML config, used as it is (default: the embedded default with sUAS "
-                                    "alerting from its corrective level, a 700 m aim and vertical escape)")
+    p.add_argument("--config", help=f"TOML config, used as it is (default: ${config_mod.CONFIG_ENV} or the embedded "
+                                    "default, configs/default.toml: what the service ships)")
     p.set_defaults(func=cmd_eval)
 
     p = sub.add_parser("bench", help="benchmarks that print numbers")

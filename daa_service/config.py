@@ -137,7 +137,7 @@ class TrackingConfig:
 class DetectionConfig:
     # "cylinder" (straight-line CPA into the protection cylinder below), an alerting preset ("sUAS",
     # "DO_365A", "DO_365B") or the path of a DAIDALUS .conf file.
-    alerter: str = "cylinder"
+    alerter: str = "sUAS"
     avoid_at_level: int = 0  # alert level that starts avoidance; 0: the alerter's corrective level
     lookahead_s: float = 30.0
     horizontal_protection_m: float = 150.0
@@ -153,16 +153,18 @@ class DetectionConfig:
 
 @dataclass(frozen=True, slots=True)
 class ResolutionConfig:
-    law: str = "perpendicular"
+    law: str = "perpendicular"  # the best measured (docs/EVALUATION.md); a seed law once it beats it
     avoid_speed_mps: float = 10.0  # ArduPilot flies its perpendicular escape at WPNAV_SPEED
-    vertical_escape: bool = False  # climb/descend away from the threat as well as the law's turn
+    vertical_escape: bool = True  # climb/descend away from the threat as well as the law's turn
     climb_speed_mps: float = 2.5
     descent_speed_mps: float = 1.5
     min_alt_rel_m: float = 10.0
     max_alt_rel_m: float = 120.0
     # De-escalate only after the conflict has stayed clear this long (asymmetric hysteresis).
     clear_hold_s: float = 3.0
-    required_miss_m: float = 200.0  # the closest approach the geometric laws aim for (dg)
+    required_miss_m: float = 0.0  # 0: aim at the volume plus margins (resolution/aim.py); more raises the aim
+    aim_z_score: float = 2.0  # the aim's margin: this many σ of the threat track's position at closest approach
+    response_time_s: float = 0.57  # GUIDED response: the fitted model's dead time + velocity time constant
     dg_gain_per_s: float = 1.0  # K of the DG Lyapunov heading law
     dg_course: str = "arc"  # "arc": the AC constant-curvature evasion (seed 000 §4–5); "straight": the CAD course
     max_bank_deg: float = 35.0  # coordinated-turn limit: κmax = g·tan φmax / V²
@@ -312,7 +314,8 @@ _RANGES: dict[str, tuple[float, float, bool]] = {
     "resolution.avoid_speed_mps": (0.0, 400.0, True), "resolution.climb_speed_mps": (0.0, 100.0, True),
     "resolution.descent_speed_mps": (0.0, 100.0, True), "resolution.min_alt_rel_m": (-1000.0, 100_000.0, False),
     "resolution.max_alt_rel_m": (-1000.0, 100_000.0, False), "resolution.clear_hold_s": (0.0, 600.0, False),
-    "resolution.required_miss_m": (0.0, 1e5, True), "resolution.dg_gain_per_s": (0.0, 100.0, True),
+    "resolution.required_miss_m": (0.0, 1e5, False), "resolution.aim_z_score": (0.0, 10.0, False),
+    "resolution.response_time_s": (0.0, 30.0, False), "resolution.dg_gain_per_s": (0.0, 100.0, True),
     "resolution.max_bank_deg": (0.0, 80.0, True), "resolution.cone_gain_per_s": (0.0, 100.0, True),
     "resolution.max_speed_mps": (0.0, 400.0, True),
     "commander.ownship_max_age_s": (0.0, 60.0, True), "commander.heartbeat_timeout_s": (0.0, 60.0, True),

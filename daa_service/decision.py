@@ -19,6 +19,7 @@ from .detection.detector import Assessment, Detector, make_detector
 from . import guidance
 from .model import Advisory, OwnshipState, Setpoint, Threat, ThreatLevel
 from .resolution import Encounter, Law, make_law
+from .resolution.aim import aim_miss_m
 from .tracking.manager import TrackView
 
 
@@ -130,6 +131,7 @@ class Decider:
         self._clear_since: float | None = None
         self._active_key: str | None = None
         self._last_advisory: Advisory | None = None
+        self._aim_m = 0.0
 
     @property
     def avoiding(self) -> bool:
@@ -141,6 +143,7 @@ class Decider:
         self._clear_since = None
         self._active_key = None
         self._last_advisory = None
+        self._aim_m = 0.0
 
     @property
     def resume_velocity(self) -> np.ndarray | None:
@@ -190,12 +193,25 @@ class Decider:
             top = next(t for t in ranked if t.key == self._active_key)
         if top.key != self._active_key and self._active_key is not None:
             self.law.reset()  # a different threat: the law's side, observer and κu were for the other one
+            self._aim_m = 0.0
         self._active_key = top.key
         i = index[top.key]
-        enc = Encounter(snap.rel_position_m[i], snap.velocity_mps[i], own_v, snap.ownship.alt_rel_m)
+        enc = Encounter(snap.rel_position_m[i], snap.velocity_mps[i], own_v, snap.ownship.alt_rel_m,
+                        self._aim(snap, i, top.time_to_cpa_s))
         setpoint, note = self._arbitrate(snap, i, self.law.resolve(now, enc), a.avoid_level)
         self._last_advisory = Advisory(self.law.name, setpoint, top, reason + note)
         return Decision(now, ranked, self._last_advisory, True, reason + note, bool(conflict.any()))
+
+    def _aim(self, snap: Snapshot, i: int, t_cpa_s: float) -> float:
+        """The miss the law aims for against pair ``i`` this tick: the volume plus the track's and the vehicle's
+        margins (resolution/aim.py). It only grows during one manoeuvre: the margin shrinks as the CPA nears, and a
+        law that relaxed with it would give back the distance it had opened."""
+        pos_cov = snap.position_cov[i] if snap.position_cov is not None else None
+        vel_cov = snap.velocity_cov[i] if snap.velocity_cov is not None else None
+        speed = float(np.hypot(*snap.own_velocity_mps[:2]))
+        aim = aim_miss_m(self._res, self.detector.volume_horizontal_m, speed, t_cpa_s, pos_cov, vel_cov)
+        self._aim_m = max(self._aim_m, aim)
+        return self._aim_m
 
     def _arbitrate(self, snap: Snapshot, i: int, request: Setpoint, avoid_level: int) -> tuple[Setpoint, str]:
         """The law resolves the most urgent threat ``i`` (over time: its first step need not clear it yet). Accept
@@ -214,8 +230,9 @@ class Decider:
             level = Setpoint(own.vn_mps, own.ve_mps, vertical.vd_mps, request.yaw_rad)
             candidates.append((" → vertical escape only", level))
         best, best_score = None, None
+        cruise = float(np.hypot(*self._resume_velocity[:2]))  # the speed the mission flies: not slowed to escape
         for note, cand in candidates:
-            sp = guidance.limit(cand, snap.own_velocity_mps, own.alt_rel_m, self._res)
+            sp = guidance.limit(cand, snap.own_velocity_mps, own.alt_rel_m, self._res, cruise)
             v = np.array([sp.vn_mps, sp.ve_mps, sp.vd_mps])
             others = np.arange(len(snap.keys)) != i
             levels = self.detector.geometry(snap.rel_position_m[others], snap.velocity_mps[others] - v).levels \

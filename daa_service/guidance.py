@@ -1,6 +1,6 @@
 """Guidance: a law's velocity request made flyable within the vehicle's limits. Pure.
 
-Limits: horizontal speed in [avoid speed, max speed]; heading change per step bounded by the coordinated-turn
+Limits: horizontal speed in [max(avoid speed, cruise), max(max speed, cruise)]; heading change per step bounded by the coordinated-turn
 rate ψ̇ = g·tan φmax / V over the setpoint horizon; acceleration toward the request bounded; climb and descent
 rates; the altitude floor and ceiling (no descent below the floor, no climb above the ceiling). Returning to the
 route is the commander's hand-back to AUTO, which resumes the mission at its current item.
@@ -20,12 +20,16 @@ from .model import Setpoint
 HORIZON_S = 0.5  # the setpoint looks this far ahead (matches the velocity loop's response)
 
 
-def limit(request: Setpoint, own_velocity: np.ndarray, own_alt_rel_m: float, cfg: ResolutionConfig) -> Setpoint:
+def limit(request: Setpoint, own_velocity: np.ndarray, own_alt_rel_m: float, cfg: ResolutionConfig,
+          cruise_mps: float = 0.0) -> Setpoint:
+    """``cruise_mps``: the speed the mission flew at take-over. The escape keeps at least that speed (slowing
+    down only waits for the threat), and a vehicle that cruised faster than ``max_speed_mps`` has shown it can."""
     v_now = np.asarray(own_velocity, dtype=float)
     speed_now = float(np.hypot(v_now[0], v_now[1]))
     req_h = np.array([request.vn_mps, request.ve_mps])
     speed = float(np.hypot(*req_h))
-    speed = min(max(speed, cfg.avoid_speed_mps), cfg.max_speed_mps)
+    top = max(cfg.max_speed_mps, cruise_mps)
+    speed = min(max(speed, cfg.avoid_speed_mps, cruise_mps), top)
     want = heading_of(req_h) if np.hypot(*req_h) > 1e-6 else heading_of(v_now)
     if speed_now > 1.0:
         have = heading_of(v_now)

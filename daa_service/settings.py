@@ -13,12 +13,15 @@ from .config import Config
 from .detection import detector
 from .link import connstr, mav, signing
 from . import resolution
+from .resolution import aim
 from .status import bus
 
 
 def check(cfg: Config, source: str) -> Config:
     resolution.check(cfg.resolution, source)
     detector.check(cfg.detection, source)
+    det = detector.make_detector(cfg.detection)
+    aim.check(cfg.resolution, det.volume_horizontal_m, det.volume, source)
     connstr.check(cfg.links, source)
     mav.check(cfg.commander, source)
     bus.check(cfg.status, source)

@@ -69,7 +69,8 @@ def test_head_on_kinematic_encounter_is_resolved_at_the_safety_distance(law_cls)
         vu = v * np.array([math.cos(psi), math.sin(psi)])
         d = po - pu
         if float(d @ (vo - vu)) < 0:
-            a = law.lateral_accel(k * dt, d, vu, vo) if isinstance(law, AdrcCone) else law.lateral_accel(d, vu, vo)
+            a = law.lateral_accel(k * dt, d, vu, vo, 200.0) if isinstance(law, AdrcCone) else \
+                law.lateral_accel(d, vu, vo, 200.0)
             psi += a / v * dt
         pu, po = pu + vu * dt, po + vo * dt
         dmin = min(dmin, float(np.hypot(*(po - pu))))

@@ -9,6 +9,12 @@ from daa_service.pipeline import decide
 from daa_service.tracking.dead_reckoning import DeadReckoning
 from daa_service.model import AltitudeType, OwnshipState, TrafficReport, TrafficSource
 
+CYL = DetectionConfig(alerter="cylinder")  # the decider's mechanics on the baseline's simple geometry
+
+
+def RES(**kw) -> ResolutionConfig:
+    return ResolutionConfig(**({"vertical_escape": False} | kw))  # level escapes, unless a test asks
+
 
 def own(t, vn=5.0, ve=0.0):
     return OwnshipState(t, 51.5, -0.1, 80.0, 30.0, vn, ve, 0.0, None)
@@ -19,7 +25,7 @@ def snap(t, rel, v_int, vn=5.0, ve=0.0):
 
 
 def test_escalates_on_the_first_conflicting_tick():
-    d = Decider(DetectionConfig(), ResolutionConfig())
+    d = Decider(CYL, RES())
     assert decide(d, snap(0.0, [2000, 0, 0], [-15, 0, 0])).advisory is None  # CPA beyond the 30 s lookahead
     dec = decide(d, snap(0.1, [500, 0, 0], [-15, 0, 0]))
     assert dec.advisory is not None and dec.avoiding
@@ -27,8 +33,8 @@ def test_escalates_on_the_first_conflicting_tick():
 
 
 def test_holds_while_the_resume_velocity_would_still_conflict_then_releases_after_the_hold():
-    res = ResolutionConfig(clear_hold_s=3.0)
-    d = Decider(DetectionConfig(), res)
+    res = RES(clear_hold_s=3.0)
+    d = Decider(CYL, res)
     decide(d, snap(0.0, [500, 0, 0], [-15, 0, 0]))
     # Now flying east at 6 m/s, 100 m off the intruder's line: the current velocity is conflict-free,
     # but resuming north would still meet it → keep avoiding.
@@ -43,7 +49,7 @@ def test_holds_while_the_resume_velocity_would_still_conflict_then_releases_afte
 
 
 def test_a_new_conflict_during_the_hold_restarts_it():
-    d = Decider(DetectionConfig(), ResolutionConfig(clear_hold_s=3.0))
+    d = Decider(CYL, RES(clear_hold_s=3.0))
     decide(d, snap(0.0, [500, 0, 0], [-15, 0, 0]))
     decide(d, snap(1.0, [-300, -250, 0], [-15, 0, 0], vn=0.0, ve=6.0))
     decide(d, snap(3.0, [400, 0, 0], [-15, 0, 0], vn=0.0, ve=6.0))  # conflict again
@@ -53,7 +59,7 @@ def test_a_new_conflict_during_the_hold_restarts_it():
 
 
 def test_a_track_lost_mid_manoeuvre_holds_the_last_escape_then_hands_back():
-    d = Decider(DetectionConfig(), ResolutionConfig(clear_hold_s=3.0))
+    d = Decider(CYL, RES(clear_hold_s=3.0))
     first = decide(d, snap(0.0, [500, 0, 0], [-15, 0, 0])).advisory
     empty = Snapshot(1.0, own(1.0), (), (), np.zeros((0, 3)), np.zeros((0, 3)))
     dec = decide(d, empty)
@@ -64,7 +70,7 @@ def test_a_track_lost_mid_manoeuvre_holds_the_last_escape_then_hands_back():
 
 
 def test_most_urgent_threat_first():
-    d = Decider(DetectionConfig(), ResolutionConfig())
+    d = Decider(CYL, RES())
     s = Snapshot(0.0, own(0.0), ("far", "near", "none"), (1, 2, 3),
                  np.array([[550, 0, 0], [200, 0, 0], [0, 3000, 0]], float),
                  np.array([[-15, 0, 0], [-15, 0, 0], [0, 10, 0]], float))
@@ -89,7 +95,7 @@ def test_without_tracking_reports_are_dead_reckoned_to_now_and_dropped_when_sile
 def test_arbiter_refuses_a_manoeuvre_that_conflicts_with_another_intruder():
     from daa_service.config import ResolutionConfig as RC
 
-    d = Decider(DetectionConfig(), RC(vertical_escape=False))
+    d = Decider(CYL, RC(vertical_escape=False))
     # Head-on threat ahead (5 m below); the perpendicular law turns right — toward a second aircraft that is
     # clear of our present course but not of the turn. Climbing away from the first clears the second too.
     s = Snapshot(0.0, own(0.0), ("ahead", "east"), (1, 2), np.array([[500, 0, 5], [60, 170, 0]], float),
@@ -105,10 +111,10 @@ def test_arbiter_refuses_a_manoeuvre_that_conflicts_with_another_intruder():
 def test_configured_vertical_escape_goes_with_every_laws_turn(law):
     from daa_service.config import ResolutionConfig as RC
 
-    d = Decider(DetectionConfig(), RC(law=law, vertical_escape=True))
+    d = Decider(CYL, RC(law=law, vertical_escape=True))
     dec = decide(d, snap(0.0, [500, 0, -5], [-15, 0, 0]))  # threat ahead, 5 m above: descend
     assert dec.advisory is not None and dec.advisory.setpoint.vd_mps > 0.0
-    level = decide(Decider(DetectionConfig(), RC(law=law, vertical_escape=False)), snap(0.0, [500, 0, -5], [-15, 0, 0]))
+    level = decide(Decider(CYL, RC(law=law, vertical_escape=False)), snap(0.0, [500, 0, -5], [-15, 0, 0]))
     assert level.advisory.setpoint.vd_mps == 0.0
 
 

@@ -20,7 +20,8 @@ def snap(t, rel, v_int, key="icao:A", vn=10.0):
 
 
 def test_make_detector_from_config():
-    assert isinstance(make_detector(DetectionConfig()), CylinderDetector)
+    assert isinstance(make_detector(DetectionConfig(alerter="cylinder")), CylinderDetector)
+    assert make_detector(DetectionConfig()).name == "sUAS"  # the default: the small-UAS well clear
     det = make_detector(SUAS)
     assert isinstance(det, AlerterDetector) and det.name == "sUAS" and det.avoid_level == 2
     assert make_detector(DetectionConfig(alerter="DO_365A", avoid_at_level=3)).avoid_level == 3

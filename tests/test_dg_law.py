@@ -98,7 +98,7 @@ def test_every_law_steers_clear_of_a_hovering_drone(name):
     for k in range(900):
         rel = hover - own
         if float(rel @ -vel) < 0 and np.hypot(*rel) < 400.0:  # closing and near: the law flies
-            sp = law.resolve(k * dt, Encounter(np.r_[rel, 0.0], np.zeros(3), np.r_[vel, 0.0], 50.0))
+            sp = law.resolve(k * dt, Encounter(np.r_[rel, 0.0], np.zeros(3), np.r_[vel, 0.0], 50.0, 100.0))
             vel = np.array([sp.vn_mps, sp.ve_mps])
             assert np.all(np.isfinite(vel))
         own = own + vel * dt
@@ -123,5 +123,5 @@ def test_every_law_answers_any_geometry_with_a_finite_setpoint(rel, v_int, v_own
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # a 0/0 on the way is a bug even when the answer comes out finite
         for t in (0.0, 0.5, 1.0):
-            sp = law.resolve(t, Encounter(np.array(rel), np.array(v_int), np.array(v_own), 50.0))
+            sp = law.resolve(t, Encounter(np.array(rel), np.array(v_int), np.array(v_own), 50.0, 200.0))
             assert np.all(np.isfinite([sp.vn_mps, sp.ve_mps, sp.vd_mps]))

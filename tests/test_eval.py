@@ -144,10 +144,10 @@ def _head_on(hmd=0.0, speed=60.0) -> E.Encounter:
 
 @pytest.fixture(scope="module")
 def cfg():
-    return evaluate.eval_config(config_mod.load())
+    return config_mod.replace(config_mod.load(), status={"enabled": False})  # the evaluation's: the default
 
 
-AVOID_LEVEL = 2  # the sUAS alerter's corrective level, where the evaluation's defaults start avoiding
+AVOID_LEVEL = 2  # the sUAS alerter's corrective level, where the default starts avoiding
 
 
 def test_the_evaluation_avoids_at_the_alerters_corrective_level(cfg):
@@ -256,7 +256,7 @@ def test_bluesky_mvp_row_resolves_a_head_on_with_blueskys_own_function(cfg):
     assert load_mvp().__module__ == "bluesky.traffic.asas.mvp"
     # 3 km ahead, closing head-on 20 m off the line: MVP pushes us sideways, away from the intruder's side
     sp = law.resolve(0.0, LawEncounter(np.array([3000.0, 20.0, 0.0]), np.array([-60.0, 0, 0]),
-                                       np.array([20.0, 0, 0]), 80.0))
+                                       np.array([20.0, 0, 0]), 80.0, 700.0))
     assert sp.ve_mps < -1.0 and sp.vd_mps == 0.0
     enc = _head_on(hmd=20.0)
     flight = fly_equipped(enc, config_mod.replace(cfg, resolution={"law": "bluesky_mvp"}), LoopSpec(),

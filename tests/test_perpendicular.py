@@ -13,7 +13,7 @@ LAW = make_law(ResolutionConfig())
 
 
 def enc(rel, v_int, v_own=(5.0, 0.0, 0.0), alt=30.0):
-    return Encounter(np.array(rel, float), np.array(v_int, float), np.array(v_own, float), alt)
+    return Encounter(np.array(rel, float), np.array(v_int, float), np.array(v_own, float), alt, 200.0)
 
 
 def test_exact_head_on_turns_right():
@@ -47,4 +47,5 @@ def test_vertical_escape_respects_floor_and_ceiling():
     assert law.resolve(0, enc([200, 0, -20], [-10, 0, 0], alt=50)).vd_mps > 0  # above → descend
     assert law.resolve(0, enc([200, 0, -20], [-10, 0, 0], alt=9)).vd_mps == 0  # at the floor
     assert law.resolve(0, enc([200, 0, 20], [-10, 0, 0], alt=121)).vd_mps == 0  # at the ceiling
-    assert make_law(ResolutionConfig()).resolve(0, enc([200, 0, 20], [-10, 0, 0])).vd_mps == 0
+    level = make_law(ResolutionConfig(vertical_escape=False))
+    assert level.resolve(0, enc([200, 0, 20], [-10, 0, 0])).vd_mps == 0

@@ -16,7 +16,10 @@ from daa_service.sim.encounter import fly
 
 from conftest import FIXTURES, until
 
-CFG = config_mod.replace(Config(), status={"enabled": False})
+# The scripted scenarios are scaled to the 150 m / 40 m cylinder baseline, level flight (the status bus has its
+# own tests).
+CFG = config_mod.replace(Config(), status={"enabled": False}, detection={"alerter": "cylinder"},
+                         resolution={"vertical_escape": False})
 SCALE = 8.0
 
 

@@ -65,14 +65,12 @@ class Flight:
     events: list
 
 
-def encounter_config(base: Config, enc: Encounter) -> Config:
-    """``base`` with the vehicle's speed limits raised to the encounter's ownship cruise speed (the 10 m/s
-    defaults are ArduCopter's; the generated ownships fly 10–30 m/s)."""
+def top_speed_mps(cfg: Config, enc: Encounter) -> float:
+    """The world's vehicle: as fast as its configured limit, or 20 % above the cruise its mission flies (the
+    10 m/s default is ArduCopter's WPNAV_SPEED; the generated ownships cruise at 10–30 m/s). The service is
+    configured as it ships: it learns the cruise from the vehicle (guidance.limit)."""
     cruise = float(np.max(np.hypot(enc.ownship.vel_mps[:, 0], enc.ownship.vel_mps[:, 1])))
-    res = base.resolution
-    top = max(res.max_speed_mps, 1.2 * cruise)
-    return config_mod.replace(base, resolution={"max_speed_mps": top,
-                                                "avoid_speed_mps": max(res.avoid_speed_mps, cruise)})
+    return max(cfg.resolution.max_speed_mps, 1.2 * cruise)
 
 
 def adsb_reports(enc: Encounter, spec: SensorSpec, rng: np.random.Generator) -> list[tuple[float, TrafficReport]]:
@@ -236,7 +234,7 @@ def fly_laws(encs: list[Encounter], cfg: Config, laws: list[str], spec: LoopSpec
 
     worlds = []
     for e, (enc, rng) in enumerate(zip(encs, rngs)):
-        cfgs = {law: encounter_config(c, enc) for law, c in law_cfgs.items()}
+        cfgs = law_cfgs
         worlds.append(_World(e, tuple(laws), cfgs, pipeline(cfgs[laws[0]], e), adsb_reports(enc, spec.sensor, rng),
                              int(math.floor((enc.t1_s - enc.t0_s) / tick_dt + 1e-9)) + 1))
     m = len(worlds)
@@ -247,7 +245,7 @@ def fly_laws(encs: list[Encounter], cfg: Config, laws: list[str], spec: LoopSpec
     rows = m * len(laws)
     veh = _Vehicles(np.array([e.t0_s for e in encs]),
                     np.array([[e.origin.lat_deg, e.origin.lon_deg, e.origin.alt_m] for e in encs]),
-                    np.array([w.cfg.resolution.max_speed_mps for w in worlds]), np.array([p for p, _ in start]),
+                    np.array([top_speed_mps(w.cfg, e) for w, e in zip(worlds, encs)]), np.array([p for p, _ in start]),
                     vel0, np.zeros((m, 3)), vel0.copy(), vel0.copy(), np.full(m, math.inf), np.zeros(m, bool),
                     np.full((rows, n_ticks, 3), np.nan), np.full((rows, n_ticks, 3), np.nan),
                     np.zeros((rows, n_ticks), bool), np.zeros((rows, n_ticks), int))

@@ -22,7 +22,6 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import config as config_mod
 from ..config import Config
 from . import metrics
 from ..detection.detector import make_detector
@@ -43,17 +42,6 @@ class Job:
     config: Config
     loop: LoopSpec = LoopSpec()
     seed: int = 0
-
-
-def eval_config(base: Config) -> Config:
-    """The evaluation's defaults on top of ``base`` (used when no config file is given): small-UAS well clear
-    alerting (2000 ft / 250 ft), avoiding from its corrective level as the service does by default (30 s; the
-    preventive level, ``avoid_at_level = 1``, buys a little more margin for twice the unnecessary alerts —
-    docs/EVALUATION.md), aiming for a miss beyond the well-clear radius, climbing or descending away as well as
-    turning (the well clear's 250 ft is the cheaper half of the cylinder to gain); no status bus."""
-    return config_mod.replace(base, detection={"alerter": "sUAS", "avoid_at_level": 0},
-                              resolution={"required_miss_m": 700.0, "vertical_escape": True},
-                              status={"enabled": False})
 
 
 def _pair_rows(enc: Encounter, t_s: np.ndarray, own_pos: np.ndarray, own_vel: np.ndarray) -> metrics.PairMetrics:

@@ -156,8 +156,8 @@ def cone_case(law_name: str, case: str, seed: int = 3, v_uav: float = 20.0, v_ob
             if float(d_true @ (v_o - v_g)) >= 0 and float(np.hypot(*d_true)) > 2 * safety_m:
                 active = False  # the obstacle has passed: the route resumes (heading held)
             else:
-                a = law.lateral_accel(t, d_meas, v_g, v_meas) if law_name == "adrc" else \
-                    law.lateral_accel(d_meas, v_g, v_meas)
+                a = law.lateral_accel(t, d_meas, v_g, v_meas, safety_m) if law_name == "adrc" else \
+                    law.lateral_accel(d_meas, v_g, v_meas, safety_m)
         psi += a / v_uav * dt
         p_u = p_u + v_g * dt
         p_ob = p_ob + v_o * dt

@@ -110,9 +110,10 @@ class AdrcCone:
         self.eso = ExtendedStateObserver(self.gains)
         self._side, self._a = None, 0.0
 
-    def lateral_accel(self, t_s: float, d, v_own, v_ob) -> float:
+    def lateral_accel(self, t_s: float, d, v_own, v_ob, safety_m: float) -> float:
+        """``safety_m``: the cone's radius (the encounter's aim)."""
         cfg, g = self._cfg, self.gains
-        ce = cone_error(d, v_own, v_ob, cfg.required_miss_m, self._side)
+        ce = cone_error(d, v_own, v_ob, safety_m, self._side)
         self._side = ce.side
         a_max = G * math.tan(math.radians(cfg.max_bank_deg))
         z1, z2 = self.eso.update(t_s, ce.e, ce.b, self._a, ce.d_model)
@@ -124,5 +125,6 @@ class AdrcCone:
         return self._a
 
     def resolve(self, now_s: float, enc: Encounter) -> Setpoint:
-        a = self.lateral_accel(now_s, enc.rel_position_m, enc.own_velocity_mps, enc.intruder_velocity_mps)
+        a = self.lateral_accel(now_s, enc.rel_position_m, enc.own_velocity_mps, enc.intruder_velocity_mps,
+                               enc.miss_m)
         return lateral_to_setpoint(enc.own_velocity_mps, a, self._cfg.avoid_speed_mps)

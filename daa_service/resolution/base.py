@@ -18,6 +18,7 @@ class Encounter:
     intruder_velocity_mps: np.ndarray  # (3,) absolute
     own_velocity_mps: np.ndarray  # (3,) absolute
     own_alt_rel_m: float
+    miss_m: float  # the horizontal closest approach to aim for (the decider's: resolution/aim.py)
 
 
 class Law(Protocol):

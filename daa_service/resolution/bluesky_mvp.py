@@ -5,8 +5,8 @@ detection's quantities (bearing, distance, time to CPA, time to loss of separati
 tracked geometry and applies its ``resolve`` step as BlueSky does with default switches — the cooperative half
 of the vertical component, subtracted from the ownship's velocity, horizontal resolution only (heading and
 speed). Detection, alerting, the arbiter and the commander stay ours, so a row for this law compares resolution
-logic alone. The protected zone is ``required_miss_m`` (what our geometric laws aim for) × BlueSky's 1.01
-margin; once the pair is no longer in conflict by MVP's own test, the last resolution velocity is held, as
+logic alone. The protected zone is the encounter's aim (what our geometric laws aim for, resolution/aim.py)
+× BlueSky's 1.01 margin; once the pair is no longer in conflict by MVP's own test, the last resolution velocity is held, as
 BlueSky keeps resolutions until the pair is past CPA.
 """
 
@@ -66,7 +66,7 @@ class BlueSkyMvp:
         dist = max(float(np.hypot(*d_en)), 1e-3)
         vv = float(v_rel @ v_rel)
         tcpa = -float(d_en @ v_rel) / vv if vv > 1e-9 else 0.0
-        rpz = self._cfg.required_miss_m
+        rpz = enc.miss_m
         dcpa = float(np.hypot(*(d_en + v_rel * tcpa)))
         if tcpa <= 0 or dcpa >= rpz * _ZONE_MARGIN:  # not (or no longer) in conflict by MVP's own measure
             return self._hold or Setpoint(float(vo[0]), float(vo[1]), float(vo[2]))

@@ -192,7 +192,7 @@ class DifferentialGeometry:
         heading = heading_of(v_own) if np.hypot(*v_own) > 0.5 else heading_of(-enc.rel_position_m[:2])
         self._evasion.guidance.kappa_max_per_m = G * math.tan(math.radians(cfg.max_bank_deg)) / speed ** 2
         out = self._evasion.curvature(now_s, enc.rel_position_m[:2], enc.intruder_velocity_mps[:2], heading, speed,
-                                      cfg.required_miss_m)
+                                      enc.miss_m)
         if out is None:
             # Inside the miss circle, or no course at this speed (a faster intruder from behind): fly ArduPilot's
             # perpendicular escape; running straight away from a faster aircraft only waits for it.

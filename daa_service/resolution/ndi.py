@@ -45,9 +45,10 @@ class NdiCone:
     def reset(self) -> None:
         self._side = None
 
-    def lateral_accel(self, d, v_own, v_ob) -> float:
+    def lateral_accel(self, d, v_own, v_ob, safety_m: float) -> float:
+        """``safety_m``: the cone's radius (the encounter's aim)."""
         cfg = self._cfg
-        ce = cone_error(d, v_own, v_ob, cfg.required_miss_m, self._side)
+        ce = cone_error(d, v_own, v_ob, safety_m, self._side)
         self._side = ce.side
         a_max = G * math.tan(math.radians(cfg.max_bank_deg))
         if ce.inside_safety:
@@ -56,5 +57,6 @@ class NdiCone:
         return max(-a_max, min(a_max, a))
 
     def resolve(self, now_s: float, enc: Encounter) -> Setpoint:
-        a = self.lateral_accel(enc.rel_position_m, enc.own_velocity_mps, enc.intruder_velocity_mps)
+        a = self.lateral_accel(enc.rel_position_m, enc.own_velocity_mps, enc.intruder_velocity_mps,
+                               enc.miss_m)
         return lateral_to_setpoint(enc.own_velocity_mps, a, self._cfg.avoid_speed_mps)
