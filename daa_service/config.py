@@ -170,6 +170,12 @@ class ResolutionConfig:
     max_bank_deg: float = 35.0  # coordinated-turn limit: κmax = g·tan φmax / V²
     cone_gain_per_s: float = 1.5  # k of the collision-cone NDI and ADRC laws
     max_speed_mps: float = 10.0  # vehicle limit for avoidance setpoints (ArduCopter WPNAV_SPEED)
+    # "bands": fly the law's request when it keeps every intruder out of the volume, else the nearest velocity
+    # that does (detection/velocity_bands.py), else the least penetrating; "candidates": the law's request, or
+    # with a vertical escape, whichever leaves the other intruders the least conflict.
+    arbiter: str = "bands"
+    max_accel_mps2: float = 2.4  # the vehicle's horizontal acceleration (the fitted GUIDED model's 2.39)
+    vertical_accel_mps2: float = 1.0  # and vertical (fitted 1.06)
 
 
 @dataclass(frozen=True, slots=True)
@@ -317,7 +323,8 @@ _RANGES: dict[str, tuple[float, float, bool]] = {
     "resolution.required_miss_m": (0.0, 1e5, False), "resolution.aim_z_score": (0.0, 10.0, False),
     "resolution.response_time_s": (0.0, 30.0, False), "resolution.dg_gain_per_s": (0.0, 100.0, True),
     "resolution.max_bank_deg": (0.0, 80.0, True), "resolution.cone_gain_per_s": (0.0, 100.0, True),
-    "resolution.max_speed_mps": (0.0, 400.0, True),
+    "resolution.max_speed_mps": (0.0, 400.0, True), "resolution.max_accel_mps2": (0.0, 100.0, True),
+    "resolution.vertical_accel_mps2": (0.0, 100.0, True),
     "commander.ownship_max_age_s": (0.0, 60.0, True), "commander.heartbeat_timeout_s": (0.0, 60.0, True),
     "commander.mode_confirm_timeout_s": (0.0, 60.0, True), "commander.mode_retries": (0, 100, False),
     "commander.collision_report_hz": (0.0, 50.0, True),

@@ -8,6 +8,7 @@ AUTO ↔ AVOID_ADSB flip-flop seen in ArduPilot SITL that this avoids.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -15,6 +16,7 @@ import numpy as np
 
 from .config import DetectionConfig, ResolutionConfig
 from .detection.alerting import most_urgent_order
+from .detection import velocity_bands
 from .detection.detector import Assessment, Detector, make_detector
 from . import guidance
 from .model import Advisory, OwnshipState, Setpoint, Threat, ThreatLevel
@@ -109,6 +111,9 @@ def max_alert_level(threats: Sequence[Threat]) -> int:
     return max((t.alert_level for t in threats), default=0)
 
 
+_ROOM = 1.25  # the bands' first try: the volume (grown to the aim) grown by this much again
+
+
 @dataclass(frozen=True, slots=True)
 class Decision:
     t_s: float
@@ -198,7 +203,8 @@ class Decider:
         i = index[top.key]
         enc = Encounter(snap.rel_position_m[i], snap.velocity_mps[i], own_v, snap.ownship.alt_rel_m,
                         self._aim(snap, i, top.time_to_cpa_s))
-        setpoint, note = self._arbitrate(snap, i, self.law.resolve(now, enc), a.avoid_level)
+        arbitrate = self._bands if self._res.arbiter == "bands" else self._arbitrate
+        setpoint, note = arbitrate(snap, i, self.law.resolve(now, enc), a.avoid_level)
         self._last_advisory = Advisory(self.law.name, setpoint, top, reason + note)
         return Decision(now, ranked, self._last_advisory, True, reason + note, bool(conflict.any()))
 
@@ -212,6 +218,51 @@ class Decider:
         aim = aim_miss_m(self._res, self.detector.volume_horizontal_m, speed, t_cpa_s, pos_cov, vel_cov)
         self._aim_m = max(self._aim_m, aim)
         return self._aim_m
+
+    def _bands(self, snap: Snapshot, i: int, request: Setpoint, avoid_level: int) -> tuple[Setpoint, str]:
+        """The law says where it would go (with the vertical escape when configured); the velocity bands say
+        which velocities keep every intruder out of the avoid level's volume (grown to the aim) over the
+        lookahead, flown as this vehicle changes velocity. Fly the law's if it is free, else the free velocity
+        nearest it, else the one that enters least deep."""
+        res, own = self._res, snap.ownship
+        if res.vertical_escape and abs(request.vd_mps) < 1e-6:
+            request = guidance.vertical_escape(request, snap.rel_position_m[i], own.alt_rel_m, res) or request
+        cruise = float(np.hypot(*self._resume_velocity[:2]))
+        wanted = guidance.limit(request, snap.own_velocity_mps, own.alt_rel_m, res, cruise)
+        want = np.array([wanted.vn_mps, wanted.ve_mps, wanted.vd_mps])
+        top = max(res.max_speed_mps, cruise)
+        cands = velocity_bands.candidates(
+            snap.own_velocity_mps, top, res.climb_speed_mps, res.descent_speed_mps,
+            own.alt_rel_m < res.max_alt_rel_m - 1.0, own.alt_rel_m > res.min_alt_rel_m + 1.0, extra=(want,))
+        kin = velocity_bands.Kinematics(res.max_accel_mps2, res.vertical_accel_mps2, res.response_time_s)
+        # Only the traffic that could reach the grown volume within the lookahead, whatever we fly.
+        look, rel, vel = self.detector.lookahead_s, snap.rel_position_m, snap.velocity_mps
+        reach_h = (np.hypot(vel[:, 0], vel[:, 1]) + top) * look
+        reach_v = (np.abs(vel[:, 2]) + max(res.climb_speed_mps, res.descent_speed_mps)) * look
+        near = (np.hypot(rel[:, 0], rel[:, 1]) - reach_h < _ROOM * self._aim_m) & \
+            (np.abs(rel[:, 2]) - reach_v < _ROOM * self.detector.volume_vertical_m)
+        rel, vel = rel[near], vel[near]
+
+        def banded(grow: float) -> velocity_bands.Bands:
+            return velocity_bands.bands(rel, vel, snap.own_velocity_mps, cands, kin, grow * self._aim_m,
+                                        grow * self.detector.volume_vertical_m, look)
+
+        # Free with room to spare first: the nearest velocity that only just clears leaves the tracking error,
+        # the vehicle's lag and a late manoeuvre of the intruder nothing.
+        roomy = banded(_ROOM)
+        b = roomy if roomy.free.any() else banded(1.0)
+        if b.free[-1]:
+            return wanted, ""
+        if b.free.any():
+            gap = (cands - want) * np.array([1.0, 1.0, 4.0])  # a m/s of climb weighs as 4 of horizontal
+            k = int(np.argmin(np.where(b.free, np.einsum("ij,ij->i", gap, gap), np.inf)))
+            note = " (bands: nearest conflict-free velocity)"
+        else:
+            k = int(np.lexsort((-b.entry_s, -b.clearance))[0])  # the most clearance, then the latest entry
+            note = " (bands: none conflict-free, least penetrating)"
+        vn, ve, vd = (float(x) for x in cands[k])
+        yaw = math.atan2(ve, vn) if math.hypot(vn, ve) > 0.5 else wanted.yaw_rad
+        return Setpoint(vn, ve, vd, yaw), note
 
     def _arbitrate(self, snap: Snapshot, i: int, request: Setpoint, avoid_level: int) -> tuple[Setpoint, str]:
         """The law resolves the most urgent threat ``i`` (over time: its first step need not clear it yet). Accept

@@ -95,16 +95,35 @@ def test_without_tracking_reports_are_dead_reckoned_to_now_and_dropped_when_sile
 def test_arbiter_refuses_a_manoeuvre_that_conflicts_with_another_intruder():
     from daa_service.config import ResolutionConfig as RC
 
-    d = Decider(CYL, RC(vertical_escape=False))
-    # Head-on threat ahead (5 m below); the perpendicular law turns right — toward a second aircraft that is
-    # clear of our present course but not of the turn. Climbing away from the first clears the second too.
-    s = Snapshot(0.0, own(0.0), ("ahead", "east"), (1, 2), np.array([[500, 0, 5], [60, 170, 0]], float),
-                 np.array([[-15, 0, 0], [0, 0, 0]], float))
-    dec = decide(d, s)
+    d = Decider(CYL, RC(vertical_escape=False, arbiter="candidates"))
+    dec = decide(d, _two_intruders())
     assert dec.advisory is not None and dec.advisory.threat.key == "ahead"
     sp = dec.advisory.setpoint
     assert "vertical escape" in dec.advisory.reason  # the right turn was refused
     assert sp.vd_mps != 0.0
+
+
+def _two_intruders() -> Snapshot:
+    # Head-on threat ahead (5 m below); the perpendicular law turns right — toward a second aircraft that is
+    # clear of our present course but not of the turn. Climbing away from the first clears the second too.
+    return Snapshot(0.0, own(0.0), ("ahead", "east"), (1, 2), np.array([[500, 0, 5], [60, 170, 0]], float),
+                    np.array([[-15, 0, 0], [0, 0, 0]], float))
+
+
+def test_the_bands_fly_a_velocity_that_keeps_both_intruders_out():
+    from daa_service.config import ResolutionConfig as RC
+    from daa_service.detection import velocity_bands as vb
+
+    res = RC(vertical_escape=False)
+    d = Decider(CYL, res)
+    s = _two_intruders()
+    dec = decide(d, s)
+    sp = dec.advisory.setpoint
+    assert "bands" in dec.advisory.reason  # the law's right turn (toward "east") was not free
+    kin = vb.Kinematics(res.max_accel_mps2, res.vertical_accel_mps2, res.response_time_s)
+    flown = vb.bands(s.rel_position_m, s.velocity_mps, s.own_velocity_mps, np.array([[sp.vn_mps, sp.ve_mps,
+                     sp.vd_mps]]), kin, 150.0, CYL.vertical_protection_m, CYL.lookahead_s)
+    assert flown.free[0]
 
 
 @pytest.mark.parametrize("law", ["ndi", "dg", "perpendicular"])

@@ -68,6 +68,7 @@ class Detector(Protocol):
     reach_m: float  # nor a pair whose horizontal closest approach within the lookahead is farther than this
     screen_m: float  # reach plus the screen margin: pairs passing farther are not assessed (level 0, clear)
     volume_horizontal_m: float  # horizontal size of the avoid level's volume: what a resolution must keep outside
+    volume_vertical_m: float  # and its vertical half-height
     filters: AlertFilters | None
 
     def geometry(self, rel_pos: np.ndarray, rel_vel: np.ndarray, pos_cov: np.ndarray | None = None,
@@ -126,6 +127,10 @@ class CylinderDetector:
     def volume_horizontal_m(self) -> float:
         return self._cfg.horizontal_protection_m
 
+    @property
+    def volume_vertical_m(self) -> float:
+        return self._cfg.vertical_protection_m
+
     def geometry(self, rel_pos, rel_vel, pos_cov=None, vel_cov=None) -> Geometry:
         c = self._cfg
         cpa = horizontal_cpa(rel_pos, rel_vel, c.lookahead_s)
@@ -159,7 +164,7 @@ class AlerterDetector:
         self.screen_m = self._reach_m + screen_margin_m if screen_margin_m is not None else np.inf
         lvl = self.alerter.levels[self.avoid_level - 1]
         self.volume = f"{self.name} level {self.avoid_level} ({lvl.region}, {lvl.alerting_time_s:g} s)"
-        self.volume_horizontal_m = lvl.detector.dthr_m
+        self.volume_horizontal_m, self.volume_vertical_m = lvl.detector.dthr_m, lvl.detector.zthr_m
 
     @property
     def lookahead_s(self) -> float:

@@ -51,12 +51,17 @@ OUR_LAWS = ("perpendicular", "ndi", "adrc", "dg")
 
 
 DG_COURSES = ("arc", "straight")
+ARBITERS = ("bands", "candidates")
 
 
 def check(cfg: ResolutionConfig, source: str) -> None:
     """The resolution section's registry keys: a known law, a known DG course."""
     if cfg.law not in LAWS:
         raise ConfigError(f"{source}: key 'resolution.law': got {cfg.law!r}, expected one of {', '.join(sorted(LAWS))}")
+    if cfg.arbiter not in ARBITERS:
+        raise ConfigError(f"{source}: key 'resolution.arbiter': got {cfg.arbiter!r}, expected \"bands\" (the "
+                          "conflict-free velocity nearest the law's) or \"candidates\" (the law's, or with a "
+                          "vertical escape)")
     if cfg.dg_course not in DG_COURSES:
         raise ConfigError(f"{source}: key 'resolution.dg_course': got {cfg.dg_course!r}, expected \"arc\" "
                           "(constant-curvature evasion) or \"straight\" (the straight CAD course)")

@@ -1,0 +1,126 @@
+"""Conflict-free velocities: which escape velocities keep every intruder out of the protected cylinder. Pure.
+
+A multicopter changes its velocity vector, not a heading at constant speed: from ``v0`` to a candidate ``vc``
+it flies ``v0`` through the autopilot's response time ``d``, then ramps its velocity at its acceleration limit
+for ``tm = |vc − v0| / a`` (horizontal and vertical ramps share ``tm``), then holds ``vc``. Its path is a few
+straight pieces in the relative frame: the response, the ramp as chords, the hold. Each piece of each
+candidate × intruder pair is tested exactly against the cylinder (radius ``R``, half-height ``H``) over the
+lookahead, as the evaluation's metrics test a flown path; for the recovery ranking (when no candidate is free)
+each gets the least scaled distance min_t √((h/R)² + (z/H)²) over the pieces (exact: a quadratic per piece). Unlike the cylinder's own max(h/R, |z|/H), it still tells a
+pass 70 m below at zero range from one 70 m below at 500 m.
+Vectors are NED, intruder relative to the ownship; candidates (C, 3), intruders (N, 3).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+_RAMP_PIECES = 3
+
+@dataclass(frozen=True, slots=True)
+class Kinematics:
+    accel_mps2: float  # horizontal acceleration limit
+    vertical_accel_mps2: float
+    response_s: float  # the autopilot's dead time plus velocity time constant
+
+
+@dataclass(frozen=True, slots=True)
+class Bands:
+    """Per candidate: free of every intruder, the first entry into any intruder's cylinder (inf when free), and
+    the least scaled distance to any intruder over the lookahead (the recovery ranking: larger is better)."""
+
+    free: np.ndarray  # (C,) bool
+    entry_s: np.ndarray  # (C,)
+    clearance: np.ndarray | None  # (C,); computed only when no candidate is free (``rank_all`` forces it)
+
+
+def manoeuvre_time_s(v0: np.ndarray, candidates: np.ndarray, kin: Kinematics) -> np.ndarray:
+    dv = candidates - v0
+    return np.maximum(np.hypot(dv[:, 0], dv[:, 1]) / kin.accel_mps2, np.abs(dv[:, 2]) / kin.vertical_accel_mps2)
+
+
+def _entry(p: np.ndarray, v: np.ndarray, t0: np.ndarray, t1: np.ndarray, r_m: float, h_m: float) -> np.ndarray:
+    """First time in [t0, t1] that p + v·t is strictly inside the cylinder, +inf if never. Broadcast arrays."""
+    qa = v[..., 0] ** 2 + v[..., 1] ** 2
+    qb = 2 * (p[..., 0] * v[..., 0] + p[..., 1] * v[..., 1])
+    qc = p[..., 0] ** 2 + p[..., 1] ** 2 - r_m * r_m
+    disc = qb * qb - 4 * qa * qc
+    still = qa < 1e-12
+    root = np.sqrt(np.maximum(disc, 0.0))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        h_lo = np.where(still, np.where(qc < 0, -np.inf, np.inf), (-qb - root) / (2 * qa))
+        h_hi = np.where(still, np.where(qc < 0, np.inf, -np.inf), (-qb + root) / (2 * qa))
+        h_lo = np.where(~still & (disc <= 0), np.inf, h_lo)
+        z0, dz = p[..., 2], v[..., 2]
+        flat = np.abs(dz) < 1e-12
+        e1, e2 = (-h_m - z0) / dz, (h_m - z0) / dz
+    v_lo = np.where(flat, np.where(np.abs(z0) < h_m, -np.inf, np.inf), np.minimum(e1, e2))
+    v_hi = np.where(flat, np.where(np.abs(z0) < h_m, np.inf, -np.inf), np.maximum(e1, e2))
+    lo = np.maximum(np.maximum(h_lo, v_lo), t0)
+    hi = np.minimum(np.minimum(h_hi, v_hi), t1)
+    return np.where(lo < hi, lo, np.inf)
+
+
+def _least_scaled(p: np.ndarray, v: np.ndarray, t0: np.ndarray, t1: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    """min over t in [t0, t1] of |(p + v·t) / scale|, broadcast."""
+    ps, vs = p / scale, v / scale
+    vv = np.einsum("...i,...i->...", vs, vs)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(vv > 1e-12, -np.einsum("...i,...i->...", ps, vs) / vv, t0)
+    t = np.clip(t, t0, t1)
+    return np.linalg.norm(ps + vs * t[..., None], axis=-1)
+
+
+def bands(rel_pos: np.ndarray, intruder_vel: np.ndarray, v0: np.ndarray, candidates: np.ndarray,
+          kin: Kinematics, radius_m: float, half_height_m: float, lookahead_s: float,
+          rank_all: bool = False) -> Bands:
+    rel_pos, intruder_vel = np.atleast_2d(rel_pos).astype(float), np.atleast_2d(intruder_vel).astype(float)
+    candidates, v0 = np.atleast_2d(candidates).astype(float), np.asarray(v0, dtype=float)
+    c = len(candidates)
+    if not len(rel_pos):
+        return Bands(np.ones(c, bool), np.full(c, np.inf), np.full(c, np.inf))
+    start, vel, t0, t1 = _pieces(v0, candidates, kin, lookahead_s)  # (P, C, 3), (P, C, 3), (P, C), (P, C)
+    p = rel_pos[None, None, :, :] - start[:, :, None, :]  # (P, C, N, 3)
+    w = intruder_vel[None, None, :, :] - vel[:, :, None, :]
+    entry = _entry(p, w, t0[..., None], t1[..., None], radius_m, half_height_m).min(axis=(0, 2))
+    free = np.isinf(entry)
+    if free.any() and not rank_all:
+        return Bands(free, entry, None)
+    scale = np.array([radius_m, radius_m, half_height_m])
+    near = _least_scaled(p, w, t0[..., None], t1[..., None], scale).min(axis=(0, 2))
+    return Bands(free, entry, near)
+
+
+def _pieces(v0: np.ndarray, candidates: np.ndarray, kin: Kinematics, lookahead_s: float) -> tuple:
+    """The own path as straight pieces, stacked: back-projected starts and velocities (P, C, 3), windows (P, C).
+    The response at ``v0``, the ramp as ``_RAMP_PIECES`` chords (each exact at its ends; a chord strays at most
+    |Δv|²/(8a·k²) from the curve), then the hold at the candidate."""
+    c = len(candidates)
+    d, tm = kin.response_s, manoeuvre_time_s(v0, candidates, kin)
+    frac = np.arange(_RAMP_PIECES + 1) / _RAMP_PIECES  # ramp breakpoints
+    times = np.concatenate([np.zeros((1, c)), d + frac[:, None] * tm[None, :], np.full((1, c), np.inf)])
+    dv = candidates - v0
+    mid = (frac[:-1] + frac[1:]) / 2
+    vel = np.concatenate([np.broadcast_to(v0, (1, c, 3)), v0 + mid[:, None, None] * dv[None],
+                          candidates[None]])  # (P, C, 3)
+    t0, t1 = times[:-1], times[1:]
+    # position at each piece's start, then its back-projection to t = 0
+    steps = vel[:-1] * np.minimum(t1[:-1] - t0[:-1], 1e9)[..., None]
+    pos = np.concatenate([np.zeros((1, c, 3)), np.cumsum(steps, axis=0)])
+    start = pos - vel * t0[..., None]
+    return start, vel, np.minimum(t0, lookahead_s), np.minimum(t1, lookahead_s)
+
+
+def candidates(v0: np.ndarray, top_speed_mps: float, climb_mps: float, descent_mps: float, can_climb: bool,
+               can_descend: bool, step_deg: float = 10.0, extra: tuple[np.ndarray, ...] = ()) -> np.ndarray:
+    """Horizontal velocities on a polar grid (every ``step_deg``, at the top speed, half of it, and hover) with a
+    climb, level flight or a descent where the altitude limits allow, the current velocity, and ``extra``."""
+    headings = np.radians(np.arange(0.0, 360.0, step_deg))
+    speeds = np.array([top_speed_mps, 0.5 * top_speed_mps])
+    h = np.concatenate([np.zeros((1, 2)),
+                        (speeds[:, None, None] * np.stack([np.cos(headings), np.sin(headings)], -1)).reshape(-1, 2)])
+    vertical = [0.0] + ([-climb_mps] if can_climb else []) + ([descent_mps] if can_descend else [])
+    grid = np.concatenate([np.column_stack([h, np.full(len(h), vz)]) for vz in vertical])
+    return np.concatenate([grid, np.atleast_2d(np.asarray(v0, float))] + [np.atleast_2d(e) for e in extra])

@@ -1,0 +1,67 @@
+"""Conflict-free velocities (detection/velocity_bands.py) against the path they promise, sampled densely."""
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from daa_service.detection import velocity_bands as vb
+
+KIN = vb.Kinematics(accel_mps2=2.4, vertical_accel_mps2=1.0, response_s=0.5)
+R, H, T = 600.0, 75.0, 60.0
+
+
+def own_path(v0: np.ndarray, vc: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """The model's own path, integrated: v0 through the response, a linear velocity ramp, then vc."""
+    tm = float(vb.manoeuvre_time_s(v0, vc[None], KIN)[0])
+    d = KIN.response_s
+    ramp = np.clip((t - d) / tm, 0.0, 1.0) if tm > 0 else (t >= d).astype(float)
+    vel = v0 + np.outer(ramp, vc - v0)
+    dt = np.diff(t, prepend=0.0)
+    return np.cumsum(vel * dt[:, None], axis=0)
+
+
+def inside(rel: np.ndarray) -> np.ndarray:
+    return (np.hypot(rel[:, 0], rel[:, 1]) < R) & (np.abs(rel[:, 2]) < H)
+
+
+vec = st.tuples(st.floats(-30, 30), st.floats(-30, 30), st.floats(-3, 3)).map(np.array)
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.tuples(st.floats(-3000, 3000), st.floats(-3000, 3000), st.floats(-150, 150)).map(np.array),
+       st.tuples(st.floats(-80, 80), st.floats(-80, 80), st.floats(-5, 5)).map(np.array), vec, vec)
+def test_free_means_the_flown_path_stays_out_and_entry_is_when_it_enters(p, vi, v0, vc):
+    b = vb.bands(p[None], vi[None], v0, vc[None], KIN, R, H, T)
+    t = np.linspace(0.0, T, 30_001)
+    rel = p + np.outer(t, vi) - own_path(v0, vc, t)
+    dv = vc - v0
+    # the ramp's chords stray from the curve by at most |Δv|²/(8a·k²), k = 3 chords
+    err = np.hypot(dv[0], dv[1]) ** 2 / (8 * KIN.accel_mps2 * 9) + dv[2] ** 2 / (8 * KIN.vertical_accel_mps2 * 9) + 0.5
+    h, z = np.hypot(rel[:, 0], rel[:, 1]), np.abs(rel[:, 2])
+    if b.free[0]:
+        assert not ((h < R - err) & (z < H - err)).any()
+    else:
+        assert b.entry_s[0] <= T
+        deep = (h < R + err) & (z < H + err)
+        assert deep.any() and t[np.argmax(deep)] <= b.entry_s[0] + 0.01
+
+
+def test_head_on_the_current_velocity_is_not_free_but_a_turn_is():
+    v0 = np.array([15.0, 0.0, 0.0])
+    grid = vb.candidates(v0, 15.0, 2.5, 1.5, True, True)
+    b = vb.bands(np.array([[2500.0, 0.0, 0.0]]), np.array([[-40.0, 0.0, 0.0]]), v0, grid, KIN, R, H, T)
+    assert not b.free[-1]  # the current velocity (last of the grid) collides
+    assert b.free.any() and not b.free[0]  # hovering in its path does not help either
+
+
+def test_nothing_to_avoid_everything_is_free():
+    b = vb.bands(np.zeros((0, 3)), np.zeros((0, 3)), np.array([10.0, 0, 0]), np.eye(3), KIN, R, H, T)
+    assert b.free.all()
+
+
+def test_the_recovery_ranking_tells_a_near_pass_from_a_far_one_at_the_same_height():
+    v0 = np.array([0.0, 0.0, 0.0])
+    cands = np.array([[0.0, 0.0, 0.0], [0.0, 10.0, 0.0]])  # hover in its path, or move 10 m/s out of it
+    b = vb.bands(np.array([[1200.0, 0.0, 70.0]]), np.array([[-60.0, 0.0, 0.0]]), v0, cands, KIN, R, H, T)
+    assert not b.free.any()  # 70 m below: inside the 75 m half-height either way
+    assert b.clearance[1] > b.clearance[0]
