@@ -153,7 +153,7 @@ class DetectionConfig:
 
 @dataclass(frozen=True, slots=True)
 class ResolutionConfig:
-    law: str = "perpendicular"  # the best measured (docs/EVALUATION.md); a seed law once it beats it
+    law: str = "dg"  # seed 000's evasion, flown through the bands arbiter (docs/EVALUATION.md: why this one)
     avoid_speed_mps: float = 10.0  # ArduPilot flies its perpendicular escape at WPNAV_SPEED
     vertical_escape: bool = True  # climb/descend away from the threat as well as the law's turn
     climb_speed_mps: float = 2.5

@@ -231,9 +231,11 @@ class Decider:
         wanted = guidance.limit(request, snap.own_velocity_mps, own.alt_rel_m, res, cruise)
         want = np.array([wanted.vn_mps, wanted.ve_mps, wanted.vd_mps])
         top = max(res.max_speed_mps, cruise)
+        vertical = res.vertical_escape  # without it the bands stay level, as the laws do
         cands = velocity_bands.candidates(
             snap.own_velocity_mps, top, res.climb_speed_mps, res.descent_speed_mps,
-            own.alt_rel_m < res.max_alt_rel_m - 1.0, own.alt_rel_m > res.min_alt_rel_m + 1.0, extra=(want,))
+            vertical and own.alt_rel_m < res.max_alt_rel_m - 1.0, vertical and own.alt_rel_m > res.min_alt_rel_m + 1.0,
+            extra=(want,))
         kin = velocity_bands.Kinematics(res.max_accel_mps2, res.vertical_accel_mps2, res.response_time_s)
         # Only the traffic that could reach the grown volume within the lookahead, whatever we fly.
         look, rel, vel = self.detector.lookahead_s, snap.rel_position_m, snap.velocity_mps
@@ -254,8 +256,11 @@ class Decider:
         if b.free[-1]:
             return wanted, ""
         if b.free.any():
-            gap = (cands - want) * np.array([1.0, 1.0, 4.0])  # a m/s of climb weighs as 4 of horizontal
-            k = int(np.argmin(np.where(b.free, np.einsum("ij,ij->i", gap, gap), np.inf)))
+            # Nearest the law's velocity, and soon past: a velocity that runs ahead of the intruder along its
+            # track is free for minutes and holds the vehicle off its mission as long.
+            gap = (cands - want) * np.array([1.0, 1.0, 4.0]) / max(top, 1.0)  # a m/s of climb weighs as 4
+            cost = np.einsum("ij,ij->i", gap, gap) + (b.diverging_s / self.detector.lookahead_s) ** 2
+            k = int(np.argmin(np.where(b.free, cost, np.inf)))
             note = " (bands: nearest conflict-free velocity)"
         else:
             k = int(np.lexsort((-b.entry_s, -b.clearance))[0])  # the most clearance, then the latest entry

@@ -13,7 +13,7 @@ CYL = DetectionConfig(alerter="cylinder")  # the decider's mechanics on the base
 
 
 def RES(**kw) -> ResolutionConfig:
-    return ResolutionConfig(**({"vertical_escape": False} | kw))  # level escapes, unless a test asks
+    return ResolutionConfig(**({"law": "perpendicular", "vertical_escape": False} | kw))  # the baseline, level
 
 
 def own(t, vn=5.0, ve=0.0):
@@ -95,7 +95,7 @@ def test_without_tracking_reports_are_dead_reckoned_to_now_and_dropped_when_sile
 def test_arbiter_refuses_a_manoeuvre_that_conflicts_with_another_intruder():
     from daa_service.config import ResolutionConfig as RC
 
-    d = Decider(CYL, RC(vertical_escape=False, arbiter="candidates"))
+    d = Decider(CYL, RC(law="perpendicular", vertical_escape=False, arbiter="candidates"))
     dec = decide(d, _two_intruders())
     assert dec.advisory is not None and dec.advisory.threat.key == "ahead"
     sp = dec.advisory.setpoint
@@ -114,7 +114,7 @@ def test_the_bands_fly_a_velocity_that_keeps_both_intruders_out():
     from daa_service.config import ResolutionConfig as RC
     from daa_service.detection import velocity_bands as vb
 
-    res = RC(vertical_escape=False)
+    res = RC(law="perpendicular", vertical_escape=False)
     d = Decider(CYL, res)
     s = _two_intruders()
     dec = decide(d, s)

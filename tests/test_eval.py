@@ -227,6 +227,15 @@ def test_eval_command_writes_summary_csv_and_plots(encounter_dir, tmp_path, caps
     assert (out / "min_separation.png").stat().st_size > 10_000
 
 
+def test_without_a_law_the_eval_flies_the_shipped_default(encounter_dir, tmp_path, capsys):
+    from daa_service.config import Config
+
+    assert main(["eval", str(encounter_dir), "--out", str(tmp_path / "e"), "--workers", "1", "--no-plots",
+                 "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["law"] == Config().resolution.law and [r["law"] for r in summary["rows"]][1:] == [summary["law"]]
+
+
 def test_unknown_law_is_refused(encounter_dir, capsys):
     assert main(["eval", str(encounter_dir), "--law", "magic", "--out", "/tmp/x"]) == 2
     assert "unknown law" in capsys.readouterr().err

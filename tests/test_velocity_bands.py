@@ -32,18 +32,18 @@ vec = st.tuples(st.floats(-30, 30), st.floats(-30, 30), st.floats(-3, 3)).map(np
        st.tuples(st.floats(-80, 80), st.floats(-80, 80), st.floats(-5, 5)).map(np.array), vec, vec)
 def test_free_means_the_flown_path_stays_out_and_entry_is_when_it_enters(p, vi, v0, vc):
     b = vb.bands(p[None], vi[None], v0, vc[None], KIN, R, H, T)
-    t = np.linspace(0.0, T, 30_001)
+    t = np.linspace(0.0, 5 * T, 150_001)  # the hold is followed past the lookahead, to its closest approach
     rel = p + np.outer(t, vi) - own_path(v0, vc, t)
     dv = vc - v0
     # the ramp's chords stray from the curve by at most |Δv|²/(8a·k²), k = 3 chords
     err = np.hypot(dv[0], dv[1]) ** 2 / (8 * KIN.accel_mps2 * 9) + dv[2] ** 2 / (8 * KIN.vertical_accel_mps2 * 9) + 0.5
     h, z = np.hypot(rel[:, 0], rel[:, 1]), np.abs(rel[:, 2])
     if b.free[0]:
-        assert not ((h < R - err) & (z < H - err)).any()
+        assert not ((h < R - err) & (z < H - err) & (t <= T)).any()
     else:
-        assert b.entry_s[0] <= T
         deep = (h < R + err) & (z < H + err)
-        assert deep.any() and t[np.argmax(deep)] <= b.entry_s[0] + 0.01
+        if b.entry_s[0] <= 5 * T:
+            assert deep.any() and t[np.argmax(deep)] <= b.entry_s[0] + 0.01
 
 
 def test_head_on_the_current_velocity_is_not_free_but_a_turn_is():

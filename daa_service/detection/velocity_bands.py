@@ -33,6 +33,7 @@ class Bands:
 
     free: np.ndarray  # (C,) bool
     entry_s: np.ndarray  # (C,)
+    diverging_s: np.ndarray  # (C,) when the last pair reaches its horizontal closest approach on the hold
     clearance: np.ndarray | None  # (C,); computed only when no candidate is free (``rank_all`` forces it)
 
 
@@ -80,17 +81,27 @@ def bands(rel_pos: np.ndarray, intruder_vel: np.ndarray, v0: np.ndarray, candida
     candidates, v0 = np.atleast_2d(candidates).astype(float), np.asarray(v0, dtype=float)
     c = len(candidates)
     if not len(rel_pos):
-        return Bands(np.ones(c, bool), np.full(c, np.inf), np.full(c, np.inf))
+        return Bands(np.ones(c, bool), np.full(c, np.inf), np.zeros(c), np.full(c, np.inf))
     start, vel, t0, t1 = _pieces(v0, candidates, kin, lookahead_s)  # (P, C, 3), (P, C, 3), (P, C), (P, C)
     p = rel_pos[None, None, :, :] - start[:, :, None, :]  # (P, C, N, 3)
     w = intruder_vel[None, None, :, :] - vel[:, :, None, :]
-    entry = _entry(p, w, t0[..., None], t1[..., None], radius_m, half_height_m).min(axis=(0, 2))
+    t1 = np.broadcast_to(t1[..., None], p.shape[:3]).copy()
+    # The hold is judged until the pair diverges (its horizontal closest approach), not only over the lookahead:
+    # running ahead of a slightly faster intruder along its track is free for the lookahead and a conflict later.
+    hp, hw = p[-1], w[-1]
+    ww = np.einsum("cni,cni->cn", hw[..., :2], hw[..., :2])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_cpa = np.where(ww > 1e-9, -np.einsum("cni,cni->cn", hp[..., :2], hw[..., :2]) / ww, 0.0)
+    t1[-1] = np.maximum(t_cpa, lookahead_s)
+    t0 = t0[..., None]
+    entry = _entry(p, w, t0, t1, radius_m, half_height_m).min(axis=(0, 2))
     free = np.isinf(entry)
+    diverging = np.maximum(t_cpa, 0.0).max(axis=1)
     if free.any() and not rank_all:
-        return Bands(free, entry, None)
+        return Bands(free, entry, diverging, None)
     scale = np.array([radius_m, radius_m, half_height_m])
-    near = _least_scaled(p, w, t0[..., None], t1[..., None], scale).min(axis=(0, 2))
-    return Bands(free, entry, near)
+    near = _least_scaled(p, w, t0, t1, scale).min(axis=(0, 2))
+    return Bands(free, entry, diverging, near)
 
 
 def _pieces(v0: np.ndarray, candidates: np.ndarray, kin: Kinematics, lookahead_s: float) -> tuple:
