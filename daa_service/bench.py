@@ -111,12 +111,13 @@ def main(args: argparse.Namespace) -> int:
                   f"process, start-up included: {result['process_seconds']:.2f} s")
         return 0
     if args.what == "decide":
-        r = bench_decide(args.law or "adrc")
+        r = bench_decide(args.law)
         if args.json:
             print(json.dumps(r))
         else:
-            print(f"decision tick (tracks → {r['alerter']} alerting → {r['law']}): "
-                  + ", ".join(f"{n} intruders {ms:.2f} ms" for n, ms in r["tick_ms"].items())
+            print(f"decision tick (tracks → {r['alerter']} alerting → {r['law']} → {r['arbiter']} arbiter): "
+                  + ", ".join(f"{n} intruders {ms:.2f} ms ({r['avoiding'][n]:.0%} avoiding)"
+                              for n, ms in r["tick_ms"].items())
                   + f" (target ≤ {r['target_ms_200']:g} ms at 200)")
         return 0
     if args.what == "fuzz":
@@ -405,9 +406,10 @@ def bench_flood(new_per_s: int = 1000, seconds: float = 13.0, tick_hz: float = 1
             "near_intruder_tracked": "icao:A0C001" in pipeline.tracker.tracks}
 
 
-def bench_decide(law: str = "adrc", alerter: str = "sUAS", repeats: int = 100) -> dict:
-    """The service's whole pipeline tick — tracks predicted to now, detection/alerting, the law, the commander —
-    per intruder count, in CPU milliseconds (tracks already confirmed; the tick's own work only)."""
+def bench_decide(law: str | None = None, alerter: str = "sUAS", repeats: int = 100) -> dict:
+    """The service's whole pipeline tick — tracks predicted to now, detection/alerting, the law, the bands
+    arbiter, the commander — per intruder count, in CPU milliseconds (tracks already confirmed; the tick's own
+    work only). The traffic converges on the ownship, so the ticks avoid and the bands run (``avoiding``)."""
     import dataclasses
 
     from . import config as config_mod
@@ -416,10 +418,11 @@ def bench_decide(law: str = "adrc", alerter: str = "sUAS", repeats: int = 100) -
     from .pipeline import Autopilot, Pipeline
     from .tracking.manager import TrackManager
 
+    law = law or Config().resolution.law
     cfg = config_mod.replace(Config(), resolution={"law": law}, detection={"alerter": alerter})
     anchor = geo.Anchor(51.5, -0.1, 100.0)
     own = OwnshipState(0.0, 51.5, -0.1, 100.0, 30.0, 5.0, 0.0, 0.0, 0.0)
-    out = {}
+    out, avoiding = {}, {}
     for n in (1, 20, 200):
         rng = np.random.default_rng(n)
         tm = TrackManager(cfg.tracking)
@@ -434,9 +437,11 @@ def bench_decide(law: str = "adrc", alerter: str = "sUAS", repeats: int = 100) -
             tm.step(t, reports, own)
         pipeline = Pipeline(cfg, tracker=tm)
         logging.getLogger("daa_service.commander").setLevel(logging.ERROR)  # no autopilot here: it says so once
-        t0 = time.process_time()
+        t0, busy = time.process_time(), 0
         for k in range(repeats):
             now = 1.0 + 0.1 * k
-            pipeline.step(now, [], dataclasses.replace(own, t_s=now), Autopilot(None))
+            busy += pipeline.step(now, [], dataclasses.replace(own, t_s=now), Autopilot(None)).decision.avoiding
         out[str(n)] = round((time.process_time() - t0) / repeats * 1000, 3)
-    return {"law": law, "alerter": alerter, "tick_ms": out, "target_ms_200": 20.0}
+        avoiding[str(n)] = busy / repeats
+    return {"law": law, "alerter": alerter, "arbiter": cfg.resolution.arbiter, "tick_ms": out,
+            "avoiding": avoiding, "target_ms_200": 20.0}

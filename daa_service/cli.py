@@ -248,7 +248,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("bench", help="benchmarks that print numbers")
     p.add_argument("what", choices=["ingest", "alerting", "tracking", "decide", "flood", "fuzz", "soak"])
-    p.add_argument("--law", help="decide: the resolution law (default adrc)")
+    p.add_argument("--law", help="decide: the resolution law (default: the configuration's)")
     p.add_argument("file", nargs="?", help="alerting: the .daa file (default: a synthetic 200-intruder file)")
     p.add_argument("--conf", help="alerting: the .conf (default: the DO-365A preset)")
     p.add_argument("--quick", action="store_true", help="tracking: a small run (for smoke tests)")
