@@ -8,6 +8,7 @@ from importlib import resources
 from pathlib import Path
 
 from ..config import Config
+from ..detection.detector import make_detector
 from . import scenario as sc
 from .encounter import EncounterResult, fly
 
@@ -44,7 +45,8 @@ def plot(unequipped: EncounterResult, equipped: EncounterResult, cfg: Config, pa
         other = np.array([r.intruders[0] for r in res.trace])
         t = np.array([r.t_s for r in res.trace])
         bx.plot(t, np.hypot(*(other - own)[:, :2].T), style, label=label)
-    bx.axhline(cfg.detection.horizontal_protection_m, color="tab:red", lw=0.8, label="horizontal protection")
+    bx.axhline(make_detector(cfg.detection).volume_horizontal_m, color="tab:red", lw=0.8,
+               label="horizontal volume")
     bx.set_xlabel("time (s)")
     bx.set_ylabel("horizontal separation (m)")
     bx.set_ylim(bottom=0)
@@ -58,11 +60,11 @@ def plot(unequipped: EncounterResult, equipped: EncounterResult, cfg: Config, pa
 def run(cfg: Config, scenario: sc.Scenario | None = None, out_dir: str = "out", time_scale: float = 8.0,
         as_json: bool = False) -> int:
     scenario = scenario or default_scenario()
-    det = cfg.detection
+    det = make_detector(cfg.detection)  # judged against the volume the configuration avoids
     unequipped = asyncio.run(fly(scenario, None, time_scale=max(time_scale, 20.0)))
     equipped = asyncio.run(fly(scenario, cfg, time_scale=time_scale))
-    sep_u = unequipped.separation(det.horizontal_protection_m, det.vertical_protection_m)
-    sep_e = equipped.separation(det.horizontal_protection_m, det.vertical_protection_m)
+    sep_u = unequipped.separation(det.volume_horizontal_m, det.volume_vertical_m)
+    sep_e = equipped.separation(det.volume_horizontal_m, det.volume_vertical_m)
     takeovers = equipped.event_times("takeover")
     handbacks = equipped.event_times("handback_confirmed")
     resumed = equipped.final_mode == scenario.vehicle.start_mode and bool(handbacks)
@@ -75,7 +77,8 @@ def run(cfg: Config, scenario: sc.Scenario | None = None, out_dir: str = "out", 
         "scenario": scenario.name, "law": cfg.resolution.law,
         "min_separation_unequipped_m": round(sep_u.min_horizontal_m, 1),
         "min_separation_equipped_m": round(sep_e.min_horizontal_m, 1),
-        "protection_m": det.horizontal_protection_m,
+        "protection_m": det.volume_horizontal_m, "protection_vertical_m": det.volume_vertical_m,
+        "min_vertical_at_closest_m": round(sep_e.min_vertical_m, 1),
         "takeover_s": [round(t, 2) for t in takeovers], "handback_s": [round(t, 2) for t in handbacks],
         "mission_resumed": resumed, "resolved": resolved, "plot": str(png),
     }
@@ -86,7 +89,8 @@ def run(cfg: Config, scenario: sc.Scenario | None = None, out_dir: str = "out", 
         print(f"  minimum horizontal separation without daa-service: {sep_u.min_horizontal_m:7.1f} m"
               f"{'  (loss of separation)' if sep_u.lost else ''}")
         print(f"  minimum horizontal separation with daa-service:    {sep_e.min_horizontal_m:7.1f} m"
-              f"{'  (loss of separation)' if sep_e.lost else ''}  (protection {det.horizontal_protection_m:g} m)")
+              f"{'  (loss of separation)' if sep_e.lost else ''}  (volume {det.volume_horizontal_m:.0f} m / "
+              f"{det.volume_vertical_m:.0f} m: {det.volume})")
         print(f"  takeover at {', '.join(f'{t:.1f} s' for t in takeovers) or 'never'}; hand-back confirmed at "
               f"{', '.join(f'{t:.1f} s' for t in handbacks) or 'never'}; final mode {equipped.final_mode}")
         print(f"  plot: {png}")
