@@ -192,7 +192,9 @@ def test_service_tick_with_the_suas_alerter():
     head-on (the avoidance-laws issue is about that); here we check the wiring and that it still helps a lot.
     """
     cfg = config_mod.replace(CFG, detection={"alerter": "sUAS"}, resolution={"avoid_speed_mps": 10.0})
-    res = asyncio.run(fly(scenario("headon"), cfg, time_scale=SCALE))
+    # the 2000 ft volume is left ~30 s after the pass and the alerter's hysteresis holds a few seconds more: the
+    # hand-back comes near 100 s, so fly past the scenario's 110 s
+    res = asyncio.run(fly(scenario("headon"), cfg, time_scale=SCALE, duration_s=140.0))
     kinds = [e.kind for e in res.events]
     assert kinds.count("takeover") == 1 and kinds.count("handback_confirmed") == 1
     assert "sUAS level 2" in res.events[0].reason
