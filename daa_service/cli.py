@@ -108,9 +108,9 @@ def cmd_encounters(args: argparse.Namespace) -> int:
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    for enc in encounters.generate(args.count, args.seed):
+    for enc in encounters.generate(args.count, args.seed, encounters.PROFILES[args.profile]):
         encounters.save(enc, out / f"{enc.name}.daa")
-    print(f"wrote {args.count} encounters (seed {args.seed}) to {out}/")
+    print(f"wrote {args.count} {args.profile} encounters (seed {args.seed}) to {out}/")
     return 0
 
 
@@ -229,6 +229,10 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--count", type=int, default=2000)
     g.add_argument("--seed", type=int, default=1)
     g.add_argument("--out", default="encounters", help="directory for the .daa files")
+    g.add_argument("--profile", choices=["standard", "airspace"], default="standard",
+                   help="standard: manoeuvres end 5-25 s before CPA (the designed miss is flown); airspace: GA at "
+                        "40-100 m/s turning, climbing and changing speed at any time, the drone at 10-25 m/s "
+                        "near 120 m (docs/EVALUATION.md)")
     g.set_defaults(func=cmd_encounters)
 
     p = sub.add_parser("eval", help="closed-loop evaluation over encounters: risk ratios, CSV, plots")

@@ -95,6 +95,28 @@ def test_generated_sets_are_reproducible_and_fly_their_declared_geometry():
         assert lo <= np.linalg.norm(intr.vel_mps[-1]) <= hi
 
 
+def test_the_airspace_profile_manoeuvres_anywhere_within_its_envelope():
+    a, b = E.generate(60, 9, E.AIRSPACE), E.generate(60, 9, E.AIRSPACE)
+    for x, y in zip(a, b):
+        np.testing.assert_array_equal(x.intruders[0].pos_m, y.intruders[0].pos_m)  # reproducible
+    kinds = {e.params["manoeuvre"] for e in a}
+    assert kinds == {"straight", "turn", "climb", "combined"}
+    starts = [e.params["manoeuvre_start_s"] - e.params["t_cpa_s"] for e in a if e.params["manoeuvre"] != "straight"]
+    assert min(starts) < -30 and max(starts) > 0  # long before CPA, and through or after it
+    for enc in a:
+        p, intr, own = enc.params, enc.intruders[0], enc.ownship
+        assert 10 <= np.hypot(*own.vel_mps[0, :2]) <= 25 and 100 <= -own.pos_m[0, 2] <= 120
+        gs = np.hypot(intr.vel_mps[:, 0], intr.vel_mps[:, 1])
+        assert gs.min() >= 10 - 1e-9 and gs.max() <= 110 + 1e-9
+        assert np.abs(intr.vel_mps[:, 2]).max() <= 1500 * 0.3048 / 60 + 1e-9  # ≤ 1500 ft/min
+        turn = np.abs(np.diff(np.unwrap(np.arctan2(intr.vel_mps[:, 1], intr.vel_mps[:, 0]))))
+        assert np.degrees(turn.max()) <= 3.0 * 1.0 + 1e-6  # ≤ 3°/s at the 1 s step
+        if p["manoeuvre"] == "straight" or p["manoeuvre_start_s"] >= p["t_cpa_s"] + 1:
+            until = own.t_s <= (p["manoeuvre_start_s"] if p["manoeuvre"] != "straight" else np.inf)
+            h, _, _ = metrics.min_horizontal((intr.pos_m - own.pos_m)[until])
+            assert h == pytest.approx(p["hmd_m"], abs=0.5)  # untouched through CPA: the designed miss
+
+
 def test_importance_weights_are_unbiased():
     w = np.array([e.weight for e in E.generate(600, 3)])
     assert np.mean(w) == pytest.approx(1.0, abs=0.1)  # E[nominal/proposal] = 1

@@ -159,6 +159,17 @@ class GeneratorSpec:
     climb_fraction: float = 0.2
     proposal_power: float = 1.5  # x = max·u^p oversamples small miss distances
     step_s: float = 1.0
+    # False: manoeuvres end 5–25 s before CPA, so the designed miss distance is flown. True: the intruder
+    # manoeuvres at any time (through CPA too): turns, climbs or descents, speed changes, or all three.
+    manoeuvre_anytime: bool = False
+
+
+STANDARD = GeneratorSpec()
+# Closer to the airspace a small UAS shares with general aviation: GA at 40–100 m/s that turns (≤ 3°/s), climbs
+# or descends (≤ 1500 ft/min) and changes speed at any time; the drone at 10–25 m/s, 100–120 m above ground.
+AIRSPACE = GeneratorSpec(own_speed_mps=(10.0, 25.0), ga_speed_mps=(40.0, 100.0), own_alt_agl_m=(100.0, 120.0),
+                         turn_fraction=0.25, climb_fraction=0.25, manoeuvre_anytime=True)
+PROFILES = {"standard": STANDARD, "airspace": AIRSPACE}
 
 
 def _proposal(rng: np.random.Generator, max_value: float, power: float) -> tuple[float, float]:
@@ -211,6 +222,9 @@ def generate_one(rng: np.random.Generator, spec: GeneratorSpec, name: str) -> En
     climb = rng.choice([-1, 1]) * rng.uniform(1.0, 5.0) if kind == "climb" else 0.0
     man_end = t_cpa - rng.uniform(5.0, 25.0)  # manoeuvres end this long before CPA
     man_len = rng.uniform(10.0, 30.0) if kind != "straight" else 0.0
+    if spec.manoeuvre_anytime:
+        return _anytime(rng, spec, name, own_speed, ga, intr_speed, own_alt, t_cpa, hmd, w_h, vmd, w_v, own_hdg,
+                        approach, side, u)
 
     t = np.arange(0.0, t_cpa + spec.after_cpa_s + 1e-9, spec.step_s)
     v_own = own_speed * np.array([math.cos(own_hdg), math.sin(own_hdg), 0.0])
@@ -236,6 +250,50 @@ def generate_one(rng: np.random.Generator, spec: GeneratorSpec, name: str) -> En
               "manoeuvre_end_s": round(float(man_end), 3),
               "turn_degps": round(float(turn), 3), "climb_mps": round(float(climb), 3)}
     return Encounter(name, own, (intruder,), HOME, w_h * w_v, params)
+
+
+def _anytime(rng: np.random.Generator, spec: GeneratorSpec, name: str, own_speed: float, ga: bool,
+             intr_speed: float, own_alt: float, t_cpa: float, hmd: float, w_h: float, vmd: float, w_v: float,
+             own_hdg: float, approach: float, side: float, u: float) -> Encounter:
+    """The intruder on the straight line through the designed closest approach, perturbed by one manoeuvre
+    window anywhere from the start to 20 s past CPA: a turn, a climb or descent, a speed change, or all three
+    (then the miss distance flown is not the designed one, as with real traffic)."""
+    kind = "turn" if u < spec.turn_fraction else "climb" if u < spec.turn_fraction + spec.climb_fraction \
+        else "combined" if u < 0.5 + 0.5 * (spec.turn_fraction + spec.climb_fraction) else "straight"
+    t = np.arange(0.0, t_cpa + spec.after_cpa_s + 1e-9, spec.step_s)
+    v_own = own_speed * np.array([math.cos(own_hdg), math.sin(own_hdg), 0.0])
+    own = Aircraft("ownship", t, np.array([0.0, 0.0, -own_alt]) + np.outer(t, v_own), np.tile(v_own, (len(t), 1)))
+    hdg = own_hdg + approach
+    v_int = intr_speed * np.array([math.cos(hdg), math.sin(hdg), 0.0])
+    v_rel = v_int - v_own
+    perp = np.array([-v_rel[1], v_rel[0], 0.0]) / max(math.hypot(v_rel[0], v_rel[1]), 1e-9)
+    p_cpa = v_own * t_cpa + np.array([0.0, 0.0, -own_alt]) + side * hmd * perp + np.array([0.0, 0.0, -vmd])
+    turn = climb = accel = 0.0
+    if kind in ("turn", "combined"):
+        turn = rng.choice([-1, 1]) * rng.uniform(0.5, 3.0)
+    if kind in ("climb", "combined"):
+        climb = rng.choice([-1, 1]) * rng.uniform(1.0, 1500 * 0.3048 / 60)
+    if kind == "combined":
+        accel = rng.uniform(-0.5, 0.5)
+    start = rng.uniform(0.0, t_cpa + 20.0) if kind != "straight" else 0.0
+    length = rng.uniform(10.0, 40.0) if kind != "straight" else 0.0
+    dt = 0.1
+    fine = np.arange(0.0, t[-1] + dt, dt)
+    active = (fine >= start) & (fine < start + length)
+    psi = hdg + np.cumsum(np.where(active, math.radians(turn) * dt, 0.0))
+    gs = np.clip(intr_speed + np.cumsum(np.where(active, accel * dt, 0.0)), min(30.0, intr_speed), 110.0)
+    vel_f = np.column_stack([gs * np.cos(psi), gs * np.sin(psi), np.where(active, -climb, 0.0)])
+    p0 = p_cpa - v_int * t_cpa  # where the straight line through the designed CPA starts
+    pos_f = p0 + np.vstack([np.zeros(3), np.cumsum(0.5 * (vel_f[1:] + vel_f[:-1]) * dt, axis=0)])
+    pos = np.column_stack([np.interp(t, fine, pos_f[:, k]) for k in range(3)])
+    vel = np.column_stack([np.interp(t, fine, vel_f[:, k]) for k in range(3)])
+    params = {"class": "ga" if ga else "drone", "own_speed_mps": round(own_speed, 3),
+              "intruder_speed_mps": round(intr_speed, 3), "hmd_m": round(hmd, 3), "vmd_m": round(float(vmd), 3),
+              "t_cpa_s": round(t_cpa, 3), "approach_deg": round(math.degrees(approach), 3), "manoeuvre": kind,
+              "manoeuvre_start_s": round(float(start), 3), "manoeuvre_end_s": round(float(start + length), 3),
+              "turn_degps": round(float(turn), 3), "climb_mps": round(float(climb), 3),
+              "accel_mps2": round(float(accel), 3)}
+    return Encounter(name, own, (Aircraft("intruder", t, pos, vel, 1 if ga else 14),), HOME, w_h * w_v, params)
 
 
 def generate(count: int, seed: int, spec: GeneratorSpec | None = None) -> list[Encounter]:
