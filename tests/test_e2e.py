@@ -228,3 +228,24 @@ def test_overtaking_is_resolved_by_every_law(law):
     assert asyncio.run(fly(s, None, time_scale=20.0)).separation(H, V).lost
     res = asyncio.run(fly(s, cfg, time_scale=SCALE))
     assert_resolved_and_resumed(res, s)
+
+
+@pytest.mark.parametrize("name", ["two_suas", "three_suas"])
+def test_the_shipped_default_keeps_well_clear_of_several_intruders(name):
+    """The default configuration as it ships (sUAS alerter, dg through the bands arbiter, vertical escape): every
+    intruder, each scripted inside the small-UAS well clear, passes outside it; one take-over, one hand-back."""
+    from daa_service.detection.detector import make_detector
+
+    cfg = config_mod.replace(Config(), status={"enabled": False})
+    det = make_detector(cfg.detection)
+    s = scenario(name)
+    # unequipped each would lose well clear: the scripted misses are inside the volume on both axes
+    assert all(i.miss_distance_m < det.volume_horizontal_m and abs(i.vertical_offset_m) < det.volume_vertical_m
+               for i in s.intruders)
+    res = asyncio.run(fly(s, cfg, time_scale=10.0))
+    kinds = [e.kind for e in res.events]
+    assert kinds.count("takeover") == 1 and kinds.count("handback_confirmed") == 1, kinds
+    assert res.final_mode == "AUTO"
+    for i in range(len(s.intruders)):
+        sep = res.separation(det.volume_horizontal_m, det.volume_vertical_m, i)
+        assert not sep.lost, (i, sep)
