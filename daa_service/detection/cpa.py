@@ -69,3 +69,27 @@ def vertical_closest_approach(dz: np.ndarray, vz: np.ndarray, horizon_s: float) 
         t = np.where(np.abs(vz) > _EPS, -dz / np.where(np.abs(vz) > _EPS, vz, 1.0), 0.0)
     t = np.clip(t, 0.0, horizon_s)
     return t, np.abs(dz + vz * t)
+
+
+def cylinder_interval(p: np.ndarray, v: np.ndarray, radius_m: float, half_height_m: float) -> tuple[np.ndarray,
+                                                                                                    np.ndarray]:
+    """The times (lo, hi) during which p + v·t is strictly inside the cylinder (radius, half-height) centred on
+    the origin: the horizontal quadratic's roots intersected with the vertical slab; lo ≥ hi when never.
+    Broadcast over leading axes; the last is (north, east, down)."""
+    qa = v[..., 0] ** 2 + v[..., 1] ** 2
+    qb = 2 * (p[..., 0] * v[..., 0] + p[..., 1] * v[..., 1])
+    qc = p[..., 0] ** 2 + p[..., 1] ** 2 - radius_m * radius_m
+    disc = qb * qb - 4 * qa * qc
+    still = qa < 1e-12
+    root = np.sqrt(np.maximum(disc, 0.0))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        h_lo = np.where(still, np.where(qc < 0, -np.inf, np.inf), (-qb - root) / (2 * qa))
+        h_hi = np.where(still, np.where(qc < 0, np.inf, -np.inf), (-qb + root) / (2 * qa))
+        h_lo = np.where(~still & (disc <= 0), np.inf, h_lo)
+        z0, dz = p[..., 2], v[..., 2]
+        flat = np.abs(dz) < 1e-12
+        e1, e2 = (-half_height_m - z0) / dz, (half_height_m - z0) / dz
+    inside_slab = np.abs(z0) < half_height_m
+    v_lo = np.where(flat, np.where(inside_slab, -np.inf, np.inf), np.minimum(e1, e2))
+    v_hi = np.where(flat, np.where(inside_slab, np.inf, -np.inf), np.maximum(e1, e2))
+    return np.maximum(h_lo, v_lo), np.minimum(h_hi, v_hi)

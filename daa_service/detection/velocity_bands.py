@@ -17,6 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .cpa import cylinder_interval
+
 _RAMP_PIECES = 3
 
 @dataclass(frozen=True, slots=True)
@@ -44,23 +46,8 @@ def manoeuvre_time_s(v0: np.ndarray, candidates: np.ndarray, kin: Kinematics) ->
 
 def _entry(p: np.ndarray, v: np.ndarray, t0: np.ndarray, t1: np.ndarray, r_m: float, h_m: float) -> np.ndarray:
     """First time in [t0, t1] that p + v·t is strictly inside the cylinder, +inf if never. Broadcast arrays."""
-    qa = v[..., 0] ** 2 + v[..., 1] ** 2
-    qb = 2 * (p[..., 0] * v[..., 0] + p[..., 1] * v[..., 1])
-    qc = p[..., 0] ** 2 + p[..., 1] ** 2 - r_m * r_m
-    disc = qb * qb - 4 * qa * qc
-    still = qa < 1e-12
-    root = np.sqrt(np.maximum(disc, 0.0))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        h_lo = np.where(still, np.where(qc < 0, -np.inf, np.inf), (-qb - root) / (2 * qa))
-        h_hi = np.where(still, np.where(qc < 0, np.inf, -np.inf), (-qb + root) / (2 * qa))
-        h_lo = np.where(~still & (disc <= 0), np.inf, h_lo)
-        z0, dz = p[..., 2], v[..., 2]
-        flat = np.abs(dz) < 1e-12
-        e1, e2 = (-h_m - z0) / dz, (h_m - z0) / dz
-    v_lo = np.where(flat, np.where(np.abs(z0) < h_m, -np.inf, np.inf), np.minimum(e1, e2))
-    v_hi = np.where(flat, np.where(np.abs(z0) < h_m, np.inf, -np.inf), np.maximum(e1, e2))
-    lo = np.maximum(np.maximum(h_lo, v_lo), t0)
-    hi = np.minimum(np.minimum(h_hi, v_hi), t1)
+    lo, hi = cylinder_interval(p, v, r_m, h_m)
+    lo, hi = np.maximum(lo, t0), np.minimum(hi, t1)
     return np.where(lo < hi, lo, np.inf)
 
 

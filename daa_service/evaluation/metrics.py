@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..detection.cpa import cylinder_interval
 from ..detection.wellclear import NMAC, SUAS_WELL_CLEAR, Cylinder, WcvTaumod
 
 DWC = WcvTaumod()  # DO-365 DWC: 4000 ft, 450 ft, 35 s
@@ -47,27 +48,8 @@ def cylinder_violated(rel: np.ndarray, cyl: Cylinder) -> bool:
     if len(rel) == 1:
         return bool(cyl.inside(rel)[0])
     a, d = _segments(rel)
-    # horizontal: |a + d s|² < R²  →  s in (s1, s2)
-    qa = np.einsum("ij,ij->i", d[:, :2], d[:, :2])
-    qb = 2 * np.einsum("ij,ij->i", a[:, :2], d[:, :2])
-    qc = np.einsum("ij,ij->i", a[:, :2], a[:, :2]) - cyl.horizontal_m ** 2
-    disc = qb * qb - 4 * qa * qc
-    still = qa < 1e-12
-    root = np.sqrt(np.maximum(disc, 0.0))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        h_lo = np.where(still, np.where(qc < 0, -np.inf, np.inf), (-qb - root) / (2 * qa))
-        h_hi = np.where(still, np.where(qc < 0, np.inf, -np.inf), (-qb + root) / (2 * qa))
-    h_lo = np.where(~still & (disc <= 0), np.inf, h_lo)
-    # vertical: |z0 + dz s| < H
-    z0, dz = a[:, 2], d[:, 2]
-    flat = np.abs(dz) < 1e-12
-    with np.errstate(divide="ignore", invalid="ignore"):
-        e1, e2 = (-cyl.vertical_m - z0) / dz, (cyl.vertical_m - z0) / dz
-    v_lo = np.where(flat, np.where(np.abs(z0) < cyl.vertical_m, -np.inf, np.inf), np.minimum(e1, e2))
-    v_hi = np.where(flat, np.where(np.abs(z0) < cyl.vertical_m, np.inf, -np.inf), np.maximum(e1, e2))
-    lo = np.maximum.reduce([h_lo, v_lo, np.zeros_like(h_lo)])
-    hi = np.minimum.reduce([h_hi, v_hi, np.ones_like(h_hi)])
-    return bool(np.any(lo < hi))
+    lo, hi = cylinder_interval(a, d, cyl.horizontal_m, cyl.vertical_m)  # in segment fractions s
+    return bool(np.any(np.maximum(lo, 0.0) < np.minimum(hi, 1.0)))
 
 
 def dwc_violated(rel: np.ndarray, rel_vel: np.ndarray) -> bool:
