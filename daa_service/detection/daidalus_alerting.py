@@ -43,8 +43,9 @@ def step_rows(enc: Encounter, ownship: str | None = None) -> tuple[np.ndarray, n
     return t, own, tr
 
 
-def relative(enc: Encounter, own: np.ndarray, tr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Ownship − intruder s, v in each row's ownship frame, for rows (own row, traffic row) of ``enc``."""
+def states(enc: Encounter, own: np.ndarray, tr: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Ownship and traffic (s, v) in each row's ownship frame (east, north, up), air velocities, for rows
+    (own row, traffic row) of ``enc``: (s_own, v_own, s_traffic, v_traffic), each (R, 3)."""
     # DAIDALUS works in air velocities: the ownship's wind (ground − air) is applied to every aircraft.
     ve, vn = enc.v_east, enc.v_north
     own_e, own_n = (enc.air_east, enc.air_north) if enc.air_east is not None else (ve, vn)
@@ -62,7 +63,13 @@ def relative(enc: Encounter, own: np.ndarray, tr: np.ndarray) -> tuple[np.ndarra
     steps, at = np.unique(own, return_inverse=True)  # one ownship per time step: project it once per step
     so, vo = state(steps, steps, own_e[steps], own_n[steps])
     si, vi = state(tr, own, tr_ve, tr_vn)
-    return so[at] - si, vo[at] - vi
+    return so[at], vo[at], si, vi
+
+
+def relative(enc: Encounter, own: np.ndarray, tr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Ownship − intruder s, v in each row's ownship frame, for rows (own row, traffic row) of ``enc``."""
+    so, vo, si, vi = states(enc, own, tr)
+    return so - si, vo - vi
 
 
 def run(enc: Encounter, cfg: AlertingConfig, ownship: str | None = None) -> AlertingResult:
