@@ -354,72 +354,60 @@ def trajectory(dim: str, cfg: BandsConfig, own: Ownship, t: np.ndarray, right: b
     raise ValueError(dim)
 
 
-def level_out_times(z0: float, vz0: float, climb_rate: float, target: float, accel: float) -> tuple[float, float, float]:
-    """Kinematics.vsLevelOutTimes (allowing the climb rate to change): the ends of the acceleration to the climb
-    rate, of the constant-rate segment, and of the deceleration to level at ``target``."""
-    # Climb or descend toward the target at |climb_rate|, accelerating at ±accel, then level off.
-    # Follows DAIDALUS's closed form for the trapezoid (or triangle when the target is too close).
+def level_out_times(z0: float, vz0: float, climb_rate: float, target: np.ndarray,
+                    accel: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Kinematics.vsLevelOutTimes for each target altitude: the end of the acceleration toward ±climb_rate, of
+    the constant-rate leg, and of the deceleration that levels off at the target (a triangle, t1 = t2, when the
+    target is too close for the full rate)."""
+    target = np.asarray(target, float)
     s = target - z0
-    if s == 0 and vz0 == 0:
-        return 0.0, 0.0, 0.0
-    direction = 1.0 if s > 0 or (s == 0 and vz0 < 0) else -1.0
+    direction = np.where((s > 0) | ((s == 0) & (vz0 < 0)), 1.0, -1.0)
     rate = direction * abs(climb_rate)
-    a1 = accel if rate >= vz0 else -accel  # toward the climb rate
+    a1 = np.where(rate >= vz0, accel, -accel)
     t1 = (rate - vz0) / a1
-    a3 = -direction * accel  # level off
+    a3 = -direction * accel
     t3 = -rate / a3
     dist = (vz0 * t1 + 0.5 * a1 * t1 * t1) + (rate * t3 + 0.5 * a3 * t3 * t3)
-    if direction * (s - dist) >= 0:  # the constant-rate leg fits
-        t2 = (s - dist) / rate
-        return t1, t1 + t2, t1 + t2 + t3
-    # Triangle: a peak rate vp reached at t1 then decelerate to 0 at t3; solve for vp.
-    # (vp² − vz0²)/(2 a1) + (0 − vp²)/(2 a3) = s
-    denom = 1.0 / (2 * a1) - 1.0 / (2 * a3)
-    vp2 = (s + vz0 * vz0 / (2 * a1)) / denom
-    vp = direction * math.sqrt(max(vp2, 0.0))
-    a1 = accel if vp >= vz0 else -accel
-    t1 = max((vp - vz0) / a1, 0.0)
-    t3 = (0.0 - vp) / a3
-    return t1, t1, t1 + max(t3, 0.0)
+    fits = direction * (s - dist) >= 0
+    t2 = (s - dist) / rate
+    vp = direction * np.sqrt(np.maximum((s + vz0 * vz0 / (2 * a1)) / (1.0 / (2 * a1) - 1.0 / (2 * a3)), 0.0))
+    b1 = np.where(vp >= vz0, accel, -accel)
+    u1 = np.maximum((vp - vz0) / b1, 0.0)
+    u3 = u1 + np.maximum(-vp / a3, 0.0)
+    e1 = np.where(fits, t1, u1)
+    e2 = np.where(fits, t1 + t2, u1)
+    e3 = np.where(fits, t1 + t2 + t3, u3)
+    still = (s == 0) & (vz0 == 0)
+    return np.where(still, 0.0, e1), np.where(still, 0.0, e2), np.where(still, 0.0, e3)
 
 
 def level_out(cfg: BandsConfig, own: Ownship, t: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Climb/descend at the vertical rate (vertical acceleration) to each target altitude, then level."""
+    """Climb/descend at the vertical rate (vertical acceleration) to each target altitude, then level: the
+    position and velocity at times ``t`` (one time per target)."""
     t = np.asarray(t, float)
-    target = np.broadcast_to(np.asarray(target, float), t.shape)
+    goal = np.broadcast_to(np.asarray(target, float), t.shape)
     z0, vz0 = float(own.s[2]), float(own.v[2])
-    z = np.empty_like(t)
-    vz = np.empty_like(t)
-    acc = cfg.vertical_accel_mps2
-    for i, (ti, goal) in enumerate(zip(t, target)):
-        t1, t2, t3 = level_out_times(z0, vz0, cfg.vertical_rate_mps, float(goal), acc)
-        z[i], vz[i] = _level_out_at(z0, vz0, float(goal), acc, cfg.vertical_rate_mps, t1, t2, t3, float(ti))
+    acc, rate_abs = cfg.vertical_accel_mps2, cfg.vertical_rate_mps
+    t1, t2, t3 = level_out_times(z0, vz0, rate_abs, goal, acc)
+    direction = np.where((goal - z0 > 0) | ((goal == z0) & (vz0 < 0)), 1.0, -1.0)
+    a3 = -direction * acc
+    toward = np.where(direction * rate_abs >= vz0, acc, -acc)
+    vmax = np.where(t2 > t1, direction * rate_abs, vz0 + toward * t1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        a1 = np.where(t1 > 0, (vmax - vz0) / np.where(t1 > 0, t1, 1.0), 0.0)
+    z1 = z0 + vz0 * t1 + 0.5 * a1 * t1 * t1
+    z2 = z1 + vmax * (t2 - t1)
+    dt = t - t2
+    z = np.where(t <= t1, z0 + vz0 * t + 0.5 * a1 * t * t,
+                 np.where(t <= t2, z1 + vmax * (t - t1),
+                          np.where(t <= t3, z2 + vmax * dt + 0.5 * a3 * dt * dt, goal)))
+    vz = np.where(t <= t1, vz0 + a1 * t, np.where(t <= t2, vmax, np.where(t <= t3, vmax + a3 * dt, 0.0)))
+    still = (t1 == 0) & (t2 == 0) & (t3 == 0)
+    z = np.where(still, np.where(vz0 == 0, z0 + vz0 * t, goal), z)
+    vz = np.where(still, 0.0, vz)
     pos = np.stack([own.s[0] + own.v[0] * t, own.s[1] + own.v[1] * t, z], axis=-1)
     vel = np.stack([np.full_like(t, own.v[0]), np.full_like(t, own.v[1]), vz], axis=-1)
     return pos, vel
-
-
-def _level_out_at(z0, vz0, goal, acc, rate_abs, t1, t2, t3, t):
-    if t1 == t2 == t3 == 0.0:
-        return z0 + vz0 * t if vz0 == 0 else goal, 0.0
-    direction = 1.0 if goal - z0 > 0 or (goal == z0 and vz0 < 0) else -1.0
-    a3 = -direction * acc
-    if t2 > t1:
-        vmax = direction * rate_abs
-    else:
-        a1 = acc if (direction * rate_abs) >= vz0 else -acc
-        vmax = vz0 + a1 * t1
-    a1 = (vmax - vz0) / t1 if t1 > 0 else 0.0
-    if t <= t1:
-        return z0 + vz0 * t + 0.5 * a1 * t * t, vz0 + a1 * t
-    z1 = z0 + vz0 * t1 + 0.5 * a1 * t1 * t1
-    if t <= t2:
-        return z1 + vmax * (t - t1), vmax
-    z2 = z1 + vmax * (t2 - t1)
-    if t <= t3:
-        dt = t - t2
-        return z2 + vmax * dt + 0.5 * a3 * dt * dt, vmax + a3 * dt
-    return goal, 0.0
 
 
 # -- integer bands along one manoeuvre (DaidalusIntegerBands, kinematic) -------------------------------------
@@ -708,48 +696,46 @@ class Dimension:
 
     def _alt_free(self, det: Detector, rec: Detector | None, b: float, t: float, ac: Traffic,
                   targets: np.ndarray) -> np.ndarray:
-        """conflict_free_traj_step for each target altitude."""
+        """conflict_free_traj_step for every target altitude at once."""
         cfg, own = self.cfg, self.own
         look, tstep = cfg.lookahead_s, self.tstep
-        z0, vz0 = float(own.s[2]), float(own.v[2])
-        free = np.ones(len(targets), bool)
-        for i, goal in enumerate(targets):
-            t1, t2, t3 = level_out_times(z0, vz0, cfg.vertical_rate_mps, float(goal), cfg.vertical_accel_mps2)
-            t3 += tstep
-            # manoeuvre points where a loss on the manoeuvre itself is checked
-            pts = np.concatenate([np.arange(0, math.floor(t1 / tstep) + 1) * tstep,
-                                  np.arange(math.ceil(t2 / tstep), math.floor(t3 / tstep) + 1) * tstep])
-            pts = pts[pts < look]
-            if len(pts):
-                pos, vel = level_out(cfg, own, pts, np.full(len(pts), goal))
-                s, vo, vi = _linear_states(pos, vel, pts, ac)
-                los = np.where(pts >= b, det.conflict(s, vo, vi, pts, pts), False)
-                if rec is not None:
-                    los |= np.where(pts <= b, rec.conflict(s, vo, vi, pts, pts), False)
-                if los.any():
-                    free[i] = False
-                    continue
-            # the constant-rate leg, from its start, and the levelled flight after the manoeuvre
-            tsk1 = max(t1, 0.0)
-            for tsk, t_h, window in ((tsk1, t if cfg.bands_add_time_to_maneuver else t + tsk1, t2),
-                                     (max(t3, 0.0), None, None)):
-                pos, vel = level_out(cfg, own, np.array([tsk]), np.array([goal]))
-                s, vo, vi = _linear_states(pos, vel, np.array([tsk]), ac)
-                if window is not None:
-                    hit = window >= b and _cd_future(det, b, np.array([min(t_h, window)]), np.array([tsk]),
-                                                     look, s, vo, vi)[0]
-                    if rec is not None and window >= 0:
-                        hit = hit or _cd_future(rec, 0.0, np.array([min(b, window)]), np.array([tsk]),
-                                                look, s, vo, vi)[0]
-                else:
-                    t_h3 = t if cfg.bands_add_time_to_maneuver else t + tsk
-                    hit = _cd_future(det, b, np.array([t_h3]), np.array([tsk]), look, s, vo, vi)[0]
-                    if rec is not None:
-                        hit = hit or _cd_future(rec, 0.0, np.array([b]), np.array([tsk]), look, s, vo, vi)[0]
-                if hit:
-                    free[i] = False
-                    break
-        return free
+        add_time = cfg.bands_add_time_to_maneuver
+        t1, t2, t3 = level_out_times(float(own.s[2]), float(own.v[2]), cfg.vertical_rate_mps, targets,
+                                     cfg.vertical_accel_mps2)
+        t3 = t3 + tstep
+        n = len(targets)
+        # losses on the manoeuvre itself: at each time step of the acceleration and of the level-off
+        first = [np.arange(0, math.floor(x / tstep) + 1) for x in t1]
+        second = [np.arange(math.ceil(a / tstep), math.floor(c / tstep) + 1) for a, c in zip(t2, t3)]
+        counts = np.array([len(x) + len(y) for x, y in zip(first, second)])
+        which = np.repeat(np.arange(n), counts)
+        pts = np.concatenate([np.concatenate([x, y]) for x, y in zip(first, second)]).astype(float) * tstep
+        free = np.ones(n, bool)
+        if len(pts):
+            keep = pts < look
+            which, pts = which[keep], pts[keep]
+            pos, vel = level_out(cfg, own, pts, targets[which])
+            s, vo, vi = _linear_states(pos, vel, pts, ac)
+            los = (pts >= b) & det.conflict(s, vo, vi, pts, pts)
+            if rec is not None:
+                los |= (pts <= b) & rec.conflict(s, vo, vi, pts, pts)
+            free[np.unique(which[los])] = False
+        # the constant-rate leg from its start, then level flight after the manoeuvre
+        tsk1 = np.maximum(t1, 0.0)
+        pos, vel = level_out(cfg, own, tsk1, targets)
+        s, vo, vi = _linear_states(pos, vel, tsk1, ac)
+        t_h1 = np.full(n, t) if add_time else t + tsk1
+        hit = (t2 >= b) & _cd_future(det, b, np.minimum(t_h1, t2), tsk1, look, s, vo, vi)
+        if rec is not None:
+            hit |= (t2 >= 0) & _cd_future(rec, 0.0, np.minimum(b, t2), tsk1, look, s, vo, vi)
+        tsk3 = np.maximum(t3, 0.0)
+        pos, vel = level_out(cfg, own, tsk3, targets)
+        s, vo, vi = _linear_states(pos, vel, tsk3, ac)
+        t_h3 = np.full(n, t) if add_time else t + tsk3
+        hit |= _cd_future(det, b, t_h3, tsk3, look, s, vo, vi)
+        if rec is not None:
+            hit |= _cd_future(rec, 0.0, np.full(n, b), tsk3, look, s, vo, vi)
+        return free & ~hit
 
     def _alt_none_bands(self, det, rec, b, t, ac) -> list[list[float]]:
         targets = self._alt_targets()
