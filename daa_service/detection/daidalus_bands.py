@@ -68,8 +68,18 @@ def _aless_v(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def _aeq_v(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    both_zeroish = ((a == 0) | (b == 0)) & (np.abs(a) < 1e-13) & (np.abs(b) < 1e-13)
-    return (a == b) | both_zeroish | (np.abs(a - b) <= 3.6e-12 * np.maximum(np.abs(a), np.abs(b)))
+    """Vectorised Util.almost_equals at the default precision (1e-13 absolute next to zero)."""
+    diff = np.abs(a - b)
+    return (diff <= 3.6e-12 * np.maximum(np.abs(a), np.abs(b))) | (diff < 1e-13) & ((a == 0) | (b == 0))
+
+
+def _ranks(counts: np.ndarray) -> np.ndarray:
+    """0, 1, …, c−1 for each count c, concatenated."""
+    total = int(counts.sum())
+    if total == 0:
+        return np.zeros(0, int)
+    starts = np.repeat(np.cumsum(counts) - counts, counts)
+    return np.arange(total) - starts
 
 
 def safe_modulo(x: float, mod: float) -> float:
@@ -447,47 +457,46 @@ def _runs(free: np.ndarray, last: int) -> list[list[int]]:
     return out
 
 
-def kinematic_side(dim: str, cfg: BandsConfig, own: Ownship, intruder: Traffic, det: Detector,
-                   rec: Detector | None, tstep: float, b: float, t: float, right: bool, kmax: int) -> list[list[int]]:
-    """Conflict-free step indices 0..kmax along one side's manoeuvre (kinematic_bands)."""
+def kinematic_sides(dim: str, cfg: BandsConfig, legs: tuple, intruder: Traffic, det: Detector,
+                    rec: Detector | None, tstep: float, b: float, t: float) -> tuple[list[list[int]], list[list[int]]]:
+    """Conflict-free step indices along the left and the right manoeuvre (kinematic_bands, both sides at once).
+
+    ``legs``: for each side, (step indices k, times k·tstep, positions, velocities) of the manoeuvre."""
     look = cfg.lookahead_s
-    k = np.arange(kmax + 1)
-    tsk = k * tstep
-    pos, vel = trajectory(dim, cfg, own, tsk, right)
-    s, vo, vi = _linear_states(pos, vel, tsk, intruder)
-    # first loss on the manoeuvre itself (LOS_at_coast over each step), conflict and recovery volumes
-    first = kmax + 1
-    k_lo, k_hi = math.ceil(b / tstep), min(math.floor(look / tstep), kmax)
-    if k_lo <= k_hi:
-        sl = slice(k_lo, k_hi + 1)
-        los = det.conflict(s[sl], vo[sl], vi[sl], tsk[sl], tsk[sl] + tstep) & (tsk[sl] < look)
-        if los.any():
-            first = min(first, k_lo + int(np.argmax(los)))
+    k = np.concatenate([leg[0] for leg in legs])
+    tsk = np.concatenate([leg[1] for leg in legs])
+    s, vo, vi = _linear_states(np.concatenate([leg[2] for leg in legs]), np.concatenate([leg[3] for leg in legs]),
+                               tsk, intruder)
+    n = len(k)
+    s2, vo2, vi2 = np.concatenate([s, s]), np.concatenate([vo, vo]), np.concatenate([vi, vi])
+    # one call per detector: rows 0..n−1 a loss on the manoeuvre within the step (LOS_at_coast), rows n..2n−1 a
+    # loss from the manoeuvre point's linear projection (CD_future_traj)
+    t_h = np.full(n, t) if cfg.bands_add_time_to_maneuver else t + tsk
+    t_end = np.minimum(look, t_h)
+    hit = det.conflict(s2, vo2, vi2, np.concatenate([tsk, np.maximum(b, tsk)]), np.concatenate([tsk + tstep, t_end]))
+    los = hit[:n] & (tsk < look) & (k >= math.ceil(b / tstep)) & (k <= math.floor(look / tstep))
+    blocked = hit[n:] & ~((tsk > t_end) | (b > t_end))
     if rec is not None:
-        k_hi2 = min(math.floor(b / tstep), kmax)
-        if k_hi2 >= 0:
-            sl = slice(0, k_hi2 + 1)
-            los = rec.conflict(s[sl], vo[sl], vi[sl], tsk[sl], tsk[sl] + tstep) & (tsk[sl] < look)
-            if los.any():
-                first = min(first, int(np.argmax(los)))
-    if first == 0:
-        return []
-    sl = slice(0, first)
-    t_h = (t if cfg.bands_add_time_to_maneuver else t + tsk[sl])
-    t_h = np.broadcast_to(np.asarray(t_h, float), tsk[sl].shape)
-    free = ~_cd_future(det, b, t_h, tsk[sl], look, s[sl], vo[sl], vi[sl])
-    if rec is not None:
-        free &= ~_cd_future(rec, 0.0, np.full(first, b), tsk[sl], look, s[sl], vo[sl], vi[sl])
-    return _runs(free, first - 1)
+        r_end = min(look, b)
+        rhit = rec.conflict(s2, vo2, vi2, np.concatenate([tsk, tsk]), np.concatenate([tsk + tstep, np.full(n, r_end)]))
+        los |= rhit[:n] & (tsk < look) & (k <= math.floor(b / tstep))
+        blocked |= rhit[n:] & ~((tsk > r_end) | (0 > r_end))
+    out, start = [], 0
+    for leg in legs:
+        m = len(leg[0])
+        side_los, side_free = los[start:start + m], ~blocked[start:start + m]
+        first = int(np.argmax(side_los)) if side_los.any() else m
+        out.append(_runs(side_free, first - 1) if first > 0 else [])
+        start += m
+    return out[0], out[1]
 
 
-def any_red_side(dim, cfg, own, intruder, det, tstep, b, t, right, kmax) -> bool:
-    """kinematic_red_band_exist without criteria or recovery: a loss from some manoeuvre point."""
-    k = np.arange(kmax + 1)
-    tsk = k * tstep
-    pos, vel = trajectory(dim, cfg, own, tsk, right)
-    s, vo, vi = _linear_states(pos, vel, tsk, intruder)
-    t_h = np.full(len(k), t) if cfg.bands_add_time_to_maneuver else t + tsk
+def any_red(cfg: BandsConfig, legs: tuple, intruder: Traffic, det: Detector, b: float, t: float) -> bool:
+    """kinematic_red_band_exist without criteria or recovery: a loss from some manoeuvre point, either side."""
+    tsk = np.concatenate([leg[1] for leg in legs])
+    s, vo, vi = _linear_states(np.concatenate([leg[2] for leg in legs]), np.concatenate([leg[3] for leg in legs]),
+                               tsk, intruder)
+    t_h = np.full(len(tsk), t) if cfg.bands_add_time_to_maneuver else t + tsk
     return bool(_cd_future(det, b, t_h, tsk, cfg.lookahead_s, s, vo, vi).any())
 
 
@@ -616,6 +625,7 @@ class Dimension:
         else:
             self.min_relative = rel_lo if rel_lo > 0 else safe_modulo(val - self.min_val, mod)
             self.max_relative = rel_hi if rel_hi > 0 else safe_modulo(self.max_val - val, mod)
+        self._legs = None
         self.valid = ((self.min_val <= val <= self.max_val and self.min_val != self.max_val)
                       or (mod > 0 and (self.circular or 0 <= val <= self.max_val or self.min_val <= val <= mod)))
 
@@ -676,18 +686,28 @@ class Dimension:
         return iv
 
     # -- per intruder ---------------------------------------------------------------------------------------
+    def legs(self) -> tuple:
+        """The left and right manoeuvres, sampled at the grid's time steps (cached for the time step)."""
+        if self._legs is None:
+            legs = []
+            for right, kmax in ((False, self.maxdown), (True, self.maxup)):
+                k = np.arange(kmax + 1)
+                tsk = k * self.tstep
+                pos, vel = trajectory(self.dim, self.cfg, self.own, tsk, right)
+                legs.append((k, tsk, pos, vel))
+            self._legs = tuple(legs)
+        return self._legs
+
     def none_bands(self, det: Detector, rec: Detector | None, b: float, t: float, ac: Traffic) -> list[list[float]]:
         if self.dim == "alt":
             return self._alt_none_bands(det, rec, b, t, ac)
-        left = kinematic_side(self.dim, self.cfg, self.own, ac, det, rec, self.tstep, b, t, False, self.maxdown)
-        right = kinematic_side(self.dim, self.cfg, self.own, ac, det, rec, self.tstep, b, t, True, self.maxup)
+        left, right = kinematic_sides(self.dim, self.cfg, self.legs(), ac, det, rec, self.tstep, b, t)
         return self._to_set(_append(_neg(left), right), self.val)
 
     def any_red(self, det: Detector, t: float, ac: Traffic) -> bool:
         if self.dim == "alt":
             return self._alt_any_red(det, t, ac)
-        return (any_red_side(self.dim, self.cfg, self.own, ac, det, self.tstep, 0.0, t, False, self.maxdown)
-                or any_red_side(self.dim, self.cfg, self.own, ac, det, self.tstep, 0.0, t, True, self.maxup))
+        return any_red(self.cfg, self.legs(), ac, det, 0.0, t)
 
     # -- altitude (DaidalusAltBands): a level-off manoeuvre to each target altitude -------------------------
     def _alt_targets(self) -> np.ndarray:
@@ -705,11 +725,13 @@ class Dimension:
         t3 = t3 + tstep
         n = len(targets)
         # losses on the manoeuvre itself: at each time step of the acceleration and of the level-off
-        first = [np.arange(0, math.floor(x / tstep) + 1) for x in t1]
-        second = [np.arange(math.ceil(a / tstep), math.floor(c / tstep) + 1) for a, c in zip(t2, t3)]
-        counts = np.array([len(x) + len(y) for x, y in zip(first, second)])
-        which = np.repeat(np.arange(n), counts)
-        pts = np.concatenate([np.concatenate([x, y]) for x, y in zip(first, second)]).astype(float) * tstep
+        n1 = np.floor(t1 / tstep).astype(int) + 1  # steps 0 .. floor(t1/ts)
+        lo2 = np.ceil(t2 / tstep).astype(int)
+        n2 = np.maximum(np.floor(t3 / tstep).astype(int) - lo2 + 1, 0)  # steps ceil(t2/ts) .. floor(t3/ts)
+        n1 = np.maximum(n1, 0)
+        which = np.concatenate([np.repeat(np.arange(n), n1), np.repeat(np.arange(n), n2)])
+        offset = np.concatenate([_ranks(n1), _ranks(n2) + np.repeat(lo2, n2)])
+        pts = offset.astype(float) * tstep
         free = np.ones(n, bool)
         if len(pts):
             keep = pts < look
