@@ -75,6 +75,31 @@ def cmd_alerting(args: argparse.Namespace) -> int:
     return 0
 
 
+def _dimensions(text: str) -> str:
+    from .detection.daidalus_bands import DIMENSIONS
+
+    dims = [d.strip() for d in text.split(",") if d.strip()]
+    unknown = [d for d in dims if d not in DIMENSIONS]
+    if not dims or unknown:
+        raise argparse.ArgumentTypeError(f"unknown dimension(s) {', '.join(unknown) or '(none)'}; "
+                                         f"choose from {', '.join(DIMENSIONS)}")
+    return ",".join(dims)
+
+
+def cmd_bands(args: argparse.Namespace) -> int:
+    import time
+    from pathlib import Path
+
+    from .detection.daidalus_bands import bands_command
+
+    out = args.output or f"{Path(args.daa).stem}_{Path(args.conf).stem}{'_nohys' if args.nohys else ''}.bands.jsonl"
+    t0 = time.perf_counter()
+    steps = bands_command(args.conf, args.daa, out, args.nohys, args.ownship, tuple(args.dimensions.split(",")))
+    print(f"{steps} time steps × {len(args.dimensions.split(','))} dimensions in {time.perf_counter() - t0:.1f} s; "
+          f"wrote {out}")
+    return 0
+
+
 def cmd_dashboard(args: argparse.Namespace) -> int:
     from .status.dashboard import Dashboard
 
@@ -196,6 +221,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--nohys", action="store_true", help="hysteresis, persistence and M-of-N off")
     p.add_argument("--ownship", help="aircraft to use as ownship (default: the first of each time step)")
     p.set_defaults(func=cmd_alerting)
+
+    p = sub.add_parser("bands", help="DAIDALUS-kind guidance bands on a .daa file (direction, horizontal speed, "
+                       "vertical speed, altitude; JSON lines, docs/BANDS.md)")
+    p.add_argument("--conf", required=True, help="DAIDALUS .conf file (its bands, kinematics and recovery keys)")
+    p.add_argument("daa", help="encounter file (.daa)")
+    p.add_argument("-o", "--output", help="JSON lines to write (default: <scenario>_<conf>.bands.jsonl)")
+    p.add_argument("--nohys", action="store_true", help="hysteresis, persistence and M-of-N off")
+    p.add_argument("--ownship", help="aircraft to use as ownship (default: the first of each time step)")
+    p.add_argument("--dimensions", default="hdir,hs,vs,alt", type=_dimensions,
+                   help="comma-separated subset of hdir,hs,vs,alt (default: all four)")
+    p.set_defaults(func=cmd_bands)
 
     p = sub.add_parser("dashboard", help="live view of every vehicle on the status bus (terminal + web page)")
     p.add_argument("--connect", nargs="+", default=["tcp/127.0.0.1:7447"], help="Zenoh endpoints to connect to")

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from ..geo import G
-from .alerting import REGIONS, Alerter, AlertingConfig, load_conf
+from .alerting import Alerter, AlertingConfig, load_conf
 from .daidalus import DaidalusFormatError, read_conf
 from .wellclear import FT, NMI, WcvTaumod
 
@@ -626,6 +626,7 @@ class Dimension:
             self.min_relative = rel_lo if rel_lo > 0 else safe_modulo(val - self.min_val, mod)
             self.max_relative = rel_hi if rel_hi > 0 else safe_modulo(self.max_val - val, mod)
         self._legs = None
+        self._alt = None
         self.valid = ((self.min_val <= val <= self.max_val and self.min_val != self.max_val)
                       or (mod > 0 and (self.circular or 0 <= val <= self.max_val or self.min_val <= val <= mod)))
 
@@ -714,45 +715,54 @@ class Dimension:
         n = math.floor((self.max_val - self.min_val) / self.step) + 1
         return self.min_val + np.arange(n + 1) * self.step
 
-    def _alt_free(self, det: Detector, rec: Detector | None, b: float, t: float, ac: Traffic,
-                  targets: np.ndarray) -> np.ndarray:
-        """conflict_free_traj_step for every target altitude at once."""
-        cfg, own = self.cfg, self.own
-        look, tstep = cfg.lookahead_s, self.tstep
-        add_time = cfg.bands_add_time_to_maneuver
+    def _alt_manoeuvres(self, targets: np.ndarray) -> dict:
+        """The level-off manoeuvre to every target altitude, sampled where conflict_free_traj_step looks
+        (cached for the time step: it does not depend on the intruder)."""
+        if self._alt is not None:
+            return self._alt
+        cfg, own, tstep = self.cfg, self.own, self.tstep
         t1, t2, t3 = level_out_times(float(own.s[2]), float(own.v[2]), cfg.vertical_rate_mps, targets,
                                      cfg.vertical_accel_mps2)
         t3 = t3 + tstep
         n = len(targets)
         # losses on the manoeuvre itself: at each time step of the acceleration and of the level-off
-        n1 = np.floor(t1 / tstep).astype(int) + 1  # steps 0 .. floor(t1/ts)
+        n1 = np.maximum(np.floor(t1 / tstep).astype(int) + 1, 0)  # steps 0 .. floor(t1/ts)
         lo2 = np.ceil(t2 / tstep).astype(int)
         n2 = np.maximum(np.floor(t3 / tstep).astype(int) - lo2 + 1, 0)  # steps ceil(t2/ts) .. floor(t3/ts)
-        n1 = np.maximum(n1, 0)
         which = np.concatenate([np.repeat(np.arange(n), n1), np.repeat(np.arange(n), n2)])
-        offset = np.concatenate([_ranks(n1), _ranks(n2) + np.repeat(lo2, n2)])
-        pts = offset.astype(float) * tstep
+        pts = np.concatenate([_ranks(n1), _ranks(n2) + np.repeat(lo2, n2)]).astype(float) * tstep
+        keep = pts < cfg.lookahead_s
+        which, pts = which[keep], pts[keep]
+        tsk1, tsk3 = np.maximum(t1, 0.0), np.maximum(t3, 0.0)
+        self._alt = {"t2": t2, "which": which, "pts": pts, "at_pts": level_out(cfg, own, pts, targets[which]),
+                     "tsk1": tsk1, "at_1": level_out(cfg, own, tsk1, targets),
+                     "tsk3": tsk3, "at_3": level_out(cfg, own, tsk3, targets)}
+        return self._alt
+
+    def _alt_free(self, det: Detector, rec: Detector | None, b: float, t: float, ac: Traffic,
+                  targets: np.ndarray) -> np.ndarray:
+        """conflict_free_traj_step for every target altitude at once."""
+        cfg = self.cfg
+        look = cfg.lookahead_s
+        add_time = cfg.bands_add_time_to_maneuver
+        m = self._alt_manoeuvres(targets)
+        n, t2, which, pts = len(targets), m["t2"], m["which"], m["pts"]
         free = np.ones(n, bool)
         if len(pts):
-            keep = pts < look
-            which, pts = which[keep], pts[keep]
-            pos, vel = level_out(cfg, own, pts, targets[which])
-            s, vo, vi = _linear_states(pos, vel, pts, ac)
+            s, vo, vi = _linear_states(*m["at_pts"], pts, ac)
             los = (pts >= b) & det.conflict(s, vo, vi, pts, pts)
             if rec is not None:
                 los |= (pts <= b) & rec.conflict(s, vo, vi, pts, pts)
             free[np.unique(which[los])] = False
         # the constant-rate leg from its start, then level flight after the manoeuvre
-        tsk1 = np.maximum(t1, 0.0)
-        pos, vel = level_out(cfg, own, tsk1, targets)
-        s, vo, vi = _linear_states(pos, vel, tsk1, ac)
+        tsk1 = m["tsk1"]
+        s, vo, vi = _linear_states(*m["at_1"], tsk1, ac)
         t_h1 = np.full(n, t) if add_time else t + tsk1
         hit = (t2 >= b) & _cd_future(det, b, np.minimum(t_h1, t2), tsk1, look, s, vo, vi)
         if rec is not None:
             hit |= (t2 >= 0) & _cd_future(rec, 0.0, np.minimum(b, t2), tsk1, look, s, vo, vi)
-        tsk3 = np.maximum(t3, 0.0)
-        pos, vel = level_out(cfg, own, tsk3, targets)
-        s, vo, vi = _linear_states(pos, vel, tsk3, ac)
+        tsk3 = m["tsk3"]
+        s, vo, vi = _linear_states(*m["at_3"], tsk3, ac)
         t_h3 = np.full(n, t) if add_time else t + tsk3
         hit |= _cd_future(det, b, t_h3, tsk3, look, s, vo, vi)
         if rec is not None:
@@ -1365,3 +1375,55 @@ def run(enc, cfg: BandsConfig, ownship: str | None = None, dims: tuple[str, ...]
         for row in rows:
             name = str(enc.names[row])
             prev[name] = level_at.get((t, name), -1)
+
+
+# -- output: one JSON line per time step and dimension -------------------------------------------------------
+UNITS = {"hdir": ("deg", 180.0 / math.pi), "hs": ("knot", 3600.0 / 1852.0), "vs": ("fpm", 60.0 / FT),
+         "alt": ("ft", 1.0 / FT)}
+_PREFERRED = {"hdir": ("left", "right")}
+
+
+def _num(x: float, scale: float, digits: int = 6):
+    """A JSON-safe number: NaN → null (no resolution needed), ±inf → "inf"/"-inf" (none exists that way)."""
+    if math.isnan(x):
+        return None
+    if math.isinf(x):
+        return "inf" if x > 0 else "-inf"
+    return round(x * scale, digits)
+
+
+def row(step: StepBands, dim: str) -> dict:
+    """The documented JSON object of one dimension at one time step (docs/BANDS.md)."""
+    b = step.dims[dim]
+    unit, k = UNITS[dim]
+    names = _PREFERRED.get(dim, ("down", "up"))
+    rec = b.recovery
+    return {
+        "time_s": step.time_s, "ownship": step.ownship, "dimension": dim, "unit": unit,
+        "value": _num(b.value, k), "region": b.region,
+        "bands": [[_num(x.low, k), _num(x.high, k), x.region] for x in b.bands],
+        "resolution_up": _num(b.resolution_up, k), "resolution_down": _num(b.resolution_down, k),
+        "preferred": names[1] if b.preferred_up else names[0],
+        "recovery": {"time_s": _num(rec.time_s, 1.0), "horizontal_nmi": _num(rec.horizontal_m, 1 / NMI),
+                     "vertical_ft": _num(rec.vertical_m, 1 / FT), "nfactor": rec.nfactor},
+    }
+
+
+def bands_command(conf: str, daa: str, out: str | None, nohys: bool, ownship: str | None,
+                  dims: tuple[str, ...] = DIMENSIONS) -> int:
+    """``daa-service bands``: DaidalusBatch's bands for every time step of ``daa``, as JSON lines."""
+    import json
+
+    from .daidalus import read_daa
+
+    cfg = load_bands_conf(conf)
+    if nohys:
+        cfg = cfg.without_hysteresis()
+    enc = read_daa(daa)
+    n = 0
+    with open(out, "w", encoding="utf-8") as f:
+        for step in run(enc, cfg, ownship, dims):
+            for dim in dims:
+                f.write(json.dumps(row(step, dim), separators=(",", ":")) + "\n")
+            n += 1
+    return n
