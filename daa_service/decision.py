@@ -132,7 +132,8 @@ class Decider:
         self._res = resolution
         self.detector = detector or make_detector(detection)
         self.law = law or make_law(resolution)
-        self._resume_velocity: np.ndarray | None = None
+        self._resume_velocity: np.ndarray | None = None  # the velocity at take-over
+        self._route_ned: np.ndarray | None = None  # where AUTO will fly on hand-back, relative to the ownship
         self._clear_since: float | None = None
         self._active_key: str | None = None
         self._last_advisory: Advisory | None = None
@@ -150,11 +151,26 @@ class Decider:
         self._last_advisory = None
         self._aim_m = 0.0
 
+    def route(self, offset_ned: np.ndarray | None) -> None:
+        """This tick's route target relative to the ownship (north, east, down m), or None when unknown."""
+        self._route_ned = offset_ned
+
     @property
     def resume_velocity(self) -> np.ndarray | None:
-        """The velocity the vehicle will fly once handed back (the one it had at take-over), while avoiding: the
-        detector judges the hand-back against it."""
-        return self._resume_velocity
+        """The velocity the vehicle will fly once handed back, while avoiding: the detector judges the hand-back
+        against it. AUTO resumes its current item by flying straight to its waypoint at the mission's speed
+        (the speed at take-over); without a route target, the velocity it had at take-over."""
+        v0 = self._resume_velocity
+        d = self._route_ned
+        if v0 is None or d is None:
+            return v0
+        speed = float(np.hypot(v0[0], v0[1]))
+        horizontal = float(np.hypot(d[0], d[1]))
+        if horizontal < max(speed * self._res.clear_hold_s, 1.0):
+            return v0  # at the waypoint: AUTO goes on to the next item, which we do not know
+        res = self._res
+        vd = float(np.clip(speed * d[2] / horizontal, -res.climb_speed_mps, res.descent_speed_mps))
+        return np.array([speed * d[0] / horizontal, speed * d[1] / horizontal, vd])
 
     def step(self, snap: Snapshot, a: Assessment, resume_clear: np.ndarray | None = None) -> Decision:
         """``a``: the detector's assessment of the snapshot's pairs at the ownship's velocity; ``resume_clear``:

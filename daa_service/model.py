@@ -32,6 +32,17 @@ class GuidedTarget:
 
 
 @dataclass(frozen=True, slots=True)
+class RouteTarget:
+    """Where the autopilot's mission is flying to (POSITION_TARGET_GLOBAL_INT in AUTO): the waypoint AUTO flies
+    straight toward when it resumes the current item after a hand-back."""
+
+    t_s: float
+    lat_deg: float
+    lon_deg: float
+    alt_msl_m: float
+
+
+@dataclass(frozen=True, slots=True)
 class OwnshipState:
     """Position and velocity from GLOBAL_POSITION_INT, timestamped on the service clock."""
 

@@ -17,11 +17,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import geo
 from .commander import Command, Commander, ModeAck, State
 from .config import Config
 from .decision import Decider, Decision, Snapshot, snapshot_from_tracks
 from .detection.detector import Assessment, Detector, assess, make_detector, within_screen
-from .model import GuidedTarget, OwnshipState, TrafficReport, VehicleStatus
+from .model import GuidedTarget, OwnshipState, RouteTarget, TrafficReport, VehicleStatus
 from .tracking.dead_reckoning import DeadReckoning
 from .tracking.manager import TrackManager, TrackView
 
@@ -33,6 +34,7 @@ class Autopilot:
     status: VehicleStatus | None
     mode_ack: ModeAck | None = None  # the latest DO_SET_MODE acknowledgement
     guided_target: GuidedTarget | None = None  # the position target a GUIDED flight is flying to
+    route_target: RouteTarget | None = None  # the waypoint AUTO flies to (and will resume toward)
 
 
 @dataclass(frozen=True, slots=True)
@@ -97,6 +99,15 @@ class Detect:
 Work = TrackStep | Predict | Screen | Detect
 
 
+def route_offset(ownship: OwnshipState, target: RouteTarget | None) -> np.ndarray | None:
+    """The route target relative to the ownship (north, east, down metres), None when there is none."""
+    if target is None:
+        return None
+    n, e, d = geo.to_ned(geo.Anchor(ownship.lat_deg, ownship.lon_deg, ownship.alt_msl_m), target.lat_deg,
+                         target.lon_deg, target.alt_msl_m)
+    return np.array([float(n), float(e), float(d)])
+
+
 def detect(detector: Detector, snap: Snapshot, resume_velocity: np.ndarray | None) -> tuple[Assessment,
                                                                                            np.ndarray | None]:
     """``Detect`` for one vehicle."""
@@ -154,6 +165,8 @@ class Pipeline:
             view = yield Predict(self.tracker, t_s, ownship)
             snap = snapshot_from_tracks(view, ownship)
             if self.decider.avoiding or len(view.keys) and (yield Screen(self.detector, snap)):
+                mode = self.commander.origin_mode or (autopilot.status.mode if autopilot.status else None)
+                self.decider.route(route_offset(ownship, autopilot.route_target) if mode == "AUTO" else None)
                 resume = self.decider.resume_velocity
                 assessment, resume_clear = yield Detect(self.detector, snap, resume)
                 self._picture = (snap, assessment, resume_clear, ownship)

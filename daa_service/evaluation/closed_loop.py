@@ -27,7 +27,7 @@ from ..config import Config
 from ..detection.alerting import AlertFilterBank
 from ..decision import max_alert_level
 from ..detection.detector import make_detector
-from ..model import AltitudeType, OwnshipState, TrafficReport, TrafficSource, VehicleStatus
+from ..model import AltitudeType, OwnshipState, RouteTarget, TrafficReport, TrafficSource, VehicleStatus
 from ..pipeline import Autopilot, Pipeline, Tick
 from ..sim.dynamics import Response, accelerate, clip_horizontal, limit_command
 from ..sim.trajectories import SensorSpec, observe
@@ -35,6 +35,7 @@ from .batch import run_ticks
 from .encounters import Encounter
 
 _GUIDED, _AUTO = "GUIDED", "AUTO"
+_ROUTE_AHEAD_S = 60.0  # the route target reported: this far ahead along AUTO's present command
 
 
 @dataclass(frozen=True, slots=True)
@@ -269,6 +270,7 @@ def fly_laws(encs: list[Encounter], cfg: Config, laws: list[str], spec: LoopSpec
         w.laws = w.laws[:1]
         return born
 
+    auto_cmd = None
     for k in range(n_ticks):
         if k:
             guided = np.array([w.mode == _GUIDED for w in worlds])
@@ -294,6 +296,15 @@ def fly_laws(encs: list[Encounter], cfg: Config, laws: list[str], spec: LoopSpec
         lat, lon, alt = geo.from_ned(geo.Anchor(veh.origin[:, 0], veh.origin[:, 1], veh.origin[:, 2]), pos[:, 0],
                                      pos[:, 1], pos[:, 2])
         live = [i for i, w in enumerate(worlds) if k < w.n_ticks]
+        # AUTO's route target, as the autopilot reports its waypoint: here a point ahead along the path follower's
+        # current command (the way AUTO would fly from here)
+        routes = [None] * len(worlds)
+        if auto_cmd is not None:
+            ahead = pos + auto_cmd * _ROUTE_AHEAD_S
+            r_lat, r_lon, r_alt = geo.from_ned(geo.Anchor(veh.origin[:, 0], veh.origin[:, 1], veh.origin[:, 2]),
+                                               ahead[:, 0], ahead[:, 1], ahead[:, 2])
+            routes = [RouteTarget(t, a, b, c) for t, a, b, c in zip(now.tolist(), r_lat.tolist(), r_lon.tolist(),
+                                                                   r_alt.tolist())]
         states = list(zip(now.tolist(), lat.tolist(), lon.tolist(), alt.tolist(), (-pos[:, 2]).tolist(), vel.tolist()))
         gens, autopilots = [], {}
         for i in live:
@@ -304,7 +315,8 @@ def fly_laws(encs: list[Encounter], cfg: Config, laws: list[str], spec: LoopSpec
             while w.next_report < len(w.reports) and w.reports[w.next_report][0] <= tn:
                 batch.append(w.reports[w.next_report][1])
                 w.next_report += 1
-            autopilots[i] = Autopilot(VehicleStatus(tn, w.cfg.mavlink.target_system, w.mode, 0, True, 3, 2), w.ack)
+            autopilots[i] = Autopilot(VehicleStatus(tn, w.cfg.mavlink.target_system, w.mode, 0, True, 3, 2), w.ack,
+                                      route_target=routes[i])
             gens.append(w.pipeline.tick(tn, batch, OwnshipState(tn, la, lo, al, height, vn, ve, vd, None),
                                         autopilots[i]))
         ticks = dict(zip(live, run_ticks(gens)))
