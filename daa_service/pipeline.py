@@ -103,8 +103,9 @@ def route_offset(ownship: OwnshipState, target: RouteTarget | None) -> np.ndarra
     """The route target relative to the ownship (north, east, down metres), None when there is none."""
     if target is None:
         return None
+    alt = target.alt_msl_m if math.isfinite(target.alt_msl_m) else ownship.alt_msl_m  # height unknown: level
     n, e, d = geo.to_ned(geo.Anchor(ownship.lat_deg, ownship.lon_deg, ownship.alt_msl_m), target.lat_deg,
-                         target.lon_deg, target.alt_msl_m)
+                         target.lon_deg, alt)
     return np.array([float(n), float(e), float(d)])
 
 

@@ -44,6 +44,7 @@ _STREAMS = (
     ("ATTITUDE", "attitude_rate_hz"),
     ("ADSB_VEHICLE", "adsb_rate_hz"),
     ("POSITION_TARGET_LOCAL_NED", "target_rate_hz"),  # what a GUIDED flight is flying to, to resume it
+    ("POSITION_TARGET_GLOBAL_INT", "target_rate_hz"),  # the waypoint AUTO flies to: judged before a hand-back
 )
 _INPUT_QUEUE = 4096
 _RESTART_INITIAL_S, _RESTART_MAX_S, _RESTART_RESET_S = 0.2, 5.0, 30.0
@@ -213,7 +214,8 @@ class Service:
             self._inherit(now, ing.status)
         ack = next((ModeAck(a.t_s, a.result == dialect.MAV_RESULT_ACCEPTED) for a in reversed(ing.acks)
                     if a.command == dialect.MAV_CMD_DO_SET_MODE), None)
-        tick = self.pipeline.step(now, ing.drain_reports(), ing.ownship, Autopilot(ing.status, ack, ing.guided_target))
+        tick = self.pipeline.step(now, ing.drain_reports(), ing.ownship, Autopilot(ing.status, ack, ing.guided_target,
+                                                                                    ing.route_target))
         self._keep_record()
         return tick
 

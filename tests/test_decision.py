@@ -149,3 +149,31 @@ def test_guidance_keeps_setpoints_within_vehicle_limits():
     assert turned == pytest.approx(-np.degrees(9.80665 * np.tan(np.radians(30)) / 8.0 * 0.5), abs=1e-6)
     assert sp.vd_mps == -2.0
     assert guidance.limit(Setpoint(5.0, 0, 3.0), np.array([5.0, 0, 0]), 9.0, cfg).vd_mps == 0.0  # at the floor
+
+
+def test_the_hand_back_is_judged_on_the_way_to_the_waypoint_auto_resumes():
+    """Take-over flying north; AUTO's waypoint lies north-east. Clear at the take-over velocity, but the straight
+    line to the waypoint still meets the intruder: keep avoiding until that line is clear too."""
+    res = RES(clear_hold_s=0.0)
+    d = Decider(CYL, res)
+    decide(d, snap(0.0, [500, 0, 0], [-15, 0, 0]))
+    assert d.avoiding
+    # The waypoint 1 km east of us: the resume velocity is the take-over speed (5 m/s) toward it.
+    d.route(np.array([0.0, 1000.0, -20.0]))
+    v = d.resume_velocity
+    assert np.allclose(v[:2], [0.0, 5.0]) and np.isclose(v[2], -0.1)
+    # Intruder 200 m east, standing: north is clear, the way east is not.
+    dec = decide(d, snap(5.0, [0, 200, 0], [0, 0, 0], vn=0.0, ve=0.0))
+    assert dec.avoiding
+    d.route(None)  # no route target: judged on the take-over velocity (north), which is clear
+    assert np.allclose(d.resume_velocity, [5.0, 0.0, 0.0])
+    assert not decide(d, snap(5.1, [0, 200, 0], [0, 0, 0], vn=0.0, ve=0.0)).avoiding
+
+
+def test_a_steep_or_a_reached_waypoint_does_not_make_up_a_resume_velocity():
+    d = Decider(CYL, RES(climb_speed_mps=2.0, clear_hold_s=3.0))
+    decide(d, snap(0.0, [500, 0, 0], [-15, 0, 0]))
+    d.route(np.array([100.0, 0.0, -500.0]))  # far above: the climb is capped at the climb speed
+    assert np.allclose(d.resume_velocity, [5.0, 0.0, -2.0])
+    d.route(np.array([10.0, 0.0, 0.0]))  # within the hold's distance: AUTO moves on to an item we do not know
+    assert np.allclose(d.resume_velocity, [5.0, 0.0, 0.0])

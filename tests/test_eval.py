@@ -189,7 +189,12 @@ def test_a_head_on_is_resolved_and_the_mission_resumes(cfg, law):
     assert flight.takeovers == 1 and row["alerted"] and not row["unnecessary_alert"]
     kinds = [e.kind for e in flight.events]
     assert kinds.index("takeover") < kinds.index("handback") < kinds.index("handback_confirmed")
-    assert row["time_to_rejoin_s"] > 0  # back on the mission path after the hand-back
+    # Handed back, AUTO resumes its item as ArduPilot does: straight from where it is to the waypoint.
+    after = flight.t_s > flight.handback_t_s + 20.0  # mode change, turn and speed settled
+    to_wp = enc.ownship.pos_m[-1] - flight.pos_m[after]
+    cos = np.einsum("ij,ij->i", to_wp[:, :2], flight.vel_mps[after, :2]) / (
+        np.linalg.norm(to_wp[:, :2], axis=1) * np.linalg.norm(flight.vel_mps[after, :2], axis=1))
+    assert after.sum() > 10 and cos.min() > math.cos(math.radians(5.0))
     assert row["max_lateral_deviation_m"] > 100 and row["extra_path_m"] > 0
 
 

@@ -172,6 +172,36 @@ def test_the_autopilots_guided_target(ing, autopilot_mav):
     assert ing.rejected["target_nan"] == 1 and not ing.guided_target.uses_position
 
 
+def _mode(ing, ap, custom_mode: int, t: float) -> None:
+    feed(ing, ap, ap.mav.heartbeat_encode(D.MAV_TYPE_QUADROTOR, D.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                                          D.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | D.MAV_MODE_FLAG_SAFETY_ARMED,
+                                          custom_mode, 4), t)
+
+
+def test_the_waypoint_auto_flies_to_is_kept_through_guided(ing, autopilot_mav):
+    m = autopilot_mav.mav
+
+    def target(frame, lat, lon, alt, t):
+        feed(ing, autopilot_mav, m.position_target_global_int_encode(
+            int(t * 1000), frame, outbound.POSITION_MASK, int(lat * 1e7), int(lon * 1e7), alt,
+            0, 0, 0, 0, 0, 0, 0, 0), t)
+
+    target(D.MAV_FRAME_GLOBAL_INT, 51.51, -0.1, 80.0, 1.0)
+    assert ing.route_target is None  # no heartbeat yet: not known to be AUTO's
+    _mode(ing, autopilot_mav, 3, 1.5)  # AUTO
+    target(D.MAV_FRAME_GLOBAL_INT, 51.51, -0.1, 80.0, 2.0)
+    rt = ing.route_target
+    assert (round(rt.lat_deg, 6), round(rt.lon_deg, 6), rt.alt_msl_m, rt.t_s) == (51.51, -0.1, 80.0, 2.0)
+    _mode(ing, autopilot_mav, 4, 3.0)  # GUIDED (ours): its targets are not the mission's
+    target(D.MAV_FRAME_GLOBAL_INT, 51.6, -0.2, 90.0, 3.5)
+    assert ing.route_target == rt
+    _mode(ing, autopilot_mav, 3, 4.0)
+    target(D.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT, 51.52, -0.1, 30.0, 4.5)
+    assert math.isnan(ing.route_target.alt_msl_m)  # terrain-relative: the direction, not the height
+    target(D.MAV_FRAME_GLOBAL_INT, 0.0, 0.0, 80.0, 5.0)
+    assert ing.rejected["target_invalid"] == 1 and ing.route_target.t_s == 4.5
+
+
 def test_adsb_only_from_the_autopilot_or_the_adsb_link_unless_listed(ing, autopilot_mav):
     stranger = MavCodec(42, 1)  # another system on the autopilot link: not an ADS-B source
     ing.handle(roundtrip(stranger, adsb(stranger)), 30.0)

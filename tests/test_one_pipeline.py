@@ -35,14 +35,18 @@ EXACT_SENSOR = SensorSpec(rate_hz=2.0, pos_sigma_m=0.0, alt_sigma_m=0.0, vel_sig
 
 def _encounter_from(trace, vehicle: sc.VehicleSpec, emitter_type: int, cruise_mps: float) -> Encounter:
     """The fake vehicle's unequipped flight as a closed-loop encounter, from when it is up to its cruise speed
-    (the closed loop's AUTO follows the mission path at its nominal speed: it cannot start from rest)."""
+    (the closed loop's AUTO follows the mission path at its nominal speed: it cannot start from rest) to the
+    mission's first waypoint (the closed loop's waypoint is its path's end: both resume toward the same one)."""
     start = next(k for k, r in enumerate(trace) if np.linalg.norm(r.vel) > 0.98 * cruise_mps)
     trace = trace[start:]
     t = np.array([r.t_s for r in trace])
     own = np.array([r.pos for r in trace])
     own_v = np.array([r.vel for r in trace])
+    wp = np.array([vehicle.mission[0][0], vehicle.mission[0][1], -vehicle.mission[0][2]])
+    t = np.append(t, t[-1] + np.linalg.norm(wp - own[-1]) / cruise_mps)
+    own, own_v = np.vstack([own, wp]), np.vstack([own_v, own_v[-1]])
     other = np.array([r.intruders[0] for r in trace])
-    v, p0 = np.polyfit(t, other, 1)  # the scripted intruder flies straight and level: its exact velocity
+    v, p0 = np.polyfit(t[:-1], other, 1)  # the scripted intruder flies straight and level: its exact velocity
     return Encounter("fake-vehicle head-on", Aircraft("ownship", t, own, own_v),
                      (Aircraft("intruder", t, p0 + np.outer(t, v), np.tile(v, (len(t), 1)), emitter_type),),
                      geo.Anchor(vehicle.home_lat_deg, vehicle.home_lon_deg, vehicle.home_alt_msl_m))

@@ -7,8 +7,9 @@ Each vehicle's pipeline is stepped as the service steps it, with ADS-B reports (
 trajectories with noise, dropouts and latency) and the simulated autopilot's mode; ``batch.run_ticks`` does the
 pipelines' work together. The loop here is only the world: the ownship is the fake vehicle's fitted GUIDED
 velocity loop (``sim.dynamics``); in AUTO it flies its mission — the encounter's nominal ownship trajectory — by
-following that path and rejoining it after an avoidance; the autopilot switches mode ``mode_delay_s`` after
-being asked. The unequipped flight is the nominal trajectory itself.
+following that path, and after a hand-back resumes it as ArduPilot resumes the current mission item: straight
+from where it is to the waypoint (the path's end), which it reports as its route target; the autopilot switches
+mode ``mode_delay_s`` after being asked. The unequipped flight is the nominal trajectory itself.
 """
 
 from __future__ import annotations
@@ -35,7 +36,6 @@ from .batch import run_ticks
 from .encounters import Encounter
 
 _GUIDED, _AUTO = "GUIDED", "AUTO"
-_ROUTE_AHEAD_S = 60.0  # the route target reported: this far ahead along AUTO's present command
 
 
 @dataclass(frozen=True, slots=True)
@@ -127,8 +127,24 @@ class PathFollower:
         v0, v1 = self._v[e, self._i], self._v[e, np.minimum(self._i + 1, self._v.shape[1] - 1)]
         return pts[m, j], v0 + (v1 - v0) * s[m, j][:, None]
 
-    def velocity(self, pos: np.ndarray) -> np.ndarray:
+    def end(self) -> np.ndarray:
+        """Each vehicle's waypoint: the end of its path."""
+        return self._p[self._path, -1]
+
+    def velocity(self, pos: np.ndarray, resumed: np.ndarray | None = None) -> np.ndarray:
+        """AUTO's command per vehicle. ``resumed``: vehicles handed back after an avoidance, which fly straight
+        to their waypoint at the nominal speed, as ArduPilot resumes the current mission item (from where it
+        is, not back onto the leg)."""
         point, v_nom = self.cross_track(pos)
+        cmd = self._track(pos, point, v_nom)
+        if resumed is not None and resumed.any():
+            to_end = self.end()[resumed] - pos[resumed]
+            dist = np.maximum(np.linalg.norm(to_end, axis=1), 1e-9)
+            speed = np.linalg.norm(v_nom[resumed], axis=1)
+            cmd[resumed] = to_end * (np.minimum(speed, dist) / dist)[:, None]
+        return cmd
+
+    def _track(self, pos: np.ndarray, point: np.ndarray, v_nom: np.ndarray) -> np.ndarray:
         speed2 = np.maximum(np.einsum("mi,mi->m", v_nom[:, :2], v_nom[:, :2]), 1e-9)
         lateral = self._k * (point - pos)
         along = np.einsum("mi,mi->m", lateral[:, :2], v_nom[:, :2]) / speed2
@@ -270,7 +286,6 @@ def fly_laws(encs: list[Encounter], cfg: Config, laws: list[str], spec: LoopSpec
         w.laws = w.laws[:1]
         return born
 
-    auto_cmd = None
     for k in range(n_ticks):
         if k:
             guided = np.array([w.mode == _GUIDED for w in worlds])
@@ -280,7 +295,8 @@ def fly_laws(encs: list[Encounter], cfg: Config, laws: list[str], spec: LoopSpec
                 due = t >= veh.pending_t
                 veh.active[due] = veh.pending[due]
                 veh.pending_t[due] = math.inf
-                auto_cmd = limit_command(follower.velocity(veh.pos), r, veh.top_speed)
+                resumed = np.array([w.handback_t is not None for w in worlds])
+                auto_cmd = limit_command(follower.velocity(veh.pos, resumed), r, veh.top_speed)
                 stop = guided & (t - last_sp > r.guided_timeout_s)  # ArduCopter stops when the setpoints stop
                 issue = ~guided | stop
                 veh.pending[issue] = np.where(stop[issue, None], 0.0, auto_cmd[issue])
@@ -296,15 +312,12 @@ def fly_laws(encs: list[Encounter], cfg: Config, laws: list[str], spec: LoopSpec
         lat, lon, alt = geo.from_ned(geo.Anchor(veh.origin[:, 0], veh.origin[:, 1], veh.origin[:, 2]), pos[:, 0],
                                      pos[:, 1], pos[:, 2])
         live = [i for i, w in enumerate(worlds) if k < w.n_ticks]
-        # AUTO's route target, as the autopilot reports its waypoint: here a point ahead along the path follower's
-        # current command (the way AUTO would fly from here)
-        routes = [None] * len(worlds)
-        if auto_cmd is not None:
-            ahead = pos + auto_cmd * _ROUTE_AHEAD_S
-            r_lat, r_lon, r_alt = geo.from_ned(geo.Anchor(veh.origin[:, 0], veh.origin[:, 1], veh.origin[:, 2]),
-                                               ahead[:, 0], ahead[:, 1], ahead[:, 2])
-            routes = [RouteTarget(t, a, b, c) for t, a, b, c in zip(now.tolist(), r_lat.tolist(), r_lon.tolist(),
-                                                                   r_alt.tolist())]
+        # AUTO's route target, as ArduPilot reports its waypoint (POSITION_TARGET_GLOBAL_INT): the path's end
+        end = follower.end()
+        r_lat, r_lon, r_alt = geo.from_ned(geo.Anchor(veh.origin[:, 0], veh.origin[:, 1], veh.origin[:, 2]),
+                                           end[:, 0], end[:, 1], end[:, 2])
+        routes = [RouteTarget(t, a, b, c) for t, a, b, c in zip(now.tolist(), r_lat.tolist(), r_lon.tolist(),
+                                                               r_alt.tolist())]
         states = list(zip(now.tolist(), lat.tolist(), lon.tolist(), alt.tolist(), (-pos[:, 2]).tolist(), vel.tolist()))
         gens, autopilots = [], {}
         for i in live:

@@ -14,7 +14,8 @@ from dataclasses import dataclass
 from ..config import IngestConfig, MavlinkConfig
 from ..geo import horizontal_distance_m
 from ..model import (
-    AltitudeType, Attitude, GuidedTarget, HomePosition, LocalPosition, OwnshipState, Rejection, TrafficReport,
+    AltitudeType, Attitude, GuidedTarget, HomePosition, LocalPosition, OwnshipState, Rejection, RouteTarget,
+    TrafficReport,
     TrafficSource, VehicleStatus,
 )
 
@@ -103,6 +104,7 @@ class Ingest:
         self.attitude: Attitude | None = None
         self.home: HomePosition | None = None
         self.guided_target: GuidedTarget | None = None
+        self.route_target: RouteTarget | None = None  # AUTO's waypoint, kept through our GUIDED spell
         self.traffic: dict[str, TrafficReport] = {}  # latest per key
         self.new_reports: deque[TrafficReport] = deque(maxlen=10_000)  # every accepted report, for the tracker
         self.acks: deque[CommandAck] = deque(maxlen=32)
@@ -118,6 +120,7 @@ class Ingest:
             "ATTITUDE": self._attitude,
             "HOME_POSITION": self._home,
             "POSITION_TARGET_LOCAL_NED": self._position_target,
+            "POSITION_TARGET_GLOBAL_INT": self._route_target,
             "ADSB_VEHICLE": self._adsb,
             "COMMAND_ACK": self._ack,
         }
@@ -232,6 +235,24 @@ class Ingest:
             return
         self.guided_target = GuidedTarget(self._boot_time(msg, msg.time_boot_ms, t_s), msg.x, msg.y, msg.z,
                                           uses_position)
+
+    def _route_target(self, msg, t_s: float) -> None:
+        """AUTO's waypoint. Only while the autopilot says AUTO: in GUIDED it reports a GUIDED target (or none),
+        and the mission's waypoint is what a hand-back to AUTO resumes."""
+        if not self._from_autopilot(msg) or self.status is None or self.status.mode != "AUTO":
+            return
+        lat, lon = msg.lat_int * 1e-7, msg.lon_int * 1e-7
+        if not (_finite(msg.alt) and -90 <= lat <= 90 and -180 <= lon <= 180) or (lat == 0 and lon == 0):
+            self.reject(t_s, "target_invalid", "POSITION_TARGET_GLOBAL_INT")
+            return
+        if msg.coordinate_frame in (dialect.MAV_FRAME_GLOBAL, dialect.MAV_FRAME_GLOBAL_INT):
+            alt = float(msg.alt)
+        elif msg.coordinate_frame in (dialect.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                                      dialect.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT) and self.home is not None:
+            alt = float(msg.alt) + self.home.alt_msl_m
+        else:
+            alt = math.nan  # terrain-relative or no home yet: the waypoint's direction, not its height
+        self.route_target = RouteTarget(t_s, lat, lon, alt)
 
     def _ack(self, msg, t_s: float) -> None:
         if self._from_autopilot(msg):

@@ -293,6 +293,15 @@ class FakeVehicle:
             return mav.position_target_local_ned_encode(self._boot_ms(), D.MAV_FRAME_LOCAL_NED,
                                                         outbound.POSITION_MASK, *target.tolist(), 0, 0, 0,
                                                         0, 0, 0, 0, 0)
+        if name == "POSITION_TARGET_GLOBAL_INT":  # ArduCopter: the waypoint AUTO flies to (flightmode get_wp)
+            c = self.copter
+            if self.mode != "AUTO" or not c.mission:
+                return None
+            wp = c.mission[min(c.wp_index, len(c.mission) - 1)]
+            lat, lon, alt = geo.from_ned(self.home, *wp.tolist())
+            return mav.position_target_global_int_encode(self._boot_ms(), D.MAV_FRAME_GLOBAL_INT,
+                                                         outbound.POSITION_MASK, int(lat * 1e7), int(lon * 1e7),
+                                                         float(alt), 0, 0, 0, 0, 0, 0, 0, 0)
         if name == "SYS_STATUS":
             sensors = D.MAV_SYS_STATUS_SENSOR_3D_GYRO | D.MAV_SYS_STATUS_SENSOR_3D_ACCEL | \
                 D.MAV_SYS_STATUS_SENSOR_GPS | D.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
