@@ -76,10 +76,9 @@ def test_demo_resolves_its_encounter_and_writes_a_plot(tmp_path):
     assert summary["resolved"] and summary["mission_resumed"]
     # resolved: never inside the avoided volume (the sUAS well clear: 2000 ft or 250 ft apart at every moment)
     assert summary["min_separation_unequipped_m"] < 50 and summary["protection_m"] > 600
-    # Known defect (issue 22 note): when the escape took the vehicle beside the intruder's track before the pass,
-    # the hand-back is judged on the take-over velocity, but AUTO flies back toward the route and a second
-    # take-over follows a few seconds later. Every take-over is handed back, and the mission resumes.
-    assert 1 <= len(summary["takeover_s"]) <= 2 and len(summary["handback_s"]) == len(summary["takeover_s"])
+    # One take-over and one hand-back: the hand-back is judged on the way AUTO resumes to its waypoint (the route
+    # target the vehicle reports), so the return to the mission does not fly back into the encounter.
+    assert len(summary["takeover_s"]) == 1 and len(summary["handback_s"]) == 1
     assert (tmp_path / "demo_encounter.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
