@@ -213,3 +213,27 @@ def test_adsb_only_from_the_autopilot_or_the_adsb_link_unless_listed(ing, autopi
     listed.handle(roundtrip(stranger, adsb(stranger)), 30.0)
     listed.handle(roundtrip(autopilot_mav, adsb(autopilot_mav, icao=0xABC124)), 30.0)
     assert set(listed.traffic) == {"icao:ABC123"} and listed.rejected["adsb_source"] == 1
+
+
+def test_auto_waypoints_from_a_real_arducopter_recording():
+    """ArduCopter SITL (sitl_fixtures/arducopter_handover.tlog): in AUTO it reports the waypoint it flies to in
+    POSITION_TARGET_GLOBAL_INT (frame GLOBAL, altitude AMSL); in our GUIDED spell it reports none, and the
+    mission's waypoint is kept for the hand-back."""
+    from pymavlink import mavutil
+
+    from conftest import FIXTURES
+
+    ing = Ingest(MavlinkConfig(), IngestConfig())
+    log = mavutil.mavlink_connection(str(FIXTURES / "arducopter_handover.tlog"), dialect="ardupilotmega")
+    seen = []  # (mode, route target) whenever the target changes
+    while (msg := log.recv_match()) is not None:
+        if msg.get_srcSystem() != 1 or msg.get_srcComponent() != 1:
+            continue
+        ing.handle(msg, msg._timestamp)
+        mode = ing.status.mode if ing.status else None
+        if ing.route_target is not None and (not seen or seen[-1][1] != ing.route_target):
+            seen.append((mode, ing.route_target))
+    assert seen and {mode for mode, _ in seen} == {"AUTO"}
+    first = seen[0][1]
+    assert abs(first.lat_deg - 51.5) < 1e-3 and abs(first.lon_deg + 0.1) < 1e-3 and 60 < first.alt_msl_m < 100
+    assert ing.rejected["target_invalid"] == 0
