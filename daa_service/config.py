@@ -174,6 +174,10 @@ class ResolutionConfig:
     # that does (detection/velocity_bands.py), else the least penetrating; "candidates": the law's request, or
     # with a vertical escape, whichever leaves the other intruders the least conflict.
     arbiter: str = "bands"
+    # Which conflict-free velocity the bands arbiter prefers when the law's is not free: "law" the nearest to the
+    # law's; "seed002" seed 002's rule — within 1 mi and 500 ft of the threat climb or descend on course, closer
+    # (¾ mi and 400 ft) turn — then the nearest to the law's.
+    preference: str = "law"
     max_accel_mps2: float = 2.4  # the vehicle's horizontal acceleration (the fitted GUIDED model's 2.39)
     vertical_accel_mps2: float = 1.0  # and vertical (fitted 1.06)
 
@@ -377,6 +381,9 @@ def _validate(cfg: Config, source: str) -> None:
     if cfg.resolution.min_alt_rel_m >= cfg.resolution.max_alt_rel_m:
         raise ConfigError(f"{source}: key 'resolution.min_alt_rel_m': got {cfg.resolution.min_alt_rel_m!r}, "
                           f"expected metres below resolution.max_alt_rel_m ({cfg.resolution.max_alt_rel_m})")
+    if cfg.resolution.preference not in ("law", "seed002"):
+        raise ConfigError(f"{source}: key 'resolution.preference': got {cfg.resolution.preference!r}, expected "
+                          "\"law\" or \"seed002\"")
     if cfg.status.mode not in ("peer", "client"):
         raise ConfigError(f"{source}: key 'status.mode': got {cfg.status.mode!r}, expected \"peer\" or \"client\"")
 

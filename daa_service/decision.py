@@ -124,6 +124,20 @@ class Decision:
     conflict: bool = False  # an intruder at the avoid level this tick (only that starts a take-over)
 
 
+MILE_M, FOOT_M = 1609.344, 0.3048
+
+
+def seed002_kind(rel_ned: np.ndarray) -> str | None:
+    """Seed 002's escape by threat range: within 1 mi and 500 ft (its level 2) climb or descend; closer — within
+    ¾ mi and 400 ft (level 3) — turn; farther, no preference."""
+    h, v = float(np.hypot(rel_ned[0], rel_ned[1])), abs(float(rel_ned[2]))
+    if h <= 0.75 * MILE_M and v <= 400 * FOOT_M:
+        return "turn"
+    if h <= MILE_M and v <= 500 * FOOT_M:
+        return "vertical"
+    return None
+
+
 class Decider:
     """Owns when avoidance starts and ends; the detector says how bad, the law says how to fly meanwhile."""
 
@@ -274,10 +288,20 @@ class Decider:
         if b.free.any():
             # Nearest the law's velocity, and soon past: a velocity that runs ahead of the intruder along its
             # track is free for minutes and holds the vehicle off its mission as long.
-            gap = (cands - want) * np.array([1.0, 1.0, 4.0]) / max(top, 1.0)  # a m/s of climb weighs as 4
+            allowed, target, note = b.free, want, " (bands: nearest conflict-free velocity)"
+            kind = seed002_kind(snap.rel_position_m[i]) if res.preference == "seed002" else None
+            if kind is not None:
+                climbing = np.abs(cands[:, 2]) > 0.1
+                mine = b.free & (climbing if kind == "vertical" else ~climbing)
+                if mine.any():
+                    allowed = mine
+                    note = f" (bands, seed 002: {'climb or descend' if kind == 'vertical' else 'turn'})"
+                    if kind == "vertical":  # on course: the mission's horizontal velocity, the climb the bands allow
+                        target = np.column_stack([np.broadcast_to(snap.own_velocity_mps[:2], (len(cands), 2)),
+                                                  cands[:, 2]])
+            gap = (cands - target) * np.array([1.0, 1.0, 4.0]) / max(top, 1.0)  # a m/s of climb weighs as 4
             cost = np.einsum("ij,ij->i", gap, gap) + (b.diverging_s / self.detector.lookahead_s) ** 2
-            k = int(np.argmin(np.where(b.free, cost, np.inf)))
-            note = " (bands: nearest conflict-free velocity)"
+            k = int(np.argmin(np.where(allowed, cost, np.inf)))
         else:
             k = int(np.lexsort((-b.entry_s, -b.clearance))[0])  # the most clearance, then the latest entry
             note = " (bands: none conflict-free, least penetrating)"

@@ -177,3 +177,38 @@ def test_a_steep_or_a_reached_waypoint_does_not_make_up_a_resume_velocity():
     assert np.allclose(d.resume_velocity, [5.0, 0.0, -2.0])
     d.route(np.array([10.0, 0.0, 0.0]))  # within the hold's distance: AUTO moves on to an item we do not know
     assert np.allclose(d.resume_velocity, [5.0, 0.0, 0.0])
+
+
+def test_seed_002s_rule_by_threat_range():
+    from daa_service.decision import seed002_kind
+
+    assert seed002_kind(np.array([1500.0, 0.0, 100.0])) == "vertical"  # within 1 mi and 500 ft
+    assert seed002_kind(np.array([1000.0, 500.0, -100.0])) == "turn"  # within ¾ mi and 400 ft
+    assert seed002_kind(np.array([1000.0, 0.0, 140.0])) == "vertical"  # ¾ mi but 459 ft apart
+    assert seed002_kind(np.array([1700.0, 0.0, 0.0])) is None and seed002_kind(np.array([0.0, 0.0, 160.0])) is None
+
+
+def test_the_seed_002_preference_climbs_or_descends_on_course_when_the_laws_velocity_is_not_free():
+    from daa_service.model import Setpoint
+
+    suas = DetectionConfig(alerter="sUAS")
+    picked = {}
+    for preference in ("law", "seed002"):
+        d = Decider(suas, ResolutionConfig(law="perpendicular", vertical_escape=True, preference=preference))
+        # A head-on 1.3 km ahead (within 1 mi, beyond ¾ mi), 70 m below and closing at 55 m/s.
+        s0 = snap(0.0, [1300, 0, 70], [-40, 0, 0], vn=15.0)
+        assert decide(d, s0).avoiding
+        # A request that is not free (on course, descending onto it): the arbiter picks a free velocity instead.
+        sp, note = d._bands(s0, 0, Setpoint(15.0, 0.0, 1.5, 0.0), 2)
+        picked[preference] = (sp, note)
+    sp, note = picked["seed002"]
+    assert "seed 002: climb or descend" in note and sp.vd_mps < -0.1  # climbing away from it
+    assert np.isclose(sp.vn_mps, 15.0) and np.isclose(sp.ve_mps, 0.0, atol=1e-9)  # on course
+    assert "seed 002" not in picked["law"][1]
+
+
+def test_an_unknown_preference_is_a_configuration_error():
+    from daa_service.config import ConfigError, from_dict
+
+    with pytest.raises(ConfigError, match="resolution.preference"):
+        from_dict({"resolution": {"preference": "closest"}})
