@@ -176,7 +176,8 @@ class ResolutionConfig:
     arbiter: str = "bands"
     # Which conflict-free velocity the bands arbiter prefers when the law's is not free: "law" the nearest to the
     # law's; "seed002" seed 002's rule — within 1 mi and 500 ft of the threat climb or descend on course, closer
-    # (¾ mi and 400 ft) turn — then the nearest to the law's.
+    # (¾ mi and 400 ft) turn — then the nearest to the law's; "vertical" a climb or descent on course whenever
+    # one keeps clear with room, before the law's velocity (docs/EVALUATION.md measures the three).
     preference: str = "law"
     max_accel_mps2: float = 2.4  # the vehicle's horizontal acceleration (the fitted GUIDED model's 2.39)
     vertical_accel_mps2: float = 1.0  # and vertical (fitted 1.06)
@@ -381,9 +382,9 @@ def _validate(cfg: Config, source: str) -> None:
     if cfg.resolution.min_alt_rel_m >= cfg.resolution.max_alt_rel_m:
         raise ConfigError(f"{source}: key 'resolution.min_alt_rel_m': got {cfg.resolution.min_alt_rel_m!r}, "
                           f"expected metres below resolution.max_alt_rel_m ({cfg.resolution.max_alt_rel_m})")
-    if cfg.resolution.preference not in ("law", "seed002"):
+    if cfg.resolution.preference not in ("law", "seed002", "vertical"):
         raise ConfigError(f"{source}: key 'resolution.preference': got {cfg.resolution.preference!r}, expected "
-                          "\"law\" or \"seed002\"")
+                          "\"law\", \"seed002\" or \"vertical\"")
     if cfg.status.mode not in ("peer", "client"):
         raise ConfigError(f"{source}: key 'status.mode': got {cfg.status.mode!r}, expected \"peer\" or \"client\"")
 

@@ -262,10 +262,15 @@ class Decider:
         want = np.array([wanted.vn_mps, wanted.ve_mps, wanted.vd_mps])
         top = max(res.max_speed_mps, cruise)
         vertical = res.vertical_escape  # without it the bands stay level, as the laws do
-        cands = velocity_bands.candidates(
-            snap.own_velocity_mps, top, res.climb_speed_mps, res.descent_speed_mps,
-            vertical and own.alt_rel_m < res.max_alt_rel_m - 1.0, vertical and own.alt_rel_m > res.min_alt_rel_m + 1.0,
-            extra=(want,))
+        can_climb = vertical and own.alt_rel_m < res.max_alt_rel_m - 1.0
+        can_descend = vertical and own.alt_rel_m > res.min_alt_rel_m + 1.0
+        course = snap.own_velocity_mps[:2]
+        away = ((-res.climb_speed_mps, can_climb), (res.descent_speed_mps, can_descend))  # climb first: from below
+        if snap.rel_position_m[i][2] <= 0.0:  # NED: the threat is above, descend first
+            away = away[::-1]
+        on_course = [np.array([*course, vz]) for vz, ok in away if ok] if res.preference == "vertical" else []
+        cands = velocity_bands.candidates(snap.own_velocity_mps, top, res.climb_speed_mps, res.descent_speed_mps,
+                                          can_climb, can_descend, extra=(*on_course, want))  # the law's: last
         kin = velocity_bands.Kinematics(res.max_accel_mps2, res.vertical_accel_mps2, res.response_time_s)
         # Only the traffic that could reach the grown volume within the lookahead, whatever we fly.
         look, rel, vel = self.detector.lookahead_s, snap.rel_position_m, snap.velocity_mps
@@ -283,6 +288,14 @@ class Decider:
         # the vehicle's lag and a late manoeuvre of the intruder nothing.
         roomy = banded(_ROOM)
         b = roomy if roomy.free.any() else banded(1.0)
+        if res.preference == "vertical" and roomy.free.any():
+            # A climb or descent on course, when one keeps clear with room: no turn off the mission's track.
+            n = len(on_course)
+            free = roomy.free[-1 - n:-1]
+            if free.any():
+                k = len(cands) - 1 - n + int(np.argmax(free))
+                vn, ve, vd = (float(x) for x in cands[k])
+                return Setpoint(vn, ve, vd, math.atan2(ve, vn)), " (bands: climb or descend on course)"
         if b.free[-1]:
             return wanted, ""
         if b.free.any():

@@ -207,6 +207,20 @@ def test_the_seed_002_preference_climbs_or_descends_on_course_when_the_laws_velo
     assert "seed 002" not in picked["law"][1]
 
 
+def test_the_vertical_preference_climbs_on_course_whenever_that_keeps_clear_with_room():
+    suas = DetectionConfig(alerter="sUAS")
+    s0 = snap(0.0, [1400, 0, 70], [-20, 0, 0], vn=15.0)  # a head-on 70 m below: a climb on course clears it
+    notes = {}
+    for preference in ("law", "vertical"):
+        d = Decider(suas, ResolutionConfig(law="dg", vertical_escape=True, preference=preference))
+        dec = decide(d, s0)
+        notes[preference] = (dec.advisory.setpoint, dec.reason)
+    sp, reason = notes["vertical"]
+    assert "climb or descend on course" in reason and sp.vd_mps < -0.1
+    assert np.isclose(sp.vn_mps, 15.0) and np.isclose(sp.ve_mps, 0.0, atol=1e-9)
+    assert abs(notes["law"][0].ve_mps) > 1.0  # the law alone turns off the track as well
+
+
 def test_an_unknown_preference_is_a_configuration_error():
     from daa_service.config import ConfigError, from_dict
 
