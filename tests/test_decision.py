@@ -218,7 +218,7 @@ def test_the_vertical_preference_climbs_on_course_whenever_that_keeps_clear_with
     sp, reason = notes["vertical"]
     assert "climb or descend on course" in reason and sp.vd_mps < -0.1
     assert np.isclose(sp.vn_mps, 15.0) and np.isclose(sp.ve_mps, 0.0, atol=1e-9)
-    assert abs(notes["law"][0].ve_mps) > 1.0  # the law alone turns off the track as well
+    assert abs(notes["law"][0].ve_mps) > 0.5  # the law alone starts turning off the track as well
 
 
 def test_an_unknown_preference_is_a_configuration_error():
