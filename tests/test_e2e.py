@@ -1,6 +1,7 @@
 """End to end: the service against the fake vehicle over loopback TCP, in fast time."""
 
 import asyncio
+import functools
 
 import numpy as np
 import pytest
@@ -211,23 +212,62 @@ def test_dg_law_flies_the_required_miss_distance_end_to_end():
     assert any(m.action == D.MAV_COLLISION_ACTION_MOVE_HORIZONTALLY for _, m in res.collisions)
 
 
-@pytest.mark.parametrize("law, name", [("adrc", "headon"), ("adrc", "crossing"), ("ndi", "headon"),
-                                       ("ndi", "crossing"), ("dg", "headon")])
-def test_geometric_laws_resolve_end_to_end(law, name):
-    cfg = config_mod.replace(CFG, resolution={"law": law, "required_miss_m": 200.0})
+_SEVERAL = ("two_suas", "three_suas")  # scripted inside the small-UAS well clear: flown with the shipped default
+
+
+def _fly_law(job: tuple[str, str]) -> tuple[str, str, str]:
+    """One law on one scripted encounter, in a worker process: ``(law, scenario, what went wrong or "")``.
+
+    Single intruders fly the cylinder configuration with a 200 m aim (``CFG``); several intruders the shipped
+    default (sUAS well clear) with the law swapped in."""
+    law, name = job
     s = scenario(name)
-    res = asyncio.run(fly(s, cfg, time_scale=SCALE))
-    assert_resolved_and_resumed(res, s)
-    assert res.separation(H, V).min_horizontal_m > 180.0
+    if name in _SEVERAL:
+        cfg = config_mod.replace(Config(), status={"enabled": False}, resolution={"law": law})
+    else:
+        cfg = config_mod.replace(CFG, resolution={"law": law, "required_miss_m": 200.0})
+    res = asyncio.run(fly(s, cfg, time_scale=10.0 if name in _SEVERAL else SCALE))
+    try:
+        if name in _SEVERAL:
+            from daa_service.detection.detector import make_detector
+
+            det = make_detector(cfg.detection)
+            kinds = [e.kind for e in res.events]
+            assert kinds.count("takeover") == 1 and kinds.count("handback_confirmed") == 1, kinds
+            assert res.final_mode == "AUTO", res.final_mode
+            for i in range(len(s.intruders)):
+                sep = res.separation(det.volume_horizontal_m, det.volume_vertical_m, i)
+                assert not sep.lost, (i, sep)
+        else:
+            assert_resolved_and_resumed(res, s)
+            if name != "overtaking":
+                assert res.separation(H, V).min_horizontal_m > 180.0, res.separation(H, V)
+    except AssertionError as exc:
+        return law, name, str(exc) or "assertion failed"
+    return law, name, ""
 
 
-@pytest.mark.parametrize("law", ["perpendicular", "ndi", "adrc", "dg"])
-def test_overtaking_is_resolved_by_every_law(law):
-    cfg = config_mod.replace(CFG, resolution={"law": law, "required_miss_m": 200.0})
-    s = scenario("overtaking")
-    assert asyncio.run(fly(s, None, time_scale=20.0)).separation(H, V).lost
-    res = asyncio.run(fly(s, cfg, time_scale=SCALE))
-    assert_resolved_and_resumed(res, s)
+@pytest.mark.timeout(420)  # sixteen flights, two at a time (about 150 s)
+def test_every_law_flies_every_scripted_encounter_end_to_end():
+    """Each seed law and the baseline on the fake vehicle over loopback — head-on, crossing, overtaking (the
+    cylinder, 200 m aim), two and three intruders (the shipped default with that law): resolved, one take-over
+    and one hand-back, the mission resumed. (perpendicular's head-on and crossing, and dg's two and three
+    intruders, have tests of their own.) Two flights at a time: they are independent, the suite is serial."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    jobs = [(law, name) for law in ("ndi", "adrc", "dg") for name in ("headon", "crossing")]
+    jobs += [(law, "overtaking") for law in ("perpendicular", "ndi", "adrc", "dg")]
+    jobs += [(law, name) for law in ("perpendicular", "ndi", "adrc") for name in _SEVERAL]
+    assert _unequipped_loses_separation("overtaking")
+    with ProcessPoolExecutor(2) as pool:
+        failures = [f"{law} on {name}: {why}" for law, name, why in pool.map(_fly_law, jobs) if why]
+    assert not failures, "\n".join(failures)
+
+
+@functools.cache
+def _unequipped_loses_separation(name: str) -> bool:
+    """The geometry really is a conflict: unequipped, it loses the cylinder's separation."""
+    return asyncio.run(fly(scenario(name), None, time_scale=20.0)).separation(H, V).lost
 
 
 @pytest.mark.parametrize("name", ["two_suas", "three_suas"])
