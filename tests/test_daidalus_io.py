@@ -75,6 +75,10 @@ def test_write_daa_round_trips(tmp_path):
     (GOOD_DAA.replace("-100.0", "fast"), ":4: column vy: 'fast' is not a number"),
     (GOOD_DAA.replace(", 0.0\nIntr", "\nIntr"), ":3: 7 values for 8 columns"),
     ("NAME lat\n", "no header and units lines"),
+    ("\n".join(GOOD_DAA.splitlines()[:2]) + "\n", "no data rows after the header and units lines"),
+    (GOOD_DAA.replace("Intr, 40.1, -74.0, 1000.0", "Intr, 40.1, -74.0, 1e308"), ":4: alt = 3.048e+307 (SI units) is not a plausible"),
+    (GOOD_DAA.replace("Own, 40.0,", "Own, 95.0,"), ":3: lat = 95 (SI units) is not a plausible"),
+    (GOOD_DAA.replace("0.0, -100.0, 0.0, 0.0", "0.0, nan, 0.0, 0.0"), ":4: v_north = nan (SI units) is not a plausible"),
 ])
 def test_malformed_daa_names_file_and_line(tmp_path, text, fragment):
     p = write(tmp_path, "bad.daa", text)
@@ -93,6 +97,10 @@ CONF = (REF / "configs" / "DO_365A_no_SUM.conf").read_text()
       "DWC_Phase_I_load_core_detection_det_1 = gov.nasa.larcfm.ACCoRD.TCAS3D"), "only WCV_TAUMOD"),
     (("DWC_Phase_I_det_2_WCV_ZTHR = 450.0 [ft]\n", ""), "missing key DWC_Phase_I_det_2_WCV_ZTHR"),
     (("alerting_m = 2", "alerting_m 2"), "expected 'key = value [unit]'"),
+    (("DWC_Phase_I_det_1_WCV_ZTHR = 700.0 [ft]", "DWC_Phase_I_det_1_WCV_ZTHR = NaN [ft]"),
+     "WCV_ZTHR: 'NaN' is not a finite number"),
+    (("DWC_Phase_I_det_1_WCV_DTHR = 0.66 [nmi]", "DWC_Phase_I_det_1_WCV_DTHR = -0.66 [nmi]"),
+     "WCV_DTHR: -1222.32 is negative"),
 ])
 def test_malformed_conf_names_file_and_line(tmp_path, edit, fragment):
     assert edit[0] in CONF
@@ -100,6 +108,13 @@ def test_malformed_conf_names_file_and_line(tmp_path, edit, fragment):
     with pytest.raises(DaidalusFormatError) as exc:
         alerting.load_conf(p)
     assert fragment in str(exc.value) and str(p) in str(exc.value)
+
+
+def test_a_conf_that_is_not_utf8_names_its_line(tmp_path):
+    p = tmp_path / "latin1.conf"
+    p.write_bytes(CONF.replace("# Bands Parameters", "# Bands Param\xe8tres").encode("latin-1"))
+    with pytest.raises(DaidalusFormatError, match=r"latin1.conf:3: not UTF-8 text \(byte 0xe8\)"):
+        alerting.load_conf(p)
 
 
 def test_conf_loads_alerters_levels_and_filters():

@@ -11,6 +11,7 @@ seed's threat levels 1–4 with a fractional priority (seed 002), and most-urgen
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -105,8 +106,8 @@ def load_conf(path: str | Path) -> AlertingConfig:
         v = entry(key, default)
         if v is None:
             return default
-        if v.value is None:
-            raise DaidalusFormatError(f"{p}:{v.line}: {key}: {v.raw!r} is not a number")
+        if v.value is None or not math.isfinite(v.value):
+            raise DaidalusFormatError(f"{p}:{v.line}: {key}: {v.raw!r} is not a finite number")
         return v.value
 
     def text(key: str, default: str | None = None) -> str:
@@ -130,8 +131,13 @@ def load_conf(path: str | Path) -> AlertingConfig:
                 where = f"{p}:{kind.line}" if kind else p
                 raise DaidalusFormatError(f"{where}: detector {det} of {name}: only WCV_TAUMOD is supported"
                                           + (f", got {kind.raw}" if kind else ", none given"))
-            detector = WcvTaumod(num(dpre + "WCV_DTHR"), num(dpre + "WCV_ZTHR"), num(dpre + "WCV_TTHR"),
-                                 num(dpre + "WCV_TCOA", 0.0))
+            names4 = ("WCV_DTHR", "WCV_ZTHR", "WCV_TTHR", "WCV_TCOA")
+            thresholds = [num(dpre + name4, 0.0 if name4 == "WCV_TCOA" else None) for name4 in names4]
+            for name4, value in zip(names4, thresholds):
+                if value < 0:
+                    raise DaidalusFormatError(f"{p}:{conf[(dpre + name4).lower()].line}: {dpre}{name4}: "
+                                              f"{value:g} is negative")
+            detector = WcvTaumod(*thresholds)
             region = text(pre + "region", "NONE").upper()
             if region not in REGIONS:
                 raise DaidalusFormatError(f"{p}:{conf[(pre + 'region').lower()].line}: unknown region {region}")

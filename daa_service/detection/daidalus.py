@@ -93,6 +93,8 @@ def _parse_rows(p: Path, rows: list[tuple[int, str]], cols: list[str], name_col:
     """Names and an (R, C) float array. A fast path parses all numbers in one numpy call; when a row is
     malformed, a slow pass finds it and names the line."""
     n, width = len(rows), len(cols)
+    if n == 0:
+        raise DaidalusFormatError(f"{p}: no data rows after the header and units lines")
     names = np.empty(n, dtype=object)
     if name_col == 0:
         # Comma-separated rows must each hold width−1 commas, so a short row and a long one cannot cancel out.
@@ -238,6 +240,9 @@ def read_daa(path: str | Path) -> Encounter:
         v_east, v_north, v_up = gs * np.sin(trk), gs * np.cos(trk), col("vs")
     else:
         v_east, v_north, v_up = col("vx"), col("vy"), col("vz")
+    _check_plausible(p, text, uline, {"time": col("time"), "alt": col("alt"), "v_east": v_east, "v_north": v_north,
+                                      "v_up": v_up, **({"lat": col("lat"), "lon": col("lon")} if latlon else
+                                                       {"sx": col("sx"), "sy": col("sy")})})
     nan = np.full(n, np.nan)
     alerter = np.nan_to_num(col("alerter"), nan=1).astype(int) if "alerter" in index else np.ones(n, dtype=int)
     std = {c: col(c) for c in cols if c.endswith("_std")}
@@ -252,6 +257,33 @@ def read_daa(path: str | Path) -> Encounter:
         lat_deg=col("lat") if latlon else nan, lon_deg=col("lon") if latlon else nan,
         x_m=nan if latlon else col("sx"), y_m=nan if latlon else col("sy"), alt_m=col("alt"),
         v_east=v_east, v_north=v_north, v_up=v_up, alerter=alerter, std=std, latlon=latlon)
+
+
+# What no aircraft state can be (SI): beyond these a value is a unit or typing error, not a position or speed.
+_PLAUSIBLE = {"time": 1e9, "alt": 1e6, "v_east": 1e4, "v_north": 1e4, "v_up": 1e4, "lat": 90.0, "lon": 360.0,
+              "sx": 1e8, "sy": 1e8}
+
+
+def _check_plausible(p: Path, text: str, units_line: int, values: dict[str, np.ndarray]) -> None:
+    """Every row's state finite and within :data:`_PLAUSIBLE`; else an error naming the line and the column."""
+    for name, v in values.items():
+        bad = ~(np.abs(v) <= _PLAUSIBLE[name])  # NaN fails too
+        if bad.any():
+            row = int(np.argmax(bad))
+            raise DaidalusFormatError(f"{p}:{_data_line(text, units_line, row)}: {name} = {float(v[row]):.6g} (SI "
+                                      f"units) is not a plausible value (|{name}| ≤ {_PLAUSIBLE[name]:g})")
+
+
+def _data_line(text: str, units_line: int, row: int) -> int:
+    """The file line of data row ``row`` (comments and blank lines skipped)."""
+    k = -1
+    for lineno, line in enumerate(text.splitlines(), 1):
+        if lineno <= units_line or not (s := line.lstrip()) or s[0] == "#":
+            continue
+        k += 1
+        if k == row:
+            return lineno
+    return units_line + row + 1
 
 
 def write_daa(path: str | Path, names, time_s, lat_deg, lon_deg, alt_m, v_east, v_north, v_up) -> None:
@@ -278,9 +310,14 @@ class ConfValue:
 def read_conf(path: str | Path) -> dict[str, ConfValue]:
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        raw = p.read_bytes()
     except OSError as exc:
         raise DaidalusFormatError(f"{p}: cannot read: {exc.strerror}") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = raw[:exc.start].count(b"\n") + 1
+        raise DaidalusFormatError(f"{p}:{line}: not UTF-8 text (byte 0x{raw[exc.start]:02x})") from None
     out: dict[str, ConfValue] = {}
     for lineno, line in enumerate(text.splitlines(), 1):
         line = line.split("#", 1)[0].strip()
