@@ -188,3 +188,21 @@ def test_chunked_threads_write_the_same_bytes_as_one_pass(tmp_path, monkeypatch)
     assert len(chunks.row_slices(30 * 40)) == 3
     alerting_command(conf, str(daa), str(tmp_path / "three.csv"), False, None)
     assert (tmp_path / "three.csv").read_bytes() == (tmp_path / "one.csv").read_bytes()
+
+
+def test_rows_daidalus_would_not_write_are_not_written(tmp_path):
+    """An intruder whose alerter index names no alerter gets no row; an aircraft listed twice in one time step
+    counts once, with its last row (as DAIDALUS does)."""
+    from daa_service.detection import daidalus_alerting
+
+    text = """NAME, lat, lon, alt, vx, vy, vz, time, alerter
+[none], [deg], [deg], [ft], [knot], [knot], [fpm], [s], [none]
+Own, 40.0, -74.0, 1000.0, 0.0, 100.0, 0.0, 0.0, 1
+Nobody, 40.1, -74.0, 1000.0, 0.0, -100.0, 0.0, 0.0, 7
+Twice, 40.2, -74.0, 1000.0, 0.0, -100.0, 0.0, 0.0, 1
+Twice, 40.05, -74.0, 1000.0, 0.0, -100.0, 0.0, 0.0, 1
+"""
+    p = write(tmp_path, "odd.daa", text)
+    res = daidalus_alerting.run(daidalus.read_daa(p), alerting.load_conf(REF / "configs" / "DO_365A_no_SUM.conf"))
+    assert list(res.traffic) == ["Twice"]
+    assert abs(np.hypot(*res.s[0, :2]) - 0.05 * 111_195) < 200  # the last row: 0.05° north, not 0.2°

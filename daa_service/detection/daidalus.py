@@ -79,7 +79,13 @@ class Encounter:
                 if len(hits) == 0:
                     continue  # as DAIDALUS: no ownship, nothing at this step
                 own = int(hits[0])
-            yield float(self.time_s[own]), own, rows[rows != own]
+            traffic = rows[rows != own]
+            if len(traffic) > 1:  # an aircraft listed twice in one time step: its last row counts, as in DAIDALUS
+                names = self.names[traffic]
+                _, last = np.unique(names[::-1], return_index=True)
+                if len(last) < len(traffic):
+                    traffic = np.sort(traffic[len(traffic) - 1 - last])
+            yield float(self.time_s[own]), own, traffic
 
 
 _SPLIT = re.compile(r"[,\s]+")

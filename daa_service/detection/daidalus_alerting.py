@@ -102,7 +102,9 @@ def run(enc: Encounter, cfg: AlertingConfig, ownship: str | None = None) -> Aler
             level[rows] = filters.update_slots(slot[rows], raw[rows], float(t[rows[0]]))
     valid = (alerter_idx >= 1) & (alerter_idx <= len(cfg.alerters))
     level = np.where(valid, level, -1)
-    return AlertingResult(t, names[own].astype(str), traffic, alerter_idx, level, ttv, s, v)
+    res = AlertingResult(t, names[own].astype(str), traffic, alerter_idx, level, ttv, s, v)
+    # DAIDALUS writes no row for an intruder whose alerter index names no alerter
+    return res if valid.all() else AlertingResult(*(getattr(res, f)[valid] for f in res.__dataclass_fields__))
 
 
 # -- output ----------------------------------------------------------------------------------------------------
