@@ -116,8 +116,8 @@ def main(args: argparse.Namespace) -> int:
             print(json.dumps(r))
         else:
             print(f"decision tick (tracks → {r['alerter']} alerting → {r['law']} → {r['arbiter']} arbiter): "
-                  + ", ".join(f"{n} intruders {ms:.2f} ms ({r['avoiding'][n]:.0%} avoiding)"
-                              for n, ms in r["tick_ms"].items())
+                  + ", ".join(f"{n} intruders {ms:.2f} ms ({r['avoiding'][n]:.0%} avoiding; bands "
+                              f"{r['bands_ms'][n]:.2f} ms of it)" for n, ms in r["tick_ms"].items())
                   + f" (target ≤ {r['target_ms_200']:g} ms at 200)")
         return 0
     if args.what == "fuzz":
@@ -422,10 +422,11 @@ def bench_decide(law: str | None = None, alerter: str = "sUAS", repeats: int = 1
     cfg = config_mod.replace(Config(), resolution={"law": law}, detection={"alerter": alerter})
     anchor = geo.Anchor(51.5, -0.1, 100.0)
     own = OwnshipState(0.0, 51.5, -0.1, 100.0, 30.0, 5.0, 0.0, 0.0, 0.0)
-    out, avoiding = {}, {}
-    for n in (1, 20, 200):
+    logging.getLogger("daa_service.commander").setLevel(logging.ERROR)  # no autopilot here: it says so once
+
+    def ticks(c: Config, n: int) -> tuple[float, float]:
         rng = np.random.default_rng(n)
-        tm = TrackManager(cfg.tracking)
+        tm = TrackManager(c.tracking)
         brg = rng.uniform(0, 2 * math.pi, n)
         dist = rng.uniform(300, 6000, n)
         for t in (0.0, 1.0):  # two reports each: confirmed
@@ -435,13 +436,18 @@ def bench_decide(law: str | None = None, alerter: str = "sUAS", repeats: int = 1
                                      float(alt[i]), AltitudeType.GEOMETRIC, float(-15 * math.cos(brg[i])),
                                      float(-15 * math.sin(brg[i])), 0.0, emitter_type=3) for i in range(n)]
             tm.step(t, reports, own)
-        pipeline = Pipeline(cfg, tracker=tm)
-        logging.getLogger("daa_service.commander").setLevel(logging.ERROR)  # no autopilot here: it says so once
+        pipeline = Pipeline(c, tracker=tm)
         t0, busy = time.process_time(), 0
         for k in range(repeats):
             now = 1.0 + 0.1 * k
             busy += pipeline.step(now, [], dataclasses.replace(own, t_s=now), Autopilot(None)).decision.avoiding
-        out[str(n)] = round((time.process_time() - t0) / repeats * 1000, 3)
-        avoiding[str(n)] = busy / repeats
+        return round((time.process_time() - t0) / repeats * 1000, 3), busy / repeats
+
+    # the same ticks with the former arbiter (no bands): the difference is what the bands cost
+    plain = config_mod.replace(cfg, resolution={"arbiter": "candidates"})
+    out, avoiding, bands = {}, {}, {}
+    for n in (1, 20, 200):
+        out[str(n)], avoiding[str(n)] = ticks(cfg, n)
+        bands[str(n)] = round(out[str(n)] - ticks(plain, n)[0], 3) if cfg.resolution.arbiter == "bands" else 0.0
     return {"law": law, "alerter": alerter, "arbiter": cfg.resolution.arbiter, "tick_ms": out,
-            "avoiding": avoiding, "target_ms_200": 20.0}
+            "bands_ms": bands, "avoiding": avoiding, "target_ms_200": 20.0}

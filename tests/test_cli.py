@@ -121,6 +121,7 @@ def test_bench_decide_json_has_tick_ms_by_intruder_count():
     assert out.returncode == 0, out.stderr
     r = json.loads(out.stdout)
     assert set(r["tick_ms"]) == {"1", "20", "200"} and all(v > 0 for v in r["tick_ms"].values())
+    assert set(r["bands_ms"]) == set(r["tick_ms"]) and r["arbiter"] == "bands" and r["avoiding"]["200"] > 0.5
 
 
 def test_reproduce_adrc_json_table(tmp_path):
