@@ -75,6 +75,12 @@ def cmd_alerting(args: argparse.Namespace) -> int:
     return 0
 
 
+def _laws() -> str:
+    from .resolution import LAWS
+
+    return ", ".join(sorted(LAWS))
+
+
 def _dimensions(text: str) -> str:
     from .detection.daidalus_bands import DIMENSIONS
 
@@ -197,7 +203,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("demo", help="fly an encounter against the fake vehicle with and without the service")
     with_config(p)
-    p.add_argument("--law", help="resolution law (overrides the config)")
+    p.add_argument("--law", help=f"resolution law, one of {_laws()} (overrides the config)")
     p.add_argument("--scenario", help="scenario TOML (default: the embedded head-on encounter)")
     p.add_argument("--out", default="out", help="directory for the plot")
     p.add_argument("--time-scale", type=float, default=8.0, help="clock speed-up (default 8)")
@@ -210,8 +216,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-traffic", action="store_true", help="no scripted intruders")
     p.add_argument("--replay", help="replay this .tlog's autopilot stream until commanded")
     p.add_argument("--record", help="record the session to this .tlog")
-    p.add_argument("--time-scale", type=float, default=1.0)
-    p.add_argument("--log-level")
+    p.add_argument("--time-scale", type=float, default=1.0,
+                   help="clock speed-up (default 1); a service flying it needs the same [service] time_scale")
+    p.add_argument("--log-level", help="DEBUG, INFO, WARNING, ERROR")
     p.set_defaults(func=cmd_fake_vehicle)
 
     p = sub.add_parser("alerting", help="DAIDALUS-compatible alerting on a .daa file (DaidalusAlerting's columns)")
@@ -235,7 +242,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("dashboard", help="live view of every vehicle on the status bus (terminal + web page)")
     p.add_argument("--connect", nargs="+", default=["tcp/127.0.0.1:7447"], help="Zenoh endpoints to connect to")
-    p.add_argument("--mode", default="peer", choices=["peer", "client"])
+    p.add_argument("--mode", default="peer", choices=["peer", "client"],
+                   help="Zenoh mode: peer (default) or client of a router")
     p.add_argument("--tls-root-ca", metavar="FILE", help="the CA (PEM) to trust for tls/ endpoints")
     p.add_argument("--access-control", metavar="FILE",
                    help="Zenoh access-control rules (JSON5), e.g. to take only the fleet's own vehicles "
@@ -243,27 +251,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--http-port", type=int, default=8765, help="page on http://127.0.0.1:PORT/ (0: any free port)")
     p.add_argument("--no-terminal", action="store_true", help="no terminal view")
     p.add_argument("--duration", type=float, help="stop after this many seconds")
-    p.add_argument("--log-level")
+    p.add_argument("--log-level", help="DEBUG, INFO, WARNING, ERROR")
     p.set_defaults(func=cmd_dashboard)
 
     p = sub.add_parser("zenoh-router", help="a Zenoh router, so a fleet can mesh across machines")
     p.add_argument("--listen", nargs="+", default=["tcp/127.0.0.1:7447"],
                    help="endpoints (tcp/0.0.0.0:7447 to accept other machines)")
     p.add_argument("--duration", type=float, help="stop after this many seconds")
-    p.add_argument("--log-level")
+    p.add_argument("--log-level", help="DEBUG, INFO, WARNING, ERROR")
     p.set_defaults(func=cmd_zenoh_router)
 
     p = sub.add_parser("reproduce", help="reproduce a source paper's result (figures + CSV)")
-    p.add_argument("what", choices=["dg", "adrc"])
-    p.add_argument("--out", default="out")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("what", choices=["dg", "adrc"], help="dg: seed 000's case; adrc: seed 001's cases")
+    p.add_argument("--out", default="out", help="directory for the CSV and the figures (default out)")
+    p.add_argument("--json", action="store_true", help="print the results table as one JSON object")
     p.set_defaults(func=cmd_reproduce)
 
     p = sub.add_parser("encounters", help="encounter sets (.daa files)")
     esub = p.add_subparsers(dest="action", required=True)
     g = esub.add_parser("generate", help="a seeded, reproducible small-UAS encounter set")
-    g.add_argument("--count", type=int, default=2000)
-    g.add_argument("--seed", type=int, default=1)
+    g.add_argument("--count", type=int, default=2000, help="how many encounters (default 2000)")
+    g.add_argument("--seed", type=int, default=1, help="random seed: encounter i depends only on it and i (default 1)")
     g.add_argument("--out", default="encounters", help="directory for the .daa files")
     g.add_argument("--profile", choices=["standard", "airspace"], default="standard",
                    help="standard: manoeuvres end 5-25 s before CPA (the designed miss is flown); airspace: GA at "
@@ -273,22 +281,23 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("eval", help="closed-loop evaluation over encounters: risk ratios, CSV, plots")
     p.add_argument("encounters", nargs="+", help=".daa files or directories of them")
-    p.add_argument("--law", help="a law, a comma-separated list, or all (every law, and bluesky_mvp if BlueSky is "
-                                 "installed); default: the configuration's law")
+    p.add_argument("--law", help=f"a law ({_laws()}), a comma-separated list, or all (every law, and bluesky_mvp "
+                                 "if BlueSky is installed); default: the configuration's law")
     p.add_argument("--out", default="eval", help="directory for summary.json, encounters.csv and the plots")
     p.add_argument("--workers", type=int, help="local processes (default: one per core)")
     p.add_argument("--scheduler", help="a Dask distributed scheduler, tcp://HOST:PORT")
     p.add_argument("--seed", type=int, default=0, help="sensor noise seed")
     p.add_argument("--tick-hz", type=float, help="decision tick in fast time (default 2)")
-    p.add_argument("--no-plots", action="store_true")
+    p.add_argument("--no-plots", action="store_true", help="no PNG plots (summary and CSV only)")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.add_argument("--config", help=f"TOML config, used as it is (default: ${config_mod.CONFIG_ENV} or the embedded "
                                     "default, configs/default.toml: what the service ships)")
     p.set_defaults(func=cmd_eval)
 
     p = sub.add_parser("bench", help="benchmarks that print numbers")
-    p.add_argument("what", choices=["ingest", "alerting", "tracking", "decide", "flood", "fuzz", "soak"])
-    p.add_argument("--law", help="decide: the resolution law (default: the configuration's)")
+    p.add_argument("what", choices=["ingest", "alerting", "tracking", "decide", "flood", "fuzz", "soak"],
+                   help="which benchmark (README lists what each measures)")
+    p.add_argument("--law", help=f"decide: the resolution law, one of {_laws()} (default: the configuration's)")
     p.add_argument("file", nargs="?", help="alerting: the .daa file (default: a synthetic 200-intruder file)")
     p.add_argument("--conf", help="alerting: the .conf (default: the DO-365A preset)")
     p.add_argument("--quick", action="store_true", help="tracking: a small run (for smoke tests)")
@@ -296,7 +305,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="ingest: frames in the mixed stream (default 200,000); fuzz: frames (default 1,000,000)")
     p.add_argument("--intruders", type=int, default=500, help="soak: aircraft around (default 500)")
     p.add_argument("--minutes", type=float, default=30.0, help="soak: real minutes to run (default 30)")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_bench)
     return ap
 
