@@ -3,18 +3,21 @@
 from __future__ import annotations
 
 import argparse
-import asyncio
 import contextlib
 import logging
 import sys
 
 from . import config as config_mod
-from . import settings
 from .config import ConfigError
 from .detection.daidalus import DaidalusFormatError
 
+# The service's settings, asyncio and the laws are imported by the commands that use them: the file commands
+# (alerting, bands) start in a fraction of the time.
+
 
 def _config(args: argparse.Namespace) -> config_mod.Config:
+    from . import settings
+
     cfg = settings.load(args.config)
     if getattr(args, "law", None):
         cfg = settings.replace(cfg, resolution={"law": args.law})
@@ -27,6 +30,8 @@ def _logging(level: str) -> None:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    import asyncio
+
     from .service import Service
 
     cfg = _config(args)
@@ -46,6 +51,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 
 def cmd_fake_vehicle(args: argparse.Namespace) -> int:
+    import asyncio
+
     from .clock import Clock
     from .sim import scenario as sc
     from .sim.demo import default_scenario
@@ -107,6 +114,8 @@ def cmd_bands(args: argparse.Namespace) -> int:
 
 
 def cmd_dashboard(args: argparse.Namespace) -> int:
+    import asyncio
+
     from .status.dashboard import Dashboard
 
     _logging(args.log_level or "WARNING")
@@ -118,6 +127,8 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
 
 
 def cmd_zenoh_router(args: argparse.Namespace) -> int:
+    import asyncio
+
     from .status.dashboard import run_router
 
     _logging(args.log_level or "INFO")
@@ -153,6 +164,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
     from .resolution.bluesky_mvp import LAW_NAME as BLUESKY, available
     from .evaluation import encounters, evaluate
     from .evaluation.closed_loop import LoopSpec
+    from . import settings
 
     # A config file is taken as it is; without one, the embedded default, exactly as the service ships it.
     cfg = settings.load(args.config)

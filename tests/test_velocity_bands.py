@@ -14,7 +14,8 @@ def own_path(v0: np.ndarray, vc: np.ndarray, t: np.ndarray) -> np.ndarray:
     """The model's own path, integrated: v0 through the response, a linear velocity ramp, then vc."""
     tm = float(vb.manoeuvre_time_s(v0, vc[None], KIN)[0])
     d = KIN.response_s
-    ramp = np.clip((t - d) / tm, 0.0, 1.0) if tm > 0 else (t >= d).astype(float)
+    with np.errstate(over="ignore"):  # a manoeuvre of a few ulps: the ramp is a step, which the clip gives
+        ramp = np.clip((t - d) / tm, 0.0, 1.0) if tm > 0 else (t >= d).astype(float)
     vel = v0 + np.outer(ramp, vc - v0)
     dt = np.diff(t, prepend=0.0)
     return np.cumsum(vel * dt[:, None], axis=0)
