@@ -112,6 +112,10 @@ def test_configs_it_cannot_honour_are_refused_naming_the_line(tmp_path):
     inst.write_text(conf.replace("turn_rate = 3.0 [deg/s]", "turn_rate = 0.0 [deg/s]"))
     with pytest.raises(DaidalusFormatError, match="instantaneous bands"):
         bands.load_bands_conf(inst)
+    sum_ = tmp_path / "sum.conf"
+    sum_.write_text(conf.replace("ACCoRD.WCV_TAUMOD\n", "ACCoRD.WCV_TAUMOD_SUM\n", 1))
+    with pytest.raises(DaidalusFormatError, match=r"sum.conf:\d+: .*sensor-uncertainty mitigation is not applied"):
+        bands.load_bands_conf(sum_)
     nan = tmp_path / "nan.conf"
     nan.write_text(conf.replace("step_hdir = 1.0 [deg]", "step_hdir = NaN [deg]"))
     with pytest.raises(DaidalusFormatError, match=r"nan.conf:\d+: step_hdir"):

@@ -258,6 +258,11 @@ def load_bands_conf(path: str | Path) -> BandsConfig:
 
     rad = math.pi / 180.0
     d = BandsConfig(alerting)
+    for key, v in conf.items():  # SUM changes the bands; computing them without it would be silently wrong
+        if "load_core_detection" in key:
+            if v.raw.strip().lower().endswith("wcv_taumod_sum"):
+                raise DaidalusFormatError(f"{p}:{v.line}: {key} = {v.raw}: sensor-uncertainty mitigation is not "
+                                          "applied to bands yet (issue 15); use a configuration without SUM")
     for key in ("conflict_crit", "recovery_crit"):
         if flag(key, False):
             raise DaidalusFormatError(f"{p}:{conf[key].line}: {key} = true: implicit-coordination criteria "
