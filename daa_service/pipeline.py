@@ -22,7 +22,7 @@ from .commander import Command, Commander, ModeAck, State
 from .config import Config
 from .decision import Decider, Decision, Snapshot, snapshot_from_tracks
 from .detection.detector import Assessment, Detector, assess, make_detector, within_screen
-from .model import GuidedTarget, OwnshipState, RouteTarget, TrafficReport, VehicleStatus
+from .model import GuidedTarget, LocalPosition, OwnshipState, RouteTarget, TrafficReport, VehicleStatus
 from .tracking.dead_reckoning import DeadReckoning
 from .tracking.manager import TrackManager, TrackView
 
@@ -35,6 +35,7 @@ class Autopilot:
     mode_ack: ModeAck | None = None  # the latest DO_SET_MODE acknowledgement
     guided_target: GuidedTarget | None = None  # the position target a GUIDED flight is flying to
     route_target: RouteTarget | None = None  # the waypoint AUTO flies to (and will resume toward)
+    local_position: LocalPosition | None = None  # where the vehicle is in its local frame (GUIDED targets' frame)
 
 
 @dataclass(frozen=True, slots=True)
@@ -166,8 +167,7 @@ class Pipeline:
             view = yield Predict(self.tracker, t_s, ownship)
             snap = snapshot_from_tracks(view, ownship)
             if self.decider.avoiding or len(view.keys) and (yield Screen(self.detector, snap)):
-                mode = self.commander.origin_mode or (autopilot.status.mode if autopilot.status else None)
-                self.decider.route(route_offset(ownship, autopilot.route_target) if mode == "AUTO" else None)
+                self.decider.route(self._resume_offset(ownship, autopilot))
                 resume = self.decider.resume_velocity
                 assessment, resume_clear = yield Detect(self.detector, snap, resume)
                 self._picture = (snap, assessment, resume_clear, ownship)
@@ -178,6 +178,19 @@ class Pipeline:
                     self.last = Tick(t_s, decision, [], view)
                     return self.last
         return self._command(t_s, ownship, autopilot, decision, view)
+
+    def _resume_offset(self, ownship: OwnshipState, autopilot: Autopilot) -> np.ndarray | None:
+        """Where the vehicle goes when handed back, relative to it (NED m): AUTO's waypoint, or the position
+        target of the GUIDED flight we took over (the commander sends it back); None when unknown."""
+        mode = self.commander.origin_mode or (autopilot.status.mode if autopilot.status else None)
+        if mode == "AUTO":
+            return route_offset(ownship, autopilot.route_target)
+        if mode == "GUIDED":
+            target = self.commander.origin_target if self.commander.origin_mode else autopilot.guided_target
+            here = autopilot.local_position
+            if target is not None and target.uses_position and here is not None:
+                return np.array([target.n_m - here.x_m, target.e_m - here.y_m, target.d_m - here.z_m])
+        return None
 
     def _command(self, t_s: float, ownship: OwnshipState | None, autopilot: Autopilot, decision: Decision | None,
                  view: TrackView | None) -> Tick:

@@ -215,7 +215,7 @@ class Service:
         ack = next((ModeAck(a.t_s, a.result == dialect.MAV_RESULT_ACCEPTED) for a in reversed(ing.acks)
                     if a.command == dialect.MAV_CMD_DO_SET_MODE), None)
         tick = self.pipeline.step(now, ing.drain_reports(), ing.ownship, Autopilot(ing.status, ack, ing.guided_target,
-                                                                                    ing.route_target))
+                                                                                    ing.route_target, ing.local))
         self._keep_record()
         return tick
 

@@ -239,3 +239,25 @@ def _free_tcp_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def test_a_guided_flights_hand_back_is_judged_on_the_way_back_to_its_target():
+    """Taken over from GUIDED flying north to a position target 1 km east of it: while avoiding, the resume
+    velocity heads for that target (the commander sends it back), at the take-over speed."""
+    from daa_service.model import GuidedTarget, LocalPosition
+
+    p = Pipeline(CFG)
+    own = lambda t: OwnshipState(t, 51.5, -0.1, 80.0, 30.0, 5.0, 0.0, 0.0, None)  # noqa: E731
+    target = GuidedTarget(0.0, 0.0, 1000.0, -30.0, True)
+    here = LocalPosition(0.0, 0.0, 0.0, -30.0, 5.0, 0.0, 0.0)
+    for k in range(10):  # the head-on from 400 m: the take-over comes within a few ticks
+        t = 0.5 * k
+        p.step(t, [_report(t, 400.0 - 15.0 * t, -15.0)], own(t),
+               Autopilot(VehicleStatus(t, 1, "GUIDED", 0, True, 3, 2), None, target, None, here))
+        if p.decider.avoiding:
+            break
+    assert p.decider.avoiding and p.commander.origin_target == target
+    # now the autopilot reports our velocity target, not the flight's: the one taken over is what counts
+    p.step(5.0, [_report(5.0, 325.0, -15.0)], own(5.0), Autopilot(VehicleStatus(5.0, 1, "GUIDED", 0, True, 3, 2),
+                                                                    None, None, None, here))
+    assert np.allclose(p.decider.resume_velocity[:2], [0.0, 5.0])
