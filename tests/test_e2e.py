@@ -226,7 +226,8 @@ def _fly_law(job: tuple[str, str]) -> tuple[str, str, str]:
         cfg = config_mod.replace(Config(), status={"enabled": False}, resolution={"law": law})
     else:
         cfg = config_mod.replace(CFG, resolution={"law": law, "required_miss_m": 200.0})
-    res = asyncio.run(fly(s, cfg, time_scale=10.0 if name in _SEVERAL else SCALE))
+    # Two flights share the machine: the clock runs at the single-flight scale (8×), not faster.
+    res = asyncio.run(fly(s, cfg, time_scale=SCALE))
     try:
         if name in _SEVERAL:
             from daa_service.detection.detector import make_detector
@@ -247,7 +248,7 @@ def _fly_law(job: tuple[str, str]) -> tuple[str, str, str]:
     return law, name, ""
 
 
-@pytest.mark.timeout(420)  # sixteen flights, two at a time (about 150 s)
+@pytest.mark.timeout(480)  # sixteen flights, two at a time (about 170 s)
 def test_every_law_flies_every_scripted_encounter_end_to_end():
     """Each seed law and the baseline on the fake vehicle over loopback — head-on, crossing, overtaking (the
     cylinder, 200 m aim), two and three intruders (the shipped default with that law): resolved, one take-over
