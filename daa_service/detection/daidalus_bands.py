@@ -23,7 +23,7 @@ region, resolutions and preferred direction) is :class:`Hysteresis`, one per dim
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -215,7 +215,6 @@ class BandsConfig:
     bands_add_time_to_maneuver: bool = False
 
     def without_hysteresis(self) -> "BandsConfig":
-        from dataclasses import replace
         return replace(self, alerting=self.alerting.without_hysteresis(), hysteresis_time_s=0.0,
                        persistence_time_s=0.0, bands_persistence=False, alerting_m=0, alerting_n=0)
 
@@ -1205,7 +1204,6 @@ class DimensionBands:
 
 def _none_set(d: Dimension, acs: list[Aircraft], det: Detector | None, rec: Detector | None, b: float) -> list:
     """compute_none_bands: the values conflict-free against every aircraft of a region."""
-    cfg = d.cfg
     out = d.saturated()
     for ac in acs:
         detector = det if det is not None else Detector(ac.alerter.levels[ac.level - 1].detector)
@@ -1217,7 +1215,6 @@ def _none_set(d: Dimension, acs: list[Aircraft], det: Detector | None, rec: Dete
         out = iset_intersect(out, mine)
         if not out:
             break
-    del cfg
     return out
 
 

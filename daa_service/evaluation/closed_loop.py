@@ -290,12 +290,12 @@ def fly_laws(encs: list[Encounter], cfg: Config, laws: list[str], spec: LoopSpec
         if k:
             guided = np.array([w.mode == _GUIDED for w in worlds])
             last_sp = np.array([w.last_setpoint_t for w in worlds])
+            resumed = np.array([w.handback_t is not None for w in worlds])  # AUTO heads for its waypoint
             for j in range(sub):
                 t = veh.t0 + (k - 1) * tick_dt + j * dt
                 due = t >= veh.pending_t
                 veh.active[due] = veh.pending[due]
                 veh.pending_t[due] = math.inf
-                resumed = np.array([w.handback_t is not None for w in worlds])
                 auto_cmd = limit_command(follower.velocity(veh.pos, resumed), r, veh.top_speed)
                 stop = guided & (t - last_sp > r.guided_timeout_s)  # ArduCopter stops when the setpoints stop
                 issue = ~guided | stop
