@@ -169,6 +169,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
     # A config file is taken as it is; without one, the embedded default, exactly as the service ships it.
     cfg = settings.load(args.config)
     cfg = config_mod.replace(cfg, status={"enabled": False})
+    if args.vertical:
+        cfg = config_mod.replace(cfg, resolution={"vertical": args.vertical})
     if args.law is None:
         laws = [cfg.resolution.law]
     elif args.law == "all":  # every law of ours, and BlueSky's MVP as a reference row when it is installed
@@ -192,6 +194,34 @@ def cmd_eval(args: argparse.Namespace) -> int:
     else:
         print(evaluate.table(report.summary))
         print(f"wrote {args.out}/summary.json, {args.out}/encounters.csv" + ("" if args.no_plots else " and plots"))
+    return 0
+
+
+def cmd_mdp(args: argparse.Namespace) -> int:
+    import json
+    from pathlib import Path
+
+    from .resolution.mdp import solve
+    from .resolution.mdp.policy import default_table_path
+
+    out = Path(args.out) if args.out else default_table_path()
+    tables = solve.build()
+    solve.save(tables, out)
+    full = tables["full"]
+    facts = {"out": str(out), "digest": tables.params.digest(), "states": int(full.q[..., 0].size),
+             "actions": tables.params.n_actions, "build_s": round(tables.build_s, 2),
+             "residual_tol": tables.params.residual_tol, "table_bytes": out.stat().st_size,
+             "variants": {name: {"states": int(t.q[..., 0].size), "sweeps": t.sweeps, "bellman_residual": t.residual}
+                          for name, t in tables.tables.items()}}
+    if args.json:
+        print(json.dumps(facts))
+    else:
+        print(f"MDP tables {facts['digest']}: {facts['states']} states × {facts['actions']} actions "
+              f"({len(tables.tables)} variants: {', '.join(tables.tables)}) in {tables.build_s:.1f} s")
+        for name, t in tables.tables.items():
+            print(f"  {name:<11}{t.q[..., 0].size:>7} states  {t.sweeps:>4} sweeps  Bellman residual "
+                  f"{t.residual:.4f} (< {tables.params.residual_tol:g})")
+        print(f"wrote {out} ({facts['table_bytes'] / 1e6:.2f} MB)")
     return 0
 
 
@@ -304,7 +334,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.add_argument("--config", help=f"TOML config, used as it is (default: ${config_mod.CONFIG_ENV} or the embedded "
                                     "default, configs/default.toml: what the service ships)")
+    p.add_argument("--vertical", choices=["escape", "mdp", "off"],
+                   help="override [resolution] vertical: the escape, seed 002's MDP, or level")
     p.set_defaults(func=cmd_eval)
+
+    p = sub.add_parser("mdp", help="seed 002's MDP vertical logic (docs/MDP.md)")
+    msub = p.add_subparsers(dest="action", required=True)
+    m = msub.add_parser("build", help="value iteration: write the Q table (reproducible .npz)")
+    m.add_argument("--out", help="the .npz to write (default: the table the package ships)")
+    m.add_argument("--json", action="store_true", help="print build time, size and residual as one JSON object")
+    m.set_defaults(func=cmd_mdp)
 
     p = sub.add_parser("bench", help="benchmarks that print numbers")
     p.add_argument("what", choices=["ingest", "alerting", "tracking", "decide", "flood", "fuzz", "soak"],

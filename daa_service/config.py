@@ -155,7 +155,11 @@ class DetectionConfig:
 class ResolutionConfig:
     law: str = "dg"  # seed 000's evasion, flown through the bands arbiter (docs/EVALUATION.md: why this one)
     avoid_speed_mps: float = 10.0  # ArduPilot flies its perpendicular escape at WPNAV_SPEED
-    vertical_escape: bool = True  # climb/descend away from the threat as well as the law's turn
+    # The vertical part of every law's escape: "escape" climb away from an intruder below (descend from one
+    # above) at the climb/descent limit; "mdp" seed 002's MDP (resolution/mdp/); "off" level.
+    vertical: str = "escape"
+    mdp_table: str = ""  # the MDP's Q table (.npz from `daa-service mdp build`); empty: the one that ships
+    mdp_fusion: str = "sum"  # several threats: "sum" their Q, or "worst" (the lowest Q per action)
     climb_speed_mps: float = 2.5
     descent_speed_mps: float = 1.5
     min_alt_rel_m: float = 10.0

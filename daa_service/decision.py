@@ -146,6 +146,11 @@ class Decider:
         self._res = resolution
         self.detector = detector or make_detector(detection)
         self.law = law or make_law(resolution)
+        self._mdp = None  # seed 002's MDP, when it gives every law its vertical
+        if resolution.vertical == "mdp" and self.law.name != "mdp":
+            from .resolution.mdp.policy import MdpVertical
+
+            self._mdp = MdpVertical(resolution)
         self._resume_velocity: np.ndarray | None = None  # the velocity at take-over
         self._route_ned: np.ndarray | None = None  # where AUTO will fly on hand-back, relative to the ownship
         self._clear_since: float | None = None
@@ -199,6 +204,8 @@ class Decider:
             self._resume_velocity = own_v.copy()
             self._clear_since = None
             self.law.reset()
+            if self._mdp is not None:
+                self._mdp.reset()
             top = ranked[0]
             reason = f"{top.key} predicted inside the {a.volume} in {top.time_to_volume_s:.1f} s " \
                      f"(closest approach {top.horizontal_miss_m:.0f} m in {top.time_to_cpa_s:.1f} s)"
@@ -233,8 +240,11 @@ class Decider:
         i = index[top.key]
         enc = Encounter(snap.rel_position_m[i], snap.velocity_mps[i], own_v, snap.ownship.alt_rel_m,
                         self._aim(snap, i, top.time_to_cpa_s))
-        arbitrate = self._bands if self._res.arbiter == "bands" else self._arbitrate
-        setpoint, note = arbitrate(snap, i, self.law.resolve(now, enc), a.avoid_level)
+        if self.law.name == "mdp":  # vertical only: every threat at once, on the course AUTO would fly
+            setpoint, note = self._vertical_only(snap)
+        else:
+            arbitrate = self._bands if self._res.arbiter == "bands" else self._arbitrate
+            setpoint, note = arbitrate(snap, i, self.law.resolve(now, enc), a.avoid_level)
         self._last_advisory = Advisory(self.law.name, setpoint, top, reason + note)
         return Decision(now, ranked, self._last_advisory, True, reason + note, bool(conflict.any()))
 
@@ -249,19 +259,44 @@ class Decider:
         self._aim_m = max(self._aim_m, aim)
         return self._aim_m
 
+    @property
+    def _vertical_name(self) -> str:
+        return "MDP vertical" if self._mdp is not None else "vertical escape"
+
+    def _vertical_only(self, snap: Snapshot) -> tuple[Setpoint, str]:
+        """The ``mdp`` law: hold the horizontal velocity AUTO will resume with, climb or descend as the MDP says
+        against every threat (the MDP keeps within the climb and descent limits and the altitude floor and
+        ceiling)."""
+        own = snap.ownship
+        course = self.resume_velocity[:2]
+        choice = self.law.vertical.choose(snap.t_s, snap.rel_position_m, snap.velocity_mps, snap.own_velocity_mps,
+                                          own.alt_rel_m)
+        vn, ve = float(course[0]), float(course[1])
+        note = f" (MDP: {choice.accel_mps2:+.2f} m/s², {choice.threats} in its grid)"
+        return Setpoint(vn, ve, choice.vd_mps, math.atan2(ve, vn)), note
+
+    def _with_vertical(self, snap: Snapshot, i: int, request: Setpoint) -> Setpoint | None:
+        """The law's horizontal request with the configured vertical: the escape from threat ``i`` or the MDP's
+        against every threat (None: no climb or descent is possible or wanted)."""
+        if self._mdp is not None:
+            c = self._mdp.choose(snap.t_s, snap.rel_position_m, snap.velocity_mps, snap.own_velocity_mps,
+                                 snap.ownship.alt_rel_m)
+            return Setpoint(request.vn_mps, request.ve_mps, c.vd_mps, request.yaw_rad)
+        return guidance.vertical_escape(request, snap.rel_position_m[i], snap.ownship.alt_rel_m, self._res)
+
     def _bands(self, snap: Snapshot, i: int, request: Setpoint, avoid_level: int) -> tuple[Setpoint, str]:
         """The law says where it would go (with the vertical escape when configured); the velocity bands say
         which velocities keep every intruder out of the avoid level's volume (grown to the aim) over the
         lookahead, flown as this vehicle changes velocity. Fly the law's if it is free, else the free velocity
         nearest it, else the one that enters least deep."""
         res, own = self._res, snap.ownship
-        if res.vertical_escape and abs(request.vd_mps) < 1e-6:
-            request = guidance.vertical_escape(request, snap.rel_position_m[i], own.alt_rel_m, res) or request
+        if res.vertical != "off" and abs(request.vd_mps) < 1e-6:
+            request = self._with_vertical(snap, i, request) or request
         cruise = float(np.hypot(*self._resume_velocity[:2]))
         wanted = guidance.limit(request, snap.own_velocity_mps, own.alt_rel_m, res, cruise)
         want = np.array([wanted.vn_mps, wanted.ve_mps, wanted.vd_mps])
         top = max(res.max_speed_mps, cruise)
-        vertical = res.vertical_escape  # without it the bands stay level, as the laws do
+        vertical = res.vertical != "off"  # without it the bands stay level, as the laws do
         can_climb = vertical and own.alt_rel_m < res.max_alt_rel_m - 1.0
         can_descend = vertical and own.alt_rel_m > res.min_alt_rel_m + 1.0
         course = snap.own_velocity_mps[:2]
@@ -326,18 +361,18 @@ class Decider:
         """The law resolves the most urgent threat ``i`` (over time: its first step need not clear it yet). Accept
         its manoeuvre only if it keeps every *other* intruder below the avoid level over the lookahead; otherwise
         try it with a vertical escape, then the vertical escape alone, and fly the one that leaves the others the
-        least conflict. With ``vertical_escape`` configured, a horizontal law's request comes with the vertical
-        escape from the start. All within the vehicle's limits (guidance.limit)."""
+        least conflict. With ``vertical`` configured ("escape", "mdp"), a horizontal law's request comes with that
+        vertical from the start. All within the vehicle's limits (guidance.limit)."""
         own = snap.ownship
         candidates = [("", request)]
-        vertical = guidance.vertical_escape(request, snap.rel_position_m[i], own.alt_rel_m, self._res)
+        vertical = self._with_vertical(snap, i, request)
         if vertical is not None:
-            if self._res.vertical_escape and abs(request.vd_mps) < 1e-6:
-                candidates.insert(0, (" + vertical escape", vertical))  # configured: climb/descend as well
+            if self._res.vertical != "off" and abs(request.vd_mps) < 1e-6:
+                candidates.insert(0, (f" + {self._vertical_name}", vertical))  # configured: climb/descend as well
             else:
-                candidates.append((" + vertical escape", vertical))
+                candidates.append((f" + {self._vertical_name}", vertical))
             level = Setpoint(own.vn_mps, own.ve_mps, vertical.vd_mps, request.yaw_rad)
-            candidates.append((" → vertical escape only", level))
+            candidates.append((f" → {self._vertical_name} only", level))
         best, best_score = None, None
         cruise = float(np.hypot(*self._resume_velocity[:2]))  # the speed the mission flies: not slowed to escape
         for note, cand in candidates:

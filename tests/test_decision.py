@@ -13,7 +13,7 @@ CYL = DetectionConfig(alerter="cylinder")  # the decider's mechanics on the base
 
 
 def RES(**kw) -> ResolutionConfig:
-    return ResolutionConfig(**({"law": "perpendicular", "vertical_escape": False} | kw))  # the baseline, level
+    return ResolutionConfig(**({"law": "perpendicular", "vertical": "off"} | kw))  # the baseline, level
 
 
 def own(t, vn=5.0, ve=0.0):
@@ -95,7 +95,7 @@ def test_without_tracking_reports_are_dead_reckoned_to_now_and_dropped_when_sile
 def test_arbiter_refuses_a_manoeuvre_that_conflicts_with_another_intruder():
     from daa_service.config import ResolutionConfig as RC
 
-    d = Decider(CYL, RC(law="perpendicular", vertical_escape=False, arbiter="candidates"))
+    d = Decider(CYL, RC(law="perpendicular", vertical="off", arbiter="candidates"))
     dec = decide(d, _two_intruders())
     assert dec.advisory is not None and dec.advisory.threat.key == "ahead"
     sp = dec.advisory.setpoint
@@ -114,7 +114,7 @@ def test_the_bands_fly_a_velocity_that_keeps_both_intruders_out():
     from daa_service.config import ResolutionConfig as RC
     from daa_service.detection import velocity_bands as vb
 
-    res = RC(law="perpendicular", vertical_escape=False)
+    res = RC(law="perpendicular", vertical="off")
     d = Decider(CYL, res)
     s = _two_intruders()
     dec = decide(d, s)
@@ -130,10 +130,10 @@ def test_the_bands_fly_a_velocity_that_keeps_both_intruders_out():
 def test_configured_vertical_escape_goes_with_every_laws_turn(law):
     from daa_service.config import ResolutionConfig as RC
 
-    d = Decider(CYL, RC(law=law, vertical_escape=True))
+    d = Decider(CYL, RC(law=law, vertical="escape"))
     dec = decide(d, snap(0.0, [500, 0, -5], [-15, 0, 0]))  # threat ahead, 5 m above: descend
     assert dec.advisory is not None and dec.advisory.setpoint.vd_mps > 0.0
-    level = decide(Decider(CYL, RC(law=law, vertical_escape=False)), snap(0.0, [500, 0, -5], [-15, 0, 0]))
+    level = decide(Decider(CYL, RC(law=law, vertical="off")), snap(0.0, [500, 0, -5], [-15, 0, 0]))
     assert level.advisory.setpoint.vd_mps == 0.0
 
 
@@ -194,7 +194,7 @@ def test_the_seed_002_preference_climbs_or_descends_on_course_when_the_laws_velo
     suas = DetectionConfig(alerter="sUAS")
     picked = {}
     for preference in ("law", "seed002"):
-        d = Decider(suas, ResolutionConfig(law="perpendicular", vertical_escape=True, preference=preference))
+        d = Decider(suas, ResolutionConfig(law="perpendicular", vertical="escape", preference=preference))
         # A head-on 1.3 km ahead (within 1 mi, beyond ¾ mi), 70 m below and closing at 55 m/s.
         s0 = snap(0.0, [1300, 0, 70], [-40, 0, 0], vn=15.0)
         assert decide(d, s0).avoiding
@@ -212,7 +212,7 @@ def test_the_vertical_preference_climbs_on_course_whenever_that_keeps_clear_with
     s0 = snap(0.0, [1400, 0, 70], [-20, 0, 0], vn=15.0)  # a head-on 70 m below: a climb on course clears it
     notes = {}
     for preference in ("law", "vertical"):
-        d = Decider(suas, ResolutionConfig(law="dg", vertical_escape=True, preference=preference))
+        d = Decider(suas, ResolutionConfig(law="dg", vertical="escape", preference=preference))
         dec = decide(d, s0)
         notes[preference] = (dec.advisory.setpoint, dec.reason)
     sp, reason = notes["vertical"]

@@ -22,7 +22,7 @@ SCALE = 8.0
 # The scripted scenarios are scaled to the 150 m / 40 m cylinder baseline, level flight (the status bus has its
 # own tests).
 CFG = config_mod.replace(Config(), status={"enabled": False}, detection={"alerter": "cylinder"},
-                         resolution={"law": "perpendicular", "vertical_escape": False})  # the status bus has its own tests
+                         resolution={"law": "perpendicular", "vertical": "off"})  # the status bus has its own tests
 H, V = CFG.detection.horizontal_protection_m, CFG.detection.vertical_protection_m
 
 

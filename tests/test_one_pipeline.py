@@ -28,7 +28,7 @@ from conftest import FIXTURES
 # The scripted scenarios are scaled to the 150 m / 40 m cylinder baseline, level flight (the status bus has its
 # own tests).
 CFG = config_mod.replace(Config(), status={"enabled": False}, detection={"alerter": "cylinder"},
-                         resolution={"law": "perpendicular", "vertical_escape": False})
+                         resolution={"law": "perpendicular", "vertical": "off"})
 EXACT_SENSOR = SensorSpec(rate_hz=2.0, pos_sigma_m=0.0, alt_sigma_m=0.0, vel_sigma_mps=0.0, vs_sigma_mps=0.0,
                           dropout=0.0, latency_s=0.0)  # the fake vehicle's scripted intruder: 2 Hz, exact
 

@@ -42,10 +42,10 @@ def test_escape_is_perpendicular_to_the_intruder_and_at_avoid_speed(n, e, vn, ve
 
 
 def test_vertical_escape_respects_floor_and_ceiling():
-    law = make_law(ResolutionConfig(law="perpendicular", vertical_escape=True, min_alt_rel_m=10, max_alt_rel_m=120))
+    law = make_law(ResolutionConfig(law="perpendicular", vertical="escape", min_alt_rel_m=10, max_alt_rel_m=120))
     assert law.resolve(0, enc([200, 0, 20], [-10, 0, 0], alt=50)).vd_mps < 0  # intruder below → climb
     assert law.resolve(0, enc([200, 0, -20], [-10, 0, 0], alt=50)).vd_mps > 0  # above → descend
     assert law.resolve(0, enc([200, 0, -20], [-10, 0, 0], alt=9)).vd_mps == 0  # at the floor
     assert law.resolve(0, enc([200, 0, 20], [-10, 0, 0], alt=121)).vd_mps == 0  # at the ceiling
-    level = make_law(ResolutionConfig(law="perpendicular", vertical_escape=False))
+    level = make_law(ResolutionConfig(law="perpendicular", vertical="off"))
     assert level.resolve(0, enc([200, 0, 20], [-10, 0, 0])).vd_mps == 0

@@ -19,7 +19,7 @@ from conftest import FIXTURES, until
 # The scripted scenarios are scaled to the 150 m / 40 m cylinder baseline, level flight (the status bus has its
 # own tests).
 CFG = config_mod.replace(Config(), status={"enabled": False}, detection={"alerter": "cylinder"},
-                         resolution={"law": "perpendicular", "vertical_escape": False})
+                         resolution={"law": "perpendicular", "vertical": "off"})
 SCALE = 8.0
 
 

@@ -48,7 +48,7 @@ def status_cfg(port, **extra):
     # the payloads are under test: the baseline's simple escape (a level right turn in the head-on) on the cylinder
     return config_mod.replace(Config(), status={"listen": (f"tcp/127.0.0.1:{port}",), "health_hz": 2.0, **extra},
                               detection={"alerter": "cylinder"},
-                              resolution={"law": "perpendicular", "vertical_escape": False})
+                              resolution={"law": "perpendicular", "vertical": "off"})
 
 
 def test_service_publishes_every_key_within_a_second_answers_config_and_liveliness_goes_away():

@@ -34,6 +34,12 @@ def _adrc(cfg: ResolutionConfig) -> Law:
     return AdrcCone(cfg)
 
 
+def _mdp(cfg: ResolutionConfig) -> Law:
+    from .mdp.law import MdpLaw
+
+    return MdpLaw(cfg)
+
+
 def _bluesky_mvp(cfg: ResolutionConfig) -> Law:
     from .bluesky_mvp import BlueSkyMvp
 
@@ -45,13 +51,15 @@ LAWS: dict[str, Callable[[ResolutionConfig], Law]] = {
     "ndi": _ndi,
     "adrc": _adrc,
     "dg": _dg,
+    "mdp": _mdp,  # seed 002's vertical logic alone
     "bluesky_mvp": _bluesky_mvp,  # a reference peer, when BlueSky is installed
 }
-OUR_LAWS = ("perpendicular", "ndi", "adrc", "dg")
+OUR_LAWS = ("perpendicular", "ndi", "adrc", "dg", "mdp")
 
 
 DG_COURSES = ("arc", "straight")
 ARBITERS = ("bands", "candidates")
+VERTICALS = ("escape", "mdp", "off")
 
 
 def check(cfg: ResolutionConfig, source: str) -> None:
@@ -62,6 +70,20 @@ def check(cfg: ResolutionConfig, source: str) -> None:
         raise ConfigError(f"{source}: key 'resolution.arbiter': got {cfg.arbiter!r}, expected \"bands\" (the "
                           "conflict-free velocity nearest the law's) or \"candidates\" (the law's, or with a "
                           "vertical escape)")
+    if cfg.vertical not in VERTICALS:
+        raise ConfigError(f"{source}: key 'resolution.vertical': got {cfg.vertical!r}, expected \"escape\" (climb "
+                          "away from an intruder below, descend from one above), \"mdp\" (seed 002's MDP) or \"off\"")
+    if cfg.mdp_table and (cfg.vertical == "mdp" or cfg.law == "mdp"):
+        from .mdp.policy import table_for
+        from .mdp.solve import TableError
+
+        try:
+            table_for(cfg)
+        except TableError as exc:
+            raise ConfigError(f"{source}: key 'resolution.mdp_table': {exc}") from None
+    if cfg.mdp_fusion not in ("sum", "worst"):
+        raise ConfigError(f"{source}: key 'resolution.mdp_fusion': got {cfg.mdp_fusion!r}, expected \"sum\" or "
+                          "\"worst\"")
     if cfg.dg_course not in DG_COURSES:
         raise ConfigError(f"{source}: key 'resolution.dg_course': got {cfg.dg_course!r}, expected \"arc\" "
                           "(constant-curvature evasion) or \"straight\" (the straight CAD course)")

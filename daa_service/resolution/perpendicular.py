@@ -45,7 +45,7 @@ class MovePerpendicular:
 
     def _vertical(self, enc: Encounter) -> float:
         cfg = self._cfg
-        if not cfg.vertical_escape:
+        if cfg.vertical != "escape":  # "mdp": the decider sets the vertical
             return 0.0
         intruder_below = enc.rel_position_m[2] > 0.0  # NED: positive down
         if intruder_below and enc.own_alt_rel_m < cfg.max_alt_rel_m:

@@ -1,0 +1,192 @@
+"""Seed 002's vertical logic online: look Q up for each threat, fuse over the threats, hold the action a step.
+
+Q is interpolated multilinearly over the bins' centres (continuous everywhere inside the grid; beyond the last
+centre a coordinate is held at it). A threat outside the grid on X (far, or well past) or Y is in the
+model's done state: it contributes nothing. Several threats: ``"sum"`` adds their Q (every threat's cost counts,
+as ACAS X's cost fusion), ``"worst"`` takes per action the lowest Q over them (the most threatened view).
+
+The chosen acceleration is held for the model's step (1/fT, the seed's "held 1 s") and flown as a vertical-speed
+setpoint: the speed at the decision plus the acceleration over the step, within the climb and descent limits,
+and within what the vehicle can stop from before the altitude ceiling or floor (v² = 2·a·d).
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+import math
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from ...config import ResolutionConfig
+from .model import centres
+from .solve import Tables, load
+
+log = logging.getLogger(__name__)
+FUSIONS = ("sum", "worst")
+
+
+def default_table_path() -> Path:
+    return Path(str(resources.files(__package__) / "default.npz"))
+
+
+@functools.cache
+def _load(path: str) -> Tables:
+    return load(path)
+
+
+def table_for(res: ResolutionConfig) -> Tables:
+    """The configured table (``mdp_table``), or the one that ships; loaded once per process."""
+    return _load(str(res.mdp_table or default_table_path()))
+
+
+def mismatch(table: Tables, res: ResolutionConfig) -> str:
+    """How the table's vehicle differs from the configured one ("" when it does not)."""
+    p, notes = table.params, []
+    lo, hi = p.own_vy_edges_mps[0], p.own_vy_edges_mps[-1]
+    if not (math.isclose(-lo, res.descent_speed_mps) and math.isclose(hi, res.climb_speed_mps)):
+        notes.append(f"built for descent {-lo:g} / climb {hi:g} m/s, configured "
+                     f"{res.descent_speed_mps:g} / {res.climb_speed_mps:g}")
+    if not math.isclose(p.own_accel_mps2, res.vertical_accel_mps2):
+        notes.append(f"built for {p.own_accel_mps2:g} m/s² vertical acceleration, configured "
+                     f"{res.vertical_accel_mps2:g}")
+    return "; ".join(notes)
+
+
+class QLookup:
+    """Q(state, ·) by multilinear interpolation over the bin centres; vectorised over states."""
+
+    def __init__(self, table) -> None:  # a solve.Table
+        p = table.params
+        self.params = p
+        self.edges = p.edges
+        self.centres = [centres(e) for e in self.edges]
+        shape = p.shape
+        self._q = np.ascontiguousarray(table.q.reshape(-1, p.n_actions), dtype=np.float64)
+        strides = np.cumprod((1,) + shape[::-1])[:-1][::-1]  # C order over the state dims
+        self._strides = strides
+        bits = np.array(np.meshgrid(*[[0, 1]] * len(shape), indexing="ij")).reshape(len(shape), -1).T  # (32, 5)
+        self._bits = bits
+        self._corner_offsets = bits @ strides
+
+    def __call__(self, states: np.ndarray) -> np.ndarray:
+        """``states`` (N, 5) in the table's units and order → Q (N, n_actions)."""
+        s = np.atleast_2d(np.asarray(states, dtype=float))
+        base = np.zeros(len(s), dtype=np.int64)
+        frac = np.empty_like(s)
+        for d, c in enumerate(self.centres):
+            v = np.clip(s[:, d], c[0], c[-1])
+            i = np.clip(np.searchsorted(c, v, side="right") - 1, 0, len(c) - 2)
+            frac[:, d] = (v - c[i]) / (c[i + 1] - c[i])
+            base += i * self._strides[d]
+        # weight of each corner: Π over dims of frac (bit 1) or 1 − frac (bit 0)
+        w = np.where(self._bits[None, :, :], frac[:, None, :], 1.0 - frac[:, None, :]).prod(axis=2)  # (N, 32)
+        corners = self._q[base[:, None] + self._corner_offsets[None, :]]  # (N, 32, A)
+        return np.einsum("nc,nca->na", w, corners)
+
+
+def encounter_states(rel_ned: np.ndarray, intruder_v_ned: np.ndarray, own_v_ned: np.ndarray) -> np.ndarray:
+    """Each threat in the model's coordinates: (X along-track m, Y up m, closure m/s, intruder Vy up, own Vy up)."""
+    rel = np.atleast_2d(rel_ned)
+    vel = np.atleast_2d(intruder_v_ned)
+    own = np.asarray(own_v_ned, dtype=float)
+    v_rel = vel[:, :2] - own[:2]  # intruder relative to us, horizontal
+    closure = np.hypot(v_rel[:, 0], v_rel[:, 1])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        along = -np.einsum("ij,ij->i", rel[:, :2], v_rel) / closure  # distance to go to the horizontal CPA
+    along = np.where(closure > 1e-6, along, np.hypot(rel[:, 0], rel[:, 1]))
+    return np.column_stack([along, -rel[:, 2], closure, -vel[:, 2], np.full(len(rel), -own[2])])
+
+
+@dataclass(frozen=True, slots=True)
+class VerticalChoice:
+    vd_mps: float  # the setpoint, NED (positive down)
+    accel_mps2: float  # the MDP's action (up positive)
+    threats: int  # how many threats were in the model's grid
+    held: bool  # the action chosen earlier, still held
+
+
+# Less altitude than this to the ceiling (floor): a climb (descent) cannot open an NMAC's height, plan without it.
+ROOM_M = 30.48
+
+
+class MdpVertical:
+    """The MDP's vertical-speed setpoint for the threats of one tick. Plain data and ``now``."""
+
+    def __init__(self, res: ResolutionConfig, tables: Tables | None = None) -> None:
+        self._res = res
+        self.tables = tables or table_for(res)
+        self.params = self.tables.params
+        self._lookups = {name: QLookup(t) for name, t in self.tables.tables.items()}
+        self._fusion = res.mdp_fusion
+        if self._fusion not in FUSIONS:
+            raise ValueError(f"mdp_fusion: got {self._fusion!r}, expected one of {', '.join(FUSIONS)}")
+        note = mismatch(self.tables, res)
+        if note:
+            log.warning("MDP table %s: %s", self.params.digest(), note)
+        self._held: tuple[float, float, float, int] | None = None  # (since, accel, target climb m/s, threats)
+
+    def reset(self) -> None:
+        self._held = None
+
+    def inside(self, states: np.ndarray) -> np.ndarray:
+        """The threats the model covers: inside the grid on X (from closing to just past) and Y."""
+        ex, ey = self.params.edges[:2]
+        return (states[:, 0] >= ex[0]) & (states[:, 0] <= ex[-1]) & (np.abs(states[:, 1]) <= ey[-1]) \
+            & np.isfinite(states).all(axis=1)
+
+    def variant(self, own_alt_rel_m: float) -> str:
+        """The table for the vertical room the vehicle has."""
+        res = self._res
+        above, below = res.max_alt_rel_m - own_alt_rel_m, own_alt_rel_m - res.min_alt_rel_m
+        if above < ROOM_M and below > above:
+            return "no_climb"
+        if below < ROOM_M:
+            return "no_descent"
+        return "full"
+
+    def q(self, states: np.ndarray, variant: str = "full") -> np.ndarray:
+        """Fused Q over ``states`` (those inside the grid); zeros when none is."""
+        ins = self.inside(states)
+        if not ins.any():
+            return np.zeros(self.params.n_actions)
+        q = self._lookups[variant](states[ins])
+        return q.sum(axis=0) if self._fusion == "sum" else q.min(axis=0)
+
+    def choose(self, now_s: float, rel_ned: np.ndarray, intruder_v_ned: np.ndarray, own_v_ned: np.ndarray,
+               own_alt_rel_m: float) -> VerticalChoice:
+        """The vertical-speed setpoint for this tick. With no threat in the grid, level off."""
+        res, p = self._res, self.params
+        climb_now = -float(own_v_ned[2])
+        up, down = self._room(own_alt_rel_m)
+        held = self._held
+        if held is not None and now_s - held[0] < p.step_s - 1e-9:
+            target = min(max(held[2], -down), up)
+            return VerticalChoice(-target, held[1], held[3], True)
+        states = encounter_states(rel_ned, intruder_v_ned, own_v_ned)
+        n_in = int(self.inside(states).sum())
+        acts = p.actions_mps2
+        targets = np.clip(climb_now + acts * p.step_s, -res.descent_speed_mps, res.climb_speed_mps)
+        if n_in == 0:
+            k = int(np.argmin(np.abs(targets)))  # nothing to avoid: towards level flight
+        else:
+            q = self.q(states, self.variant(own_alt_rel_m))
+            feasible = (targets <= up + 1e-6) & (targets >= -down - 1e-6)
+            if feasible.any():
+                k = int(np.argmax(np.where(feasible, q, -np.inf)))
+            else:  # past what it can stop from: the action that turns back hardest
+                k = int(np.argmin(acts)) if climb_now > up else int(np.argmax(acts))
+        target = float(min(max(targets[k], -down), up))
+        self._held = (now_s, float(acts[k]), target, n_in)
+        return VerticalChoice(-target, float(acts[k]), n_in, False)
+
+    def _room(self, alt_rel_m: float) -> tuple[float, float]:
+        """The climb and descent rates from which the vehicle still stops before the ceiling and the floor."""
+        res = self._res
+        a = max(res.vertical_accel_mps2, 1e-3)
+        up = min(res.climb_speed_mps, math.sqrt(2 * a * max(res.max_alt_rel_m - alt_rel_m, 0.0)))
+        down = min(res.descent_speed_mps, math.sqrt(2 * a * max(alt_rel_m - res.min_alt_rel_m, 0.0)))
+        return up, down
