@@ -228,11 +228,18 @@ class Decider:
                 return Decision(now, ranked, None, False, "no traffic left")
             return Decision(now, ranked, Advisory(last.law, last.setpoint, last.threat, reason + " (no traffic)"),
                             True, reason + " (no traffic)", False)
-        # Resolve the most urgent threat; keep flying against the one we started with while it still holds us.
+        # Resolve the most urgent threat. With none at the avoid level, resolve what keeps us from handing back:
+        # the one we started with while its resume is still not clear, else the first whose resume is not clear
+        # (else a law keeps escaping from a threat that is past while another blocks the way back).
         index = {k: i for i, k in enumerate(snap.keys)}
         top = ranked[0]
-        if self._active_key in index and ranked[0].alert_level < a.avoid_level:
-            top = next(t for t in ranked if t.key == self._active_key)
+        if ranked[0].alert_level < a.avoid_level and resume_clear is not None:
+            active = index.get(self._active_key)
+            blocking = [t for t in ranked if not resume_clear[index[t.key]]]
+            if active is not None and (not resume_clear[active] or not blocking):
+                top = next(t for t in ranked if t.key == self._active_key)
+            elif blocking:
+                top = blocking[0]
         if top.key != self._active_key and self._active_key is not None:
             self.law.reset()  # a different threat: the law's side, observer and κu were for the other one
             self._aim_m = 0.0
@@ -297,15 +304,15 @@ class Decider:
         want = np.array([wanted.vn_mps, wanted.ve_mps, wanted.vd_mps])
         top = max(res.max_speed_mps, cruise)
         vertical = res.vertical != "off"  # without it the bands stay level, as the laws do
-        can_climb = vertical and own.alt_rel_m < res.max_alt_rel_m - 1.0
-        can_descend = vertical and own.alt_rel_m > res.min_alt_rel_m + 1.0
+        up, down = guidance.vertical_room(own.alt_rel_m, res) if vertical else (0.0, 0.0)
+        can_climb, can_descend = up > 0.1, down > 0.1
         course = snap.own_velocity_mps[:2]
-        away = ((-res.climb_speed_mps, can_climb), (res.descent_speed_mps, can_descend))  # climb first: from below
+        away = ((-up, can_climb), (down, can_descend))  # climb first: from below
         if snap.rel_position_m[i][2] <= 0.0:  # NED: the threat is above, descend first
             away = away[::-1]
         on_course = [np.array([*course, vz]) for vz, ok in away if ok] if res.preference == "vertical" else []
-        cands = velocity_bands.candidates(snap.own_velocity_mps, top, res.climb_speed_mps, res.descent_speed_mps,
-                                          can_climb, can_descend, extra=(*on_course, want))  # the law's: last
+        cands = velocity_bands.candidates(snap.own_velocity_mps, top, up, down, can_climb, can_descend,
+                                          extra=(*on_course, want))  # the law's: last
         kin = velocity_bands.Kinematics(res.max_accel_mps2, res.vertical_accel_mps2, res.response_time_s)
         # Only the traffic that could reach the grown volume within the lookahead, whatever we fly.
         look, rel, vel = self.detector.lookahead_s, snap.rel_position_m, snap.velocity_mps
@@ -332,7 +339,7 @@ class Decider:
                 vn, ve, vd = (float(x) for x in cands[k])
                 return Setpoint(vn, ve, vd, math.atan2(ve, vn)), " (bands: climb or descend on course)"
         if b.free[-1]:
-            return wanted, ""
+            return Setpoint(wanted.vn_mps, wanted.ve_mps, float(cands[-1][2]), wanted.yaw_rad), ""
         if b.free.any():
             # Nearest the law's velocity, and soon past: a velocity that runs ahead of the intruder along its
             # track is free for minutes and holds the vehicle off its mission as long.

@@ -2,7 +2,7 @@
 
 Limits: horizontal speed in [max(avoid speed, cruise), max(max speed, cruise)]; heading change per step bounded by the coordinated-turn
 rate ψ̇ = g·tan φmax / V over the setpoint horizon; acceleration toward the request bounded; climb and descent
-rates; the altitude floor and ceiling (no descent below the floor, no climb above the ceiling). Returning to the
+rates; the altitude floor and ceiling (no climb or descent faster than the vehicle can stop from before them). Returning to the
 route is the commander's hand-back to AUTO, which resumes the mission at its current item.
 """
 
@@ -37,12 +37,18 @@ def limit(request: Setpoint, own_velocity: np.ndarray, own_alt_rel_m: float, cfg
         diff = wrap(want - have)
         want = have + max(-max_turn, min(max_turn, diff))
     vn, ve = speed * math.cos(want), speed * math.sin(want)
-    vd = min(max(request.vd_mps, -cfg.climb_speed_mps), cfg.descent_speed_mps)
-    if own_alt_rel_m <= cfg.min_alt_rel_m and vd > 0:
-        vd = 0.0
-    if own_alt_rel_m >= cfg.max_alt_rel_m and vd < 0:
-        vd = 0.0
+    up, down = vertical_room(own_alt_rel_m, cfg)
+    vd = min(max(request.vd_mps, -up), down)
     return Setpoint(vn, ve, vd, yaw_rad=math.atan2(ve, vn))
+
+
+def vertical_room(own_alt_rel_m: float, cfg: ResolutionConfig) -> tuple[float, float]:
+    """The fastest climb and descent (m/s, both ≥ 0) from which the vehicle still stops, at its vertical
+    acceleration, before the altitude ceiling and floor (v² = 2·a·d), within the climb and descent limits."""
+    a = max(cfg.vertical_accel_mps2, 1e-3)
+    up = min(cfg.climb_speed_mps, math.sqrt(2 * a * max(cfg.max_alt_rel_m - own_alt_rel_m, 0.0)))
+    down = min(cfg.descent_speed_mps, math.sqrt(2 * a * max(own_alt_rel_m - cfg.min_alt_rel_m, 0.0)))
+    return up, down
 
 
 def vertical_escape(request: Setpoint, rel_position_m: np.ndarray, own_alt_rel_m: float,
@@ -50,8 +56,9 @@ def vertical_escape(request: Setpoint, rel_position_m: np.ndarray, own_alt_rel_m
     """The same horizontal request plus a climb away from an intruder below (a descent from one above), if the
     floor/ceiling allow it."""
     intruder_below = rel_position_m[2] > 0.0  # NED: down is positive
-    if intruder_below and own_alt_rel_m < cfg.max_alt_rel_m - 1.0:
-        return Setpoint(request.vn_mps, request.ve_mps, -cfg.climb_speed_mps, request.yaw_rad)
-    if not intruder_below and own_alt_rel_m > cfg.min_alt_rel_m + 1.0:
-        return Setpoint(request.vn_mps, request.ve_mps, cfg.descent_speed_mps, request.yaw_rad)
+    up, down = vertical_room(own_alt_rel_m, cfg)
+    if intruder_below and up > 0.1:
+        return Setpoint(request.vn_mps, request.ve_mps, -up, request.yaw_rad)
+    if not intruder_below and down > 0.1:
+        return Setpoint(request.vn_mps, request.ve_mps, down, request.yaw_rad)
     return None

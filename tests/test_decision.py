@@ -226,3 +226,31 @@ def test_an_unknown_preference_is_a_configuration_error():
 
     with pytest.raises(ConfigError, match="resolution.preference"):
         from_dict({"resolution": {"preference": "closest"}})
+
+
+def test_with_none_at_the_avoid_level_the_law_resolves_the_threat_that_blocks_the_hand_back():
+    """A took us over and has passed (its resume is clear); B, below the avoid level, lies on the way back:
+    the law now flies against B, not on away from A (which fled ahead of a head-on intruder for minutes)."""
+    d = Decider(DetectionConfig(alerter="sUAS"), ResolutionConfig(law="perpendicular"))
+    keys, icaos = ("icao:A", "icao:B"), (0xA, 0xB)
+    vel = np.array([[0.0, -15.0, 0.0], [-15.0, 0.0, 0.0]])
+    first = decide(d, Snapshot(0.0, own(0.0), keys, icaos, np.array([[300.0, 500, 0], [3000, 0, 0]]), vel))
+    assert first.advisory.threat.key == "icao:A"
+    later = Snapshot(40.0, own(40.0, vn=0.0, ve=10.0), keys, icaos, np.array([[300.0, -900, 0], [1200, -400, 0]]),
+                     vel)
+    dec = decide(d, later)
+    assert dec.avoiding and max(t.alert_level for t in dec.threats) < 2
+    assert dec.advisory.threat.key == "icao:B"
+
+
+@pytest.mark.parametrize("vertical", ["escape", "mdp"])
+def test_no_climb_is_flown_faster_than_the_vehicle_can_stop_from_below_the_ceiling(vertical):
+    """Climbing at 2.5 m/s 2 m under the ceiling with an intruder below: every setpoint keeps v² ≤ 2·a·d."""
+    res = ResolutionConfig(law="dg", vertical=vertical)
+    d = Decider(DetectionConfig(alerter="sUAS"), res)
+    for alt in (100.0, 117.0, 118.0, 119.5, 120.0):
+        o = OwnshipState(0.0, 51.5, -0.1, 80.0 + alt, alt, 5.0, 0.0, -2.5, None)
+        dec = decide(d, Snapshot(0.0, o, ("icao:A",), (0xA,), np.array([[900.0, 0, 20]]), np.array([[-40.0, 0, 0]])))
+        room = np.sqrt(2 * res.vertical_accel_mps2 * max(res.max_alt_rel_m - alt, 0.0))
+        assert -dec.advisory.setpoint.vd_mps <= room + 1e-9, (alt, dec.advisory.setpoint)
+        d.reset()

@@ -244,7 +244,8 @@ def _fly_law(job: tuple[str, str]) -> tuple[str, str, str]:
             if name != "overtaking":
                 assert res.separation(H, V).min_horizontal_m > 180.0, res.separation(H, V)
     except AssertionError as exc:
-        return law, name, str(exc) or "assertion failed"
+        timeline = ", ".join(f"{e.kind} {e.t_s:.1f} s ({e.reason[:60]})" for e in res.events)
+        return law, name, f"{str(exc).splitlines()[0] if str(exc) else 'assertion failed'} [events: {timeline}]"
     return law, name, ""
 
 

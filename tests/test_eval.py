@@ -345,7 +345,8 @@ def test_laws_flown_together_fly_exactly_as_each_alone(cfg, alerter):
     for law in laws:
         alone = fly_many(encs, config_mod.replace(cfg, resolution={"law": law}), LoopSpec(), rngs())
         for a, b in zip(alone, together[law]):
-            np.testing.assert_array_equal(a.pos_m, b.pos_m)
+            # to the last bits: one vehicle and a batch of them meet BLAS kernels of different sizes
+            np.testing.assert_allclose(a.pos_m, b.pos_m, rtol=1e-12, atol=1e-9)
             np.testing.assert_array_equal(a.max_level, b.max_level)
             np.testing.assert_array_equal(a.avoiding, b.avoiding)
             assert (a.takeovers, a.handback_t_s, a.rejoin_t_s) == (b.takeovers, b.handback_t_s, b.rejoin_t_s)

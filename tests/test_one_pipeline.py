@@ -5,6 +5,8 @@ would."""
 
 import asyncio
 import dataclasses
+import math
+from collections.abc import Sequence
 
 import numpy as np
 import pytest
@@ -91,6 +93,21 @@ def test_the_service_and_the_closed_loop_take_over_escape_and_hand_back_alike():
         flown.t_s[window])[1][:, :2], axis=1).max() > 3.0  # it really turned away, both ways alike
 
 
+def same(a, b) -> bool:
+    """Equal, floats to 1e-9 relative: a batch of vehicles and one vehicle alone go through BLAS kernels of
+    different sizes, which may round the last bit differently on some CPUs; every discrete field is exact."""
+    if isinstance(a, float) and isinstance(b, float):
+        return a == b or math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-9)
+    if dataclasses.is_dataclass(a) and not isinstance(a, type):
+        return type(a) is type(b) and all(same(getattr(a, f.name), getattr(b, f.name))
+                                          for f in dataclasses.fields(a))
+    if isinstance(a, (list, tuple)) or isinstance(a, Sequence) and not isinstance(a, str):
+        return len(a) == len(b) and all(same(x, y) for x, y in zip(a, b))
+    if isinstance(a, np.ndarray):
+        return a.shape == b.shape and np.allclose(a, b, rtol=1e-9, atol=1e-9)
+    return a == b
+
+
 @pytest.mark.parametrize("alerter", ["sUAS", "cylinder"])
 def test_the_batched_backend_answers_what_each_pipeline_would_alone(alerter):
     """The same pipelines stepped one by one (``Pipeline.step``) and together (``run_ticks``): the same decisions
@@ -120,9 +137,9 @@ def test_the_batched_backend_answers_what_each_pipeline_would_alone(alerter):
         one = [p.step(*x) for p, x in zip(alone, inputs)]
         many = run_ticks([p.tick(*x) for p, x in zip(together, inputs)])
         for a, b in zip(one, many):
-            assert a.commands == b.commands
+            assert same(a.commands, b.commands)
             assert (a.decision is None) == (b.decision is None)
             if a.decision is not None:
-                assert a.decision == b.decision
+                assert same(a.decision, b.decision), (a.decision, b.decision)
             engaged += a.decision is not None and a.decision.avoiding
     assert engaged > 0  # the comparison went through avoidance, not only "clear"

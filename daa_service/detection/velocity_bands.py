@@ -114,11 +114,14 @@ def _pieces(v0: np.ndarray, candidates: np.ndarray, kin: Kinematics, lookahead_s
 def candidates(v0: np.ndarray, top_speed_mps: float, climb_mps: float, descent_mps: float, can_climb: bool,
                can_descend: bool, step_deg: float = 10.0, extra: tuple[np.ndarray, ...] = ()) -> np.ndarray:
     """Horizontal velocities on a polar grid (every ``step_deg``, at the top speed, half of it, and hover) with a
-    climb, level flight or a descent where the altitude limits allow, the current velocity, and ``extra``."""
+    climb, level flight or a descent where the altitude limits allow, the current velocity, and ``extra`` (these
+    two within the same climb and descent: the current velocity may be a climb that reached the ceiling)."""
     headings = np.radians(np.arange(0.0, 360.0, step_deg))
     speeds = np.array([top_speed_mps, 0.5 * top_speed_mps])
     h = np.concatenate([np.zeros((1, 2)),
                         (speeds[:, None, None] * np.stack([np.cos(headings), np.sin(headings)], -1)).reshape(-1, 2)])
     vertical = [0.0] + ([-climb_mps] if can_climb else []) + ([descent_mps] if can_descend else [])
     grid = np.concatenate([np.column_stack([h, np.full(len(h), vz)]) for vz in vertical])
-    return np.concatenate([grid, np.atleast_2d(np.asarray(v0, float))] + [np.atleast_2d(e) for e in extra])
+    given = np.concatenate([np.atleast_2d(np.asarray(v0, float))] + [np.atleast_2d(e) for e in extra])
+    given[:, 2] = np.clip(given[:, 2], -climb_mps if can_climb else 0.0, descent_mps if can_descend else 0.0)
+    return np.concatenate([grid, given])
