@@ -43,11 +43,16 @@ def limit(request: Setpoint, own_velocity: np.ndarray, own_alt_rel_m: float, cfg
 
 
 def vertical_room(own_alt_rel_m: float, cfg: ResolutionConfig) -> tuple[float, float]:
-    """The fastest climb and descent (m/s, both ≥ 0) from which the vehicle still stops, at its vertical
-    acceleration, before the altitude ceiling and floor (v² = 2·a·d), within the climb and descent limits."""
-    a = max(cfg.vertical_accel_mps2, 1e-3)
-    up = min(cfg.climb_speed_mps, math.sqrt(2 * a * max(cfg.max_alt_rel_m - own_alt_rel_m, 0.0)))
-    down = min(cfg.descent_speed_mps, math.sqrt(2 * a * max(own_alt_rel_m - cfg.min_alt_rel_m, 0.0)))
+    """The fastest climb and descent (m/s, both ≥ 0) from which the vehicle still stops before the altitude
+    ceiling and floor, within the climb and descent limits: it goes on for its response time τ, then
+    decelerates at its vertical acceleration a — v·τ + v²/(2a) ≤ d."""
+    a, tau = max(cfg.vertical_accel_mps2, 1e-3), max(cfg.response_time_s, 0.0)
+
+    def fastest(d: float) -> float:
+        return -a * tau + math.sqrt((a * tau) ** 2 + 2 * a * max(d, 0.0))
+
+    up = min(cfg.climb_speed_mps, fastest(cfg.max_alt_rel_m - own_alt_rel_m))
+    down = min(cfg.descent_speed_mps, fastest(own_alt_rel_m - cfg.min_alt_rel_m))
     return up, down
 
 

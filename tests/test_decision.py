@@ -245,12 +245,13 @@ def test_with_none_at_the_avoid_level_the_law_resolves_the_threat_that_blocks_th
 
 @pytest.mark.parametrize("vertical", ["escape", "mdp"])
 def test_no_climb_is_flown_faster_than_the_vehicle_can_stop_from_below_the_ceiling(vertical):
-    """Climbing at 2.5 m/s 2 m under the ceiling with an intruder below: every setpoint keeps v² ≤ 2·a·d."""
+    """Climbing at 2.5 m/s just under the ceiling with an intruder below: every setpoint is one the vehicle
+    stops from in time, v·τ + v²/(2a) ≤ d."""
     res = ResolutionConfig(law="dg", vertical=vertical)
     d = Decider(DetectionConfig(alerter="sUAS"), res)
     for alt in (100.0, 117.0, 118.0, 119.5, 120.0):
         o = OwnshipState(0.0, 51.5, -0.1, 80.0 + alt, alt, 5.0, 0.0, -2.5, None)
         dec = decide(d, Snapshot(0.0, o, ("icao:A",), (0xA,), np.array([[900.0, 0, 20]]), np.array([[-40.0, 0, 0]])))
-        room = np.sqrt(2 * res.vertical_accel_mps2 * max(res.max_alt_rel_m - alt, 0.0))
-        assert -dec.advisory.setpoint.vd_mps <= room + 1e-9, (alt, dec.advisory.setpoint)
+        v, a, tau = -dec.advisory.setpoint.vd_mps, res.vertical_accel_mps2, res.response_time_s
+        assert v * tau + max(v, 0.0) ** 2 / (2 * a) <= max(res.max_alt_rel_m - alt, 0.0) + 1e-9, (alt, v)
         d.reset()

@@ -237,6 +237,21 @@ def encounter_dir(tmp_path_factory):
     return d
 
 
+@pytest.mark.parametrize("vertical", ["law", "with dg"])
+def test_the_mdp_resolves_a_co_altitude_head_on_by_climbing_or_descending(cfg, vertical):
+    """Seed 002's MDP alone (on course, vertical only) and under dg: no NMAC where the unequipped flight has
+    one, and the vertical excursion is in the row."""
+    enc = _head_on()
+    res = {"law": "mdp"} if vertical == "law" else {"law": "dg", "vertical": "mdp"}
+    flight = fly_equipped(enc, config_mod.replace(cfg, resolution=res), LoopSpec(), np.random.default_rng(1))
+    row = evaluate.flight_row(enc, res["law"], flight, AVOID_LEVEL, evaluate.unequipped_metrics(enc))
+    assert row["unequipped_nmac"] and not row["nmac"]
+    assert row["max_vertical_excursion_m"] > 30.48  # an NMAC's height at least
+    if vertical == "law":
+        assert row["max_lateral_deviation_m"] < 5.0 and abs(row["vertical_at_min_m"]) > 30.48
+    assert flight.takeovers == 1
+
+
 def test_eval_command_writes_summary_csv_and_plots(encounter_dir, tmp_path, capsys):
     out = tmp_path / "eval"
     assert main(["eval", str(encounter_dir), "--law", "perpendicular", "--out", str(out), "--workers", "2",
@@ -244,6 +259,7 @@ def test_eval_command_writes_summary_csv_and_plots(encounter_dir, tmp_path, caps
     summary = json.loads(capsys.readouterr().out)
     for key in ("encounters", "law", "nmac_equipped", "nmac_unequipped", "lowc_equipped", "lowc_unequipped",
                 "risk_ratio_nmac", "risk_ratio_lowc", "unnecessary_alerts", "mean_max_lateral_deviation_m",
+                "mean_max_vertical_excursion_m",
                 "encounters_per_s", "unnecessary_alert_rate", "nmac_induced", "nmac_unresolved", "lowc_induced"):
         assert key in summary
     assert summary["encounters"] == 6 and summary["law"] == "perpendicular" and summary["encounters_per_s"] > 0

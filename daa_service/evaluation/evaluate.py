@@ -73,6 +73,7 @@ def flight_row(enc: Encounter, law: str, flight: Flight, avoid_level: int, unequ
         "nmac_induced": m.nmac and not unequipped.nmac, "nmac_unresolved": m.nmac and unequipped.nmac,
         "lowc_induced": m.lowc_suas and not unequipped.lowc_suas,
         "max_lateral_deviation_m": metrics.max_lateral_deviation(flight.pos_m, enc.ownship.pos_m),
+        "max_vertical_excursion_m": float(np.abs(flight.pos_m[:, 2] - nominal_pos[:, 2]).max(initial=0.0)),
         "extra_path_m": metrics.extra_path_m(flight.pos_m, nominal_pos),
         "time_to_rejoin_s": rejoin,
         "unequipped_min_horizontal_m": unequipped.min_horizontal_m,
@@ -148,6 +149,8 @@ def summarise(rows: list[dict], law: str, seed: int = 0) -> dict:
         "unnecessary_alerts": int(unnecessary.sum()),
         "unnecessary_alert_rate": _finite(weighted_rate(alerted, clear_unequipped)),
         "mean_max_lateral_deviation_m": float(dev[alerted].mean()) if alerted.any() else 0.0,
+        "mean_max_vertical_excursion_m": float(_col(mine, "max_vertical_excursion_m")[alerted].mean())
+        if alerted.any() else 0.0,
         "mean_extra_path_m": float(_col(mine, "extra_path_m")[alerted].mean()) if alerted.any() else 0.0,
         "mean_time_to_rejoin_s": _finite(float(np.nanmean(rejoin))) if np.isfinite(rejoin).any() else None,
         "min_horizontal_m": float(_col(mine, "min_horizontal_m").min()) if mine else None,
@@ -271,7 +274,8 @@ def evaluate(paths: Iterable[str | Path], laws: Sequence[str], cfg: Config, out:
     summary.update({k: best[k] for k in ("nmac_equipped", "nmac_unequipped", "lowc_equipped", "lowc_unequipped",
                                          "risk_ratio_nmac", "risk_ratio_lowc", "risk_ratios", "unnecessary_alerts",
                                          "unnecessary_alert_rate", "nmac_induced", "nmac_unresolved",
-                                         "lowc_induced", "mean_max_lateral_deviation_m")})
+                                         "lowc_induced", "mean_max_lateral_deviation_m",
+                                         "mean_max_vertical_excursion_m")})
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         write_csv(rows, out / "encounters.csv")
@@ -287,7 +291,7 @@ def table(summary: dict) -> str:
     """NMAC and LoWC as counts (induced: the unequipped flight had none), risk ratios with their 95 % intervals,
     alerts, unnecessary alerts (and their rate among the encounters the unequipped flight kept well clear)."""
     head = f"{'law':<14}{'NMAC':>5}{'ind':>4}{'LoWC':>6}{'ind':>5}{'DWC':>6}   {'RR NMAC [95% CI]':<22}" \
-           f"{'RR LoWC [95% CI]':<22}{'alerts':>6}{'unneeded':>14}{'lat dev m':>10}"
+           f"{'RR LoWC [95% CI]':<22}{'alerts':>6}{'unneeded':>14}{'lat dev m':>10}{'|dh| m':>7}"
     lines = [head, "-" * len(head)]
     for r in summary["rows"]:
         if r["law"] == UNEQUIPPED:
@@ -303,7 +307,8 @@ def table(summary: dict) -> str:
         unneeded = f"{r['unnecessary_alerts']} ({'n/a' if rate is None else f'{rate:.2f}'})"
         lines.append(f"{r['law']:<14}{r['nmac_equipped']:>5}{r['nmac_induced']:>4}{r['lowc_equipped']:>6}"
                      f"{r['lowc_induced']:>5}{r['lowc_dwc_equipped']:>6}   {rr('nmac'):<22}{rr('lowc_suas'):<22}"
-                     f"{r['alerts']:>6}{unneeded:>14}{r['mean_max_lateral_deviation_m']:>10.0f}")
+                     f"{r['alerts']:>6}{unneeded:>14}{r['mean_max_lateral_deviation_m']:>10.0f}"
+                     f"{r['mean_max_vertical_excursion_m']:>7.0f}")
     lines.append(f"{summary['encounters']} encounters × {len(summary['laws'])} laws in {summary['wall_s']:.1f} s on "
                  f"{summary['workers']} worker(s): {summary['encounters_per_s']:.1f} encounters/s per core")
     return "\n".join(lines)

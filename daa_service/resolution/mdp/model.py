@@ -25,7 +25,8 @@ into one small matrix per dimension, which is what makes value iteration over th
 
 Where the seed is silent, chosen here (docs/MDP.md): the bin edges below (SI units, sized for a small drone
 against general aviation with the small-UAS well clear as the protected volume: 2000 ft, 250 ft); the intruder
-accelerates −1, 0 or +1 m/s² along the closure and −0.5, 0 or +0.5 m/s² vertically with probabilities ¼, ½, ¼;
+accelerates −1, 0 or +1 m/s² along the closure (probabilities ¼, ½, ¼) and −0.5, 0 or +0.5 m/s² vertically
+(0.1, 0.8, 0.1: with coarse vertical-speed bins the box method spreads the speed faster than the model does);
 a discount of 0.995 per step (encounters that hover at zero closure never leave the grid; a stronger discount
 makes a collision 40 s ahead look cheap); our vertical speed is held to the grid's ends (the climb and descent
 limits) and our displacement over a step is the mean of the speeds at its ends. One departure from the seed's
@@ -73,7 +74,8 @@ class MdpParams:
     level_penalty: float = 2.0  # per step, at the largest |own vertical speed| bin centre
     closure_accel_mps2: tuple[float, ...] = (-1.0, 0.0, 1.0)
     vertical_accel_mps2: tuple[float, ...] = (-0.5, 0.0, 0.5)
-    accel_probs: tuple[float, ...] = (0.25, 0.5, 0.25)  # of either intruder acceleration
+    closure_accel_probs: tuple[float, ...] = (0.25, 0.5, 0.25)
+    vertical_accel_probs: tuple[float, ...] = (0.1, 0.8, 0.1)  # GA mostly holds its vertical speed
     discount: float = 0.995
     start_stay_prob: float = 0.9  # a start state stays a start state; else it enters the grid at its own Vy
     residual_tol: float = 0.1  # value iteration stops when the Bellman residual (max |ΔV|) is below this
@@ -97,9 +99,10 @@ class MdpParams:
             raise ValueError("MdpParams: n_actions ≥ 2, own_accel_mps2 > 0, step_s > 0")
         if not 0 < self.discount < 1:
             raise ValueError("MdpParams.discount: in (0, 1)")
-        if abs(sum(self.accel_probs) - 1.0) > 1e-9 or len(self.accel_probs) != len(self.closure_accel_mps2) \
-                or len(self.accel_probs) != len(self.vertical_accel_mps2):
-            raise ValueError("MdpParams.accel_probs: one per intruder acceleration, summing to 1")
+        for kind in ("closure", "vertical"):
+            probs, accels = getattr(self, f"{kind}_accel_probs"), getattr(self, f"{kind}_accel_mps2")
+            if abs(sum(probs) - 1.0) > 1e-9 or len(probs) != len(accels) or min(probs) < 0:
+                raise ValueError(f"MdpParams.{kind}_accel_probs: one per intruder acceleration, summing to 1")
 
     @property
     def edges(self) -> tuple[np.ndarray, ...]:
@@ -155,25 +158,26 @@ def overlap(lo: np.ndarray, hi: np.ndarray, edges: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True, slots=True)
 class Transitions:
-    """The per-dimension factors of Pr(s' | s, a, a_o) (out-of-grid mass is what each row lacks of 1)."""
+    """The per-dimension factors of Pr(s' | s, a) (out-of-grid mass is what each row lacks of 1). The intruder's
+    accelerations act on its speeds; their ½·a·dt² on the positions over one step (≤ 0.5 m against bins of
+    30 m and more) is dropped, so they are summed out of the speed factors at once (exact under that)."""
 
-    x: np.ndarray  # [X, closure, a_closure, X']
-    closure: np.ndarray  # [closure, a_closure, closure']
-    intruder_vy: np.ndarray  # [intruder Vy, a_vertical, intruder Vy']
+    x: np.ndarray  # [X, closure, X']
+    closure: np.ndarray  # [closure, closure'], over the intruder's closure accelerations
+    intruder_vy: np.ndarray  # [intruder Vy, intruder Vy'], over its vertical accelerations
     own_vy: np.ndarray  # [own Vy, action, own Vy']  (held inside the limits: rows sum to 1)
-    y: np.ndarray  # [Y, intruder Vy, own Vy, action, a_vertical, Y']
+    y: np.ndarray  # [Y, intruder Vy, own Vy, action, Y']
 
 
 def transitions(p: MdpParams) -> Transitions:
     ex, ey, er, eo, ew = p.edges
     dt, acts = p.step_s, p.actions_mps2
     ac, av = np.asarray(p.closure_accel_mps2), np.asarray(p.vertical_accel_mps2)
-    # X closes by the closure over the step, plus half the intruder's closure acceleration
-    x_lo = ex[:-1, None, None] - er[None, 1:, None] * dt - 0.5 * ac[None, None, :] * dt ** 2
-    x_hi = ex[1:, None, None] - er[None, :-1, None] * dt - 0.5 * ac[None, None, :] * dt ** 2
-    tx = overlap(x_lo, x_hi, ex)
-    tr = overlap(er[:-1, None] + ac * dt, er[1:, None] + ac * dt, er)
-    to = overlap(eo[:-1, None] + av * dt, eo[1:, None] + av * dt, eo)
+    tx = overlap(ex[:-1, None] - er[None, 1:] * dt, ex[1:, None] - er[None, :-1] * dt, ex)  # X closes
+    tr = np.einsum("k,rkq->rq", np.asarray(p.closure_accel_probs),
+                   overlap(er[:-1, None] + ac * dt, er[1:, None] + ac * dt, er))
+    to = np.einsum("k,okq->oq", np.asarray(p.vertical_accel_probs),
+                   overlap(eo[:-1, None] + av * dt, eo[1:, None] + av * dt, eo))
     w_lo = np.clip(ew[:-1, None] + acts * dt, ew[0], ew[-1])
     w_hi = np.clip(ew[1:, None] + acts * dt, ew[0], ew[-1])
     inner = (ew[0] + 1e-6, ew[-1] - 1e-6)  # held at the limits: a point at the grid's end stays inside
@@ -181,13 +185,9 @@ def transitions(p: MdpParams) -> Transitions:
     # Our climb over the step: the mean of the vertical speeds at its ends (the limit holds the end speed)
     climb_lo = 0.5 * (ew[:-1, None] + w_lo) * dt  # [own Vy, action]
     climb_hi = 0.5 * (ew[1:, None] + w_hi) * dt
-    drift = 0.5 * av * dt ** 2  # [a_vertical]
-    y_lo = (ey[:-1, None, None, None, None] + eo[None, :-1, None, None, None] * dt
-            + drift[None, None, None, None, :] - climb_hi[None, None, :, :, None])
-    y_hi = (ey[1:, None, None, None, None] + eo[None, 1:, None, None, None] * dt
-            + drift[None, None, None, None, :] - climb_lo[None, None, :, :, None])
-    ty = overlap(y_lo, y_hi, ey)
-    return Transitions(tx, tr, to, tw, ty)
+    y_lo = ey[:-1, None, None, None] + eo[None, :-1, None, None] * dt - climb_hi[None, None, :, :]
+    y_hi = ey[1:, None, None, None] + eo[None, 1:, None, None] * dt - climb_lo[None, None, :, :]
+    return Transitions(tx, tr, to, tw, overlap(y_lo, y_hi, ey))
 
 
 def rewards(p: MdpParams) -> np.ndarray:

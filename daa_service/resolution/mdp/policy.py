@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from ...config import ResolutionConfig
+from ...guidance import vertical_room
 from .model import centres
 from .solve import Tables, load
 
@@ -41,6 +42,11 @@ def _load(path: str) -> Tables:
 def table_for(res: ResolutionConfig) -> Tables:
     """The configured table (``mdp_table``), or the one that ships; loaded once per process."""
     return _load(str(res.mdp_table or default_table_path()))
+
+
+@functools.cache
+def _lookups(path: str) -> dict[str, QLookup]:
+    return {name: QLookup(t) for name, t in _load(path).tables.items()}
 
 
 def mismatch(table: Tables, res: ResolutionConfig) -> str:
@@ -118,9 +124,12 @@ class MdpVertical:
 
     def __init__(self, res: ResolutionConfig, tables: Tables | None = None) -> None:
         self._res = res
-        self.tables = tables or table_for(res)
+        if tables is None:  # the configured table's lookups are shared by every decider in the process
+            path = str(res.mdp_table or default_table_path())
+            self.tables, self._lookups = _load(path), _lookups(path)
+        else:
+            self.tables, self._lookups = tables, {name: QLookup(t) for name, t in tables.tables.items()}
         self.params = self.tables.params
-        self._lookups = {name: QLookup(t) for name, t in self.tables.tables.items()}
         self._fusion = res.mdp_fusion
         if self._fusion not in FUSIONS:
             raise ValueError(f"mdp_fusion: got {self._fusion!r}, expected one of {', '.join(FUSIONS)}")
@@ -161,7 +170,7 @@ class MdpVertical:
         """The vertical-speed setpoint for this tick. With no threat in the grid, level off."""
         res, p = self._res, self.params
         climb_now = -float(own_v_ned[2])
-        up, down = self._room(own_alt_rel_m)
+        up, down = vertical_room(own_alt_rel_m, res)
         held = self._held
         if held is not None and now_s - held[0] < p.step_s - 1e-9:
             target = min(max(held[2], -down), up)
@@ -182,11 +191,3 @@ class MdpVertical:
         target = float(min(max(targets[k], -down), up))
         self._held = (now_s, float(acts[k]), target, n_in)
         return VerticalChoice(-target, float(acts[k]), n_in, False)
-
-    def _room(self, alt_rel_m: float) -> tuple[float, float]:
-        """The climb and descent rates from which the vehicle still stops before the ceiling and the floor."""
-        res = self._res
-        a = max(res.vertical_accel_mps2, 1e-3)
-        up = min(res.climb_speed_mps, math.sqrt(2 * a * max(res.max_alt_rel_m - alt_rel_m, 0.0)))
-        down = min(res.descent_speed_mps, math.sqrt(2 * a * max(alt_rel_m - res.min_alt_rel_m, 0.0)))
-        return up, down

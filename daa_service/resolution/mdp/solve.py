@@ -1,7 +1,8 @@
 """Value iteration for seed 002's vertical MDP, and the table it writes. Offline; numpy only.
 
-Q(s, a) = Σ_{a_o} p(a_o) Σ_{s'} Pr(s' | s, a, a_o) · (R(s') + γ·V(s')),  V(s) = max_a Q(s, a); done states are
-absorbing with value 0. The transition factors per dimension (model.py), so the expectation over s' is five
+Q(s, a) = Σ_{a_o} p(a_o) Σ_{s'} Pr(s' | s, a, a_o) · (R(s') + γ·V(s')),  V(s) = max_a Q(s, a); the done
+states (one per own-Vy bin) are absorbing for the encounter, but our vertical speed still moves there and the
+level-flight penalty still counts: leaving the grid climbing costs the levelling-off. The transition factors per dimension (model.py), so the expectation over s' is five
 small contractions rather than one sparse matrix of states × states: a sweep over the 80 000 states and 17
 actions takes a few tens of milliseconds. One table per vertical room (model.VARIANTS), each stopped when the
 Bellman residual max |V_{k+1} − V_k| < ``residual_tol``.
@@ -17,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .model import VARIANTS, MdpParams, level_cost, rewards, transitions, variant
+from .model import VARIANTS, MdpParams, Transitions, level_cost, rewards, transitions, variant
 
 TABLE_VERSION = 1
 Q_SCALE = 10.0  # Q is stored in tenths (the Bellman residual tolerance), as differences along the actions
@@ -53,37 +54,40 @@ class Tables:
 
 def _expectation(u: np.ndarray, t, p: MdpParams) -> np.ndarray:
     """E[U(s') | s, a] for every state and action: shape ``p.shape + (n_actions,)``."""
-    pc, pv = np.asarray(p.accel_probs), np.asarray(p.accel_probs)
-    # Along the track: X' and the closure' (they move together under the intruder's closure acceleration)
-    t1 = 0.0
-    for k, prob in enumerate(pc):
-        a = np.einsum("rq,pyqow->pyrow", t.closure[:, k, :], u, optimize=True)  # closure' → closure
-        t1 = t1 + prob * np.einsum("xrp,pyrow->xyrow", t.x[:, :, k, :], a, optimize=True)  # X' → X (depends on the closure)
-    # Vertically: intruder Vy', own Vy' and Y' (Y' depends on both speeds and both accelerations)
-    q = 0.0
-    for k, prob in enumerate(pv):
-        b = np.einsum("oi,xyriw->xyrow", t.intruder_vy[:, k, :], t1, optimize=True)
-        c = np.einsum("wav,xyrov->xyrowa", t.own_vy, b, optimize=True)
-        q = q + prob * np.einsum("jowam,xmrowa->xjrowa", t.y[:, :, :, :, k, :], c, optimize=True)
-    return q
+    nx, ny, nr, no, nw = p.shape
+    a = np.einsum("rq,pyqow->pyrow", t.closure, u, optimize=True)  # closure' → closure
+    a = np.einsum("xrp,pyrow->xyrow", t.x, a, optimize=True)  # X' → X (it closes at the closure)
+    a = np.einsum("oi,xyriw->xyrow", t.intruder_vy, a, optimize=True)  # intruder Vy' → intruder Vy
+    # own Vy' → (own Vy, action): one matrix product
+    a = (a.reshape(-1, nw) @ t.own_vy.reshape(nw * p.n_actions, nw).T).reshape(nx, ny, nr, no, nw, p.n_actions)
+    # Y' → Y, which depends on both vertical speeds and the action
+    return np.einsum("jowam,xmrowa->xjrowa", t.y, a, optimize=True)
 
 
 def solve(p: MdpParams, progress=None) -> Table:
     """Value iteration on one model; ``progress(sweep, residual)`` is called after each sweep when given."""
+    # float32: the sweeps are memory-bound, and Q to a tenth at |Q| < 10⁵ needs no more than its 24 bits
     t = transitions(p)
-    r = rewards(p)
-    v = np.zeros(p.shape)
+    t = Transitions(*(np.asarray(getattr(t, f.name), dtype=np.float32) for f in fields(Transitions)))
+    r = rewards(p).astype(np.float32)
+    # What leaves the grid enters the done state of its own-Vy bin: E over that of (level cost + γ·V_done).
+    v_done = _chain_values(p, t.own_vy, lambda vd: level_cost(p) + p.discount * vd)
+    to_done = ((1.0 - _expectation(np.ones(p.shape, dtype=np.float32), t, p))
+               * np.einsum("wav,v->wa", t.own_vy, level_cost(p) + p.discount * v_done)).astype(np.float32)
+    v = np.zeros(p.shape, dtype=np.float32)
     q = None
     residual, sweep = np.inf, 0
     while residual >= p.residual_tol and sweep < p.max_sweeps:
-        q = _expectation(r + p.discount * v, t, p)
+        q = _expectation(r + np.float32(p.discount) * v, t, p) + to_done
         v_new = q.max(axis=-1)
         residual = float(np.abs(v_new - v).max())
         v, sweep = v_new, sweep + 1
         if progress is not None:
             progress(sweep, residual)
-    start = _start_values(p, v, t.own_vy)
-    return Table(p, q.astype(np.float32), start, sweep, residual)
+    u_grid = (r + p.discount * v).reshape(-1, p.shape[-1]).mean(axis=0)  # a uniformly chosen state per own Vy
+    stay = p.start_stay_prob
+    v_start = _chain_values(p, t.own_vy, lambda vs: stay * (level_cost(p) + p.discount * vs) + (1 - stay) * u_grid)
+    return Table(p, q, v_start, sweep, residual)
 
 
 def build(p: MdpParams | None = None, progress=None) -> Tables:
@@ -94,21 +98,16 @@ def build(p: MdpParams | None = None, progress=None) -> Tables:
     return Tables(p, tables, time.perf_counter() - t0)
 
 
-def _start_values(p: MdpParams, v: np.ndarray, own_vy: np.ndarray) -> np.ndarray:
-    """Start states, one per own-Vy bin: stay a start state with ``start_stay_prob`` (our vertical speed moving
-    under the action), else enter a uniformly chosen grid state with that own-Vy bin."""
-    u_grid = (rewards(p) + p.discount * v).reshape(-1, p.shape[-1]).mean(axis=0)  # mean over the other dims
-    lc = level_cost(p)
-    vs = np.zeros(p.shape[-1])
+def _chain_values(p: MdpParams, own_vy: np.ndarray, backup) -> np.ndarray:
+    """Value iteration on the start or done states (one per own-Vy bin; our vertical speed moves under the
+    action): V(w) = max_a Σ_w' Pr(w' | w, a) · backup(V)(w')."""
+    v = np.zeros(p.shape[-1])
     for _ in range(p.max_sweeps):
-        u_start = lc + p.discount * vs
-        qs = np.einsum("wav,v->wa", own_vy, p.start_stay_prob * u_start + (1 - p.start_stay_prob) * u_grid)
-        new = qs.max(axis=1)
-        done = np.abs(new - vs).max() < p.residual_tol
-        vs = new
-        if done:
-            break
-    return vs
+        new = np.einsum("wav,v->wa", own_vy, backup(v)).max(axis=1)
+        if np.abs(new - v).max() < p.residual_tol:
+            return new
+        v = new
+    return v
 
 
 def save(tables: Tables, path: str | Path) -> None:

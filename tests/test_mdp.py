@@ -1,0 +1,202 @@
+"""Seed 002's MDP vertical logic: the model's pieces, value iteration, the shipped table, the lookup in the tick."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from daa_service.config import ConfigError, DetectionConfig, ResolutionConfig
+from daa_service.decision import Decider
+from daa_service.pipeline import decide
+from daa_service.resolution import check
+from daa_service.resolution.mdp import solve
+from daa_service.resolution.mdp.model import MdpParams, centres, overlap, transitions
+from daa_service.resolution.mdp.policy import MdpVertical, QLookup, encounter_states, table_for
+
+from test_decision import snap
+
+RES = ResolutionConfig()
+SHIPPED = table_for(RES)
+ACTS = SHIPPED.params.actions_mps2
+
+# A coarse model that solves in well under a second: the structure, not the numbers.
+SMALL = MdpParams(x_edges_m=(-300.0, 0.0, 300.0, 900.0, 1800.0), y_edges_m=(-150.0, -30.0, 0.0, 30.0, 150.0),
+                  closure_edges_mps=(0.0, 30.0, 60.0), intruder_vy_edges_mps=(-3.0, -0.5, 0.5, 3.0),
+                  own_vy_edges_mps=(-1.5, -0.5, 0.5, 1.5, 2.5), protected_horizontal_m=300.0,
+                  protected_vertical_m=30.0)
+
+
+@given(st.floats(-100, 100), st.floats(0, 50))
+def test_an_interval_is_shared_between_the_bins_it_overlaps_and_the_outside(lo, width):
+    edges = np.array([-20.0, -5.0, 0.0, 10.0, 40.0])
+    f = overlap(np.array(lo), np.array(lo + width), edges)
+    assert np.all(f >= 0) and f.sum() <= 1 + 1e-9
+    inside = max(0.0, min(lo + width, 40.0) - max(lo, -20.0))
+    if width > 1e-6:
+        assert f.sum() == pytest.approx(inside / width, abs=1e-6)
+
+
+def test_transitions_keep_probability_and_hold_our_vertical_speed_inside_its_limits():
+    t = transitions(SHIPPED.params)
+    for name in ("x", "closure", "intruder_vy", "y"):
+        rows = getattr(t, name).sum(axis=-1)
+        assert np.all(rows <= 1 + 1e-9) and np.all(rows >= 0), name  # what is missing left the grid
+    np.testing.assert_allclose(t.own_vy.sum(axis=-1), 1.0)  # the climb and descent limits hold us in
+
+
+def test_value_iteration_converges_to_the_stated_bellman_residual():
+    table = solve.solve(SMALL)
+    assert table.residual < SMALL.residual_tol and table.sweeps < SMALL.max_sweeps
+    # one more backup moves no value by more than the tolerance's geometric tail
+    again = solve.solve(dataclasses.replace(SMALL, residual_tol=SMALL.residual_tol / 10))
+    gap = np.abs(again.q.max(-1) - table.q.max(-1)).max()
+    assert gap <= SMALL.residual_tol * SMALL.discount / (1 - SMALL.discount) + 1e-3
+
+
+def q_at(x, y, closure=45.0, intruder_vy=0.0, own_vy=0.0, table="full"):
+    return QLookup(SHIPPED[table])(np.array([[x, y, closure, intruder_vy, own_vy]]))[0]
+
+
+@pytest.mark.parametrize("x", [2500.0, 1500.0, 800.0, 300.0])
+def test_the_policy_climbs_from_an_intruder_below_and_descends_from_one_above(x):
+    """Level intruder closing at 45 m/s, we fly level with the whole vertical room."""
+    for y in (-60.0, -20.0):
+        assert ACTS[np.argmax(q_at(x, y))] > 0, (x, y)
+    for y in (20.0, 60.0) if x < 2000 else (60.0,):  # 20 m above, a minute out, it may climb through instead
+        assert ACTS[np.argmax(q_at(x, y))] < 0, (x, y)
+
+
+@pytest.mark.parametrize("y", [-240.0, -200.0, 200.0, 240.0])
+def test_the_policy_holds_level_once_the_intruder_has_passed_vertically_separated(y):
+    """(Before the closest approach it still climbs or descends away from these: docs/MDP.md, the box method's
+    spread over a long horizon.)"""
+    assert abs(ACTS[np.argmax(q_at(-100.0, y))]) <= 0.25
+
+
+def test_under_the_ceiling_the_policy_descends_rather_than_holding_level():
+    """An intruder just below at our altitude: the full table would climb; the no-climb one descends through."""
+    assert ACTS[np.argmax(q_at(2000.0, -1.6))] > 0
+    assert ACTS[np.argmax(q_at(2000.0, -1.6, table="no_climb"))] < 0
+
+
+def test_the_lookup_is_the_table_at_the_centres_and_continuous_across_bin_edges():
+    p = SHIPPED.params
+    cs = [centres(e) for e in p.edges]
+    i = (5, 7, 2, 3, 2)
+    at = q_at(*(c[k] for c, k in zip(cs, i)))
+    np.testing.assert_allclose(at, SHIPPED["full"].q[i], rtol=1e-6, atol=1e-3)
+    scale = float(np.abs(SHIPPED["full"].q).max())
+    base = [c[k] for c, k in zip(cs, i)]
+    for d, edges in enumerate(p.edges):
+        for e in edges[1:-1]:
+            lo, hi = list(base), list(base)
+            lo[d], hi[d] = e - 1e-6, e + 1e-6
+            assert np.abs(q_at(*lo) - q_at(*hi)).max() < 1e-6 * scale, (d, e)
+
+
+def test_encounter_states_are_the_seeds_relative_coordinates():
+    # intruder 1000 m north, 20 m below, flying south at 40 m/s and climbing 1 m/s; we fly north at 10 m/s
+    s = encounter_states(np.array([[1000.0, 0.0, 20.0]]), np.array([[-40.0, 0.0, -1.0]]), np.array([10.0, 0.0, 0.0]))
+    np.testing.assert_allclose(s[0], [1000.0, -20.0, 50.0, 1.0, 0.0])
+    # passing abeam at 100 m: the along-track distance is what is left to the closest approach
+    s = encounter_states(np.array([[0.0, 100.0, 0.0]]), np.array([[-40.0, 0.0, 0.0]]), np.zeros(3))
+    assert s[0, 0] == pytest.approx(0.0, abs=1e-9)
+
+
+def _fly(alt, intruder_rel, intruder_v, seconds=60.0, res=RES, dt=0.5):
+    """The vertical part of a flight: the MDP's setpoint each tick, the vehicle following at its acceleration."""
+    mdp = MdpVertical(res)
+    climb, z, alts = 0.0, alt, []
+    rel, vi = np.array(intruder_rel, dtype=float), np.array(intruder_v, dtype=float)
+    for k in range(int(seconds / dt)):
+        c = mdp.choose(k * dt, rel[None, :] - np.array([0, 0, -(z - alt)]), vi[None, :], np.array([10.0, 0, -climb]), z)
+        want = -c.vd_mps
+        climb += float(np.clip(want - climb, -res.vertical_accel_mps2 * dt, res.vertical_accel_mps2 * dt))
+        z += climb * dt
+        rel = rel + (vi - np.array([10.0, 0, 0])) * dt
+        alts.append(z)
+    return np.array(alts)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.floats(RES.min_alt_rel_m, RES.max_alt_rel_m), st.floats(-40.0, 40.0), st.floats(-3.0, 3.0))
+def test_never_commands_past_the_altitude_floor_or_ceiling(alt, dz, intruder_climb):
+    alts = _fly(alt, [1500.0, 0.0, dz], [-40.0, 0.0, -intruder_climb], seconds=40.0)
+    assert alts.max() <= max(RES.max_alt_rel_m, alt) + 1e-6
+    assert alts.min() >= min(RES.min_alt_rel_m, alt) - 1e-6
+
+
+def test_the_action_is_held_for_the_models_step():
+    mdp = MdpVertical(RES)
+    rel, vi, own = np.array([[2000.0, 0.0, 10.0]]), np.array([[-40.0, 0.0, 0.0]]), np.array([10.0, 0.0, 0.0])
+    first = mdp.choose(0.0, rel, vi, own, 60.0)
+    assert not first.held and first.accel_mps2 > 0 and first.vd_mps < 0  # below us: climb
+    later = mdp.choose(0.5, -rel, vi, own, 60.0)  # the picture flips, but inside the step the action holds
+    assert later.held and later.vd_mps == first.vd_mps
+    assert not mdp.choose(1.0, -rel, vi, own, 60.0).held
+
+
+def test_nothing_in_the_grid_means_level_off():
+    mdp = MdpVertical(RES)
+    c = mdp.choose(0.0, np.array([[9000.0, 0.0, 0.0]]), np.array([[-40.0, 0.0, 0.0]]), np.array([10.0, 0.0, -2.0]), 60.0)
+    assert c.threats == 0 and c.accel_mps2 < 0 and -c.vd_mps < 2.0  # climbing 2 m/s: slow towards level
+
+
+@pytest.mark.parametrize("fusion", ["sum", "worst"])
+def test_two_threats_sandwiching_us_fuse_into_one_choice(fusion):
+    """One intruder 60 m above, one 25 m below, both closing: each alone says something else; fused, one answer
+    that does not fly into the nearer one."""
+    mdp = MdpVertical(ResolutionConfig(mdp_fusion=fusion))
+    rel = np.array([[1500.0, 0.0, -60.0], [1500.0, 50.0, 25.0]])
+    vi = np.array([[-40.0, 0.0, 0.0], [-40.0, 0.0, 0.0]])
+    c = mdp.choose(0.0, rel, vi, np.array([10.0, 0.0, 0.0]), 60.0)
+    assert c.threats == 2
+    q = mdp.q(encounter_states(rel, vi, np.array([10.0, 0.0, 0.0])))
+    single = [mdp.q(encounter_states(rel[i:i + 1], vi[i:i + 1], np.array([10.0, 0.0, 0.0]))) for i in range(2)]
+    expect = single[0] + single[1] if fusion == "sum" else np.minimum(single[0], single[1])
+    np.testing.assert_allclose(q, expect, rtol=1e-9)
+
+
+def test_the_decider_gives_every_law_the_mdps_vertical_and_the_mdp_law_holds_course():
+    suas = DetectionConfig(alerter="sUAS")
+    d = Decider(suas, ResolutionConfig(law="dg", vertical="mdp"))
+    decision = decide(d, snap(0.0, [1500, 0, 15], [-40, 0, 0]))  # below us, closing head-on
+    assert decision.avoiding and decision.advisory.setpoint.vd_mps < 0  # climbing
+    only = Decider(suas, ResolutionConfig(law="mdp"))
+    decision = decide(only, snap(0.0, [1500, 0, 15], [-40, 0, 0]))
+    sp = decision.advisory.setpoint
+    assert sp.vd_mps < 0 and "MDP" in decision.reason
+    assert (sp.vn_mps, sp.ve_mps) == pytest.approx((5.0, 0.0))  # the course AUTO flies, not a turn
+
+
+def test_a_bad_table_or_setting_is_a_config_error_naming_the_key(tmp_path):
+    with pytest.raises(ConfigError, match="resolution.vertical"):
+        check(ResolutionConfig(vertical="sideways"), "x.toml")
+    with pytest.raises(ConfigError, match="resolution.mdp_fusion"):
+        check(ResolutionConfig(mdp_fusion="mean"), "x.toml")
+    bad = tmp_path / "bad.npz"
+    bad.write_bytes(b"not a zip")
+    with pytest.raises(ConfigError, match="resolution.mdp_table.*bad.npz"):
+        check(ResolutionConfig(vertical="mdp", mdp_table=str(bad)), "x.toml")
+
+
+def test_the_shipped_table_equals_a_rebuild(tmp_path, capsys):
+    """``daa-service mdp build`` reproduces the table the package ships (to the stored tenths; the policy
+    wherever its best action leads by more than that)."""
+    import json
+
+    from daa_service.cli import main
+
+    out = tmp_path / "rebuilt.npz"
+    assert main(["mdp", "build", "--out", str(out), "--json"]) == 0
+    facts = json.loads(capsys.readouterr().out)
+    assert facts["digest"] == SHIPPED.params.digest()
+    assert all(v["bellman_residual"] < facts["residual_tol"] for v in facts["variants"].values())
+    rebuilt = solve.load(out)
+    assert rebuilt.params == SHIPPED.params
+    for name, t in SHIPPED.tables.items():
+        np.testing.assert_allclose(rebuilt[name].q, t.q, atol=0.11, err_msg=name)
+        top2 = np.sort(t.q, axis=-1)[..., -2:]
+        clear = top2[..., 1] - top2[..., 0] > 0.25
+        assert np.array_equal(rebuilt[name].policy[clear], t.policy[clear]), name
