@@ -118,7 +118,9 @@ def main(args: argparse.Namespace) -> int:
             print(f"decision tick (tracks → {r['alerter']} alerting → {r['law']} → {r['arbiter']} arbiter): "
                   + ", ".join(f"{n} intruders {ms:.2f} ms ({r['avoiding'][n]:.0%} avoiding; bands "
                               f"{r['bands_ms'][n]:.2f} ms of it)" for n, ms in r["tick_ms"].items())
-                  + f" (target ≤ {r['target_ms_200']:g} ms at 200)")
+                  + f" (target ≤ {r['target_ms_200']:g} ms at 200); MDP vertical lookup "
+                  + ", ".join(f"{n} threats {us:.1f} µs each" for n, us in r["mdp_us_per_threat"].items())
+                  + f" (target ≤ {r['mdp_target_us']:g} µs per threat)")
         return 0
     if args.what == "fuzz":
         from .fuzz import bench_fuzz
@@ -450,4 +452,26 @@ def bench_decide(law: str | None = None, alerter: str = "sUAS", repeats: int = 1
         out[str(n)], avoiding[str(n)] = ticks(cfg, n)
         bands[str(n)] = round(out[str(n)] - ticks(plain, n)[0], 3) if cfg.resolution.arbiter == "bands" else 0.0
     return {"law": law, "alerter": alerter, "arbiter": cfg.resolution.arbiter, "tick_ms": out,
-            "bands_ms": bands, "avoiding": avoiding, "target_ms_200": 20.0}
+            "bands_ms": bands, "avoiding": avoiding, "target_ms_200": 20.0,
+            "mdp_us_per_threat": bench_mdp_lookup(), "mdp_target_us": 20.0}
+
+
+def bench_mdp_lookup(repeats: int = 300) -> dict:
+    """Seed 002's MDP in the tick (``MdpVertical.choose``: the threats' states, the Q lookup by multilinear
+    interpolation, the fusion, the action), CPU µs per threat at 1, 20 and 200 threats in its grid."""
+    from .config import ResolutionConfig
+    from .resolution.mdp.policy import MdpVertical
+
+    mdp = MdpVertical(ResolutionConfig(vertical="mdp"))
+    rng = np.random.default_rng(0)
+    out = {}
+    for n in (1, 20, 200):
+        rel = np.column_stack([rng.uniform(-500, 4000, n), rng.uniform(-200, 200, n), rng.uniform(-200, 200, n)])
+        vel = np.column_stack([rng.uniform(-60, -20, n), rng.uniform(-5, 5, n), rng.uniform(-3, 3, n)])
+        own = np.array([10.0, 0.0, 0.0])
+        mdp.reset()
+        t0 = time.process_time()
+        for k in range(repeats):
+            mdp.choose(float(k), rel, vel, own, 60.0)  # one step apart: every call chooses anew
+        out[str(n)] = round((time.process_time() - t0) / repeats / n * 1e6, 2)
+    return out

@@ -122,6 +122,7 @@ def test_bench_decide_json_has_tick_ms_by_intruder_count():
     r = json.loads(out.stdout)
     assert set(r["tick_ms"]) == {"1", "20", "200"} and all(v > 0 for v in r["tick_ms"].values())
     assert set(r["bands_ms"]) == set(r["tick_ms"]) and r["arbiter"] == "bands" and r["avoiding"]["200"] > 0.5
+    assert set(r["mdp_us_per_threat"]) == {"1", "20", "200"} and all(v > 0 for v in r["mdp_us_per_threat"].values())
 
 
 def test_reproduce_adrc_json_table(tmp_path):

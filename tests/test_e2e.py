@@ -215,19 +215,23 @@ def test_dg_law_flies_the_required_miss_distance_end_to_end():
 _SEVERAL = ("two_suas", "three_suas")  # scripted inside the small-UAS well clear: flown with the shipped default
 
 
+POOL_SCALE = 10.0  # two flights share the machine, each at this clock scale
+
+
 def _fly_law(job: tuple[str, str]) -> tuple[str, str, str]:
     """One law on one scripted encounter, in a worker process: ``(law, scenario, what went wrong or "")``.
 
     Single intruders fly the cylinder configuration with a 200 m aim (``CFG``); several intruders the shipped
-    default (sUAS well clear) with the law swapped in."""
+    default (sUAS well clear), with the law swapped in ("default": exactly as it ships)."""
     law, name = job
     s = scenario(name)
     if name in _SEVERAL:
-        cfg = config_mod.replace(Config(), status={"enabled": False}, resolution={"law": law})
+        cfg = config_mod.replace(Config(), status={"enabled": False})
+        if law != "default":
+            cfg = config_mod.replace(cfg, resolution={"law": law})
     else:
         cfg = config_mod.replace(CFG, resolution={"law": law, "required_miss_m": 200.0})
-    # Two flights share the machine: the clock runs at the single-flight scale (8×), not faster.
-    res = asyncio.run(fly(s, cfg, time_scale=SCALE))
+    res = asyncio.run(fly(s, cfg, time_scale=POOL_SCALE))
     try:
         if name in _SEVERAL:
             from daa_service.detection.detector import make_detector
@@ -249,17 +253,25 @@ def _fly_law(job: tuple[str, str]) -> tuple[str, str, str]:
     return law, name, ""
 
 
-@pytest.mark.timeout(480)  # sixteen flights, two at a time (about 170 s)
+@pytest.mark.timeout(480)  # eighteen flights, two at a time (about 150 s)
 def test_every_law_flies_every_scripted_encounter_end_to_end():
-    """Each seed law and the baseline on the fake vehicle over loopback — head-on, crossing, overtaking (the
-    cylinder, 200 m aim), two and three intruders (the shipped default with that law): resolved, one take-over
-    and one hand-back, the mission resumed. (perpendicular's head-on and crossing, and dg's two and three
-    intruders, have tests of their own.) Two flights at a time: they are independent, the suite is serial."""
+    """Each seed law and the baseline on the fake vehicle over loopback: head-on, crossing, overtaking (the
+    cylinder, 200 m aim), two and three intruders (the shipped default with that law, and as it ships: sUAS
+    alerter, dg through the bands arbiter, vertical escape; each intruder scripted inside the small-UAS well
+    clear, each passing outside it): resolved, one take-over and one hand-back, the mission resumed.
+    (perpendicular's head-on and crossing have tests of their own.) Two flights at a time: they are
+    independent, the suite is serial."""
     from concurrent.futures import ProcessPoolExecutor
 
-    jobs = [(law, name) for law in ("ndi", "adrc", "dg") for name in ("headon", "crossing")]
+    from daa_service.detection.detector import make_detector
+
+    det = make_detector(Config().detection)
+    for name in _SEVERAL:  # unequipped each would lose well clear: the scripted misses are inside the volume
+        assert all(i.miss_distance_m < det.volume_horizontal_m and abs(i.vertical_offset_m) < det.volume_vertical_m
+                   for i in scenario(name).intruders)
+    jobs = [(law, name) for name in _SEVERAL for law in ("default", "perpendicular", "ndi", "adrc")]  # longest first
+    jobs += [(law, name) for law in ("ndi", "adrc", "dg") for name in ("headon", "crossing")]
     jobs += [(law, "overtaking") for law in ("perpendicular", "ndi", "adrc", "dg")]
-    jobs += [(law, name) for law in ("perpendicular", "ndi", "adrc") for name in _SEVERAL]
     assert _unequipped_loses_separation("overtaking")
     with ProcessPoolExecutor(2) as pool:
         failures = [f"{law} on {name}: {why}" for law, name, why in pool.map(_fly_law, jobs) if why]
@@ -270,24 +282,3 @@ def test_every_law_flies_every_scripted_encounter_end_to_end():
 def _unequipped_loses_separation(name: str) -> bool:
     """The geometry really is a conflict: unequipped, it loses the cylinder's separation."""
     return asyncio.run(fly(scenario(name), None, time_scale=20.0)).separation(H, V).lost
-
-
-@pytest.mark.parametrize("name", ["two_suas", "three_suas"])
-def test_the_shipped_default_keeps_well_clear_of_several_intruders(name):
-    """The default configuration as it ships (sUAS alerter, dg through the bands arbiter, vertical escape): every
-    intruder, each scripted inside the small-UAS well clear, passes outside it; one take-over, one hand-back."""
-    from daa_service.detection.detector import make_detector
-
-    cfg = config_mod.replace(Config(), status={"enabled": False})
-    det = make_detector(cfg.detection)
-    s = scenario(name)
-    # unequipped each would lose well clear: the scripted misses are inside the volume on both axes
-    assert all(i.miss_distance_m < det.volume_horizontal_m and abs(i.vertical_offset_m) < det.volume_vertical_m
-               for i in s.intruders)
-    res = asyncio.run(fly(s, cfg, time_scale=10.0))
-    kinds = [e.kind for e in res.events]
-    assert kinds.count("takeover") == 1 and kinds.count("handback_confirmed") == 1, kinds
-    assert res.final_mode == "AUTO"
-    for i in range(len(s.intruders)):
-        sep = res.separation(det.volume_horizontal_m, det.volume_vertical_m, i)
-        assert not sep.lost, (i, sep)

@@ -70,6 +70,7 @@ class QLookup:
         self.params = p
         self.edges = p.edges
         self.centres = [centres(e) for e in self.edges]
+        self._index = [np.arange(len(c), dtype=float) for c in self.centres]
         shape = p.shape
         self._q = np.ascontiguousarray(table.q.reshape(-1, p.n_actions), dtype=np.float64)
         strides = np.cumprod((1,) + shape[::-1])[:-1][::-1]  # C order over the state dims
@@ -84,9 +85,9 @@ class QLookup:
         base = np.zeros(len(s), dtype=np.int64)
         frac = np.empty_like(s)
         for d, c in enumerate(self.centres):
-            v = np.clip(s[:, d], c[0], c[-1])
-            i = np.clip(np.searchsorted(c, v, side="right") - 1, 0, len(c) - 2)
-            frac[:, d] = (v - c[i]) / (c[i + 1] - c[i])
+            at = np.interp(s[:, d], c, self._index[d])  # the fractional bin index, held at the ends
+            i = np.minimum(at.astype(np.int64), len(c) - 2)
+            frac[:, d] = at - i
             base += i * self._strides[d]
         # weight of each corner: Π over dims of frac (bit 1) or 1 − frac (bit 0)
         w = np.where(self._bits[None, :, :], frac[:, None, :], 1.0 - frac[:, None, :]).prod(axis=2)  # (N, 32)
