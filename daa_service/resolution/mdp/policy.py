@@ -131,6 +131,8 @@ class MdpVertical:
         else:
             self.tables, self._lookups = tables, {name: QLookup(t) for name, t in tables.tables.items()}
         self.params = self.tables.params
+        self._x_range, self._y_top = self.params.edges[0][[0, -1]], self.params.edges[1][-1]
+        self._actions = self.params.actions_mps2
         self._fusion = res.mdp_fusion
         if self._fusion not in FUSIONS:
             raise ValueError(f"mdp_fusion: got {self._fusion!r}, expected one of {', '.join(FUSIONS)}")
@@ -144,8 +146,8 @@ class MdpVertical:
 
     def inside(self, states: np.ndarray) -> np.ndarray:
         """The threats the model covers: inside the grid on X (from closing to just past) and Y."""
-        ex, ey = self.params.edges[:2]
-        return (states[:, 0] >= ex[0]) & (states[:, 0] <= ex[-1]) & (np.abs(states[:, 1]) <= ey[-1]) \
+        (x_lo, x_hi), y_top = self._x_range, self._y_top
+        return (states[:, 0] >= x_lo) & (states[:, 0] <= x_hi) & (np.abs(states[:, 1]) <= y_top) \
             & np.isfinite(states).all(axis=1)
 
     def variant(self, own_alt_rel_m: float) -> str:
@@ -158,12 +160,12 @@ class MdpVertical:
             return "no_descent"
         return "full"
 
-    def q(self, states: np.ndarray, variant: str = "full") -> np.ndarray:
+    def q(self, states: np.ndarray, variant: str = "full", inside: np.ndarray | None = None) -> np.ndarray:
         """Fused Q over ``states`` (those inside the grid); zeros when none is."""
-        ins = self.inside(states)
+        ins = self.inside(states) if inside is None else inside
         if not ins.any():
             return np.zeros(self.params.n_actions)
-        q = self._lookups[variant](states[ins])
+        q = self._lookups[variant](states[ins] if not ins.all() else states)
         return q.sum(axis=0) if self._fusion == "sum" else q.min(axis=0)
 
     def choose(self, now_s: float, rel_ned: np.ndarray, intruder_v_ned: np.ndarray, own_v_ned: np.ndarray,
@@ -177,13 +179,14 @@ class MdpVertical:
             target = min(max(held[2], -down), up)
             return VerticalChoice(-target, held[1], held[3], True)
         states = encounter_states(rel_ned, intruder_v_ned, own_v_ned)
-        n_in = int(self.inside(states).sum())
-        acts = p.actions_mps2
+        ins = self.inside(states)
+        n_in = int(ins.sum())
+        acts = self._actions
         targets = np.clip(climb_now + acts * p.step_s, -res.descent_speed_mps, res.climb_speed_mps)
         if n_in == 0:
             k = int(np.argmin(np.abs(targets)))  # nothing to avoid: towards level flight
         else:
-            q = self.q(states, self.variant(own_alt_rel_m))
+            q = self.q(states, self.variant(own_alt_rel_m), ins)
             feasible = (targets <= up + 1e-6) & (targets >= -down - 1e-6)
             if feasible.any():
                 k = int(np.argmax(np.where(feasible, q, -np.inf)))
