@@ -203,15 +203,6 @@ def test_service_tick_with_the_suas_alerter():
     assert res.separation(H, V).min_horizontal_m > 300.0  # unequipped: ~0 m
 
 
-def test_dg_law_flies_the_required_miss_distance_end_to_end():
-    cfg = config_mod.replace(CFG, resolution={"law": "dg", "required_miss_m": 200.0})
-    s = scenario("crossing")
-    res = asyncio.run(fly(s, cfg, time_scale=SCALE))
-    assert_resolved_and_resumed(res, s)
-    assert res.separation(H, V).min_horizontal_m > 180.0
-    assert any(m.action == D.MAV_COLLISION_ACTION_MOVE_HORIZONTALLY for _, m in res.collisions)
-
-
 _SEVERAL = ("two_suas", "three_suas")  # scripted inside the small-UAS well clear: flown with the shipped default
 
 
@@ -245,8 +236,13 @@ def _fly_law(job: tuple[str, str]) -> tuple[str, str, str]:
                 assert not sep.lost, (i, sep)
         else:
             assert_resolved_and_resumed(res, s)
-            if name != "overtaking":
+            if name != "overtaking":  # the 200 m aim flown: the seed laws' required miss distance
                 assert res.separation(H, V).min_horizontal_m > 180.0, res.separation(H, V)
+        # the COLLISION reports name the law's action (MOVE_HORIZONTALLY for the seed laws)
+        from daa_service.resolution import make_law
+
+        action = getattr(D, f"MAV_COLLISION_ACTION_{make_law(cfg.resolution).collision_action}")
+        assert any(m.action == action for _, m in res.collisions), "no COLLISION report with the law's action"
     except AssertionError as exc:
         timeline = ", ".join(f"{e.kind} {e.t_s:.1f} s ({e.reason[:60]})" for e in res.events)
         return law, name, f"{str(exc).splitlines()[0] if str(exc) else 'assertion failed'} [events: {timeline}]"
