@@ -274,10 +274,17 @@ def _coerce(value: object, tp: object, where: str, key: str) -> object:
     raise TypeError(f"unsupported config type {tp!r} at {where}")  # a programming error, not a user one
 
 
+# Keys that were renamed, and what to write instead.
+RENAMED = {"resolution.vertical_escape": 'use resolution.vertical = "escape" (was true) or "off" (was false), '
+                                        'or "mdp" for seed 002\'s MDP'}
+
+
 def build_dataclass(cls: type, data: dict, prefix: str, source: str) -> object:
     hints = typing.get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
     for key in data:
+        if f"{prefix}{key}" in RENAMED:
+            raise ConfigError(f"{source}: key '{prefix}{key}' is gone: {RENAMED[f'{prefix}{key}']}")
         if key not in names:
             raise ConfigError(f"{source}: unknown key '{prefix}{key}' (known: {', '.join(sorted(names))})")
     kwargs = {}
