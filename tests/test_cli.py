@@ -135,3 +135,31 @@ def test_reproduce_adrc_json_table(tmp_path):
         assert {"name", "law", "min_distance_m", "lateral_range_m", "avoided"} <= set(c)
     assert all(c["avoided"] for c in cases if c["law"] == "adrc")
     assert (tmp_path / "reproduce_adrc.png").exists()
+
+
+def test_every_subcommand_and_option_says_what_it_takes():
+    """Walks the whole command line: every subcommand has a help line, every option a help text."""
+    import argparse
+
+    from daa_service.cli import build_parser
+
+    missing = []
+
+    def walk(parser, path):
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                helped = {a.dest for a in action._choices_actions if a.help}
+                for name, sub in action.choices.items():
+                    if name not in helped:
+                        missing.append(" ".join(path + [name]) + " (the subcommand)")
+                    walk(sub, path + [name])
+            elif not isinstance(action, (argparse._HelpAction, argparse._VersionAction)) and not action.help:
+                missing.append(" ".join(path) + " " + ("/".join(action.option_strings) or action.dest))
+
+    walk(build_parser(), ["daa-service"])
+    assert not missing, missing
+
+
+def test_version():
+    out = subprocess.run(CLI + ["--version"], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0 and out.stdout.startswith("daa-service ") and out.stdout.split()[1][0].isdigit()
