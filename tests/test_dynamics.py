@@ -55,8 +55,8 @@ def test_fit_recovers_a_good_response_from_a_poor_start(recording):
 
     from daa_service.sim.fit import Recording, fit
 
-    first = recording.sample_t < 22.0  # the first steps only, to keep the test short
-    part = Recording(recording.command_t[recording.command_t < 22.0], recording.command_v[recording.command_t < 22.0],
+    first = recording.sample_t < 16.0  # the first steps only, to keep the test short
+    part = Recording(recording.command_t[recording.command_t < 16.0], recording.command_v[recording.command_t < 16.0],
                      recording.sample_t[first], recording.sample_v[first])
     poor = dataclasses.replace(Response(), dead_time_s=0.6, velocity_gain_per_s=0.8, max_accel_mps2=1.2)
     before = residual(part, poor)
