@@ -200,3 +200,15 @@ def test_the_shipped_table_equals_a_rebuild(tmp_path, capsys):
         top2 = np.sort(t.q, axis=-1)[..., -2:]
         clear = top2[..., 1] - top2[..., 0] > 0.25
         assert np.array_equal(rebuilt[name].policy[clear], t.policy[clear]), name
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.floats(-800, 4400), st.floats(-300, 300), st.floats(-10, 120), st.floats(-15, 15), st.floats(-3, 3))
+def test_the_single_threat_path_is_the_vectorised_lookup(x, y, closure, intruder_vy, own_vy):
+    from daa_service.resolution.mdp.policy import encounter_state
+
+    lookup = QLookup(SHIPPED["full"])
+    state = np.array([x, y, closure, intruder_vy, own_vy])
+    np.testing.assert_allclose(lookup.one(state), lookup(state[None])[0], rtol=1e-9, atol=1e-6)
+    rel, vel, own = np.array([x, y, -closure]), np.array([-closure, intruder_vy, own_vy]), np.array([5.0, -1.0, 0.5])
+    np.testing.assert_allclose(encounter_state(rel, vel, own), encounter_states(rel[None], vel[None], own)[0])

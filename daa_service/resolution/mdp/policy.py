@@ -12,6 +12,7 @@ and within what the vehicle can stop from before the altitude ceiling or floor (
 
 from __future__ import annotations
 
+import bisect
 import functools
 import logging
 import math
@@ -78,6 +79,20 @@ class QLookup:
         bits = np.array(np.meshgrid(*[[0, 1]] * len(shape), indexing="ij")).reshape(len(shape), -1).T  # (32, 5)
         self._bits = bits
         self._corner_offsets = bits @ strides
+        self._centres_list = [c.tolist() for c in self.centres]
+        self._strides_list = [int(x) for x in strides]
+
+    def one(self, state) -> np.ndarray:
+        """Q of one state (5 floats): the same interpolation in plain Python up to the gather, as the tick
+        mostly sees a single threat and numpy's per-call cost dominates there."""
+        base, weights = 0, [1.0]
+        for d, c in enumerate(self._centres_list):
+            v = min(max(float(state[d]), c[0]), c[-1])
+            i = min(bisect.bisect_right(c, v) - 1, len(c) - 2)
+            f = (v - c[i]) / (c[i + 1] - c[i])
+            base += i * self._strides_list[d]
+            weights = [w * g for w in weights for g in (1.0 - f, f)]  # the corners in C order, as the offsets
+        return np.array(weights) @ self._q[self._corner_offsets + base]
 
     def __call__(self, states: np.ndarray) -> np.ndarray:
         """``states`` (N, 5) in the table's units and order → Q (N, n_actions)."""
@@ -108,6 +123,17 @@ def encounter_states(rel_ned: np.ndarray, intruder_v_ned: np.ndarray, own_v_ned:
     return np.column_stack([along, -rel[:, 2], closure, -vel[:, 2], np.full(len(rel), -own[2])])
 
 
+def encounter_state(rel_ned, intruder_v_ned, own_v_ned) -> tuple[float, float, float, float, float]:
+    """``encounter_states`` for one threat, in plain floats (the tick's usual case)."""
+    rn, re, rd = (float(x) for x in rel_ned)
+    vn, ve, vd = (float(x) for x in intruder_v_ned)
+    on, oe, od = (float(x) for x in own_v_ned)
+    un, ue = vn - on, ve - oe
+    closure = math.hypot(un, ue)
+    along = -(rn * un + re * ue) / closure if closure > 1e-6 else math.hypot(rn, re)
+    return along, -rd, closure, -vd, -od
+
+
 @dataclass(frozen=True, slots=True)
 class VerticalChoice:
     vd_mps: float  # the setpoint, NED (positive down)
@@ -133,6 +159,7 @@ class MdpVertical:
         self.params = self.tables.params
         self._x_range, self._y_top = self.params.edges[0][[0, -1]], self.params.edges[1][-1]
         self._actions = self.params.actions_mps2
+        self._steps = self._actions * self.params.step_s  # each action's change of vertical speed over its hold
         self._fusion = res.mdp_fusion
         if self._fusion not in FUSIONS:
             raise ValueError(f"mdp_fusion: got {self._fusion!r}, expected one of {', '.join(FUSIONS)}")
@@ -165,7 +192,10 @@ class MdpVertical:
         ins = self.inside(states) if inside is None else inside
         if not ins.any():
             return np.zeros(self.params.n_actions)
-        q = self._lookups[variant](states[ins] if not ins.all() else states)
+        lookup = self._lookups[variant]
+        if len(states) == 1:
+            return lookup.one(states[0])
+        q = lookup(states[ins] if not ins.all() else states)
         return q.sum(axis=0) if self._fusion == "sum" else q.min(axis=0)
 
     def choose(self, now_s: float, rel_ned: np.ndarray, intruder_v_ned: np.ndarray, own_v_ned: np.ndarray,
@@ -178,11 +208,17 @@ class MdpVertical:
         if held is not None and now_s - held[0] < p.step_s - 1e-9:
             target = min(max(held[2], -down), up)
             return VerticalChoice(-target, held[1], held[3], True)
-        states = encounter_states(rel_ned, intruder_v_ned, own_v_ned)
-        ins = self.inside(states)
+        if len(rel_ned) == 1:  # the usual case, in plain floats
+            one = encounter_state(rel_ned[0], intruder_v_ned[0], own_v_ned)
+            (x_lo, x_hi), y_top = self._x_range, self._y_top
+            inside = x_lo <= one[0] <= x_hi and abs(one[1]) <= y_top and all(map(math.isfinite, one))
+            states, ins = np.array([one]), np.array([inside])
+        else:
+            states = encounter_states(rel_ned, intruder_v_ned, own_v_ned)
+            ins = self.inside(states)
         n_in = int(ins.sum())
         acts = self._actions
-        targets = np.clip(climb_now + acts * p.step_s, -res.descent_speed_mps, res.climb_speed_mps)
+        targets = np.minimum(np.maximum(climb_now + self._steps, -res.descent_speed_mps), res.climb_speed_mps)
         if n_in == 0:
             k = int(np.argmin(np.abs(targets)))  # nothing to avoid: towards level flight
         else:
