@@ -118,7 +118,7 @@ def main(args: argparse.Namespace) -> int:
             print(f"decision tick (tracks → {r['alerter']} alerting → {r['law']} → {r['arbiter']} arbiter): "
                   + ", ".join(f"{n} intruders {ms:.2f} ms ({r['avoiding'][n]:.0%} avoiding; bands "
                               f"{r['bands_ms'][n]:.2f} ms of it)" for n, ms in r["tick_ms"].items())
-                  + f" (target ≤ {r['target_ms_200']:g} ms at 200); MDP vertical lookup "
+                  + f" (target ≤ {r['target_ms_200']:g} ms at 200); MDP vertical choice "
                   + ", ".join(f"{n} threats {us:.1f} µs each" for n, us in r["mdp_us_per_threat"].items())
                   + f" (target ≤ {r['mdp_target_us']:g} µs per threat)")
         return 0

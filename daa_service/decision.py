@@ -146,8 +146,10 @@ class Decider:
         self._res = resolution
         self.detector = detector or make_detector(detection)
         self.law = law or make_law(resolution)
-        self._mdp = None  # seed 002's MDP, when it gives every law its vertical
-        if resolution.vertical == "mdp" and self.law.name != "mdp":
+        self._mdp = None  # seed 002's MDP: the law itself ("mdp"), or every law's vertical
+        if self.law.name == "mdp":
+            self._mdp = self.law.vertical
+        elif resolution.vertical == "mdp":
             from .resolution.mdp.policy import MdpVertical
 
             self._mdp = MdpVertical(resolution)
@@ -276,8 +278,8 @@ class Decider:
         ceiling)."""
         own = snap.ownship
         course = self.resume_velocity[:2]
-        choice = self.law.vertical.choose(snap.t_s, snap.rel_position_m, snap.velocity_mps, snap.own_velocity_mps,
-                                          own.alt_rel_m)
+        choice = self._mdp.choose(snap.t_s, snap.rel_position_m, snap.velocity_mps, snap.own_velocity_mps,
+                                  own.alt_rel_m)
         vn, ve = float(course[0]), float(course[1])
         note = f" (MDP: {choice.accel_mps2:+.2f} m/s², {choice.threats} in its grid)"
         return Setpoint(vn, ve, choice.vd_mps, math.atan2(ve, vn)), note

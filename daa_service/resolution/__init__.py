@@ -81,9 +81,11 @@ def check(cfg: ResolutionConfig, source: str) -> None:
             table_for(cfg)
         except TableError as exc:
             raise ConfigError(f"{source}: key 'resolution.mdp_table': {exc}") from None
-    if cfg.mdp_fusion not in ("sum", "worst"):
-        raise ConfigError(f"{source}: key 'resolution.mdp_fusion': got {cfg.mdp_fusion!r}, expected \"sum\" or "
-                          "\"worst\"")
+    from .mdp.policy import FUSIONS
+
+    if cfg.mdp_fusion not in FUSIONS:
+        raise ConfigError(f"{source}: key 'resolution.mdp_fusion': got {cfg.mdp_fusion!r}, expected "
+                          f"{' or '.join(map(repr, FUSIONS))}")
     if cfg.dg_course not in DG_COURSES:
         raise ConfigError(f"{source}: key 'resolution.dg_course': got {cfg.dg_course!r}, expected \"arc\" "
                           "(constant-curvature evasion) or \"straight\" (the straight CAD course)")

@@ -23,7 +23,8 @@ class MdpLaw:
         self.vertical.reset()
 
     def resolve(self, now_s: float, enc: Encounter) -> Setpoint:
-        """Against one threat (the decider gives the MDP every threat at once: ``resolve_all``)."""
+        """Against one threat, on the current course (the decider gives the MDP every threat at once, on the
+        course AUTO will resume: ``Decider._vertical_only``)."""
         return self.resolve_all(now_s, enc.rel_position_m[None, :], enc.intruder_velocity_mps[None, :],
                                 enc.own_velocity_mps, enc.own_alt_rel_m)
 

@@ -40,9 +40,13 @@ def _load(path: str) -> Tables:
     return load(path)
 
 
+def _table_path(res: ResolutionConfig) -> str:
+    return str(res.mdp_table or default_table_path())
+
+
 def table_for(res: ResolutionConfig) -> Tables:
     """The configured table (``mdp_table``), or the one that ships; loaded once per process."""
-    return _load(str(res.mdp_table or default_table_path()))
+    return _load(_table_path(res))
 
 
 @functools.cache
@@ -69,8 +73,7 @@ class QLookup:
     def __init__(self, table) -> None:  # a solve.Table
         p = table.params
         self.params = p
-        self.edges = p.edges
-        self.centres = [centres(e) for e in self.edges]
+        self.centres = [centres(e) for e in p.edges]
         self._index = [np.arange(len(c), dtype=float) for c in self.centres]
         shape = p.shape
         self._q = np.ascontiguousarray(table.q.reshape(-1, p.n_actions), dtype=np.float64)
@@ -152,7 +155,7 @@ class MdpVertical:
     def __init__(self, res: ResolutionConfig, tables: Tables | None = None) -> None:
         self._res = res
         if tables is None:  # the configured table's lookups are shared by every decider in the process
-            path = str(res.mdp_table or default_table_path())
+            path = _table_path(res)
             self.tables, self._lookups = _load(path), _lookups(path)
         else:
             self.tables, self._lookups = tables, {name: QLookup(t) for name, t in tables.tables.items()}
