@@ -14,10 +14,12 @@ def test_shipped_default_file_is_the_embedded_default():
     assert settings.load(ROOT / "configs" / "default.toml") == config.Config()
 
 
-def test_sitl_config_loads_and_points_at_sitl():
+def test_sitl_config_points_at_sitl_and_changes_nothing_else():
+    """What flies against SITL (tests/sitl/) is the shipped default but for the link and the vehicle's name."""
     cfg = settings.load(ROOT / "configs" / "arducopter-sitl.toml")
-    assert cfg.links.autopilot.startswith("tcp:127.0.0.1:")
-    assert cfg.mavlink.component_id == 191
+    assert cfg.links.autopilot == "tcp:127.0.0.1:5762"
+    assert config.replace(cfg, links={"autopilot": config.Config().links.autopilot, "reconnect_max_s": 10.0},
+                          service={"vehicle_id": "uav1"}) == config.Config()
 
 
 def test_default_config_talks_only_to_loopback():

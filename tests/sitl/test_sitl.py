@@ -1,0 +1,133 @@
+"""daa-service against the real ArduCopter SITL (issue 20): scripted GA encounters on an AUTO mission, and faults
+mid-avoidance, judged from the SITL's own streams on its ground-station port.
+
+One flight with ``configs/arducopter-sitl.toml`` (the shipped default but for the link: tests/test_config.py): a
+SITL at ``DAA_SITL_SPEEDUP`` (default 10) with the service as a separate ``daa-service run`` process on the
+companion port, flown in a background thread while these tests wait for its results. (One at a time: at 10× the
+SITL takes about half a core and the service most of one.)
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+from pathlib import Path
+
+import pytest
+
+import encounters as enc
+import harness as h
+
+pytestmark = [pytest.mark.sitl, pytest.mark.timeout(900)]
+
+ROOT = Path(__file__).resolve().parents[2]
+CONFIGS = {"arducopter-sitl": (ROOT / "configs" / "arducopter-sitl.toml").read_text()}
+PLANS = {"arducopter-sitl": list(enc.ENCOUNTERS) + list(enc.FAULTS)}
+WELL_CLEAR = {"crossing-left", "crossing-right", "oblique"}  # the ones whose geometry lets a 10 m/s drone keep it
+SPEEDUP = float(os.environ.get("DAA_SITL_SPEEDUP", "10"))
+
+
+class Campaign(threading.Thread):
+    """One flight flying its plan in the background; ``result(name)`` waits for that part."""
+
+    def __init__(self, instance: int, config: str) -> None:
+        super().__init__(daemon=True, name=f"sitl-{config}")
+        self.config = config
+        self.instance = instance
+        self.results: dict[str, object] = {}
+        self.ready = {name: threading.Event() for name in PLANS[config]}
+        self.finished = threading.Event()
+        self.service_log = ""
+        self.service_rc: int | None = None
+
+    def run(self) -> None:
+        error: BaseException | None = None
+        try:
+            with enc.Flight(h.binary(), self.instance, SPEEDUP, CONFIGS[self.config]) as flight:
+                for name in PLANS[self.config]:
+                    try:
+                        self.results[name] = enc.FAULTS[name](flight) if name in enc.FAULTS else flight.fly(name)
+                    except h.SitlError as exc:
+                        self.results[name] = exc
+                    self.ready[name].set()
+                self.service_rc = flight.service.stop()
+                self.service_log = flight.service.log()
+        except BaseException as exc:  # noqa: BLE001 - handed to every test still waiting
+            error = exc
+        for name, ev in self.ready.items():
+            if not ev.is_set():
+                self.results[name] = error or h.SitlError("not flown")
+                ev.set()
+        self.finished.set()
+
+    def result(self, name: str):
+        self.ready[name].wait(1200)
+        r = self.results.get(name, h.SitlError(f"{name}: no result in time"))
+        if isinstance(r, BaseException):
+            raise r
+        return r
+
+
+@pytest.fixture(scope="session")
+def campaigns():
+    runs = {name: Campaign(i + 1, name) for i, name in enumerate(CONFIGS)}
+    for c in runs.values():
+        c.start()
+    yield runs
+    for c in runs.values():
+        c.finished.wait(120)
+
+
+def _describe(out: h.Outcome) -> str:
+    return f"{h.ROW_HEADER}\n{out.row()}"
+
+
+@pytest.mark.parametrize("config", list(CONFIGS))
+@pytest.mark.parametrize("name", list(enc.ENCOUNTERS))
+def test_an_encounter_against_the_real_autopilot(campaigns, config, name):
+    """No NMAC; one take-over and one hand-back; the mission resumed at the item it was flying; COLLISION reports
+    on the ground station's port; no setpoint after the hand-back; well clear where the geometry allows it."""
+    out = campaigns[config].result(name)
+    why = _describe(out)
+    assert not any(a.nmac for a in out.approaches), why
+    assert (out.takeovers, out.handbacks) == (1, 1), why
+    assert out.final_mode == "AUTO" and out.item_at_end >= out.item_at_start, why
+    assert out.heading_error_at_end_deg < 30.0, why  # flying on to its waypoint
+    assert out.collisions > 0, why
+    assert out.setpoints_after_handback == 0, why
+    # Where well clear is out of reach once the alert comes (a 10 m/s drone against 45–60 m/s traffic), at least
+    # a margin beyond the NMAC volume: flying on unequipped, each passes at 0 m.
+    assert min(a.min_horizontal_m for a in out.approaches) > 1.5 * h.NMAC_H_M, why
+    if name in WELL_CLEAR:
+        assert not any(a.lowc for a in out.approaches), why
+
+
+def test_a_link_cut_mid_avoidance_is_survived_and_the_vehicle_handed_back(campaigns):
+    """The companion link drops for longer than GUIDED's setpoint timeout: ArduCopter stops and holds in GUIDED;
+    the service reconnects, flies on and hands back once clear — one take-over, one hand-back, no NMAC."""
+    f = campaigns["arducopter-sitl"].result("link cut")
+    why = _describe(f.outcome)
+    assert f.tap_connections >= 2, "the service never reconnected"
+    assert f.min_speed_in_fault_mps < 1.0, f"the SITL did not stop on GUID_TIMEOUT ({f.min_speed_in_fault_mps})"
+    assert not any(a.nmac for a in f.outcome.approaches), why
+    assert (f.outcome.takeovers, f.outcome.handbacks) == (1, 1), why
+    assert f.outcome.final_mode == "AUTO" and f.outcome.setpoints_after_handback == 0, why
+
+
+def test_the_pilots_loiter_mid_avoidance_is_never_fought(campaigns):
+    """A ground station's LOITER mid-avoidance ends our control: no setpoint and no mode request after it, and
+    the pilot's own AUTO later is left alone."""
+    f = campaigns["arducopter-sitl"].result("pilot LOITER")
+    modes = [m for _, m in f.outcome.modes]
+    assert modes == ["GUIDED", "LOITER", "AUTO"], modes
+    assert f.setpoints_after_fault == 0 and f.mode_requests_after_fault == 0, (f.setpoints_after_fault,
+                                                                               f.mode_requests_after_fault)
+
+
+def test_the_service_ran_clean_and_stopped_on_sigterm(campaigns):
+    for name, c in campaigns.items():
+        c.finished.wait(1200)
+        assert c.service_rc == 0, f"{name}: daa-service exited {c.service_rc}"
+        assert "Traceback" not in c.service_log, f"{name}: {c.service_log[-3000:]}"
+        assert "clock runs at" not in c.service_log, f"{name}: the SITL did not keep the speed-up"
+    assert "override: mode changed to LOITER" in campaigns["arducopter-sitl"].service_log
