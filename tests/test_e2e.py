@@ -52,7 +52,7 @@ def test_encounter_is_resolved_and_the_mission_resumes(name):
     s = scenario(name)
     unequipped = asyncio.run(fly(s, None, time_scale=20.0))
     assert unequipped.separation(H, V).lost  # the geometry really is a conflict
-    res = asyncio.run(fly(s, CFG, time_scale=SCALE))
+    res = asyncio.run(fly(s, CFG, time_scale=SCALE, settle_s=SETTLE_S))
     assert_resolved_and_resumed(res, s)
     assert res.health["links"]["autopilot"]["bad_crc"] == 0
     assert res.health["accepted"]["ADSB_VEHICLE"] > 10
@@ -65,7 +65,7 @@ def test_encounter_is_resolved_and_the_mission_resumes(name):
 
 def test_a_guided_flight_resumes_its_target_after_the_avoidance():
     s = scenario("guided_headon")
-    res = asyncio.run(fly(s, CFG, time_scale=SCALE))
+    res = asyncio.run(fly(s, CFG, time_scale=SCALE, settle_s=SETTLE_S))
     assert not res.separation(H, V).lost
     kinds = [e.kind for e in res.events]
     assert kinds.count("takeover") == 1 and kinds.count("handback") == 1, kinds
@@ -195,7 +195,7 @@ def test_service_tick_with_the_suas_alerter():
     cfg = config_mod.replace(CFG, detection={"alerter": "sUAS"}, resolution={"avoid_speed_mps": 10.0})
     # the 2000 ft volume is left ~30 s after the pass and the alerter's hysteresis holds a few seconds more: the
     # hand-back comes near 100 s, so fly past the scenario's 110 s
-    res = asyncio.run(fly(scenario("headon"), cfg, time_scale=SCALE, duration_s=140.0))
+    res = asyncio.run(fly(scenario("headon"), cfg, time_scale=SCALE, duration_s=140.0, settle_s=SETTLE_S))
     kinds = [e.kind for e in res.events]
     assert kinds.count("takeover") == 1 and kinds.count("handback_confirmed") == 1
     assert "sUAS level 2" in res.events[0].reason
@@ -206,7 +206,9 @@ def test_service_tick_with_the_suas_alerter():
 _SEVERAL = ("two_suas", "three_suas")  # scripted inside the small-UAS well clear: flown with the shipped default
 
 
-POOL_SCALE = 10.0  # two flights share the machine, each at this clock scale
+POOL_SCALE = 10.0  # the flights share the machine, each at this clock scale
+POOL_WORKERS = 3  # each flight keeps about half a core busy at that scale: three fit on two cores
+SETTLE_S = 30.0  # a flight ends this long after the hand-back once its intruders are past (a flip-flop shows sooner)
 
 
 def _fly_law(job: tuple[str, str]) -> tuple[str, str, str]:
@@ -222,7 +224,7 @@ def _fly_law(job: tuple[str, str]) -> tuple[str, str, str]:
             cfg = config_mod.replace(cfg, resolution={"law": law})
     else:
         cfg = config_mod.replace(CFG, resolution={"law": law, "required_miss_m": 200.0})
-    res = asyncio.run(fly(s, cfg, time_scale=POOL_SCALE))
+    res = asyncio.run(fly(s, cfg, time_scale=POOL_SCALE, settle_s=SETTLE_S))
     try:
         if name in _SEVERAL:
             from daa_service.detection.detector import make_detector
@@ -249,13 +251,13 @@ def _fly_law(job: tuple[str, str]) -> tuple[str, str, str]:
     return law, name, ""
 
 
-@pytest.mark.timeout(480)  # eighteen flights, two at a time (about 150 s)
+@pytest.mark.timeout(480)  # eighteen flights, three at a time (about 80 s)
 def test_every_law_flies_every_scripted_encounter_end_to_end():
     """Each seed law and the baseline on the fake vehicle over loopback: head-on, crossing, overtaking (the
     cylinder, 200 m aim), two and three intruders (the shipped default with that law, and as it ships: sUAS
     alerter, dg through the bands arbiter, vertical escape; each intruder scripted inside the small-UAS well
     clear, each passing outside it): resolved, one take-over and one hand-back, the mission resumed.
-    (perpendicular's head-on and crossing have tests of their own.) Two flights at a time: they are
+    (perpendicular's head-on and crossing have tests of their own.) Three flights at a time: they are
     independent, the suite is serial."""
     from concurrent.futures import ProcessPoolExecutor
 
@@ -269,7 +271,7 @@ def test_every_law_flies_every_scripted_encounter_end_to_end():
     jobs += [(law, name) for law in ("ndi", "adrc", "dg") for name in ("headon", "crossing")]
     jobs += [(law, "overtaking") for law in ("perpendicular", "ndi", "adrc", "dg")]
     assert _unequipped_loses_separation("overtaking")
-    with ProcessPoolExecutor(2) as pool:
+    with ProcessPoolExecutor(POOL_WORKERS) as pool:
         failures = [f"{law} on {name}: {why}" for law, name, why in pool.map(_fly_law, jobs) if why]
     assert not failures, "\n".join(failures)
 

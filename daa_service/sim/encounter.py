@@ -66,10 +66,17 @@ def loopback_config(base: Config, port: int, time_scale: float, keep_links: bool
     return config_mod.replace(base, links=links, service={"time_scale": time_scale})
 
 
+def last_encounter_s(scenario: Scenario) -> float:
+    """When the scenario's last scripted closest approach is due (0 without encounter-form intruders)."""
+    return max((i.encounter_time_s for i in scenario.intruders), default=0.0)
+
+
 async def fly(scenario: Scenario, cfg: Config | None, time_scale: float = 1.0, duration_s: float | None = None,
               hook: Hook | None = None, replay: str | None = None, record: str | None = None,
-              keep_links: bool = False) -> EncounterResult:
-    """Run ``scenario`` for ``duration_s`` (scenario time); ``cfg=None`` flies it unequipped."""
+              keep_links: bool = False, settle_s: float | None = None) -> EncounterResult:
+    """Run ``scenario`` for ``duration_s`` (scenario time); ``cfg=None`` flies it unequipped. With ``settle_s``
+    the flight ends earlier, once the service has handed back, the last scripted intruder is past and the
+    vehicle has flown on unchallenged for ``settle_s`` (a second take-over in that time is still seen)."""
     clock = Clock(time_scale)
     vehicle = FakeVehicle(scenario, "tcpin:127.0.0.1:0", clock, replay=replay, record=record)
     service = None
@@ -82,7 +89,17 @@ async def fly(scenario: Scenario, cfg: Config | None, time_scale: float = 1.0, d
             service = Service(loopback_config(cfg, vehicle.endpoint.bound_port, time_scale, keep_links), clock)
             stask = tg.create_task(service.run(), name="service")
         htask = tg.create_task(hook(vehicle, service, clock), name="hook") if hook else None
-        await clock.sleep(duration)
+        t0 = clock.now()
+        if settle_s is None or service is None:
+            await clock.sleep(duration)
+        else:
+            past = last_encounter_s(scenario)
+            while (t := clock.now() - t0) < duration:
+                ev = service.commander.events
+                back = ev[-1].t_s - t0 if ev and ev[-1].kind == "handback_confirmed" else None
+                if back is not None and t >= past and t - max(back, past) >= settle_s:
+                    break
+                await clock.sleep(1.0)
         if service is not None:
             service.stop()
             await stask
