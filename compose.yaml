@@ -1,15 +1,18 @@
-# daa-service beside an ArduPilot SITL, for machines with Docker (none runs in this project's CI).
-#   SITL_IMAGE=<an ArduCopter SITL image> docker compose up
+# daa-service beside a real ArduCopter SITL, for machines with Docker (none runs in this project's CI).
+#   docker compose up --build          (SITL_DIR: the folder holding the `arducopter` binary, default ../shared/sitl)
+# The SITL image is built here from that local binary (docker/sitl/Dockerfile): no SITL image from outside.
 # The service shares the SITL container's network, so the SITL config's tcp:127.0.0.1:5762 (SERIAL1, a
 # companion port that streams nothing until asked) works unchanged.
 services:
   sitl:
-    image: ${SITL_IMAGE:-ardupilot/ardupilot-sitl:latest}
-    command: >-
-      sim_vehicle.py -v ArduCopter -f quad --no-rebuild --no-mavproxy
-      --custom-location=51.5,-0.1,50,0 -A "--serial1=tcp:5762"
+    build:
+      context: .
+      dockerfile: docker/sitl/Dockerfile
+      additional_contexts:
+        sitl: ${SITL_DIR:-../shared/sitl}
     ports:
       - "127.0.0.1:5760:5760"
+      - "127.0.0.1:5763:5763"
   daa-service:
     build: .
     depends_on:

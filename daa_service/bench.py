@@ -98,6 +98,10 @@ def bench_tick(intruders: int, repeats: int = 200) -> float:
     return (time.process_time() - t0) / repeats * 1000
 
 
+def _ms(seconds: list[float]) -> str:
+    return "/".join(f"{x * 1000:.0f}" for x in seconds)
+
+
 def main(args: argparse.Namespace) -> int:
     if args.what == "alerting":
         result = bench_alerting(args.file, args.conf)
@@ -122,6 +126,21 @@ def main(args: argparse.Namespace) -> int:
                   + ", ".join(f"{n} threats {us:.1f} µs each" for n, us in r["mdp_us_per_threat"].items())
                   + f" (target ≤ {r['mdp_target_us']:g} µs per threat)")
         return 0
+    if args.what == "fidelity":
+        from .sim.fidelity import measure
+
+        r = measure().as_dict()
+        if args.json:
+            print(json.dumps(r))
+        else:
+            print(f"fidelity: the fake vehicle's GUIDED velocity against real ArduCopter SITL on its recorded steps: "
+                  f"RMSE {r['velocity_rmse_mps']:.3f} m/s over {r['samples']} samples, over loopback (target ≤ "
+                  f"{r['velocity_target_mps']} m/s; the fitted model alone {r['model_rmse_mps']:.3f}); mode change "
+                  f"to HEARTBEAT: SITL {_ms(r['sitl_mode_latency_s'])}, fake {_ms(r['fake_mode_latency_s'])} ms "
+                  f"(gap of means {r['mode_latency_gap_s'] * 1000:.0f} ms, target ≤ "
+                  f"{r['mode_latency_target_s'] * 1000:.0f})")
+        return 0 if (r["velocity_rmse_mps"] <= r["velocity_target_mps"]
+                     and r["mode_latency_gap_s"] <= r["mode_latency_target_s"]) else 1
     if args.what == "fuzz":
         from .fuzz import bench_fuzz
 
@@ -174,7 +193,8 @@ def main(args: argparse.Namespace) -> int:
         return 0
     if args.what == "ingest":
         result = bench_ingest(args.frames)
-        result["tick_ms"] = {str(n): round(bench_tick(n), 3) for n in (1, 20, 200)}
+        repeats = 10 if args.quick else 200
+        result["tick_ms"] = {str(n): round(bench_tick(n, repeats), 3) for n in (1, 20, 200)}
         result["target_frames_per_s"] = 20_000
         if args.json:
             print(json.dumps(result))

@@ -356,12 +356,12 @@ def build_parser() -> argparse.ArgumentParser:
     m.set_defaults(func=cmd_mdp)
 
     p = sub.add_parser("bench", help="benchmarks that print numbers")
-    p.add_argument("what", choices=["ingest", "alerting", "tracking", "decide", "flood", "fuzz", "soak"],
+    p.add_argument("what", choices=["ingest", "alerting", "tracking", "decide", "flood", "fuzz", "soak", "fidelity"],
                    help="which benchmark (README lists what each measures)")
     p.add_argument("--law", help=f"decide: the resolution law, one of {_laws()} (default: the configuration's)")
     p.add_argument("file", nargs="?", help="alerting: the .daa file (default: a synthetic 200-intruder file)")
     p.add_argument("--conf", help="alerting: the .conf (default: the DO-365A preset)")
-    p.add_argument("--quick", action="store_true", help="tracking: a small run (for smoke tests)")
+    p.add_argument("--quick", action="store_true", help="tracking, ingest: a small run (for smoke tests)")
     p.add_argument("--frames", type=int, default=200_000,
                    help="ingest: frames in the mixed stream (default 200,000); fuzz: frames (default 1,000,000)")
     p.add_argument("--intruders", type=int, default=500, help="soak: aircraft around (default 500)")

@@ -29,6 +29,24 @@ settings.register_profile("dev", deadline=None, print_blob=True)
 settings.load_profile("ci" if os.environ.get("CI") else "dev")
 
 
+def pytest_collection_modifyitems(config, items):
+    """The real-SITL tests (tests/sitl/, marker ``sitl``) last, so their CPU does not compete with the rest, and
+    skipped, saying why, without a SITL binary."""
+    items.sort(key=lambda item: "sitl" in item.keywords)
+    sitl = [item for item in items if "sitl" in item.keywords]
+    if sitl:
+        import sys
+
+        sys.path.insert(0, str(ROOT / "tests" / "sitl"))
+        import harness
+
+        if harness.binary() is None:
+            skip = pytest.mark.skip(reason="no ArduCopter SITL binary: set DAA_SITL_ARDUCOPTER to it, or place the "
+                                           "shared sitl/ folder beside the project (../shared/sitl/arducopter)")
+            for item in sitl:
+                item.add_marker(skip)
+
+
 async def until(cond, clock, timeout_s):
     """Wait (in the clock's time) for a condition, failing after ``timeout_s``."""
     t0 = clock.now()

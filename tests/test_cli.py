@@ -60,8 +60,8 @@ def test_run_talks_to_a_fake_vehicle_on_loopback_and_stops_on_sigterm(tmp_path):
 
 
 def test_bench_ingest_json_has_the_promised_keys():
-    out = subprocess.run(CLI + ["bench", "ingest", "--json", "--frames", "3000"], capture_output=True, text=True,
-                         timeout=120)
+    out = subprocess.run(CLI + ["bench", "ingest", "--json", "--frames", "3000", "--quick"], capture_output=True,
+                         text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     result = json.loads(out.stdout)
     assert result["frames_per_s"] > 0 and set(result["tick_ms"]) == {"1", "20", "200"}

@@ -64,3 +64,15 @@ def test_fit_recovers_a_good_response_from_a_poor_start(recording):
     assert after < 0.5 * before
     assert after < 0.2
     assert 1.8 < best.max_accel_mps2 < 3.0  # the recorded ramp is ~2.4 m/s²
+
+
+def test_the_fake_vehicle_stays_within_its_stated_error_of_the_real_sitl():
+    """`daa-service bench fidelity`: SITL's recorded GUIDED steps played into the fake vehicle over loopback —
+    its velocity within 0.15 m/s RMSE of SITL's, its mode changes shown as quickly (within 0.2 s)."""
+    from daa_service.sim import fidelity
+
+    r = fidelity.measure(time_scale=10.0)
+    assert r.samples > 500
+    assert r.velocity_rmse_mps <= fidelity.VELOCITY_TARGET_MPS, r
+    assert len(r.fake_mode_latency_s) == len(r.sitl_mode_latency_s) >= 4
+    assert r.latency_gap_s <= fidelity.LATENCY_TARGET_S and max(r.fake_mode_latency_s) < 0.2, r

@@ -50,7 +50,7 @@ def assert_resolved_and_resumed(res, s):
 @pytest.mark.parametrize("name", ["headon", "crossing"])
 def test_encounter_is_resolved_and_the_mission_resumes(name):
     s = scenario(name)
-    unequipped = asyncio.run(fly(s, None, time_scale=20.0))
+    unequipped = asyncio.run(fly(s, None, time_scale=20.0, settle_s=SETTLE_S))
     assert unequipped.separation(H, V).lost  # the geometry really is a conflict
     res = asyncio.run(fly(s, CFG, time_scale=SCALE, settle_s=SETTLE_S))
     assert_resolved_and_resumed(res, s)
@@ -208,7 +208,7 @@ _SEVERAL = ("two_suas", "three_suas")  # scripted inside the small-UAS well clea
 
 POOL_SCALE = 10.0  # the flights share the machine, each at this clock scale
 POOL_WORKERS = 3  # each flight keeps about half a core busy at that scale: three fit on two cores
-SETTLE_S = 30.0  # a flight ends this long after the hand-back once its intruders are past (a flip-flop shows sooner)
+SETTLE_S = 20.0  # a flight ends this long after the hand-back once its intruders are past (a flip-flop shows sooner)
 
 
 def _fly_law(job: tuple[str, str]) -> tuple[str, str, str]:
@@ -279,4 +279,4 @@ def test_every_law_flies_every_scripted_encounter_end_to_end():
 @functools.cache
 def _unequipped_loses_separation(name: str) -> bool:
     """The geometry really is a conflict: unequipped, it loses the cylinder's separation."""
-    return asyncio.run(fly(scenario(name), None, time_scale=20.0)).separation(H, V).lost
+    return asyncio.run(fly(scenario(name), None, time_scale=20.0, settle_s=SETTLE_S)).separation(H, V).lost

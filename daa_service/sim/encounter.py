@@ -75,8 +75,8 @@ async def fly(scenario: Scenario, cfg: Config | None, time_scale: float = 1.0, d
               hook: Hook | None = None, replay: str | None = None, record: str | None = None,
               keep_links: bool = False, settle_s: float | None = None) -> EncounterResult:
     """Run ``scenario`` for ``duration_s`` (scenario time); ``cfg=None`` flies it unequipped. With ``settle_s``
-    the flight ends earlier, once the service has handed back, the last scripted intruder is past and the
-    vehicle has flown on unchallenged for ``settle_s`` (a second take-over in that time is still seen)."""
+    the flight ends earlier, once the service has handed back (unequipped: at once), the last scripted intruder
+    is past and the vehicle has flown on unchallenged for ``settle_s`` (a second take-over then is still seen)."""
     clock = Clock(time_scale)
     vehicle = FakeVehicle(scenario, "tcpin:127.0.0.1:0", clock, replay=replay, record=record)
     service = None
@@ -90,13 +90,17 @@ async def fly(scenario: Scenario, cfg: Config | None, time_scale: float = 1.0, d
             stask = tg.create_task(service.run(), name="service")
         htask = tg.create_task(hook(vehicle, service, clock), name="hook") if hook else None
         t0 = clock.now()
-        if settle_s is None or service is None:
+        if settle_s is None:
             await clock.sleep(duration)
         else:
             past = last_encounter_s(scenario)
             while (t := clock.now() - t0) < duration:
-                ev = service.commander.events
-                back = ev[-1].t_s - t0 if ev and ev[-1].kind == "handback_confirmed" else None
+                if service is None:  # unequipped: nothing to hand back
+                    back = 0.0
+                else:  # handed back (and, to AUTO, confirmed), and not in control since
+                    c = service.commander
+                    back = next((e.t_s - t0 for e in reversed(c.events) if e.kind.startswith("handback")), None)
+                    back = None if c.in_control else back
                 if back is not None and t >= past and t - max(back, past) >= settle_s:
                     break
                 await clock.sleep(1.0)

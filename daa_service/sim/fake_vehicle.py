@@ -76,6 +76,7 @@ class FakeVehicle:
         self.trace: list[TraceRow] = []
         self.commands_seen: list[tuple[float, str]] = []
         self.setpoints_received = 0
+        self._announced_mode: str | None = None
         self.collisions_received: list = []
         self._replay_frames = list(self._load_replay(replay)) if replay else []
         self.replaying = bool(self._replay_frames)
@@ -133,6 +134,7 @@ class FakeVehicle:
             self._setpoint(msg)
         elif kind == "COLLISION":
             self.collisions_received.append((self.t, msg))  # ArduPilot routes these on to its GCS
+        self._announce_mode()
 
     def _command(self, msg) -> None:
         c, src, comp = msg.command, msg.get_srcSystem(), msg.get_srcComponent()
@@ -157,6 +159,8 @@ class FakeVehicle:
             self.commands_seen.append((self.t, f"DO_SET_MODE {mode_name(int(msg.param2))} from {src}/{comp}"))
             if not self.copter.set_mode(mode_name(int(msg.param2)), "DO_SET_MODE"):
                 result = D.MAV_RESULT_DENIED
+            else:
+                self._announced_mode = None  # ArduCopter's HEARTBEAT follows the ACK, even for the same mode
         elif c == D.MAV_CMD_COMPONENT_ARM_DISARM:
             self._leave_replay()
             if not self.copter.arm(msg.param1 >= 0.5, force=msg.param2 == 21196):
@@ -241,6 +245,7 @@ class FakeVehicle:
             while simulated + step <= t + 1e-9:
                 simulated += step
                 self._integrate(simulated, step)
+            self._announce_mode()  # a mode the vehicle changed itself (GUIDED take-off done, mission end…)
             if self.trace == [] or t - self.trace[-1].t_s >= 0.1 - 1e-9:
                 self.trace.append(TraceRow(t, self.loop.state.pos.copy(), self.loop.state.vel.copy(), self.mode,
                                            self.traffic.positions()))
@@ -332,8 +337,18 @@ class FakeVehicle:
         ticker = Ticker(self.clock, 1.0)
         while True:
             if not self.replaying:
-                self._send(self._heartbeat_msg())
+                self._send_heartbeat()
             await ticker.wait()
+
+    def _send_heartbeat(self) -> None:
+        self._announced_mode = self.mode
+        self._send(self._heartbeat_msg())
+
+    def _announce_mode(self) -> None:
+        """ArduCopter sends a HEARTBEAT as soon as its mode changes (its recordings show the new mode a few
+        milliseconds after the COMMAND_ACK), not only at its 1 Hz rate."""
+        if not self.replaying and self.mode != self._announced_mode:
+            self._send_heartbeat()
 
     async def _telemetry(self) -> None:
         ticker = Ticker(self.clock, PHYSICS_HZ)

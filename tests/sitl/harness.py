@@ -31,7 +31,6 @@ from pymavlink import mavutil  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
-SHARED_BINARY = ROOT.parent / "shared" / "sitl" / "arducopter"
 PARAMS = HERE / "params"  # copter.parm (ArduPilot's SITL defaults) and ours, in that order
 
 MODES = {"STABILIZE": 0, "ALT_HOLD": 2, "AUTO": 3, "GUIDED": 4, "LOITER": 5, "RTL": 6, "LAND": 9, "BRAKE": 17,
@@ -43,11 +42,13 @@ EARTH_R = 6_378_137.0
 
 
 def binary() -> Path | None:
-    """The ArduCopter SITL binary: ``$DAA_SITL_ARDUCOPTER``, else the one beside the project, else None."""
+    """The ArduCopter SITL binary: ``$DAA_SITL_ARDUCOPTER``, else ``shared/sitl/arducopter`` beside the project
+    (or beside a folder above it), else None."""
     env = os.environ.get("DAA_SITL_ARDUCOPTER")
     if env:
-        return Path(env)
-    return SHARED_BINARY if SHARED_BINARY.exists() else None
+        return Path(env) if Path(env).is_file() else None
+    return next((p / "shared" / "sitl" / "arducopter" for p in ROOT.parents
+                 if (p / "shared" / "sitl" / "arducopter").is_file()), None)
 
 
 def speedup() -> float:
@@ -218,6 +219,7 @@ class GroundStation:
         self.mission_requests: deque = deque(maxlen=50)
         self.params: dict[str, float] = {}
         self.mission: list = []
+        self.throttle_mid = False
         self._cv = threading.Condition()
         self.link = Mav(sitl.gcs_port, GCS_SYSID, 190)
         self.link.handlers.append(self._on)
@@ -269,11 +271,19 @@ class GroundStation:
             self._cv.notify_all()
 
     def _heartbeats(self) -> None:
-        while not self._hb_stop.wait(0.5):
+        """A heartbeat about every second of SITL time, and once airborne the pilot's throttle stick held at mid:
+        in LOITER the stick commands the climb rate, and SITL's own RC input leaves it at the bottom (arming
+        needs it there; in the air it is a descent to the ground). Refreshed well within RC_OVERRIDE_TIME (3 s)."""
+        n = 0
+        while not self._hb_stop.wait(0.2 / self.sitl.speedup):
             try:
-                self.link.send("heartbeat", 6, 8, 0, 0, 0)  # MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID
+                if n % 5 == 0:
+                    self.link.send("heartbeat", 6, 8, 0, 0, 0)  # MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID
+                if self.throttle_mid:
+                    self.link.send("rc_channels_override", 1, 1, 0, 0, 1500, 0, 0, 0, 0, 0)  # 0: not overridden
             except OSError:
                 return
+            n += 1
 
     # -- waiting on SITL time ---------------------------------------------------------------------------------
     def wait(self, cond, timeout_s: float, what: str, wall: bool = False) -> None:
@@ -327,6 +337,7 @@ class GroundStation:
                 self.sleep(2.0)
         self.wait(lambda: self.armed, 10, "arming")
         self.command(22, 0, 0, 0, 0, 0, 0, alt_m)  # MAV_CMD_NAV_TAKEOFF
+        self.throttle_mid = True
         self.wait(lambda: self.rec.track and self.rec.track[-1].alt_rel_m > alt_m - 1.5, 120, f"take-off to {alt_m} m")
 
     def upload_mission(self, waypoints: list[tuple[float, float, float]], speed_mps: float | None = None) -> None:
@@ -356,6 +367,17 @@ class GroundStation:
         result = next(a[1] for a in self.acks if a[0] == "MISSION_ACK")
         if result != 0:
             raise SitlError(f"mission refused: MISSION_ACK {result}")
+
+    def steady(self, seconds: float = 3.0) -> bool:
+        """Cruising on a straight line for ``seconds``: speed above 9 m/s and its course within 2°, so that an
+        encounter placed on that line is the one scripted (an accelerating or turning vehicle misplaces it)."""
+        with self._cv:
+            recent = [s for s in self.rec.track[-int(20 * seconds):] if s.t_s >= self.t_s - seconds]
+        if not recent or recent[0].t_s > self.t_s - seconds + 0.5:
+            return False
+        speeds = [math.hypot(s.vn_mps, s.ve_mps) for s in recent]
+        courses = np.unwrap([math.atan2(s.ve_mps, s.vn_mps) for s in recent])
+        return min(speeds) > 9.0 and float(np.ptp(courses)) < math.radians(2.0)
 
     def now_state(self) -> Sample:
         with self._cv:
@@ -630,8 +652,7 @@ def fly_encounter(gcs: GroundStation, injector: Injector, tap: Tap, name: str, i
                   after_s: float = 15.0, timeout_s: float = 300.0, during=None) -> Outcome:
     """From steady AUTO flight, play ``intruders`` and wait until they are past and the mission flies again.
     ``during(t_past_s)``, if given, runs once the intruders are placed (a fault injected mid-encounter)."""
-    gcs.wait(lambda: gcs.mode == "AUTO" and math.hypot(gcs.now_state().vn_mps, gcs.now_state().ve_mps) > 8.0,
-             120, "steady AUTO flight")
+    gcs.wait(lambda: gcs.mode == "AUTO" and gcs.steady(), 180, "steady AUTO flight")
     t0 = gcs.t_s
     start = gcs.now_state()
     n_modes, n_coll = len(gcs.rec.modes), len(gcs.rec.collisions)

@@ -10,13 +10,15 @@ SITL takes about half a core and the service most of one.)
 from __future__ import annotations
 
 import os
+import sys
 import threading
 from pathlib import Path
 
 import pytest
 
-import encounters as enc
-import harness as h
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import encounters as enc  # noqa: E402
+import harness as h  # noqa: E402
 
 pytestmark = [pytest.mark.sitl, pytest.mark.timeout(900)]
 
