@@ -33,9 +33,11 @@ ENCOUNTERS: dict[str, list[h.Intruder]] = {
 class Flight:
     """A SITL, its ground station and injector, the service under test, airborne in AUTO on ``MISSION``."""
 
-    def __init__(self, exe, instance: int, speedup_k: float, service_config: str) -> None:
+    def __init__(self, exe, instance: int, speedup_k: float, service_config: str, reboot_first: bool = False):
         self.sitl = h.Sitl(exe, instance, speedup_k)
         self.config = service_config
+        self.reboot_first = reboot_first
+        self.reboot: dict | None = None
         self.gcs = self.injector = self.service = self.tap = None
 
     def __enter__(self) -> "Flight":
@@ -45,6 +47,8 @@ class Flight:
             self.injector = h.Injector(self.sitl, self.gcs)
             self.tap = h.Tap(self.sitl.companion_port, self.gcs)
             self.service = h.ServiceProcess(self.sitl, self.service_config())
+            if self.reboot_first:
+                self.reboot = self._reboot()
             self.gcs.take_off(ALT_M)
             self.gcs.upload_mission(MISSION)
             self.gcs.set_mode("AUTO")
@@ -60,6 +64,19 @@ class Flight:
                                            reconnect_initial_s=0.2)
         cfg.setdefault("service", {}).update(time_scale=self.sitl.speedup, vehicle_id=f"sitl{self.sitl.instance}")
         return h.toml(cfg)
+
+    def _streams_asked(self, after_s: float) -> int:
+        return sum(m.command == 511 for _, m in self.tap.of_type("COMMAND_LONG", after_s))  # SET_MESSAGE_INTERVAL
+
+    def _reboot(self) -> dict:
+        """The autopilot reboots on the ground while the service runs: the service must find it again and ask
+        for its streams anew (a rebooted ArduPilot streams nothing on the companion port)."""
+        gcs = self.gcs
+        gcs.wait(lambda: self._streams_asked(0.0) > 0, 60, "the service to ask for its streams")
+        connections = self.tap.connections
+        t = gcs.reboot(others=(self.injector.link,))
+        gcs.wait(lambda: self._streams_asked(t) > 0, 60, "the service to ask again after the reboot")
+        return {"t_s": t, "reconnected": self.tap.connections > connections, "asked_again": self._streams_asked(t)}
 
     def fly(self, name: str, **kw) -> h.Outcome:
         return h.fly_encounter(self.gcs, self.injector, self.tap, name, ENCOUNTERS[name], **kw)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 import os
+import select
 import shutil
 import signal
 import socket
@@ -52,7 +53,7 @@ def binary() -> Path | None:
 
 
 def speedup() -> float:
-    return float(os.environ.get("DAA_SITL_SPEEDUP", "5"))
+    return float(os.environ.get("DAA_SITL_SPEEDUP", "10"))
 
 
 class SitlError(AssertionError):
@@ -161,40 +162,55 @@ class Record:
 
 
 class Mav:
-    """A pymavlink TCP client with a reader thread; ``send`` from any thread."""
+    """A pymavlink TCP client with a reader thread; ``send`` from any thread; ``reconnect`` after a reboot."""
 
     def __init__(self, port: int, sysid: int, compid: int) -> None:
-        deadline = time.monotonic() + 20
+        self.port, self.sysid, self.compid = port, sysid, compid
+        self._lock = threading.Lock()
+        self.handlers = []
+        self._connect()
+
+    def _connect(self, wall_s: float = 20.0) -> None:
+        deadline = time.monotonic() + wall_s
         while True:
             try:
-                self.conn = mavutil.mavlink_connection(f"tcp:127.0.0.1:{port}", source_system=sysid,
-                                                       source_component=compid, autoreconnect=False)
+                conn = mavutil.mavlink_connection(f"tcp:127.0.0.1:{self.port}", source_system=self.sysid,
+                                                  source_component=self.compid, autoreconnect=False)
                 break
             except OSError:
                 if time.monotonic() > deadline:
                     raise
                 time.sleep(0.2)
-        self.mav = self.conn.mav
-        self._lock = threading.Lock()
+        with self._lock:
+            self.conn, self.mav = conn, conn.mav
         self._stop = threading.Event()
-        self.handlers = []
-        self._thread = threading.Thread(target=self._read, daemon=True, name=f"mav:{port}")
+        self._thread = threading.Thread(target=self._read, args=(conn, self._stop), daemon=True,
+                                        name=f"mav:{self.port}")
         self._thread.start()
 
     def send(self, name: str, *args) -> None:
         with self._lock:
             getattr(self.mav, name + "_send")(*args)
 
-    def _read(self) -> None:
-        while not self._stop.is_set():
+    def _read(self, conn, stop: threading.Event) -> None:
+        """Until stopped or the peer closes (pymavlink's TCP reader without autoreconnect would spin on it)."""
+        sock = conn.port
+        while not stop.is_set():
             try:
-                msg = self.conn.recv_match(blocking=True, timeout=0.2)
-            except (OSError, ConnectionError):
+                if not select.select([sock], [], [], 0.2)[0]:
+                    continue
+                if sock.recv(1, socket.MSG_PEEK) == b"":
+                    return
+                while (msg := conn.recv_match(blocking=False)) is not None:
+                    if msg.get_type() != "BAD_DATA":
+                        for h in self.handlers:
+                            h(msg)
+            except (OSError, ConnectionError, ValueError):
                 return
-            if msg is None or msg.get_type() == "BAD_DATA":
-                continue
-            for h in self.handlers:
-                h(msg)
+
+    def reconnect(self) -> None:
+        self.close()
+        self._connect()
 
     def close(self) -> None:
         self._stop.set()
@@ -209,7 +225,8 @@ class GroundStation:
         self.sitl = sitl
         self.home = Sitl.HOME[:2]
         self.rec = Record()
-        self.t_s = 0.0  # the SITL's clock, from the last time_boot_ms seen
+        self.t_s = 0.0  # the SITL's clock, from the last time_boot_ms seen (continued across a reboot)
+        self._epoch = 0.0
         self.mode = ""
         self.armed = False
         self.ekf_flags = 0
@@ -226,9 +243,26 @@ class GroundStation:
         self._hb = threading.Thread(target=self._heartbeats, daemon=True, name="gcs-heartbeat")
         self._hb_stop = threading.Event()
         self._hb.start()
+        self._hello()
+
+    def _hello(self) -> None:
         self.wait(lambda: self.mode != "", 30, "a heartbeat", wall=True)
         for msg_id, hz in ((33, 10), (24, 2), (193, 2), (42, 2)):  # GLOBAL_POSITION_INT, GPS_RAW, EKF, MISSION_CURRENT
             self.command(511, msg_id, 1e6 / hz, ack=False)
+
+    def reboot(self, others: tuple["Mav", ...] = ()) -> float:
+        """Reboot the (disarmed) autopilot: MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN. SITL re-executes itself, its TCP
+        ports close and reopen; the ground station (and ``others``) reconnect. Returns the SITL time it began."""
+        t = self.t_s
+        self.command(246, 1, ack=False)
+        self.wait(lambda: not self.link._thread.is_alive(), 20, "the link to drop on the reboot", wall=True)
+        with self._cv:
+            self._epoch, self.mode, self.ekf_flags, self.gps_fix = self.t_s, "", 0, 0
+        self.link.reconnect()
+        for other in others:
+            other.reconnect()
+        self._hello()
+        return t
 
     # -- receiving -------------------------------------------------------------------------------------------
     def _on(self, msg) -> None:
@@ -237,7 +271,7 @@ class GroundStation:
             return
         with self._cv:
             if hasattr(msg, "time_boot_ms"):
-                self.t_s = max(self.t_s, msg.time_boot_ms / 1000.0)
+                self.t_s = max(self.t_s, self._epoch + msg.time_boot_ms / 1000.0)
             if kind == "HEARTBEAT" and msg.get_srcComponent() == 1:
                 mode = MODE_NAMES.get(msg.custom_mode, str(msg.custom_mode))
                 if mode != self.mode:
@@ -246,7 +280,7 @@ class GroundStation:
                 self.armed = bool(msg.base_mode & 128)
             elif kind == "GLOBAL_POSITION_INT" and msg.lat != 0:
                 n, e = _ned(self.home, msg.lat * 1e-7, msg.lon * 1e-7)
-                self.rec.track.append(Sample(msg.time_boot_ms / 1000.0, n, e, msg.relative_alt / 1000.0,
+                self.rec.track.append(Sample(self._epoch + msg.time_boot_ms / 1000.0, n, e, msg.relative_alt / 1000.0,
                                              msg.vx / 100.0, msg.vy / 100.0, msg.vz / 100.0))
             elif kind == "EKF_STATUS_REPORT":
                 self.ekf_flags = msg.flags

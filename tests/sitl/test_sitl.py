@@ -9,7 +9,6 @@ SITL takes about half a core and the service most of one.)
 
 from __future__ import annotations
 
-import os
 import sys
 import threading
 from pathlib import Path
@@ -26,7 +25,7 @@ ROOT = Path(__file__).resolve().parents[2]
 CONFIGS = {"arducopter-sitl": (ROOT / "configs" / "arducopter-sitl.toml").read_text()}
 PLANS = {"arducopter-sitl": list(enc.ENCOUNTERS) + list(enc.FAULTS)}
 WELL_CLEAR = {"crossing-left", "crossing-right", "oblique"}  # the ones whose geometry lets a 10 m/s drone keep it
-SPEEDUP = float(os.environ.get("DAA_SITL_SPEEDUP", "10"))
+SPEEDUP = h.speedup()
 
 
 class Campaign(threading.Thread):
@@ -41,11 +40,13 @@ class Campaign(threading.Thread):
         self.finished = threading.Event()
         self.service_log = ""
         self.service_rc: int | None = None
+        self.reboot: dict | None = None
 
     def run(self) -> None:
         error: BaseException | None = None
         try:
-            with enc.Flight(h.binary(), self.instance, SPEEDUP, CONFIGS[self.config]) as flight:
+            with enc.Flight(h.binary(), self.instance, SPEEDUP, CONFIGS[self.config], reboot_first=True) as flight:
+                self.reboot = flight.reboot
                 for name in PLANS[self.config]:
                     try:
                         self.results[name] = enc.FAULTS[name](flight) if name in enc.FAULTS else flight.fly(name)
@@ -124,6 +125,15 @@ def test_the_pilots_loiter_mid_avoidance_is_never_fought(campaigns):
     assert modes == ["GUIDED", "LOITER", "AUTO"], modes
     assert f.setpoints_after_fault == 0 and f.mode_requests_after_fault == 0, (f.setpoints_after_fault,
                                                                                f.mode_requests_after_fault)
+
+
+def test_an_autopilot_reboot_is_followed_and_the_streams_asked_for_again(campaigns):
+    """Before take-off the SITL reboots (MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN) under the running service: it
+    reconnects and asks for its streams again; the flight then goes on (every encounter above)."""
+    c = campaigns["arducopter-sitl"]
+    c.ready[next(iter(c.ready))].wait(1200)
+    assert c.reboot is not None, c.results
+    assert c.reboot["reconnected"] and c.reboot["asked_again"] > 0, c.reboot
 
 
 def test_the_service_ran_clean_and_stopped_on_sigterm(campaigns):
