@@ -38,6 +38,7 @@ class Flight:
         self.config = service_config
         self.reboot_first = reboot_first
         self.reboot: dict | None = None
+        self.unasked: dict[str, int] = {}
         self.gcs = self.injector = self.service = self.tap = None
 
     def __enter__(self) -> "Flight":
@@ -46,6 +47,7 @@ class Flight:
             self.gcs = h.GroundStation(self.sitl)
             self.injector = h.Injector(self.sitl, self.gcs)
             self.tap = h.Tap(self.sitl.companion_port, self.gcs)
+            self.unasked = self._quiet_probe()
             self.service = h.ServiceProcess(self.sitl, self.service_config())
             if self.reboot_first:
                 self.reboot = self._reboot()
@@ -65,6 +67,19 @@ class Flight:
         cfg.setdefault("service", {}).update(time_scale=self.sitl.speedup, vehicle_id=f"sitl{self.sitl.instance}")
         return h.toml(cfg)
 
+    def _quiet_probe(self, seconds: float = 10.0) -> dict[str, int]:
+        """What the companion port sends a client that has asked for nothing, over ``seconds`` of SITL time."""
+        import collections
+        import socket
+
+        sock = socket.create_connection(("127.0.0.1", self.tap.port))
+        self.gcs.wait(lambda: self.tap.connections > 0, 10, "the probe's connection", wall=True)
+        t0 = self.gcs.t_s
+        self.gcs.sleep(seconds)
+        counts = collections.Counter(k for t, k in list(self.tap.received) if t >= t0)
+        sock.close()
+        return dict(counts)
+
     def _streams_asked(self, after_s: float) -> int:
         return sum(m.command == 511 for _, m in self.tap.of_type("COMMAND_LONG", after_s))  # SET_MESSAGE_INTERVAL
 
@@ -73,10 +88,13 @@ class Flight:
         for its streams anew (a rebooted ArduPilot streams nothing on the companion port)."""
         gcs = self.gcs
         gcs.wait(lambda: self._streams_asked(0.0) > 0, 60, "the service to ask for its streams")
+
         connections = self.tap.connections
         t = gcs.reboot(others=(self.injector.link,))
         gcs.wait(lambda: self._streams_asked(t) > 0, 60, "the service to ask again after the reboot")
-        return {"t_s": t, "reconnected": self.tap.connections > connections, "asked_again": self._streams_asked(t)}
+        # (the SITL process re-executes: the ground station's link drops, the companion port's need not)
+        return {"t_s": t, "boot_s_after": gcs.first_boot_s, "asked_again": self._streams_asked(t),
+                "service_reconnected": self.tap.connections > connections}
 
     def fly(self, name: str, **kw) -> h.Outcome:
         return h.fly_encounter(self.gcs, self.injector, self.tap, name, ENCOUNTERS[name], **kw)

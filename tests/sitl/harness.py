@@ -227,6 +227,7 @@ class GroundStation:
         self.rec = Record()
         self.t_s = 0.0  # the SITL's clock, from the last time_boot_ms seen (continued across a reboot)
         self._epoch = 0.0
+        self.first_boot_s: float | None = None  # the first time_boot_ms on this connection
         self.mode = ""
         self.armed = False
         self.ekf_flags = 0
@@ -258,10 +259,12 @@ class GroundStation:
         self.wait(lambda: not self.link._thread.is_alive(), 20, "the link to drop on the reboot", wall=True)
         with self._cv:
             self._epoch, self.mode, self.ekf_flags, self.gps_fix = self.t_s, "", 0, 0
+            self.first_boot_s = None
         self.link.reconnect()
         for other in others:
             other.reconnect()
         self._hello()
+        self.wait(lambda: self.first_boot_s is not None, 30, "the rebooted clock", wall=True)
         return t
 
     # -- receiving -------------------------------------------------------------------------------------------
@@ -271,6 +274,8 @@ class GroundStation:
             return
         with self._cv:
             if hasattr(msg, "time_boot_ms"):
+                if self.first_boot_s is None:
+                    self.first_boot_s = msg.time_boot_ms / 1000.0
                 self.t_s = max(self.t_s, self._epoch + msg.time_boot_ms / 1000.0)
             if kind == "HEARTBEAT" and msg.get_srcComponent() == 1:
                 mode = MODE_NAMES.get(msg.custom_mode, str(msg.custom_mode))
@@ -520,6 +525,7 @@ class Tap:
     def __init__(self, upstream_port: int, gcs: GroundStation) -> None:
         self.upstream_port, self.gcs = upstream_port, gcs
         self.sent: list[tuple[float, object]] = []  # (SITL t, message) from the service
+        self.received: list[tuple[float, str]] = []  # (SITL t, message type) from the SITL to the service
         self._server = socket.create_server(("127.0.0.1", 0))
         self.port = self._server.getsockname()[1]
         self._open = threading.Event()
@@ -546,17 +552,22 @@ class Tap:
             with self._lock:
                 self._socks += [client, upstream]
                 self.connections += 1
-            parser = mavutil.mavlink.MAVLink(None)
-            parser.robust_parsing = True
-            threading.Thread(target=self._pump, args=(client, upstream, parser), daemon=True).start()
-            threading.Thread(target=self._pump, args=(upstream, client, None), daemon=True).start()
+            threading.Thread(target=self._pump, args=(client, upstream, self._parser(), self.sent, False),
+                             daemon=True).start()
+            threading.Thread(target=self._pump, args=(upstream, client, self._parser(), self.received, True),
+                             daemon=True).start()
 
-    def _pump(self, src: socket.socket, dst: socket.socket, parser) -> None:
+    @staticmethod
+    def _parser():
+        parser = mavutil.mavlink.MAVLink(None)
+        parser.robust_parsing = True
+        return parser
+
+    def _pump(self, src: socket.socket, dst: socket.socket, parser, into: list, kinds_only: bool) -> None:
         try:
             while data := src.recv(65536):
-                if parser is not None:
-                    for msg in parser.parse_buffer(data) or []:
-                        self.sent.append((self.gcs.t_s, msg))
+                for msg in parser.parse_buffer(data) or []:
+                    into.append((self.gcs.t_s, msg.get_type() if kinds_only else msg))
                 dst.sendall(data)
         except OSError:
             pass
@@ -579,6 +590,10 @@ class Tap:
 
     def restore(self) -> None:
         self._open.set()
+
+    def rate_hz(self, kind: str, t0_s: float, t1_s: float) -> float:
+        """How often the SITL sent ``kind`` to the service in [t0, t1) of its time."""
+        return sum(1 for t, k in list(self.received) if k == kind and t0_s <= t < t1_s) / (t1_s - t0_s)
 
     def of_type(self, kind: str, after_s: float = -math.inf) -> list[tuple[float, object]]:
         return [(t, m) for t, m in list(self.sent) if t >= after_s and m.get_type() == kind]

@@ -41,17 +41,26 @@ class Campaign(threading.Thread):
         self.service_log = ""
         self.service_rc: int | None = None
         self.reboot: dict | None = None
+        self.rates: dict[str, float] = {}
+        self.unasked: dict[str, int] = {}
 
     def run(self) -> None:
         error: BaseException | None = None
         try:
             with enc.Flight(h.binary(), self.instance, SPEEDUP, CONFIGS[self.config], reboot_first=True) as flight:
-                self.reboot = flight.reboot
+                self.reboot, self.unasked = flight.reboot, flight.unasked
                 for name in PLANS[self.config]:
                     try:
                         self.results[name] = enc.FAULTS[name](flight) if name in enc.FAULTS else flight.fly(name)
                     except h.SitlError as exc:
                         self.results[name] = exc
+                    if name == "head-on" and not isinstance(self.results[name], BaseException):
+                        # the streams over the AUTO cruise before the take-over (in GUIDED ArduCopter sends no
+                        # POSITION_TARGET_GLOBAL_INT: there is no waypoint)
+                        out = self.results[name]
+                        t1 = out.t0_s + (out.first("GUIDED") or 0.0)
+                        self.rates = {k: flight.tap.rate_hz(k, out.t0_s + 2.0, t1) for k in (
+                            "GLOBAL_POSITION_INT", "LOCAL_POSITION_NED", "ATTITUDE", "POSITION_TARGET_GLOBAL_INT")}
                     self.ready[name].set()
                 self.service_rc = flight.service.stop()
                 self.service_log = flight.service.log()
@@ -128,12 +137,33 @@ def test_the_pilots_loiter_mid_avoidance_is_never_fought(campaigns):
 
 
 def test_an_autopilot_reboot_is_followed_and_the_streams_asked_for_again(campaigns):
-    """Before take-off the SITL reboots (MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN) under the running service: it
-    reconnects and asks for its streams again; the flight then goes on (every encounter above)."""
+    """Before take-off the SITL reboots (MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN) under the running service: it sees
+    the autopilot's clock start again and asks for its streams anew (a rebooted ArduPilot streams nothing on
+    the companion port); the flight then goes on (every encounter above)."""
     c = campaigns["arducopter-sitl"]
     c.ready[next(iter(c.ready))].wait(1200)
     assert c.reboot is not None, c.results
-    assert c.reboot["reconnected"] and c.reboot["asked_again"] > 0, c.reboot
+    assert c.reboot["boot_s_after"] < 10.0, c.reboot  # it did reboot: its clock started again
+    assert c.reboot["asked_again"] > 0, c.reboot
+
+
+def test_the_companion_port_streams_nothing_until_asked_then_at_the_rates_asked(campaigns):
+    """What the fake vehicle imitates (``quiet_until_asked``, SET_MESSAGE_INTERVAL honoured), on the real port:
+    a client that asked for nothing gets heartbeats only; in AUTO cruise, each stream comes at the rate the
+    service asked for (the shipped [mavlink] rates) within 15 %."""
+    from daa_service.config import Config
+
+    c = campaigns["arducopter-sitl"]
+    c.ready["head-on"].wait(1200)
+    # 10 s of SITL time to a client that asked for nothing: heartbeats at 1 Hz, one-off notices at most
+    streamed = {k: n for k, n in c.unasked.items() if k not in ("HEARTBEAT", "TIMESYNC") and n > 2}
+    assert c.unasked.get("HEARTBEAT", 0) >= 8 and not streamed, c.unasked
+    out = c.results["head-on"]
+    m = Config().mavlink
+    for kind, hz in (("GLOBAL_POSITION_INT", m.position_rate_hz), ("LOCAL_POSITION_NED", m.position_rate_hz),
+                     ("ATTITUDE", m.attitude_rate_hz), ("POSITION_TARGET_GLOBAL_INT", m.target_rate_hz)):
+        got = c.rates[kind]
+        assert abs(got - hz) <= 0.15 * hz, f"{kind}: {got:.2f} Hz, asked {hz:g} Hz ({out.name})"
 
 
 def test_the_service_ran_clean_and_stopped_on_sigterm(campaigns):
