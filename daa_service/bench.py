@@ -138,7 +138,9 @@ def main(args: argparse.Namespace) -> int:
                   f"{r['velocity_target_mps']} m/s; the fitted model alone {r['model_rmse_mps']:.3f}); mode change "
                   f"to HEARTBEAT: SITL {_ms(r['sitl_mode_latency_s'])}, fake {_ms(r['fake_mode_latency_s'])} ms "
                   f"(gap of means {r['mode_latency_gap_s'] * 1000:.0f} ms, target ≤ "
-                  f"{r['mode_latency_target_s'] * 1000:.0f})")
+                  f"{r['mode_latency_target_s'] * 1000:.0f}); AUTO, GUIDED spell, AUTO again: RMSE "
+                  f"{r['auto_handover_rmse_mps']:.2f} m/s, {r['auto_resumed_rmse_mps']:.2f} on the resumed leg "
+                  f"(no target yet: the fake's AUTO lacks ArduCopter's S-curves)")
         return 0 if (r["velocity_rmse_mps"] <= r["velocity_target_mps"]
                      and r["mode_latency_gap_s"] <= r["mode_latency_target_s"]) else 1
     if args.what == "fuzz":

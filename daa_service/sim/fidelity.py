@@ -8,7 +8,9 @@ ours speaking as that companion), and what the fake reports is compared with wha
 - GUIDED velocity response: the velocity setpoints of ``arducopter_guided_velocity.tlog``; RMSE of the fake's
   LOCAL_POSITION_NED velocity against SITL's, at SITL's sample times, from the first setpoint on;
 - mode-change latency: each DO_SET_MODE of ``arducopter_handover.tlog`` to the first HEARTBEAT that shows the
-  new mode, for SITL (from the recording) and for the fake (the same requests).
+  new mode, for SITL (from the recording) and for the fake (the same requests);
+- AUTO and its resumption: that recording's whole companion sequence (AUTO to a waypoint, a GUIDED spell, AUTO
+  again) from the same place; velocity RMSE over it and over the resumed leg (measured, no target yet).
 
 The fitted model alone (``sim.fit.residual``, no sockets) is printed beside it for reference.
 """
@@ -46,6 +48,11 @@ class Fidelity:
     samples: int
     sitl_mode_latency_s: tuple[float, ...]
     fake_mode_latency_s: tuple[float, ...]
+    # The handover sequence (AUTO, GUIDED spell, AUTO again): measured, no target yet — the fake's AUTO flies at
+    # the waypoint with the GUIDED response; ArduCopter's follows the leg with jerk-limited S-curves (slower to
+    # speed up, and holding the leg's gentle descent)
+    auto_rmse_mps: float = math.nan
+    auto_resumed_rmse_mps: float = math.nan
 
     @property
     def latency_gap_s(self) -> float:
@@ -61,6 +68,8 @@ class Fidelity:
             "fake_mode_latency_s": [round(x, 4) for x in self.fake_mode_latency_s],
             "mode_latency_gap_s": round(self.latency_gap_s, 4),
             "mode_latency_target_s": LATENCY_TARGET_S,
+            "auto_handover_rmse_mps": round(self.auto_rmse_mps, 4),
+            "auto_resumed_rmse_mps": round(self.auto_resumed_rmse_mps, 4),
         }
 
 
@@ -108,9 +117,12 @@ class _Companion:
         self.endpoint.send(msg)
 
 
-async def _with_fake(vehicle: sc.VehicleSpec, time_scale: float, play) -> None:
+async def _with_fake(vehicle: sc.VehicleSpec, time_scale: float, play, start_ned: np.ndarray | None = None) -> None:
     clock = Clock(time_scale)
     fake = FakeVehicle(sc.Scenario("fidelity", 1e6, vehicle), "tcpin:127.0.0.1:0", clock)
+    if start_ned is not None:  # where the recording's vehicle was (a scenario starts over home)
+        fake.copter.loop.state.pos = np.array(start_ned, dtype=float)
+        fake.copter.hold_at = fake.copter.loop.state.pos.copy()
     async with asyncio.TaskGroup() as tg:
         ftask = tg.create_task(fake.run(), name="fake-vehicle")
         await fake.endpoint.ready.wait()
@@ -189,6 +201,65 @@ async def _mode_latency(time_scale: float) -> list[float]:
     return out
 
 
+async def _auto_resume(time_scale: float) -> tuple[float, float, int]:
+    """The handover recording from its AUTO start to the ground station's LOITER: AUTO toward the waypoint, the
+    companion's GUIDED spell (east at 4 m/s), the hand-back to AUTO and the resumed leg. Velocity RMSE over all
+    of it and over the resumed leg alone (from the AUTO request on)."""
+    path = FIXTURES / HANDOVER_LOG
+    t_first, frames = _commands(path)
+    local, target, home = [], None, None
+    t_end = None
+    for t, m in tlog.read(path):
+        kind = m.get_type()
+        if kind == "LOCAL_POSITION_NED" and m.get_srcComponent() == 1:
+            local.append((t - t_first, (m.x, m.y, m.z), (m.vx, m.vy, m.vz)))
+        elif kind == "POSITION_TARGET_GLOBAL_INT" and target is None and t >= t_first:
+            target = (m.lat_int * 1e-7, m.lon_int * 1e-7, m.alt)
+        elif kind == "HOME_POSITION" and home is None:
+            home = (m.latitude * 1e-7, m.longitude * 1e-7, m.altitude / 1e3)
+        elif kind == "HEARTBEAT" and m.get_srcComponent() == 1 and t > t_first and t_end is None \
+                and mode_name(m.custom_mode) == "LOITER":
+            t_end = t - t_first  # a ground station's mode change: the end of the companion's sequence
+    if target is None or home is None or t_end is None:
+        raise ValueError(f"{path}: no AUTO waypoint, home or LOITER to compare against")
+    start = next(p for t, p, _ in local if t >= 0.0)
+    from .. import geo
+
+    wp = geo.to_ned(geo.Anchor(*home), *target)
+    vehicle = sc.VehicleSpec(home_lat_deg=home[0], home_lon_deg=home[1], home_alt_msl_m=home[2],
+                             start_mode="AUTO", start_alt_rel_m=-start[2], wp_speed_mps=0.0,
+                             mission=((float(wp[0]), float(wp[1]), -float(wp[2])),))
+    result: dict = {}
+    sequence = [(t, m) for t, m in frames if t < t_end]
+
+    async def play(me: _Companion, clock: Clock) -> None:
+        start_t = clock.now()
+        for t, m in sequence:
+            await clock.sleep(start_t + t - clock.now())
+            kind = m.get_type()
+            if kind == "COMMAND_LONG":
+                me.send(me.codec.mav.command_long_encode(1, 1, m.command, 0, m.param1, m.param2, m.param3,
+                                                         m.param4, m.param5, m.param6, m.param7))
+            elif kind == "SET_POSITION_TARGET_LOCAL_NED":
+                me.send(me.codec.mav.set_position_target_local_ned_encode(
+                    int((clock.now() - start_t) * 1000), 1, 1, m.coordinate_frame, m.type_mask, m.x, m.y, m.z,
+                    m.vx, m.vy, m.vz, m.afx, m.afy, m.afz, m.yaw, m.yaw_rate))
+        await clock.sleep(start_t + t_end - clock.now())
+        result["start"], result["samples"] = start_t, list(me.velocity)
+
+    await _with_fake(vehicle, time_scale, play, start_ned=np.array(start))
+    t = np.array([x[0] for x in result["samples"]]) - result["start"]
+    v = np.array([x[1] for x in result["samples"]])
+    ts = np.array([x[0] for x in local])
+    vs = np.array([x[2] for x in local])
+    keep = (ts >= 0.5) & (ts <= min(t_end, t[-1]))
+    fake = np.column_stack([np.interp(ts[keep], t, v[:, k]) for k in range(3)])
+    err = np.linalg.norm(fake - vs[keep], axis=1)
+    t_auto = max(t for t, m in sequence if m.get_type() == "COMMAND_LONG" and m.command == dialect.MAV_CMD_DO_SET_MODE)
+    resumed = ts[keep] >= t_auto
+    return float(np.sqrt(np.mean(err ** 2))), float(np.sqrt(np.mean(err[resumed] ** 2))), int(keep.sum())
+
+
 def measure(time_scale: float = 5.0) -> Fidelity:
     if not (FIXTURES / GUIDED_LOG).exists():
         raise FileNotFoundError(f"{FIXTURES / GUIDED_LOG}: the SITL recordings come with the source tree")
@@ -198,4 +269,5 @@ def measure(time_scale: float = 5.0) -> Fidelity:
     sitl = sitl_mode_latencies(FIXTURES / HANDOVER_LOG)
     if not sitl or not math.isfinite(rmse):
         raise ValueError("the recordings hold no mode change or no velocity samples")
-    return Fidelity(rmse, model, n, tuple(sitl), tuple(fake_latency))
+    auto, resumed, _ = asyncio.run(_auto_resume(time_scale))
+    return Fidelity(rmse, model, n, tuple(sitl), tuple(fake_latency), auto, resumed)
