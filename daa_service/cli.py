@@ -120,7 +120,8 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
 
     _logging(args.log_level or "WARNING")
     dash = Dashboard(args.connect, args.mode, "127.0.0.1", args.http_port, terminal=not args.no_terminal,
-                     tls_root_ca_file=args.tls_root_ca or "", access_control_file=args.access_control or "")
+                     tls_root_ca_file=args.tls_root_ca or "", access_control_file=args.access_control or "",
+                     allow=tuple(args.vehicles or ()))
     with contextlib.suppress(KeyboardInterrupt):
         asyncio.run(dash.run(args.duration))
     return 0
@@ -301,6 +302,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="Zenoh access-control rules (JSON5), e.g. to take only the fleet's own vehicles "
                         "(docs/STATUS.md)")
     p.add_argument("--http-port", type=int, default=8765, help="page on http://127.0.0.1:PORT/ (0: any free port)")
+    p.add_argument("--vehicles", nargs="+", metavar="ID",
+                   help="the fleet's vehicle ids: any other that appears is marked \"unknown vehicle\" (default: "
+                        "every vehicle is taken as known)")
     p.add_argument("--no-terminal", action="store_true", help="no terminal view")
     p.add_argument("--duration", type=float, help="stop after this many seconds")
     p.add_argument("--log-level", help="DEBUG, INFO, WARNING, ERROR")

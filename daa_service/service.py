@@ -276,13 +276,17 @@ class Service:
     def _payload(self, topic: str, now: float) -> dict:
         vid, wall = self.cfg.service.vehicle_id, time.time()
         ing, dec, state = self.ingest, self.decision, self.commander.state.value
+        det = self.decider.detector
         if topic == "status":
-            return payloads.status(vid, now, wall, ing.status, ing.ownship, state, self.decider.law.name,
-                                   self.decider.detector.name)
+            return payloads.status(vid, now, wall, ing.status, ing.ownship, state, self.decider.law.name, det.name,
+                                   (det.volume_horizontal_m, det.volume_vertical_m), det.avoid_level,
+                                   self.commander.events)
         if topic == "tracks":
             levels = {t.key: t.alert_level for t in dec.threats} if dec is not None else {}
             view = self.pipeline.last.view if self.pipeline.last is not None else None
-            return payloads.tracks(vid, now, wall, ing.ownship, view, levels)
+            avoided = dec.advisory.threat.key if dec is not None and dec.advisory is not None and \
+                self.commander.in_control else None
+            return payloads.tracks(vid, now, wall, ing.ownship, view, levels, avoided, det.avoid_level)
         if topic == "alerts":
             return payloads.alerts(vid, now, wall, dec)
         if topic == "advisory":

@@ -3,6 +3,7 @@
 import asyncio
 import json
 import os
+import re
 import shutil
 import subprocess
 import threading
@@ -19,7 +20,7 @@ from daa_service.sim import scenario as sc
 from daa_service.sim.encounter import fly
 from daa_service.status.dashboard import Dashboard, DashboardState
 
-from conftest import FIXTURES
+from conftest import FIXTURES, ROOT
 from test_status import free_port
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
@@ -85,21 +86,31 @@ def test_page_shows_a_live_track_and_alert_in_headless_chromium(tmp_path):
             time.sleep(0.05)
         base = f"http://127.0.0.1:{dash.bound_port}/"
         deadline = time.time() + 40
-        state = {}
+        state, avoided_levels = {}, set()
         while time.time() < deadline:
             state = get_json(base + "state")
             v = state.get("uav1", {})
-            if v.get("alive") and (v.get("alerts") or {}).get("alerts") and (v.get("tracks") or {}).get("tracks"):
+            tracks = (v.get("tracks") or {}).get("tracks") or []
+            avoided_levels |= {t["alert_level"] for t in tracks if t.get("avoided")}
+            if v.get("alive") and (v.get("alerts") or {}).get("alerts") and tracks and avoided_levels:
                 break
             time.sleep(0.5)
         assert state["uav1"]["alive"] is True
+        avoid_level = state["uav1"]["status"]["avoid_level"]
+        # the avoided intruder never shows below the level the service avoids at (it may be more severe)
+        assert avoided_levels and min(avoided_levels) >= avoid_level, (avoided_levels, avoid_level)
         dom = chromium("--dump-dom", "--timeout=6000", base, tmp=tmp_path / "profile1").stdout
         assert 'class="vehicle' in dom and 'data-id="uav1"' in dom
         assert 'data-key="icao:A0C001"' in dom and 'class="track lvl' in dom
         assert 'class="alert"' in dom and "closest approach" in dom
-        shot = tmp_path / "dashboard.png"
-        if os.environ.get("DAA_KEEP_SCREENSHOT"):
-            shot = Path(os.environ["DAA_KEEP_SCREENSHOT"])
+        # the control history lists the take-over and why; the protection circle is drawn at the volume's size
+        assert '<li data-kind="takeover">' in dom and "predicted inside the sUAS" in dom
+        assert 'data-protection-m="609.6"' in dom
+        assert "m above home" in dom and "avoids at level 2" in dom
+        for row in re.findall(r'<tr class="track [^"]*avoided"[^>]*>', dom):  # if still avoiding at the snapshot
+            assert int(re.search(r'data-level="(\d)"', row).group(1)) >= avoid_level, row
+        shot = Path(os.environ.get("DAA_KEEP_SCREENSHOT") or ROOT / "out" / "test-artefacts" / "dashboard.png")
+        shot.parent.mkdir(parents=True, exist_ok=True)
         chromium(f"--screenshot={shot}", "--window-size=1280,900", "--timeout=6000", base,
                  tmp=tmp_path / "profile2")
         import matplotlib.image as mpimg

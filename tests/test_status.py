@@ -6,6 +6,7 @@ import socket
 import threading
 import time
 
+import numpy as np
 import pytest
 
 from daa_service import config as config_mod
@@ -229,3 +230,36 @@ def test_access_control_keeps_a_spoofed_vehicle_off_the_dashboard(tmp_path):
     finally:
         spoofer.close()
         dash.close()
+
+
+def test_the_avoided_track_shows_the_avoid_level_even_when_the_cylinder_has_cleared_it():
+    """A straight-line detector clears the threat as soon as the escape starts: while the service avoids it, the
+    operator still sees it at the avoid level (its detector level kept beside it); the others as detected."""
+    from types import SimpleNamespace
+
+    from daa_service.status import payloads
+
+    own = SimpleNamespace(lat_deg=51.5, lon_deg=-0.1, alt_msl_m=100.0)
+    view = SimpleNamespace(keys=["icao:1", "icao:2"], icaos=[1, 2], rel_position_m=np.array([[500.0, 0, 0],
+                           [-900.0, 100, 0]]), velocity_mps=np.zeros((2, 3)), position_cov=np.zeros((2, 3, 3)),
+                           coasting=[False, False])
+    body = payloads.tracks("uav1", 1.0, 0.0, own, view, {"icao:1": 0, "icao:2": 0}, avoided="icao:1",
+                           avoid_level=1)
+    first, second = body["tracks"]
+    assert (first["alert_level"], first["detector_level"], first["avoided"]) == (1, 0, True)
+    assert (second["alert_level"], second["avoided"]) == (0, False)
+    status = payloads.status("uav1", 1.0, 0.0, None, None, "avoiding", "dg", "cylinder", (150.0, 40.0), 1,
+                             [SimpleNamespace(t_s=0.5, kind="takeover", reason="predicted inside", mode="AUTO")])
+    assert status["protection_m"] == 150.0 and status["avoid_level"] == 1
+    assert status["control"] == [{"t_s": 0.5, "kind": "takeover", "reason": "predicted inside", "mode": "AUTO"}]
+
+
+def test_a_vehicle_the_dashboard_was_not_told_about_is_marked_unknown():
+    from daa_service.status.dashboard import DashboardState
+
+    st = DashboardState(allow=("uav1",))
+    st.apply("daa/uav1/status", {"mode": "AUTO", "commander": "monitoring"})
+    st.apply("daa/uav9/status", {"mode": "AUTO", "commander": "avoiding"})
+    assert st.vehicles["uav1"]["known"] and not st.vehicles["uav9"]["known"]
+    assert "uav9         gone  UNKNOWN VEHICLE" in st.terminal_view()
+    assert DashboardState().vehicles == {} and DashboardState().allow == frozenset()

@@ -21,9 +21,13 @@ log = logging.getLogger(__name__)
 
 
 class DashboardState:
-    """Latest payload per vehicle and topic, and who is alive. Event-loop side only."""
+    """Latest payload per vehicle and topic, and who is alive. Event-loop side only.
 
-    def __init__(self) -> None:
+    ``allow``: the vehicle ids this dashboard was told about; any other (a misconfigured or spoofing peer) is
+    still shown, marked ``known: false`` ("unknown vehicle"). Empty: every vehicle is taken as known."""
+
+    def __init__(self, allow: tuple[str, ...] = ()) -> None:
+        self.allow = frozenset(allow)
         self.vehicles: dict[str, dict] = {}
         self.listeners: set[asyncio.Queue] = set()
         self.samples = 0
@@ -33,7 +37,7 @@ class DashboardState:
         if len(parts) != 3 or parts[0] != "daa":
             return
         vid, topic = parts[1], parts[2]
-        v = self.vehicles.setdefault(vid, {"alive": False})
+        v = self.vehicles.setdefault(vid, {"alive": False, "known": not self.allow or vid in self.allow})
         if topic == "alive":
             if alive is None:
                 return  # only liveliness (subscriber or query) says who is alive
@@ -56,11 +60,20 @@ class DashboardState:
             adv = (v.get("advisory") or {}).get("advisory")
             tracks = (v.get("tracks") or {}).get("tracks", [])
             alerts = (v.get("alerts") or {}).get("alerts", [])
-            lines.append(f"{vid:12s} {'ALIVE' if v.get('alive') else 'gone '}  mode {st.get('mode')!s:8s} "
-                         f"commander {st.get('commander')!s:12s} tracks {len(tracks):3d} alerts {len(alerts):2d}"
+            # alerting or being avoided: a straight-line detector clears the threat as the escape starts
+            flagged = {a["key"] for a in alerts} | {t["key"] for t in tracks if t.get("avoided")}
+            lines.append(f"{vid:12s} {'ALIVE' if v.get('alive') else 'gone '}"
+                         f"{'' if v.get('known', True) else ' UNKNOWN VEHICLE'}  mode {st.get('mode')!s:8s} "
+                         f"commander {st.get('commander')!s:12s} tracks {len(tracks):3d} alerts {len(flagged):2d}"
                          + (f"  advisory {adv['law']} vs {adv['threat']}" if adv else ""))
+            own = st.get("ownship") or {}
+            if own:
+                lines.append(f"    at {own.get('lat_deg')}°, {own.get('lon_deg')}°, "
+                             f"{own.get('alt_rel_m')} m above home")
             for a in alerts[:3]:
                 lines.append(f"    ! {a['key']}: {a['reason']}")
+            for e in (st.get("control") or [])[-3:]:
+                lines.append(f"    {e['t_s']} s {e['kind']}: {e['reason']}")
         return "\n".join(lines)
 
 
@@ -108,13 +121,14 @@ async def _http(state: DashboardState, reader: asyncio.StreamReader, writer: asy
 
 class Dashboard:
     def __init__(self, connect: list[str], mode: str = "peer", http_host: str = "127.0.0.1", http_port: int = 8765,
-                 terminal: bool = True, tls_root_ca_file: str = "", access_control_file: str = "") -> None:
+                 terminal: bool = True, tls_root_ca_file: str = "", access_control_file: str = "",
+                 allow: tuple[str, ...] = ()) -> None:
         self.connect, self.mode = connect, mode
         self._tls = Tls(root_ca_file=tls_root_ca_file)
         self._acl = access_control_file
         self.http_host, self.http_port = http_host, http_port
         self.terminal = terminal
-        self.state = DashboardState()
+        self.state = DashboardState(allow)
         self.bound_port: int | None = None
         self.ready = asyncio.Event()
 

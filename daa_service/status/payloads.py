@@ -57,20 +57,36 @@ def envelope(vehicle_id: str, t_s: float, wall_time: float, **body) -> dict:
             **jsonable(body)}
 
 
-def status(vehicle_id, t_s, wall_time, vehicle, ownship, commander_state, law, detector) -> dict:
+CONTROL_HISTORY = 10  # the last take-overs, hand-backs, overrides… each status carries
+
+
+def status(vehicle_id, t_s, wall_time, vehicle, ownship, commander_state, law, detector,
+           protection: tuple[float, float] | None = None, avoid_level: int | None = None,
+           control_events=()) -> dict:
+    """``protection``: the avoid level's (horizontal, vertical) volume in metres; ``control_events``: the
+    commander's events (take-over, hand-back, override… with reasons), the last ``CONTROL_HISTORY`` sent."""
     own = None
     if ownship is not None:
         own = {"lat_deg": _num(ownship.lat_deg, 7), "lon_deg": _num(ownship.lon_deg, 7),
                "alt_msl_m": _num(ownship.alt_msl_m, 2), "alt_rel_m": _num(ownship.alt_rel_m, 2),
                "vn_mps": _num(ownship.vn_mps, 2), "ve_mps": _num(ownship.ve_mps, 2), "vd_mps": _num(ownship.vd_mps, 2),
                "age_s": _num(t_s - ownship.t_s)}
+    control = [{"t_s": _num(e.t_s), "kind": e.kind, "reason": e.reason, "mode": e.mode}
+               for e in list(control_events)[-CONTROL_HISTORY:]]
     return envelope(vehicle_id, t_s, wall_time, mode=vehicle.mode if vehicle else None,
                     armed=vehicle.armed if vehicle else None, commander=commander_state, law=law, detector=detector,
-                    ownship=own)
+                    ownship=own, protection_m=_num(protection[0], 1) if protection else None,
+                    protection_vertical_m=_num(protection[1], 1) if protection else None, avoid_level=avoid_level,
+                    control=control)
 
 
-def tracks(vehicle_id, t_s, wall_time, ownship, view, alert_levels: dict[str, int]) -> dict:
-    """Tracks with absolute positions (for maps) and positions relative to the ownship (for plan views)."""
+def tracks(vehicle_id, t_s, wall_time, ownship, view, alert_levels: dict[str, int], avoided: str | None = None,
+           avoid_level: int = 0) -> dict:
+    """Tracks with absolute positions (for maps) and positions relative to the ownship (for plan views).
+
+    The track the service is avoiding (``avoided``) is shown at least at the avoid level until the hand-back,
+    whatever its detector level now (``detector_level``): a straight-line detector clears it as soon as the
+    escape starts, and the operator must still see what the vehicle is flying away from."""
     items = []
     if ownship is not None and view is not None and len(view.keys):
         anchor = geo.Anchor(ownship.lat_deg, ownship.lon_deg, ownship.alt_msl_m)
@@ -85,7 +101,8 @@ def tracks(vehicle_id, t_s, wall_time, ownship, view, alert_levels: dict[str, in
                 "down_m": _num(rel[i, 2], 1), "vn_mps": _num(view.velocity_mps[i, 0], 2),
                 "ve_mps": _num(view.velocity_mps[i, 1], 2), "vd_mps": _num(view.velocity_mps[i, 2], 2),
                 "pos_sigma_m": _num(pos_sigma, 1), "coasting": bool(view.coasting[i]),
-                "alert_level": int(alert_levels.get(k, 0)),
+                "alert_level": max(int(alert_levels.get(k, 0)), avoid_level if k == avoided else 0),
+                "detector_level": int(alert_levels.get(k, 0)), "avoided": k == avoided,
             })
     return envelope(vehicle_id, t_s, wall_time, tracks=items)
 
