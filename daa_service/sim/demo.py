@@ -25,28 +25,51 @@ def plot(unequipped: EncounterResult, equipped: EncounterResult, cfg: Config, pa
     import matplotlib.pyplot as plt
     import numpy as np
 
-    fig, (ax, bx) = plt.subplots(1, 2, figsize=(12, 5.5))
-    for res, style, label in ((unequipped, "--", "ownship, unequipped"), (equipped, "-", "ownship, with daa-service")):
-        p = np.array([r.pos for r in res.trace])
-        ax.plot(p[:, 1], p[:, 0], style, label=label)
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(12, 5.5), gridspec_kw={"width_ratios": [1, 1.2]})
+    volume_m = make_detector(cfg.detection).volume_horizontal_m
+    own_u = np.array([r.pos for r in unequipped.trace])
+    own_e = np.array([r.pos for r in equipped.trace])
     q = np.array([r.intruders[0] for r in equipped.trace])
-    ax.plot(q[:, 1], q[:, 0], ":", color="tab:red", label="intruder")
+    # The unequipped ownship flies the intruder's line in a head-on: a wide pale band under it, so both show.
+    ax.plot(own_u[:, 1], own_u[:, 0], "-", color="tab:gray", lw=7, alpha=0.35, solid_capstyle="round",
+            label="ownship, unequipped", zorder=1)
+    ax.plot(own_e[:, 1], own_e[:, 0], "-", color="tab:blue", lw=2, label="ownship, with daa-service", zorder=3)
+    ax.plot(q[:, 1], q[:, 0], ":", color="tab:red", lw=2, label="intruder", zorder=2)
+    for p, color in ((own_u, "tab:gray"), (own_e, "tab:blue"), (q, "tab:red")):
+        ax.plot(p[0, 1], p[0, 0], "o", color=color, ms=7, zorder=4)  # start
+        ax.plot(p[-1, 1], p[-1, 0], "s", color=color, ms=6, zorder=4)  # end
+        for f in (0.3, 0.7):  # which way it flies
+            i = min(int(f * (len(p) - 1)), len(p) - 2)
+            d = p[min(i + 5, len(p) - 1)] - p[i]
+            if np.hypot(d[0], d[1]) > 1e-6:
+                ax.annotate("", xy=(p[i, 1] + d[1], p[i, 0] + d[0]), xytext=(p[i, 1], p[i, 0]),
+                            arrowprops={"arrowstyle": "-|>", "color": color, "lw": 1.5}, zorder=4)
     for kind, marker in (("takeover", "v"), ("handback", "^")):
         for t in equipped.event_times(kind):
             row = min(equipped.trace, key=lambda r: abs(r.t_s - t))
-            ax.plot(row.pos[1], row.pos[0], marker, color="k", markersize=9, label=kind)
+            ax.plot(row.pos[1], row.pos[0], marker, color="k", markersize=9, label=kind, zorder=5)
+    sep = equipped.separation(volume_m, make_detector(cfg.detection).volume_vertical_m)
+    row = min(range(len(equipped.trace)), key=lambda i: abs(equipped.trace[i].t_s - sep.t_min_s))
+    a, b = own_e[row], q[row]
+    ax.plot([a[1], b[1]], [a[0], b[0]], "-", color="tab:purple", lw=1, zorder=4,
+            label=f"closest approach {sep.min_horizontal_m:.0f} m")
+    # Limits fitted to the ownship's flights and the closest approach, with the volume as margin; equal aspect.
+    pts = np.concatenate([own_u[:, :2], own_e[:, :2], b[None, :2]])
+    lo, hi = pts.min(axis=0) - 0.6 * volume_m, pts.max(axis=0) + 0.6 * volume_m
+    ax.set_xlim(lo[1], hi[1])
+    ax.set_ylim(lo[0], hi[0])
+    ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("east (m)")
     ax.set_ylabel("north (m)")
-    ax.set_aspect("equal", adjustable="datalim")
     ax.legend(loc="best", fontsize=8)
-    ax.set_title(f"{equipped.scenario}: plan view")
-    for res, style, label in ((unequipped, "--", "unequipped"), (equipped, "-", "with daa-service")):
+    ax.set_title(f"{equipped.scenario}: plan view (● start, ■ end)")
+    for res, style, color, label in ((unequipped, "--", "tab:gray", "unequipped"),
+                                     (equipped, "-", "tab:blue", "with daa-service")):
         own = np.array([r.pos for r in res.trace])
         other = np.array([r.intruders[0] for r in res.trace])
         t = np.array([r.t_s for r in res.trace])
-        bx.plot(t, np.hypot(*(other - own)[:, :2].T), style, label=label)
-    bx.axhline(make_detector(cfg.detection).volume_horizontal_m, color="tab:red", lw=0.8,
-               label="horizontal volume")
+        bx.plot(t, np.hypot(*(other - own)[:, :2].T), style, color=color, label=label)
+    bx.axhline(volume_m, color="tab:red", lw=0.8, label="horizontal volume")
     bx.set_xlabel("time (s)")
     bx.set_ylabel("horizontal separation (m)")
     bx.set_ylim(bottom=0)
