@@ -47,7 +47,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     cfg = _config(args)
     _logging(args.log_level or "ERROR")
     scen = sc.load(args.scenario) if args.scenario else None
-    return demo.run(cfg, scen, out_dir=args.out, time_scale=args.time_scale, as_json=args.json)
+    return demo.run(cfg, scen, out_dir=args.out, time_scale=args.time_scale, as_json=args.json, seed=args.seed)
 
 
 def cmd_fake_vehicle(args: argparse.Namespace) -> int:
@@ -259,7 +259,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--law", help=f"resolution law, one of {_laws()} (overrides the config)")
     p.add_argument("--scenario", help="scenario TOML (default: the embedded head-on encounter)")
     p.add_argument("--out", default="out", help="directory for the plot")
-    p.add_argument("--time-scale", type=float, default=8.0, help="clock speed-up (default 8)")
+    p.add_argument("--time-scale", type=float,
+                   help="fly in real time sped up this much, to watch it on the dashboard (default: simulated "
+                        "time, as fast as the machine goes and the same numbers every run)")
+    p.add_argument("--seed", type=int, help="the scripted traffic's noise seed (default: the scenario's; printed)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_demo)
 

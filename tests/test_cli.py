@@ -69,17 +69,22 @@ def test_bench_ingest_json_has_the_promised_keys():
 
 
 def test_demo_resolves_its_encounter_and_writes_a_plot(tmp_path):
-    out = subprocess.run(CLI + ["demo", "--json", "--out", str(tmp_path), "--time-scale", "10"],
-                         capture_output=True, text=True, timeout=300)
-    assert out.returncode == 0, out.stdout + out.stderr
-    summary = json.loads(out.stdout)
+    """The newcomer's command, twice: the same numbers both times (simulated time over real loopback sockets)."""
+    runs = [subprocess.run(CLI + ["demo", "--json", "--out", str(tmp_path / str(i))], capture_output=True,
+                           text=True, timeout=300) for i in range(2)]
+    for out in runs:
+        assert out.returncode == 0, out.stdout + out.stderr
+    first, second = (json.loads(out.stdout) for out in runs)
+    assert {k: v for k, v in first.items() if k != "plot"} == {k: v for k, v in second.items() if k != "plot"}
+    assert first["clock"] == "simulated" and first["seed"] == 1
+    summary = first
     assert summary["resolved"] and summary["mission_resumed"]
     # resolved: never inside the avoided volume (the sUAS well clear: 2000 ft or 250 ft apart at every moment)
     assert summary["min_separation_unequipped_m"] < 50 and summary["protection_m"] > 600
     # One take-over and one hand-back: the hand-back is judged on the way AUTO resumes to its waypoint (the route
     # target the vehicle reports), so the return to the mission does not fly back into the encounter.
     assert len(summary["takeover_s"]) == 1 and len(summary["handback_s"]) == 1
-    assert (tmp_path / "demo_encounter.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (tmp_path / "0" / "demo_encounter.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_bench_alerting_json_has_the_promised_keys(tmp_path):

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import json
 from importlib import resources
 from pathlib import Path
 
+from ..clock import run_virtual
 from ..config import Config
 from ..detection.detector import make_detector
 from . import scenario as sc
@@ -80,12 +82,20 @@ def plot(unequipped: EncounterResult, equipped: EncounterResult, cfg: Config, pa
     plt.close(fig)
 
 
-def run(cfg: Config, scenario: sc.Scenario | None = None, out_dir: str = "out", time_scale: float = 8.0,
-        as_json: bool = False) -> int:
+def run(cfg: Config, scenario: sc.Scenario | None = None, out_dir: str = "out", time_scale: float | None = None,
+        as_json: bool = False, seed: int | None = None) -> int:
+    """``time_scale``: fly in real time sped up that much (to watch on the dashboard); None: in simulated time
+    (``clock.VirtualTimeLoop``), deterministic — the same numbers on every run for a given seed."""
     scenario = scenario or default_scenario()
+    if seed is not None:
+        scenario = dataclasses.replace(scenario, vehicle=dataclasses.replace(scenario.vehicle, seed=seed))
     det = make_detector(cfg.detection)  # judged against the volume the configuration avoids
-    unequipped = asyncio.run(fly(scenario, None, time_scale=max(time_scale, 20.0)))
-    equipped = asyncio.run(fly(scenario, cfg, time_scale=time_scale))
+    if time_scale is None:
+        unequipped = run_virtual(fly(scenario, None, virtual=True))
+        equipped = run_virtual(fly(scenario, cfg, virtual=True))
+    else:
+        unequipped = asyncio.run(fly(scenario, None, time_scale=max(time_scale, 20.0)))
+        equipped = asyncio.run(fly(scenario, cfg, time_scale=time_scale))
     sep_u = unequipped.separation(det.volume_horizontal_m, det.volume_vertical_m)
     sep_e = equipped.separation(det.volume_horizontal_m, det.volume_vertical_m)
     takeovers = equipped.event_times("takeover")
@@ -97,7 +107,8 @@ def run(cfg: Config, scenario: sc.Scenario | None = None, out_dir: str = "out", 
     png = out / "demo_encounter.png"
     plot(unequipped, equipped, cfg, png)
     summary = {
-        "scenario": scenario.name, "law": cfg.resolution.law,
+        "scenario": scenario.name, "law": cfg.resolution.law, "seed": scenario.vehicle.seed,
+        "clock": "simulated" if time_scale is None else f"real time ×{time_scale:g}",
         "min_separation_unequipped_m": round(sep_u.min_horizontal_m, 1),
         "min_separation_equipped_m": round(sep_e.min_horizontal_m, 1),
         "protection_m": det.volume_horizontal_m, "protection_vertical_m": det.volume_vertical_m,
@@ -108,7 +119,8 @@ def run(cfg: Config, scenario: sc.Scenario | None = None, out_dir: str = "out", 
     if as_json:
         print(json.dumps(summary))
     else:
-        print(f"encounter {scenario.name!r}, law {cfg.resolution.law}")
+        print(f"encounter {scenario.name!r}, law {cfg.resolution.law}, seed {scenario.vehicle.seed}, "
+              f"{summary['clock']} clock")
         print(f"  minimum horizontal separation without daa-service: {sep_u.min_horizontal_m:7.1f} m"
               f"{'  (loss of separation)' if sep_u.lost else ''}")
         print(f"  minimum horizontal separation with daa-service:    {sep_e.min_horizontal_m:7.1f} m"

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import config as config_mod
-from ..clock import Clock
+from ..clock import Clock, VirtualClock
 from ..commander import ControlEvent
 from ..config import Config
 from ..service import Service
@@ -73,11 +73,11 @@ def last_encounter_s(scenario: Scenario) -> float:
 
 async def fly(scenario: Scenario, cfg: Config | None, time_scale: float = 1.0, duration_s: float | None = None,
               hook: Hook | None = None, replay: str | None = None, record: str | None = None,
-              keep_links: bool = False, settle_s: float | None = None) -> EncounterResult:
+              keep_links: bool = False, settle_s: float | None = None, virtual: bool = False) -> EncounterResult:
     """Run ``scenario`` for ``duration_s`` (scenario time); ``cfg=None`` flies it unequipped. With ``settle_s``
     the flight ends earlier, once the service has handed back (unequipped: at once), the last scripted intruder
     is past and the vehicle has flown on unchallenged for ``settle_s`` (a second take-over then is still seen)."""
-    clock = Clock(time_scale)
+    clock = VirtualClock() if virtual else Clock(time_scale)
     vehicle = FakeVehicle(scenario, "tcpin:127.0.0.1:0", clock, replay=replay, record=record)
     service = None
     duration = duration_s if duration_s is not None else scenario.duration_s
@@ -104,6 +104,7 @@ async def fly(scenario: Scenario, cfg: Config | None, time_scale: float = 1.0, d
                 if back is not None and t >= past and t - max(back, past) >= settle_s:
                     break
                 await clock.sleep(1.0)
+        trace_end = len(vehicle.trace)  # the flight is duration_s long; the shutdown after it is not part of it
         if service is not None:
             service.stop()
             await stask
@@ -111,7 +112,7 @@ async def fly(scenario: Scenario, cfg: Config | None, time_scale: float = 1.0, d
             htask.cancel()
         vtask.cancel()
     return EncounterResult(
-        scenario=scenario.name, equipped=cfg is not None, trace=vehicle.trace,
+        scenario=scenario.name, equipped=cfg is not None, trace=vehicle.trace[:trace_end],
         events=list(service.commander.events) if service else [], health=service.health() if service else None,
         commands_seen=vehicle.commands_seen, final_mode=vehicle.mode, wp_index=vehicle.wp_index,
         collisions=vehicle.collisions_received)
