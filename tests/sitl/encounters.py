@@ -89,6 +89,8 @@ class Flight:
         gcs = self.gcs
         gcs.wait(lambda: self._streams_asked(0.0) > 0, 60, "the service to ask for its streams")
 
+        # up long enough that a restarted clock cannot be mistaken for this one, however long the reconnect takes
+        gcs.wait(lambda: gcs.t_s >= 45.0, 120, "45 s of uptime")
         connections = self.tap.connections
         t = gcs.reboot(others=(self.injector.link,))
         gcs.wait(lambda: self._streams_asked(t) > 0, 60, "the service to ask again after the reboot")

@@ -143,7 +143,7 @@ def test_an_autopilot_reboot_is_followed_and_the_streams_asked_for_again(campaig
     c = campaigns["arducopter-sitl"]
     c.ready[next(iter(c.ready))].wait(1200)
     assert c.reboot is not None, c.results
-    assert c.reboot["boot_s_after"] < 10.0, c.reboot  # it did reboot: its clock started again
+    assert c.reboot["boot_s_after"] < c.reboot["t_s"] - 10.0, c.reboot  # it did reboot: its clock started again
     assert c.reboot["asked_again"] > 0, c.reboot
 
 
