@@ -76,7 +76,8 @@ async def fly(scenario: Scenario, cfg: Config | None, time_scale: float = 1.0, d
               keep_links: bool = False, settle_s: float | None = None, virtual: bool = False) -> EncounterResult:
     """Run ``scenario`` for ``duration_s`` (scenario time); ``cfg=None`` flies it unequipped. With ``settle_s``
     the flight ends earlier, once the service has handed back (unequipped: at once), the last scripted intruder
-    is past and the vehicle has flown on unchallenged for ``settle_s`` (a second take-over then is still seen)."""
+    is past and the vehicle has flown on unchallenged for ``settle_s`` (a second take-over then is still seen).
+    ``virtual``: on the running loop's own clock (run it with ``clock.run_virtual``); ``time_scale`` unused."""
     clock = VirtualClock() if virtual else Clock(time_scale)
     vehicle = FakeVehicle(scenario, "tcpin:127.0.0.1:0", clock, replay=replay, record=record)
     service = None

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import geo
 from ..clock import Clock
 from ..link import outbound, tlog
 from ..link.codec import MavCodec
@@ -31,6 +32,7 @@ from ..link.mav import dialect, mode_name
 from ..link.transport import Endpoint
 from . import fit
 from . import scenario as sc
+from ..model import Setpoint
 from .dynamics import Response
 from .fake_vehicle import FakeVehicle
 
@@ -116,6 +118,18 @@ class _Companion:
     def send(self, msg) -> None:
         self.endpoint.send(msg)
 
+    def replay_setpoint(self, m, time_boot_ms: int) -> None:
+        """A recorded SET_POSITION_TARGET_LOCAL_NED, sent again as ours."""
+        self.send(self.codec.mav.set_position_target_local_ned_encode(
+            time_boot_ms, 1, 1, m.coordinate_frame, m.type_mask, m.x, m.y, m.z, m.vx, m.vy, m.vz,
+            m.afx, m.afy, m.afz, m.yaw, m.yaw_rate))
+
+    def velocity_at(self, t0_s: float, times_s: np.ndarray) -> np.ndarray:
+        """The fake's reported velocity at ``times_s`` after ``t0_s`` (interpolated), (len(times_s), 3)."""
+        t = np.array([x[0] for x in self.velocity]) - t0_s
+        v = np.array([x[1] for x in self.velocity])
+        return np.column_stack([np.interp(times_s, t, v[:, k]) for k in range(3)])
+
 
 async def _with_fake(vehicle: sc.VehicleSpec, time_scale: float, play, start_ned: np.ndarray | None = None) -> None:
     clock = Clock(time_scale)
@@ -151,29 +165,22 @@ async def _velocity(time_scale: float) -> tuple[float, int]:
         # with GUIDED setpoints, and hold it until the recorded sequence starts.
         t_roll = clock.now()
         while clock.now() - t_roll < 6.0:
-            me.send(me.codec.mav.set_position_target_local_ned_encode(
-                0, 1, 1, dialect.MAV_FRAME_LOCAL_NED, 0b110111000111, 0, 0, 0, *(float(x) for x in v_first),
-                0, 0, 0, 0, 0))
+            me.send(outbound.velocity_setpoint(me.codec.mav, 1, 1, Setpoint(*(float(x) for x in v_first)), 0))
             await clock.sleep(0.1)
         start = clock.now()
         for t, m in setpoints:
             await clock.sleep(start + (t - t_first) - clock.now())
-            me.send(me.codec.mav.set_position_target_local_ned_encode(
-                int((clock.now() - start) * 1000), 1, 1, m.coordinate_frame, m.type_mask, m.x, m.y, m.z,
-                m.vx, m.vy, m.vz, m.afx, m.afy, m.afz, m.yaw, m.yaw_rate))
+            me.replay_setpoint(m, int((clock.now() - start) * 1000))
         # the recording goes on after its last setpoint (the GUIDED timeout): so do we
         await clock.sleep(rec.sample_t[-1] - rec.command_t[-1] + 0.5)
-        result["start"] = start
-        result["samples"] = list(me.velocity)
+        # the recording's sample times, from its first setpoint
+        ts = rec.sample_t - rec.command_t[0]
+        result["keep"] = keep = (ts >= 0.0) & (ts <= me.velocity[-1][0] - start)
+        result["fake"] = me.velocity_at(start, ts[keep])
 
     await _with_fake(vehicle, time_scale, play)
-    t = np.array([s[0] for s in result["samples"]]) - result["start"]
-    v = np.array([s[1] for s in result["samples"]])
-    # the recording's sample times, from its first setpoint
-    ts = rec.sample_t - rec.command_t[0]
-    keep = (ts >= 0.0) & (ts <= t[-1])
-    fake = np.column_stack([np.interp(ts[keep], t, v[:, k]) for k in range(3)])
-    err = fake - rec.sample_v[keep]
+    keep = result["keep"]
+    err = result["fake"] - rec.sample_v[keep]
     return float(np.sqrt(np.mean(err ** 2))), int(keep.sum())
 
 
@@ -223,8 +230,6 @@ async def _auto_resume(time_scale: float) -> tuple[float, float, int]:
     if target is None or home is None or t_end is None:
         raise ValueError(f"{path}: no AUTO waypoint, home or LOITER to compare against")
     start = next(p for t, p, _ in local if t >= 0.0)
-    from .. import geo
-
     wp = geo.to_ned(geo.Anchor(*home), *target)
     vehicle = sc.VehicleSpec(home_lat_deg=home[0], home_lon_deg=home[1], home_alt_msl_m=home[2],
                              start_mode="AUTO", start_alt_rel_m=-start[2], wp_speed_mps=0.0,
@@ -241,20 +246,16 @@ async def _auto_resume(time_scale: float) -> tuple[float, float, int]:
                 me.send(me.codec.mav.command_long_encode(1, 1, m.command, 0, m.param1, m.param2, m.param3,
                                                          m.param4, m.param5, m.param6, m.param7))
             elif kind == "SET_POSITION_TARGET_LOCAL_NED":
-                me.send(me.codec.mav.set_position_target_local_ned_encode(
-                    int((clock.now() - start_t) * 1000), 1, 1, m.coordinate_frame, m.type_mask, m.x, m.y, m.z,
-                    m.vx, m.vy, m.vz, m.afx, m.afy, m.afz, m.yaw, m.yaw_rate))
+                me.replay_setpoint(m, int((clock.now() - start_t) * 1000))
         await clock.sleep(start_t + t_end - clock.now())
-        result["start"], result["samples"] = start_t, list(me.velocity)
+        result["keep"] = keep = (ts >= 0.5) & (ts <= min(t_end, me.velocity[-1][0] - start_t))
+        result["fake"] = me.velocity_at(start_t, ts[keep])
 
-    await _with_fake(vehicle, time_scale, play, start_ned=np.array(start))
-    t = np.array([x[0] for x in result["samples"]]) - result["start"]
-    v = np.array([x[1] for x in result["samples"]])
     ts = np.array([x[0] for x in local])
     vs = np.array([x[2] for x in local])
-    keep = (ts >= 0.5) & (ts <= min(t_end, t[-1]))
-    fake = np.column_stack([np.interp(ts[keep], t, v[:, k]) for k in range(3)])
-    err = np.linalg.norm(fake - vs[keep], axis=1)
+    await _with_fake(vehicle, time_scale, play, start_ned=np.array(start))
+    keep = result["keep"]
+    err = np.linalg.norm(result["fake"] - vs[keep], axis=1)
     t_auto = max(t for t, m in sequence if m.get_type() == "COMMAND_LONG" and m.command == dialect.MAV_CMD_DO_SET_MODE)
     resumed = ts[keep] >= t_auto
     return float(np.sqrt(np.mean(err ** 2))), float(np.sqrt(np.mean(err[resumed] ** 2))), int(keep.sum())

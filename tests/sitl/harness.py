@@ -30,6 +30,8 @@ import numpy as np
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
+from daa_service import geo  # noqa: E402
+
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
 PARAMS = HERE / "params"  # copter.parm (ArduPilot's SITL defaults) and ours, in that order
@@ -39,7 +41,6 @@ MODES = {"STABILIZE": 0, "ALT_HOLD": 2, "AUTO": 3, "GUIDED": 4, "LOITER": 5, "RT
 MODE_NAMES = {v: k for k, v in MODES.items()}
 GCS_SYSID = 255
 ADSB_SYSID = 42  # the injector: an ADS-B receiver on SERIAL2
-EARTH_R = 6_378_137.0
 
 
 def binary() -> Path | None:
@@ -60,15 +61,15 @@ class SitlError(AssertionError):
     pass
 
 
-def _ned(home: tuple[float, float], lat: float, lon: float) -> tuple[float, float]:
-    """Local north/east of a point from home (flat earth: the encounters span a few km)."""
-    lat0, lon0 = home
-    return (math.radians(lat - lat0) * EARTH_R, math.radians(lon - lon0) * EARTH_R * math.cos(math.radians(lat0)))
+def _ned(home: geo.Anchor, lat: float, lon: float) -> tuple[float, float]:
+    """North/east of a point from home, on its tangent plane (the project's geodesy)."""
+    n, e, _ = geo.to_ned(home, lat, lon, home.alt_m)
+    return float(n), float(e)
 
 
-def _latlon(home: tuple[float, float], n: float, e: float) -> tuple[float, float]:
-    lat0, lon0 = home
-    return (lat0 + math.degrees(n / EARTH_R), lon0 + math.degrees(e / (EARTH_R * math.cos(math.radians(lat0)))))
+def _latlon(home: geo.Anchor, n: float, e: float) -> tuple[float, float]:
+    lat, lon, _ = geo.from_ned(home, n, e, 0.0)
+    return float(lat), float(lon)
 
 
 # -- the process ---------------------------------------------------------------------------------------------
@@ -223,7 +224,7 @@ class GroundStation:
 
     def __init__(self, sitl: Sitl) -> None:
         self.sitl = sitl
-        self.home = Sitl.HOME[:2]
+        self.home = geo.Anchor(*Sitl.HOME[:3])
         self.rec = Record()
         self.t_s = 0.0  # the SITL's clock, from the last time_boot_ms seen (continued across a reboot)
         self._epoch = 0.0
