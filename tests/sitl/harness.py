@@ -699,7 +699,7 @@ def approaches(track: list[Sample], flown: list[Flown]) -> list[Approach]:
 
 
 def fly_encounter(gcs: GroundStation, injector: Injector, tap: Tap, name: str, intruders: list[Intruder],
-                  after_s: float = 15.0, timeout_s: float = 300.0, during=None) -> Outcome:
+                  after_s: float = 30.0, timeout_s: float = 300.0, during=None) -> Outcome:
     """From steady AUTO flight, play ``intruders`` and wait until they are past and the mission flies again.
     ``during(t_past_s)``, if given, runs once the intruders are placed (a fault injected mid-encounter)."""
     gcs.wait(lambda: gcs.mode == "AUTO" and gcs.steady(), 180, "steady AUTO flight")
