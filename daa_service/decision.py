@@ -112,6 +112,7 @@ def max_alert_level(threats: Sequence[Threat]) -> int:
 
 
 _ROOM = 1.25  # the bands' first try: the volume (grown to the aim) grown by this much again
+_RECOVERY_STEP = 0.05  # nothing free: candidates entering within this fraction of the volume count as deep
 
 
 @dataclass(frozen=True, slots=True)
@@ -307,6 +308,7 @@ class Decider:
         top = max(res.max_speed_mps, cruise)
         vertical = res.vertical != "off"  # without it the bands stay level, as the laws do
         up, down = guidance.vertical_room(own.alt_rel_m, res) if vertical else (0.0, 0.0)
+        room_up, room_down = res.max_alt_rel_m - own.alt_rel_m, own.alt_rel_m - res.min_alt_rel_m
         can_climb, can_descend = up > 0.1, down > 0.1
         course = snap.own_velocity_mps[:2]
         away = ((-up, can_climb), (down, can_descend))  # climb first: from below
@@ -326,7 +328,8 @@ class Decider:
 
         def banded(grow: float) -> velocity_bands.Bands:
             return velocity_bands.bands(rel, vel, snap.own_velocity_mps, cands, kin, grow * self._aim_m,
-                                        grow * self.detector.volume_vertical_m, look)
+                                        grow * self.detector.volume_vertical_m, look, room_up_m=room_up,
+                                        room_down_m=room_down)
 
         # Free with room to spare first: the nearest velocity that only just clears leaves the tracking error,
         # the vehicle's lag and a late manoeuvre of the intruder nothing.
@@ -360,7 +363,10 @@ class Decider:
             cost = np.einsum("ij,ij->i", gap, gap) + (b.diverging_s / self.detector.lookahead_s) ** 2
             k = int(np.argmin(np.where(allowed, cost, np.inf)))
         else:
-            k = int(np.lexsort((-b.entry_s, -b.clearance))[0])  # the most clearance, then the latest entry
+            # The shallowest entry — the volume shrunk least to free it, as DAIDALUS's recovery shrinks it in
+            # steps —; among those within a step of it, the one that stays farthest, then the latest entry.
+            shallow = b.clearance >= b.clearance.max() - _RECOVERY_STEP
+            k = int(np.lexsort((-b.entry_s, -np.where(shallow, b.spread, -np.inf)))[0])
             note = " (bands: none conflict-free, least penetrating)"
         vn, ve, vd = (float(x) for x in cands[k])
         yaw = math.atan2(ve, vn) if math.hypot(vn, ve) > 0.5 else wanted.yaw_rad

@@ -65,4 +65,43 @@ def test_the_recovery_ranking_tells_a_near_pass_from_a_far_one_at_the_same_heigh
     cands = np.array([[0.0, 0.0, 0.0], [0.0, 10.0, 0.0]])  # hover in its path, or move 10 m/s out of it
     b = vb.bands(np.array([[1200.0, 0.0, 70.0]]), np.array([[-60.0, 0.0, 0.0]]), v0, cands, KIN, R, H, T)
     assert not b.free.any()  # 70 m below: inside the 75 m half-height either way
-    assert b.clearance[1] > b.clearance[0]
+    assert b.clearance[1] == b.clearance[0]  # as deep into the cylinder: 70 of its 75 m
+    assert b.spread[1] > b.spread[0]  # but one passes far to the side
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.floats(-2000, 2000), min_size=3, max_size=3), st.lists(st.floats(-80, 80), min_size=3, max_size=3),
+       st.floats(0, 30), st.floats(0, 60))
+def test_the_least_cylinder_distance_is_the_sampled_minimum(p, v, t0, span):
+    p, v = np.array(p), np.array(v)
+    t1 = t0 + span
+    exact = float(vb._least_cylinder_distance(p, v, np.array(t0), np.array(t1), R, H))
+    t = np.linspace(t0, t1, 20001)
+    path = p + np.outer(t, v)
+    sampled = np.maximum(np.hypot(path[:, 0], path[:, 1]) / R, np.abs(path[:, 2]) / H)
+    assert exact <= sampled.min() + 1e-9  # never more than any point of the piece
+    assert exact >= sampled.min() - (np.linalg.norm(v[:2]) / R + abs(v[2]) / H) * span / 20000 - 1e-9
+
+
+def test_the_recovery_ranking_does_not_credit_a_pass_inside_the_volume_on_both_axes():
+    """Head-on with nothing free: a descent that ends 60 m below at 300 m of miss is still inside the volume
+    (0.8 of its half-height), a level turn that reaches 90 % of its radius is less deep; the Euclidean distance
+    (1.0 against 0.9) ranked them the other way."""
+    deep = vb._least_cylinder_distance(np.array([300.0, 0.0, 60.0]), np.zeros(3), np.array(0.0), np.array(1.0), R, H)
+    wide = vb._least_cylinder_distance(np.array([540.0, 0.0, 0.0]), np.zeros(3), np.array(0.0), np.array(1.0), R, H)
+    assert float(wide) > float(deep)
+    assert float(deep) == 0.8 and abs(float(wide) - 0.9) < 1e-12
+
+
+def test_a_climb_is_credited_only_up_to_the_ceiling():
+    """Overtaken from behind with 20 m of room below the ceiling: held to closest approach, a 2.5 m/s climb would
+    be 120 m up and look clear of the 75 m half-height; flown, it levels at the ceiling, so the turn away ranks
+    better — and a climb with unlimited room still ranks as before."""
+    v0 = np.array([10.0, 0.0, 0.0])
+    cands = np.array([[10.0, 0.0, -2.5], [1.7, -9.8, 0.0]])  # straight on climbing, or turning away level
+    rel, vel = np.array([[-1650.0, 0.0, 0.0]]), np.array([[45.0, 0.0, 0.0]])
+    free_air = vb.bands(rel, vel, v0, cands, KIN, R, H, T, rank_all=True)
+    capped = vb.bands(rel, vel, v0, cands, KIN, R, H, T, rank_all=True, room_up_m=20.0)
+    assert free_air.clearance[0] > free_air.clearance[1]  # the unlimited climb looks best
+    assert capped.clearance[1] > capped.clearance[0]  # within the room, the turn is
+    assert capped.clearance[0] < 20.0 / H + 1e-6  # no more than the 20 m it can climb, at zero miss

@@ -5,9 +5,11 @@ it flies ``v0`` through the autopilot's response time ``d``, then ramps its velo
 for ``tm = |vc − v0| / a`` (horizontal and vertical ramps share ``tm``), then holds ``vc``. Its path is a few
 straight pieces in the relative frame: the response, the ramp as chords, the hold. Each piece of each
 candidate × intruder pair is tested exactly against the cylinder (radius ``R``, half-height ``H``) over the
-lookahead, as the evaluation's metrics test a flown path; for the recovery ranking (when no candidate is free)
-each gets the least scaled distance min_t √((h/R)² + (z/H)²) over the pieces (exact: a quadratic per piece). Unlike the cylinder's own max(h/R, |z|/H), it still tells a
-pass 70 m below at zero range from one 70 m below at 500 m.
+lookahead, as the evaluation's metrics test a flown path. When no candidate is free, each is ranked by how deep
+it enters: the least cylinder distance min_t max(h/R, |z|/H) over the pieces (``clearance``: the factor by which
+the volume would have to shrink for the candidate to be free, as DAIDALUS's recovery bands shrink it), and,
+among candidates about as deep, by the least scaled distance min_t √((h/R)² + (z/H)²) (``spread``), which still
+tells a pass 70 m below at zero range from one 70 m below at 500 m. Both are exact: a few roots per piece.
 Vectors are NED, intruder relative to the ownship; candidates (C, 3), intruders (N, 3).
 """
 
@@ -31,12 +33,13 @@ class Kinematics:
 @dataclass(frozen=True, slots=True)
 class Bands:
     """Per candidate: free of every intruder, the first entry into any intruder's cylinder (inf when free), and
-    the least scaled distance to any intruder over the lookahead (the recovery ranking: larger is better)."""
+    how far it stays from any intruder over the lookahead (the recovery ranking: larger is better)."""
 
     free: np.ndarray  # (C,) bool
     entry_s: np.ndarray  # (C,)
     diverging_s: np.ndarray  # (C,) when the last pair reaches its horizontal closest approach on the hold
-    clearance: np.ndarray | None  # (C,); computed only when no candidate is free (``rank_all`` forces it)
+    clearance: np.ndarray | None  # (C,) least max(h/R, |z|/H); computed only when no candidate is free
+    spread: np.ndarray | None = None  # (C,) least √((h/R)² + (z/H)²); with ``clearance`` (``rank_all`` forces both)
 
 
 def manoeuvre_time_s(v0: np.ndarray, candidates: np.ndarray, kin: Kinematics) -> np.ndarray:
@@ -61,54 +64,88 @@ def _least_scaled(p: np.ndarray, v: np.ndarray, t0: np.ndarray, t1: np.ndarray, 
     return np.linalg.norm(ps + vs * t[..., None], axis=-1)
 
 
+def _least_cylinder_distance(p: np.ndarray, v: np.ndarray, t0: np.ndarray, t1: np.ndarray, r_m: float,
+                             h_m: float) -> np.ndarray:
+    """min over t in [t0, t1] of max(|p_h + v_h·t| / r, |p_z + v_z·t| / h), broadcast. Both terms are convex in
+    t, so is their max: its minimum lies at an end, at either term's own minimum, or where the two are equal."""
+    ph, vh, pz, vz = p[..., :2] / r_m, v[..., :2] / r_m, p[..., 2] / h_m, v[..., 2] / h_m
+    pv, vv, pp = (np.einsum("...i,...i->...", a, b) for a, b in ((ph, vh), (vh, vh), (ph, ph)))
+    a, b, c = vv - vz * vz, 2.0 * (pv - pz * vz), pp - pz * pz  # h² − z² = 0 where the terms are equal
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        root = np.sqrt(np.maximum(b * b - 4.0 * a * c, 0.0))
+        times = [t0, t1, np.where(vv > 1e-12, -pv / vv, t0), np.where(np.abs(vz) > 1e-12, -pz / vz, t0),
+                 np.where(np.abs(a) > 1e-12, (-b + root) / (2.0 * a), t0),
+                 np.where(np.abs(a) > 1e-12, (-b - root) / (2.0 * a), t0)]
+    best = np.full(np.broadcast(t0, pz).shape, np.inf)
+    for t in times:
+        t = np.clip(np.nan_to_num(t, nan=0.0), t0, t1)
+        h = np.sqrt(np.maximum(pp + 2.0 * pv * t + vv * t * t, 0.0))
+        best = np.minimum(best, np.maximum(h, np.abs(pz + vz * t)))
+    return best
+
+
 def bands(rel_pos: np.ndarray, intruder_vel: np.ndarray, v0: np.ndarray, candidates: np.ndarray,
           kin: Kinematics, radius_m: float, half_height_m: float, lookahead_s: float,
-          rank_all: bool = False) -> Bands:
+          rank_all: bool = False, room_up_m: float = np.inf, room_down_m: float = np.inf) -> Bands:
     rel_pos, intruder_vel = np.atleast_2d(rel_pos).astype(float), np.atleast_2d(intruder_vel).astype(float)
     candidates, v0 = np.atleast_2d(candidates).astype(float), np.asarray(v0, dtype=float)
     c = len(candidates)
     if not len(rel_pos):
-        return Bands(np.ones(c, bool), np.full(c, np.inf), np.zeros(c), np.full(c, np.inf))
-    start, vel, t0, t1 = _pieces(v0, candidates, kin, lookahead_s)  # (P, C, 3), (P, C, 3), (P, C), (P, C)
+        return Bands(np.ones(c, bool), np.full(c, np.inf), np.zeros(c), np.full(c, np.inf), np.full(c, np.inf))
+    start, vel, t0, t1 = _pieces(v0, candidates, kin, room_up_m, room_down_m)  # (P, C, 3) ×2, (P, C) ×2
     p = rel_pos[None, None, :, :] - start[:, :, None, :]  # (P, C, N, 3)
     w = intruder_vel[None, None, :, :] - vel[:, :, None, :]
-    t1 = np.broadcast_to(t1[..., None], p.shape[:3]).copy()
     # The hold is judged until the pair diverges (its horizontal closest approach), not only over the lookahead:
     # running ahead of a slightly faster intruder along its track is free for the lookahead and a conflict later.
-    hp, hw = p[-1], w[-1]
+    hp, hw = p[-1], w[-1]  # the last piece: the hold's horizontal velocity (level once the room is used)
     ww = np.einsum("cni,cni->cn", hw[..., :2], hw[..., :2])
     with np.errstate(divide="ignore", invalid="ignore"):
         t_cpa = np.where(ww > 1e-9, -np.einsum("cni,cni->cn", hp[..., :2], hw[..., :2]) / ww, 0.0)
-    t1[-1] = np.maximum(t_cpa, lookahead_s)
-    t0 = t0[..., None]
+    horizon = np.maximum(t_cpa, lookahead_s)[None]  # (1, C, N)
+    t0, t1 = np.minimum(t0[..., None], horizon), np.minimum(t1[..., None], horizon)
     entry = _entry(p, w, t0, t1, radius_m, half_height_m).min(axis=(0, 2))
     free = np.isinf(entry)
     diverging = np.maximum(t_cpa, 0.0).max(axis=1)
     if free.any() and not rank_all:
         return Bands(free, entry, diverging, None)
     scale = np.array([radius_m, radius_m, half_height_m])
+    deep = _least_cylinder_distance(p, w, t0, t1, radius_m, half_height_m).min(axis=(0, 2))
     near = _least_scaled(p, w, t0, t1, scale).min(axis=(0, 2))
-    return Bands(free, entry, diverging, near)
+    return Bands(free, entry, diverging, deep, near)
 
 
-def _pieces(v0: np.ndarray, candidates: np.ndarray, kin: Kinematics, lookahead_s: float) -> tuple:
+def _pieces(v0: np.ndarray, candidates: np.ndarray, kin: Kinematics, room_up_m: float = np.inf,
+            room_down_m: float = np.inf) -> tuple:
     """The own path as straight pieces, stacked: back-projected starts and velocities (P, C, 3), windows (P, C).
     The response at ``v0``, the ramp as ``_RAMP_PIECES`` chords (each exact at its ends; a chord strays at most
-    |Δv|²/(8a·k²) from the curve), then the hold at the candidate."""
+    |Δv|²/(8a·k²) from the curve), the hold at the candidate until its climb or descent has used the room to the
+    ceiling or floor, then level at the candidate's horizontal velocity: a climb held for a whole closest-approach
+    horizon would otherwise be credited with altitude the vehicle cannot reach."""
     c = len(candidates)
     d, tm = kin.response_s, manoeuvre_time_s(v0, candidates, kin)
     frac = np.arange(_RAMP_PIECES + 1) / _RAMP_PIECES  # ramp breakpoints
-    times = np.concatenate([np.zeros((1, c)), d + frac[:, None] * tm[None, :], np.full((1, c), np.inf)])
+    times = np.concatenate([np.zeros((1, c)), d + frac[:, None] * tm[None, :]])
     dv = candidates - v0
     mid = (frac[:-1] + frac[1:]) / 2
     vel = np.concatenate([np.broadcast_to(v0, (1, c, 3)), v0 + mid[:, None, None] * dv[None],
-                          candidates[None]])  # (P, C, 3)
+                          candidates[None]])  # (P - 1, C, 3): response, ramp, hold
+    # where the hold begins: the response and ramp pieces flown
+    z_hold = np.sum(vel[:-1, :, 2] * (times[1:] - times[:-1]), axis=0)  # down, metres
+    vz = candidates[:, 2]
+    room = np.where(vz < 0, room_up_m + z_hold, room_down_m - z_hold)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        hold_s = np.where(np.abs(vz) > 1e-9, np.maximum(room, 0.0) / np.abs(vz), np.inf)
+    t_stop = np.minimum(times[-1] + hold_s, 1e9)  # 1e9: never (kept finite for the back-projection)
+    level = candidates.copy()
+    level[:, 2] = np.where(t_stop < 1e9, 0.0, vz)
+    times = np.concatenate([times, t_stop[None], np.full((1, c), np.inf)])
+    vel = np.concatenate([vel, level[None]])
     t0, t1 = times[:-1], times[1:]
     # position at each piece's start, then its back-projection to t = 0
     steps = vel[:-1] * np.minimum(t1[:-1] - t0[:-1], 1e9)[..., None]
     pos = np.concatenate([np.zeros((1, c, 3)), np.cumsum(steps, axis=0)])
     start = pos - vel * t0[..., None]
-    return start, vel, np.minimum(t0, lookahead_s), np.minimum(t1, lookahead_s)
+    return start, vel, t0, t1
 
 
 def candidates(v0: np.ndarray, top_speed_mps: float, climb_mps: float, descent_mps: float, can_climb: bool,
