@@ -393,7 +393,7 @@ def _validate(cfg: Config, source: str) -> None:
     if cfg.resolution.min_alt_rel_m >= cfg.resolution.max_alt_rel_m:
         raise ConfigError(f"{source}: key 'resolution.min_alt_rel_m': got {cfg.resolution.min_alt_rel_m!r}, "
                           f"expected metres below resolution.max_alt_rel_m ({cfg.resolution.max_alt_rel_m})")
-    if cfg.resolution.preference not in ("law", "seed002", "vertical"):
+    if cfg.resolution.preference not in ("law", "seed002", "vertical", "route"):
         raise ConfigError(f"{source}: key 'resolution.preference': got {cfg.resolution.preference!r}, expected "
                           "\"law\", \"seed002\" or \"vertical\"")
     if cfg.status.mode not in ("peer", "client"):

@@ -112,6 +112,7 @@ def max_alert_level(threats: Sequence[Threat]) -> int:
 
 
 _ROOM = 1.25  # the bands' first try: the volume (grown to the aim) grown by this much again
+_ROUTE_SPEEDS = (1.0, 0.75, 0.5, 0.25, 0.0, -0.25, -0.5)  # the "route" preference: fractions of the cruise
 _RECOVERY_STEP = 0.05  # nothing free: candidates entering within this fraction of the volume count as deep
 
 
@@ -160,6 +161,7 @@ class Decider:
         self._active_key: str | None = None
         self._last_advisory: Advisory | None = None
         self._aim_m = 0.0
+        self._held: np.ndarray | None = None  # the bands' own choice while the law's velocity is not free
 
     @property
     def avoiding(self) -> bool:
@@ -172,6 +174,7 @@ class Decider:
         self._active_key = None
         self._last_advisory = None
         self._aim_m = 0.0
+        self._held = None
 
     def route(self, offset_ned: np.ndarray | None) -> None:
         """This tick's route target relative to the ownship (north, east, down m), or None when unknown."""
@@ -246,6 +249,7 @@ class Decider:
         if top.key != self._active_key and self._active_key is not None:
             self.law.reset()  # a different threat: the law's side, observer and κu were for the other one
             self._aim_m = 0.0
+            self._held = None
         self._active_key = top.key
         i = index[top.key]
         enc = Encounter(snap.rel_position_m[i], snap.velocity_mps[i], own_v, snap.ownship.alt_rel_m,
@@ -315,8 +319,15 @@ class Decider:
         if snap.rel_position_m[i][2] <= 0.0:  # NED: the threat is above, descend first
             away = away[::-1]
         on_course = [np.array([*course, vz]) for vz, ok in away if ok] if res.preference == "vertical" else []
-        cands = velocity_bands.candidates(snap.own_velocity_mps, top, up, down, can_climb, can_descend,
-                                          extra=(*on_course, want))  # the law's: last
+        if res.preference == "route":  # along the way back to the route: slower, stopped, backing up; or vertical
+            rv = self.resume_velocity[:2]
+            u = rv / max(float(np.hypot(*rv)), 1e-6)
+            verticals = [0.0] + [vz for vz, ok in away if ok]
+            on_course = [np.array([*(f * cruise * u), vz]) for f in _ROUTE_SPEEDS for vz in verticals]
+        held = self._held
+        extra = (*on_course, *([held] if held is not None else []), want)  # the law's last, the bands' before it
+        cands = velocity_bands.candidates(snap.own_velocity_mps, top, up, down, can_climb, can_descend, extra=extra)
+        first_extra = len(cands) - len(extra)
         kin = velocity_bands.Kinematics(res.max_accel_mps2, res.vertical_accel_mps2, res.response_time_s)
         # Only the traffic that could reach the grown volume within the lookahead, whatever we fly.
         look, rel, vel = self.detector.lookahead_s, snap.rel_position_m, snap.velocity_mps
@@ -331,19 +342,36 @@ class Decider:
                                         grow * self.detector.volume_vertical_m, look, room_up_m=room_up,
                                         room_down_m=room_down)
 
+        def fly(k: int, note: str) -> tuple[Setpoint, str]:
+            vn, ve, vd = (float(x) for x in cands[k])
+            yaw = math.atan2(ve, vn) if math.hypot(vn, ve) > 0.5 else wanted.yaw_rad
+            return Setpoint(vn, ve, vd, yaw), note
+
         # Free with room to spare first: the nearest velocity that only just clears leaves the tracking error,
         # the vehicle's lag and a late manoeuvre of the intruder nothing.
         roomy = banded(_ROOM)
         b = roomy if roomy.free.any() else banded(1.0)
         if res.preference == "vertical" and roomy.free.any():
             # A climb or descent on course, when one keeps clear with room: no turn off the mission's track.
-            n = len(on_course)
-            free = roomy.free[-1 - n:-1]
+            free = roomy.free[first_extra:first_extra + len(on_course)]
             if free.any():
-                k = len(cands) - 1 - n + int(np.argmax(free))
-                vn, ve, vd = (float(x) for x in cands[k])
-                return Setpoint(vn, ve, vd, math.atan2(ve, vn)), " (bands: climb or descend on course)"
+                self._held = None
+                return fly(first_extra + int(np.argmax(free)), " (bands: climb or descend on course)")
+        if res.preference == "route" and roomy.free.any():
+            free = roomy.free[first_extra:first_extra + len(on_course)]
+            if free.any():
+                route = np.array(on_course)
+                gap = (route - route[0]) * np.array([1.0, 1.0, 4.0]) / max(top, 1.0)
+                k = int(np.argmin(np.where(free, np.einsum("ij,ij->i", gap, gap), np.inf)))
+                self._held = None
+                return fly(first_extra + k, " (bands: on the route's line)")
+        # Once the bands have overridden the law they keep their choice while it stays free, and give it back to
+        # the law only when the law's velocity is free with room: re-choosing each tick from a law that swings
+        # with the geometry flew the vehicle to and fro between opposite escapes and cleared neither.
+        if held is not None and b.free[-2] and not (b is roomy and b.free[-1]):
+            return fly(len(cands) - 2, " (bands: holding the conflict-free velocity)")
         if b.free[-1]:
+            self._held = None
             return Setpoint(wanted.vn_mps, wanted.ve_mps, float(cands[-1][2]), wanted.yaw_rad), ""
         if b.free.any():
             # Nearest the law's velocity, and soon past: a velocity that runs ahead of the intruder along its
@@ -368,9 +396,8 @@ class Decider:
             shallow = b.clearance >= b.clearance.max() - _RECOVERY_STEP
             k = int(np.lexsort((-b.entry_s, -np.where(shallow, b.spread, -np.inf)))[0])
             note = " (bands: none conflict-free, least penetrating)"
-        vn, ve, vd = (float(x) for x in cands[k])
-        yaw = math.atan2(ve, vn) if math.hypot(vn, ve) > 0.5 else wanted.yaw_rad
-        return Setpoint(vn, ve, vd, yaw), note
+        self._held = cands[k].copy()
+        return fly(k, note)
 
     def _arbitrate(self, snap: Snapshot, i: int, request: Setpoint, avoid_level: int) -> tuple[Setpoint, str]:
         """The law resolves the most urgent threat ``i`` (over time: its first step need not clear it yet). Accept

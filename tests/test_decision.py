@@ -255,3 +255,37 @@ def test_no_climb_is_flown_faster_than_the_vehicle_can_stop_from_below_the_ceili
         v, a, tau = -dec.advisory.setpoint.vd_mps, res.vertical_accel_mps2, res.response_time_s
         assert v * tau + max(v, 0.0) ** 2 / (2 * a) <= max(res.max_alt_rel_m - alt, 0.0) + 1e-9, (alt, v)
         d.reset()
+
+
+def test_the_route_preference_slows_or_backs_up_along_the_route_where_the_law_turns_off_it():
+    """A crossing from the right at 30 m/s that would meet us head-on in the middle 45 s from now: backing up
+    along the route lets it pass ahead, on the mission's line; the law alone turns off it."""
+    suas = DetectionConfig(alerter="sUAS")
+    picked = {}
+    for preference in ("law", "route"):
+        d = Decider(suas, ResolutionConfig(law="dg", vertical="escape", preference=preference))
+        dec = decide(d, snap(0.0, [15 * 45, 30 * 45, 0], [0, -30, 0], vn=15.0))
+        picked[preference] = (dec.advisory.setpoint, dec.reason)
+    sp, reason = picked["route"]
+    assert "on the route's line" in reason
+    assert sp.vn_mps < 15.0 and abs(sp.ve_mps) < 1e-9 and abs(sp.vd_mps) < 1e-9  # slower on the line, level
+    assert abs(picked["law"][0].ve_mps) > 0.5 and "route" not in picked["law"][1]
+
+
+def test_the_bands_keep_their_own_choice_while_it_stays_free():
+    """Once the law's velocity is not free the bands choose one that is, and keep it on the next tick although
+    the law now asks for something else that is not free either (re-choosing from a swinging law flew to and
+    fro between opposite escapes)."""
+    from daa_service.model import Setpoint
+
+    d = Decider(DetectionConfig(alerter="sUAS"), ResolutionConfig(law="perpendicular", vertical="escape"))
+    s0 = snap(0.0, [1300, 0, 70], [-40, 0, 0], vn=15.0)
+    assert decide(d, s0).avoiding
+    first, note = d._bands(s0, 0, Setpoint(15.0, 0.0, 1.5, 0.0), 2)  # on course, descending onto it: not free
+    assert "nearest conflict-free" in note
+    s1 = snap(0.5, [1272, 0, 70], [-40, 0, 0], vn=15.0)
+    again, note = d._bands(s1, 0, Setpoint(14.0, -5.0, 1.5, 0.0), 2)  # another request, not free either
+    assert "holding the conflict-free velocity" in note
+    assert (again.vn_mps, again.ve_mps, again.vd_mps) == (first.vn_mps, first.ve_mps, first.vd_mps)
+    d.reset()
+    assert d._held is None  # a new encounter chooses afresh
