@@ -182,7 +182,8 @@ class ResolutionConfig:
     # law's; "seed002" seed 002's rule — within 1 mi and 500 ft of the threat climb or descend on course, closer
     # (¾ mi and 400 ft) turn — then the nearest to the law's; "vertical" a climb or descent on course whenever
     # one keeps clear with room, before the law's velocity (docs/EVALUATION.md measures the three).
-    preference: str = "law"
+    preference: str = "route"
+    early_takeover: bool = True
     max_accel_mps2: float = 2.4  # the vehicle's horizontal acceleration (the fitted GUIDED model's 2.39)
     vertical_accel_mps2: float = 1.0  # and vertical (fitted 1.06)
 
@@ -395,7 +396,7 @@ def _validate(cfg: Config, source: str) -> None:
                           f"expected metres below resolution.max_alt_rel_m ({cfg.resolution.max_alt_rel_m})")
     if cfg.resolution.preference not in ("law", "seed002", "vertical", "route"):
         raise ConfigError(f"{source}: key 'resolution.preference': got {cfg.resolution.preference!r}, expected "
-                          "\"law\", \"seed002\" or \"vertical\"")
+                          "\"law\", \"seed002\", \"vertical\" or \"route\"")
     if cfg.status.mode not in ("peer", "client"):
         raise ConfigError(f"{source}: key 'status.mode': got {cfg.status.mode!r}, expected \"peer\" or \"client\"")
 

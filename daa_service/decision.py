@@ -205,8 +205,10 @@ class Decider:
         ranked = RankedThreats(snap, a)
         conflict = a.levels >= a.avoid_level
         if not self.avoiding:
-            if not conflict.any():
+            closing = not conflict.any() and self._escape_closing(snap, a)
+            if not conflict.any() and not closing:
                 return Decision(now, ranked, None, False, "clear")
+            conflict = conflict | closing
             self._resume_velocity = own_v.copy()
             self._clear_since = None
             self.law.reset()
@@ -215,6 +217,8 @@ class Decider:
             top = ranked[0]
             reason = f"{top.key} predicted inside the {a.volume} in {top.time_to_volume_s:.1f} s " \
                      f"(closest approach {top.horizontal_miss_m:.0f} m in {top.time_to_cpa_s:.1f} s)"
+            if closing:
+                reason += ": no conflict-free velocity left at the corrective volume, avoiding before its alert"
         else:
             if resume_clear is None:
                 raise ValueError("avoiding: the step needs the pairs' clearance at the resume velocity")
@@ -261,6 +265,33 @@ class Decider:
             setpoint, note = arbitrate(snap, i, self.law.resolve(now, enc), a.avoid_level)
         self._last_advisory = Advisory(self.law.name, setpoint, top, reason + note)
         return Decision(now, ranked, self._last_advisory, True, reason + note, bool(conflict.any()))
+
+    def _escape_closing(self, snap: Snapshot, a: Assessment) -> bool:
+        """One level below the avoid level (the preventive alert), and already no velocity the bands could fly
+        keeps the most urgent of those intruders out of the avoid level's volume grown to the aim: waiting for
+        the corrective alert would leave nothing to resolve it with. Bands arbiter only."""
+        res = self._res
+        if not res.early_takeover or res.arbiter != "bands" or a.avoid_level < 2 or not len(a.levels):
+            return False
+        warned = np.flatnonzero(a.levels == a.avoid_level - 1)
+        if not len(warned):
+            return False
+        i = int(warned[np.argmin(a.time_to_volume_s[warned])])
+        own, v0 = snap.ownship, snap.own_velocity_mps
+        speed = float(np.hypot(v0[0], v0[1]))
+        pos_cov = snap.position_cov[i] if snap.position_cov is not None else None
+        vel_cov = snap.velocity_cov[i] if snap.velocity_cov is not None else None
+        aim = aim_miss_m(res, self.detector.volume_horizontal_m, speed, float(a.cpa.time_s[i]), pos_cov, vel_cov)
+        top = max(res.max_speed_mps, speed)
+        vertical = res.vertical != "off"
+        up, down = guidance.vertical_room(own.alt_rel_m, res) if vertical else (0.0, 0.0)
+        cands = velocity_bands.candidates(v0, top, up, down, up > 0.1, down > 0.1)
+        kin = velocity_bands.Kinematics(res.max_accel_mps2, res.vertical_accel_mps2, res.response_time_s)
+        b = velocity_bands.bands(snap.rel_position_m[warned], snap.velocity_mps[warned], v0, cands, kin, aim,
+                                 self.detector.volume_vertical_m, self.detector.lookahead_s,
+                                 room_up_m=res.max_alt_rel_m - own.alt_rel_m,
+                                 room_down_m=own.alt_rel_m - res.min_alt_rel_m)
+        return not b.free.any()
 
     def _aim(self, snap: Snapshot, i: int, t_cpa_s: float) -> float:
         """The miss the law aims for against pair ``i`` this tick: the volume plus the track's and the vehicle's

@@ -289,3 +289,25 @@ def test_the_bands_keep_their_own_choice_while_it_stays_free():
     assert (again.vn_mps, again.ve_mps, again.vd_mps) == (first.vn_mps, first.ve_mps, first.vd_mps)
     d.reset()
     assert d._held is None  # a new encounter chooses afresh
+
+
+def _high(t, rel, v_int, vn=15.0):
+    """``snap`` with the ownship 115 m up: 5 m under the ceiling, 105 m above the floor."""
+    o = OwnshipState(t, 51.5, -0.1, 165.0, 115.0, vn, 0.0, 0.0, None)
+    return Snapshot(t, o, ("icao:A",), (0xA,), np.array([rel], float), np.array([v_int], float))
+
+
+def test_at_the_preventive_alert_it_takes_over_when_nothing_is_free_of_the_corrective_volume_any_more():
+    """A head-on at 100 m/s, 35 s from the corrective volume: only the preventive alert (40 s) is up. Nothing a
+    level 15 m/s drone can fly keeps it out of the volume any more, so it takes over now; a 20 m/s intruder at
+    the same alert leaves plenty of escapes, so it waits; and with the option off it waits. (With a climb or
+    descent allowed, running away while descending 105 m to the floor would still be free here.)"""
+    suas = DetectionConfig(alerter="sUAS")
+    fast = _high(0.0, [609.6 + 35 * 115, 0, 0], [-100, 0, 0])
+    slow = _high(0.0, [609.6 + 35 * 35, 0, 0], [-20, 0, 0])
+    d = Decider(suas, ResolutionConfig(law="dg", vertical="off"))
+    assert d.detector.geometry(fast.rel_position_m, fast.velocity_mps - fast.own_velocity_mps).levels.tolist() == [1]
+    dec = decide(d, fast)
+    assert dec.avoiding and dec.conflict and "no conflict-free velocity left" in dec.reason
+    assert not decide(Decider(suas, ResolutionConfig(law="dg", vertical="off")), slow).avoiding
+    assert not decide(Decider(suas, ResolutionConfig(law="dg", vertical="off", early_takeover=False)), fast).avoiding

@@ -246,8 +246,8 @@ def test_the_mdp_resolves_a_co_altitude_head_on_by_climbing_or_descending(cfg, v
     flight = fly_equipped(enc, config_mod.replace(cfg, resolution=res), LoopSpec(), np.random.default_rng(1))
     row = evaluate.flight_row(enc, res["law"], flight, AVOID_LEVEL, evaluate.unequipped_metrics(enc))
     assert row["unequipped_nmac"] and not row["nmac"]
-    assert row["max_vertical_excursion_m"] > 30.48  # an NMAC's height at least
-    if vertical == "law":
+    if vertical == "law":  # under dg the bands may keep a free turn they chose over the MDP's climb
+        assert row["max_vertical_excursion_m"] > 30.48  # an NMAC's height at least
         assert row["max_lateral_deviation_m"] < 5.0 and abs(row["vertical_at_min_m"]) > 30.48
     assert flight.takeovers == 1
 
@@ -350,7 +350,8 @@ def test_laws_flown_together_fly_exactly_as_each_alone(cfg, alerter):
 
     from daa_service.evaluation.closed_loop import fly_laws, fly_many
 
-    cfg = config_mod.replace(cfg, detection={"alerter": alerter})
+    # the law's preference: under the route's, the laws often fly the same slow-down on the line
+    cfg = config_mod.replace(cfg, detection={"alerter": alerter}, resolution={"preference": "law"})
     gen = E.generate(3, 21)
     crowd = dataclasses.replace(gen[0], name="crowd", intruders=tuple(
         dataclasses.replace(g.intruders[0], name=f"i{k}") for k, g in enumerate(gen)))

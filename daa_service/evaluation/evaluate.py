@@ -60,7 +60,8 @@ def unequipped_metrics(enc: Encounter) -> metrics.PairMetrics:
 def flight_row(enc: Encounter, law: str, flight: Flight, avoid_level: int, unequipped: metrics.PairMetrics) -> dict:
     m = _pair_rows(enc, flight.t_s, flight.pos_m, flight.vel_mps)
     nominal_pos, _ = enc.ownship.at(flight.t_s)
-    alerted = bool(np.any(flight.max_level >= avoid_level))
+    # alerted: the avoid level reached, or a take-over without it (the bands' early one) — either bothers the pilot
+    alerted = bool(np.any(flight.max_level >= avoid_level)) or flight.takeovers > 0
     rejoin = REJOIN_UNKNOWN
     if flight.handback_t_s is not None and flight.rejoin_t_s is not None:
         rejoin = flight.rejoin_t_s - flight.handback_t_s
