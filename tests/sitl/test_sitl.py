@@ -104,12 +104,14 @@ def test_an_encounter_against_the_real_autopilot(campaigns, config, name):
     assert not any(a.nmac for a in out.approaches), why
     assert (out.takeovers, out.handbacks) == (1, 1), why
     assert out.final_mode == "AUTO" and out.item_at_end >= out.item_at_start, why
-    assert out.heading_error_at_end_deg < 30.0, why  # flying on to its waypoint
+    # flying on to its waypoint, or past it already (a slowed escape may end the leg in the racetrack's turn)
+    assert out.item_at_end > out.item_at_start or out.heading_error_at_end_deg < 30.0, why
     assert out.collisions > 0, why
     assert out.setpoints_after_handback == 0, why
     # Where well clear is out of reach once the alert comes (a 10 m/s drone against 45–60 m/s traffic), at least
-    # a margin beyond the NMAC volume: flying on unequipped, each passes at 0 m.
-    assert min(a.min_horizontal_m for a in out.approaches) > 1.5 * h.NMAC_H_M, why
+    # a margin beyond the NMAC volume, across or above/below it: flying on unequipped, each passes at 0 m.
+    assert min(max(a.min_horizontal_m / h.NMAC_H_M, abs(a.vertical_at_min_m) / h.NMAC_V_M)
+               for a in out.approaches) > 1.5, why
     if name in WELL_CLEAR:
         assert not any(a.lowc for a in out.approaches), why
 
