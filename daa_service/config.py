@@ -215,6 +215,7 @@ class StatusConfig:
     alerts_hz: float = 2.0
     advisory_hz: float = 2.0
     health_hz: float = 0.5
+    bands_hz: float = 1.0
     queue_size: int = 64
     # TLS (endpoints "tls/host:port"): the CA that signed the peers' certificates, and — to listen on TLS — our
     # certificate and its private key (PEM files). Empty: no TLS settings
@@ -347,7 +348,8 @@ _RANGES: dict[str, tuple[float, float, bool]] = {
     "commander.collision_report_hz": (0.0, 50.0, True),
     "status.status_hz": (0.0, 100.0, True), "status.tracks_hz": (0.0, 100.0, True),
     "status.alerts_hz": (0.0, 100.0, True), "status.advisory_hz": (0.0, 100.0, True),
-    "status.health_hz": (0.0, 100.0, True), "status.queue_size": (1, 100_000, False),
+    "status.health_hz": (0.0, 100.0, True), "status.bands_hz": (0.0, 100.0, False),
+    "status.queue_size": (1, 100_000, False),
 }
 _STRICT_HIGH = {"tracking.gate_probability"}  # a probability below 1: a gate that takes everything is no gate
 _WHY = {"service.tick_hz": " (setpoints go out with the tick, and ArduCopter needs a steady GUIDED setpoint stream)",

@@ -19,6 +19,8 @@ import time
 from collections import deque
 from dataclasses import dataclass
 
+import numpy as np
+
 from .clock import Clock, Ticker
 from .commander import Commander, ModeAck, ReportCollision, SendPositionTarget, SendSetpoint, SetMode
 from . import config as config_mod
@@ -72,6 +74,7 @@ class Service:
         self.ingest = Ingest(cfg.mavlink, cfg.ingest)
         self.pipeline = Pipeline(cfg)
         self.status_errors = 0
+        self._live_bands = None  # the dashboard's direction bands, built on first use
         self.bus = StatusBus(cfg.status, cfg.service.vehicle_id, config_mod.to_dict(cfg)) if cfg.status.enabled \
             else None
         self.tick_stats = TickStats()
@@ -258,6 +261,8 @@ class Service:
         st = self.cfg.status
         rates = {"status": st.status_hz, "tracks": st.tracks_hz, "alerts": st.alerts_hz,
                  "advisory": st.advisory_hz, "health": st.health_hz}
+        if st.bands_hz > 0 and self.cfg.detection.alerter != "cylinder":
+            rates["bands"] = st.bands_hz
         due = dict.fromkeys(rates, self.clock.now())
         ticker = Ticker(self.clock, max(rates.values()) * 2)
         while True:
@@ -266,7 +271,12 @@ class Service:
                 if now >= due[topic]:
                     due[topic] = max(due[topic] + 1.0 / hz, now)
                     try:
-                        self.bus.offer(topic, self._payload(topic, now))
+                        if topic == "bands":  # tens of ms of DAIDALUS search: off the loop that ticks
+                            payload = await asyncio.get_running_loop().run_in_executor(None, self._bands_payload,
+                                                                                       now)
+                        else:
+                            payload = self._payload(topic, now)
+                        self.bus.offer(topic, payload)
                     except Exception:  # a status bug must never take avoidance down with it
                         self.status_errors += 1
                         if self.status_errors == 1:
@@ -292,6 +302,22 @@ class Service:
         if topic == "advisory":
             return payloads.advisory(vid, now, wall, dec, state)
         return payloads.health(vid, now, wall, self.health())
+
+    def _bands_payload(self, now: float) -> dict:
+        """The direction bands against the tick's picture (the tracker's view and the ownship it was built for)."""
+        vid, wall = self.cfg.service.vehicle_id, time.time()
+        last, own, dec = self.pipeline.last, self.ingest.ownship, self.decision
+        if last is None or last.view is None or own is None:
+            return payloads.bands(vid, now, wall, None)
+        if self._live_bands is None:
+            from .detection.live_bands import LiveBands
+
+            self._live_bands = LiveBands(self.cfg.detection.alerter)
+        view = last.view
+        levels = {t.key: t.alert_level for t in dec.threats} if dec is not None else {}
+        own_v = np.array([own.vn_mps, own.ve_mps, own.vd_mps])
+        return payloads.bands(vid, now, wall, self._live_bands.step(view.t_s, view.keys, view.rel_position_m,
+                                                                     view.velocity_mps, own_v, own.alt_msl_m, levels))
 
     async def _health(self) -> None:
         while True:

@@ -92,7 +92,8 @@ def test_page_shows_a_live_track_and_alert_in_headless_chromium(tmp_path):
             v = state.get("uav1", {})
             tracks = (v.get("tracks") or {}).get("tracks") or []
             avoided_levels |= {t["alert_level"] for t in tracks if t.get("avoided")}
-            if v.get("alive") and (v.get("alerts") or {}).get("alerts") and tracks and avoided_levels:
+            if v.get("alive") and (v.get("alerts") or {}).get("alerts") and tracks and avoided_levels and \
+                    (v.get("bands") or {}).get("direction"):
                 break
             time.sleep(0.5)
         assert state["uav1"]["alive"] is True
@@ -106,6 +107,12 @@ def test_page_shows_a_live_track_and_alert_in_headless_chromium(tmp_path):
         # the control history lists the take-over and why; the protection circle is drawn at the volume's size
         assert '<li data-kind="takeover">' in dom and "predicted inside the sUAS" in dom
         assert 'data-protection-m="609.6"' in dom
+        # the direction bands: every heading in exactly one band, the current track's among them
+        direction = state["uav1"]["bands"]["direction"]
+        spans = [(b["from_deg"], b["to_deg"]) for b in direction["bands"]]
+        assert abs(sum(hi - lo for lo, hi in spans) - 360.0) < 0.5 and direction["traffic"] >= 1
+        assert direction["region"] in {b["region"] for b in direction["bands"]}
+        assert int(re.search(r'data-bands="(\d+)"', dom).group(1)) >= 1
         assert "m above home" in dom and "avoids at level 2" in dom
         for row in re.findall(r'<tr class="track [^"]*avoided"[^>]*>', dom):  # if still avoiding at the snapshot
             assert int(re.search(r'data-level="(\d)"', row).group(1)) >= avoid_level, row

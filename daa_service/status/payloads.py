@@ -15,7 +15,7 @@ import numpy as np
 from .. import geo
 
 SCHEMA_VERSION = 1
-TOPICS = ("status", "tracks", "alerts", "advisory", "health")
+TOPICS = ("status", "tracks", "alerts", "advisory", "health", "bands")
 
 
 def key(vehicle_id: str, topic: str) -> str:
@@ -131,6 +131,17 @@ def advisory(vehicle_id, t_s, wall_time, decision, commander_state) -> dict:
                              "yaw_rad": _num(sp.yaw_rad)}}
     return envelope(vehicle_id, t_s, wall_time, advisory=body, commander=commander_state,
                     flying=commander_state in ("taking_over", "avoiding"))
+
+
+def bands(vehicle_id, t_s, wall_time, direction) -> dict:
+    """DAIDALUS direction bands at the ownship's speed (``detection.live_bands``), or null without an alerter
+    or an ownship: each band (from, to, region), degrees clockwise from north, the region of the current track."""
+    body = None
+    if direction is not None:
+        body = {"track_deg": direction.track_deg, "region": direction.region, "preferred": direction.preferred,
+                "traffic": direction.traffic,
+                "bands": [{"from_deg": lo, "to_deg": hi, "region": r} for lo, hi, r in direction.bands]}
+    return envelope(vehicle_id, t_s, wall_time, direction=body)
 
 
 def health(vehicle_id, t_s, wall_time, summary: dict) -> dict:
