@@ -113,7 +113,6 @@ def max_alert_level(threats: Sequence[Threat]) -> int:
 
 _ROOM = 1.25  # the bands' first try: the volume (grown to the aim) grown by this much again
 _ROUTE_SPEEDS = (1.0, 0.75, 0.5, 0.25, 0.0, -0.25, -0.5)  # the "route" preference: fractions of the cruise
-_RECOVERY_STEP = 0.05  # nothing free: candidates entering within this fraction of the volume count as deep
 
 
 @dataclass(frozen=True, slots=True)
@@ -290,7 +289,7 @@ class Decider:
         b = velocity_bands.bands(snap.rel_position_m[warned], snap.velocity_mps[warned], v0, cands, kin, aim,
                                  self.detector.volume_vertical_m, self.detector.lookahead_s,
                                  room_up_m=res.max_alt_rel_m - own.alt_rel_m,
-                                 room_down_m=own.alt_rel_m - res.min_alt_rel_m)
+                                 room_down_m=own.alt_rel_m - res.min_alt_rel_m, rank=False)
         return not b.free.any()
 
     def _aim(self, snap: Snapshot, i: int, t_cpa_s: float) -> float:
@@ -368,10 +367,10 @@ class Decider:
             (np.abs(rel[:, 2]) - reach_v < _ROOM * self.detector.volume_vertical_m)
         rel, vel = rel[near], vel[near]
 
-        def banded(grow: float) -> velocity_bands.Bands:
+        def banded(grow: float, rank: bool = True) -> velocity_bands.Bands:
             return velocity_bands.bands(rel, vel, snap.own_velocity_mps, cands, kin, grow * self._aim_m,
                                         grow * self.detector.volume_vertical_m, look, room_up_m=room_up,
-                                        room_down_m=room_down)
+                                        room_down_m=room_down, rank=rank)
 
         def fly(k: int, note: str) -> tuple[Setpoint, str]:
             vn, ve, vd = (float(x) for x in cands[k])
@@ -380,7 +379,7 @@ class Decider:
 
         # Free with room to spare first: the nearest velocity that only just clears leaves the tracking error,
         # the vehicle's lag and a late manoeuvre of the intruder nothing.
-        roomy = banded(_ROOM)
+        roomy = banded(_ROOM, rank=False)
         b = roomy if roomy.free.any() else banded(1.0)
         if res.preference == "vertical" and roomy.free.any():
             # A climb or descent on course, when one keeps clear with room: no turn off the mission's track.
@@ -424,8 +423,7 @@ class Decider:
         else:
             # The shallowest entry — the volume shrunk least to free it, as DAIDALUS's recovery shrinks it in
             # steps —; among those within a step of it, the one that stays farthest, then the latest entry.
-            shallow = b.clearance >= b.clearance.max() - _RECOVERY_STEP
-            k = int(np.lexsort((-b.entry_s, -np.where(shallow, b.spread, -np.inf)))[0])
+            k = int(np.lexsort((-b.entry_s, -b.spread))[0])  # spread: −inf outside the shallowest
             note = " (bands: none conflict-free, least penetrating)"
         self._held = cands[k].copy()
         return fly(k, note)

@@ -22,6 +22,7 @@ import numpy as np
 from .cpa import cylinder_interval
 
 _RAMP_PIECES = 3
+RECOVERY_STEP = 0.05  # nothing free: candidates entering within this fraction of the volume count as deep
 
 @dataclass(frozen=True, slots=True)
 class Kinematics:
@@ -39,7 +40,8 @@ class Bands:
     entry_s: np.ndarray  # (C,)
     diverging_s: np.ndarray  # (C,) when the last pair reaches its horizontal closest approach on the hold
     clearance: np.ndarray | None  # (C,) least max(h/R, |z|/H); computed only when no candidate is free
-    spread: np.ndarray | None = None  # (C,) least √((h/R)² + (z/H)²); with ``clearance`` (``rank_all`` forces both)
+    spread: np.ndarray | None = None  # (C,) least √((h/R)² + (z/H)²) where the clearance is within
+    # RECOVERY_STEP of the best, −inf elsewhere (not computed); with ``clearance`` (``rank_all`` forces both)
 
 
 def manoeuvre_time_s(v0: np.ndarray, candidates: np.ndarray, kin: Kinematics) -> np.ndarray:
@@ -67,26 +69,33 @@ def _least_scaled(p: np.ndarray, v: np.ndarray, t0: np.ndarray, t1: np.ndarray, 
 def _least_cylinder_distance(p: np.ndarray, v: np.ndarray, t0: np.ndarray, t1: np.ndarray, r_m: float,
                              h_m: float) -> np.ndarray:
     """min over t in [t0, t1] of max(|p_h + v_h·t| / r, |p_z + v_z·t| / h), broadcast. Both terms are convex in
-    t, so is their max: its minimum lies at an end, at either term's own minimum, or where the two are equal."""
-    ph, vh, pz, vz = p[..., :2] / r_m, v[..., :2] / r_m, p[..., 2] / h_m, v[..., 2] / h_m
-    pv, vv, pp = (np.einsum("...i,...i->...", a, b) for a, b in ((ph, vh), (vh, vh), (ph, ph)))
+    t, so is their max: its minimum lies at an end, at either term's own minimum, or where the two are equal.
+    Squared throughout (the order is the same), one square root at the end; fmin skips the times that do not
+    exist (NaN: a term without a minimum, no crossing)."""
+    px, py, pz = p[..., 0] / r_m, p[..., 1] / r_m, p[..., 2] / h_m
+    vx, vy, vz = v[..., 0] / r_m, v[..., 1] / r_m, v[..., 2] / h_m
+    pv, vv, pp = px * vx + py * vy, vx * vx + vy * vy, px * px + py * py
     a, b, c = vv - vz * vz, 2.0 * (pv - pz * vz), pp - pz * pz  # h² − z² = 0 where the terms are equal
+
+    def sq(t: np.ndarray) -> np.ndarray:
+        t = np.clip(t, t0, t1)
+        z = pz + vz * t
+        return np.maximum(pp + t * (2.0 * pv + vv * t), z * z)
+
+    best = np.minimum(sq(t0), sq(t1))
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        root = np.sqrt(np.maximum(b * b - 4.0 * a * c, 0.0))
-        times = [t0, t1, np.where(vv > 1e-12, -pv / vv, t0), np.where(np.abs(vz) > 1e-12, -pz / vz, t0),
-                 np.where(np.abs(a) > 1e-12, (-b + root) / (2.0 * a), t0),
-                 np.where(np.abs(a) > 1e-12, (-b - root) / (2.0 * a), t0)]
-    best = np.full(np.broadcast(t0, pz).shape, np.inf)
-    for t in times:
-        t = np.clip(np.nan_to_num(t, nan=0.0), t0, t1)
-        h = np.sqrt(np.maximum(pp + 2.0 * pv * t + vv * t * t, 0.0))
-        best = np.minimum(best, np.maximum(h, np.abs(pz + vz * t)))
-    return best
+        root = np.sqrt(b * b - 4.0 * a * c)  # NaN where they never cross
+        for t in (-pv / vv, -pz / vz, (-b + root) / (2.0 * a), (-b - root) / (2.0 * a)):
+            best = np.fmin(best, sq(t))
+    return np.sqrt(np.maximum(best, 0.0))
 
 
 def bands(rel_pos: np.ndarray, intruder_vel: np.ndarray, v0: np.ndarray, candidates: np.ndarray,
           kin: Kinematics, radius_m: float, half_height_m: float, lookahead_s: float,
-          rank_all: bool = False, room_up_m: float = np.inf, room_down_m: float = np.inf) -> Bands:
+          rank_all: bool = False, room_up_m: float = np.inf, room_down_m: float = np.inf,
+          rank: bool = True) -> Bands:
+    """``rank``: with no candidate free, rank them (``clearance``, ``spread``); False leaves both None (a first
+    try whose ranking would not be used). ``rank_all``: rank even when some are free."""
     rel_pos, intruder_vel = np.atleast_2d(rel_pos).astype(float), np.atleast_2d(intruder_vel).astype(float)
     candidates, v0 = np.atleast_2d(candidates).astype(float), np.asarray(v0, dtype=float)
     c = len(candidates)
@@ -106,11 +115,13 @@ def bands(rel_pos: np.ndarray, intruder_vel: np.ndarray, v0: np.ndarray, candida
     entry = _entry(p, w, t0, t1, radius_m, half_height_m).min(axis=(0, 2))
     free = np.isinf(entry)
     diverging = np.maximum(t_cpa, 0.0).max(axis=1)
-    if free.any() and not rank_all:
+    if (free.any() or not rank) and not rank_all:
         return Bands(free, entry, diverging, None)
     scale = np.array([radius_m, radius_m, half_height_m])
     deep = _least_cylinder_distance(p, w, t0, t1, radius_m, half_height_m).min(axis=(0, 2))
-    near = _least_scaled(p, w, t0, t1, scale).min(axis=(0, 2))
+    shallow = deep >= deep.max() - RECOVERY_STEP  # only these are ranked further
+    near = np.full(c, -np.inf)
+    near[shallow] = _least_scaled(p[:, shallow], w[:, shallow], t0[:, shallow], t1[:, shallow], scale).min(axis=(0, 2))
     return Bands(free, entry, diverging, deep, near)
 
 
