@@ -112,6 +112,7 @@ def max_alert_level(threats: Sequence[Threat]) -> int:
 
 
 _ROOM = 1.25  # the bands' first try: the volume (grown to the aim) grown by this much again
+_ALT_TOLERANCE_M = 5.0  # handed back within this of the altitude it was taken at
 _ROUTE_SPEEDS = (1.0, 0.75, 0.5, 0.25, 0.0, -0.25, -0.5)  # the "route" preference: fractions of the cruise
 
 
@@ -161,6 +162,7 @@ class Decider:
         self._last_advisory: Advisory | None = None
         self._aim_m = 0.0
         self._held: np.ndarray | None = None  # the bands' own choice while the law's velocity is not free
+        self._origin_alt_m = 0.0  # the altitude at take-over: given back at it
 
     @property
     def avoiding(self) -> bool:
@@ -209,6 +211,7 @@ class Decider:
                 return Decision(now, ranked, None, False, "clear")
             conflict = conflict | closing
             self._resume_velocity = own_v.copy()
+            self._origin_alt_m = snap.ownship.alt_rel_m
             self._clear_since = None
             self.law.reset()
             if self._mdp is not None:
@@ -225,6 +228,16 @@ class Decider:
                 self._clear_since = None
                 reason = "avoiding"
             else:
+                back = self._back_to_altitude(snap) if len(ranked) else None
+                if back is not None:
+                    # Clear, but well off the altitude we took it from: ArduPilot resumes a waypoint along the
+                    # straight line to it, kilometres at the floor after a descent to it. Fly the way back with
+                    # the climb (or descent) back first; the hold starts once there.
+                    self._clear_since = None
+                    off = snap.ownship.alt_rel_m - self._origin_alt_m
+                    reason = f"clear, back to the mission's altitude ({off:+.0f} m)"
+                    self._last_advisory = Advisory(self.law.name, back, ranked[0], reason)
+                    return Decision(now, ranked, self._last_advisory, True, reason)
                 self._clear_since = now if self._clear_since is None else self._clear_since
                 if now - self._clear_since >= self._res.clear_hold_s:
                     self.reset()
@@ -264,6 +277,17 @@ class Decider:
             setpoint, note = arbitrate(snap, i, self.law.resolve(now, enc), a.avoid_level)
         self._last_advisory = Advisory(self.law.name, setpoint, top, reason + note)
         return Decision(now, ranked, self._last_advisory, True, reason + note, bool(conflict.any()))
+
+    def _back_to_altitude(self, snap: Snapshot) -> Setpoint | None:
+        """While clear and more than ``_ALT_TOLERANCE_M`` off the take-over altitude: the resume velocity's
+        horizontal with a climb or descent back to it (slowing as it nears, within the limits); else None."""
+        error = self._origin_alt_m - snap.ownship.alt_rel_m  # positive: below it, climb
+        if abs(error) <= _ALT_TOLERANCE_M or self._resume_velocity is None:
+            return None
+        res, rv = self._res, self.resume_velocity
+        up, down = guidance.vertical_room(snap.ownship.alt_rel_m, res)
+        vd = float(np.clip(-error / max(res.clear_hold_s, 1.0), -up, down))
+        return Setpoint(float(rv[0]), float(rv[1]), vd, math.atan2(rv[1], rv[0]))
 
     def _escape_closing(self, snap: Snapshot, a: Assessment) -> bool:
         """One level below the avoid level (the preventive alert), and already no velocity the bands could fly

@@ -311,3 +311,23 @@ def test_at_the_preventive_alert_it_takes_over_when_nothing_is_free_of_the_corre
     assert dec.avoiding and dec.conflict and "no conflict-free velocity left" in dec.reason
     assert not decide(Decider(suas, ResolutionConfig(law="dg", vertical="off")), slow).avoiding
     assert not decide(Decider(suas, ResolutionConfig(law="dg", vertical="off", early_takeover=False)), fast).avoiding
+
+
+def test_clear_but_far_below_the_mission_it_climbs_back_before_handing_back():
+    """Taken over at 30 m, clear again at 12 m after a descent: it flies the way back while climbing (ArduPilot
+    would resume along the straight line to its waypoint, kilometres near the floor), and starts the hold only
+    within 5 m of the altitude it took the vehicle at."""
+    def at(t, alt, vd=0.0):
+        o = OwnshipState(t, 51.5, -0.1, 50.0 + alt, alt, 5.0, 0.0, vd, None)
+        return Snapshot(t, o, ("icao:A",), (0xA,), np.array([[-3000.0, 0, 0]]), np.array([[-15.0, 0, 0]]))
+
+    d = Decider(CYL, RES(clear_hold_s=3.0))
+    start = Snapshot(0.0, own(0.0), ("icao:A",), (0xA,), np.array([[500.0, 0, 0]]), np.array([[-15.0, 0, 0]]))
+    assert decide(d, start).avoiding  # taken at 30 m
+    dec = decide(d, at(20.0, 12.0))  # the intruder far behind and leaving: clear
+    assert dec.avoiding and "back to the mission's altitude (-18 m)" in dec.reason
+    assert dec.advisory.setpoint.vd_mps < -0.5 and dec.advisory.setpoint.vn_mps == pytest.approx(5.0)
+    for t in (21.0, 22.0, 23.0, 24.0):
+        assert decide(d, at(t, 12.0)).avoiding  # still below: no hold, no hand-back
+    assert decide(d, at(30.0, 27.0)).avoiding  # within 5 m: the hold starts
+    assert not decide(d, at(33.5, 28.0)).avoiding  # and ends

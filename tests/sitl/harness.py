@@ -409,15 +409,17 @@ class GroundStation:
             raise SitlError(f"mission refused: MISSION_ACK {result}")
 
     def steady(self, seconds: float = 3.0) -> bool:
-        """Cruising on a straight line for ``seconds``: speed above 9 m/s and its course within 2°, so that an
-        encounter placed on that line is the one scripted (an accelerating or turning vehicle misplaces it)."""
+        """Cruising level on a straight line for ``seconds``: speed above 9 m/s, its course within 2° and no climb
+        or descent, so that an encounter placed on that line is the one scripted (an accelerating, turning or
+        climbing vehicle — back to the mission's altitude after a descent — misplaces it)."""
         with self._cv:
             recent = [s for s in self.rec.track[-int(20 * seconds):] if s.t_s >= self.t_s - seconds]
         if not recent or recent[0].t_s > self.t_s - seconds + 0.5:
             return False
         speeds = [math.hypot(s.vn_mps, s.ve_mps) for s in recent]
         courses = np.unwrap([math.atan2(s.ve_mps, s.vn_mps) for s in recent])
-        return min(speeds) > 9.0 and float(np.ptp(courses)) < math.radians(2.0)
+        return min(speeds) > 9.0 and float(np.ptp(courses)) < math.radians(2.0) and \
+            max(abs(s.vd_mps) for s in recent) < 0.5
 
     def now_state(self) -> Sample:
         with self._cv:
@@ -667,6 +669,7 @@ class Outcome:
     t0_s: float
     t_end_s: float
     max_offset_m: float  # the farthest the ownship went from its line at the start
+    closing_mps: float = math.nan  # how fast it closed on its waypoint over the last 10 s (3D)
 
     def first(self, mode: str) -> float | None:
         return next((t - self.t0_s for t, m in self.modes if m == mode), None)
@@ -731,16 +734,23 @@ def fly_encounter(gcs: GroundStation, injector: Injector, tap: Tap, name: str, i
     # a setpoint in flight while the mode changes is not one "after": half a second of grace
     after = len(tap.of_type("SET_POSITION_TARGET_LOCAL_NED", t_back + 0.5))
     last = track[-1]
-    wn, we, _ = gcs.mission[item_end] if 0 <= item_end < len(gcs.mission) and gcs.mission[item_end] else (0, 0, 0)
+    wn, we, walt = gcs.mission[item_end] if 0 <= item_end < len(gcs.mission) and gcs.mission[item_end] \
+        else (0, 0, 0)
     bearing = math.degrees(math.atan2(we - last.e_m, wn - last.n_m))
     course = math.degrees(math.atan2(last.ve_mps, last.vn_mps))
     heading_error = abs((course - bearing + 180.0) % 360.0 - 180.0)
+    # how fast it closes on that waypoint over the last 10 s (3D: climbing back to it counts)
+    before = next((s for s in reversed(track) if s.t_s <= last.t_s - 10.0), track[0])
+
+    def to_wp(s) -> float:
+        return math.dist((s.n_m, s.e_m, s.alt_rel_m), (wn, we, walt))
+    closing = (to_wp(before) - to_wp(last)) / max(last.t_s - before.t_s, 1e-9)
     # the start's line: its position and course
     u = np.array([start.vn_mps, start.ve_mps]) / max(math.hypot(start.vn_mps, start.ve_mps), 1e-9)
     rel = np.array([[s.n_m - start.n_m, s.e_m - start.e_m] for s in track])
     offset = float(np.max(np.abs(rel[:, 0] * u[1] - rel[:, 1] * u[0]))) if len(rel) else 0.0
     return Outcome(name, approaches(track, flown), modes, takeovers, handbacks, item0, item_end, heading_error,
-                   collisions, after, gcs.mode, t0, t_end, offset)
+                   collisions, after, gcs.mode, t0, t_end, offset, closing)
 
 
 def toml(tables: dict[str, dict]) -> str:

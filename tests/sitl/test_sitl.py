@@ -104,8 +104,10 @@ def test_an_encounter_against_the_real_autopilot(campaigns, config, name):
     assert not any(a.nmac for a in out.approaches), why
     assert (out.takeovers, out.handbacks) == (1, 1), why
     assert out.final_mode == "AUTO" and out.item_at_end >= out.item_at_start, why
-    # flying on to its waypoint, or past it already (a slowed escape may end the leg in the racetrack's turn)
-    assert out.item_at_end > out.item_at_start or out.heading_error_at_end_deg < 30.0, why
+    # flying on to its waypoint (toward it, or closing on it: climbing back to it after a descent), or past it
+    # already (a slowed escape may end the leg in the racetrack's turn)
+    assert out.item_at_end > out.item_at_start or out.heading_error_at_end_deg < 30.0 or out.closing_mps > 1.0, \
+        (why, out.heading_error_at_end_deg, out.closing_mps)
     assert out.collisions > 0, why
     assert out.setpoints_after_handback == 0, why
     # Where well clear is out of reach once the alert comes (a 10 m/s drone against 45–60 m/s traffic), at least
