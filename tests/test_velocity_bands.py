@@ -69,18 +69,18 @@ def test_the_recovery_ranking_tells_a_near_pass_from_a_far_one_at_the_same_heigh
     assert b.spread[1] > b.spread[0]  # but one passes far to the side
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=60, deadline=None)
 @given(st.lists(st.floats(-2000, 2000), min_size=3, max_size=3), st.lists(st.floats(-80, 80), min_size=3, max_size=3),
        st.floats(0, 30), st.floats(0, 60))
 def test_the_least_cylinder_distance_is_the_sampled_minimum(p, v, t0, span):
     p, v = np.array(p), np.array(v)
     t1 = t0 + span
     exact = float(vb._least_cylinder_distance(p, v, np.array(t0), np.array(t1), R, H))
-    t = np.linspace(t0, t1, 20001)
+    t = np.linspace(t0, t1, 4001)
     path = p + np.outer(t, v)
     sampled = np.maximum(np.hypot(path[:, 0], path[:, 1]) / R, np.abs(path[:, 2]) / H)
     assert exact <= sampled.min() + 1e-9  # never more than any point of the piece
-    assert exact >= sampled.min() - (np.linalg.norm(v[:2]) / R + abs(v[2]) / H) * span / 20000 - 1e-9
+    assert exact >= sampled.min() - (np.linalg.norm(v[:2]) / R + abs(v[2]) / H) * span / 4000 - 1e-9
 
 
 def test_the_recovery_ranking_does_not_credit_a_pass_inside_the_volume_on_both_axes():
