@@ -163,6 +163,8 @@ class Decider:
         self._aim_m = 0.0
         self._held: np.ndarray | None = None  # the bands' own choice while the law's velocity is not free
         self._origin_alt_m = 0.0  # the altitude at take-over: given back at it
+        self._kin = velocity_bands.Kinematics(resolution.max_accel_mps2, resolution.vertical_accel_mps2,
+                                              resolution.response_time_s)
 
     @property
     def avoiding(self) -> bool:
@@ -309,12 +311,15 @@ class Decider:
         vertical = res.vertical != "off"
         up, down = guidance.vertical_room(own.alt_rel_m, res) if vertical else (0.0, 0.0)
         cands = velocity_bands.candidates(v0, top, up, down, up > 0.1, down > 0.1)
-        kin = velocity_bands.Kinematics(res.max_accel_mps2, res.vertical_accel_mps2, res.response_time_s)
-        b = velocity_bands.bands(snap.rel_position_m[warned], snap.velocity_mps[warned], v0, cands, kin, aim,
-                                 self.detector.volume_vertical_m, self.detector.lookahead_s,
-                                 room_up_m=res.max_alt_rel_m - own.alt_rel_m,
-                                 room_down_m=own.alt_rel_m - res.min_alt_rel_m, rank=False)
+        room_up, room_down = self._room(own.alt_rel_m)
+        b = velocity_bands.bands(snap.rel_position_m[warned], snap.velocity_mps[warned], v0, cands, self._kin, aim,
+                                 self.detector.volume_vertical_m, self.detector.lookahead_s, room_up_m=room_up,
+                                 room_down_m=room_down, rank=False)
         return not b.free.any()
+
+    def _room(self, alt_rel_m: float) -> tuple[float, float]:
+        """Metres to the ceiling and to the floor."""
+        return self._res.max_alt_rel_m - alt_rel_m, alt_rel_m - self._res.min_alt_rel_m
 
     def _aim(self, snap: Snapshot, i: int, t_cpa_s: float) -> float:
         """The miss the law aims for against pair ``i`` this tick: the volume plus the track's and the vehicle's
@@ -366,7 +371,7 @@ class Decider:
         top = max(res.max_speed_mps, cruise)
         vertical = res.vertical != "off"  # without it the bands stay level, as the laws do
         up, down = guidance.vertical_room(own.alt_rel_m, res) if vertical else (0.0, 0.0)
-        room_up, room_down = res.max_alt_rel_m - own.alt_rel_m, own.alt_rel_m - res.min_alt_rel_m
+        room_up, room_down = self._room(own.alt_rel_m)
         can_climb, can_descend = up > 0.1, down > 0.1
         course = snap.own_velocity_mps[:2]
         away = ((-up, can_climb), (down, can_descend))  # climb first: from below
@@ -382,7 +387,6 @@ class Decider:
         extra = (*on_course, *([held] if held is not None else []), want)  # the law's last, the bands' before it
         cands = velocity_bands.candidates(snap.own_velocity_mps, top, up, down, can_climb, can_descend, extra=extra)
         first_extra = len(cands) - len(extra)
-        kin = velocity_bands.Kinematics(res.max_accel_mps2, res.vertical_accel_mps2, res.response_time_s)
         # Only the traffic that could reach the grown volume within the lookahead, whatever we fly.
         look, rel, vel = self.detector.lookahead_s, snap.rel_position_m, snap.velocity_mps
         reach_h = (np.hypot(vel[:, 0], vel[:, 1]) + top) * look
@@ -392,7 +396,7 @@ class Decider:
         rel, vel = rel[near], vel[near]
 
         def banded(grow: float, rank: bool = True) -> velocity_bands.Bands:
-            return velocity_bands.bands(rel, vel, snap.own_velocity_mps, cands, kin, grow * self._aim_m,
+            return velocity_bands.bands(rel, vel, snap.own_velocity_mps, cands, self._kin, grow * self._aim_m,
                                         grow * self.detector.volume_vertical_m, look, room_up_m=room_up,
                                         room_down_m=room_down, rank=rank)
 
@@ -405,20 +409,19 @@ class Decider:
         # the vehicle's lag and a late manoeuvre of the intruder nothing.
         roomy = banded(_ROOM, rank=False)
         b = roomy if roomy.free.any() else banded(1.0)
-        if res.preference == "vertical" and roomy.free.any():
-            # A climb or descent on course, when one keeps clear with room: no turn off the mission's track.
+        if on_course and roomy.free.any():
+            # On the mission's track, when that keeps clear with room: "vertical" the first free climb or descent
+            # in the order away from the threat; "route" the free one that changes least (a m/s of climb as 4).
             free = roomy.free[first_extra:first_extra + len(on_course)]
             if free.any():
+                if res.preference == "route":
+                    gap = (np.array(on_course) - on_course[0]) * np.array([1.0, 1.0, 4.0]) / max(top, 1.0)
+                    k, note = int(np.argmin(np.where(free, np.einsum("ij,ij->i", gap, gap), np.inf))), \
+                        " (bands: on the route's line)"
+                else:
+                    k, note = int(np.argmax(free)), " (bands: climb or descend on course)"
                 self._held = None
-                return fly(first_extra + int(np.argmax(free)), " (bands: climb or descend on course)")
-        if res.preference == "route" and roomy.free.any():
-            free = roomy.free[first_extra:first_extra + len(on_course)]
-            if free.any():
-                route = np.array(on_course)
-                gap = (route - route[0]) * np.array([1.0, 1.0, 4.0]) / max(top, 1.0)
-                k = int(np.argmin(np.where(free, np.einsum("ij,ij->i", gap, gap), np.inf)))
-                self._held = None
-                return fly(first_extra + k, " (bands: on the route's line)")
+                return fly(first_extra + k, note)
         # Once the bands have overridden the law they keep their choice while it stays free, and give it back to
         # the law only when the law's velocity is free with room: re-choosing each tick from a law that swings
         # with the geometry flew the vehicle to and fro between opposite escapes and cleared neither.

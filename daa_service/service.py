@@ -74,7 +74,11 @@ class Service:
         self.ingest = Ingest(cfg.mavlink, cfg.ingest)
         self.pipeline = Pipeline(cfg)
         self.status_errors = 0
-        self._live_bands = None  # the dashboard's direction bands, built on first use
+        self._live_bands = None  # the dashboard's direction bands (alerters only), their .conf read at start-up
+        if cfg.status.enabled and cfg.status.bands_hz > 0 and cfg.detection.alerter != "cylinder":
+            from .detection.live_bands import LiveBands
+
+            self._live_bands = LiveBands(cfg.detection.alerter)
         self.bus = StatusBus(cfg.status, cfg.service.vehicle_id, config_mod.to_dict(cfg)) if cfg.status.enabled \
             else None
         self.tick_stats = TickStats()
@@ -261,7 +265,7 @@ class Service:
         st = self.cfg.status
         rates = {"status": st.status_hz, "tracks": st.tracks_hz, "alerts": st.alerts_hz,
                  "advisory": st.advisory_hz, "health": st.health_hz}
-        if st.bands_hz > 0 and self.cfg.detection.alerter != "cylinder":
+        if self._live_bands is not None:
             rates["bands"] = st.bands_hz
         due = dict.fromkeys(rates, self.clock.now())
         ticker = Ticker(self.clock, max(rates.values()) * 2)
@@ -309,10 +313,6 @@ class Service:
         last, own, dec = self.pipeline.last, self.ingest.ownship, self.decision
         if last is None or last.view is None or own is None:
             return payloads.bands(vid, now, wall, None)
-        if self._live_bands is None:
-            from .detection.live_bands import LiveBands
-
-            self._live_bands = LiveBands(self.cfg.detection.alerter)
         view = last.view
         levels = {t.key: t.alert_level for t in dec.threats} if dec is not None else {}
         own_v = np.array([own.vn_mps, own.ve_mps, own.vd_mps])
