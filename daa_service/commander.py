@@ -4,7 +4,8 @@ It turns decisions into commands (mode changes, velocity setpoints, COLLISION re
 and keeps the rules of taking control:
 
 * take over only an armed vehicle, in an allowed mode, from fresh ownship data; remember the mode taken from;
-* stream setpoints only while GUIDED is ours and the ownship is at most ``ownship_max_age_s`` old;
+* stream setpoints only while GUIDED is ours and the ownship is at most ``ownship_max_age_s`` old (on PX4 the
+  control mode is OFFBOARD, which is refused unless setpoints already stream: they start with the request);
 * anyone else's mode change ends our control at once; stay out until the vehicle is re-armed (configurable);
 * hand back to the mode we took over from when the decision says clear (AUTO resumes its mission);
 * log every takeover and hand-back with its reason.
@@ -16,14 +17,11 @@ import enum
 import logging
 from dataclasses import dataclass
 
-from .config import CommanderConfig
+from .config import AUTOPILOT_MODES, AutopilotModes, CommanderConfig
 from .decision import Decision, none_reported
 from .model import Advisory, GuidedTarget, Setpoint, Threat, ThreatLevel, VehicleStatus
 
 log = logging.getLogger(__name__)
-
-GUIDED = "GUIDED"
-
 
 class State(enum.Enum):
     MONITORING = "monitoring"
@@ -93,8 +91,11 @@ class _Tick:
 
 
 class Commander:
-    def __init__(self, cfg: CommanderConfig, collision_action: str = "REPORT") -> None:
+    def __init__(self, cfg: CommanderConfig, collision_action: str = "REPORT",
+                 modes: AutopilotModes = AUTOPILOT_MODES["ardupilot"]) -> None:
         self._cfg = cfg
+        self.modes = modes
+        self._control = modes.control  # GUIDED on ArduPilot, OFFBOARD on PX4
         self._collision_action = collision_action
         self.state = State.MONITORING
         self.origin_mode: str | None = None
@@ -190,41 +191,51 @@ class Commander:
         self._heartbeat_confirmed = False
         self.record(t.now, "takeover", t.advisory.reason, status.mode)
         fresh_target = target is not None and target.uses_position and t.now - target.t_s <= _TARGET_FRESH_S
-        self.origin_target = target if status.mode == GUIDED and fresh_target else None
-        if status.mode == GUIDED:  # already ours to steer: avoid at once
+        self.origin_target = target if status.mode == self._control and fresh_target else None
+        if status.mode == self._control:  # already ours to steer: avoid at once
             self._heartbeat_confirmed = True
             self.state = State.AVOIDING
             return []
         self.state = State.TAKING_OVER
-        return self._request(t.now, GUIDED)
+        return self._lead_in(t) + self._request(t.now, self._control)
+
+    def _lead_in(self, t: _Tick) -> list[Command]:
+        """PX4 switches to OFFBOARD only with setpoints already streaming: they go out while we ask for it."""
+        if not self.modes.setpoints_before_control or t.advisory is None or not t.fresh:
+            return []
+        self.setpoints_sent += 1
+        return [SendSetpoint(t.advisory.setpoint)]
 
     def _taking_over(self, t: _Tick) -> list[Command]:
         status, ack = t.status, t.mode_ack
         assert status is not None
         acked = ack is not None and ack.t_s >= self._requested_at
         heard = status.t_s >= self._requested_at  # a heartbeat sent after our request: the mode now
-        if status.mode == GUIDED or (acked and ack.accepted):
-            self._heartbeat_confirmed = status.mode == GUIDED
+        if status.mode == self._control or (acked and ack.accepted):
+            self._heartbeat_confirmed = status.mode == self._control
             self.state = State.AVOIDING
-            self.record(t.now, "guided", "GUIDED confirmed" if self._heartbeat_confirmed else "GUIDED acknowledged")
+            self.record(t.now, "guided", f"{self._control} confirmed" if self._heartbeat_confirmed
+                        else f"{self._control} acknowledged")
         elif heard and status.mode != self.origin_mode:
             self._lose_control(t.now, status)
         elif not heard and t.now - status.t_s > self._cfg.heartbeat_timeout_s:
             self._silent(t.now, status)
         elif (acked and not ack.accepted) or t.now - self._requested_at > self._cfg.mode_confirm_timeout_s:
             if self._tries >= self._cfg.mode_retries:
-                self.record(t.now, "gave_up", f"GUIDED refused or not confirmed after {self._tries} tries")
+                self.record(t.now, "gave_up", f"{self._control} refused or not confirmed after {self._tries} tries")
                 self.state = State.LOCKED_OUT
                 self._saw_disarmed = False
             else:
-                return self._request(t.now, GUIDED)
+                return self._lead_in(t) + self._request(t.now, self._control)
+        else:
+            return self._lead_in(t)
         return []
 
     def _avoiding(self, t: _Tick) -> list[Command]:
         status = t.status
         assert status is not None
         heard = status.t_s >= self._requested_at
-        if status.mode == GUIDED:
+        if status.mode == self._control:
             self._heartbeat_confirmed = True
         elif not heard:
             self._silent(t.now, status)  # only the heartbeat from before our request: the mode is not known yet
@@ -255,21 +266,21 @@ class Commander:
 
     def _give_back(self, now: float, reason: str) -> list[Command]:
         """Back to the mode we took over from; a GUIDED flight gets its position target back instead."""
-        if self.origin_mode == GUIDED:
+        if self.origin_mode == self._control:
             # Nothing to switch back to: rejoin the GUIDED flight by giving the autopilot back its target.
             cmds: list[Command] = []
             target = self.origin_target
             if target is not None:
                 cmds.append(SendPositionTarget(target))
                 reason += f"; resuming the GUIDED target ({target.n_m:.0f}, {target.e_m:.0f}, {target.d_m:.0f}) m NED"
-            self.record(now, "handback", reason, GUIDED)
+            self.record(now, "handback", reason, self._control)
             self.origin_target = None
             self.state = State.MONITORING
             return cmds
         self._tries = 0
         self.record(now, "handback", reason, self.origin_mode or "")
         self.state = State.HANDING_BACK
-        return self._request(now, self.origin_mode or "LOITER")
+        return self._request(now, self.origin_mode or self.modes.hold)
 
     def _handing_back(self, t: _Tick) -> list[Command]:
         status = t.status
@@ -279,7 +290,7 @@ class Commander:
             self.record(t.now, "handback_confirmed", f"{status.mode} confirmed", status.mode)
             self.origin_mode = None
             self.state = State.MONITORING
-        elif fresh_status and status.mode not in (GUIDED, self.origin_mode):
+        elif fresh_status and status.mode not in (self._control, self.origin_mode):
             self.record(t.now, "handback_superseded", f"mode changed to {status.mode} during hand-back", status.mode)
             self.origin_mode = None
             self.state = State.MONITORING
@@ -291,13 +302,13 @@ class Commander:
                 self.state = State.LOCKED_OUT
                 self._saw_disarmed = False
             else:
-                return self._request(t.now, self.origin_mode or "LOITER")
+                return self._request(t.now, self.origin_mode or self.modes.hold)
         return []
 
     def adopt(self, now: float, status: VehicleStatus, origin_mode: str, reason: str) -> bool:
         """Resume control a previous run of ours held (its control record says from ``origin_mode``): only of a
         vehicle still in GUIDED. The next ticks avoid or, clear, hand back to ``origin_mode``."""
-        if self.state is not State.MONITORING or status.mode != GUIDED:
+        if self.state is not State.MONITORING or status.mode != self._control:
             return False
         self.origin_mode, self.origin_target = origin_mode, None
         self._requested_at, self._tries, self._heartbeat_confirmed = status.t_s, 0, True

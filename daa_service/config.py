@@ -59,10 +59,29 @@ class ServiceConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class AutopilotModes:
+    """The modes the commander names, in one autopilot's vocabulary (``link.mav`` maps them to custom modes)."""
+
+    control: str  # the mode our setpoints fly in
+    mission: str  # the mission mode: its waypoint is what a hand-back resumes
+    hold: str  # where a hand-back goes when the origin mode is unknown
+    takeover_default: tuple[str, ...]  # ``commander.takeover_from_modes`` when the config does not name them
+    setpoints_before_control: bool  # PX4: OFFBOARD is refused unless setpoints already stream
+
+
+AUTOPILOT_MODES: dict[str, AutopilotModes] = {
+    "ardupilot": AutopilotModes("GUIDED", "AUTO", "LOITER", ("AUTO", "GUIDED", "LOITER"), False),
+    "px4": AutopilotModes("OFFBOARD", "AUTO.MISSION", "AUTO.LOITER", ("AUTO.MISSION", "AUTO.LOITER"), True),
+}
+
+
+@dataclass(frozen=True, slots=True)
 class LinksConfig:
     # MAVProxy-style connection strings. The default talks to `daa-service fake-vehicle` on loopback, which
     # listens where ArduPilot SITL's SERIAL0 does.
     autopilot: str = "tcp:127.0.0.1:5760"
+    # "ardupilot" (pymavlink; GUIDED) or "px4" (MAVSDK; OFFBOARD, autopilot e.g. "udpin:127.0.0.1:14540")
+    autopilot_kind: str = "ardupilot"
     adsb: str = ""  # separate ADS-B receiver; empty: traffic arrives on the autopilot link
     gcs: str = ""  # optional ground-station forward (COLLISION messages, copies of our traffic)
     reconnect_initial_s: float = 0.5
@@ -196,6 +215,7 @@ class CommanderConfig:
     heartbeat_timeout_s: float = 3.0
     mode_confirm_timeout_s: float = 2.0
     mode_retries: int = 3
+    # ArduPilot's; with links.autopilot_kind = "px4" and the key not given: ("AUTO.MISSION", "AUTO.LOITER")
     takeover_from_modes: tuple[str, ...] = ("AUTO", "GUIDED", "LOITER")
     stay_out_until_rearmed: bool = True
     collision_report_hz: float = 1.0
@@ -401,11 +421,18 @@ def _validate(cfg: Config, source: str) -> None:
                           "\"law\", \"seed002\", \"vertical\" or \"route\"")
     if cfg.status.mode not in ("peer", "client"):
         raise ConfigError(f"{source}: key 'status.mode': got {cfg.status.mode!r}, expected \"peer\" or \"client\"")
+    if cfg.links.autopilot_kind not in ("ardupilot", "px4"):
+        raise ConfigError(f"{source}: key 'links.autopilot_kind': got {cfg.links.autopilot_kind!r}, expected "
+                          "\"ardupilot\" or \"px4\"")
 
 
 def from_dict(data: dict, source: str = "<dict>") -> Config:
     cfg = typing.cast(Config, build_dataclass(Config, data, "", source))
     _validate(cfg, source)
+    commander = data.get("commander", {})
+    if cfg.links.autopilot_kind != "ardupilot" and "takeover_from_modes" not in commander:
+        cfg = dataclasses.replace(cfg, commander=dataclasses.replace(
+            cfg.commander, takeover_from_modes=AUTOPILOT_MODES[cfg.links.autopilot_kind].takeover_default))
     return cfg
 
 

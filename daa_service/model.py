@@ -9,7 +9,8 @@ from dataclasses import dataclass
 
 @dataclass(frozen=True, slots=True)
 class VehicleStatus:
-    """From HEARTBEAT. ``mode`` is the ArduCopter mode name (or ``MODE_<n>`` for unknown custom modes)."""
+    """From HEARTBEAT. ``mode`` is the autopilot's mode name (ArduCopter's, or PX4's ``MAIN.SUB``; ``MODE_<n>``
+    for unknown custom modes)."""
 
     t_s: float
     system_id: int

@@ -19,7 +19,7 @@ import numpy as np
 
 from . import geo
 from .commander import Command, Commander, ModeAck, State
-from .config import Config
+from .config import AUTOPILOT_MODES, Config
 from .decision import Decider, Decision, Snapshot, snapshot_from_tracks
 from .detection.detector import Assessment, Detector, assess, make_detector, within_screen
 from .model import GuidedTarget, LocalPosition, OwnshipState, RouteTarget, TrafficReport, VehicleStatus
@@ -140,7 +140,8 @@ class Pipeline:
         self.tracker = tracker if tracker is not None else make_tracker(cfg)
         self.detector = detector if detector is not None else make_detector(cfg.detection)
         self.decider = Decider(cfg.detection, cfg.resolution, detector=self.detector)
-        self.commander = Commander(cfg.commander, self.decider.law.collision_action)
+        self.commander = Commander(cfg.commander, self.decider.law.collision_action,
+                                   AUTOPILOT_MODES[cfg.links.autopilot_kind])
         self.last: Tick | None = None
         self._picture: tuple[Snapshot, Assessment, np.ndarray | None, OwnshipState] | None = None
         self._engaged_before = False  # a decision to avoid before the last tick
@@ -183,9 +184,9 @@ class Pipeline:
         """Where the vehicle goes when handed back, relative to it (NED m): AUTO's waypoint, or the position
         target of the GUIDED flight we took over (the commander sends it back); None when unknown."""
         mode = self.commander.origin_mode or (autopilot.status.mode if autopilot.status else None)
-        if mode == "AUTO":
+        if mode == self.commander.modes.mission:
             return route_offset(ownship, autopilot.route_target)
-        if mode == "GUIDED":
+        if mode == "GUIDED":  # ArduPilot's: a GUIDED flight we took over resumes its position target
             target = self.commander.origin_target if self.commander.origin_mode else autopilot.guided_target
             here = autopilot.local_position
             if target is not None and target.uses_position and here is not None:

@@ -29,6 +29,7 @@ from .config import Config
 from .decision import Decider, Decision
 from .link import outbound
 from .link import signing
+from .link.autopilot import AutopilotBackend, MavlinkAutopilot
 from .link.codec import MavCodec
 from .link.ingest import Ingest
 from .link.mav import dialect
@@ -92,14 +93,23 @@ class Service:
         self.endpoints: dict[str, Endpoint] = {}
         m = cfg.mavlink
         key = signing.load_key(m.signing_key_file, "[mavlink]") if m.signing_key_file else None
+        links = cfg.links
+        if links.autopilot_kind == "px4":  # MAVSDK's connection, not one of our endpoints
+            from .link.px4 import Px4Autopilot
+
+            self.autopilot: AutopilotBackend = Px4Autopilot(
+                "autopilot", links.autopilot, cfg, self._received, self.clock.now, links.reconnect_initial_s,
+                links.reconnect_max_s)
         for name in ("autopilot", "adsb", "gcs"):
             conn = getattr(cfg.links, name)
-            if conn:
+            if conn and not (name == "autopilot" and links.autopilot_kind == "px4"):
                 # On the autopilot's link only its own frames set our MAVLink version, and the key signs.
                 codec = MavCodec(m.system_id, m.component_id, (m.target_system, m.target_component), key) \
                     if name == "autopilot" else MavCodec(m.system_id, m.component_id)
                 self.endpoints[name] = Endpoint(name, conn, codec, self._received, self.clock.now,
                                                 cfg.links.reconnect_initial_s, cfg.links.reconnect_max_s)
+        if links.autopilot_kind == "ardupilot":
+            self.autopilot = MavlinkAutopilot(self.endpoints["autopilot"], cfg)
         self.tasks: dict[str, asyncio.Task] = {}
         self.task_failures: dict[str, int] = {}
         self._state_dir = control_record.state_dir(cfg.service.state_dir)
@@ -138,33 +148,25 @@ class Service:
                 self.ingest.handle(msg, t_s, link)
 
     # -- outputs --------------------------------------------------------------------------------------------
-    @property
-    def autopilot(self) -> Endpoint:
-        return self.endpoints["autopilot"]
-
-    def _send_autopilot(self, build) -> bool:
-        ap = self.autopilot
-        return ap.send(build(ap.codec.mav))
-
     def _boot_ms(self) -> int:
         return int((self.clock.now() - self._t0) * 1000)
 
     def _execute(self, cmd) -> None:
-        m = self.cfg.mavlink
         if isinstance(cmd, SendSetpoint):
-            self._send_autopilot(lambda mav: outbound.velocity_setpoint(
-                mav, m.target_system, m.target_component, cmd.setpoint, self._boot_ms()))
+            self.autopilot.send_setpoint(cmd.setpoint, self._boot_ms())
         elif isinstance(cmd, SendPositionTarget):
             tg = cmd.target
             log.info("resuming GUIDED target (%.0f, %.0f, %.0f) m NED", tg.n_m, tg.e_m, tg.d_m)
-            self._send_autopilot(lambda mav: outbound.position_target(
-                mav, m.target_system, m.target_component, tg.n_m, tg.e_m, tg.d_m, self._boot_ms()))
+            self.autopilot.send_position_target(tg, self._boot_ms())
         elif isinstance(cmd, SetMode):
             log.info("requesting mode %s", cmd.mode)
-            self._send_autopilot(lambda mav: outbound.set_mode(mav, m.target_system, m.target_component, cmd.mode))
+            self.autopilot.set_mode(cmd.mode)
         elif isinstance(cmd, ReportCollision):
-            ep = self.endpoints.get("gcs", self.autopilot)
-            ep.send(outbound.collision(ep.codec.mav, cmd.threat, cmd.action))
+            gcs = self.endpoints.get("gcs")
+            if gcs is not None:
+                gcs.send(outbound.collision(gcs.codec.mav, cmd.threat, cmd.action))
+            else:
+                self.autopilot.report_collision(cmd.threat, cmd.action)
 
     # -- tasks ----------------------------------------------------------------------------------------------
     async def _heartbeat(self) -> None:
@@ -186,9 +188,7 @@ class Service:
                 now - self._streams_requested_at > m.request_streams_every_s and self.ingest.ownship_age_s(now) > 1.0)
             if heard and due:
                 for name, rate_key in _STREAMS:
-                    msg_id = getattr(dialect, f"MAVLINK_MSG_ID_{name}")
-                    self._send_autopilot(lambda mav: outbound.message_interval(
-                        mav, m.target_system, m.target_component, msg_id, getattr(m, rate_key)))
+                    self.autopilot.request_interval(getattr(dialect, f"MAVLINK_MSG_ID_{name}"), getattr(m, rate_key))
                 self._streams_requested_at = now
                 self._reboots_seen = reboots
                 log.info("requested telemetry streams")
@@ -341,8 +341,9 @@ class Service:
             "tracking": self.pipeline.tracker.summary(),
             "accepted": dict(self.ingest.accepted),
             "rejected": dict(self.ingest.rejected),
-            "links": {n: {"connected": ep.connected, "reconnects": ep.reconnects, **ep.counters.as_dict()}
-                      for n, ep in self.endpoints.items()},
+            "links": {"autopilot": self.autopilot.summary()} | {
+                n: {"connected": ep.connected, "reconnects": ep.reconnects, **ep.counters.as_dict()}
+                for n, ep in self.endpoints.items() if n != "autopilot"},
             "input_queue_drops": self.queue_drops,
             "task_failures": dict(self.task_failures),
             "ticks": st.ticks,
@@ -366,7 +367,9 @@ class Service:
                 loop.add_signal_handler(sig, self.stop)
         try:
             async with asyncio.TaskGroup() as tg:
-                order = [(f"link:{n}", ep.run) for n, ep in self.endpoints.items()] + [
+                links = [("link:autopilot", self.autopilot.run)] + [
+                    (f"link:{n}", ep.run) for n, ep in self.endpoints.items() if n != "autopilot"]
+                order = links + [
                     ("ingest", self._ingest), ("streams", self._streams), ("heartbeat", self._heartbeat),
                     ("tick", self._tick), ("status", self._status),
                     ("health", self._health)]
@@ -376,7 +379,8 @@ class Service:
                 self._notifier.ready()
                 self.started.set()
                 log.info("daa-service %s running: law %s, links %s", self.cfg.service.vehicle_id,
-                         self.decider.law.name, {n: str(e.spec) for n, e in self.endpoints.items()})
+                         self.decider.law.name, {n: str(e.spec) for n, e in self.endpoints.items()}
+                         | {"autopilot": f"{self.autopilot.kind} {self.autopilot.spec}"})
                 await self._stop.wait()
                 self._notifier.stopping()
                 await self._shutdown()

@@ -23,7 +23,7 @@ def check(cfg: Config, source: str) -> Config:
     det = detector.make_detector(cfg.detection)
     aim.check(cfg.resolution, det.volume_horizontal_m, det.volume, source)
     connstr.check(cfg.links, source)
-    mav.check(cfg.commander, source)
+    mav.check(cfg.commander, cfg.links.autopilot_kind, source)
     bus.check(cfg.status, source)
     if cfg.mavlink.signing_key_file:
         signing.load_key(cfg.mavlink.signing_key_file, source)  # present, private and 32 bytes

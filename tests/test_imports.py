@@ -1,4 +1,5 @@
-"""Who may import whom: no import cycles in the package; pymavlink only in link/, zenoh only in status/.
+"""Who may import whom: no import cycles in the package; pymavlink only in link/, mavsdk only in link/px4.py, zenoh
+only in status/.
 
 Walks every module's import statements (top-level and inside functions alike) with the standard ast module."""
 
@@ -45,6 +46,8 @@ def test_no_module_outside_link_imports_pymavlink_and_none_outside_status_import
         roots = {m.split(".")[0] for m in _imports(path)}
         if not rel.startswith("link/"):
             assert "pymavlink" not in roots, rel
+        if rel != "link/px4.py":
+            assert "mavsdk" not in roots, rel
         if not rel.startswith("status/"):
             assert "zenoh" not in roots, rel
 

@@ -179,7 +179,7 @@ class Ingest:
         if not self._from_autopilot(msg) or msg.type in _NON_VEHICLE_TYPES:
             return
         self.status = VehicleStatus(
-            t_s=t_s, system_id=msg.get_srcSystem(), mode=mode_name(msg.custom_mode),
+            t_s=t_s, system_id=msg.get_srcSystem(), mode=mode_name(msg.custom_mode, msg.autopilot),
             custom_mode=msg.custom_mode, armed=bool(msg.base_mode & _ARMED), autopilot=msg.autopilot,
             vehicle_type=msg.type)
         self.autopilot_heartbeat_t_s = t_s
@@ -239,7 +239,7 @@ class Ingest:
     def _route_target(self, msg, t_s: float) -> None:
         """AUTO's waypoint. Only while the autopilot says AUTO: in GUIDED it reports a GUIDED target (or none),
         and the mission's waypoint is what a hand-back to AUTO resumes."""
-        if not self._from_autopilot(msg) or self.status is None or self.status.mode != "AUTO":
+        if not self._from_autopilot(msg) or self.status is None or self.status.mode not in ("AUTO", "AUTO.MISSION"):
             return
         lat, lon = msg.lat_int * 1e-7, msg.lon_int * 1e-7
         if not (_finite(msg.alt) and -90 <= lat <= 90 and -180 <= lon <= 180) or (lat == 0 and lon == 0):

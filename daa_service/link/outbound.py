@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 from ..model import Setpoint, Threat
-from .mav import dialect, mode_number
+from .mav import dialect, set_mode_params
 
 # SET_POSITION_TARGET_LOCAL_NED type_mask: use velocity (+ yaw), ignore position, acceleration, yaw rate.
 _IGNORE_POS = 0b0000_0000_0111
@@ -21,10 +21,10 @@ def heartbeat(mav):
                                 dialect.MAV_STATE_ACTIVE)
 
 
-def set_mode(mav, target_system: int, target_component: int, mode: str):
-    """MAV_CMD_DO_SET_MODE with an ArduCopter custom mode."""
+def set_mode(mav, target_system: int, target_component: int, mode: str, kind: str = "ardupilot"):
+    """MAV_CMD_DO_SET_MODE with the autopilot's custom mode."""
     return mav.command_long_encode(target_system, target_component, dialect.MAV_CMD_DO_SET_MODE, 0,
-                                   dialect.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode_number(mode), 0, 0, 0, 0, 0)
+                                   *set_mode_params(mode, kind), 0, 0, 0, 0)
 
 
 def velocity_setpoint(mav, target_system: int, target_component: int, sp: Setpoint, time_boot_ms: int):
