@@ -33,6 +33,7 @@ from .connstr import ConnectionSpec, LinkKind, parse_connection_string
 from .mav import dialect
 
 log = logging.getLogger(__name__)
+_sdk_log = logging.getLogger(__name__ + ".mavsdk")
 
 _CONNECTED_WITHIN_S = 3.0  # a vehicle heard within this long is connected
 _WANTED = frozenset({"HEARTBEAT", "GLOBAL_POSITION_INT", "LOCAL_POSITION_NED", "ATTITUDE", "HOME_POSITION",
@@ -70,6 +71,11 @@ class DirectMessage:
             return self._fields[name]
         except KeyError:
             raise AttributeError(f"{self._type} has no field {name!r}") from None
+
+
+def _to_python_logging(level, message: str, file: str | None, line: int) -> bool:
+    _sdk_log.log((logging.DEBUG, logging.INFO, logging.WARNING, logging.ERROR)[min(int(level), 3)], "%s", message)
+    return True  # handled: MAVSDK prints nothing itself
 
 
 def fields_of(msg) -> dict:
@@ -116,6 +122,9 @@ class Px4Autopilot:
     async def run(self) -> None:
         from mavsdk.asyncio import Configuration, Mavsdk  # MAVSDK stays inside this backend
         from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
+        from mavsdk.logging import log_subscribe
+
+        log_subscribe(_to_python_logging)  # MAVSDK's own log lines into ours (not coloured text on stdout)
 
         backoff = self._backoff[0]
         while True:

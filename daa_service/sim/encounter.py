@@ -59,7 +59,8 @@ class EncounterResult:
 
 
 def loopback_config(base: Config, port: int, time_scale: float, keep_links: bool = False) -> Config:
-    """``base`` with its autopilot link pointed at the fake vehicle (other links dropped unless ``keep_links``)."""
+    """``base`` with its autopilot link pointed at the fake vehicle (other links dropped unless ``keep_links``);
+    the fake speaks the autopilot ``base`` is configured for."""
     links = {"autopilot": f"tcp:127.0.0.1:{port}", "reconnect_initial_s": 0.1}
     if not keep_links:
         links.update(adsb="", gcs="")
@@ -73,13 +74,16 @@ def last_encounter_s(scenario: Scenario) -> float:
 
 async def fly(scenario: Scenario, cfg: Config | None, time_scale: float = 1.0, duration_s: float | None = None,
               hook: Hook | None = None, replay: str | None = None, record: str | None = None,
-              keep_links: bool = False, settle_s: float | None = None, virtual: bool = False) -> EncounterResult:
+              keep_links: bool = False, settle_s: float | None = None, virtual: bool = False,
+              autopilot: str = "ardupilot") -> EncounterResult:
     """Run ``scenario`` for ``duration_s`` (scenario time); ``cfg=None`` flies it unequipped. With ``settle_s``
     the flight ends earlier, once the service has handed back (unequipped: at once), the last scripted intruder
     is past and the vehicle has flown on unchallenged for ``settle_s`` (a second take-over then is still seen).
-    ``virtual``: on the running loop's own clock (run it with ``clock.run_virtual``); ``time_scale`` unused."""
+    ``virtual``: on the running loop's own clock (run it with ``clock.run_virtual``); ``time_scale`` unused.
+    The fake vehicle is the autopilot ``cfg`` is for (``autopilot`` when unequipped)."""
     clock = VirtualClock() if virtual else Clock(time_scale)
-    vehicle = FakeVehicle(scenario, "tcpin:127.0.0.1:0", clock, replay=replay, record=record)
+    kind = cfg.links.autopilot_kind if cfg is not None else autopilot
+    vehicle = FakeVehicle(scenario, "tcpin:127.0.0.1:0", clock, replay=replay, record=record, autopilot=kind)
     service = None
     duration = duration_s if duration_s is not None else scenario.duration_s
     async with asyncio.TaskGroup() as tg:
@@ -115,5 +119,5 @@ async def fly(scenario: Scenario, cfg: Config | None, time_scale: float = 1.0, d
     return EncounterResult(
         scenario=scenario.name, equipped=cfg is not None, trace=vehicle.trace[:trace_end],
         events=list(service.commander.events) if service else [], health=service.health() if service else None,
-        commands_seen=vehicle.commands_seen, final_mode=vehicle.mode, wp_index=vehicle.wp_index,
+        commands_seen=vehicle.commands_seen, final_mode=vehicle.autopilot_mode, wp_index=vehicle.wp_index,
         collisions=vehicle.collisions_received)

@@ -1,6 +1,6 @@
-"""A MAVLink endpoint that looks like ArduCopter to a companion computer.
+"""A MAVLink endpoint that looks like ArduCopter — or, with ``autopilot="px4"``, PX4 — to a companion computer.
 
-This module is the MAVLink side: heartbeats with ArduCopter custom modes, COMMAND_LONG / SET_MODE /
+This module is the MAVLink side: heartbeats with ArduCopter custom modes (PX4's, ``Px4Personality``), COMMAND_LONG / SET_MODE /
 SET_POSITION_TARGET_LOCAL_NED handling and their COMMAND_ACKs, SET_MESSAGE_INTERVAL-driven streams (optionally
 quiet until asked, like ArduPilot's companion ports) and ADSB_VEHICLE. What it reports and obeys is
 ``copter.Copter`` (the flight modes over the GUIDED response fitted to SITL) and ``traffic.ScriptedTraffic`` (the
@@ -27,7 +27,7 @@ from ..angles import wrap
 from ..clock import Clock, Ticker
 from ..link import outbound, tlog
 from ..link.codec import MavCodec
-from ..link.mav import dialect, mode_name, mode_number
+from ..link.mav import dialect, mode_name, mode_number, px4_custom_mode
 from ..link.transport import Endpoint
 from . import scenario as sc
 from .copter import Copter
@@ -44,6 +44,35 @@ _DEFAULT_STREAMS_HZ = {
     "GLOBAL_POSITION_INT": 10.0, "LOCAL_POSITION_NED": 10.0, "ATTITUDE": 10.0, "VFR_HUD": 4.0,
     "SYS_STATUS": 1.0, "HOME_POSITION": 0.5, "EXTENDED_SYS_STATE": 1.0, "ADSB_VEHICLE": 2.0,
 }
+class Px4Personality:
+    """PX4 as a companion sees it (docs/PX4.md), over the same flight model: PX4 heartbeats (autopilot 12, main
+    and sub mode packed into custom_mode), DO_SET_MODE by main/sub mode, and the offboard rules — OFFBOARD refused
+    while armed unless a setpoint arrived within the last ``OFFBOARD_SIGNAL_S``, and once setpoints stop for that
+    long plus ``COM_OF_LOSS_T`` a fall back to hold (AUTO.LOITER; PX4's ``COM_OBL_RC_ACT`` can choose others).
+    Streams flow without being asked, as on PX4's onboard link."""
+
+    OFFBOARD_SIGNAL_S = 0.5  # PX4 commander: offboard_control_mode older than this is "signal lost"
+    COM_OF_LOSS_T_S = 1.0  # PX4's default: signal lost this long → failsafe action
+    # PX4 mode ↔ the flight model's (ArduCopter-named) behaviour
+    TO_COPTER = {"AUTO.MISSION": "AUTO", "OFFBOARD": "GUIDED", "AUTO.LOITER": "LOITER", "POSCTL": "POSHOLD",
+                 "ALTCTL": "ALT_HOLD", "STABILIZED": "STABILIZE", "MANUAL": "STABILIZE", "AUTO.RTL": "RTL",
+                 "AUTO.LAND": "LAND"}
+    FROM_COPTER = {"AUTO": "AUTO.MISSION", "GUIDED": "OFFBOARD", "LOITER": "AUTO.LOITER", "BRAKE": "AUTO.LOITER",
+                   "POSHOLD": "POSCTL", "ALT_HOLD": "ALTCTL", "STABILIZE": "STABILIZED", "RTL": "AUTO.RTL",
+                   "SMART_RTL": "AUTO.RTL", "LAND": "AUTO.LAND"}
+
+    def name(self, copter_mode: str) -> str:
+        return self.FROM_COPTER.get(copter_mode, "AUTO.LOITER")
+
+    def custom_mode(self, copter_mode: str) -> int:
+        return px4_custom_mode(self.name(copter_mode))
+
+    def requested(self, param2: float, param3: float) -> str | None:
+        """The flight model's mode a DO_SET_MODE names (None: not one PX4 has)."""
+        packed = (int(param2) << 16) | (int(param3) << 24)
+        return self.TO_COPTER.get(mode_name(packed, dialect.MAV_AUTOPILOT_PX4))
+
+
 @dataclass(slots=True)
 class TraceRow:
     t_s: float
@@ -56,8 +85,12 @@ class TraceRow:
 class FakeVehicle:
     def __init__(self, scenario: sc.Scenario, connection: str, clock: Clock | None = None,
                  response: Response | None = None, replay: str | None = None, record: str | None = None,
-                 system_id: int = 1, signing_key: bytes | None = None) -> None:
+                 system_id: int = 1, signing_key: bytes | None = None, autopilot: str = "ardupilot") -> None:
         self.scenario = scenario
+        self.px4 = Px4Personality() if autopilot == "px4" else None
+        self._setpoint_rx_t = -math.inf  # the last SET_POSITION_TARGET_LOCAL_NED, in any mode (PX4's rules)
+        self._setpoint_rx: tuple | None = None
+        self._offboard_since = -math.inf
         self.clock = clock or Clock()
         self.r = response or Response.recorded()
         v = scenario.vehicle
@@ -68,7 +101,7 @@ class FakeVehicle:
         self.home = geo.Anchor(v.home_lat_deg, v.home_lon_deg, v.home_alt_msl_m)
         self.copter = Copter(v, self.r)
         self.traffic = ScriptedTraffic(scenario, v.seed)
-        quiet = v.quiet_until_asked
+        quiet = v.quiet_until_asked and self.px4 is None
         self.stream_hz: dict[str, float] = {} if quiet else dict(_DEFAULT_STREAMS_HZ)
         self._next_stream: dict[str, float] = {}
         self.t0 = self.clock.now()
@@ -86,7 +119,12 @@ class FakeVehicle:
         self._drop_ownship_until = -math.inf
 
     # The flight state, as tests and the encounter runner read it.
-    mode = property(lambda self: self.copter.mode)
+    mode = property(lambda self: self.copter.mode)  # the flight model's (ArduCopter's) name
+
+    @property
+    def autopilot_mode(self) -> str:
+        """The mode as this autopilot names it (PX4's for the PX4 personality)."""
+        return self.px4.name(self.mode) if self.px4 is not None else self.mode
     armed = property(lambda self: self.copter.armed)
     landed = property(lambda self: self.copter.landed)
     wp_index = property(lambda self: self.copter.wp_index)
@@ -129,7 +167,8 @@ class FakeVehicle:
                 self._command(msg)
         elif kind == "SET_MODE":
             self._leave_replay()
-            self.copter.set_mode(mode_name(msg.custom_mode), "SET_MODE")
+            if self.px4 is None:
+                self.copter.set_mode(mode_name(msg.custom_mode), "SET_MODE")
         elif kind == "SET_POSITION_TARGET_LOCAL_NED":
             self._setpoint(msg)
         elif kind == "COLLISION":
@@ -154,6 +193,14 @@ class FakeVehicle:
                 result = D.MAV_RESULT_UNSUPPORTED
         elif c == D.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             self._send_one(D.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+        elif c == D.MAV_CMD_DO_SET_MODE and self.px4 is not None:
+            wanted = self.px4.requested(msg.param2, msg.param3)
+            self.commands_seen.append((self.t, f"DO_SET_MODE {self.px4.name(wanted) if wanted else None} "
+                                               f"from {src}/{comp}"))
+            if wanted is None or not self._px4_set_mode(wanted):
+                result = D.MAV_RESULT_DENIED
+            else:
+                self._announced_mode = None
         elif c == D.MAV_CMD_DO_SET_MODE:
             self._leave_replay()
             self.commands_seen.append((self.t, f"DO_SET_MODE {mode_name(int(msg.param2))} from {src}/{comp}"))
@@ -181,7 +228,35 @@ class FakeVehicle:
         mask = msg.type_mask
         velocity = np.array([msg.vx, msg.vy, msg.vz]) if not mask & _VEL_IGNORED else None
         position = np.array([msg.x, msg.y, msg.z]) if velocity is None and not mask & _POS_IGNORED else None
-        self.copter.setpoint(self.t, velocity, position, None if mask & _YAW_IGNORED else msg.yaw)
+        self._setpoint_rx_t, self._setpoint_rx = self.t, (velocity, position, None if mask & _YAW_IGNORED else msg.yaw)
+        self.copter.setpoint(self.t, *self._setpoint_rx)
+
+    def _px4_set_mode(self, wanted: str) -> bool:
+        """PX4 enters OFFBOARD only with setpoints already streaming (disarmed, it accepts the switch anyway),
+        and flies the one streamed."""
+        offboard = wanted == "GUIDED"
+        streaming = self.t - self._setpoint_rx_t <= Px4Personality.OFFBOARD_SIGNAL_S
+        if offboard and self.armed and not streaming:
+            log.info("fake vehicle (PX4): OFFBOARD refused, no setpoint in the last %.1f s",
+                     Px4Personality.OFFBOARD_SIGNAL_S)
+            return False
+        if offboard and self.mode == "GUIDED":
+            return True
+        if not self.copter.set_mode(wanted, "DO_SET_MODE"):
+            return False
+        if offboard:
+            self._offboard_since = self.t
+        if offboard and streaming:
+            self.copter.setpoint(self.t, *self._setpoint_rx)
+        return True
+
+    def _px4_offboard_loss(self) -> None:
+        """Setpoints stopped in OFFBOARD: PX4's failsafe after the signal timeout and COM_OF_LOSS_T."""
+        p = Px4Personality
+        if self.px4 is not None and self.mode == "GUIDED" and self.armed and \
+                self.t - max(self._setpoint_rx_t, self._offboard_since) > p.OFFBOARD_SIGNAL_S + p.COM_OF_LOSS_T_S:
+            log.info("fake vehicle (PX4): offboard signal lost, failsafe to AUTO.LOITER")
+            self.copter.set_mode("LOITER", "offboard loss")
 
     # -- replay ---------------------------------------------------------------------------------------------
     @staticmethod
@@ -245,6 +320,7 @@ class FakeVehicle:
             while simulated + step <= t + 1e-9:
                 simulated += step
                 self._integrate(simulated, step)
+            self._px4_offboard_loss()
             self._announce_mode()  # a mode the vehicle changed itself (GUIDED take-off done, mission end…)
             if self.trace == [] or t - self.trace[-1].t_s >= 0.1 - 1e-9:
                 self.trace.append(TraceRow(t, self.loop.state.pos.copy(), self.loop.state.vel.copy(), self.mode,
@@ -263,6 +339,9 @@ class FakeVehicle:
         if self.mode in ("GUIDED", "AUTO", "RTL", "LAND"):
             base |= D.MAV_MODE_FLAG_GUIDED_ENABLED | D.MAV_MODE_FLAG_STABILIZE_ENABLED
         state = D.MAV_STATE_ACTIVE if self.armed else D.MAV_STATE_STANDBY
+        if self.px4 is not None:
+            return self.codec.mav.heartbeat_encode(D.MAV_TYPE_QUADROTOR, D.MAV_AUTOPILOT_PX4, base,
+                                                   self.px4.custom_mode(self.mode), state)
         return self.codec.mav.heartbeat_encode(D.MAV_TYPE_QUADROTOR, D.MAV_AUTOPILOT_ARDUPILOTMEGA, base,
                                                mode_number(self.mode), state)
 
