@@ -227,7 +227,7 @@ class Commander:
                 self._saw_disarmed = False
             else:
                 return self._lead_in(t) + self._request(t.now, self._control)
-        else:
+        elif t.now > self._requested_at:  # (the tick that asked has sent its setpoint with the request)
             return self._lead_in(t)
         return []
 

@@ -203,3 +203,24 @@ def test_no_take_over_while_the_autopilot_is_silent(cmd):
     assert cmd.step(10.0, status(6.5), 0.1, ADVISE) == [ReportCollision(THREAT, "REPORT")]  # 3.5 s of silence
     assert cmd.state is State.MONITORING
     assert kinds(cmd.step(10.1, status(10.05), 0.1, ADVISE), SetMode) == [SetMode("GUIDED")]  # heard again
+
+
+def test_px4_setpoints_lead_the_offboard_request_and_keep_streaming_until_it_is_confirmed():
+    from daa_service.config import AUTOPILOT_MODES
+
+    px4 = Commander(CommanderConfig(takeover_from_modes=("AUTO.MISSION",)), modes=AUTOPILOT_MODES["px4"])
+    out = px4.step(1.0, status(0.5, "AUTO.MISSION"), 0.1, ADVISE)
+    assert [type(c) for c in out if not isinstance(c, ReportCollision)] == [SendSetpoint, SetMode]
+    assert kinds(out, SetMode) == [SetMode("OFFBOARD")]
+    refused = px4.step(1.1, status(0.5, "AUTO.MISSION"), 0.1, ADVISE, ModeAck(1.05, accepted=False))
+    assert kinds(refused, SendSetpoint) and kinds(refused, SetMode) == [SetMode("OFFBOARD")]  # streams, retries
+    waiting = px4.step(1.2, status(0.5, "AUTO.MISSION"), 0.1, ADVISE)
+    assert kinds(waiting, SendSetpoint) and not kinds(waiting, SetMode)
+    assert kinds(px4.step(1.3, status(1.2, "AUTO.MISSION"), 2.0, ADVISE), SendSetpoint) == []  # never stale
+    px4.step(1.4, status(1.35, "OFFBOARD"), 0.1, ADVISE)
+    assert px4.state is State.AVOIDING
+    out = px4.step(2.0, status(1.9, "OFFBOARD"), 0.1, CLEAR)
+    assert kinds(out, SetMode) == [SetMode("AUTO.MISSION")]
+    # ArduPilot's GUIDED takes no lead-in: setpoints wait for the mode
+    ardu = Commander(CommanderConfig())
+    assert kinds(ardu.step(1.0, status(0.5), 0.1, ADVISE), SendSetpoint) == []

@@ -30,12 +30,12 @@ def scenario(name):
     return sc.load(FIXTURES / "scenarios" / f"{name}.toml")
 
 
-def assert_resolved_and_resumed(res, s):
-    sep = res.separation(H, V)
+def assert_resolved_and_resumed(res, s, mission_mode="AUTO", intruder=0):
+    sep = res.separation(H, V, intruder)
     assert not sep.lost, f"lost separation: {sep}"
     kinds = [e.kind for e in res.events]
     assert kinds.count("takeover") == 1 and kinds.count("handback_confirmed") == 1, kinds  # no flip-flop
-    assert res.final_mode == "AUTO"
+    assert res.final_mode == mission_mode
     assert res.health["setpoints_sent"] > 50
     # The mission resumed: after the hand-back the vehicle closes on the waypoint it was flying to.
     t_back = res.event_times("handback_confirmed")[0]
