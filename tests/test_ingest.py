@@ -66,7 +66,8 @@ def test_vehicle_time_maps_onto_the_service_clock(ing, autopilot_mav):
     # Samples taken 100 ms apart on the vehicle, received with varying delay: the least-delayed one sets the offset.
     for boot_ms, t_recv in ((5000, 10.02), (5100, 10.15), (5200, 10.25)):
         ownship(ing, autopilot_mav, t=t_recv, boot_ms=boot_ms)
-    assert ing.ownship.t_s == pytest.approx(5.2 + (10.02 - 5.0), abs=1e-3)  # the sample was 30 ms old
+    # the sample was 30 ms old (within the offset's creep since the least-delayed one: DRIFT_ALLOWANCE × 0.23 s)
+    assert ing.ownship.t_s == pytest.approx(5.2 + (10.02 - 5.0), abs=0.05 * 0.23 + 1e-3)
 
 
 def test_boot_clock_detects_reboot():
@@ -74,6 +75,15 @@ def test_boot_clock_detects_reboot():
     c.to_service(100_000, 200.0)
     assert c.to_service(1_000, 300.0) == pytest.approx(300.0)
     assert c.reboots == 1
+
+
+def test_a_simulator_a_few_percent_off_its_nominal_speed_up_stays_fresh():
+    """A SITL at a nominal 5× that keeps up only 97.6 % of it (PX4 SIH, measured): fresh data stays fresh."""
+    c = BootClock()
+    for k in range(3000):  # 300 s of ours at 10 Hz, 0-20 ms of link jitter
+        t = 100.0 + 0.1 * k
+        mapped = c.to_service(int(20_000 + 97.6 * k), t + 0.01 * (k % 3))
+    assert t - mapped < 0.1 and not c.rate_mismatch
 
 
 def test_a_vehicle_clock_at_another_rate_than_ours_is_a_time_scale_mismatch(ing, autopilot_mav, caplog):

@@ -40,9 +40,11 @@ class BootClock:
     up slowly for clock drift; a jump back in boot time means the vehicle rebooted and starts the estimate over.
     """
 
-    DRIFT_ALLOWANCE = 1e-3  # s of offset creep per s, far above any crystal's drift
+    # s of offset creep per s: far above any crystal's drift, and what a simulator's nominal speed-up misses by
+    # (PX4 SIH at PX4_SIM_SPEED_FACTOR 5 ran at 4.88× here: with 1e-3 its ownship looked 3 s stale after 140 s)
+    DRIFT_ALLOWANCE = 0.05
     RATE_WINDOW_S = 10.0  # the vehicle's clock rate is measured over this much of ours
-    RATE_TOLERANCE = 0.2  # beyond ±20%: not drift — a simulator at another speed-up than our time_scale
+    RATE_TOLERANCE = 0.05  # beyond ±5% (what the offset can follow): a simulator at another speed-up than ours
 
     def __init__(self) -> None:
         self._offset: float | None = None

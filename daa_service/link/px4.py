@@ -160,10 +160,15 @@ class Px4Autopilot:
             await asyncio.sleep(0.2)
 
     async def _receive(self) -> None:
-        async for raw in self._direct.subscribe_message(""):
+        """One subscription per message Ingest reads: MAVSDK filters in its own thread, and PX4's hundreds of
+        other messages a second (at a simulator's speed-up, thousands) never cross into Python."""
+        async with asyncio.TaskGroup() as tg:
+            for name in sorted(_WANTED):
+                tg.create_task(self._receive_one(name), name=f"{self.name}:receive:{name}")
+
+    async def _receive_one(self, name: str) -> None:
+        async for raw in self._direct.subscribe_message(name):
             self.counters["received"] += 1
-            if raw.message_name not in _WANTED:
-                continue
             try:
                 fields = json.loads(raw.fields_json)
             except ValueError:
