@@ -47,7 +47,18 @@ def cmd_demo(args: argparse.Namespace) -> int:
     cfg = _config(args)
     _logging(args.log_level or "ERROR")
     scen = sc.load(args.scenario) if args.scenario else None
-    return demo.run(cfg, scen, out_dir=args.out, time_scale=args.time_scale, as_json=args.json, seed=args.seed)
+    time_scale = args.time_scale
+    if args.autopilot == "px4":
+        from . import settings
+        from .config import AUTOPILOT_MODES
+
+        cfg = settings.replace(cfg, links={"autopilot_kind": "px4"},
+                               commander={"takeover_from_modes": AUTOPILOT_MODES["px4"].takeover_default})
+        if time_scale is None:  # MAVSDK's threads keep real time: no simulated clock to jump
+            time_scale = 10.0
+            print("PX4 through MAVSDK: flown in real time ×10 (MAVSDK's own threads keep real time, so the "
+                  "simulated clock cannot jump)")
+    return demo.run(cfg, scen, out_dir=args.out, time_scale=time_scale, as_json=args.json, seed=args.seed)
 
 
 def cmd_fake_vehicle(args: argparse.Namespace) -> int:
@@ -62,7 +73,8 @@ def cmd_fake_vehicle(args: argparse.Namespace) -> int:
     scen = sc.load(args.scenario) if args.scenario else default_scenario()
     if args.no_traffic:
         scen = sc.Scenario(scen.name, scen.duration_s, scen.vehicle, ())
-    vehicle = FakeVehicle(scen, args.listen, Clock(args.time_scale), replay=args.replay, record=args.record)
+    vehicle = FakeVehicle(scen, args.listen, Clock(args.time_scale), replay=args.replay, record=args.record,
+                          autopilot=args.autopilot)
     try:
         asyncio.run(vehicle.run())
     except KeyboardInterrupt:
@@ -264,14 +276,20 @@ def build_parser() -> argparse.ArgumentParser:
                         "time, as fast as the machine goes and the same numbers every run)")
     p.add_argument("--seed", type=int, help="the scripted traffic's noise seed (default: the scenario's; printed)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--autopilot", choices=("ardupilot", "px4"), default="ardupilot",
+                   help="the fake vehicle's personality and the service's backend (px4: through MAVSDK, "
+                        "OFFBOARD; real time ×10 unless --time-scale)")
     p.set_defaults(func=cmd_demo)
 
-    p = sub.add_parser("fake-vehicle", help="an ArduCopter-like MAVLink endpoint with scripted traffic")
+    p = sub.add_parser("fake-vehicle", help="an ArduCopter-like (or PX4-like) MAVLink endpoint with scripted "
+                                            "traffic")
     p.add_argument("--listen", default="tcpin:127.0.0.1:5760", help="connection string (default tcpin:127.0.0.1:5760)")
     p.add_argument("--scenario", help="scenario TOML (default: the demo's head-on encounter)")
     p.add_argument("--no-traffic", action="store_true", help="no scripted intruders")
     p.add_argument("--replay", help="replay this .tlog's autopilot stream until commanded")
     p.add_argument("--record", help="record the session to this .tlog")
+    p.add_argument("--autopilot", choices=("ardupilot", "px4"), default="ardupilot",
+                   help="ArduCopter's modes and rules (default) or PX4's (docs/PX4.md)")
     p.add_argument("--time-scale", type=float, default=1.0,
                    help="clock speed-up (default 1); a service flying it needs the same [service] time_scale")
     p.add_argument("--log-level", help="DEBUG, INFO, WARNING, ERROR")

@@ -70,8 +70,12 @@ def test_bench_ingest_json_has_the_promised_keys():
 
 def test_demo_resolves_its_encounter_and_writes_a_plot(tmp_path):
     """The newcomer's command, twice: the same numbers both times (simulated time over real loopback sockets)."""
-    runs = [subprocess.run(CLI + ["demo", "--json", "--out", str(tmp_path / str(i))], capture_output=True,
-                           text=True, timeout=300) for i in range(2)]
+    procs = [subprocess.Popen(CLI + ["demo", "--json", "--out", str(tmp_path / str(i))], stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True) for i in range(2)]  # side by side: two cores
+    runs = []
+    for proc in procs:
+        stdout, stderr = proc.communicate(timeout=300)
+        runs.append(subprocess.CompletedProcess(proc.args, proc.returncode, stdout, stderr))
     for out in runs:
         assert out.returncode == 0, out.stdout + out.stderr
     first, second = (json.loads(out.stdout) for out in runs)

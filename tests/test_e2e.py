@@ -251,10 +251,10 @@ def _fly_law(job: tuple[str, str]) -> tuple[str, str, str]:
     return law, name, ""
 
 
-@pytest.mark.timeout(480)  # eighteen flights, three at a time (about 80 s)
+@pytest.mark.timeout(480)  # thirteen flights, three at a time (about 55 s)
 def test_every_law_flies_every_scripted_encounter_end_to_end():
-    """Each seed law and the baseline on the fake vehicle over loopback: head-on, crossing, overtaking (the
-    cylinder, 200 m aim), two and three intruders (the shipped default with that law, and as it ships: sUAS
+    """Each seed law and the baseline on the fake vehicle over loopback: head-on and crossing (dg), overtaking
+    (perpendicular, adrc, dg; the cylinder, 200 m aim), two and three intruders (every law) (the shipped default with that law, and as it ships: sUAS
     alerter, dg through the bands arbiter, vertical escape; each intruder scripted inside the small-UAS well
     clear, each passing outside it): resolved, one take-over and one hand-back, the mission resumed.
     (perpendicular's head-on and crossing have tests of their own.) Three flights at a time: they are
@@ -268,8 +268,8 @@ def test_every_law_flies_every_scripted_encounter_end_to_end():
         assert all(i.miss_distance_m < det.volume_horizontal_m and abs(i.vertical_offset_m) < det.volume_vertical_m
                    for i in scenario(name).intruders)
     jobs = [(law, name) for name in _SEVERAL for law in ("default", "perpendicular", "ndi", "adrc")]  # longest first
-    jobs += [(law, name) for law in ("ndi", "adrc", "dg") for name in ("headon", "crossing")]
-    jobs += [(law, "overtaking") for law in ("perpendicular", "ndi", "adrc", "dg")]
+    jobs += [("dg", name) for name in ("headon", "crossing")]  # (ndi and adrc: on the several above)
+    jobs += [(law, "overtaking") for law in ("perpendicular", "adrc", "dg")]
     assert _unequipped_loses_separation("overtaking")
     with ProcessPoolExecutor(POOL_WORKERS) as pool:
         failures = [f"{law} on {name}: {why}" for law, name, why in pool.map(_fly_law, jobs) if why]

@@ -30,7 +30,7 @@ def _service_modes(res):
     return [c[1].split()[1] for c in res.commands_seen if c[1].endswith("from 1/191")]
 
 
-@pytest.mark.parametrize("name", ["headon", "crossing", "overtaking"])
+@pytest.mark.parametrize("name", ["crossing", "overtaking"])  # head-on: with the refused OFFBOARD below
 def test_px4_encounter_is_resolved_in_offboard_and_the_mission_resumes(name):
     s = scenario(name)
     res = asyncio.run(fly(s, CFG, time_scale=SCALE, settle_s=SETTLE_S))
@@ -86,10 +86,10 @@ def test_px4_stale_ownship_withholds_setpoints_and_a_long_blackout_meets_px4s_of
     async def blackouts(vehicle, service, clock):
         await until(lambda: service.commander.state is State.AVOIDING, clock, 40)
         await clock.sleep(1.0)
-        vehicle.silence_ownship(1.3)  # stale from 1.0 s: about 0.3 s without setpoints, below PX4's 1.5 s
-        await clock.sleep(1.15)
+        vehicle.silence_ownship(2.0)  # stale from 1.0 s: about 1 s without setpoints, below PX4's 1.5 s
+        await clock.sleep(1.45)  # (a setpoint in flight through MAVSDK takes tenths of a second at this scale)
         seen["short_start"] = vehicle.setpoints_received
-        await clock.sleep(0.1)
+        await clock.sleep(0.3)
         seen["short_end"] = vehicle.setpoints_received
         await clock.sleep(2.0)
         seen["short_after"] = vehicle.setpoints_received

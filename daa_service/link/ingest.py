@@ -44,7 +44,9 @@ class BootClock:
     # (PX4 SIH at PX4_SIM_SPEED_FACTOR 5 ran at 4.88× here: with 1e-3 its ownship looked 3 s stale after 140 s)
     DRIFT_ALLOWANCE = 0.05
     RATE_WINDOW_S = 10.0  # the vehicle's clock rate is measured over this much of ours
-    RATE_TOLERANCE = 0.05  # beyond ±5% (what the offset can follow): a simulator at another speed-up than ours
+    # beyond ±20%: not drift, a simulator at another speed-up than our time_scale (its 10 s window of ours is 1 s
+    # of wall time against a SITL at 10×: ArduCopter's showed 1.06× from jitter)
+    RATE_TOLERANCE = 0.2
 
     def __init__(self) -> None:
         self._offset: float | None = None

@@ -74,7 +74,9 @@ class DirectMessage:
 
 
 def _to_python_logging(level, message: str, file: str | None, line: int) -> bool:
-    _sdk_log.log((logging.DEBUG, logging.INFO, logging.WARNING, logging.ERROR)[min(int(level), 3)], "%s", message)
+    # One level down: MAVSDK's errors are about its transport ("Sending message failed" before a TCP link is
+    # up); what they cost the service (no ownship, a refused mode) is logged by the service at its own level.
+    _sdk_log.log((logging.DEBUG, logging.DEBUG, logging.INFO, logging.WARNING)[min(int(level), 3)], "%s", message)
     return True  # handled: MAVSDK prints nothing itself
 
 

@@ -13,6 +13,7 @@ from ..config import Config
 from ..detection.detector import make_detector
 from . import scenario as sc
 from .encounter import EncounterResult, fly
+from .fake_vehicle import Px4Personality
 
 
 def default_scenario() -> sc.Scenario:
@@ -100,14 +101,18 @@ def run(cfg: Config, scenario: sc.Scenario | None = None, out_dir: str = "out", 
     sep_e = equipped.separation(det.volume_horizontal_m, det.volume_vertical_m)
     takeovers = equipped.event_times("takeover")
     handbacks = equipped.event_times("handback_confirmed")
-    resumed = equipped.final_mode == scenario.vehicle.start_mode and bool(handbacks)
+    start = scenario.vehicle.start_mode  # the flight model's name: PX4's personality names it its own way
+    if cfg.links.autopilot_kind == "px4":
+        start = Px4Personality().name(start)
+    resumed = equipped.final_mode == start and bool(handbacks)
     resolved = not sep_e.lost and resumed
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     png = out / "demo_encounter.png"
     plot(unequipped, equipped, cfg, png)
     summary = {
-        "scenario": scenario.name, "law": cfg.resolution.law, "seed": scenario.vehicle.seed,
+        "scenario": scenario.name, "autopilot": cfg.links.autopilot_kind, "law": cfg.resolution.law,
+        "seed": scenario.vehicle.seed,
         "clock": "simulated" if time_scale is None else f"real time ×{time_scale:g}",
         "min_separation_unequipped_m": round(sep_u.min_horizontal_m, 1),
         "min_separation_equipped_m": round(sep_e.min_horizontal_m, 1),
@@ -119,8 +124,8 @@ def run(cfg: Config, scenario: sc.Scenario | None = None, out_dir: str = "out", 
     if as_json:
         print(json.dumps(summary))
     else:
-        print(f"encounter {scenario.name!r}, law {cfg.resolution.law}, seed {scenario.vehicle.seed}, "
-              f"{summary['clock']} clock")
+        print(f"encounter {scenario.name!r}, {cfg.links.autopilot_kind}, law {cfg.resolution.law}, seed "
+              f"{scenario.vehicle.seed}, {summary['clock']} clock")
         print(f"  minimum horizontal separation without daa-service: {sep_u.min_horizontal_m:7.1f} m"
               f"{'  (loss of separation)' if sep_u.lost else ''}")
         print(f"  minimum horizontal separation with daa-service:    {sep_e.min_horizontal_m:7.1f} m"

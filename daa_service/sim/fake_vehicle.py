@@ -1,7 +1,7 @@
 """A MAVLink endpoint that looks like ArduCopter — or, with ``autopilot="px4"``, PX4 — to a companion computer.
 
-This module is the MAVLink side: heartbeats with ArduCopter custom modes (PX4's, ``Px4Personality``), COMMAND_LONG / SET_MODE /
-SET_POSITION_TARGET_LOCAL_NED handling and their COMMAND_ACKs, SET_MESSAGE_INTERVAL-driven streams (optionally
+This module is the MAVLink side: heartbeats with ArduCopter custom modes (PX4's: ``Px4Personality``), COMMAND_LONG /
+SET_MODE / SET_POSITION_TARGET_LOCAL_NED handling and their COMMAND_ACKs, SET_MESSAGE_INTERVAL-driven streams (optionally
 quiet until asked, like ArduPilot's companion ports) and ADSB_VEHICLE. What it reports and obeys is
 ``copter.Copter`` (the flight modes over the GUIDED response fitted to SITL) and ``traffic.ScriptedTraffic`` (the
 scenario's intruders).
@@ -46,13 +46,14 @@ _DEFAULT_STREAMS_HZ = {
 }
 class Px4Personality:
     """PX4 as a companion sees it (docs/PX4.md), over the same flight model: PX4 heartbeats (autopilot 12, main
-    and sub mode packed into custom_mode), DO_SET_MODE by main/sub mode, and the offboard rules — OFFBOARD refused
-    while armed unless a setpoint arrived within the last ``OFFBOARD_SIGNAL_S``, and once setpoints stop for that
-    long plus ``COM_OF_LOSS_T`` a fall back to hold (AUTO.LOITER; PX4's ``COM_OBL_RC_ACT`` can choose others).
-    Streams flow without being asked, as on PX4's onboard link."""
+    and sub mode packed into custom_mode), DO_SET_MODE by main/sub mode, and the offboard rules — the offboard
+    signal is a setpoint within the last ``COM_OF_LOSS_T`` (PX4's offboardCheck.cpp); OFFBOARD is refused while
+    armed without it, and once it is lost PX4's failsafe holds (AUTO.LOITER; ``COM_OBL_RC_ACT`` can choose
+    others) after ``FAILSAFE_DELAY_S`` more (1.6 s from the last setpoint measured on PX4 SITL). Streams flow
+    without being asked, as on PX4's onboard link."""
 
-    OFFBOARD_SIGNAL_S = 0.5  # PX4 commander: offboard_control_mode older than this is "signal lost"
-    COM_OF_LOSS_T_S = 1.0  # PX4's default: signal lost this long → failsafe action
+    COM_OF_LOSS_T_S = 1.0  # PX4's default
+    FAILSAFE_DELAY_S = 0.5  # from signal lost to the failsafe's mode change (measured: 1.6 s in all)
     # PX4 mode ↔ the flight model's (ArduCopter-named) behaviour
     TO_COPTER = {"AUTO.MISSION": "AUTO", "OFFBOARD": "GUIDED", "AUTO.LOITER": "LOITER", "POSCTL": "POSHOLD",
                  "ALTCTL": "ALT_HOLD", "STABILIZED": "STABILIZE", "MANUAL": "STABILIZE", "AUTO.RTL": "RTL",
@@ -235,10 +236,10 @@ class FakeVehicle:
         """PX4 enters OFFBOARD only with setpoints already streaming (disarmed, it accepts the switch anyway),
         and flies the one streamed."""
         offboard = wanted == "GUIDED"
-        streaming = self.t - self._setpoint_rx_t <= Px4Personality.OFFBOARD_SIGNAL_S
+        streaming = self.t - self._setpoint_rx_t <= Px4Personality.COM_OF_LOSS_T_S
         if offboard and self.armed and not streaming:
             log.info("fake vehicle (PX4): OFFBOARD refused, no setpoint in the last %.1f s",
-                     Px4Personality.OFFBOARD_SIGNAL_S)
+                     Px4Personality.COM_OF_LOSS_T_S)
             return False
         if offboard and self.mode == "GUIDED":
             return True
@@ -254,7 +255,7 @@ class FakeVehicle:
         """Setpoints stopped in OFFBOARD: PX4's failsafe after the signal timeout and COM_OF_LOSS_T."""
         p = Px4Personality
         if self.px4 is not None and self.mode == "GUIDED" and self.armed and \
-                self.t - max(self._setpoint_rx_t, self._offboard_since) > p.OFFBOARD_SIGNAL_S + p.COM_OF_LOSS_T_S:
+                self.t - max(self._setpoint_rx_t, self._offboard_since) > p.COM_OF_LOSS_T_S + p.FAILSAFE_DELAY_S:
             log.info("fake vehicle (PX4): offboard signal lost, failsafe to AUTO.LOITER")
             self.copter.set_mode("LOITER", "offboard loss")
 

@@ -130,7 +130,8 @@ class Px4:
 
 # -- the ground station ----------------------------------------------------------------------------------------
 sys.path.insert(0, str(HERE.parent / "sitl"))
-from harness import NMAC_H_M, NMAC_V_M, Flown, Intruder, Sample, approaches, place, toml  # noqa: E402,F401
+from harness import (NMAC_H_M, NMAC_V_M, Flown, Intruder, Sample, approaches, place,  # noqa: E402,F401
+                     toml)
 
 __all__ = ["NMAC_H_M", "NMAC_V_M", "Flown", "Intruder", "Sample", "approaches", "place", "toml"]  # the ArduCopter SITL's
 
@@ -481,7 +482,7 @@ class Flight:
         if "PX4 system" not in self.service.log():
             raise Px4Error(f"the service never found PX4:\n{self.service.log()[-2000:]}")
 
-    def fly(self, name: str, during=None, after_s: float = 15.0, timeout_s: float = 400.0) -> Outcome:
+    def fly(self, name: str, during=None, after_s: float = 10.0, timeout_s: float = 400.0) -> Outcome:
         """From steady AUTO.MISSION flight, play the encounter and wait until it is past and the mission flies
         again. ``during(t_past_s)`` runs once the intruders are placed (a pilot's action mid-encounter)."""
         gcs, intruders = self.gcs, ENCOUNTERS[name]
