@@ -1,8 +1,8 @@
 """A MAVLink endpoint that looks like ArduCopter — or, with ``autopilot="px4"``, PX4 — to a companion computer.
 
-This module is the MAVLink side: heartbeats with ArduCopter custom modes (PX4's: ``Px4Personality``), COMMAND_LONG /
-SET_MODE / SET_POSITION_TARGET_LOCAL_NED handling and their COMMAND_ACKs, SET_MESSAGE_INTERVAL-driven streams (optionally
-quiet until asked, like ArduPilot's companion ports) and ADSB_VEHICLE. What it reports and obeys is
+This module is the MAVLink side: heartbeats with ArduCopter custom modes (PX4's: ``Px4Personality``),
+COMMAND_LONG / SET_MODE / SET_POSITION_TARGET_LOCAL_NED handling and their COMMAND_ACKs, SET_MESSAGE_INTERVAL-driven
+streams (optionally quiet until asked, like ArduPilot's companion ports) and ADSB_VEHICLE. What it reports and obeys is
 ``copter.Copter`` (the flight modes over the GUIDED response fitted to SITL) and ``traffic.ScriptedTraffic`` (the
 scenario's intruders).
 
