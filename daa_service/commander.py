@@ -221,15 +221,19 @@ class Commander:
         elif not heard and t.now - status.t_s > self._cfg.heartbeat_timeout_s:
             self._silent(t.now, status)
         elif (acked and not ack.accepted) or t.now - self._requested_at > self._cfg.mode_confirm_timeout_s:
-            if self._tries >= self._cfg.mode_retries:
-                self.record(t.now, "gave_up", f"{self._control} refused or not confirmed after {self._tries} tries")
-                self.state = State.LOCKED_OUT
-                self._saw_disarmed = False
-            else:
-                return self._lead_in(t) + self._request(t.now, self._control)
+            return self._retry_or_give_up(t)
         elif t.now > self._requested_at:  # (the tick that asked has sent its setpoint with the request)
             return self._lead_in(t)
         return []
+
+    def _retry_or_give_up(self, t: _Tick) -> list[Command]:
+        if self._tries >= self._cfg.mode_retries:
+            self.record(t.now, "gave_up", f"{self._control} refused or not confirmed after {self._tries} tries")
+            self.state = State.LOCKED_OUT
+            self._saw_disarmed = False
+            return []
+        self.state = State.TAKING_OVER
+        return self._lead_in(t) + self._request(t.now, self._control)
 
     def _avoiding(self, t: _Tick) -> list[Command]:
         status = t.status
@@ -239,8 +243,12 @@ class Commander:
             self._heartbeat_confirmed = True
         elif not heard:
             self._silent(t.now, status)  # only the heartbeat from before our request: the mode is not known yet
-        elif self._heartbeat_confirmed or status.mode != self.origin_mode \
-                or t.now - self._requested_at > self._cfg.mode_confirm_timeout_s:
+        elif not self._heartbeat_confirmed and status.mode == self.origin_mode:
+            if t.now - self._requested_at > self._cfg.mode_confirm_timeout_s:
+                # Acknowledged, yet the mode never came (PX4 acks OFFBOARD, then refuses it without a setpoint
+                # stream): nobody else changed the mode, so not an override — ask again, or give up.
+                return self._retry_or_give_up(t)
+        elif self._heartbeat_confirmed or status.mode != self.origin_mode:
             self._lose_control(t.now, status)
             return []
         if not status.armed:

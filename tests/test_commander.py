@@ -224,3 +224,25 @@ def test_px4_setpoints_lead_the_offboard_request_and_keep_streaming_until_it_is_
     # ArduPilot's GUIDED takes no lead-in: setpoints wait for the mode
     ardu = Commander(CommanderConfig())
     assert kinds(ardu.step(1.0, status(0.5), 0.1, ADVISE), SendSetpoint) == []
+
+
+def test_a_mode_acknowledged_but_never_entered_is_asked_again_not_taken_for_an_override():
+    """PX4 SITL, measured: DO_SET_MODE OFFBOARD without a setpoint stream is acknowledged ACCEPTED, then
+    TEMPORARILY_REJECTED, and the heartbeats keep AUTO.MISSION. Whichever ack the tick saw, the commander asks
+    again (streaming) rather than calling it a pilot's override."""
+    from daa_service.config import AUTOPILOT_MODES
+
+    px4 = Commander(CommanderConfig(takeover_from_modes=("AUTO.MISSION",)), modes=AUTOPILOT_MODES["px4"])
+    px4.step(1.0, status(0.5, "AUTO.MISSION"), 0.1, ADVISE)
+    px4.step(1.1, status(0.5, "AUTO.MISSION"), 0.1, ADVISE, ModeAck(1.05, accepted=True))
+    assert px4.state is State.AVOIDING
+    out = px4.step(2.0, status(1.9, "AUTO.MISSION"), 0.1, ADVISE)  # heard after the request: still the mission
+    assert kinds(out, SetMode) == [] and px4.state is State.AVOIDING
+    out = px4.step(3.2, status(3.1, "AUTO.MISSION"), 0.1, ADVISE)  # past mode_confirm_timeout_s
+    assert kinds(out, SetMode) == [SetMode("OFFBOARD")] and kinds(out, SendSetpoint)
+    assert px4.state is State.TAKING_OVER and "override" not in [e.kind for e in px4.events]
+    px4.step(3.4, status(3.35, "OFFBOARD"), 0.1, ADVISE)
+    assert px4.state is State.AVOIDING
+    # once the mode was ours, the mission mode coming back is someone else's doing
+    px4.step(3.6, status(3.55, "AUTO.MISSION"), 0.1, ADVISE)
+    assert px4.state is State.LOCKED_OUT and px4.events[-1].kind == "override"

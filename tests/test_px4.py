@@ -135,6 +135,6 @@ def test_px4_refuses_offboard_without_a_setpoint_stream_and_the_service_streams_
         task.cancel()
 
     res = asyncio.run(fly(scenario("headon"), CFG, time_scale=SCALE, settle_s=SETTLE_S, hook=probe))
-    assert seen["ack"] == D.MAV_RESULT_DENIED and seen["mode"] == MISSION
+    assert seen["ack"] == D.MAV_RESULT_TEMPORARILY_REJECTED and seen["mode"] == MISSION
     assert_resolved_and_resumed(res, scenario("headon"), MISSION)
     assert _service_modes(res) == ["OFFBOARD", MISSION]

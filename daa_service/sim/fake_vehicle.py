@@ -198,8 +198,10 @@ class FakeVehicle:
             wanted = self.px4.requested(msg.param2, msg.param3)
             self.commands_seen.append((self.t, f"DO_SET_MODE {self.px4.name(wanted) if wanted else None} "
                                                f"from {src}/{comp}"))
-            if wanted is None or not self._px4_set_mode(wanted):
+            if wanted is None:
                 result = D.MAV_RESULT_DENIED
+            elif not self._px4_set_mode(wanted):
+                result = D.MAV_RESULT_TEMPORARILY_REJECTED  # PX4 SITL: "Switching to Offboard is currently not available"
             else:
                 self._announced_mode = None
         elif c == D.MAV_CMD_DO_SET_MODE:

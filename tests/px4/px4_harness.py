@@ -482,7 +482,7 @@ class Flight:
         if "PX4 system" not in self.service.log():
             raise Px4Error(f"the service never found PX4:\n{self.service.log()[-2000:]}")
 
-    def fly(self, name: str, during=None, after_s: float = 10.0, timeout_s: float = 400.0) -> Outcome:
+    def fly(self, name: str, during=None, after_s: float = 20.0, timeout_s: float = 400.0) -> Outcome:
         """From steady AUTO.MISSION flight, play the encounter and wait until it is past and the mission flies
         again. ``during(t_past_s)`` runs once the intruders are placed (a pilot's action mid-encounter)."""
         gcs, intruders = self.gcs, ENCOUNTERS[name]

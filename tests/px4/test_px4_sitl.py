@@ -48,6 +48,17 @@ def _pilot_hold(flight: h.Flight):
     return out
 
 
+def _offboard_without_setpoints(flight: h.Flight) -> dict:
+    """Airborne in AUTO.MISSION, the ground station asks for OFFBOARD with no setpoint streaming (the service has
+    none to send): what PX4 answers, and the mode a while later."""
+    gcs = flight.gcs
+    t = gcs.t_s
+    result = gcs.set_mode("OFFBOARD")
+    gcs.wait(lambda: gcs.t_s >= t + 3.0, 10, "3 s after the request")
+    acks = [a[1] for a in gcs.acks if a[0] == 176]
+    return {"result": result, "acks": acks, "mode": gcs.mode, "modes": [m for tm, m in gcs.rec.modes if tm >= t]}
+
+
 class Campaign(threading.Thread):
     def __init__(self) -> None:
         super().__init__(daemon=True, name="px4-sitl")
@@ -55,11 +66,13 @@ class Campaign(threading.Thread):
         self.ready = {name: threading.Event() for name in PLAN}
         self.finished = threading.Event()
         self.service_log, self.service_rc = "", None
+        self.offboard_probe: dict | None = None
 
     def run(self) -> None:
         error: BaseException | None = None
         try:
             with h.Flight(h.distribution(), 4, SPEEDUP, CONFIG) as flight:
+                self.offboard_probe = _offboard_without_setpoints(flight)
                 for name in PLAN:
                     try:
                         self.results[name] = _pilot_hold(flight) if name == "pilot hold" else flight.fly(name)
@@ -103,6 +116,15 @@ def test_an_encounter_against_real_px4_is_avoided_in_offboard_and_the_mission_re
     # a 10 m/s drone against 50 m/s traffic: at least a margin beyond the NMAC volume (flying on, 0 m)
     assert min(max(a.min_horizontal_m / h.NMAC_H_M, abs(a.vertical_at_min_m) / h.NMAC_V_M)
                for a in out.approaches) > 1.5, why
+
+
+def test_real_px4_refuses_offboard_without_a_setpoint_stream(campaign):
+    """The rule the commander's lead-in is for (the encounters above show its OFFBOARD accepted at once)."""
+    campaign.ready[PLAN[0]].wait(900)
+    probe = campaign.offboard_probe
+    assert probe is not None, campaign.results
+    assert probe["mode"] == "AUTO.MISSION" and "OFFBOARD" not in probe["modes"], probe
+    assert 1 in probe["acks"], probe  # MAV_RESULT_TEMPORARILY_REJECTED (after an ACCEPTED: see test_commander)
 
 
 def test_a_pilots_hold_mid_avoidance_on_real_px4_is_never_fought(campaign):
