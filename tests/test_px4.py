@@ -138,3 +138,27 @@ def test_px4_refuses_offboard_without_a_setpoint_stream_and_the_service_streams_
     assert seen["ack"] == D.MAV_RESULT_TEMPORARILY_REJECTED and seen["mode"] == MISSION
     assert_resolved_and_resumed(res, scenario("headon"), MISSION)
     assert _service_modes(res) == ["OFFBOARD", MISSION]
+
+
+def test_the_demo_flies_px4_through_mavsdk(tmp_path):
+    """``daa-service demo --autopilot px4`` (on a shorter head-on, the cylinder): resolved, handed back to
+    AUTO.MISSION."""
+    import json
+    import subprocess
+    import sys
+
+    from conftest import FIXTURES
+
+    short = (FIXTURES / "scenarios" / "headon.toml").read_text().replace("duration_s = 110.0", "duration_s = 75.0")
+    scen = tmp_path / "headon.toml"
+    scen.write_text(short)
+    conf = tmp_path / "cylinder.toml"  # the scripted scenario's scale (test_e2e.py's CFG): a quick hand-back
+    conf.write_text('[status]\nenabled = false\n[detection]\nalerter = "cylinder"\n'
+                    '[resolution]\nlaw = "perpendicular"\nvertical = "off"\n')
+    out = subprocess.run([sys.executable, "-m", "daa_service", "demo", "--autopilot", "px4", "--json", "--scenario",
+                          str(scen), "--config", str(conf), "--out", str(tmp_path)], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stdout + out.stderr
+    summary = json.loads(out.stdout.splitlines()[-1])
+    assert summary["autopilot"] == "px4" and summary["clock"] == "real time ×10"
+    assert summary["resolved"] and summary["mission_resumed"] and len(summary["takeover_s"]) == 1
