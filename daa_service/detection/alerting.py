@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from .daidalus import DaidalusFormatError, read_conf
-from .wellclear import FT, NMI, WcvTaumod, almost_less
+from .wellclear import FT, NMI, CdCylinder, WcvTaumod, almost_less
 
 REGIONS = ("NONE", "FAR", "MID", "NEAR")  # least to most severe bands region
 
@@ -88,7 +88,8 @@ class AlertingConfig:
 
 
 # -- loading ---------------------------------------------------------------------------------------------------
-_DETECTORS = {"gov.nasa.larcfm.accord.wcv_taumod", "gov.nasa.larcfm.accord.wcv_taumod_sum"}
+_DETECTORS = {"gov.nasa.larcfm.accord.wcv_taumod", "gov.nasa.larcfm.accord.wcv_taumod_sum",
+              "gov.nasa.larcfm.accord.cdcylinder"}
 
 
 def load_conf(path: str | Path) -> AlertingConfig:
@@ -129,15 +130,17 @@ def load_conf(path: str | Path) -> AlertingConfig:
             kind = conf.get(kind_key)
             if kind is None or kind.raw.lower() not in _DETECTORS:
                 where = f"{p}:{kind.line}" if kind else p
-                raise DaidalusFormatError(f"{where}: detector {det} of {name}: only WCV_TAUMOD is supported"
+                raise DaidalusFormatError(f"{where}: detector {det} of {name}: only WCV_TAUMOD and CD3D "
+                                          "(CDCylinder) are supported"
                                           + (f", got {kind.raw}" if kind else ", none given"))
-            names4 = ("WCV_DTHR", "WCV_ZTHR", "WCV_TTHR", "WCV_TCOA")
+            cylinder = kind.raw.lower() == "gov.nasa.larcfm.accord.cdcylinder"
+            names4 = ("D", "H") if cylinder else ("WCV_DTHR", "WCV_ZTHR", "WCV_TTHR", "WCV_TCOA")
             thresholds = [num(dpre + name4, 0.0 if name4 == "WCV_TCOA" else None) for name4 in names4]
             for name4, value in zip(names4, thresholds):
                 if value < 0:
                     raise DaidalusFormatError(f"{p}:{conf[(dpre + name4).lower()].line}: {dpre}{name4}: "
                                               f"{value:g} is negative")
-            detector = WcvTaumod(*thresholds)
+            detector = CdCylinder(*thresholds) if cylinder else WcvTaumod(*thresholds)
             region = text(pre + "region", "NONE").upper()
             if region not in REGIONS:
                 raise DaidalusFormatError(f"{p}:{conf[(pre + 'region').lower()].line}: unknown region {region}")
@@ -205,7 +208,7 @@ def inflate(det: WcvTaumod, cfg: SensorUncertainty, range_m: np.ndarray, pos_std
     z_vel = cfg.h_vel_z_score_max + (cfg.h_vel_z_score_min - cfg.h_vel_z_score_max) * frac
     dthr = det.dthr_m + cfg.h_pos_z_score * pos_std_h_m + z_vel * vel_std_h_mps * det.tthr_s
     zthr = det.zthr_m + cfg.v_pos_z_score * pos_std_v_m + cfg.v_vel_z_score * vel_std_v_mps * max(det.tthr_s, 1.0)
-    return WcvTaumod(dthr, zthr, det.tthr_s, det.tcoa_s)  # type: ignore[arg-type]
+    return type(det)(dthr, zthr, det.tthr_s, det.tcoa_s)  # type: ignore[arg-type]
 
 
 # -- hysteresis, persistence, M-of-N ---------------------------------------------------------------------------

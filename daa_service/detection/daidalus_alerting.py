@@ -15,7 +15,7 @@ from .. import geo
 from . import chunks, csvbytes
 from .alerting import AlertFilterBank, AlertingConfig, assess
 from .daidalus import UNITS, Encounter, read_daa
-from .wellclear import tcpa_s
+from .wellclear import CdCylinder, tcpa_s
 
 
 @dataclass(frozen=True, slots=True)
@@ -114,12 +114,15 @@ def write_csv(res: AlertingResult, cfg: AlertingConfig, path: str | Path) -> Non
     uhs = cfg.units.get("step_hs", "knot")
     uvs = cfg.units.get("step_vs", "fpm")
     lvls = cfg.max_alert_level
+    # DAIDALUS names the TAUMOD column only for well-clear detectors (a CD3D row still ends with its blank cell)
+    wcv = not all(isinstance(lvl.detector, CdCylinder) for a in cfg.alerters for lvl in a.levels)
     header = (" Time, Ownship, Traffic, Alerter, Alert Level"
               + "".join(f", Time to Volume of Alert({k})" for k in range(1, lvls + 1))
               + ", Horizontal Separation, Vertical Separation, Horizontal Closure Rate, Vertical Closure Rate, "
-                "Projected HMD, Projected VMD, Projected TCPA, Projected DCPA, Projected TCOA, "
-                "Projected TAUMOD (WCV*)\n"
-              + "[s],,,," + ", [s]" * lvls + f", [{uh}], [{uv}], [{uhs}], [{uvs}], [{uh}], [{uv}], [s], [{uh}], [s], [s]\n")
+                "Projected HMD, Projected VMD, Projected TCPA, Projected DCPA, Projected TCOA"
+              + (", Projected TAUMOD (WCV*)\n" if wcv else "\n")
+              + "[s],,,," + ", [s]" * lvls + f", [{uh}], [{uv}], [{uhs}], [{uvs}], [{uh}], [{uv}], [s], [{uh}], [s]"
+              + (", [s]\n" if wcv else "\n"))
     scales = tuple(1.0 / UNITS[u] for u in (uh, uv, uhs, uvs))
     with open(path, "wb") as f:
         f.write(header.encode())

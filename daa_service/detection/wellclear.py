@@ -112,6 +112,18 @@ class WcvTaumod:
         return np.where(empty, t, t_in), np.where(empty, b, t_out)
 
 
+@dataclass(frozen=True, slots=True)
+class CdCylinder(WcvTaumod):
+    """DAIDALUS's CD3D (``CDCylinder``): inside D horizontally and H vertically — the well-clear tests without
+    their time thresholds (TTHR = TCOA = 0), and no modified tau (DAIDALUS prints it blank)."""
+
+    tthr_s: float = 0.0
+    tcoa_s: float = 0.0
+
+    def taumod_s(self, s2: np.ndarray, v2: np.ndarray) -> np.ndarray:
+        return np.full(len(s2), -1.0)
+
+
 def time_to_violation(det: WcvTaumod, s: np.ndarray, v: np.ndarray, lookahead_s: float) -> np.ndarray:
     """Time to enter the volume within the lookahead, +inf when no conflict (DAIDALUS's getTimeIn)."""
     t_in, t_out = det.interval(s, v, 0.0, lookahead_s)
