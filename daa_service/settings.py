@@ -20,7 +20,10 @@ from .status import bus
 def check(cfg: Config, source: str) -> Config:
     resolution.check(cfg.resolution, source)
     detector.check(cfg.detection, source)
-    det = detector.make_detector(cfg.detection)
+    try:
+        det = detector.make_detector(cfg.detection)
+    except config.ConfigError as exc:  # the file the key is in, as every other key's error says
+        raise config.ConfigError(f"{source}: {exc}") from None
     aim.check(cfg.resolution, det.volume_horizontal_m, det.volume, source)
     connstr.check(cfg.links, source)
     mav.check(cfg.commander, cfg.links.autopilot_kind, source)

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from .daidalus import DaidalusFormatError, read_conf
+from .tcas3d import Tcas3d
 from .wellclear import FT, NMI, CdCylinder, WcvTaumod, almost_less
 
 REGIONS = ("NONE", "FAR", "MID", "NEAR")  # least to most severe bands region
@@ -89,7 +90,7 @@ class AlertingConfig:
 
 # -- loading ---------------------------------------------------------------------------------------------------
 _DETECTORS = {"gov.nasa.larcfm.accord.wcv_taumod", "gov.nasa.larcfm.accord.wcv_taumod_sum",
-              "gov.nasa.larcfm.accord.cdcylinder"}
+              "gov.nasa.larcfm.accord.cdcylinder", "gov.nasa.larcfm.accord.tcas3d"}
 
 
 def load_conf(path: str | Path) -> AlertingConfig:
@@ -130,9 +131,15 @@ def load_conf(path: str | Path) -> AlertingConfig:
             kind = conf.get(kind_key)
             if kind is None or kind.raw.lower() not in _DETECTORS:
                 where = f"{p}:{kind.line}" if kind else p
-                raise DaidalusFormatError(f"{where}: detector {det} of {name}: only WCV_TAUMOD and CD3D "
-                                          "(CDCylinder) are supported"
+                raise DaidalusFormatError(f"{where}: detector {det} of {name}: only WCV_TAUMOD, CD3D "
+                                          "(CDCylinder) and TCAS3D are supported"
                                           + (f", got {kind.raw}" if kind else ", none given"))
+            if kind.raw.lower() == "gov.nasa.larcfm.accord.tcas3d":
+                levels.append(AlertLevel(_tcas_table(conf, p, dpre, num, text), num(pre + "alerting_time"),
+                                         num(pre + "early_alerting_time", num(pre + "alerting_time")),
+                                         _region(conf, p, pre, text), det))
+                k += 1
+                continue
             cylinder = kind.raw.lower() == "gov.nasa.larcfm.accord.cdcylinder"
             names4 = ("D", "H") if cylinder else ("WCV_DTHR", "WCV_ZTHR", "WCV_TTHR", "WCV_TCOA")
             thresholds = [num(dpre + name4, 0.0 if name4 == "WCV_TCOA" else None) for name4 in names4]
@@ -141,12 +148,9 @@ def load_conf(path: str | Path) -> AlertingConfig:
                     raise DaidalusFormatError(f"{p}:{conf[(dpre + name4).lower()].line}: {dpre}{name4}: "
                                               f"{value:g} is negative")
             detector = CdCylinder(*thresholds) if cylinder else WcvTaumod(*thresholds)
-            region = text(pre + "region", "NONE").upper()
-            if region not in REGIONS:
-                raise DaidalusFormatError(f"{p}:{conf[(pre + 'region').lower()].line}: unknown region {region}")
             levels.append(AlertLevel(detector, num(pre + "alerting_time"), num(pre + "early_alerting_time",
                                                                                num(pre + "alerting_time")),
-                                     region, det))
+                                     _region(conf, p, pre, text), det))
             k += 1
         if not levels:
             raise DaidalusFormatError(f"{p}: alerter {name} has no levels ({name}_alert_1_detector missing)")
@@ -166,6 +170,31 @@ def load_conf(path: str | Path) -> AlertingConfig:
         source=p, units=units)
 
 
+def _region(conf, p: str, pre: str, text) -> str:
+    region = text(pre + "region", "NONE").upper()
+    if region not in REGIONS:
+        raise DaidalusFormatError(f"{p}:{conf[(pre + 'region').lower()].line}: unknown region {region}")
+    return region
+
+
+def _tcas_table(conf, p: str, dpre: str, num, text) -> Tcas3d:
+    """A TCAS3D detector's table: TCAS_level_1…n (upper bounds of the sensitivity levels), and for levels
+    1…n+1 TCAS_TAU, TCAS_TCOA, TCAS_DMOD, TCAS_ZTHR, TCAS_HMD; TCAS_HMDFilter."""
+    n = 0
+    while f"{dpre}TCAS_level_{n + 1}".lower() in conf:
+        n += 1
+    if n == 0:
+        raise DaidalusFormatError(f"{p}: TCAS3D detector {dpre.rstrip('_')}: no {dpre}TCAS_level_1")
+    levels = tuple(num(f"{dpre}TCAS_level_{k}") for k in range(1, n + 1))
+    cols = {c: tuple(num(f"{dpre}TCAS_{c}_{k}") for k in range(1, n + 2)) for c in ("TAU", "TCOA", "DMOD", "ZTHR",
+                                                                                   "HMD")}
+    for c, values in cols.items():
+        if min(values) < 0:
+            raise DaidalusFormatError(f"{p}: {dpre}TCAS_{c}: a negative threshold")
+    return Tcas3d(levels, cols["TAU"], cols["TCOA"], cols["DMOD"], cols["ZTHR"], cols["HMD"],
+                  text(f"{dpre}TCAS_HMDFilter", "false").lower() == "true")
+
+
 # -- raw alert levels ------------------------------------------------------------------------------------------
 @dataclass(frozen=True, slots=True)
 class LevelAssessment:
@@ -174,10 +203,12 @@ class LevelAssessment:
 
 
 def assess(alerter: Alerter, s: np.ndarray, v: np.ndarray, lookahead_s: float,
-           detectors: tuple[WcvTaumod, ...] | None = None) -> LevelAssessment:
+           detectors: tuple[WcvTaumod, ...] | None = None,
+           own: tuple[np.ndarray, np.ndarray] | None = None) -> LevelAssessment:
     """Raw levels for N intruders against one alerter. ``s``, ``v``: ownship − intruder, (N, 3), z up.
 
-    ``detectors`` overrides each level's detector (sensor-uncertainty inflation, per-intruder thresholds).
+    ``detectors`` overrides each level's detector (sensor-uncertainty inflation, per-intruder thresholds);
+    ``own``: the ownship's own (position, velocity), for detectors whose thresholds depend on it (TCAS3D).
     """
     s, v = np.atleast_2d(s), np.atleast_2d(v)
     n = len(s)
@@ -185,6 +216,14 @@ def assess(alerter: Alerter, s: np.ndarray, v: np.ndarray, lookahead_s: float,
     ttv = np.full((n, alerter.most_severe), np.inf)
     for i, lvl in enumerate(alerter.levels):
         det = detectors[i] if detectors is not None else lvl.detector
+        if getattr(det, "needs_own", False):  # DAIDALUS's rule as written: conflictBefore(alerting time)
+            t_in, t_out = det.interval(s, v, 0.0, lookahead_s, own)
+            conflict = np.array([a < b and not (b - a <= 2.2e-14 * max(abs(a), abs(b))) for a, b in zip(t_in, t_out)],
+                                dtype=bool)
+            ttv[:, i] = np.where(conflict, t_in, np.inf)
+            hit = conflict & ((t_in == 0) | almost_less(t_in, np.full(n, lvl.alerting_time_s)))
+            levels = np.where(hit, i + 1, levels)
+            continue
         t_in, t_out = det.interval(s, v, 0.0, lookahead_s)
         ttv[:, i] = np.where(almost_less(t_in, t_out), t_in, np.inf)
         # Within the alerting time: the lookahead's violation interval clipped to it. Relative motion is straight,

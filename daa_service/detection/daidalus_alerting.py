@@ -15,6 +15,7 @@ from .. import geo
 from . import chunks, csvbytes
 from .alerting import AlertFilterBank, AlertingConfig, assess
 from .daidalus import UNITS, Encounter, read_daa
+from .tcas3d import Tcas3d
 from .wellclear import CdCylinder, tcpa_s
 
 
@@ -78,13 +79,14 @@ def run(enc: Encounter, cfg: AlertingConfig, ownship: str | None = None) -> Aler
 
     def raw_levels(rows: slice):
         # rows are independent until the filters: project and assess a chunk of them
-        s, v = relative(enc, own[rows], tr[rows])
+        so, vo, si, vi = states(enc, own[rows], tr[rows])
+        s, v = so - si, vo - vi
         raw = np.zeros(len(s), dtype=int)
         ttv = np.full((len(s), cfg.max_alert_level), np.inf)
         for a, alerter in enumerate(cfg.alerters, 1):
             mine = np.flatnonzero(alerter_idx[rows] == a)
             if len(mine):
-                res = assess(alerter, s[mine], v[mine], cfg.lookahead_s)
+                res = assess(alerter, s[mine], v[mine], cfg.lookahead_s, own=(so[mine], vo[mine]))
                 raw[mine] = res.levels
                 ttv[mine, :alerter.most_severe] = res.time_to_volume_s
         return s, v, raw, ttv
@@ -115,7 +117,7 @@ def write_csv(res: AlertingResult, cfg: AlertingConfig, path: str | Path) -> Non
     uvs = cfg.units.get("step_vs", "fpm")
     lvls = cfg.max_alert_level
     # DAIDALUS names the TAUMOD column only for well-clear detectors (a CD3D row still ends with its blank cell)
-    wcv = not all(isinstance(lvl.detector, CdCylinder) for a in cfg.alerters for lvl in a.levels)
+    wcv = not all(isinstance(lvl.detector, (CdCylinder, Tcas3d)) for a in cfg.alerters for lvl in a.levels)
     header = (" Time, Ownship, Traffic, Alerter, Alert Level"
               + "".join(f", Time to Volume of Alert({k})" for k in range(1, lvls + 1))
               + ", Horizontal Separation, Vertical Separation, Horizontal Closure Rate, Vertical Closure Rate, "

@@ -235,6 +235,11 @@ def level_for_region(alerter: Alerter, region: str) -> int:
 def load_bands_conf(path: str | Path) -> BandsConfig:
     """Read the bands keys of a DAIDALUS .conf (the alerters via :func:`alerting.load_conf`)."""
     alerting = load_conf(path)
+    for alerter in alerting.alerters:
+        for k, lvl in enumerate(alerter.levels, 1):
+            if getattr(lvl.detector, "needs_own", False):
+                raise DaidalusFormatError(f"{path}: {alerter.name} level {k} ({lvl.name}): TCAS3D bands "
+                                          "are not computed (alerting only: `daa-service alerting`)")
     conf = read_conf(path)
     p = str(path)
 

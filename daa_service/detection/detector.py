@@ -235,6 +235,10 @@ def make_detector(cfg: DetectionConfig, filters: AlertFilters | None = None) -> 
         raise ConfigError(f"key 'detection.alerter': got {cfg.alerter!r}, expected 'cylinder', one of "
                           f"{', '.join(PRESETS)} or a DAIDALUS .conf file")
     alerting = _load_conf_cached(str(path.resolve()), path.stat().st_mtime_ns)
+    if any(getattr(lvl.detector, "needs_own", False) for lvl in alerting.alerters[0].levels):
+        raise ConfigError(f"key 'detection.alerter': got {cfg.alerter!r}, a TCAS3D alerter: its thresholds follow "
+                          "the ownship's altitude, which the avoidance's detector does not take; expected a "
+                          "WCV_TAUMOD or CD3D alerter (TCAS3D is for `daa-service alerting`)")
     if cfg.avoid_at_level > alerting.alerters[0].most_severe:
         raise ConfigError(f"key 'detection.avoid_at_level': got {cfg.avoid_at_level}, expected at most "
                           f"{alerting.alerters[0].most_severe} for alerter {cfg.alerter}")
