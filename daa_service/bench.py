@@ -111,8 +111,9 @@ def main(args: argparse.Namespace) -> int:
             print(f"alerting: {result['us_per_intruder_step']:.2f} µs per intruder-step for the whole command "
                   f"({result['intruders']} intruders × {result['steps']} steps, read + alert + write CSV in "
                   f"{result['seconds']:.3f} s on {result['threads']} thread(s), {result['cpu_seconds']:.3f} s of CPU); "
-                  f"DaidalusAlerting (C++) ≈ 33 µs, target ≤ {result['target_us_per_intruder_step']} µs. As a fresh "
-                  f"process, start-up included: {result['process_seconds']:.2f} s")
+                  f"DaidalusAlerting (C++) ≈ 33 µs (quoted, not measured in this run), target ≤ "
+                  f"{result['target_us_per_intruder_step']} µs. As a fresh process, start-up included: "
+                  f"{result['process_seconds']:.2f} s, peak memory {result['peak_rss_mb']:.0f} MB")
         return 0
     if args.what == "decide":
         r = bench_decide(args.law)
@@ -244,6 +245,24 @@ def synthetic_daa(path, intruders: int = 200, steps: int = 121, seed: int = 7) -
     write_daa(path, names, t_col, lat, lon, alt, c_ve, c_vn, c_vu)
 
 
+# `python -c` this with the command's arguments: the command, then its own peak RSS (kB) as stderr's last line.
+# VmHWM, not ru_maxrss: Linux carries the forking parent's high-water mark across exec into ru_maxrss.
+_PEAK_RSS_RUNNER = """
+import resource, sys
+from daa_service.cli import main
+try:
+    code = main(sys.argv[1:])
+except SystemExit as exc:
+    code = exc.code
+try:
+    peak = next(int(line.split()[1]) for line in open("/proc/self/status") if line.startswith("VmHWM:"))
+except (OSError, StopIteration):
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+print(peak, file=sys.stderr)
+sys.exit(code)
+"""
+
+
 def bench_alerting(daa_path: str | None, conf: str | None, repeats: int = 5) -> dict:
     """The whole `daa-service alerting` command (read .daa, alert, write CSV) per intruder-step, best of N in
     this process (with the CPU time its threads used), and once as a fresh process for the fixed start-up cost."""
@@ -268,11 +287,15 @@ def bench_alerting(daa_path: str | None, conf: str | None, repeats: int = 5) -> 
         if wall < best:
             best, best_cpu = wall, cpu
         rows = len(res.level)
-    # The same command as a fresh process, interpreter and imports included (a fixed cost, not per row).
+    # The same command as a fresh process, interpreter and imports included (a fixed cost, not per row), and
+    # the most memory it held (its own rusage: the child alone, not this process).
     t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "daa_service", "alerting", "--conf", conf, daa_path, "-o",
-                    str(tmp / "out_process.csv")], check=True, capture_output=True)
+    out = subprocess.run([sys.executable, "-c", _PEAK_RSS_RUNNER, "alerting", "--conf", conf, daa_path, "-o",
+                          str(tmp / "out_process.csv")], capture_output=True, text=True)
     process_s = time.perf_counter() - t0
+    if out.returncode != 0:
+        raise RuntimeError(f"daa-service alerting exited {out.returncode} on {daa_path}: {out.stderr[-500:]}")
+    peak_kb = int(out.stderr.strip().splitlines()[-1])
     intruders = len(set(res.traffic.tolist()))
     steps = len(set(res.time_s.tolist()))
     from .detection import chunks
@@ -280,8 +303,9 @@ def bench_alerting(daa_path: str | None, conf: str | None, repeats: int = 5) -> 
     return {"file": daa_path, "intruders": intruders, "steps": steps, "rows": rows,
             "us_per_intruder_step": round(best / rows * 1e6, 3), "seconds": round(best, 4),
             "cpu_seconds": round(best_cpu, 4), "threads": chunks.workers(),
-            "process_seconds": round(process_s, 3),
-            "daidalus_cpp_us_per_intruder_step": 33.0, "target_us_per_intruder_step": round(33.0 / 6, 2)}
+            "process_seconds": round(process_s, 3), "peak_rss_mb": round(peak_kb / 1024, 1),
+            # not measured here: DaidalusAlerting's (C++) figure on this machine in an earlier session, quoted
+            "quoted_daidalus_cpp_us_per_intruder_step": 33.0, "target_us_per_intruder_step": round(33.0 / 6, 2)}
 
 
 def bench_tracking(runs_per_kind: int = 12, seed: int = 11, tracking=None, n_tracks: int = 1000) -> dict:

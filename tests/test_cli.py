@@ -101,6 +101,8 @@ def test_bench_alerting_json_has_the_promised_keys(tmp_path):
     assert out.returncode == 0, out.stderr
     result = json.loads(out.stdout)
     assert result["intruders"] == 10 and result["steps"] == 20 and result["us_per_intruder_step"] > 0
+    assert result["process_seconds"] > 0 and 20 < result["peak_rss_mb"] < 1000  # the fresh process's own peak
+    assert "daidalus_cpp_us_per_intruder_step" not in result  # DAIDALUS's figure only as a quoted one
 
 
 def test_bench_tracking_json_has_the_promised_keys():
