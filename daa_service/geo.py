@@ -96,6 +96,14 @@ def sphere_destination(lat_deg, lon_deg, course_rad, distance_m):
     return np.degrees(phi2), np.degrees(lam2)
 
 
+def great_circle_m(lat1_deg, lon1_deg, lat2_deg, lon2_deg) -> np.ndarray:
+    """Distance along DAIDALUS's sphere (haversine, as larcfm GreatCircle.distance)."""
+    p1, p2 = np.radians(lat1_deg), np.radians(lat2_deg)
+    dl = np.radians(np.asarray(lon2_deg) - np.asarray(lon1_deg))
+    h = np.sin((p2 - p1) / 2) ** 2 + np.cos(p1) * np.cos(p2) * np.sin(dl / 2) ** 2
+    return 2 * DAIDALUS_EARTH_RADIUS_M * np.arcsin(np.sqrt(np.clip(h, 0.0, 1.0)))
+
+
 def sphere_tangent_state(lat0_deg, lon0_deg, lat_deg, lon_deg, alt_m, v_east, v_north, v_up):
     """Position (e, n, alt) and velocity of aircraft in the tangent plane at (lat0, lon0), as DAIDALUS does."""
     e, n = sphere_tangent_en(lat0_deg, lon0_deg, lat_deg, lon_deg)

@@ -208,3 +208,26 @@ Twice, 40.05, -74.0, 1000.0, 0.0, -100.0, 0.0, 0.0, 1
     res = daidalus_alerting.run(daidalus.read_daa(p), alerting.load_conf(REF / "configs" / "DO_365A_no_SUM.conf"))
     assert list(res.traffic) == ["Twice"]
     assert abs(np.hypot(*res.s[0, :2]) - 0.05 * 111_195) < 200  # the last row: 0.05° north, not 0.2°
+
+
+def test_a_dta_gives_its_alerter_to_the_aircraft_inside_it_through_the_hysteresis(tmp_path):
+    """DAIDALUS's DTA over H1's closest approach (ownship 11.1 nmi north of its start at t = 200 s): the
+    intruder (DO_365A alerts by the intruder's alerter) is inside the 4.2 nmi from t ≈ 174.8 s to 225.2 s, and
+    its alerter is the DTA's — through the 2-of-4 and persistence — there, DWC_Phase_I's elsewhere."""
+    from daa_service.detection import daidalus_alerting
+
+    conf = (REF / "configs" / "DO_365A_no_SUM.conf").read_text()
+    for old, new in (("dta_logic = 0", "dta_logic = 1"), ("dta_latitude = 0.0 [deg]", "dta_latitude = 34.0003 [deg]"),
+                     ("dta_longitude = 0.0 [deg]", "dta_longitude = -117.0014 [deg]"),
+                     ("dta_height = 2000.0 [ft]", "dta_height = 20000.0 [ft]")):
+        assert old in conf
+        conf = conf.replace(old, new)
+    cfg = alerting.load_conf(write(tmp_path, "dta.conf", conf))
+    assert cfg.dta is not None and cfg.dta.alerter == 2
+    res = daidalus_alerting.run(daidalus.read_daa(REF / "scenarios" / "H1.daa"), cfg)
+    by_t = dict(zip(res.time_s.tolist(), res.alerter.tolist()))
+    assert all(a == 1 for t, a in by_t.items() if t <= 173.0)
+    assert all(a == 2 for t, a in by_t.items() if 178.0 <= t <= 224.0)
+    assert by_t[229.0] == 1  # out again, after the persistence
+    off = alerting.load_conf(REF / "configs" / "DO_365A_no_SUM.conf")
+    assert off.dta is None  # dta_logic = 0: DAIDALUS ignores the area

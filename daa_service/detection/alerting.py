@@ -64,6 +64,19 @@ class SensorUncertainty:
 
 
 @dataclass(frozen=True, slots=True)
+class Dta:
+    """DAIDALUS's DTA (``dta_logic`` ≠ 0): an aircraft within ``radius_m`` of the centre and at most
+    ``height_m`` high — that test through the alerting hysteresis — is alerted with alerter ``alerter``."""
+
+    logic: int
+    lat_deg: float
+    lon_deg: float
+    radius_m: float
+    height_m: float
+    alerter: int
+
+
+@dataclass(frozen=True, slots=True)
 class AlertingConfig:
     alerters: tuple[Alerter, ...]
     lookahead_s: float = 180.0
@@ -76,6 +89,7 @@ class AlertingConfig:
     nmac_vertical_m: float = 100 * FT
     sum: SensorUncertainty = field(default_factory=SensorUncertainty)
     ownship_centric: bool = False
+    dta: "Dta | None" = None  # DAIDALUS's terminal area: inside it, an aircraft's alerter is its own
     source: str = ""
     units: dict[str, str] = field(default_factory=dict)  # display units DAIDALUS's output uses
 
@@ -166,8 +180,21 @@ def load_conf(path: str | Path) -> AlertingConfig:
         sum=SensorUncertainty(num("h_pos_z_score", 1.5), num("h_vel_z_score_min", 0.5),
                               num("h_vel_z_score_max", 1.0), num("h_vel_z_distance", 5 * NMI),
                               num("v_pos_z_score", 0.75), num("v_vel_z_score", 1.5)),
-        ownship_centric=text("ownship_centric_alerting", "false").lower() == "true",
+        ownship_centric=text("ownship_centric_alerting", "false").lower() == "true", dta=_dta(conf, p, num, len(alerters)),
         source=p, units=units)
+
+
+def _dta(conf, p: str, num, n_alerters: int) -> Dta | None:
+    """The DTA keys; None when its logic is off or it has no area or alerter (DAIDALUS ignores it then)."""
+    logic, alerter = int(num("dta_logic", 0.0)), int(num("dta_alerter", 0.0))
+    dta = Dta(logic, num("dta_latitude", 0.0), num("dta_longitude", 0.0), num("dta_radius", 0.0),
+              num("dta_height", 0.0), alerter)
+    if logic == 0 or alerter == 0 or dta.radius_m <= 0 or dta.height_m <= 0:
+        return None
+    if not 1 <= alerter <= n_alerters:
+        raise DaidalusFormatError(f"{p}:{conf['dta_alerter'].line}: dta_alerter = {alerter}: there are "
+                                  f"{n_alerters} alerter(s)")
+    return dta
 
 
 def _region(conf, p: str, pre: str, text) -> str:

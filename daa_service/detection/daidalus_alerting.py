@@ -14,7 +14,7 @@ import numpy as np
 from .. import geo
 from . import chunks, csvbytes
 from .alerting import AlertFilterBank, AlertingConfig, assess
-from .daidalus import UNITS, Encounter, read_daa
+from .daidalus import UNITS, DaidalusFormatError, Encounter, read_daa
 from .tcas3d import Tcas3d
 from .wellclear import CdCylinder, tcpa_s
 
@@ -76,6 +76,8 @@ def relative(enc: Encounter, own: np.ndarray, tr: np.ndarray) -> tuple[np.ndarra
 def run(enc: Encounter, cfg: AlertingConfig, ownship: str | None = None) -> AlertingResult:
     t, own, tr = step_rows(enc, ownship)
     alerter_idx = enc.alerter[own] if cfg.ownship_centric else enc.alerter[tr]
+    if cfg.dta is not None:
+        alerter_idx = _dta_alerters(enc, cfg, t, own if cfg.ownship_centric else tr, alerter_idx)
 
     def raw_levels(rows: slice):
         # rows are independent until the filters: project and assess a chunk of them
@@ -107,6 +109,33 @@ def run(enc: Encounter, cfg: AlertingConfig, ownship: str | None = None) -> Aler
     res = AlertingResult(t, names[own].astype(str), traffic, alerter_idx, level, ttv, s, v)
     # DAIDALUS writes no row for an intruder whose alerter index names no alerter
     return res if valid.all() else AlertingResult(*(getattr(res, f)[valid] for f in res.__dataclass_fields__))
+
+
+def _dta_alerters(enc: Encounter, cfg: AlertingConfig, t: np.ndarray, ac: np.ndarray,
+                  alerter_idx: np.ndarray) -> np.ndarray:
+    """DAIDALUS's DTA: each aircraft whose alerter decides (the ownship, when ownship-centric) is inside the
+    area or not, that 0/1 through the alerting hysteresis (per aircraft, once per time step); inside, the DTA's
+    alerter instead of its own."""
+    dta = cfg.dta
+    if not enc.latlon:
+        raise DaidalusFormatError(f"{cfg.source}: dta_logic: the DTA is a latitude/longitude area, the scenario "
+                                  "has Euclidean positions")
+    inside = (geo.great_circle_m(dta.lat_deg, dta.lon_deg, enc.lat_deg[ac], enc.lon_deg[ac]) <= dta.radius_m) & \
+        (enc.alt_m[ac] <= dta.height_m)
+    bank = AlertFilterBank(cfg)
+    names, which = np.unique(enc.names[ac].astype(str), return_inverse=True)
+    slots = bank.slots(names)
+    status = np.zeros(len(t), dtype=int)
+    for rows in np.split(np.arange(len(t)), np.flatnonzero(np.diff(t) != 0) + 1):
+        if len(rows):
+            first = {}  # one update per aircraft per step, as DAIDALUS's DTA hysteresis caches it
+            for r in rows:
+                first.setdefault(which[r], r)
+            keys = np.fromiter(first, dtype=int)
+            done = bank.update_slots(slots[keys], inside[[first[k] for k in keys]].astype(int), float(t[rows[0]]))
+            got = dict(zip(keys.tolist(), done.tolist()))
+            status[rows] = [got[w] for w in which[rows]]
+    return np.where(status == 1, dta.alerter, alerter_idx)
 
 
 # -- output ----------------------------------------------------------------------------------------------------
