@@ -180,8 +180,8 @@ def load_conf(path: str | Path) -> AlertingConfig:
         sum=SensorUncertainty(num("h_pos_z_score", 1.5), num("h_vel_z_score_min", 0.5),
                               num("h_vel_z_score_max", 1.0), num("h_vel_z_distance", 5 * NMI),
                               num("v_pos_z_score", 0.75), num("v_vel_z_score", 1.5)),
-        ownship_centric=text("ownship_centric_alerting", "false").lower() == "true", dta=_dta(conf, p, num, len(alerters)),
-        source=p, units=units)
+        ownship_centric=text("ownship_centric_alerting", "false").lower() == "true",
+        dta=_dta(conf, p, num, len(alerters)), source=p, units=units)
 
 
 def _dta(conf, p: str, num, n_alerters: int) -> Dta | None:
