@@ -31,6 +31,7 @@ class AlertLevel:
     early_alerting_time_s: float
     region: str = "NONE"
     name: str = ""
+    sum: bool = False  # WCV_TAUMOD_SUM: sensor uncertainty from the aircraft's standard deviations, where given
 
 
 @dataclass(frozen=True, slots=True)
@@ -164,7 +165,8 @@ def load_conf(path: str | Path) -> AlertingConfig:
             detector = CdCylinder(*thresholds) if cylinder else WcvTaumod(*thresholds)
             levels.append(AlertLevel(detector, num(pre + "alerting_time"), num(pre + "early_alerting_time",
                                                                                num(pre + "alerting_time")),
-                                     _region(conf, p, pre, text), det))
+                                     _region(conf, p, pre, text), det,
+                                     kind.raw.lower() == "gov.nasa.larcfm.accord.wcv_taumod_sum"))
             k += 1
         if not levels:
             raise DaidalusFormatError(f"{p}: alerter {name} has no levels ({name}_alert_1_detector missing)")
@@ -231,11 +233,14 @@ class LevelAssessment:
 
 def assess(alerter: Alerter, s: np.ndarray, v: np.ndarray, lookahead_s: float,
            detectors: tuple[WcvTaumod, ...] | None = None,
-           own: tuple[np.ndarray, np.ndarray] | None = None) -> LevelAssessment:
+           own: tuple[np.ndarray, np.ndarray] | None = None,
+           sum_errors: np.ndarray | None = None) -> LevelAssessment:
     """Raw levels for N intruders against one alerter. ``s``, ``v``: ownship − intruder, (N, 3), z up.
 
     ``detectors`` overrides each level's detector (sensor-uncertainty inflation, per-intruder thresholds);
-    ``own``: the ownship's own (position, velocity), for detectors whose thresholds depend on it (TCAS3D).
+    ``own``: the ownship's own (position, velocity), for detectors whose thresholds depend on it (TCAS3D);
+    ``sum_errors``: (N, 4) relative errors (s, sz, v, vz) for WCV_TAUMOD_SUM levels (DAIDALUS's SUM geometry on
+    the rows that have any).
     """
     s, v = np.atleast_2d(s), np.atleast_2d(v)
     n = len(s)
@@ -243,14 +248,16 @@ def assess(alerter: Alerter, s: np.ndarray, v: np.ndarray, lookahead_s: float,
     ttv = np.full((n, alerter.most_severe), np.inf)
     for i, lvl in enumerate(alerter.levels):
         det = detectors[i] if detectors is not None else lvl.detector
-        if getattr(det, "needs_own", False):  # DAIDALUS's rule as written: conflictBefore(alerting time)
-            t_in, t_out = det.interval(s, v, 0.0, lookahead_s, own)
-            conflict = np.array([a < b and not (b - a <= 2.2e-14 * max(abs(a), abs(b))) for a, b in zip(t_in, t_out)],
-                                dtype=bool)
-            ttv[:, i] = np.where(conflict, t_in, np.inf)
-            hit = conflict & ((t_in == 0) | almost_less(t_in, np.full(n, lvl.alerting_time_s)))
+        uncertain = np.zeros(n, dtype=bool) if sum_errors is None or not lvl.sum else (sum_errors != 0).any(axis=1)
+        if getattr(det, "needs_own", False) or uncertain.all():
+            t_in, t_out = det.interval(s, v, 0.0, lookahead_s, own) if not uncertain.any() else \
+                _sum_intervals(det, s, v, lookahead_s, sum_errors)
+            ttv[:, i], hit = _conflict_before(t_in, t_out, lvl.alerting_time_s)
             levels = np.where(hit, i + 1, levels)
             continue
+        if uncertain.any():  # some rows with SUM, some without: each its own way
+            t_in, t_out = _sum_intervals(det, s[uncertain], v[uncertain], lookahead_s, sum_errors[uncertain])
+            sum_ttv, sum_hit = _conflict_before(t_in, t_out, lvl.alerting_time_s)
         t_in, t_out = det.interval(s, v, 0.0, lookahead_s)
         ttv[:, i] = np.where(almost_less(t_in, t_out), t_in, np.inf)
         # Within the alerting time: the lookahead's violation interval clipped to it. Relative motion is straight,
@@ -258,8 +265,26 @@ def assess(alerter: Alerter, s: np.ndarray, v: np.ndarray, lookahead_s: float,
         horizon = min(lookahead_s, lvl.alerting_time_s)
         a_in, a_out = (t_in, np.minimum(t_out, horizon)) if horizon != lookahead_s else (t_in, t_out)
         hit = almost_less(a_in, a_out) | det.violation(s, v)
+        if uncertain.any():
+            ttv[uncertain, i], hit[uncertain] = sum_ttv, sum_hit
         levels = np.where(hit, i + 1, levels)  # later (more severe) levels overwrite
     return LevelAssessment(levels, ttv)
+
+
+def _conflict_before(t_in: np.ndarray, t_out: np.ndarray, alerting_time_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """DAIDALUS's rule as written (ConflictData.conflictBefore): time to volume, and a conflict within the
+    alerting time (a conflict now counts, since intervals are cut at 0)."""
+    conflict = almost_less(t_in, t_out)
+    hit = conflict & ((t_in == 0) | almost_less(t_in, np.full(len(t_in), alerting_time_s)))
+    return np.where(conflict, t_in, np.inf), hit
+
+
+def _sum_intervals(det: WcvTaumod, s, v, lookahead_s: float, errors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    from .wcv_sum import WcvTaumodSum
+
+    sum_det = WcvTaumodSum(det)
+    out = np.array([sum_det.interval(si, vi, 0.0, lookahead_s, tuple(e)) for si, vi, e in zip(s, v, errors)])
+    return out[:, 0], out[:, 1]
 
 
 def inflate(det: WcvTaumod, cfg: SensorUncertainty, range_m: np.ndarray, pos_std_h_m: np.ndarray,

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import geo
-from . import chunks, csvbytes
+from . import chunks, csvbytes, wcv_sum
 from .alerting import AlertFilterBank, AlertingConfig, assess
 from .daidalus import UNITS, DaidalusFormatError, Encounter, read_daa
 from .tcas3d import Tcas3d
@@ -78,6 +78,8 @@ def run(enc: Encounter, cfg: AlertingConfig, ownship: str | None = None) -> Aler
     alerter_idx = enc.alerter[own] if cfg.ownship_centric else enc.alerter[tr]
     if cfg.dta is not None:
         alerter_idx = _dta_alerters(enc, cfg, t, own if cfg.ownship_centric else tr, alerter_idx)
+    # DAIDALUS's SUM: for WCV_TAUMOD_SUM levels, from the scenario's standard deviations where it has them
+    uses_sum = bool(enc.std) and any(lvl.sum for a in cfg.alerters for lvl in a.levels)
 
     def raw_levels(rows: slice):
         # rows are independent until the filters: project and assess a chunk of them
@@ -85,10 +87,15 @@ def run(enc: Encounter, cfg: AlertingConfig, ownship: str | None = None) -> Aler
         s, v = so - si, vo - vi
         raw = np.zeros(len(s), dtype=int)
         ttv = np.full((len(s), cfg.max_alert_level), np.inf)
+        errs = None
+        if uses_sum:
+            errs = wcv_sum.errors(cfg.sum, {k: c[own[rows]] for k, c in enc.std.items()},
+                                  {k: c[tr[rows]] for k, c in enc.std.items()}, np.hypot(s[:, 0], s[:, 1]))
         for a, alerter in enumerate(cfg.alerters, 1):
             mine = np.flatnonzero(alerter_idx[rows] == a)
             if len(mine):
-                res = assess(alerter, s[mine], v[mine], cfg.lookahead_s, own=(so[mine], vo[mine]))
+                res = assess(alerter, s[mine], v[mine], cfg.lookahead_s, own=(so[mine], vo[mine]),
+                             sum_errors=None if errs is None else errs[mine])
                 raw[mine] = res.levels
                 ttv[mine, :alerter.most_severe] = res.time_to_volume_s
         return s, v, raw, ttv
