@@ -162,3 +162,30 @@ def test_the_demo_flies_px4_through_mavsdk(tmp_path):
     summary = json.loads(out.stdout.splitlines()[-1])
     assert summary["autopilot"] == "px4" and summary["clock"] == "real time ×10"
     assert summary["resolved"] and summary["mission_resumed"] and len(summary["takeover_s"]) == 1
+
+
+def test_the_px4_backend_speaks_mavsdk_urls_and_hands_on_messages_in_pymavlink_shape():
+    from daa_service.link.connstr import parse_connection_string
+    from daa_service.link.px4 import DirectMessage, fields_of, mavsdk_url
+    from daa_service.link import outbound
+    from daa_service.model import Setpoint
+
+    urls = {s: mavsdk_url(parse_connection_string(s)) for s in (
+        "udpin:127.0.0.1:14540", "udpout:10.0.0.2:14580", "tcp:127.0.0.1:5760", "tcpin:0.0.0.0:5760",
+        "/dev/ttyTHS1,921600")}
+    assert urls == {"udpin:127.0.0.1:14540": "udpin://127.0.0.1:14540",
+                    "udpout:10.0.0.2:14580": "udpout://10.0.0.2:14580", "tcp:127.0.0.1:5760": "tcpout://127.0.0.1:5760",
+                    "tcpin:0.0.0.0:5760": "tcpin://0.0.0.0:5760", "/dev/ttyTHS1,921600": "serial:///dev/ttyTHS1:921600"}
+    msg = DirectMessage("HEARTBEAT", 4, 1, {"custom_mode": 50593792, "autopilot": 12, "base_mode": 29, "type": 2})
+    assert (msg.get_type(), msg.get_srcSystem(), msg.get_srcComponent(), msg.custom_mode) == ("HEARTBEAT", 4, 1,
+                                                                                              50593792)
+    with pytest.raises(AttributeError):
+        msg.lat  # noqa: B018
+    mav = D.MAVLink(None, srcSystem=1, srcComponent=191)
+    fields = fields_of(outbound.velocity_setpoint(mav, 4, 1, Setpoint(1.0, -2.0, 0.5, None), 1234))
+    assert fields["type_mask"] == outbound.VELOCITY_MASK
+    assert (fields["vx"], fields["vy"], fields["vz"]) == (1.0, -2.0, 0.5)
+    assert "mavpackettype" not in fields and fields["target_system"] == 4
+    from daa_service.link.mav import mode_name, set_mode_params
+    assert mode_name(50593792, D.MAV_AUTOPILOT_PX4) == "AUTO.LOITER"  # main 4, sub 3
+    assert set_mode_params("AUTO.MISSION", "px4") == (1.0, 4.0, 4.0) and set_mode_params("GUIDED", "ardupilot")[1] == 4

@@ -14,8 +14,8 @@ Not MAVSDK's ``Offboard`` plugin, deliberately: it re-sends the last setpoint at
 the vehicle flying its last velocity, and PX4's offboard-loss failsafe (``COM_OF_LOSS_T``) could never fire.
 Here a setpoint leaves only when the commander sends one, as on ArduPilot. PX4 refuses OFFBOARD unless
 setpoints already stream: the commander starts them with its request (``AutopilotModes.setpoints_before_control``)
-and this backend sends them ahead of the mode command; a refusal is retried by the commander. Corrupt frames
-are MAVSDK's to drop: it does not count them for us (``summary`` says what it can).
+and this backend's one ordered queue sends them ahead of the mode command; a refusal is retried by the commander.
+Corrupt frames are MAVSDK's to drop: it does not count them for us (``summary`` says what it can).
 """
 
 from __future__ import annotations
@@ -106,7 +106,6 @@ class Px4Autopilot:
         self._outbox: asyncio.Queue | None = None
         self._direct = None
         self._last_rx: float | None = None
-        self._last_setpoint: float | None = None
         self.counters = Counter()
         self._commands: set[asyncio.Task] = set()  # in flight until acknowledged
         self.reconnects = 0
@@ -220,7 +219,6 @@ class Px4Autopilot:
 
     # -- the backend's commands -----------------------------------------------------------------------------
     def send_setpoint(self, sp: Setpoint, time_boot_ms: int) -> None:
-        self._last_setpoint = self._now()
         self._queue("message", outbound.velocity_setpoint(self._mav, *self._target, sp, time_boot_ms))
 
     def send_position_target(self, target: GuidedTarget, time_boot_ms: int) -> None:
