@@ -100,6 +100,29 @@ def _laws() -> str:
     return ", ".join(sorted(LAWS))
 
 
+class _Laws:
+    """The laws for a ``%(laws)s`` in a help text, looked up only when help is printed: the file commands
+    (alerting, bands) then never import the laws."""
+
+    def __str__(self) -> str:
+        return _laws()
+
+
+def _law_option(p: argparse.ArgumentParser, help_text: str) -> None:
+    p.add_argument("--law", help=help_text).laws = _Laws()
+
+
+class _Version(argparse.Action):
+    """--version, the installed version looked up only when asked (importlib.metadata costs start-up time)."""
+
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS, help=None) -> None:
+        super().__init__(option_strings, dest, nargs=0, default=default, help="show the version and exit")
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        print(f"{parser.prog} {_version()}")  # on stdout, as argparse's own version action
+        parser.exit()
+
+
 def _dimensions(text: str) -> str:
     from .detection.daidalus_bands import DIMENSIONS
 
@@ -255,7 +278,7 @@ def _version() -> str:
 
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="daa-service", description="Detect-and-avoid companion service for drones.")
-    ap.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
+    ap.add_argument("--version", action=_Version)
     sub = ap.add_subparsers(dest="command", required=True)
 
     def with_config(p: argparse.ArgumentParser) -> None:
@@ -268,7 +291,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("demo", help="fly an encounter against the fake vehicle with and without the service")
     with_config(p)
-    p.add_argument("--law", help=f"resolution law, one of {_laws()} (overrides the config)")
+    _law_option(p, "resolution law, one of %(laws)s (overrides the config)")
     p.add_argument("--scenario", help="scenario TOML (default: the embedded head-on encounter)")
     p.add_argument("--out", default="out", help="directory for the plot")
     p.add_argument("--time-scale", type=float,
@@ -358,8 +381,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("eval", help="closed-loop evaluation over encounters: risk ratios, CSV, plots")
     p.add_argument("encounters", nargs="+", help=".daa files or directories of them")
-    p.add_argument("--law", help=f"a law ({_laws()}), a comma-separated list, or all (every law, and bluesky_mvp "
-                                 "if BlueSky is installed); default: the configuration's law")
+    _law_option(p, "a law (%(laws)s), a comma-separated list, or all (every law, and bluesky_mvp if BlueSky is "
+                   "installed); default: the configuration's law")
     p.add_argument("--out", default="eval", help="directory for summary.json, encounters.csv and the plots")
     p.add_argument("--workers", type=int, help="local processes (default: one per core)")
     p.add_argument("--scheduler", help="a Dask distributed scheduler, tcp://HOST:PORT")
@@ -383,7 +406,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("bench", help="benchmarks that print numbers")
     p.add_argument("what", choices=["ingest", "alerting", "tracking", "decide", "flood", "fuzz", "soak", "fidelity"],
                    help="which benchmark (README lists what each measures)")
-    p.add_argument("--law", help=f"decide: the resolution law, one of {_laws()} (default: the configuration's)")
+    _law_option(p, "decide: the resolution law, one of %(laws)s (default: the configuration's)")
     p.add_argument("file", nargs="?", help="alerting: the .daa file (default: a synthetic 200-intruder file)")
     p.add_argument("--conf", help="alerting: the .conf (default: the DO-365A preset)")
     p.add_argument("--quick", action="store_true", help="tracking, ingest: a small run (for smoke tests)")

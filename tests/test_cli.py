@@ -174,3 +174,20 @@ def test_every_subcommand_and_option_says_what_it_takes():
 def test_version():
     out = subprocess.run(CLI + ["--version"], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0 and out.stdout.startswith("daa-service ") and out.stdout.split()[1][0].isdigit()
+
+
+def test_the_alerting_command_imports_only_what_it_needs(tmp_path):
+    """Start-up is most of a small file's time: no laws, no pandas below its threshold, no scipy, plots, bus or
+    MAVLink for `daa-service alerting`."""
+    from conftest import ROOT
+
+    ref = ROOT / "tests" / "daidalus"
+    code = ("import sys; from daa_service.cli import main; main(sys.argv[1:]); "
+            "print(sorted({m.split('.')[0] if not m.startswith('daa_service') else m for m in sys.modules "
+            "if m.split('.')[0] in ('pandas', 'scipy', 'matplotlib', 'zenoh', 'pymavlink', 'mavsdk', 'filterpy') "
+            "or m.startswith(('daa_service.resolution', 'daa_service.status', 'daa_service.link'))}))")
+    out = subprocess.run([sys.executable, "-c", code, "alerting", "--conf", str(ref / "configs" / "DO_365A_no_SUM.conf"),
+                          str(ref / "scenarios" / "H1.daa"), "-o", str(tmp_path / "o.csv")], capture_output=True,
+                         text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip().splitlines()[-1] == "[]", out.stdout
