@@ -186,8 +186,8 @@ def test_the_alerting_command_imports_only_what_it_needs(tmp_path):
             "print(sorted({m.split('.')[0] if not m.startswith('daa_service') else m for m in sys.modules "
             "if m.split('.')[0] in ('pandas', 'scipy', 'matplotlib', 'zenoh', 'pymavlink', 'mavsdk', 'filterpy') "
             "or m.startswith(('daa_service.resolution', 'daa_service.status', 'daa_service.link'))}))")
-    out = subprocess.run([sys.executable, "-c", code, "alerting", "--conf", str(ref / "configs" / "DO_365A_no_SUM.conf"),
-                          str(ref / "scenarios" / "H1.daa"), "-o", str(tmp_path / "o.csv")], capture_output=True,
-                         text=True, timeout=60)
+    conf, daa = ref / "configs" / "DO_365A_no_SUM.conf", ref / "scenarios" / "H1.daa"
+    out = subprocess.run([sys.executable, "-c", code, "alerting", "--conf", str(conf), str(daa), "-o",
+                          str(tmp_path / "o.csv")], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip().splitlines()[-1] == "[]", out.stdout
