@@ -7,6 +7,7 @@ from typing import Sequence
 
 import numpy as np
 
+from .. import figures
 from ..config import Config
 from ..detection.wellclear import NMAC, SUAS_WELL_CLEAR
 from .closed_loop import LoopSpec, fly_laws
@@ -64,17 +65,12 @@ def _samples(plt, picks: list[tuple[int, Path]], laws: Sequence[str], cfg: Confi
         enc = load(p)
         rng = np.random.default_rng([seed, index])  # the sensor noise its rows were flown with
         flights = {law: f[0] for law, f in fly_laws([enc], cfg, list(laws), loop, [rng]).items()}
-        own = enc.ownship.pos_m
-        ax.plot(own[:, 1], own[:, 0], "k--", lw=1, label="ownship unequipped")
-        for ac in enc.intruders:
-            ax.plot(ac.pos_m[:, 1], ac.pos_m[:, 0], color="0.5", lw=1, label="intruder")
-        for law, flight in flights.items():
-            ax.plot(flight.pos_m[:, 1], flight.pos_m[:, 0], lw=1.5, label=law)
-        ax.set_aspect("equal", adjustable="datalim")
-        ax.set_title(enc.name, fontsize=9)
-        ax.set_xlabel("east (m)")
-        ax.set_ylabel("north (m)")
-    axes[0][0].legend(fontsize=7)
+        figures.track(ax, enc.ownship.pos_m, figures.UNEQUIPPED, "ownship, unequipped", band=True, zorder=1)
+        for k, ac in enumerate(enc.intruders):
+            figures.track(ax, ac.pos_m, figures.INTRUDER, "intruder" if k == 0 else "_", style=":", lw=1.5, zorder=2)
+        for (law, flight), colour in zip(flights.items(), figures.LAW_COLOURS):
+            figures.track(ax, flight.pos_m, colour, f"ownship, {law}", lw=1.5)
+        figures.plan_axes(ax, enc.name, legend_size=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import figures
 from ..angles import direction
 from ..geo import G
 from ..resolution.dg import AcEvasion, DgGuidance
@@ -79,11 +80,11 @@ def plot_dg(result: dict, out: Path) -> Path:
     t = [r["t_s"] for r in rows]
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.5))
     ax = axes[0]
-    ax.plot([r["uav_e_m"] for r in rows], [r["uav_n_m"] for r in rows], label="UAV (DG law)")
-    ax.plot([r["int_e_m"] for r in rows], [r["int_n_m"] for r in rows], ":", label="intruder")
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.set_xlabel("east (m)"), ax.set_ylabel("north (m)"), ax.legend(), ax.set_title(
-        f"closest approach {result['min_distance_m']:.1f} m (required {result['required_miss_m']:g} m)")
+    figures.track(ax, np.array([[r["uav_n_m"], r["uav_e_m"]] for r in rows]), figures.OWNSHIP, "UAV (DG law)")
+    figures.track(ax, np.array([[r["int_n_m"], r["int_e_m"]] for r in rows]), figures.INTRUDER, "intruder",
+                  style=":")
+    figures.plan_axes(ax, f"closest approach {result['min_distance_m']:.1f} m (required "
+                          f"{result['required_miss_m']:g} m)")
     axes[1].plot(t, [r["curvature_per_m"] for r in rows], label="commanded κ")
     axes[1].axhline(result["design_curvature_per_m"], ls=":", color="grey", label="design κu (AC solution)")
     axes[1].legend()
@@ -183,14 +184,12 @@ def run_adrc(out_dir: str, as_json: bool) -> int:
     results = [cone_case(law, case) for case in ADRC_CASES for law in ("ndi", "adrc")]
     fig, axes = plt.subplots(2, 2, figsize=(12, 9))
     for ax, case in zip(axes.flat, ADRC_CASES):
-        for r in (x for x in results if x["name"] == case):
+        for r, colour in zip((x for x in results if x["name"] == case), figures.LAW_COLOURS):
             tr = r["trace"]
-            ax.plot(tr[:, 2], tr[:, 1], label=f"UAV, {r['law']} (min {r['min_distance_m']:.0f} m)")
+            figures.track(ax, tr[:, 1:3], colour, f"UAV, {r['law']} (min {r['min_distance_m']:.0f} m)")
         tr = next(x for x in results if x["name"] == case)["trace"]
-        ax.plot(tr[:, 4], tr[:, 3], ":", color="grey", label="obstacle")
-        ax.set_title(case.replace("_", " "))
-        ax.set_aspect("equal", adjustable="datalim")
-        ax.set_xlabel("east (m)"), ax.set_ylabel("north (m)"), ax.legend(fontsize=8)
+        figures.track(ax, tr[:, 3:5], figures.INTRUDER, "obstacle", style=":")
+        figures.plan_axes(ax, case.replace("_", " "))
     fig.tight_layout()
     png = out / "reproduce_adrc.png"
     fig.savefig(png, dpi=100)

@@ -8,6 +8,7 @@ import json
 from importlib import resources
 from pathlib import Path
 
+from .. import figures
 from ..clock import run_virtual
 from ..config import Config
 from ..detection.detector import make_detector
@@ -34,19 +35,9 @@ def plot(unequipped: EncounterResult, equipped: EncounterResult, cfg: Config, pa
     own_e = np.array([r.pos for r in equipped.trace])
     q = np.array([r.intruders[0] for r in equipped.trace])
     # The unequipped ownship flies the intruder's line in a head-on: a wide pale band under it, so both show.
-    ax.plot(own_u[:, 1], own_u[:, 0], "-", color="tab:gray", lw=7, alpha=0.35, solid_capstyle="round",
-            label="ownship, unequipped", zorder=1)
-    ax.plot(own_e[:, 1], own_e[:, 0], "-", color="tab:blue", lw=2, label="ownship, with daa-service", zorder=3)
-    ax.plot(q[:, 1], q[:, 0], ":", color="tab:red", lw=2, label="intruder", zorder=2)
-    for p, color in ((own_u, "tab:gray"), (own_e, "tab:blue"), (q, "tab:red")):
-        ax.plot(p[0, 1], p[0, 0], "o", color=color, ms=7, zorder=4)  # start
-        ax.plot(p[-1, 1], p[-1, 0], "s", color=color, ms=6, zorder=4)  # end
-        for f in (0.3, 0.7):  # which way it flies
-            i = min(int(f * (len(p) - 1)), len(p) - 2)
-            d = p[min(i + 5, len(p) - 1)] - p[i]
-            if np.hypot(d[0], d[1]) > 1e-6:
-                ax.annotate("", xy=(p[i, 1] + d[1], p[i, 0] + d[0]), xytext=(p[i, 1], p[i, 0]),
-                            arrowprops={"arrowstyle": "-|>", "color": color, "lw": 1.5}, zorder=4)
+    figures.track(ax, own_u, figures.UNEQUIPPED, "ownship, unequipped", band=True, zorder=1)
+    figures.track(ax, own_e, figures.OWNSHIP, "ownship, with daa-service", zorder=3)
+    figures.track(ax, q, figures.INTRUDER, "intruder", style=":", zorder=2)
     for kind, marker in (("takeover", "v"), ("handback", "^")):
         for t in equipped.event_times(kind):
             row = min(equipped.trace, key=lambda r: abs(r.t_s - t))
@@ -61,11 +52,7 @@ def plot(unequipped: EncounterResult, equipped: EncounterResult, cfg: Config, pa
     lo, hi = pts.min(axis=0) - 0.6 * volume_m, pts.max(axis=0) + 0.6 * volume_m
     ax.set_xlim(lo[1], hi[1])
     ax.set_ylim(lo[0], hi[0])
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.set_xlabel("east (m)")
-    ax.set_ylabel("north (m)")
-    ax.legend(loc="best", fontsize=8)
-    ax.set_title(f"{equipped.scenario}: plan view (● start, ■ end)")
+    figures.plan_axes(ax, f"{equipped.scenario}: plan view")
     for res, style, color, label in ((unequipped, "--", "tab:gray", "unequipped"),
                                      (equipped, "-", "tab:blue", "with daa-service")):
         own = np.array([r.pos for r in res.trace])
