@@ -51,6 +51,7 @@ _STREAMS = (
 )
 _INPUT_QUEUE = 4096
 _RESTART_INITIAL_S, _RESTART_MAX_S, _RESTART_RESET_S = 0.2, 5.0, 30.0
+_HANDBACK_FLUSH_S = 2.0  # at most this long for the stop's hand-back to leave (PX4: until MAVSDK has it acknowledged)
 
 
 def freeze_startup_objects() -> None:
@@ -428,7 +429,7 @@ class Service:
                 with contextlib.suppress(asyncio.CancelledError):
                     await task
                 self._emergency_hand_back("service stopping")
-                await asyncio.sleep(0.05)  # let the transport flush the mode change
+                await self.autopilot.flush(_HANDBACK_FLUSH_S)  # the mode change out before the link closes
                 continue
             task.cancel()
             with contextlib.suppress(asyncio.CancelledError):

@@ -9,6 +9,7 @@ service's on ArduPilot's endpoint, MAVSDK's own on PX4.
 
 from __future__ import annotations
 
+import asyncio
 from typing import Protocol
 
 from ..config import Config
@@ -38,6 +39,8 @@ class AutopilotBackend(Protocol):
     def report_collision(self, threat: Threat, action: str) -> None: ...
 
     def request_interval(self, message_id: int, rate_hz: float) -> None: ...
+
+    async def flush(self, timeout_s: float) -> None: ...  # what was handed to it has left (or the timeout passed)
 
 
 class MavlinkAutopilot:
@@ -80,3 +83,6 @@ class MavlinkAutopilot:
 
     def request_interval(self, message_id: int, rate_hz: float) -> None:
         self._send(lambda mav: outbound.message_interval(mav, *self._target, message_id, rate_hz))
+
+    async def flush(self, timeout_s: float) -> None:
+        await asyncio.sleep(min(0.05, timeout_s))  # our transport writes at once; a moment for the OS to send

@@ -217,6 +217,18 @@ class Px4Autopilot:
         except asyncio.QueueFull:
             self.counters["dropped_queue_full"] += 1
 
+    async def flush(self, timeout_s: float) -> None:
+        """Until the queue is sent and every command in flight is acknowledged (or refused), at most
+        ``timeout_s``: the service's stop hands the vehicle back through here before MAVSDK closes."""
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + timeout_s
+        while (self._outbox is not None and not self._outbox.empty()) or self._commands:
+            if loop.time() >= deadline:
+                log.warning("PX4 link: %d message(s) and %d command(s) still unsent at stop",
+                            self._outbox.qsize() if self._outbox is not None else 0, len(self._commands))
+                return
+            await asyncio.sleep(0.01)
+
     # -- the backend's commands -----------------------------------------------------------------------------
     def send_setpoint(self, sp: Setpoint, time_boot_ms: int) -> None:
         self._queue("message", outbound.velocity_setpoint(self._mav, *self._target, sp, time_boot_ms))
