@@ -130,10 +130,9 @@ class Px4:
 
 # -- the ground station ----------------------------------------------------------------------------------------
 sys.path.insert(0, str(HERE.parent / "sitl"))
-from harness import (NMAC_H_M, NMAC_V_M, Flown, Intruder, Sample, approaches, place,  # noqa: E402,F401
-                     toml)
-
-__all__ = ["NMAC_H_M", "NMAC_V_M", "Flown", "Intruder", "Sample", "approaches", "place", "toml"]  # the ArduCopter SITL's
+# the ArduCopter SITL's encounters, their judging and the traffic player (NMAC_*: for the tests)
+from harness import (NMAC_H_M, NMAC_V_M, Flown, Intruder, Sample, TrafficPlayer,  # noqa: E402,F401
+                     approaches, place, toml)
 
 
 @dataclass(slots=True)
@@ -308,56 +307,17 @@ class GroundStation:
         self.conn.close()
 
 
-class Injector:
-    """An ADS-B receiver on the service's ``adsb`` link (UDP): scripted intruders as ADSB_VEHICLE at ``rate_hz``
-    of PX4 time."""
+class Injector(TrafficPlayer):
+    """An ADS-B receiver on the service's ``adsb`` link (UDP): the intruders, timed on PX4's clock."""
 
     def __init__(self, gcs: GroundStation, port: int, rate_hz: float = 2.0) -> None:
-        self.gcs, self.rate_hz = gcs, rate_hz
         self.conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=ADSB_SYSID,
                                                source_component=156)
-        self.flying: list[Flown] = []
-        self._lock = threading.Lock()
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True, name="px4-adsb")
-        self._thread.start()
-
-    def add(self, spec: Intruder) -> Flown:
-        flown = place(spec, self.gcs.t_s, self.gcs.now_state())
-        with self._lock:
-            self.flying.append(flown)
-        return flown
-
-    def clear(self) -> None:
-        with self._lock:
-            self.flying.clear()
-
-    def _run(self) -> None:
-        next_t = 0.0
-        while not self._stop.is_set():
-            t = self.gcs.t_s
-            if t < next_t:
-                time.sleep(0.05 / self.rate_hz / max(self.gcs.px4.speed, 1.0))
-                continue
-            next_t = t + 1.0 / self.rate_hz
-            with self._lock:
-                flying = list(self.flying)
-            for f in flying:
-                p = f.at(t)
-                lat, lon, _ = geo.from_ned(self.gcs.home, p[0], p[1], 0.0)
-                heading = math.degrees(math.atan2(f.vel[1], f.vel[0])) % 360
-                flags = 0x1 | 0x2 | 0x4 | 0x8 | 0x10  # coords, altitude, heading, velocity, callsign
-                try:
-                    self.conn.mav.adsb_vehicle_send(f.spec.icao, int(lat * 1e7), int(lon * 1e7), 1,
-                                                    int((HOME[2] - p[2]) * 1000), int(heading * 100),
-                                                    int(np.hypot(f.vel[0], f.vel[1]) * 100), int(-f.vel[2] * 100),
-                                                    f.spec.callsign.encode(), f.spec.emitter_type, 0, flags, 1200)
-                except OSError:
-                    pass
+        super().__init__(gcs, lambda name, *args: getattr(self.conn.mav, name + "_send")(*args), gcs.px4.speed,
+                         HOME[2], rate_hz)
 
     def close(self) -> None:
-        self._stop.set()
-        self._thread.join(2)
+        super().close()
         self.conn.close()
 
 

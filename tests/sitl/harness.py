@@ -472,12 +472,14 @@ def place(spec: Intruder, t0_s: float, own: Sample) -> Flown:
     return Flown(spec, t0_s, at_cpa - vel * spec.t_cpa_s, vel)
 
 
-class Injector:
-    """SERIAL2: plays intruders as ADSB_VEHICLE at ``rate_hz`` of SITL time, from an ADS-B receiver's system id."""
+class TrafficPlayer:
+    """Plays intruders as ADSB_VEHICLE at ``rate_hz`` of the simulator's time through ``send(name, *args)``
+    (pymavlink's ``<name>_send`` arguments); ``gcs`` gives the time, the ownship and home (its ``home`` anchor,
+    ``home_alt_m`` above mean sea level); ``speedup`` only paces the polling."""
 
-    def __init__(self, sitl: Sitl, gcs: GroundStation, rate_hz: float = 2.0) -> None:
-        self.gcs, self.rate_hz = gcs, rate_hz
-        self.link = Mav(sitl.adsb_port, ADSB_SYSID, 156)  # MAV_COMP_ID_ADSB
+    def __init__(self, gcs, send, speedup: float, home_alt_m: float, rate_hz: float = 2.0) -> None:
+        self.gcs, self.rate_hz, self._send = gcs, rate_hz, send
+        self._speedup, self._home_alt_m = max(speedup, 1.0), home_alt_m
         self.flying: list[Flown] = []
         self._lock = threading.Lock()
         self._stop = threading.Event()
@@ -499,7 +501,7 @@ class Injector:
         while not self._stop.is_set():
             t = self.gcs.t_s
             if t < next_t:
-                time.sleep(0.1 / self.rate_hz / self.gcs.sitl.speedup)
+                time.sleep(0.1 / self.rate_hz / self._speedup)
                 continue
             next_t = t + 1.0 / self.rate_hz
             with self._lock:
@@ -509,14 +511,28 @@ class Injector:
                 lat, lon = _latlon(self.gcs.home, p[0], p[1])
                 heading = math.degrees(math.atan2(f.vel[1], f.vel[0])) % 360
                 flags = 0x1 | 0x2 | 0x4 | 0x8 | 0x10  # coords, altitude, heading, velocity, callsign
-                self.link.send("adsb_vehicle", f.spec.icao, int(lat * 1e7), int(lon * 1e7), 1,
-                               int((Sitl.HOME[2] - p[2]) * 1000), int(heading * 100),
+                try:
+                    self._send("adsb_vehicle", f.spec.icao, int(lat * 1e7), int(lon * 1e7), 1,
+                               int((self._home_alt_m - p[2]) * 1000), int(heading * 100),
                                int(np.hypot(f.vel[0], f.vel[1]) * 100), int(-f.vel[2] * 100),
                                f.spec.callsign.encode(), f.spec.emitter_type, 0, flags, 1200)
+                except OSError:
+                    pass  # the receiver's link is down for a moment: the next report goes out on time
 
     def close(self) -> None:
         self._stop.set()
         self._thread.join(2)
+
+
+class Injector(TrafficPlayer):
+    """SERIAL2: the intruders from an ADS-B receiver's system id."""
+
+    def __init__(self, sitl: Sitl, gcs: GroundStation, rate_hz: float = 2.0) -> None:
+        self.link = Mav(sitl.adsb_port, ADSB_SYSID, 156)  # MAV_COMP_ID_ADSB
+        super().__init__(gcs, self.link.send, sitl.speedup, Sitl.HOME[2], rate_hz)
+
+    def close(self) -> None:
+        super().close()
         self.link.close()
 
 
