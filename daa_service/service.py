@@ -95,22 +95,21 @@ class Service:
         m = cfg.mavlink
         key = signing.load_key(m.signing_key_file, "[mavlink]") if m.signing_key_file else None
         links = cfg.links
-        if links.autopilot_kind == "px4":  # MAVSDK's connection, not one of our endpoints
+        backoff = (links.reconnect_initial_s, links.reconnect_max_s)
+        self.autopilot: AutopilotBackend
+        if links.autopilot_kind == "px4":  # MAVSDK's connection
             from .link.px4 import Px4Autopilot
 
-            self.autopilot: AutopilotBackend = Px4Autopilot(
-                "autopilot", links.autopilot, cfg, self._received, self.clock.now, links.reconnect_initial_s,
-                links.reconnect_max_s)
-        for name in ("autopilot", "adsb", "gcs"):
-            conn = getattr(cfg.links, name)
-            if conn and not (name == "autopilot" and links.autopilot_kind == "px4"):
-                # On the autopilot's link only its own frames set our MAVLink version, and the key signs.
-                codec = MavCodec(m.system_id, m.component_id, (m.target_system, m.target_component), key) \
-                    if name == "autopilot" else MavCodec(m.system_id, m.component_id)
-                self.endpoints[name] = Endpoint(name, conn, codec, self._received, self.clock.now,
-                                                cfg.links.reconnect_initial_s, cfg.links.reconnect_max_s)
-        if links.autopilot_kind == "ardupilot":
-            self.autopilot = MavlinkAutopilot(self.endpoints["autopilot"], cfg)
+            self.autopilot = Px4Autopilot("autopilot", links.autopilot, cfg, self._received, self.clock.now, *backoff)
+        else:  # our endpoint: on the autopilot's link only its own frames set our MAVLink version, and the key signs
+            codec = MavCodec(m.system_id, m.component_id, (m.target_system, m.target_component), key)
+            self.autopilot = MavlinkAutopilot(Endpoint("autopilot", links.autopilot, codec, self._received,
+                                                       self.clock.now, *backoff), cfg)
+        for name in ("adsb", "gcs"):  # the other links
+            conn = getattr(links, name)
+            if conn:
+                self.endpoints[name] = Endpoint(name, conn, MavCodec(m.system_id, m.component_id), self._received,
+                                                self.clock.now, *backoff)
         self.tasks: dict[str, asyncio.Task] = {}
         self.task_failures: dict[str, int] = {}
         self._state_dir = control_record.state_dir(cfg.service.state_dir)
@@ -173,6 +172,7 @@ class Service:
     async def _heartbeat(self) -> None:
         ticker = Ticker(self.clock, self.cfg.mavlink.heartbeat_hz)
         while True:
+            self.autopilot.heartbeat()
             for ep in self.endpoints.values():
                 ep.send(outbound.heartbeat(ep.codec.mav))
             await ticker.wait()
@@ -344,7 +344,7 @@ class Service:
             "rejected": dict(self.ingest.rejected),
             "links": {"autopilot": self.autopilot.summary()} | {
                 n: {"connected": ep.connected, "reconnects": ep.reconnects, **ep.counters.as_dict()}
-                for n, ep in self.endpoints.items() if n != "autopilot"},
+                for n, ep in self.endpoints.items()},
             "input_queue_drops": self.queue_drops,
             "task_failures": dict(self.task_failures),
             "ticks": st.ticks,
@@ -368,9 +368,8 @@ class Service:
                 loop.add_signal_handler(sig, self.stop)
         try:
             async with asyncio.TaskGroup() as tg:
-                links = [("link:autopilot", self.autopilot.run)] + [
-                    (f"link:{n}", ep.run) for n, ep in self.endpoints.items() if n != "autopilot"]
-                order = links + [
+                order = [("link:autopilot", self.autopilot.run)] + [
+                    (f"link:{n}", ep.run) for n, ep in self.endpoints.items()] + [
                     ("ingest", self._ingest), ("streams", self._streams), ("heartbeat", self._heartbeat),
                     ("tick", self._tick), ("status", self._status),
                     ("health", self._health)]
@@ -380,8 +379,8 @@ class Service:
                 self._notifier.ready()
                 self.started.set()
                 log.info("daa-service %s running: law %s, links %s", self.cfg.service.vehicle_id,
-                         self.decider.law.name, {n: str(e.spec) for n, e in self.endpoints.items()}
-                         | {"autopilot": f"{self.autopilot.kind} {self.autopilot.spec}"})
+                         self.decider.law.name, {"autopilot": f"{self.autopilot.kind} {self.autopilot.spec}"}
+                         | {n: str(e.spec) for n, e in self.endpoints.items()})
                 await self._stop.wait()
                 self._notifier.stopping()
                 await self._shutdown()

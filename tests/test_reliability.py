@@ -176,7 +176,7 @@ def test_a_signed_autopilot_link_over_loopback(tmp_path, same_key):
                               vehicle.endpoint.bound_port, SCALE)
         service = Service(cfg, clock)
         run = asyncio.create_task(service.run())
-        counters = service.endpoints["autopilot"].codec.counters
+        counters = service.autopilot.endpoint.codec.counters
         if same_key:
             await until(lambda: service.ingest.ownship is not None and service.ingest.status is not None, clock, 10)
             await until(lambda: vehicle.codec.counters.frames > 3, clock, 5)  # our heartbeats, signed, accepted

@@ -4,7 +4,7 @@ The service feeds every message the backend delivers to ``Ingest`` and sends the
 it. Two implementations: :class:`MavlinkAutopilot` (ArduPilot over pymavlink, ``link/transport.py``) and
 ``link/px4.Px4Autopilot`` (PX4 over MAVSDK). Both deliver pymavlink-shaped messages (``get_type()``,
 ``get_srcSystem()``, the fields as attributes), so one ingest validates both. Our companion heartbeat is the
-service's on ArduPilot's endpoint, MAVSDK's own on PX4.
+service's through ``heartbeat`` on ArduPilot's endpoint, MAVSDK's own on PX4.
 """
 
 from __future__ import annotations
@@ -39,6 +39,8 @@ class AutopilotBackend(Protocol):
     def report_collision(self, threat: Threat, action: str) -> None: ...
 
     def request_interval(self, message_id: int, rate_hz: float) -> None: ...
+
+    def heartbeat(self) -> None: ...  # our companion heartbeat, where the backend does not send its own
 
     async def flush(self, timeout_s: float) -> None: ...  # what was handed to it has left (or the timeout passed)
 
@@ -83,6 +85,9 @@ class MavlinkAutopilot:
 
     def request_interval(self, message_id: int, rate_hz: float) -> None:
         self._send(lambda mav: outbound.message_interval(mav, *self._target, message_id, rate_hz))
+
+    def heartbeat(self) -> None:
+        self._send(outbound.heartbeat)
 
     async def flush(self, timeout_s: float) -> None:
         await asyncio.sleep(min(0.05, timeout_s))  # our transport writes at once; a moment for the OS to send

@@ -11,7 +11,7 @@ import math
 from collections import Counter, deque
 from dataclasses import dataclass
 
-from ..config import IngestConfig, MavlinkConfig
+from ..config import AUTOPILOT_MODES, IngestConfig, MavlinkConfig
 from ..geo import horizontal_distance_m
 from ..model import (
     AltitudeType, Attitude, GuidedTarget, HomePosition, LocalPosition, OwnshipState, Rejection, RouteTarget,
@@ -23,6 +23,7 @@ _POSITION_IGNORED = 0b111  # POSITION_TARGET_LOCAL_NED type_mask: x, y, z ignore
 from .mav import dialect, mode_name
 
 log = logging.getLogger(__name__)
+_MISSION_MODES = frozenset(m.mission for m in AUTOPILOT_MODES.values())  # AUTO, AUTO.MISSION: a waypoint to resume
 
 _ADSB_COORDS = dialect.ADSB_FLAGS_VALID_COORDS
 _ADSB_ALT = dialect.ADSB_FLAGS_VALID_ALTITUDE
@@ -243,7 +244,7 @@ class Ingest:
     def _route_target(self, msg, t_s: float) -> None:
         """AUTO's waypoint. Only while the autopilot says AUTO: in GUIDED it reports a GUIDED target (or none),
         and the mission's waypoint is what a hand-back to AUTO resumes."""
-        if not self._from_autopilot(msg) or self.status is None or self.status.mode not in ("AUTO", "AUTO.MISSION"):
+        if not self._from_autopilot(msg) or self.status is None or self.status.mode not in _MISSION_MODES:
             return
         lat, lon = msg.lat_int * 1e-7, msg.lon_int * 1e-7
         if not (_finite(msg.alt) and -90 <= lat <= 90 and -180 <= lon <= 180) or (lat == 0 and lon == 0):

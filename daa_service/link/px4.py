@@ -217,6 +217,9 @@ class Px4Autopilot:
         except asyncio.QueueFull:
             self.counters["dropped_queue_full"] += 1
 
+    def heartbeat(self) -> None:
+        pass  # MAVSDK sends ours (Configuration.create_manual(..., always_send_heartbeats=True))
+
     async def flush(self, timeout_s: float) -> None:
         """Until the queue is sent and every command in flight is acknowledged (or refused), at most
         ``timeout_s``: the service's stop hands the vehicle back through here before MAVSDK closes."""
