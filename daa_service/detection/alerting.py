@@ -248,25 +248,20 @@ def assess(alerter: Alerter, s: np.ndarray, v: np.ndarray, lookahead_s: float,
     ttv = np.full((n, alerter.most_severe), np.inf)
     for i, lvl in enumerate(alerter.levels):
         det = detectors[i] if detectors is not None else lvl.detector
-        uncertain = np.zeros(n, dtype=bool) if sum_errors is None or not lvl.sum else (sum_errors != 0).any(axis=1)
-        if getattr(det, "needs_own", False) or uncertain.all():
-            t_in, t_out = det.interval(s, v, 0.0, lookahead_s, own) if not uncertain.any() else \
-                _sum_intervals(det, s, v, lookahead_s, sum_errors)
-            ttv[:, i], hit = _conflict_before(t_in, t_out, lvl.alerting_time_s)
-            levels = np.where(hit, i + 1, levels)
-            continue
-        if uncertain.any():  # some rows with SUM, some without: each its own way
-            t_in, t_out = _sum_intervals(det, s[uncertain], v[uncertain], lookahead_s, sum_errors[uncertain])
-            sum_ttv, sum_hit = _conflict_before(t_in, t_out, lvl.alerting_time_s)
-        t_in, t_out = det.interval(s, v, 0.0, lookahead_s)
-        ttv[:, i] = np.where(almost_less(t_in, t_out), t_in, np.inf)
-        # Within the alerting time: the lookahead's violation interval clipped to it. Relative motion is straight,
-        # so the violation times form one interval and clipping equals detecting over [0, alerting time].
-        horizon = min(lookahead_s, lvl.alerting_time_s)
-        a_in, a_out = (t_in, np.minimum(t_out, horizon)) if horizon != lookahead_s else (t_in, t_out)
-        hit = almost_less(a_in, a_out) | det.violation(s, v)
-        if uncertain.any():
-            ttv[uncertain, i], hit[uncertain] = sum_ttv, sum_hit
+        if getattr(det, "needs_own", False):  # TCAS3D: DAIDALUS's rule as written
+            ttv[:, i], hit = _conflict_before(*det.interval(s, v, 0.0, lookahead_s, own), lvl.alerting_time_s)
+        else:
+            t_in, t_out = det.interval(s, v, 0.0, lookahead_s)
+            ttv[:, i] = np.where(almost_less(t_in, t_out), t_in, np.inf)
+            # Within the alerting time: the lookahead's violation interval clipped to it. Relative motion is
+            # straight, so the violation times form one interval and clipping equals detecting over [0, alerting time].
+            horizon = min(lookahead_s, lvl.alerting_time_s)
+            a_in, a_out = (t_in, np.minimum(t_out, horizon)) if horizon != lookahead_s else (t_in, t_out)
+            hit = almost_less(a_in, a_out) | det.violation(s, v)
+            if lvl.sum and sum_errors is not None and (uncertain := (sum_errors != 0).any(axis=1)).any():
+                # rows with sensor uncertainty: DAIDALUS's SUM geometry, and its rule as written
+                sum_in, sum_out = _sum_intervals(det, s[uncertain], v[uncertain], lookahead_s, sum_errors[uncertain])
+                ttv[uncertain, i], hit[uncertain] = _conflict_before(sum_in, sum_out, lvl.alerting_time_s)
         levels = np.where(hit, i + 1, levels)  # later (more severe) levels overwrite
     return LevelAssessment(levels, ttv)
 

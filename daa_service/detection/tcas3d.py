@@ -17,15 +17,11 @@ from typing import ClassVar
 
 import numpy as np
 
-_EPS = 2.2e-14  # DAIDALUS's almost_equals, relative (100 ulps)
+from .wellclear import almost_equals
 
 
-def _almost_equals(a: float, b: float) -> bool:
-    return a == b or abs(a - b) <= _EPS * max(abs(a), abs(b))
-
-
-def _almost_less(a: float, b: float) -> bool:
-    return a < b and not _almost_equals(a, b)
+def _almost_less(a: float, b: float) -> bool:  # scalar, as wellclear.almost_less for arrays
+    return a < b and not almost_equals(a, b)
 
 
 def _root(a: float, b: float, c: float, eps: int) -> float:
@@ -83,7 +79,7 @@ def _time_of_min_tau(dmod: float, b: float, t: float, s: np.ndarray, v: np.ndarr
 
 def _tau_mod(dmod: float, s: np.ndarray, v: np.ndarray) -> float:
     sdotv = float(s @ v)
-    return 0.0 if _almost_equals(sdotv, 0.0) else (dmod * dmod - float(s @ s)) / sdotv
+    return 0.0 if almost_equals(sdotv, 0.0) else (dmod * dmod - float(s @ s)) / sdotv
 
 
 def _horizontal_ra(dmod: float, tau: float, s: np.ndarray, v: np.ndarray) -> bool:
@@ -94,7 +90,7 @@ def _horizontal_ra(dmod: float, tau: float, s: np.ndarray, v: np.ndarray) -> boo
 def _vertical_ra(sz: float, vz: float, zthr: float, tcoa: float) -> bool:
     if abs(sz) <= zthr:
         return True
-    if _almost_equals(vz, 0.0):
+    if almost_equals(vz, 0.0):
         return False
     tcoa_s = -sz / vz
     return 0 <= tcoa_s <= tcoa
@@ -108,7 +104,7 @@ def _hmd_within_after(hmd: float, s: np.ndarray, v: np.ndarray, t: float) -> boo
 
 
 def _vec_almost_zero(v: np.ndarray) -> bool:
-    return _almost_equals(float(v[0]), 0.0) and _almost_equals(float(v[1]), 0.0)
+    return almost_equals(float(v[0]), 0.0) and almost_equals(float(v[1]), 0.0)
 
 
 def _ra2d_interval(dmod: float, tau: float, b: float, t: float, s: np.ndarray, v: np.ndarray) -> tuple[float, float]:
@@ -216,7 +212,7 @@ class Tcas3d:
 
     def _ra3d(self, s: np.ndarray, v: np.ndarray, soz: float, voz: float, b: float, t: float) -> tuple[float, float]:
         sl_first, sl_last = self.level(soz + b * voz), self.level(soz + t * voz)
-        if sl_first == sl_last or _almost_equals(voz, 0.0):
+        if sl_first == sl_last or almost_equals(voz, 0.0):
             return self._ra3d_interval(sl_first, s, v, b, t)
         tin, tout = math.inf, -math.inf
         sl, t_b = sl_first, b
@@ -239,10 +235,10 @@ class Tcas3d:
         none = (t, b)
         if self.hmd_filter and not _hmd_within_after(hmd, s2, v2, b):
             return none
-        if _almost_equals(vz, 0.0) and abs(sz) > zthr:
+        if almost_equals(vz, 0.0) and abs(sz) > zthr:
             return none
         tentry, texit = b, t
-        if not _almost_equals(vz, 0.0):
+        if not almost_equals(vz, 0.0):
             tentry = _theta_h(sz, vz, -1, max(zthr, abs(vz) * tcoa))
             texit = _theta_h(sz, vz, 1, zthr)
         at_entry = s2 + tentry * v2

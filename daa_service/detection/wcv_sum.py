@@ -12,16 +12,12 @@ range. Scalar per pair: the alerting command's SUM files are its only users.
 from __future__ import annotations
 
 import math
+
 import numpy as np
 
-from .wellclear import WcvTaumod
+from .wellclear import WcvTaumod, almost_equals
 
 MIN_ERROR = 0.001  # ACCoRD's floor on each error once any is non-zero
-_EPS = 2.2e-14
-
-
-def _almost_equals(a: float, b: float) -> bool:
-    return a == b or abs(a - b) <= _EPS * max(abs(a), abs(b))
 
 
 def _hat(v: np.ndarray) -> np.ndarray:
@@ -36,7 +32,7 @@ def _det(a: np.ndarray, b: np.ndarray) -> float:
 def _tangent_line(s: np.ndarray, d: float, eps: int) -> np.ndarray:
     """ACCoRD TangentLine: the direction from ``s`` to the tangent point of the disc of radius ``d``."""
     sq_s, sq_d = float(s @ s), d * d
-    if _almost_equals(sq_s, sq_d):
+    if almost_equals(sq_s, sq_d):
         return np.array([eps * s[1], -eps * s[0]])
     delta = sq_s - sq_d
     if delta < 0:

@@ -18,6 +18,11 @@ NMI = 1852.0
 _TINY = 1e-12
 
 
+def almost_equals(a: float, b: float) -> bool:
+    """a = b to rounding, for scalars (DAIDALUS's Util.almost_equals: 100 ulps, relative)."""
+    return a == b or abs(a - b) <= 2.2e-14 * max(abs(a), abs(b))
+
+
 def almost_less(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """a < b by more than rounding (DAIDALUS's Util.almost_less: 100 ulps)."""
     return (a < b) & (b - a > 2.2e-14 * np.abs(b))  # ¬isclose(a, b, rtol, atol=0), without its overhead
