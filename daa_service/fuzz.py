@@ -6,6 +6,7 @@ and nothing may make the service command: no foreign frame is believed enough to
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import os
@@ -90,8 +91,24 @@ class _Hostile:
         return bytes(b)
 
 
+@contextlib.contextmanager
+def _quiet():
+    """The point is the counts, not a log line each; the level is given back (tests call these in-process)."""
+    logger = logging.getLogger("daa_service")
+    level = logger.level
+    logger.setLevel(logging.CRITICAL)
+    try:
+        yield
+    finally:
+        logger.setLevel(level)
+
+
 def bench_fuzz(frames: int = 1_000_000, seed: int = 0) -> dict:
-    logging.getLogger("daa_service").setLevel(logging.CRITICAL)  # the point is the counts, not a log line each
+    with _quiet():
+        return _bench_fuzz(frames, seed)
+
+
+def _bench_fuzz(frames: int, seed: int) -> dict:
     rng = np.random.default_rng(seed)
     cfg = config_mod.replace(Config(), status={"enabled": False})
     m = cfg.mavlink
@@ -146,7 +163,11 @@ def bench_soak(intruders: int = 500, minutes: float = 30.0, tick_hz: float = 10.
     """The service's pipeline in real time for ``minutes``: ``intruders`` aircraft (ADS-B at 1 Hz each, spread
     over 0.5–30 km, coming and going) and the ownship flying its leg. RSS growth after the first minute (the
     tracks and caches fill it) and ticks that overran their period."""
-    logging.getLogger("daa_service").setLevel(logging.CRITICAL)
+    with _quiet():
+        return _bench_soak(intruders, minutes, tick_hz, seed)
+
+
+def _bench_soak(intruders: int, minutes: float, tick_hz: float, seed: int) -> dict:
     from .model import AltitudeType, OwnshipState, TrafficReport, TrafficSource, VehicleStatus
 
     rng = np.random.default_rng(seed)
