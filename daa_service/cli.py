@@ -222,9 +222,15 @@ def cmd_eval(args: argparse.Namespace) -> int:
         print("daa-service: no .daa encounter files given", file=sys.stderr)
         return 2
     loop = LoopSpec(tick_hz=args.tick_hz) if args.tick_hz else LoopSpec()
+    if args.equipped == "both" and len(laws) != 1:
+        print("daa-service: --equipped both flies one law (both aircraft alike)", file=sys.stderr)
+        return 2
     report = evaluate.evaluate(paths, laws, cfg, Path(args.out), loop, workers=args.workers,
                                scheduler=args.scheduler, seed=args.seed, progress=not args.json,
-                               plots=not args.no_plots)
+                               plots=not args.no_plots and args.equipped != "both", equipped=args.equipped)
+    if args.equipped == "both" and not report.summary["encounters"]:
+        print("daa-service: no drone-vs-drone encounters in the set (--equipped both)", file=sys.stderr)
+        return 2
     if args.json:
         print(json.dumps(report.summary))
     else:
@@ -394,6 +400,9 @@ def build_parser() -> argparse.ArgumentParser:
                                     "default, configs/default.toml: what the service ships)")
     p.add_argument("--vertical", choices=["escape", "mdp", "off"],
                    help="override [resolution] vertical: the escape, seed 002's MDP, or level")
+    p.add_argument("--equipped", choices=["ownship", "both"], default="ownship",
+                   help="both: the set's drone-vs-drone encounters with both aircraft equipped, cooperative "
+                        "against non-cooperative (docs/COOPERATIVE.md)")
     p.set_defaults(func=cmd_eval)
 
     p = sub.add_parser("mdp", help="seed 002's MDP vertical logic (docs/MDP.md)")

@@ -222,6 +222,20 @@ class CommanderConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class CooperativeConfig:
+    """Cooperative avoidance with equipped peers (seed 002's sector manoeuvres, docs/COOPERATIVE.md); needs
+    ``ingest.own_icao`` (our address is how peers match our intent to their track of us)."""
+
+    enabled: bool = True
+    intent_timeout_s: float = 2.0  # a peer not heard for this long is not equipped
+    answer_timeout_s: float = 1.5  # each step of the negotiation waits this long for the peer
+    max_disagreement_m: float = 500.0  # a peer's intent this far from where we track it is ignored
+    last_resort_s: float = 10.0  # a committed plan still in conflict this close to the volume: our own resolution
+    min_speed_mps: float = 1.0  # the slowest a speed manoeuvre flies us
+    offset_gain_per_s: float = 0.05  # an offset eases onto its line over the last 1/gain metres
+
+
+@dataclass(frozen=True, slots=True)
 class StatusConfig:
     """The Zenoh status bus. The default is a peer listening on loopback only, with multicast scouting off."""
 
@@ -257,6 +271,7 @@ class Config:
     detection: DetectionConfig = field(default_factory=DetectionConfig)
     resolution: ResolutionConfig = field(default_factory=ResolutionConfig)
     commander: CommanderConfig = field(default_factory=CommanderConfig)
+    cooperative: CooperativeConfig = field(default_factory=CooperativeConfig)
     status: StatusConfig = field(default_factory=StatusConfig)
 
 
@@ -363,6 +378,9 @@ _RANGES: dict[str, tuple[float, float, bool]] = {
     "resolution.max_bank_deg": (0.0, 80.0, True), "resolution.cone_gain_per_s": (0.0, 100.0, True),
     "resolution.max_speed_mps": (0.0, 400.0, True), "resolution.max_accel_mps2": (0.0, 100.0, True),
     "resolution.vertical_accel_mps2": (0.0, 100.0, True),
+    "cooperative.intent_timeout_s": (0.0, 60.0, True), "cooperative.answer_timeout_s": (0.0, 60.0, True),
+    "cooperative.max_disagreement_m": (0.0, 50000.0, True), "cooperative.last_resort_s": (0.0, 300.0, False),
+    "cooperative.min_speed_mps": (0.0, 400.0, False), "cooperative.offset_gain_per_s": (0.0, 10.0, True),
     "commander.ownship_max_age_s": (0.0, 60.0, True), "commander.heartbeat_timeout_s": (0.0, 60.0, True),
     "commander.mode_confirm_timeout_s": (0.0, 60.0, True), "commander.mode_retries": (0, 100, False),
     "commander.collision_report_hz": (0.0, 50.0, True),

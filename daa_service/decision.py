@@ -8,13 +8,16 @@ AUTO ↔ AVOID_ADSB flip-flop seen in ArduPilot SITL that this avoids.
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from .config import DetectionConfig, ResolutionConfig
+from .cooperative.cooperation import Advice
+from .cooperative.sectors import HOLD, RESOLVE
 from .detection.alerting import most_urgent_order
 from .detection import velocity_bands
 from .detection.detector import Assessment, Detector, make_detector
@@ -163,6 +166,8 @@ class Decider:
         self._aim_m = 0.0
         self._held: np.ndarray | None = None  # the bands' own choice while the law's velocity is not free
         self._origin_alt_m = 0.0  # the altitude at take-over: given back at it
+        self._cooperating = False  # the last advisory flew a cooperative role
+        self.advice_used: Advice | None = None  # and which (the intent tells the peer)
         self._kin = velocity_bands.Kinematics(resolution.max_accel_mps2, resolution.vertical_accel_mps2,
                                               resolution.response_time_s)
 
@@ -178,6 +183,8 @@ class Decider:
         self._last_advisory = None
         self._aim_m = 0.0
         self._held = None
+        self._cooperating = False
+        self.advice_used = None
 
     def route(self, offset_ned: np.ndarray | None) -> None:
         """This tick's route target relative to the ownship (north, east, down m), or None when unknown."""
@@ -200,9 +207,12 @@ class Decider:
         vd = float(np.clip(speed * d[2] / horizontal, -res.climb_speed_mps, res.descent_speed_mps))
         return np.array([speed * d[0] / horizontal, speed * d[1] / horizontal, vd])
 
-    def step(self, snap: Snapshot, a: Assessment, resume_clear: np.ndarray | None = None) -> Decision:
+    def step(self, snap: Snapshot, a: Assessment, resume_clear: np.ndarray | None = None,
+             cooperative: Mapping[int, Advice] | None = None) -> Decision:
         """``a``: the detector's assessment of the snapshot's pairs at the ownship's velocity; ``resume_clear``:
-        per pair, clear with margin at ``resume_velocity`` (given while avoiding)."""
+        per pair, clear with margin at ``resume_velocity`` (given while avoiding); ``cooperative``: by track
+        index, the committed cooperative plans (cooperative/): against such a threat its role is flown instead of
+        the law, the peer taken to fly its own."""
         now = snap.t_s
         own_v = snap.own_velocity_mps
         ranked = RankedThreats(snap, a)
@@ -272,13 +282,46 @@ class Decider:
         i = index[top.key]
         enc = Encounter(snap.rel_position_m[i], snap.velocity_mps[i], own_v, snap.ownship.alt_rel_m,
                         self._aim(snap, i, top.time_to_cpa_s))
-        if self.law.name == "mdp":  # vertical only: every threat at once, on the course AUTO would fly
+        advice = self.advice_used = cooperative.get(i) if cooperative else None
+        arbitrate = self._bands if self._res.arbiter == "bands" else self._arbitrate
+        if advice is not None:
+            setpoint, note = self._cooperative(snap, i, advice, a.avoid_level, top.time_to_cpa_s)
+        elif self.law.name == "mdp":  # vertical only: every threat at once, on the course AUTO would fly
             setpoint, note = self._vertical_only(snap)
         else:
-            arbitrate = self._bands if self._res.arbiter == "bands" else self._arbitrate
+            if self._cooperating:  # back from a cooperative plan: the law starts this threat afresh
+                self._cooperating = False
+                self.law.reset()
             setpoint, note = arbitrate(snap, i, self.law.resolve(now, enc), a.avoid_level)
         self._last_advisory = Advisory(self.law.name, setpoint, top, reason + note)
         return Decision(now, ranked, self._last_advisory, True, reason + note, bool(conflict.any()))
+
+    def _cooperative(self, snap: Snapshot, i: int, advice: Advice, avoid_level: int,
+                     t_cpa_s: float) -> tuple[Setpoint, str]:
+        """A committed cooperative role against peer ``i``: hold the course (the peer resolves: only the other
+        traffic is judged), fly the sector manoeuvre (the peer taken to fly its own), or resolve with the law
+        against the peer holding. Each through the arbiter, for the other traffic."""
+        self._cooperating = True
+        vel = snap.velocity_mps.copy()
+        vel[i] = advice.peer_velocity
+        seen = dataclasses.replace(snap, velocity_mps=vel)
+        v = advice.velocity
+        if advice.role.kind == RESOLVE:
+            enc = Encounter(snap.rel_position_m[i], vel[i], snap.own_velocity_mps, snap.ownship.alt_rel_m,
+                            self._aim(snap, i, t_cpa_s))
+            request = self.law.resolve(snap.t_s, enc)
+            if self._res.arbiter == "bands":
+                setpoint, note = self._bands(seen, i, request, avoid_level)
+            else:
+                setpoint, note = self._arbitrate(seen, i, request, avoid_level)
+            return setpoint, advice.note + note
+        request = Setpoint(float(v[0]), float(v[1]), float(v[2]), math.atan2(v[1], v[0]))
+        if self._res.arbiter != "bands":
+            setpoint, note = self._arbitrate(seen, i, request, avoid_level)
+            return setpoint, advice.note + note
+        setpoint, note = self._bands(seen, i, request, avoid_level, cooperative=True,
+                                     ignore=i if advice.role.kind == HOLD else None)
+        return setpoint, advice.note + note
 
     def _back_to_altitude(self, snap: Snapshot) -> Setpoint | None:
         """While clear and more than ``_ALT_TOLERANCE_M`` off the take-over altitude: the resume velocity's
@@ -316,6 +359,36 @@ class Decider:
                                  self.detector.volume_vertical_m, self.detector.lookahead_s, room_up_m=room_up,
                                  room_down_m=room_down, rank=False)
         return not b.free.any()
+
+    def separation_m(self, own_velocity_mps: np.ndarray) -> float:
+        """The separation we keep from a peer whose position we know from its own GPS: the volume plus the
+        vehicle's margin (resolution/aim.py without a track's uncertainty); twice our protection radius."""
+        speed = float(np.hypot(own_velocity_mps[0], own_velocity_mps[1]))
+        return aim_miss_m(self._res, self.detector.volume_horizontal_m, speed, 0.0)
+
+    def top_speed_mps(self, snap: Snapshot) -> float:
+        v = self._resume_velocity if self._resume_velocity is not None else snap.own_velocity_mps
+        return max(self._res.max_speed_mps, float(np.hypot(v[0], v[1])))
+
+    def can_resolve(self, rel_m: np.ndarray, other_velocity: np.ndarray, v0: np.ndarray, top_speed_mps: float) -> bool:
+        """Has a vehicle like ours at ``v0`` a level conflict-free velocity (the bands, the volume grown to the
+        separation kept from a peer) against one at ``rel_m`` flying ``other_velocity``?"""
+        cands = velocity_bands.candidates(v0, top_speed_mps, 0.0, 0.0, False, False)
+        b = velocity_bands.bands(rel_m[None, :], other_velocity[None, :], v0, cands, self._kin, self.separation_m(v0),
+                                 self.detector.volume_vertical_m, self.detector.lookahead_s, rank=False)
+        return bool(b.free.any())
+
+    def free_of_others(self, snap: Snapshot, i: int, velocity: np.ndarray) -> bool:
+        """Velocity ``velocity`` keeps every intruder but ``i`` out of the volume grown to the aim (the bands)."""
+        others = np.arange(len(snap.keys)) != i
+        if not others.any():
+            return True
+        room_up, room_down = self._room(snap.ownship.alt_rel_m)
+        aim = max(self._aim_m, self.separation_m(snap.own_velocity_mps))
+        b = velocity_bands.bands(snap.rel_position_m[others], snap.velocity_mps[others], snap.own_velocity_mps,
+                                 velocity[None, :], self._kin, aim, self.detector.volume_vertical_m,
+                                 self.detector.lookahead_s, room_up_m=room_up, room_down_m=room_down, rank=False)
+        return bool(b.free[0])
 
     def _room(self, alt_rel_m: float) -> tuple[float, float]:
         """Metres to the ceiling and to the floor."""
@@ -357,13 +430,16 @@ class Decider:
             return Setpoint(request.vn_mps, request.ve_mps, c.vd_mps, request.yaw_rad)
         return guidance.vertical_escape(request, snap.rel_position_m[i], snap.ownship.alt_rel_m, self._res)
 
-    def _bands(self, snap: Snapshot, i: int, request: Setpoint, avoid_level: int) -> tuple[Setpoint, str]:
+    def _bands(self, snap: Snapshot, i: int, request: Setpoint, avoid_level: int,
+               cooperative: bool = False, ignore: int | None = None) -> tuple[Setpoint, str]:
         """The law says where it would go (with the vertical escape when configured); the velocity bands say
         which velocities keep every intruder out of the avoid level's volume (grown to the aim) over the
         lookahead, flown as this vehicle changes velocity. Fly the law's if it is free, else the free velocity
-        nearest it, else the one that enters least deep."""
+        nearest it, else the one that enters least deep. A ``cooperative`` request (a role the peer counts on)
+        is flown as it is when free: no vertical added, no route preference before it; ``ignore``: a peer that
+        resolves the conflict with us itself, left out."""
         res, own = self._res, snap.ownship
-        if res.vertical != "off" and abs(request.vd_mps) < 1e-6:
+        if not cooperative and res.vertical != "off" and abs(request.vd_mps) < 1e-6:
             request = self._with_vertical(snap, i, request) or request
         cruise = float(np.hypot(*self._resume_velocity[:2]))
         wanted = guidance.limit(request, snap.own_velocity_mps, own.alt_rel_m, res, cruise)
@@ -377,8 +453,9 @@ class Decider:
         away = ((-up, can_climb), (down, can_descend))  # climb first: from below
         if snap.rel_position_m[i][2] <= 0.0:  # NED: the threat is above, descend first
             away = away[::-1]
-        on_course = [np.array([*course, vz]) for vz, ok in away if ok] if res.preference == "vertical" else []
-        if res.preference == "route":  # along the way back to the route: slower, stopped, backing up; or vertical
+        on_course = [np.array([*course, vz]) for vz, ok in away if ok] \
+            if res.preference == "vertical" and not cooperative else []
+        if res.preference == "route" and not cooperative:  # along the way back to the route: slower, stopped, backing up; or vertical
             rv = self.resume_velocity[:2]
             u = rv / max(float(np.hypot(*rv)), 1e-6)
             verticals = [0.0] + [vz for vz, ok in away if ok]
@@ -393,6 +470,8 @@ class Decider:
         reach_v = (np.abs(vel[:, 2]) + max(res.climb_speed_mps, res.descent_speed_mps)) * look
         near = (np.hypot(rel[:, 0], rel[:, 1]) - reach_h < _ROOM * self._aim_m) & \
             (np.abs(rel[:, 2]) - reach_v < _ROOM * self.detector.volume_vertical_m)
+        if ignore is not None:
+            near[ignore] = False
         rel, vel = rel[near], vel[near]
 
         def banded(grow: float, rank: bool = True) -> velocity_bands.Bands:

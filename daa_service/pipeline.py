@@ -20,6 +20,8 @@ import numpy as np
 from . import geo
 from .commander import Command, Commander, ModeAck, State
 from .config import AUTOPILOT_MODES, Config
+from .cooperative.cooperation import Cooperation, Heard
+from .cooperative.intent import Intent
 from .decision import Decider, Decision, Snapshot, snapshot_from_tracks
 from .detection.detector import Assessment, Detector, assess, make_detector, within_screen
 from .model import GuidedTarget, LocalPosition, OwnshipState, RouteTarget, TrafficReport, VehicleStatus
@@ -44,6 +46,7 @@ class Tick:
     decision: Decision | None  # None until the ownship is known
     commands: list[Command]
     view: TrackView | None  # the tracks the decision was made on
+    intent: Intent | None = None  # what to tell equipped peers (cooperative/), None when not cooperating
 
 
 # -- the work a tick yields ------------------------------------------------------------------------------------
@@ -145,11 +148,13 @@ class Pipeline:
         self.last: Tick | None = None
         self._picture: tuple[Snapshot, Assessment, np.ndarray | None, OwnshipState] | None = None
         self._engaged_before = False  # a decision to avoid before the last tick
+        self.cooperation = Cooperation(cfg.cooperative, cfg.ingest.own_icao)
+        self._seq = 0  # our intents' sequence
 
     def step(self, t_s: float, reports: list[TrafficReport], ownship: OwnshipState | None,
-             autopilot: Autopilot) -> Tick:
+             autopilot: Autopilot, heard: dict[int, Heard] | None = None) -> Tick:
         """The tick with its work done at once (the service: one vehicle)."""
-        gen = self.tick(t_s, reports, ownship, autopilot)
+        gen = self.tick(t_s, reports, ownship, autopilot, heard)
         answer = None
         try:
             while True:
@@ -158,8 +163,10 @@ class Pipeline:
             return done.value
 
     def tick(self, t_s: float, reports: list[TrafficReport], ownship: OwnshipState | None,
-             autopilot: Autopilot) -> Generator[Work, object, Tick]:
-        """The whole tick; yields its work and is resumed with the answers (see the module's docstring)."""
+             autopilot: Autopilot, heard: dict[int, Heard] | None = None) -> Generator[Work, object, Tick]:
+        """The whole tick; yields its work and is resumed with the answers (see the module's docstring).
+        ``heard``: equipped peers' latest intents by ICAO address (cooperative/)."""
+        heard = heard if heard and self.cooperation.enabled else {}
         self._engaged_before = self._engaged_before or self.decider.avoiding
         gone = yield TrackStep(self.tracker, t_s, reports, ownship)
         self.detector.forget(gone)
@@ -167,18 +174,44 @@ class Pipeline:
         if ownship is not None:
             view = yield Predict(self.tracker, t_s, ownship)
             snap = snapshot_from_tracks(view, ownship)
-            if self.decider.avoiding or len(view.keys) and (yield Screen(self.detector, snap)):
+            asked = any(o.to == self.cooperation.own_icao for h in heard.values() for o in h.intent.offers)
+            if self.decider.avoiding or asked or len(view.keys) and (yield Screen(self.detector, snap)):
                 self.decider.route(self._resume_offset(ownship, autopilot))
                 resume = self.decider.resume_velocity
                 assessment, resume_clear = yield Detect(self.detector, snap, resume)
                 self._picture = (snap, assessment, resume_clear, ownship)
-                decision = self.decider.step(snap, assessment, resume_clear)
+                advice = self._cooperate(snap, assessment, heard).advice if heard else None
+                decision = self.decider.step(snap, assessment, resume_clear, advice)
             else:  # nothing within reach: not assessed (its alert filters wait), and the answer is "clear"
                 decision = Decision(t_s, [], None, False, "clear")
                 if self.commander.idle:  # and a clear tick would change nothing of the commander's
-                    self.last = Tick(t_s, decision, [], view)
+                    self.last = Tick(t_s, decision, [], view, self._intent(t_s, ownship, decision))
                     return self.last
         return self._command(t_s, ownship, autopilot, decision, view)
+
+    def _cooperate(self, snap: Snapshot, a: Assessment, heard: dict[int, Heard]):
+        d = self.decider
+        return self.cooperation.step(
+            snap.t_s, snap.ownship, snap.icaos, snap.rel_position_m, a.levels, a.time_to_volume_s, a.avoid_level,
+            d.avoiding, heard, d.separation_m(snap.own_velocity_mps), d.top_speed_mps(snap),
+            self.detector.lookahead_s, lambda i, v: d.free_of_others(snap, i, v), d.can_resolve)
+
+    def _intent(self, t_s: float, ownship: OwnshipState | None, decision: Decision | None) -> Intent | None:
+        """What we tell equipped peers this tick: where we are and go, and our side of each negotiation."""
+        if ownship is None or not self.cooperation.enabled:
+            return None
+        self._seq += 1
+        avoiding = decision is not None and decision.avoiding and decision.advisory is not None
+        used = self.decider.advice_used if avoiding else None
+        sp = decision.advisory.setpoint if avoiding else None
+        own_v = np.array([ownship.vn_mps, ownship.ve_mps, ownship.vd_mps])
+        return Intent(self.cfg.service.vehicle_id, self.cooperation.own_icao, self._seq, t_s, ownship.lat_deg,
+                      ownship.lon_deg, ownship.alt_msl_m, ownship.vn_mps, ownship.ve_mps, ownship.vd_mps,
+                      0.5 * self.decider.separation_m(own_v), self.cfg.cooperative.min_speed_mps,
+                      max(self.cfg.resolution.max_speed_mps, float(np.hypot(own_v[0], own_v[1]))),
+                      None if sp is None else (sp.vn_mps, sp.ve_mps, sp.vd_mps),
+                      "" if not avoiding else used.role.kind if used is not None else "noncooperative",
+                      self.cooperation.last.offers)
 
     def _resume_offset(self, ownship: OwnshipState, autopilot: Autopilot) -> np.ndarray | None:
         """Where the vehicle goes when handed back, relative to it (NED m): AUTO's waypoint, or the position
@@ -201,7 +234,7 @@ class Pipeline:
                                        autopilot.guided_target)
         if was_in_control and self.commander.state is State.LOCKED_OUT:
             self.decider.reset()  # the encounter is no longer ours to judge from the take-over velocity
-        self.last = Tick(t_s, decision, commands, view)
+        self.last = Tick(t_s, decision, commands, view, self._intent(t_s, ownship, decision))
         return self.last
 
     def fork(self, cfg: Config, tracker: TrackManager | DeadReckoning, detector: Detector,

@@ -29,6 +29,7 @@ from ..detection.alerting import AlertFilterBank
 from ..decision import max_alert_level
 from ..detection.detector import make_detector
 from ..model import AltitudeType, OwnshipState, RouteTarget, TrafficReport, TrafficSource, VehicleStatus
+from ..cooperative.cooperation import Heard
 from ..pipeline import Autopilot, Pipeline, Tick
 from ..sim.dynamics import Response, accelerate, clip_horizontal, limit_command
 from ..sim.trajectories import SensorSpec, observe
@@ -91,6 +92,48 @@ def adsb_reports(enc: Encounter, spec: SensorSpec, rng: np.random.Generator) -> 
                                          vn, ve, vd, ac.emitter_type)))
     out.sort(key=lambda x: x[0])
     return out
+
+
+def _report(t_s: float, icao: int, name: str, origin: geo.Anchor, pos: np.ndarray, vel: np.ndarray,
+            emitter_type: int) -> TrafficReport:
+    lat, lon, alt = geo.from_ned(origin, float(pos[0]), float(pos[1]), float(pos[2]))
+    return TrafficReport(t_s, f"icao:{icao:06X}", TrafficSource.ADSB, icao, name[:8], float(lat), float(lon),
+                         float(alt), AltitudeType.GEOMETRIC, float(vel[0]), float(vel[1]), float(vel[2]), emitter_type)
+
+
+class LiveAdsb:
+    """The ADS-B of another simulated vehicle (an equipped peer flying its own closed loop): the sample times,
+    dropouts, noise and latency drawn up front as ``adsb_reports`` draws them, the state read from the peer's
+    flight as it happens (its position at the tick, taken back to the sample time along its velocity)."""
+
+    def __init__(self, partner: int, icao: int, t0_s: float, t1_s: float, spec: SensorSpec,
+                 rng: np.random.Generator) -> None:
+        times = np.arange(t0_s + rng.uniform(0, 1.0 / spec.rate_hz), t1_s, 1.0 / spec.rate_hz)
+        zero = (lambda t: (np.zeros((len(t), 3)), np.zeros((len(t), 3))))
+        self.arrival, self.t, self.dpos, self.dvel = observe(times, zero, spec, rng)  # noise only
+        self.partner, self.icao, self._next = partner, icao, 0
+
+    def sample(self, now: float, pos: np.ndarray, vel: np.ndarray, origin: geo.Anchor,
+               out: list[tuple[float, TrafficReport]], first: int) -> None:
+        """Reports of samples taken by ``now`` into ``out`` (its unread part, from ``first``, kept by arrival)."""
+        added = False
+        while self._next < len(self.t) and self.t[self._next] <= now:
+            k = self._next
+            ts = float(self.t[k])
+            p = pos - vel * (now - ts) + self.dpos[k]
+            out.append((float(self.arrival[k]), _report(ts, self.icao, "peer", origin, p, vel + self.dvel[k], 14)))
+            self._next += 1
+            added = True
+        if added:
+            out[first:] = sorted(out[first:], key=lambda x: x[0])
+
+
+def mirrored(enc: Encounter) -> Encounter:
+    """The encounter seen from its (first) intruder: its trajectory the mission, the ownship the traffic."""
+    return dataclasses.replace(enc, ownship=enc.intruders[0], intruders=(enc.ownship,))
+
+
+PEER_ICAO = 0xC00000  # the simulated equipped vehicles' addresses: PEER_ICAO + world
 
 
 class PathFollower:
@@ -174,6 +217,9 @@ class _World:
     pending_mode: tuple[str, float] | None = None
     ack: ModeAck | None = None
     last_setpoint_t: float = -math.inf
+    live: LiveAdsb | None = None  # an equipped peer's ADS-B (flown in the same loop), else ``reports`` replayed
+    intent: object = None  # what the pipeline told its peer last tick (``Tick.intent``), and when
+    intent_t: float = -math.inf
     in_control: bool = False  # the commander, after the last tick
     takeovers: int = 0
     handback_t: float | None = None
@@ -227,8 +273,18 @@ def fly_many(encs: list[Encounter], cfg: Config, spec: LoopSpec, rngs: list[np.r
     return fly_laws(encs, cfg, [cfg.resolution.law], spec, rngs, response)[cfg.resolution.law]
 
 
+def fly_pairs(encs: list[Encounter], cfg: Config, spec: LoopSpec, rngs: list[np.random.Generator],
+              response: Response | None = None) -> list[tuple[Flight, Flight]]:
+    """Both aircraft of each encounter equipped with ``cfg``, each its own vehicle, tracker, decider and
+    commander, seeing the other by ADS-B as it flies; with ``cooperative.enabled`` each also hears the other's
+    intent one tick late (the bus's latency at the evaluation's tick). Returns (ownship's, intruder's) flights."""
+    law = cfg.resolution.law
+    flights = fly_laws(encs, cfg, [law], spec, rngs, response, pairs=True)[law]
+    return list(zip(flights[0::2], flights[1::2]))
+
+
 def fly_laws(encs: list[Encounter], cfg: Config, laws: list[str], spec: LoopSpec, rngs: list[np.random.Generator],
-             response: Response | None = None) -> dict[str, list[Flight]]:
+             response: Response | None = None, pairs: bool = False) -> dict[str, list[Flight]]:
     """Fly every encounter equipped with each of ``laws`` (``cfg`` otherwise), in lockstep: a pipeline per
     flight, while the dynamics, the path following, the geodesy and the pipelines' work (``batch``) are computed
     for all flights at once.
@@ -250,10 +306,23 @@ def fly_laws(encs: list[Encounter], cfg: Config, laws: list[str], spec: LoopSpec
         return Pipeline(c, detector=make_detector(c.detection, bank.scope(w) if bank is not None else None))
 
     worlds = []
-    for e, (enc, rng) in enumerate(zip(encs, rngs)):
-        cfgs = law_cfgs
-        worlds.append(_World(e, tuple(laws), cfgs, pipeline(cfgs[laws[0]], e), adsb_reports(enc, spec.sensor, rng),
-                             int(math.floor((enc.t1_s - enc.t0_s) / tick_dt + 1e-9)) + 1))
+    if pairs:  # world 2e flies encounter e's ownship, 2e + 1 its intruder; each the other's traffic
+        if len(laws) != 1:
+            raise ValueError("pairs: one law")
+        flown = [x for enc in encs for x in (enc, mirrored(enc))]
+        for j, enc in enumerate(flown):
+            c = config_mod.replace(cfg, ingest={"own_icao": PEER_ICAO + j}, resolution={"law": laws[0]})
+            n = int(math.floor((enc.t1_s - enc.t0_s) / tick_dt + 1e-9)) + 1
+            live = LiveAdsb(j ^ 1, PEER_ICAO + (j ^ 1), enc.t0_s, enc.t1_s, spec.sensor, rngs[j // 2])
+            worlds.append(_World(j, tuple(laws), {laws[0]: c}, pipeline(c, j), [], n, live=live))
+    else:
+        flown = encs
+        for e, (enc, rng) in enumerate(zip(encs, rngs)):
+            cfgs = law_cfgs
+            worlds.append(_World(e, tuple(laws), cfgs, pipeline(cfgs[laws[0]], e),
+                                 adsb_reports(enc, spec.sensor, rng),
+                                 int(math.floor((enc.t1_s - enc.t0_s) / tick_dt + 1e-9)) + 1))
+    encs = flown
     m = len(worlds)
     follower = PathFollower(encs, spec)
     start = [e.ownship.at(e.t0_s) for e in encs]
@@ -319,19 +388,25 @@ def fly_laws(encs: list[Encounter], cfg: Config, laws: list[str], spec: LoopSpec
         routes = [RouteTarget(t, a, b, c) for t, a, b, c in zip(now.tolist(), r_lat.tolist(), r_lon.tolist(),
                                                                r_alt.tolist())]
         states = list(zip(now.tolist(), lat.tolist(), lon.tolist(), alt.tolist(), (-pos[:, 2]).tolist(), vel.tolist()))
+        anchors = [geo.Anchor(*o) for o in veh.origin.tolist()] if pairs else None
         gens, autopilots = [], {}
         for i in live:
             w, (tn, la, lo, al, height, (vn, ve, vd)) = worlds[i], states[i]
             if w.pending_mode is not None and tn >= w.pending_mode[1]:
                 w.mode, w.ack, w.pending_mode = w.pending_mode[0], ModeAck(tn, True), None
-            batch = []
+            batch, heard = [], None
+            if w.live is not None:
+                w.live.sample(tn, pos[w.live.partner], vel[w.live.partner], anchors[i], w.reports, w.next_report)
+                peer = worlds[w.live.partner]
+                if peer.intent is not None:
+                    heard = {peer.intent.icao: Heard(peer.intent, peer.intent_t)}
             while w.next_report < len(w.reports) and w.reports[w.next_report][0] <= tn:
                 batch.append(w.reports[w.next_report][1])
                 w.next_report += 1
             autopilots[i] = Autopilot(VehicleStatus(tn, w.cfg.mavlink.target_system, w.mode, 0, True, 3, 2), w.ack,
                                       route_target=routes[i])
             gens.append(w.pipeline.tick(tn, batch, OwnshipState(tn, la, lo, al, height, vn, ve, vd, None),
-                                        autopilots[i]))
+                                        autopilots[i], heard))
         ticks = dict(zip(live, run_ticks(gens)))
         for i in list(live):  # a take-over in a world standing for several laws: from here on each flies its own
             if len(worlds[i].laws) > 1 and ticks[i].decision is not None and ticks[i].decision.avoiding:
@@ -342,6 +417,8 @@ def fly_laws(encs: list[Encounter], cfg: Config, laws: list[str], spec: LoopSpec
         pos = veh.pos
         for i in live:
             w, tn, tick = worlds[i], float(now[i]), ticks[i]
+            if pairs:  # heard by the peer next tick
+                w.intent, w.intent_t = tick.intent, tn
             if tick.decision is not None:
                 veh.rec_level[i, k] = max_alert_level(tick.decision.threats)
             for cmd in tick.commands:

@@ -42,6 +42,7 @@ class Job:
     config: Config
     loop: LoopSpec = LoopSpec()
     seed: int = 0
+    equipped: str = "ownship"  # or "both": drone-vs-drone pairs, both aircraft equipped (pairs.py)
 
 
 def _pair_rows(enc: Encounter, t_s: np.ndarray, own_pos: np.ndarray, own_vel: np.ndarray) -> metrics.PairMetrics:
@@ -104,7 +105,12 @@ def run_encounters(encs: Sequence[Encounter], indices: Sequence[int], laws: Sequ
 def run_job(job: Job) -> list[dict]:
     """A worker's chunk (top level so process pools and Dask can ship it)."""
     logging.getLogger("daa_service").setLevel(logging.ERROR)  # thousands of take-overs are the point, not news
-    return run_encounters([load(p) for p in job.paths], job.indices, job.laws, job.config, job.loop, job.seed)[0]
+    encs = [load(p) for p in job.paths]
+    if job.equipped == "both":
+        from .pairs import run_pairs
+
+        return run_pairs(encs, job.indices, job.config, job.loop, job.seed, [unequipped_metrics(e) for e in encs])
+    return run_encounters(encs, job.indices, job.laws, job.config, job.loop, job.seed)[0]
 
 
 # -- the summary ----------------------------------------------------------------------------------------------
@@ -195,9 +201,9 @@ class Progress:
 
 
 def chunks(paths: Sequence[Path], laws: Sequence[str], cfg: Config, loop: LoopSpec, seed: int,
-           size: int) -> list[Job]:
+           size: int, equipped: str = "ownship") -> list[Job]:
     return [Job(tuple(map(str, paths[i:i + size])), tuple(range(i, min(i + size, len(paths)))), tuple(laws), cfg,
-                loop, seed) for i in range(0, len(paths), size)]
+                loop, seed, equipped) for i in range(0, len(paths), size)]
 
 
 def run_jobs(jobs: list[Job], workers: int, scheduler: str | None,
@@ -246,7 +252,9 @@ class Report:
 
 def evaluate(paths: Iterable[str | Path], laws: Sequence[str], cfg: Config, out: Path | None,
              loop: LoopSpec | None = None, workers: int | None = None, scheduler: str | None = None, seed: int = 0,
-             progress: bool = True, chunk_size: int = 0, plots: bool = True) -> Report:
+             progress: bool = True, chunk_size: int = 0, plots: bool = True, equipped: str = "ownship") -> Report:
+    """``equipped = "both"``: the set's drone-vs-drone encounters with both aircraft equipped, cooperative and
+    non-cooperative (pairs.py), as the two rows; ``laws`` then holds the one law both fly."""
     logging.getLogger("daa_service").setLevel(logging.ERROR)
     loop = loop or LoopSpec()
     paths = [Path(p) for p in paths]
@@ -254,7 +262,12 @@ def evaluate(paths: Iterable[str | Path], laws: Sequence[str], cfg: Config, out:
     workers = min(workers, max(1, len(paths)))
     # Big chunks vectorise better (encounters fly in lockstep); a few per worker keep the progress bar moving.
     size = chunk_size or max(1, min(100, math.ceil(len(paths) / (4 * workers))))
-    jobs = chunks(paths, laws, cfg, loop, seed, size)
+    jobs = chunks(paths, laws, cfg, loop, seed, size, equipped)
+    flown_law = laws[0]
+    if equipped == "both":
+        from .pairs import MODES, mirrored_counts
+
+        laws, plots = list(MODES), False
     bar = Progress(len(paths)) if progress else None
     t0 = time.perf_counter()
     rows, cores = run_jobs(jobs, workers, scheduler, bar.advance if bar else (lambda n: None))
@@ -262,15 +275,20 @@ def evaluate(paths: Iterable[str | Path], laws: Sequence[str], cfg: Config, out:
     rank = {str(p.stem): i for i, p in enumerate(paths)}
     law_rank = {law: i for i, law in enumerate(laws)}
     rows.sort(key=lambda r: (rank.get(r["encounter"], 0), law_rank[r["law"]]))
-    flights = len(paths) * len(laws)
+    counted = len({r["encounter"] for r in rows}) if equipped == "both" else len(paths)
+    flights = counted * len(laws) * (2 if equipped == "both" else 1)
     summary = {
-        "encounters": len(paths), "laws": list(laws), "law": laws[0],
+        "encounters": counted, "laws": list(laws), "law": laws[0], "equipped": equipped,
         "rows": [unequipped_summary(rows, laws[0])] + [summarise(rows, law, seed) for law in laws],
         "wall_s": wall, "workers": cores, "scheduler": scheduler,
         "flights": flights, "flights_per_s": flights / wall if wall > 0 else None,
         "encounters_per_s": flights / wall / cores if wall > 0 else None,
         "loop": asdict(loop),
     }
+    if equipped == "both":  # the two rows are the modes; both fly this law
+        summary.update({"law": flown_law, "mirrored": mirrored_counts(rows)})
+        for r in summary["rows"][1:]:
+            r["mirrored"] = summary["mirrored"][r["law"]]
     best = summary["rows"][1]
     summary.update({k: best[k] for k in ("nmac_equipped", "nmac_unequipped", "lowc_equipped", "lowc_unequipped",
                                          "risk_ratio_nmac", "risk_ratio_lowc", "risk_ratios", "unnecessary_alerts",
@@ -310,6 +328,10 @@ def table(summary: dict) -> str:
                      f"{r['lowc_induced']:>5}{r['lowc_dwc_equipped']:>6}   {rr('nmac'):<22}{rr('lowc_suas'):<22}"
                      f"{r['alerts']:>6}{unneeded:>14}{r['mean_max_lateral_deviation_m']:>10.0f}"
                      f"{r['mean_max_vertical_excursion_m']:>7.0f}")
+    if summary.get("equipped") == "both":
+        lines.append(f"both aircraft equipped, flying {summary['law']}; mirrored manoeuvres: "
+                     + ", ".join(f"{k} {v}" for k, v in summary["mirrored"].items())
+                     + "; lat dev and |dh|: both aircraft's")
     lines.append(f"{summary['encounters']} encounters × {len(summary['laws'])} laws in {summary['wall_s']:.1f} s on "
                  f"{summary['workers']} worker(s): {summary['encounters_per_s']:.1f} encounters/s per core")
     return "\n".join(lines)
