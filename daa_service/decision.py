@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .config import DetectionConfig, ResolutionConfig
-from .cooperative.cooperation import Advice
+from .cooperative.cooperation import Advice, Outcome
 from .cooperative.sectors import HOLD, RESOLVE
 from .detection.alerting import most_urgent_order
 from .detection import velocity_bands
@@ -168,6 +168,7 @@ class Decider:
         self._origin_alt_m = 0.0  # the altitude at take-over: given back at it
         self._cooperating = False  # the last advisory flew a cooperative role
         self.advice_used: Advice | None = None  # and which (the intent tells the peer)
+        self._flown_plan = None  # the last cooperative plan flown (its agreement starts no second take-over)
         self._kin = velocity_bands.Kinematics(resolution.max_accel_mps2, resolution.vertical_accel_mps2,
                                               resolution.response_time_s)
 
@@ -208,20 +209,23 @@ class Decider:
         return np.array([speed * d[0] / horizontal, speed * d[1] / horizontal, vd])
 
     def step(self, snap: Snapshot, a: Assessment, resume_clear: np.ndarray | None = None,
-             cooperative: Mapping[int, Advice] | None = None) -> Decision:
+             cooperative: Outcome | None = None) -> Decision:
         """``a``: the detector's assessment of the snapshot's pairs at the ownship's velocity; ``resume_clear``:
-        per pair, clear with margin at ``resume_velocity`` (given while avoiding); ``cooperative``: by track
-        index, the committed cooperative plans (cooperative/): against such a threat its role is flown instead of
-        the law, the peer taken to fly its own."""
+        per pair, clear with margin at ``resume_velocity`` (given while avoiding); ``cooperative``: the tick's
+        cooperation (cooperative/): against a peer with a committed plan its role is flown instead of the law,
+        the peer taken to fly its own; against one still negotiating, the course is held meanwhile."""
         now = snap.t_s
         own_v = snap.own_velocity_mps
         ranked = RankedThreats(snap, a)
         conflict = a.levels >= a.avoid_level
         if not self.avoiding:
             closing = not conflict.any() and self._escape_closing(snap, a)
-            if not conflict.any() and not closing:
+            # a committed cooperative plan is a promise to the peer: flown from the commit (the preventive alert)
+            agreed = self._agreed(len(snap.keys), cooperative.advice if cooperative and not conflict.any()
+                                  and not closing else None)
+            if not conflict.any() and not closing and not agreed.any():
                 return Decision(now, ranked, None, False, "clear")
-            conflict = conflict | closing
+            conflict = conflict | closing | agreed
             self._resume_velocity = own_v.copy()
             self._origin_alt_m = snap.ownship.alt_rel_m
             self._clear_since = None
@@ -233,6 +237,8 @@ class Decider:
                      f"(closest approach {top.horizontal_miss_m:.0f} m in {top.time_to_cpa_s:.1f} s)"
             if closing:
                 reason += ": no conflict-free velocity left at the corrective volume, avoiding before its alert"
+            elif agreed.any():
+                reason += ": a cooperative manoeuvre agreed with it, flown from the agreement"
         else:
             if resume_clear is None:
                 raise ValueError("avoiding: the step needs the pairs' clearance at the resume velocity")
@@ -282,10 +288,17 @@ class Decider:
         i = index[top.key]
         enc = Encounter(snap.rel_position_m[i], snap.velocity_mps[i], own_v, snap.ownship.alt_rel_m,
                         self._aim(snap, i, top.time_to_cpa_s))
-        advice = self.advice_used = cooperative.get(i) if cooperative else None
+        advice = self.advice_used = cooperative.advice.get(i) if cooperative else None
+        if advice is not None:
+            self._flown_plan = advice.plan
         arbitrate = self._bands if self._res.arbiter == "bands" else self._arbitrate
         if advice is not None:
             setpoint, note = self._cooperative(snap, i, advice, a.avoid_level, top.time_to_cpa_s)
+        elif cooperative and i in cooperative.pending and self._res.arbiter == "bands":
+            v = self._resume_velocity  # a second of negotiation: no manoeuvre the plan would undo
+            hold = Setpoint(float(v[0]), float(v[1]), 0.0, math.atan2(v[1], v[0]))
+            setpoint, note = self._bands(snap, i, hold, a.avoid_level, cooperative=True, ignore=i)
+            note = " (cooperative: negotiating, holding course)" + note
         elif self.law.name == "mdp":  # vertical only: every threat at once, on the course AUTO would fly
             setpoint, note = self._vertical_only(snap)
         else:
@@ -319,9 +332,22 @@ class Decider:
         if self._res.arbiter != "bands":
             setpoint, note = self._arbitrate(seen, i, request, avoid_level)
             return setpoint, advice.note + note
-        setpoint, note = self._bands(seen, i, request, avoid_level, cooperative=True,
-                                     ignore=i if advice.role.kind == HOLD else None)
+        # judged at the separation the pair agreed on (their positions are each one's GPS, not a track's)
+        aim, self._aim_m = self._aim_m, advice.separation_m
+        try:
+            setpoint, note = self._bands(seen, i, request, avoid_level, cooperative=True,
+                                         ignore=i if advice.role.kind == HOLD else None)
+        finally:
+            self._aim_m = aim
         return setpoint, advice.note + note
+
+    def _agreed(self, n: int, cooperative: Mapping[int, Advice] | None) -> np.ndarray:
+        """Per pair: a committed cooperative plan gives us a manoeuvre to fly, once (holding a course needs no
+        take-over before the conflict does)."""
+        out = np.zeros(n, dtype=bool)
+        for i, advice in (cooperative or {}).items():
+            out[i] = advice.role.kind != HOLD and advice.plan != self._flown_plan
+        return out
 
     def _back_to_altitude(self, snap: Snapshot) -> Setpoint | None:
         """While clear and more than ``_ALT_TOLERANCE_M`` off the take-over altitude: the resume velocity's
@@ -442,7 +468,8 @@ class Decider:
         if not cooperative and res.vertical != "off" and abs(request.vd_mps) < 1e-6:
             request = self._with_vertical(snap, i, request) or request
         cruise = float(np.hypot(*self._resume_velocity[:2]))
-        wanted = guidance.limit(request, snap.own_velocity_mps, own.alt_rel_m, res, cruise)
+        wanted = guidance.limit(request, snap.own_velocity_mps, own.alt_rel_m, res, cruise,
+                                0.0 if cooperative else None)
         want = np.array([wanted.vn_mps, wanted.ve_mps, wanted.vd_mps])
         top = max(res.max_speed_mps, cruise)
         vertical = res.vertical != "off"  # without it the bands stay level, as the laws do
@@ -455,7 +482,7 @@ class Decider:
             away = away[::-1]
         on_course = [np.array([*course, vz]) for vz, ok in away if ok] \
             if res.preference == "vertical" and not cooperative else []
-        if res.preference == "route" and not cooperative:  # along the way back to the route: slower, stopped, backing up; or vertical
+        if res.preference == "route" and not cooperative:  # along the way back: slower, stopped, backing up; vertical
             rv = self.resume_velocity[:2]
             u = rv / max(float(np.hypot(*rv)), 1e-6)
             verticals = [0.0] + [vz for vz, ok in away if ok]
@@ -487,7 +514,8 @@ class Decider:
         # Free with room to spare first: the nearest velocity that only just clears leaves the tracking error,
         # the vehicle's lag and a late manoeuvre of the intruder nothing.
         roomy = banded(_ROOM, rank=False)
-        b = roomy if roomy.free.any() else banded(1.0)
+        # a cooperative role carries its own margin (the plan's): it needs to be free, not free with room
+        b = roomy if roomy.free.any() and not cooperative else banded(1.0)
         if on_course and roomy.free.any():
             # On the mission's track, when that keeps clear with room: "vertical" the first free climb or descent
             # in the order away from the threat; "route" the free one that changes least (a m/s of climb as 4).

@@ -21,15 +21,17 @@ HORIZON_S = 0.5  # the setpoint looks this far ahead (matches the velocity loop'
 
 
 def limit(request: Setpoint, own_velocity: np.ndarray, own_alt_rel_m: float, cfg: ResolutionConfig,
-          cruise_mps: float = 0.0) -> Setpoint:
+          cruise_mps: float = 0.0, min_speed_mps: float | None = None) -> Setpoint:
     """``cruise_mps``: the speed the mission flew at take-over. The escape keeps at least that speed (slowing
-    down only waits for the threat), and a vehicle that cruised faster than ``max_speed_mps`` has shown it can."""
+    down only waits for the threat), and a vehicle that cruised faster than ``max_speed_mps`` has shown it can.
+    ``min_speed_mps``: another floor (a cooperative speed manoeuvre slows down on purpose)."""
     v_now = np.asarray(own_velocity, dtype=float)
     speed_now = float(np.hypot(v_now[0], v_now[1]))
     req_h = np.array([request.vn_mps, request.ve_mps])
     speed = float(np.hypot(*req_h))
     top = max(cfg.max_speed_mps, cruise_mps)
-    speed = min(max(speed, cfg.avoid_speed_mps, cruise_mps), top)
+    floor = max(cfg.avoid_speed_mps, cruise_mps) if min_speed_mps is None else min_speed_mps
+    speed = min(max(speed, floor), top)
     want = heading_of(req_h) if np.hypot(*req_h) > 1e-6 else heading_of(v_now)
     if speed_now > 1.0:
         have = heading_of(v_now)

@@ -95,9 +95,10 @@ class Detect:
     detector: Detector
     snapshot: Snapshot
     resume_velocity: np.ndarray | None
+    traffic_on_resume: np.ndarray | None = None  # (N, 3): the traffic's velocities then, where not its own now
 
     def run(self) -> tuple[Assessment, np.ndarray | None]:
-        return detect(self.detector, self.snapshot, self.resume_velocity)
+        return detect(self.detector, self.snapshot, self.resume_velocity, self.traffic_on_resume)
 
 
 Work = TrackStep | Predict | Screen | Detect
@@ -113,14 +114,15 @@ def route_offset(ownship: OwnshipState, target: RouteTarget | None) -> np.ndarra
     return np.array([float(n), float(e), float(d)])
 
 
-def detect(detector: Detector, snap: Snapshot, resume_velocity: np.ndarray | None) -> tuple[Assessment,
-                                                                                           np.ndarray | None]:
+def detect(detector: Detector, snap: Snapshot, resume_velocity: np.ndarray | None,
+           traffic_on_resume: np.ndarray | None = None) -> tuple[Assessment, np.ndarray | None]:
     """``Detect`` for one vehicle."""
     a = assess(detector, snap.t_s, snap.keys, snap.rel_position_m, snap.velocity_mps - snap.own_velocity_mps,
                snap.position_cov, snap.velocity_cov)
     if resume_velocity is None:
         return a, None
-    return a, detector.geometry(snap.rel_position_m, snap.velocity_mps - resume_velocity, snap.position_cov,
+    traffic = snap.velocity_mps if traffic_on_resume is None else traffic_on_resume
+    return a, detector.geometry(snap.rel_position_m, traffic - resume_velocity, snap.position_cov,
                                 snap.velocity_cov).clear
 
 
@@ -178,10 +180,11 @@ class Pipeline:
             if self.decider.avoiding or asked or len(view.keys) and (yield Screen(self.detector, snap)):
                 self.decider.route(self._resume_offset(ownship, autopilot))
                 resume = self.decider.resume_velocity
-                assessment, resume_clear = yield Detect(self.detector, snap, resume)
+                later = self._peers_on_resume(snap, heard) if resume is not None and heard else None
+                assessment, resume_clear = yield Detect(self.detector, snap, resume, later)
                 self._picture = (snap, assessment, resume_clear, ownship)
-                advice = self._cooperate(snap, assessment, heard).advice if heard else None
-                decision = self.decider.step(snap, assessment, resume_clear, advice)
+                coop = self._cooperate(snap, assessment, heard) if heard else None
+                decision = self.decider.step(snap, assessment, resume_clear, coop)
             else:  # nothing within reach: not assessed (its alert filters wait), and the answer is "clear"
                 decision = Decision(t_s, [], None, False, "clear")
                 if self.commander.idle:  # and a clear tick would change nothing of the commander's
@@ -189,12 +192,25 @@ class Pipeline:
                     return self.last
         return self._command(t_s, ownship, autopilot, decision, view)
 
+    def _peers_on_resume(self, snap: Snapshot, heard: dict[int, Heard]) -> np.ndarray | None:
+        """The traffic's velocities once we hand back: an equipped peer that is avoiding too resumes its own
+        route then (its intent says at what velocity); None when no peer is."""
+        out = None
+        timeout = self.cfg.cooperative.intent_timeout_s
+        for i, icao in enumerate(snap.icaos):
+            h = heard.get(icao) if icao else None
+            if h is not None and h.intent.resume is not None and snap.t_s - h.received_s <= timeout:
+                out = snap.velocity_mps.copy() if out is None else out
+                out[i] = h.intent.resume
+        return out
+
     def _cooperate(self, snap: Snapshot, a: Assessment, heard: dict[int, Heard]):
         d = self.decider
         return self.cooperation.step(
             snap.t_s, snap.ownship, snap.icaos, snap.rel_position_m, a.levels, a.time_to_volume_s, a.avoid_level,
             d.avoiding, heard, d.separation_m(snap.own_velocity_mps), d.top_speed_mps(snap),
-            self.detector.lookahead_s, lambda i, v: d.free_of_others(snap, i, v), d.can_resolve)
+            self.detector.lookahead_s, lambda i, v: d.free_of_others(snap, i, v), d.can_resolve,
+            (self.cfg.resolution.response_time_s, self.cfg.resolution.max_accel_mps2))
 
     def _intent(self, t_s: float, ownship: OwnshipState | None, decision: Decision | None) -> Intent | None:
         """What we tell equipped peers this tick: where we are and go, and our side of each negotiation."""
@@ -210,6 +226,8 @@ class Pipeline:
                       0.5 * self.decider.separation_m(own_v), self.cfg.cooperative.min_speed_mps,
                       max(self.cfg.resolution.max_speed_mps, float(np.hypot(own_v[0], own_v[1]))),
                       None if sp is None else (sp.vn_mps, sp.ve_mps, sp.vd_mps),
+                      None if not avoiding or self.decider.resume_velocity is None
+                      else tuple(float(x) for x in self.decider.resume_velocity),
                       "" if not avoiding else used.role.kind if used is not None else "noncooperative",
                       self.cooperation.last.offers)
 

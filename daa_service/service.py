@@ -26,6 +26,8 @@ from .commander import Commander, ModeAck, ReportCollision, SendPositionTarget, 
 from . import config as config_mod
 from . import control_record
 from .config import Config
+from .cooperative.cooperation import Heard
+from .cooperative.intent import to_wire as intent_wire
 from .decision import Decider, Decision
 from .link import outbound
 from .link import signing
@@ -76,6 +78,7 @@ class Service:
         self.ingest = Ingest(cfg.mavlink, cfg.ingest)
         self.pipeline = Pipeline(cfg)
         self.status_errors = 0
+        self._heard: dict[int, Heard] = {}  # equipped peers' intents (cooperative/)
         self._live_bands = None  # the dashboard's direction bands (alerters only), their .conf read at start-up
         if cfg.status.enabled and cfg.status.bands_hz > 0 and cfg.detection.alerter != "cylinder":
             from .detection.live_bands import LiveBands
@@ -223,9 +226,22 @@ class Service:
         ack = next((ModeAck(a.t_s, a.result == dialect.MAV_RESULT_ACCEPTED) for a in reversed(ing.acks)
                     if a.command == dialect.MAV_CMD_DO_SET_MODE), None)
         tick = self.pipeline.step(now, ing.drain_reports(), ing.ownship, Autopilot(ing.status, ack, ing.guided_target,
-                                                                                    ing.route_target, ing.local))
+                                                                                    ing.route_target, ing.local),
+                                  self._peers(now))
+        if tick.intent is not None and self.bus is not None:
+            self.bus.offer_intent(intent_wire(tick.intent))
         self._keep_record()
         return tick
+
+    def _peers(self, now: float) -> dict[int, Heard]:
+        """Equipped peers' latest intents from the bus, stamped when taken (the service's clock)."""
+        if self.bus is None:
+            return {}
+        for icao, intent in self.bus.intents().items():
+            self._heard[icao] = Heard(intent, now)
+        forget = 10.0 * self.cfg.cooperative.intent_timeout_s
+        self._heard = {k: h for k, h in self._heard.items() if now - h.received_s <= forget}
+        return self._heard
 
     def _inherit(self, now: float, status) -> None:
         """A record from a run of ours that ended while it held the vehicle: take it up if still in GUIDED."""

@@ -136,3 +136,38 @@ def test_page_shows_a_live_track_and_alert_in_headless_chromium(tmp_path):
                     loop.call_soon_threadsafe(task.cancel)
         service_thread.join(20)
         dash_thread.join(20)
+
+
+def test_each_pairs_negotiation_state_and_roles_show_in_the_terminal_and_on_the_page(tmp_path):
+    st = DashboardState()
+    intent = json.loads((ROOT / "tests" / "golden" / "intent_v1.json").read_text())
+    st.apply("daa/uav1/alive", None, True)
+    st.apply("daa/uav1/intent", intent)
+    line = "cooperative with C00001: commit · sector A, C00000 computes: C00000 offset left 640 m, C00001 hold"
+    assert line in st.terminal_view() and "flying: offset" in st.terminal_view()
+
+    from daa_service.status.dashboard import _http
+
+    async def serve():
+        server = await asyncio.start_server(lambda r, w: _http(st, r, w), "127.0.0.1", 0)
+        box["port"] = server.sockets[0].getsockname()[1]
+        async with server:
+            await asyncio.sleep(60)
+
+    box: dict = {}
+    thread, loop_box = in_thread(serve)
+    try:
+        for _ in range(200):
+            if "port" in box:
+                break
+            time.sleep(0.05)
+        dom = chromium("--dump-dom", "--timeout=4000", f"http://127.0.0.1:{box['port']}/",
+                       tmp=tmp_path / "profile").stdout
+        assert f'<div class="negotiation">{line}</div>' in dom
+        assert '<div class="negotiation">flying: offset</div>' in dom
+    finally:
+        loop = loop_box.get("loop")
+        if loop is not None:
+            for task in asyncio.all_tasks(loop):
+                loop.call_soon_threadsafe(task.cancel)
+        thread.join(10)

@@ -23,9 +23,13 @@ from .. import geo
 from ..config import CooperativeConfig
 from ..model import OwnshipState
 from .intent import Intent
-from .negotiation import COMMITTED, FALLBACK, IDLE, Negotiator, Offer
+from .negotiation import ANSWERED, COMMITTED, FALLBACK, IDLE, PROPOSED, Negotiator, Offer
 from .sectors import (HOLD, OFFSET, RESOLVE, Party, Plan, Role, collision_angle_deg, horizon_for, plan, required_m,
                       resolve_plan, sector, separation_flown)
+
+
+_ENGAGE_BELOW = 0  # negotiate from this many levels below the avoid level
+_PLAN_MARGIN = 1.1  # a plan keeps this much more than the separation: the tracks the bands judge it on are noisy
 
 
 @dataclass(frozen=True, slots=True)
@@ -46,6 +50,7 @@ class Advice:
     role: Role
     plan: Plan
     note: str
+    separation_m: float  # what the plan keeps (the sum of both protection radii)
 
 
 @dataclass(frozen=True, slots=True)
@@ -54,6 +59,7 @@ class Outcome:
     offers: tuple[Offer, ...]
     states: dict[int, str]  # by peer ICAO: the negotiation's state
     fallback: frozenset[int]  # peers' track indices resolved non-cooperatively
+    pending: frozenset[int] = frozenset()  # track indices still negotiating, with time to (hold course meanwhile)
 
 
 class Cooperation:
@@ -77,17 +83,18 @@ class Cooperation:
     def step(self, now: float, ownship: OwnshipState, icaos: tuple[int | None, ...], rel_position_m: np.ndarray,
              levels: np.ndarray, time_to_volume_s: np.ndarray, avoid_level: int, avoiding: bool,
              heard: Mapping[int, Heard], separation_m: float, max_speed_mps: float,
-             lookahead_s: float, others_free, can_resolve) -> Outcome:
+             lookahead_s: float, others_free, can_resolve, kinematics: tuple[float, float] = (0.57, 2.4)) -> Outcome:
         """``separation_m``: our protection radius × 2 (the peer's is in its intent); ``others_free(i, v)``: is
         velocity ``v`` (3,) free of every intruder but track ``i`` (the bands); ``can_resolve(rel, v_other, v0,
         top)``: has an aircraft at velocity ``v0`` (top speed ``top``) a conflict-free velocity against one at
-        ``rel`` (relative position) flying ``v_other`` (the bands)."""
+        ``rel`` (relative position) flying ``v_other`` (the bands); ``kinematics``: (response s, acceleration
+        m/s²) of the vehicles, for the plans' lag."""
         if not self.enabled:
             return self.last
         anchor = geo.Anchor(ownship.lat_deg, ownship.lon_deg, ownship.alt_msl_m)
         own_v = np.array([ownship.vn_mps, ownship.ve_mps, ownship.vd_mps])
-        advice, states, fallback = {}, {}, set()
-        engage_level = max(1, avoid_level - 1)
+        advice, states, fallback, pending = {}, {}, set(), set()
+        engage_level = max(1, avoid_level - _ENGAGE_BELOW)
         peers = {}
         for i, icao in enumerate(icaos):
             h = heard.get(icao) if icao else None
@@ -107,8 +114,9 @@ class Cooperation:
             if neg is None:
                 neg = self.negotiators[it.icao] = Negotiator(self.own_icao, it.icao, self.cfg.answer_timeout_s)
             engaged = int(levels[i]) >= engage_level or avoiding and neg.state != IDLE
-            me = Party(self.own_icao, np.zeros(2), own_v[:2], self.cfg.min_speed_mps, max_speed_mps)
-            them = Party(it.icao, claimed[:2], np.array([it.vn_mps, it.ve_mps]), it.min_speed_mps, it.max_speed_mps)
+            me = Party(self.own_icao, np.zeros(2), own_v[:2], self.cfg.min_speed_mps, max_speed_mps, *kinematics)
+            them = Party(it.icao, claimed[:2], np.array([it.vn_mps, it.ve_mps]), it.min_speed_mps, it.max_speed_mps,
+                         *kinematics)  # the peer's lag taken as ours
             need = 0.5 * separation_m + it.protection_radius_m  # seed 002: the sum of both protection radii
 
             def resolvable(x: Party, y: Party) -> bool:
@@ -136,7 +144,7 @@ class Cooperation:
                 return None
 
             def make_plan(me=me, them=them, need=need, acceptable=acceptable, resolvable=resolvable) -> Plan | str:
-                p = plan(me, them, need, lookahead_s)
+                p = plan(me, them, _PLAN_MARGIN * need, lookahead_s)
                 if isinstance(p, Plan) and acceptable(p) is None:
                     return p
                 s = sector(collision_angle_deg(me.course_rad, them.course_rad))
@@ -156,17 +164,20 @@ class Cooperation:
             states[it.icao] = neg.state
             if neg.state == FALLBACK:
                 fallback.add(i)
+            elif neg.state in (PROPOSED, ANSWERED) and time_to_volume_s[i] > self.cfg.last_resort_s:
+                pending.add(i)
             if neg.state == COMMITTED:
-                advice[i] = self._advice(i, neg.plan, ownship, anchor, it)
+                advice[i] = self._advice(i, neg.plan, ownship, anchor, it, need)
             else:
                 self._refs.pop(it.icao, None)
         for icao in [k for k, neg in self.negotiators.items() if neg.state == IDLE and k not in states]:
             del self.negotiators[icao]  # gone from the picture
         offers = tuple(neg.offer for neg in self.negotiators.values() if neg.offer is not None)
-        self.last = Outcome(advice, offers, states, frozenset(fallback))
+        self.last = Outcome(advice, offers, states, frozenset(fallback), frozenset(pending))
         return self.last
 
-    def _advice(self, i: int, p: Plan, ownship: OwnshipState, anchor: geo.Anchor, it: Intent) -> Advice:
+    def _advice(self, i: int, p: Plan, ownship: OwnshipState, anchor: geo.Anchor, it: Intent,
+                separation_m: float) -> Advice:
         mine, theirs = p.role(self.own_icao), p.role(it.icao)
         cross = 0.0
         if mine.kind == OFFSET:
@@ -188,4 +199,4 @@ class Cooperation:
                 RESOLVE: "resolve, the peer holds"}.get(
             mine.kind, f"{mine.speed_mps:.1f} m/s")
         note = f" (cooperative, sector {p.sector}: {what})"
-        return Advice(i, np.array([v[0], v[1], 0.0]), peer_v, mine, p, note)
+        return Advice(i, np.array([v[0], v[1], 0.0]), peer_v, mine, p, note, separation_m)

@@ -33,6 +33,7 @@ class Intent:
     min_speed_mps: float  # the sender's speed limits for a speed manoeuvre
     max_speed_mps: float
     commanded: tuple[float, float, float] | None = None  # the velocity it flies while avoiding (NED m/s)
+    resume: tuple[float, float, float] | None = None  # and the one it will fly once it hands back
     manoeuvre: str = ""  # the role it flies ("" none; or "noncooperative")
     offers: tuple[Offer, ...] = ()  # its side of each negotiation
 
@@ -51,6 +52,7 @@ def to_wire(i: Intent) -> dict:
         "protection_radius_m": round(i.protection_radius_m, 1),
         "speed_limits_mps": [round(i.min_speed_mps, 2), round(i.max_speed_mps, 2)],
         "commanded_mps": None if i.commanded is None else [round(x, 3) for x in i.commanded],
+        "resume_mps": None if i.resume is None else [round(x, 3) for x in i.resume],
         "manoeuvre": i.manoeuvre,
         "offers": [{"to": o.to, "proposer": o.proposer, "number": o.number, "phase": o.phase,
                     "plan": None if o.plan is None else _plan_to_wire(o.plan), "reason": o.reason}
@@ -111,6 +113,7 @@ def from_wire(d: object) -> Intent:
     vel = _floats(d, "velocity_mps", 3, "")
     limits = _floats(d, "speed_limits_mps", 2, "")
     commanded = None if d.get("commanded_mps") is None else _floats(d, "commanded_mps", 3, "")
+    resume = None if d.get("resume_mps") is None else _floats(d, "resume_mps", 3, "")
     offers = d.get("offers", [])
     if not isinstance(offers, list):
         raise IntentError(f"key 'offers': got {offers!r}, expected a list")
@@ -132,4 +135,4 @@ def from_wire(d: object) -> Intent:
                   _get(d, "lon_deg", float, "", low=-180.0, high=180.0),
                   _get(d, "alt_msl_m", float, "", low=-500.0, high=20000.0), *vel,
                   _get(d, "protection_radius_m", float, "", low=0.0, high=20000.0), limits[0], limits[1],
-                  commanded, manoeuvre if isinstance(manoeuvre, str) else "", tuple(parsed))
+                  commanded, resume, manoeuvre if isinstance(manoeuvre, str) else "", tuple(parsed))

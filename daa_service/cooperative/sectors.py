@@ -112,6 +112,13 @@ class Party:
     vel_mps: np.ndarray  # (2,)
     min_speed_mps: float
     max_speed_mps: float
+    response_s: float = 0.57  # the vehicle's lag: dead time and velocity time constant (resolution config)
+    accel_mps2: float = 2.4
+
+    def lag_s(self, velocity: np.ndarray) -> np.ndarray:
+        """When a change to ``velocity`` (…, 2) takes effect, as one step: the response time and half the ramp."""
+        dv = np.linalg.norm(np.asarray(velocity) - self.vel_mps, axis=-1)
+        return self.response_s + 0.5 * dv / self.accel_mps2
 
     @property
     def course_rad(self) -> float:
@@ -120,13 +127,6 @@ class Party:
     @property
     def speed_mps(self) -> float:
         return float(np.hypot(*self.vel_mps))
-
-
-def _miss(rel: np.ndarray, w: np.ndarray, horizon_s: float) -> np.ndarray:
-    """Horizontal closest approach within [0, horizon] of positions ``rel`` (…, 2) moving at ``w`` (…, 2)."""
-    ww = np.maximum(np.einsum("...i,...i->...", w, w), 1e-12)
-    t = np.clip(-np.einsum("...i,...i->...", rel, w) / ww, 0.0, horizon_s)
-    return np.linalg.norm(rel + w * t[..., None], axis=-1)
 
 
 def plan(a: Party, b: Party, separation_m: float, lookahead_s: float) -> Plan | str:
@@ -162,16 +162,22 @@ def resolve_plan(a: Party, b: Party, sector_name: str, can_resolve) -> Plan | st
 
 
 def _path(role: Role, party: Party, intercept_rad: float, t: np.ndarray) -> np.ndarray:
-    """Where ``party`` is at times ``t`` flying ``role`` from now (north, east): an offset along the intercept
-    angle until it is reached, then parallel to the course."""
+    """Where ``party`` is at times ``t`` flying ``role`` from now (north, east): its present velocity until the
+    change takes effect (``Party.lag_s``), then the role — an offset along the intercept angle until it is
+    reached, then parallel to the course."""
     u = np.array([math.cos(role.course_rad), math.sin(role.course_rad)])
     if role.kind != OFFSET or role.offset_m == 0.0:
-        return party.pos_m + t[:, None] * (u * role.speed_mps)
+        v = u * role.speed_mps
+        lag = float(party.lag_s(v))
+        return party.pos_m + np.minimum(t, lag)[:, None] * party.vel_mps + np.maximum(t - lag, 0.0)[:, None] * v
     n = np.array([-u[1], u[0]]) * math.copysign(1.0, role.offset_m)  # toward the offset
     lateral_speed = role.speed_mps * math.sin(intercept_rad)
+    lag = float(party.lag_s(role.speed_mps * (math.cos(intercept_rad) * u + math.sin(intercept_rad) * n)))
     t_off = abs(role.offset_m) / max(lateral_speed, 1e-9)
-    along = role.speed_mps * (math.cos(intercept_rad) * np.minimum(t, t_off) + np.maximum(t - t_off, 0.0))
-    return party.pos_m + along[:, None] * u + (np.minimum(t, t_off) * lateral_speed)[:, None] * n
+    tm = np.maximum(t - lag, 0.0)
+    along = role.speed_mps * (math.cos(intercept_rad) * np.minimum(tm, t_off) + np.maximum(tm - t_off, 0.0))
+    start = party.pos_m + np.minimum(t, lag)[:, None] * party.vel_mps
+    return start + along[:, None] * u + (np.minimum(tm, t_off) * lateral_speed)[:, None] * n
 
 
 def separation_flown(p: Plan, a: Party, b: Party, horizon_s: float) -> float:
@@ -223,14 +229,21 @@ def _speed_plan(s: str, computing: int, fast: Party, slow: Party, separation_m: 
     top = max(fast.max_speed_mps - fast.speed_mps, 0.0)
     bottom = max(slow.speed_mps - slow.min_speed_mps, 0.0)
     steps = np.arange(0.0, max(top, bottom) + _SPEED_STEP_MPS, _SPEED_STEP_MPS)
-    v_fast = np.minimum(fast.speed_mps + steps, fast.max_speed_mps)[:, None] * (fast.vel_mps / fast.speed_mps)
-    v_slow = np.maximum(slow.speed_mps - steps, slow.min_speed_mps)[:, None] * (slow.vel_mps / slow.speed_mps)
-    miss = _miss(np.broadcast_to(slow.pos_m - fast.pos_m, v_fast.shape), v_slow - v_fast,
-                 max(lookahead_s, _HORIZON_S))
-    ok = np.flatnonzero(miss >= required_m(separation_m, fast, slow))
+    s_fast = np.minimum(fast.speed_mps + steps, fast.max_speed_mps)
+    s_slow = np.maximum(slow.speed_mps - steps, slow.min_speed_mps)
+    t = np.arange(0.0, _HORIZON_S + 0.5, 0.5)
+
+    def flown(party: Party, speeds: np.ndarray) -> np.ndarray:  # (steps, T, 2), as _path flies a speed role
+        v = speeds[:, None] * (party.vel_mps / party.speed_mps)
+        lag = party.lag_s(v)[:, None, None]
+        tt = t[None, :, None]
+        return party.pos_m + np.minimum(tt, lag) * party.vel_mps + np.maximum(tt - lag, 0.0) * v[:, None, :]
+
+    gap = np.linalg.norm(flown(slow, s_slow) - flown(fast, s_fast), axis=-1).min(axis=1)
+    ok = np.flatnonzero(gap >= required_m(separation_m, fast, slow))
     if not len(ok):
         return f"sector {s}: no speed change within the limits gives {separation_m:.0f} m"
     k = int(ok[0])
-    roles = ((fast.icao, Role(SPEED, fast.course_rad, float(np.hypot(*v_fast[k])))),
-             (slow.icao, Role(SPEED, slow.course_rad, float(np.hypot(*v_slow[k])))))
+    roles = ((fast.icao, Role(SPEED, fast.course_rad, float(s_fast[k]))),
+             (slow.icao, Role(SPEED, slow.course_rad, float(s_slow[k]))))
     return Plan(s, computing, roles)

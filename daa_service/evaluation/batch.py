@@ -99,8 +99,10 @@ def _detect(works: list[Detect]) -> list:
     spans = [slice(a, b) for a, b in zip(bounds[:-1], bounds[1:])]
     own_v = np.array([(s.ownship.vn_mps, s.ownship.ve_mps, s.ownship.vd_mps) for s in snaps[:len(works)]]
                      + [w.resume_velocity for w in resuming])
+    traffic = [s.velocity_mps for s in snaps[:len(works)]] + [
+        w.snapshot.velocity_mps if w.traffic_on_resume is None else w.traffic_on_resume for w in resuming]
     rel_p, vel, pos_cov, vel_cov = (np.concatenate(x) for x in zip(*[
-        (s.rel_position_m, s.velocity_mps, s.position_cov, s.velocity_cov) for s in snaps]))
+        (s.rel_position_m, v, s.position_cov, s.velocity_cov) for s, v in zip(snaps, traffic)]))
     rel_v = vel - np.repeat(own_v, counts, axis=0)
     geometry = works[0].detector.geometry(rel_p, rel_v, pos_cov, vel_cov)  # pure, and every detector is alike
     levels = _filtered(works, geometry.levels, spans)

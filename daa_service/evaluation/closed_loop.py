@@ -109,8 +109,10 @@ class LiveAdsb:
     def __init__(self, partner: int, icao: int, t0_s: float, t1_s: float, spec: SensorSpec,
                  rng: np.random.Generator) -> None:
         times = np.arange(t0_s + rng.uniform(0, 1.0 / spec.rate_hz), t1_s, 1.0 / spec.rate_hz)
-        zero = (lambda t: (np.zeros((len(t), 3)), np.zeros((len(t), 3))))
-        self.arrival, self.t, self.dpos, self.dvel = observe(times, zero, spec, rng)  # noise only
+        def zero(t):  # the noise alone: the truth is read as the peer flies
+            return np.zeros((len(t), 3)), np.zeros((len(t), 3))
+
+        self.arrival, self.t, self.dpos, self.dvel = observe(times, zero, spec, rng)
         self.partner, self.icao, self._next = partner, icao, 0
 
     def sample(self, now: float, pos: np.ndarray, vel: np.ndarray, origin: geo.Anchor,

@@ -121,3 +121,71 @@ async def fly(scenario: Scenario, cfg: Config | None, time_scale: float = 1.0, d
         events=list(service.commander.events) if service else [], health=service.health() if service else None,
         commands_seen=vehicle.commands_seen, final_mode=vehicle.autopilot_mode, wp_index=vehicle.wp_index,
         collisions=vehicle.collisions_received)
+
+
+@dataclass(frozen=True, slots=True)
+class FleetMember:
+    """One drone of a fleet flown on one machine: its scenario (mission, no need for scripted intruders), its
+    service's configuration (None: unequipped) and its ADS-B address, which the others hear it by."""
+
+    scenario: Scenario
+    cfg: Config | None
+    icao: int
+
+
+async def fly_fleet(members: list[FleetMember], time_scale: float, duration_s: float, settle_s: float = 10.0,
+                    hook: Callable[[list[FakeVehicle], list[Service | None], Clock], Awaitable[None]] | None = None,
+                    ) -> list[EncounterResult]:
+    """Every member's fake vehicle and service over loopback, each vehicle hearing the others as ADS-B
+    traffic (their true state at 1 Hz; in each result's trace after its scripted intruders). The services
+    find each other on the status bus their configurations give (listen and connect endpoints). Ends after
+    ``duration_s`` (scenario time), or earlier once every service that took over has handed back and
+    ``settle_s`` has passed since the last hand-back."""
+    clock = Clock(time_scale)
+    vehicles = [FakeVehicle(m.scenario, "tcpin:127.0.0.1:0", clock,
+                            autopilot=m.cfg.links.autopilot_kind if m.cfg is not None else "ardupilot")
+                for m in members]
+    for v, m in zip(vehicles, members):
+        for other, o in zip(vehicles, members):
+            if other is not v:
+                v.add_peer(other, o.icao)
+    services: list[Service | None] = []
+    async with asyncio.TaskGroup() as tg:
+        vtasks = [tg.create_task(v.run(), name=f"fake-vehicle-{k}") for k, v in enumerate(vehicles)]
+        for v in vehicles:
+            await v.endpoint.ready.wait()
+        stasks = []
+        for k, (v, m) in enumerate(zip(vehicles, members)):
+            if m.cfg is None:
+                services.append(None)
+                continue
+            s = Service(loopback_config(m.cfg, v.endpoint.bound_port, time_scale), clock)
+            services.append(s)
+            stasks.append(tg.create_task(s.run(), name=f"service-{k}"))
+        htask = tg.create_task(hook(vehicles, services, clock), name="hook") if hook else None
+        t0 = clock.now()
+        while (t := clock.now() - t0) < duration_s:
+            backs = []
+            for s in (x for x in services if x is not None):
+                c = s.commander
+                took = any(e.kind == "takeover" for e in c.events)
+                back = next((e.t_s - t0 for e in reversed(c.events) if e.kind.startswith("handback")), None)
+                backs.append(None if c.in_control or took and back is None else (back or 0.0))
+            if backs and all(b is not None for b in backs) and any(b for b in backs) \
+                    and t - max(backs) >= settle_s:
+                break
+            await clock.sleep(1.0)
+        ends = [len(v.trace) for v in vehicles]
+        for s in (x for x in services if x is not None):
+            s.stop()
+        for task in stasks:
+            await task
+        if htask is not None and not htask.done():
+            htask.cancel()
+        for task in vtasks:
+            task.cancel()
+    return [EncounterResult(scenario=m.scenario.name, equipped=s is not None, trace=v.trace[:end],
+                            events=list(s.commander.events) if s else [], health=s.health() if s else None,
+                            commands_seen=v.commands_seen, final_mode=v.autopilot_mode, wp_index=v.wp_index,
+                            collisions=v.collisions_received)
+            for v, s, m, end in zip(vehicles, services, members, ends)]

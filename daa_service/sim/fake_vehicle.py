@@ -118,6 +118,21 @@ class FakeVehicle:
         self._recorder = tlog.Writer(record) if record else None
         self._wall0 = time.time()
         self._drop_ownship_until = -math.inf
+        self.peers: list[tuple[FakeVehicle, int]] = []  # other fake vehicles this one's ADS-B receiver hears
+        self._next_peer_report: dict[int, float] = {}
+
+    def add_peer(self, other: FakeVehicle, icao: int) -> None:
+        """Hear ``other`` (another fake vehicle, flown in the same loop) as ADS-B traffic ``icao`` at 1 Hz; its
+        position is in this vehicle's trace after the scripted intruders'."""
+        self.peers.append((other, icao))
+
+    def peer_positions(self) -> list[np.ndarray]:
+        """The peers' positions in this vehicle's local frame (NED from its home)."""
+        out = []
+        for other, _ in self.peers:
+            lat, lon, alt = geo.from_ned(other.home, *other.loop.state.pos)
+            out.append(np.array([float(x) for x in geo.to_ned(self.home, lat, lon, alt)]))
+        return out
 
     # The flight state, as tests and the encounter runner read it.
     mode = property(lambda self: self.copter.mode)  # the flight model's (ArduCopter's) name
@@ -327,7 +342,7 @@ class FakeVehicle:
             self._announce_mode()  # a mode the vehicle changed itself (GUIDED take-off done, mission end…)
             if self.trace == [] or t - self.trace[-1].t_s >= 0.1 - 1e-9:
                 self.trace.append(TraceRow(t, self.loop.state.pos.copy(), self.loop.state.vel.copy(), self.mode,
-                                           self.traffic.positions()))
+                                           self.traffic.positions() + self.peer_positions()))
             await ticker.wait()
 
     def _integrate(self, t: float, dt: float) -> None:
@@ -463,6 +478,17 @@ class FakeVehicle:
                 int(r.alt_msl_m * 1000), int(r.heading_deg * 100) % 36000, int(r.ground_speed_mps * 100),
                 int(r.climb_mps * 100), spec.callsign.encode()[:8], spec.emitter_type, int(round(spec.latency_s)),
                 flags, 1200))
+        for other, icao in self.peers:  # other drones: their true state, once a second
+            if t < self._next_peer_report.get(icao, -math.inf):
+                continue
+            self._next_peer_report[icao] = t + 1.0
+            st = other.loop.state
+            lat, lon, alt = geo.from_ned(other.home, *st.pos)
+            heading = math.degrees(math.atan2(st.vel[1], st.vel[0])) % 360.0
+            self._send(self.codec.mav.adsb_vehicle_encode(
+                icao, int(float(lat) * 1e7), int(float(lon) * 1e7), D.ADSB_ALTITUDE_TYPE_GEOMETRIC,
+                int(float(alt) * 1000), int(heading * 100) % 36000, int(float(np.hypot(st.vel[0], st.vel[1])) * 100),
+                int(-st.vel[2] * 100), f"UAV{icao & 0xFFFF:04X}".encode(), D.ADSB_EMITTER_TYPE_UAV, 0, flags, 1200))
 
     # -- lifecycle ------------------------------------------------------------------------------------------
     async def run(self) -> None:

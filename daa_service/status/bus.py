@@ -2,7 +2,8 @@
 
 The service hands payloads to :meth:`StatusBus.offer` (never blocks: a bounded queue drops the oldest and counts
 it); a worker thread owns the Zenoh session and does the puts. Zenoh's own callbacks (the config queryable) run
-on Zenoh's threads and only read an immutable snapshot.
+on Zenoh's threads and only read an immutable snapshot. Peers' intents (``daa/*/intent``, cooperative/) are
+checked in Zenoh's callback and kept, the newest per peer, for the service to take (:meth:`StatusBus.intents`).
 """
 
 from __future__ import annotations
@@ -15,9 +16,11 @@ from collections import deque
 from dataclasses import dataclass
 
 from ..config import ConfigError, StatusConfig
+from ..cooperative.intent import Intent, IntentError, from_wire
 from . import payloads
 
 log = logging.getLogger(__name__)
+_RESTART_SEQ = 50
 
 
 @dataclass(frozen=True, slots=True)
@@ -87,6 +90,11 @@ class StatusBus:
         self.error: str | None = None
         self._thread: threading.Thread | None = None
         self._ready = threading.Event()
+        self._heard: dict[int, Intent] = {}  # peers' newest intents not yet taken, by ICAO
+        self._seq: dict[str, int] = {}  # the newest sequence number seen from each vehicle
+        self._lock = threading.Lock()
+        self.intents_received = 0
+        self.intents_rejected: dict[str, int] = {}  # by reason
 
     # -- called from the event loop ---------------------------------------------------------------------------
     def start(self) -> None:
@@ -102,6 +110,42 @@ class StatusBus:
                 self.drops += 1
             self._queue.append((topic, text))
             self._wake.notify()
+
+    def offer_intent(self, wire: dict) -> None:
+        """Our intent (``cooperative.intent.to_wire``) for ``daa/<vehicle>/intent``."""
+        self.offer("intent", wire)
+
+    def intents(self) -> dict[int, Intent]:
+        """The peers' intents received since the last call, the newest of each (by ICAO address)."""
+        with self._lock:
+            out, self._heard = self._heard, {}
+        return out
+
+    def _reject(self, reason: str) -> None:
+        with self._lock:
+            self.intents_rejected[reason] = self.intents_rejected.get(reason, 0) + 1
+
+    def _on_intent(self, sample) -> None:
+        """Zenoh's thread: check a peer's intent and keep it if it is newer than what we had."""
+        try:
+            intent = from_wire(json.loads(sample.payload.to_string()))
+        except (ValueError, UnicodeDecodeError) as exc:  # IntentError and json's errors are ValueErrors
+            self._reject(str(exc) if isinstance(exc, IntentError) else "not JSON")
+            return
+        if intent.vehicle_id == self.vehicle_id:
+            return  # our own
+        if str(sample.key_expr) != payloads.key(intent.vehicle_id, "intent"):
+            self._reject("vehicle_id does not match the key")
+            return
+        with self._lock:
+            last = self._seq.get(intent.vehicle_id, -1)
+            if last - _RESTART_SEQ < intent.seq <= last:  # far below: the peer restarted, counting from 1
+                self.intents_rejected["older than one already heard"] = \
+                    self.intents_rejected.get("older than one already heard", 0) + 1
+                return
+            self._seq[intent.vehicle_id] = intent.seq
+            self._heard[intent.icao] = intent
+            self.intents_received += 1
 
     def stop(self) -> None:
         with self._wake:
@@ -122,7 +166,8 @@ class StatusBus:
             return
         vid = self.vehicle_id
         try:
-            pubs = {t: session.declare_publisher(payloads.key(vid, t)) for t in payloads.TOPICS}
+            pubs = {t: session.declare_publisher(payloads.key(vid, t)) for t in (*payloads.TOPICS, "intent")}
+            peers = session.declare_subscriber(payloads.key("*", "intent"), self._on_intent)
             token = session.liveliness().declare_token(payloads.alive_key(vid))
             queryable = session.declare_queryable(
                 payloads.config_key(vid), lambda q: q.reply(payloads.config_key(vid), self._config_json))
@@ -138,6 +183,7 @@ class StatusBus:
                 pubs[topic].put(text)
                 self.published += 1
             queryable.undeclare()
+            peers.undeclare()
             token.undeclare()
             for p in pubs.values():
                 p.undeclare()
@@ -146,4 +192,7 @@ class StatusBus:
             session.close()
 
     def summary(self) -> dict:
-        return {"published": self.published, "drops": self.drops, "error": self.error}
+        with self._lock:
+            rejected = dict(self.intents_rejected)
+        return {"published": self.published, "drops": self.drops, "error": self.error,
+                "intents_received": self.intents_received, "intents_rejected": rejected}

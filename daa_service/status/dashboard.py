@@ -74,7 +74,38 @@ class DashboardState:
                 lines.append(f"    ! {a['key']}: {a['reason']}")
             for e in (st.get("control") or [])[-3:]:
                 lines.append(f"    {e['t_s']} s {e['kind']}: {e['reason']}")
+            lines += [f"    {x}" for x in negotiation_lines(v.get("intent"))]
         return "\n".join(lines)
+
+
+def _role(r: dict) -> str:
+    kind = r.get("kind")
+    if kind == "offset":
+        off = r.get("offset_m") or 0.0
+        return f"{r.get('icao', 0):06X} offset {'right' if off >= 0 else 'left'} {abs(off):.0f} m"
+    if kind == "speed":
+        return f"{r.get('icao', 0):06X} {r.get('speed_mps', 0):.1f} m/s"
+    return f"{r.get('icao', 0):06X} {kind}"
+
+
+def negotiation_lines(intent: dict | None) -> list[str]:
+    """A vehicle's cooperative negotiations from its intent (docs/COOPERATIVE.md): with whom, the phase, the
+    sector, who computes and each one's role; and what it flies."""
+    if not isinstance(intent, dict):
+        return []
+    out = []
+    for o in intent.get("offers") or []:
+        line = f"cooperative with {o.get('to', 0):06X}: {o.get('phase')}"
+        plan = o.get("plan")
+        if plan:
+            line += f" · sector {plan.get('sector')}, {plan.get('computing', 0):06X} computes: " + \
+                ", ".join(_role(r) for r in plan.get("roles") or [])
+        if o.get("reason"):
+            line += f" ({o['reason']})"
+        out.append(line)
+    if intent.get("manoeuvre"):
+        out.append(f"flying: {intent['manoeuvre']}")
+    return out
 
 
 def _page(state: DashboardState) -> bytes:
