@@ -230,7 +230,7 @@ class CooperativeConfig:
     intent_timeout_s: float = 2.0  # a peer not heard for this long is not equipped
     answer_timeout_s: float = 1.5  # each step of the negotiation waits this long for the peer
     max_disagreement_m: float = 500.0  # a peer's intent this far from where we track it is ignored
-    last_resort_s: float = 10.0  # a committed plan still in conflict this close to the volume: our own resolution
+    last_resort_s: float = 10.0  # a committed pair, as both fly now, this close to 0.9× its separation: our own
     min_speed_mps: float = 1.0  # the slowest a speed manoeuvre flies us
     offset_gain_per_s: float = 0.05  # an offset eases onto its line over the last 1/gain metres
 

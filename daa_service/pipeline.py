@@ -20,10 +20,11 @@ import numpy as np
 from . import geo
 from .commander import Command, Commander, ModeAck, State
 from .config import AUTOPILOT_MODES, Config
-from .cooperative.cooperation import Cooperation, Heard
+from .cooperative.cooperation import NEGOTIATING, NONCOOPERATIVE, Cooperation, Heard
 from .cooperative.intent import Intent
 from .decision import Decider, Decision, Snapshot, snapshot_from_tracks
 from .detection.detector import Assessment, Detector, assess, make_detector, within_screen
+from .resolution.aim import aim_miss_m
 from .model import GuidedTarget, LocalPosition, OwnshipState, RouteTarget, TrafficReport, VehicleStatus
 from .tracking.dead_reckoning import DeadReckoning
 from .tracking.manager import TrackManager, TrackView
@@ -188,7 +189,7 @@ class Pipeline:
             else:  # nothing within reach: not assessed (its alert filters wait), and the answer is "clear"
                 decision = Decision(t_s, [], None, False, "clear")
                 if self.commander.idle:  # and a clear tick would change nothing of the commander's
-                    self.last = Tick(t_s, decision, [], view, self._intent(t_s, ownship, decision))
+                    self.last = Tick(t_s, decision, [], view, self._intent(t_s, ownship, decision, view))
                     return self.last
         return self._command(t_s, ownship, autopilot, decision, view)
 
@@ -207,12 +208,28 @@ class Pipeline:
     def _cooperate(self, snap: Snapshot, a: Assessment, heard: dict[int, Heard]):
         d = self.decider
         return self.cooperation.step(
-            snap.t_s, snap.ownship, snap.icaos, snap.rel_position_m, a.levels, a.time_to_volume_s, a.avoid_level,
+            snap.t_s, snap.ownship, snap.icaos, snap.rel_position_m, snap.velocity_mps, self.detector.volume_vertical_m,
+            a.levels, a.time_to_volume_s, a.avoid_level,
             d.avoiding, heard, d.separation_m(snap.own_velocity_mps), d.top_speed_mps(snap),
             self.detector.lookahead_s, lambda i, v: d.free_of_others(snap, i, v), d.can_resolve,
-            (self.cfg.resolution.response_time_s, self.cfg.resolution.max_accel_mps2))
+            (self.cfg.resolution.response_time_s, self.cfg.resolution.max_accel_mps2),
+            lambda i: aim_miss_m(self.cfg.resolution, self.detector.volume_horizontal_m,
+                                 float(np.hypot(*snap.own_velocity_mps[:2])), float(a.cpa.time_s[i]),
+                                 None if snap.position_cov is None else snap.position_cov[i],
+                                 None if snap.velocity_cov is None else snap.velocity_cov[i]))
 
-    def _intent(self, t_s: float, ownship: OwnshipState | None, decision: Decision | None) -> Intent | None:
+    def _manoeuvre(self, used, decision: Decision, view: TrackView | None) -> str:
+        """What the intent says we fly while avoiding: our role, holding while we negotiate, or our own
+        resolution."""
+        if used is not None:
+            return used.role.kind
+        pending, top = self.cooperation.last.pending, decision.advisory.threat.key
+        if pending and view is not None and top in view.keys and view.keys.index(top) in pending:
+            return NEGOTIATING
+        return NONCOOPERATIVE
+
+    def _intent(self, t_s: float, ownship: OwnshipState | None, decision: Decision | None,
+                view: TrackView | None) -> Intent | None:
         """What we tell equipped peers this tick: where we are and go, and our side of each negotiation."""
         if ownship is None or not self.cooperation.enabled:
             return None
@@ -228,7 +245,7 @@ class Pipeline:
                       None if sp is None else (sp.vn_mps, sp.ve_mps, sp.vd_mps),
                       None if not avoiding or self.decider.resume_velocity is None
                       else tuple(float(x) for x in self.decider.resume_velocity),
-                      "" if not avoiding else used.role.kind if used is not None else "noncooperative",
+                      self._manoeuvre(used, decision, view) if avoiding else "",
                       self.cooperation.last.offers)
 
     def _resume_offset(self, ownship: OwnshipState, autopilot: Autopilot) -> np.ndarray | None:
@@ -252,7 +269,7 @@ class Pipeline:
                                        autopilot.guided_target)
         if was_in_control and self.commander.state is State.LOCKED_OUT:
             self.decider.reset()  # the encounter is no longer ours to judge from the take-over velocity
-        self.last = Tick(t_s, decision, commands, view, self._intent(t_s, ownship, decision))
+        self.last = Tick(t_s, decision, commands, view, self._intent(t_s, ownship, decision, view))
         return self.last
 
     def fork(self, cfg: Config, tracker: TrackManager | DeadReckoning, detector: Detector,

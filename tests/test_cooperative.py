@@ -80,9 +80,14 @@ def test_crossing_the_aircraft_with_the_other_on_its_left_speeds_up_the_other_sl
         assert S.separation_flown(p, a, b, 240.0) >= 600.0
 
 
-def test_no_speed_change_within_the_limits_is_no_plan():
+def test_no_speed_change_within_the_limits_is_no_plan_and_then_one_resolves_while_the_other_holds():
     a, b = party(5, 0, 0, 0, 10, top=10.0), party(6, 300, -300, 90, 10, top=10.0)
     assert isinstance(S.plan(a, b, 600.0, 60.0), str)
+    p = S.resolve_plan(a, b, "B", lambda x, y: True)
+    assert p.computing == 5 and p.role(5).kind == S.RESOLVE and p.role(6).kind == S.HOLD
+    p = S.resolve_plan(b, a, "C", lambda x, y: x.icao == 6)  # the lower address cannot: the other resolves
+    assert p.computing == 6 and p.role(5).kind == S.HOLD
+    assert isinstance(S.resolve_plan(a, b, "B", lambda x, y: False), str)
 
 
 @settings(max_examples=60, deadline=None)
@@ -246,7 +251,8 @@ def test_a_peer_claiming_a_position_a_kilometre_from_our_track_is_ignored_and_co
     peer = Intent("uav2", 0xC00001, 1, 10.0, float(lat), float(lon), float(alt), -10.0, 0.0, 0.0, 310.0, 1.0, 15.0,
                   offers=(N.Offer(0xC00000, 0xC00001, 1, N.PROPOSE, _plan(0xC00001)),))
     coop = Cooperation(CooperativeConfig(), 0xC00000)
-    out = coop.step(10.0, own, (0xC00001,), np.array([[2000.0, 0.0, 0.0]]), np.array([3]), np.array([30.0]), 3,
+    out = coop.step(10.0, own, (0xC00001,), np.array([[2000.0, 0.0, 0.0]]), np.array([[-10.0, 0.0, 0.0]]), 76.2,
+                    np.array([3]), np.array([30.0]), 3,
                     False, {0xC00001: Heard(peer, 10.0)}, 620.0, 15.0, 30.0, lambda i, v: True,
                     lambda *a: True)
     assert coop.ignored == {"position disagrees with our track": 1}

@@ -46,8 +46,10 @@ def configs() -> tuple[config_mod.Config, config_mod.Config]:
 
 GEOMETRIES = {  # (a's start, course, speed), (b's ...): a flies north; they meet about 120 s in
     "head-on": (((0, 0), 0, 12.0), ((2900, 30), 180, 12.0), "A"),
-    "crossing-left": (((0, 0), 0, 12.0), ((1500, -1500), 90, 12.0), "B"),  # b comes from a's left
-    "crossing-right": (((0, 0), 0, 12.0), ((1500, 1500), 270, 12.0), "C"),
+    # b comes from a's left, 20 s behind a at the crossing point: a (the other on its left) speeds up, b slows
+    "crossing-left": (((0, 0), 0, 12.0), ((1500, -1740), 90, 12.0), "B"),
+    # from a's right, 20 s ahead of a: b (a on its left) speeds up, a slows
+    "crossing-right": (((0, 0), 0, 12.0), ((1500, 1260), 270, 12.0), "C"),
     "overtake": (((0, 0), 0, 14.0), ((950, 20), 0, 5.0), "D"),
 }
 

@@ -6,9 +6,9 @@ puts it within ``max_disagreement_m`` of where we track it (else the intent is i
 peer's alert level reaches the one below the avoid level (the preventive alert), the pair negotiates (its plan
 made from both intents' states, each aircraft's own GPS); a committed plan gives the decider the velocity of our
 role and the velocity the peer will fly (its commanded one, as it tells it, else its role's). Our own
-detect-and-avoid overrides the plan — fallback to the non-cooperative resolution — when the peer is no longer
-the most urgent threat while another intruder is at the avoid level, or when it is still in conflict less than
-``last_resort_s`` from the volume.
+detect-and-avoid overrides the plan — fallback to the non-cooperative resolution — when another intruder is
+at the avoid level, when the pair as both fly now (the peer's tracked velocity, not its word) would come within
+0.9× the plan's separation in less than ``last_resort_s``, or when the peer says it flies something else.
 """
 
 from __future__ import annotations
@@ -28,6 +28,7 @@ from .sectors import (HOLD, OFFSET, RESOLVE, Party, Plan, Role, collision_angle_
                       resolve_plan, sector, separation_flown)
 
 
+NONCOOPERATIVE, NEGOTIATING = "noncooperative", "negotiating"  # an intent's manoeuvre besides the roles
 _ENGAGE_BELOW = 0  # negotiate from this many levels below the avoid level
 _PLAN_MARGIN = 1.1  # a plan keeps this much more than the separation: the tracks the bands judge it on are noisy
 
@@ -62,6 +63,21 @@ class Outcome:
     pending: frozenset[int] = frozenset()  # track indices still negotiating, with time to (hold course meanwhile)
 
 
+def _time_inside(rel: np.ndarray, w: np.ndarray, radius_m: float, vertical_m: float) -> float:
+    """When the pair at ``rel`` moving at ``w`` (relative, NED) first comes within ``radius_m`` horizontally while
+    within ``vertical_m`` vertically now; inf if never (straight lines)."""
+    if abs(float(rel[2])) >= vertical_m:
+        return math.inf
+    p, v = rel[:2], w[:2]
+    a, b, c = float(v @ v), 2.0 * float(p @ v), float(p @ p) - radius_m * radius_m
+    if c <= 0.0:
+        return 0.0
+    disc = b * b - 4.0 * a * c
+    if a < 1e-12 or disc < 0.0 or b >= 0.0:
+        return math.inf
+    return (-b - math.sqrt(disc)) / (2.0 * a)
+
+
 class Cooperation:
     """Every negotiation of one vehicle; ``step`` once a tick after detection."""
 
@@ -81,14 +97,19 @@ class Cooperation:
         self.ignored[reason] = self.ignored.get(reason, 0) + 1
 
     def step(self, now: float, ownship: OwnshipState, icaos: tuple[int | None, ...], rel_position_m: np.ndarray,
-             levels: np.ndarray, time_to_volume_s: np.ndarray, avoid_level: int, avoiding: bool,
+             track_velocity_mps: np.ndarray, vertical_m: float, levels: np.ndarray, time_to_volume_s: np.ndarray,
+             avoid_level: int, avoiding: bool,
              heard: Mapping[int, Heard], separation_m: float, max_speed_mps: float,
-             lookahead_s: float, others_free, can_resolve, kinematics: tuple[float, float] = (0.57, 2.4)) -> Outcome:
-        """``separation_m``: our protection radius × 2 (the peer's is in its intent); ``others_free(i, v)``: is
+             lookahead_s: float, others_free, can_resolve, kinematics: tuple[float, float] = (0.57, 2.4),
+             track_aim=None) -> Outcome:
+        """``rel_position_m``, ``track_velocity_mps``: the tracks (relative, absolute); ``vertical_m``: the volume's
+        half-height; ``separation_m``: our protection radius × 2 (the peer's is in its intent); ``others_free(i, v)``: is
         velocity ``v`` (3,) free of every intruder but track ``i`` (the bands); ``can_resolve(rel, v_other, v0,
         top)``: has an aircraft at velocity ``v0`` (top speed ``top``) a conflict-free velocity against one at
         ``rel`` (relative position) flying ``v_other`` (the bands); ``kinematics``: (response s, acceleration
-        m/s²) of the vehicles, for the plans' lag."""
+        m/s²) of the vehicles, for the plans' lag; ``track_aim(i)``: the miss our resolution aims for against
+        track ``i`` (its uncertainty included): the separation a plan keeps is at least that, as the bands judge
+        it on that track."""
         if not self.enabled:
             return self.last
         anchor = geo.Anchor(ownship.lat_deg, ownship.lon_deg, ownship.alt_msl_m)
@@ -118,6 +139,8 @@ class Cooperation:
             them = Party(it.icao, claimed[:2], np.array([it.vn_mps, it.ve_mps]), it.min_speed_mps, it.max_speed_mps,
                          *kinematics)  # the peer's lag taken as ours
             need = 0.5 * separation_m + it.protection_radius_m  # seed 002: the sum of both protection radii
+            if track_aim is not None:
+                need = max(need, track_aim(i))
 
             def resolvable(x: Party, y: Party) -> bool:
                 rel = np.array([*(y.pos_m - x.pos_m), 0.0])
@@ -157,10 +180,14 @@ class Cooperation:
             state = neg.step(now, offer, fresh, engaged, make_plan, acceptable)
             if state == COMMITTED:
                 others = np.flatnonzero(levels >= avoid_level)
+                theirs = neg.plan.role(it.icao)
                 if any(j != i for j in others.tolist()):
                     neg.override("another intruder at the avoid level")
-                elif levels[i] >= avoid_level and time_to_volume_s[i] < self.cfg.last_resort_s:
-                    neg.override(f"still in conflict {time_to_volume_s[i]:.1f} s from the volume")
+                elif (t_in := _time_inside(rel_position_m[i], track_velocity_mps[i] - own_v, 0.9 * need,
+                                           vertical_m)) < self.cfg.last_resort_s:
+                    neg.override(f"{t_in:.1f} s from {0.9 * need:.0f} m of it as both fly now")
+                elif it.manoeuvre == NONCOOPERATIVE and now - neg.committed_s > self.cfg.answer_timeout_s:
+                    neg.override("the peer flies its own resolution, not its role")
             states[it.icao] = neg.state
             if neg.state == FALLBACK:
                 fallback.add(i)

@@ -56,11 +56,14 @@ class Negotiator:
         self._answered: tuple[int, int] | None = None  # (proposer, number) we answered
         self._engaged_t = -float("inf")  # when last engaged with the peer
         self._agreed: tuple[int, int] | None = None  # (proposer, number) of the committed plan
+        self.committed_s = -float("inf")  # when
+        self._now = -float("inf")
 
     def step(self, now: float, peer_offer: Offer | None, peer_fresh: bool, engaged: bool,
              make_plan: Callable[[], Plan | str], acceptable: Callable[[Plan], str | None]) -> str:
         """Advance on the peer's latest offer to us; ``make_plan`` our view's plan (or why there is none),
         ``acceptable`` None when we can fly a plan, else why not. Returns the state."""
+        self._now = now
         o = peer_offer if peer_offer is not None and peer_offer.to == self.own else None
         if engaged:
             self._engaged_t = now
@@ -140,7 +143,7 @@ class Negotiator:
         self._fallback(why if isinstance(mine, Plan) else f"{why}; {mine}")
 
     def _commit(self, plan: Plan) -> None:
-        self.state, self.plan, self.reason = COMMITTED, plan, ""
+        self.state, self.plan, self.reason, self.committed_s = COMMITTED, plan, "", self._now
         proposer, number = (self.own, self._number) if self.offer and self.offer.proposer == self.own \
             and self.offer.phase == PROPOSE else self._answered
         self._agreed = (proposer, number)

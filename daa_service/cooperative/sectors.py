@@ -215,8 +215,9 @@ def _offset_plan(s: str, c: Party, o: Party, separation_m: float, lookahead_s: f
 
 
 def required_m(separation_m: float, a: Party, b: Party) -> float:
-    """The separation a plan must keep: ``separation_m``, or — already closer — no closer than now."""
-    return min(separation_m, float(np.hypot(*(b.pos_m - a.pos_m))) - 1.0)
+    """The separation a plan must keep: ``separation_m``, or — already closer — not much closer than now (5 %:
+    what the vehicles' lag costs before any manoeuvre takes effect)."""
+    return min(separation_m, 0.95 * float(np.hypot(*(b.pos_m - a.pos_m))))
 
 
 def horizon_for(lookahead_s: float, t_cpa_s: float) -> float:

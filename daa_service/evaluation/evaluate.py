@@ -265,7 +265,7 @@ def evaluate(paths: Iterable[str | Path], laws: Sequence[str], cfg: Config, out:
     jobs = chunks(paths, laws, cfg, loop, seed, size, equipped)
     flown_law = laws[0]
     if equipped == "both":
-        from .pairs import MODES, mirrored_counts
+        from .pairs import MODES, mirrored_counts, started_clear
 
         laws, plots = list(MODES), False
     bar = Progress(len(paths)) if progress else None
@@ -286,7 +286,7 @@ def evaluate(paths: Iterable[str | Path], laws: Sequence[str], cfg: Config, out:
         "loop": asdict(loop),
     }
     if equipped == "both":  # the two rows are the modes; both fly this law
-        summary.update({"law": flown_law, "mirrored": mirrored_counts(rows)})
+        summary.update({"law": flown_law, "mirrored": mirrored_counts(rows), "started_clear": started_clear(rows)})
         for r in summary["rows"][1:]:
             r["mirrored"] = summary["mirrored"][r["law"]]
     best = summary["rows"][1]
@@ -332,6 +332,9 @@ def table(summary: dict) -> str:
         lines.append(f"both aircraft equipped, flying {summary['law']}; mirrored manoeuvres: "
                      + ", ".join(f"{k} {v}" for k, v in summary["mirrored"].items())
                      + "; lat dev and |dh|: both aircraft's")
+        lines.append("starting well clear: " + ", ".join(
+            f"{k} {v['lowc_equipped']} LoWC of {v['lowc_unequipped']} unequipped in {v['encounters']}"
+            for k, v in summary["started_clear"].items()))
     lines.append(f"{summary['encounters']} encounters × {len(summary['laws'])} laws in {summary['wall_s']:.1f} s on "
                  f"{summary['workers']} worker(s): {summary['encounters_per_s']:.1f} encounters/s per core")
     return "\n".join(lines)

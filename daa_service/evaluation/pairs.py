@@ -64,7 +64,7 @@ def pair_row(enc: Encounter, mode: str, a: Flight, b: Flight, avoid_level: int,
         "min_slant_m": m.min_slant_m, "nmac": m.nmac, "lowc_suas": m.lowc_suas, "lowc_dwc": m.lowc_dwc,
         "alerted": alerted, "takeovers": a.takeovers + b.takeovers,
         "takeovers_ownship": a.takeovers, "takeovers_intruder": b.takeovers,
-        "mirrored": mirrored(enc, a, b),
+        "mirrored": mirrored(enc, a, b), "starts_inside": starts_inside(enc),
         "unnecessary_alert": alerted and not unequipped.lowc_suas,
         "nmac_induced": m.nmac and not unequipped.nmac, "nmac_unresolved": m.nmac and unequipped.nmac,
         "lowc_induced": m.lowc_suas and not unequipped.lowc_suas,
@@ -99,5 +99,23 @@ def run_pairs(encs: Sequence[Encounter], indices: Sequence[int], cfg: Config, lo
     return rows
 
 
+def starts_inside(enc: Encounter) -> bool:
+    """The pair is inside the small-UAS well-clear volume at the start already (a slow overtake the generator
+    begins 60–90 s before its closest approach): a loss of well clear no avoidance can prevent."""
+    rel = enc.intruders[0].pos_m[0] - enc.ownship.pos_m[0]
+    return bool(metrics.SUAS_WELL_CLEAR.inside(rel[None, :])[0])
+
+
 def mirrored_counts(rows: list[dict]) -> dict[str, int]:
     return {mode: int(sum(bool(r["mirrored"]) for r in rows if r["law"] == mode)) for mode in MODES}
+
+
+def started_clear(rows: list[dict]) -> dict[str, dict[str, int]]:
+    """Per mode, over the encounters that start well clear: losses of well clear equipped and unequipped."""
+    out = {}
+    for mode in MODES:
+        mine = [r for r in rows if r["law"] == mode and not r["starts_inside"]]
+        out[mode] = {"encounters": len(mine), "lowc_equipped": int(sum(bool(r["lowc_suas"]) for r in mine)),
+                     "lowc_unequipped": int(sum(bool(r["unequipped_lowc_suas"]) for r in mine)),
+                     "nmac_equipped": int(sum(bool(r["nmac"]) for r in mine))}
+    return out
