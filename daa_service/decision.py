@@ -220,7 +220,7 @@ class Decider:
         conflict = a.levels >= a.avoid_level
         if not self.avoiding:
             closing = not conflict.any() and self._escape_closing(snap, a)
-            # a committed cooperative plan is a promise to the peer: flown from the commit (the preventive alert)
+            # a committed cooperative plan is a promise to the peer: flown from the commit
             agreed = self._agreed(len(snap.keys), cooperative.advice if cooperative and not conflict.any()
                                   and not closing else None)
             if not conflict.any() and not closing and not agreed.any():

@@ -313,7 +313,7 @@ def test_eval_equipped_both_reports_cooperative_against_non_cooperative(tmp_path
     rows = {r["law"]: r for r in summary["rows"]}
     assert set(rows) == {"unequipped", "cooperative", "non-cooperative"}
     assert rows["cooperative"]["nmac_equipped"] == 0 and rows["cooperative"]["lowc_equipped"] == 0
-    assert set(summary["mirrored"]) == {"cooperative", "non-cooperative"}
+    assert set(summary["mirrored"]) == set(summary["retaken"]) == {"cooperative", "non-cooperative"}
     assert (tmp_path / "out" / "encounters.csv").read_text().count("\n") == 5  # header + 2 × 2
 
 

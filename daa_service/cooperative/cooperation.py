@@ -3,9 +3,9 @@ flies against a committed one. Pure: plain data and ``now``; the intents come in
 
 A track is an equipped peer when a fresh intent (heard within ``intent_timeout_s``) carries its ICAO address and
 puts it within ``max_disagreement_m`` of where we track it (else the intent is ignored and counted). Once a
-peer's alert level reaches the one below the avoid level (the preventive alert), the pair negotiates (its plan
-made from both intents' states, each aircraft's own GPS); a committed plan gives the decider the velocity of our
-role and the velocity the peer will fly (its commanded one, as it tells it, else its role's). Our own
+peer's alert level reaches the avoid level, the pair negotiates (its plan made from both intents' states, each
+aircraft's own GPS; the course held meanwhile); a committed plan gives the decider the velocity of our role and
+the velocity the peer will fly (its commanded one, as it tells it, else its role's). Our own
 detect-and-avoid overrides the plan — fallback to the non-cooperative resolution — when another intruder is
 at the avoid level, when the pair as both fly now (the peer's tracked velocity, not its word) would come within
 0.9× the plan's separation in less than ``last_resort_s``, or when the peer says it flies something else.

@@ -265,7 +265,7 @@ def evaluate(paths: Iterable[str | Path], laws: Sequence[str], cfg: Config, out:
     jobs = chunks(paths, laws, cfg, loop, seed, size, equipped)
     flown_law = laws[0]
     if equipped == "both":
-        from .pairs import MODES, mirrored_counts, started_clear
+        from .pairs import MODES, counts, started_clear
 
         laws, plots = list(MODES), False
     bar = Progress(len(paths)) if progress else None
@@ -286,9 +286,10 @@ def evaluate(paths: Iterable[str | Path], laws: Sequence[str], cfg: Config, out:
         "loop": asdict(loop),
     }
     if equipped == "both":  # the two rows are the modes; both fly this law
-        summary.update({"law": flown_law, "mirrored": mirrored_counts(rows), "started_clear": started_clear(rows)})
+        summary.update({"law": flown_law, "mirrored": counts(rows, "mirrored"), "retaken": counts(rows, "retaken"),
+                        "started_clear": started_clear(rows)})
         for r in summary["rows"][1:]:
-            r["mirrored"] = summary["mirrored"][r["law"]]
+            r["mirrored"], r["retaken"] = summary["mirrored"][r["law"]], summary["retaken"][r["law"]]
     best = summary["rows"][1]
     summary.update({k: best[k] for k in ("nmac_equipped", "nmac_unequipped", "lowc_equipped", "lowc_unequipped",
                                          "risk_ratio_nmac", "risk_ratio_lowc", "risk_ratios", "unnecessary_alerts",
@@ -331,6 +332,7 @@ def table(summary: dict) -> str:
     if summary.get("equipped") == "both":
         lines.append(f"both aircraft equipped, flying {summary['law']}; mirrored manoeuvres: "
                      + ", ".join(f"{k} {v}" for k, v in summary["mirrored"].items())
+                     + "; taken over again: " + ", ".join(f"{k} {v}" for k, v in summary["retaken"].items())
                      + "; lat dev and |dh|: both aircraft's")
         lines.append("starting well clear: " + ", ".join(
             f"{k} {v['lowc_equipped']} LoWC of {v['lowc_unequipped']} unequipped in {v['encounters']}"

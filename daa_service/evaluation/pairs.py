@@ -65,6 +65,7 @@ def pair_row(enc: Encounter, mode: str, a: Flight, b: Flight, avoid_level: int,
         "alerted": alerted, "takeovers": a.takeovers + b.takeovers,
         "takeovers_ownship": a.takeovers, "takeovers_intruder": b.takeovers,
         "mirrored": mirrored(enc, a, b), "starts_inside": starts_inside(enc),
+        "retaken": max(a.takeovers, b.takeovers) > 1,  # a vehicle handed back too early and took over again
         "unnecessary_alert": alerted and not unequipped.lowc_suas,
         "nmac_induced": m.nmac and not unequipped.nmac, "nmac_unresolved": m.nmac and unequipped.nmac,
         "lowc_induced": m.lowc_suas and not unequipped.lowc_suas,
@@ -106,8 +107,9 @@ def starts_inside(enc: Encounter) -> bool:
     return bool(metrics.SUAS_WELL_CLEAR.inside(rel[None, :])[0])
 
 
-def mirrored_counts(rows: list[dict]) -> dict[str, int]:
-    return {mode: int(sum(bool(r["mirrored"]) for r in rows if r["law"] == mode)) for mode in MODES}
+def counts(rows: list[dict], key: str) -> dict[str, int]:
+    """Per mode, the encounters flagged ``key`` (``mirrored``, ``retaken``)."""
+    return {mode: int(sum(bool(r[key]) for r in rows if r["law"] == mode)) for mode in MODES}
 
 
 def started_clear(rows: list[dict]) -> dict[str, dict[str, int]]:
