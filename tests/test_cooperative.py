@@ -321,3 +321,45 @@ def dataclasses_replace_class(enc, kind):
     import dataclasses
 
     return dataclasses.replace(enc, params={"class": kind})
+
+
+# -- the intents on a real Zenoh session --------------------------------------------------------------------------
+def test_the_bus_keeps_peers_newest_checked_intents_and_counts_what_it_drops():
+    import time
+
+    from daa_service.config import StatusConfig
+    from daa_service.status.bus import StatusBus, open_session
+    from test_status import free_port
+
+    port = free_port()
+    bus = StatusBus(StatusConfig(listen=(f"tcp/127.0.0.1:{port}",)), "uav1", {})
+    bus.start()
+    peer = open_session("peer", connect=[f"tcp/127.0.0.1:{port}"])
+    try:
+        good = to_wire(_intent())
+        theirs = {**good, "vehicle_id": "uav2", "icao": 0xC00001}
+        heard, seq, deadline = {}, 10, time.monotonic() + 10.0
+        while not heard and time.monotonic() < deadline:  # until the bus's subscriber is there
+            seq += 1
+            peer.put("daa/uav2/intent", json.dumps({**theirs, "seq": seq}))
+            time.sleep(0.1)
+            heard = bus.intents()
+        assert set(heard) == {0xC00001} and heard[0xC00001].vehicle_id == "uav2"
+        time.sleep(0.3)
+        heard |= bus.intents()
+        last = heard[0xC00001].seq
+        base = dict(bus.summary()["intents_rejected"])  # copies sent before the first was heard
+        for msg, key in (({**theirs, "seq": last + 1, "lat_deg": 91.0}, "uav2"), ({**theirs, "seq": last - 1}, "uav2"),
+                         ({**theirs, "seq": last + 2, "vehicle_id": "uav3"}, "uav2"), ({**good, "seq": 999}, "uav1"),
+                         (["not", "an", "object"], "uav2")):
+            peer.put(f"daa/{key}/intent", json.dumps(msg))
+        expected = {"key 'lat_deg': got 91.0, expected -90 to 90": 1, "vehicle_id does not match the key": 1,
+                    "expected a JSON object, got list": 1,
+                    "older than one already heard": 1 + base.get("older than one already heard", 0)}
+        while time.monotonic() < deadline and bus.summary()["intents_rejected"] != expected:
+            time.sleep(0.05)
+        assert bus.summary()["intents_rejected"] == expected
+        assert not bus.intents()  # nothing new: the bad, the older, the liar's and our own echo all dropped
+    finally:
+        peer.close()
+        bus.stop()
