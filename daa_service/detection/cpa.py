@@ -82,7 +82,7 @@ def cylinder_interval(p: np.ndarray, v: np.ndarray, radius_m: float, half_height
     disc = qb * qb - 4 * qa * qc
     still = qa < 1e-12
     root = np.sqrt(np.maximum(disc, 0.0))
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # still pairs: the np.where picks inf
         h_lo = np.where(still, np.where(qc < 0, -np.inf, np.inf), (-qb - root) / (2 * qa))
         h_hi = np.where(still, np.where(qc < 0, np.inf, -np.inf), (-qb + root) / (2 * qa))
         h_lo = np.where(~still & (disc <= 0), np.inf, h_lo)
