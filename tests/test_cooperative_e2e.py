@@ -126,7 +126,7 @@ def test_a_pair_resolves_with_the_seeds_sector_roles(name):
     assert f["separation"] >= WELL_CLEAR_M, (name, f)
     assert {x[0] for k in (0, 1) for x in flown[k]} == {sector}, f  # as the computing aircraft (a) sees it
     for k in (0, 1):
-        assert _control(f, k, "takeover") == _control(f, k, "handback") <= 1, f["events"][k]
+        assert _control(f, k, "takeover") == _control(f, k, "handback") == 1, f["events"][k]
         assert f["final"][k] == "AUTO"
     kinds = {k: {x[1] for x in flown[k]} for k in (0, 1)}
     if sector in "AD":
