@@ -286,7 +286,7 @@ def bench_alerting(daa_path: str | None, conf: str | None, repeats: int = 5) -> 
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         if wall < best:
             best, best_cpu = wall, cpu
-        rows = len(res.level)
+        rows = res.rows
     # The same command as a fresh process, interpreter and imports included (a fixed cost, not per row), and
     # the most memory it held (its own rusage: the child alone, not this process).
     t0 = time.perf_counter()
@@ -296,11 +296,10 @@ def bench_alerting(daa_path: str | None, conf: str | None, repeats: int = 5) -> 
     if out.returncode != 0:
         raise RuntimeError(f"daa-service alerting exited {out.returncode} on {daa_path}: {out.stderr[-500:]}")
     peak_kb = int(out.stderr.strip().splitlines()[-1])
-    intruders = len(set(res.traffic.tolist()))
-    steps = len(set(res.time_s.tolist()))
     from .detection import chunks
 
-    return {"file": daa_path, "intruders": intruders, "steps": steps, "rows": rows,
+    return {"file": daa_path, "intruders": res.traffic_aircraft, "steps": res.time_steps, "rows": rows,
+            "parts": res.parts,
             "us_per_intruder_step": round(best / rows * 1e6, 3), "seconds": round(best, 4),
             "cpu_seconds": round(best_cpu, 4), "threads": chunks.workers(),
             "process_seconds": round(process_s, 3), "peak_rss_mb": round(peak_kb / 1024, 1),

@@ -89,8 +89,7 @@ def cmd_alerting(args: argparse.Namespace) -> int:
 
     out = args.output or f"{Path(args.daa).stem}_{Path(args.conf).stem}{'_nohys' if args.nohys else ''}.csv"
     res = alerting_command(args.conf, args.daa, out, args.nohys, args.ownship)
-    alerts = int((res.level > 0).sum())
-    print(f"{len(res.level)} rows ({len(set(res.traffic))} traffic aircraft), {alerts} with an alert; wrote {out}")
+    print(f"{res.rows} rows ({res.traffic_aircraft} traffic aircraft), {res.alerts} with an alert; wrote {out}")
     return 0
 
 

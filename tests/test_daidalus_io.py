@@ -231,3 +231,48 @@ def test_a_dta_gives_its_alerter_to_the_aircraft_inside_it_through_the_hysteresi
     assert by_t[229.0] == 1  # out again, after the persistence
     off = alerting.load_conf(REF / "configs" / "DO_365A_no_SUM.conf")
     assert off.dta is None  # dta_logic = 0: DAIDALUS ignores the area
+
+
+# -- big files in parts ---------------------------------------------------------------------------------------------
+def test_a_file_read_in_parts_writes_the_same_bytes_as_in_one(tmp_path, monkeypatch):
+    from daa_service.bench import synthetic_daa
+    from daa_service.detection import daidalus_alerting
+
+    daa = tmp_path / "t.daa"
+    synthetic_daa(daa, intruders=12, steps=60)
+    text = daa.read_text()
+    lines = text.splitlines(keepends=True)
+    daa.write_text("".join(lines[:40]) + "# a comment between rows\n\n" + "".join(lines[40:]))  # line numbers move
+    conf = str(REF / "configs" / "DO_365A_no_SUM.conf")
+    whole = daidalus_alerting.alerting_command(conf, str(daa), str(tmp_path / "whole.csv"), False, None)
+    monkeypatch.setattr(daidalus, "PART_BYTES", 3000)  # a few time steps a part
+    parts = daidalus_alerting.alerting_command(conf, str(daa), str(tmp_path / "parts.csv"), False, None)
+    assert whole.parts == 1 and parts.parts > 10
+    assert (whole.rows, whole.alerts, whole.time_steps, whole.traffic_aircraft) == \
+        (parts.rows, parts.alerts, parts.time_steps, parts.traffic_aircraft) and whole.alerts > 0
+    assert (tmp_path / "parts.csv").read_bytes() == (tmp_path / "whole.csv").read_bytes()
+    # an error in a later part names its own line
+    bad = lines[:40] + ["# a comment between rows\n", "\n"] + lines[40:]
+    k = len(bad) - 30
+    cells = bad[k].split(",")
+    cells[3] = " 1e308"  # the altitude
+    bad[k] = ",".join(cells)
+    daa.write_text("".join(bad))
+    with pytest.raises(daidalus.DaidalusFormatError, match=f":{k + 1}: alt = "):
+        list(daidalus.read_daa_parts(daa))
+
+
+def test_a_big_file_truncated_mid_line_or_out_of_time_order_is_a_line_error(tmp_path, monkeypatch):
+    from daa_service.bench import synthetic_daa
+
+    daa = tmp_path / "t.daa"
+    synthetic_daa(daa, intruders=5, steps=50)
+    lines = daa.read_text().splitlines(keepends=True)
+    monkeypatch.setattr(daidalus, "PART_BYTES", 2000)
+    daa.write_text("".join(lines)[:-25])  # the last row cut short
+    with pytest.raises(daidalus.DaidalusFormatError, match=rf":{len(lines)}: \d+ values for \d+ columns"):
+        list(daidalus.read_daa_parts(daa))
+    swapped = lines[:2] + lines[2 + 6 * 10:2 + 6 * 20] + lines[2:2 + 6 * 10] + lines[2 + 6 * 20:]  # 10 steps back
+    daa.write_text("".join(swapped))
+    with pytest.raises(daidalus.DaidalusFormatError, match=rf":{2 + 6 * 10 + 1}: time .* in time order"):
+        list(daidalus.read_daa_parts(daa))

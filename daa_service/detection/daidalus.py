@@ -9,6 +9,7 @@ Errors name the file and line.
 
 from __future__ import annotations
 
+import codecs
 import io
 import math
 import re
@@ -196,12 +197,22 @@ def _parse_body_pandas(body: str, width: int) -> tuple[np.ndarray, np.ndarray] |
     return names, data
 
 
-def read_daa(path: str | Path) -> Encounter:
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8", errors="replace")
-    except OSError as exc:
-        raise DaidalusFormatError(f"{p}: cannot read: {exc.strerror}") from None
+@dataclass(frozen=True, slots=True)
+class _Layout:
+    """A .daa file's columns as its header and units lines give them."""
+
+    path: Path
+    cols: list[str]
+    units: list[str]
+    index: dict[str, int]
+    latlon: bool
+    polar: bool
+    need: list[str]
+    units_line: int
+
+
+def _layout(p: Path, text: str) -> tuple[_Layout, int]:
+    """The layout from the header and units lines at the top of ``text``, and the offset after them."""
     lines, body_at = _header_lines(text)
     if len(lines) < 2:
         raise DaidalusFormatError(f"{p}: no header and units lines")
@@ -226,34 +237,120 @@ def read_daa(path: str | Path) -> Encounter:
     for c, u in zip(cols, units):
         if u not in UNITS:
             raise DaidalusFormatError(f"{p}:{uline}: unknown unit [{u}] for column {c}")
+    return _Layout(p, cols, units, index, latlon, polar, need, uline), body_at
+
+
+def read_daa(path: str | Path) -> Encounter:
+    """The whole file at once (any row order; ``read_daa_parts`` for files too big for memory)."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8", errors="replace")
+    except OSError as exc:
+        raise DaidalusFormatError(f"{p}: cannot read: {exc.strerror}") from None
+    lay, body_at = _layout(p, text)
     body = text[body_at:]
     # pandas' parser has a fixed cost: below some 700 rows the line-by-line reader is the faster (same numbers)
-    parsed = _parse_body_pandas(body, len(cols)) if index["name"] == 0 and body.count("\n") > _PANDAS_MIN_ROWS \
-        else None
+    parsed = _parse_body_pandas(body, len(lay.cols)) if lay.index["name"] == 0 and \
+        body.count("\n") > _PANDAS_MIN_ROWS else None
     if parsed is None:
-        rows = [(uline + i + 1, ln) for i, ln in enumerate(body.splitlines())
+        rows = [(lay.units_line + i + 1, ln) for i, ln in enumerate(body.splitlines())
                 if (s := ln.lstrip()) and s[0] != "#"]
-        parsed = _parse_rows(p, rows, cols, index["name"], need)
+        parsed = _parse_rows(p, rows, lay.cols, lay.index["name"], lay.need)
     names, data = parsed
+    return _encounter(lay, names, data, lambda row: _data_line(text, lay.units_line, row))
+
+
+PART_BYTES = 32 * 2 ** 20  # read_daa_parts: text read at a time
+
+
+def read_daa_parts(path: str | Path, part_bytes: int | None = None):
+    """The file as consecutive encounters of whole time steps, each from about ``part_bytes`` of text, so memory
+    stays bounded whatever the file's size. A file no bigger than that is one part, ``read_daa``'s; a bigger one
+    must list its rows in time order (DAIDALUS's own file walker needs them grouped by time)."""
+    p = Path(path)
+    part_bytes = part_bytes or PART_BYTES
+    try:
+        size = p.stat().st_size
+    except OSError as exc:
+        raise DaidalusFormatError(f"{p}: cannot read: {exc.strerror}") from None
+    if size <= part_bytes:
+        yield read_daa(p)
+        return
+    decoder = codecs.getincrementaldecoder("utf-8")(errors="replace")
+    with open(p, "rb") as f:
+        pending = decoder.decode(f.read(part_bytes))
+        lay, body_at = _layout(p, pending)
+        pending, lineno = pending[body_at:], lay.units_line + 1  # the line number pending starts at
+        time_col = lay.index["time"]
+        last_t, eof, emitted = -math.inf, False, False
+        while True:
+            if not eof:
+                block = f.read(part_bytes)
+                eof = not block
+                pending += decoder.decode(block, final=eof)
+            cut = len(pending) if eof else pending.rfind("\n") + 1  # whole lines only
+            if not eof and cut == 0:
+                if len(pending) > 4 * part_bytes:
+                    raise DaidalusFormatError(f"{p}:{lineno}: a line longer than {4 * part_bytes} bytes")
+                continue
+            lines = pending[:cut].splitlines(keepends=True)
+            at = [j for j, ln in enumerate(lines) if (s := ln.lstrip()) and s[0] != "#"]
+            if not at:
+                if eof:
+                    if not emitted:
+                        raise DaidalusFormatError(f"{p}: no data rows after the header and units lines")
+                    return
+                pending, lineno = pending[cut:], lineno + len(lines)
+                continue
+            rows = [(lineno + j, lines[j].rstrip("\r\n")) for j in at]
+            names, data = _parse_rows(p, rows, lay.cols, lay.index["name"], lay.need)
+            t = data[:, time_col]
+            back = np.flatnonzero(np.diff(np.concatenate([[last_t], t])) < 0)
+            if len(back):
+                r = int(back[0])
+                raise DaidalusFormatError(
+                    f"{p}:{rows[r][0]}: time {t[r]:g} after {(last_t if r == 0 else t[r - 1]):g}: a file over "
+                    f"{part_bytes // 2 ** 20} MB is read in parts and must list its rows in time order")
+            # the last time step may go on in the text not read yet: keep it for the next part
+            k = len(t) if eof else int(np.flatnonzero(t != t[-1])[-1]) + 1 if (t != t[-1]).any() else 0
+            if k == 0:  # one time step bigger than a part: read on
+                if len(pending) > 4 * part_bytes:
+                    raise DaidalusFormatError(f"{p}:{rows[0][0]}: a time step of more than {4 * part_bytes} bytes")
+                continue
+            yield _encounter(lay, names[:k], data[:k], lambda row, rows=rows: rows[row][0])
+            emitted, last_t = True, float(t[k - 1])
+            if k == len(t):
+                if eof:
+                    return
+                pending, lineno = pending[cut:], lineno + len(lines)
+            else:
+                j = at[k]
+                pending, lineno = "".join(lines[j:]) + pending[cut:], lineno + j
+
+
+def _encounter(lay: _Layout, names: np.ndarray, data: np.ndarray, line_of) -> Encounter:
+    """The encounter of parsed rows (SI), each row's state checked; ``line_of(row)``: its file line."""
+    p, index = lay.path, lay.index
     n = len(names)
-    scale = np.array([UNITS[u] for u in units])
+    scale = np.array([UNITS[u] for u in lay.units])
 
     def col(name: str) -> np.ndarray:
         k = index[name]
         return data[:, k] * scale[k]
 
-    if polar:
+    if lay.polar:
         trk = np.radians(col("trk"))
         gs = col("gs")
         v_east, v_north, v_up = gs * np.sin(trk), gs * np.cos(trk), col("vs")
     else:
         v_east, v_north, v_up = col("vx"), col("vy"), col("vz")
-    _check_plausible(p, text, uline, {"time": col("time"), "alt": col("alt"), "v_east": v_east, "v_north": v_north,
-                                      "v_up": v_up, **({"lat": col("lat"), "lon": col("lon")} if latlon else
-                                                       {"sx": col("sx"), "sy": col("sy")})})
+    latlon = lay.latlon
+    _check_plausible(p, line_of, {"time": col("time"), "alt": col("alt"), "v_east": v_east, "v_north": v_north,
+                                  "v_up": v_up, **({"lat": col("lat"), "lon": col("lon")} if latlon else
+                                                   {"sx": col("sx"), "sy": col("sy")})})
     nan = np.full(n, np.nan)
     alerter = np.nan_to_num(col("alerter"), nan=1).astype(int) if "alerter" in index else np.ones(n, dtype=int)
-    std = {c: col(c) for c in cols if c.endswith("_std")}
+    std = {c: col(c) for c in lay.cols if c.endswith("_std")}
     air_east = air_north = None
     if "heading" in index and "airspeed" in index:
         hdg = np.radians(col("heading"))
@@ -272,13 +369,13 @@ _PLAUSIBLE = {"time": 1e9, "alt": 1e6, "v_east": 1e4, "v_north": 1e4, "v_up": 1e
               "sx": 1e8, "sy": 1e8}
 
 
-def _check_plausible(p: Path, text: str, units_line: int, values: dict[str, np.ndarray]) -> None:
+def _check_plausible(p: Path, line_of, values: dict[str, np.ndarray]) -> None:
     """Every row's state finite and within :data:`_PLAUSIBLE`; else an error naming the line and the column."""
     for name, v in values.items():
         bad = ~(np.abs(v) <= _PLAUSIBLE[name])  # NaN fails too
         if bad.any():
             row = int(np.argmax(bad))
-            raise DaidalusFormatError(f"{p}:{_data_line(text, units_line, row)}: {name} = {float(v[row]):.6g} (SI "
+            raise DaidalusFormatError(f"{p}:{line_of(row)}: {name} = {float(v[row]):.6g} (SI "
                                       f"units) is not a plausible value (|{name}| ≤ {_PLAUSIBLE[name]:g})")
 
 

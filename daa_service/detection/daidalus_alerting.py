@@ -1,7 +1,9 @@
 """``daa-service alerting``: DAIDALUS's DaidalusAlerting on a .daa file, same columns, vectorised.
 
 Every traffic row of the file is projected into its time step's ownship frame at once, raw levels come from
-:func:`alerting.assess` over all rows together, and only the per-intruder hysteresis runs row by row.
+:func:`alerting.assess` over all rows together, and only the per-intruder hysteresis runs row by row. A file
+bigger than ``daidalus.PART_BYTES`` goes through in parts of whole time steps (``read_daa_parts``), the
+filters carried from one to the next (``Filters``), so memory stays bounded whatever its size.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ import numpy as np
 from .. import geo
 from . import chunks, csvbytes, wcv_sum
 from .alerting import AlertFilterBank, AlertingConfig, assess
-from .daidalus import UNITS, DaidalusFormatError, Encounter, read_daa
+from .daidalus import UNITS, DaidalusFormatError, Encounter, read_daa_parts
 from .tcas3d import Tcas3d
 from .wellclear import CdCylinder, tcpa_s
 
@@ -73,11 +75,35 @@ def relative(enc: Encounter, own: np.ndarray, tr: np.ndarray) -> tuple[np.ndarra
     return so - si, vo - vi
 
 
-def run(enc: Encounter, cfg: AlertingConfig, ownship: str | None = None) -> AlertingResult:
+@dataclass(slots=True)
+class Filters:
+    """The alerting hysteresis of every aircraft (and the DTA's), carried from one part of a file to the next."""
+
+    levels: AlertFilterBank
+    dta: AlertFilterBank
+
+    @classmethod
+    def of(cls, cfg: AlertingConfig) -> "Filters":
+        return cls(AlertFilterBank(cfg), AlertFilterBank(cfg))
+
+
+@dataclass(frozen=True, slots=True)
+class AlertingSummary:
+    rows: int
+    traffic_aircraft: int
+    alerts: int  # rows with an alert level above 0
+    time_steps: int
+    parts: int
+
+
+def run(enc: Encounter, cfg: AlertingConfig, ownship: str | None = None,
+        filters: Filters | None = None) -> AlertingResult:
+    """``filters``: the hysteresis as the file's earlier parts left it (a fresh one when None)."""
+    filters = filters or Filters.of(cfg)
     t, own, tr = step_rows(enc, ownship)
     alerter_idx = enc.alerter[own] if cfg.ownship_centric else enc.alerter[tr]
     if cfg.dta is not None:
-        alerter_idx = _dta_alerters(enc, cfg, t, own if cfg.ownship_centric else tr, alerter_idx)
+        alerter_idx = _dta_alerters(enc, cfg, t, own if cfg.ownship_centric else tr, alerter_idx, filters.dta)
     # DAIDALUS's SUM: for WCV_TAUMOD_SUM levels, from the scenario's standard deviations where it has them
     uses_sum = bool(enc.std) and any(lvl.sum for a in cfg.alerters for lvl in a.levels)
 
@@ -101,16 +127,16 @@ def run(enc: Encounter, cfg: AlertingConfig, ownship: str | None = None) -> Aler
         return s, v, raw, ttv
 
     s, v, raw, ttv = (np.concatenate(parts) for parts in zip(*chunks.map_rows(raw_levels, len(t))))
-    filters = AlertFilterBank(cfg)
+    bank = filters.levels
     names = enc.names
     traffic = names[tr].astype(str)
     traffic_names, which = np.unique(traffic, return_inverse=True)
-    slot = filters.slots(traffic_names)[which]  # one slot per traffic aircraft, looked up once
+    slot = bank.slots(traffic_names)[which]  # one slot per traffic aircraft, looked up once
     level = np.empty(len(t), dtype=int)
     bounds = np.flatnonzero(np.diff(t) != 0) + 1  # rows come grouped by time step
     for rows in np.split(np.arange(len(t)), bounds):
         if len(rows):
-            level[rows] = filters.update_slots(slot[rows], raw[rows], float(t[rows[0]]))
+            level[rows] = bank.update_slots(slot[rows], raw[rows], float(t[rows[0]]))
     valid = (alerter_idx >= 1) & (alerter_idx <= len(cfg.alerters))
     level = np.where(valid, level, -1)
     res = AlertingResult(t, names[own].astype(str), traffic, alerter_idx, level, ttv, s, v)
@@ -119,7 +145,7 @@ def run(enc: Encounter, cfg: AlertingConfig, ownship: str | None = None) -> Aler
 
 
 def _dta_alerters(enc: Encounter, cfg: AlertingConfig, t: np.ndarray, ac: np.ndarray,
-                  alerter_idx: np.ndarray) -> np.ndarray:
+                  alerter_idx: np.ndarray, bank: AlertFilterBank) -> np.ndarray:
     """DAIDALUS's DTA: each aircraft whose alerter decides (the ownship, when ownship-centric) is inside the
     area or not, that 0/1 through the alerting hysteresis (per aircraft, once per time step); inside, the DTA's
     alerter instead of its own."""
@@ -129,7 +155,6 @@ def _dta_alerters(enc: Encounter, cfg: AlertingConfig, t: np.ndarray, ac: np.nda
                                   "has Euclidean positions")
     inside = (geo.great_circle_m(dta.lat_deg, dta.lon_deg, enc.lat_deg[ac], enc.lon_deg[ac]) <= dta.radius_m) & \
         (enc.alt_m[ac] <= dta.height_m)
-    bank = AlertFilterBank(cfg)
     names, which = np.unique(enc.names[ac].astype(str), return_inverse=True)
     slots = bank.slots(names)
     status = np.zeros(len(t), dtype=int)
@@ -147,6 +172,12 @@ def _dta_alerters(enc: Encounter, cfg: AlertingConfig, t: np.ndarray, ac: np.nda
 
 # -- output ----------------------------------------------------------------------------------------------------
 def write_csv(res: AlertingResult, cfg: AlertingConfig, path: str | Path) -> None:
+    with open(path, "wb") as f:
+        f.write(csv_header(cfg))
+        write_rows(res, cfg, f)
+
+
+def csv_header(cfg: AlertingConfig) -> bytes:
     uh = cfg.units.get("min_horizontal_recovery", "nmi")
     uv = cfg.units.get("min_vertical_recovery", "ft")
     uhs = cfg.units.get("step_hs", "knot")
@@ -161,11 +192,16 @@ def write_csv(res: AlertingResult, cfg: AlertingConfig, path: str | Path) -> Non
               + (", Projected TAUMOD (WCV*)\n" if wcv else "\n")
               + "[s],,,," + ", [s]" * lvls + f", [{uh}], [{uv}], [{uhs}], [{uvs}], [{uh}], [{uv}], [s], [{uh}], [s]"
               + (", [s]\n" if wcv else "\n"))
-    scales = tuple(1.0 / UNITS[u] for u in (uh, uv, uhs, uvs))
-    with open(path, "wb") as f:
-        f.write(header.encode())
-        for part in chunks.map_rows(lambda rows: _csv_rows(res, cfg, scales, rows), len(res.time_s)):
-            f.write(part)
+    return header.encode()
+
+
+def write_rows(res: AlertingResult, cfg: AlertingConfig, f) -> None:
+    """``res``'s rows as DaidalusAlerting writes them, to the binary file ``f``."""
+    scales = tuple(1.0 / UNITS[cfg.units.get(k, u)] for k, u in (("min_horizontal_recovery", "nmi"),
+                                                                   ("min_vertical_recovery", "ft"),
+                                                                   ("step_hs", "knot"), ("step_vs", "fpm")))
+    for part in chunks.map_rows(lambda rows: _csv_rows(res, cfg, scales, rows), len(res.time_s)):
+        f.write(part)
 
 
 def _csv_rows(res: AlertingResult, cfg: AlertingConfig, scales: tuple[float, ...], rows: slice) -> bytes:
@@ -195,13 +231,26 @@ def _csv_rows(res: AlertingResult, cfg: AlertingConfig, scales: tuple[float, ...
     return csvbytes.table(cells)
 
 
-def alerting_command(conf: str, daa: str, out: str | None, nohys: bool, ownship: str | None) -> AlertingResult:
+def alerting_command(conf: str, daa: str, out: str | None, nohys: bool, ownship: str | None) -> AlertingSummary:
+    """The file part by part (``read_daa_parts``: one part unless it is big), the CSV written as it goes."""
+    import contextlib
+
     from .alerting import load_conf
 
     cfg = load_conf(conf)
     if nohys:
         cfg = cfg.without_hysteresis()
-    res = run(read_daa(daa), cfg, ownship)
-    if out:
-        write_csv(res, cfg, out)
-    return res
+    filters = Filters.of(cfg)
+    rows = alerts = steps = parts = 0
+    traffic: set[str] = set()
+    with open(out, "wb") if out else contextlib.nullcontext() as f:
+        if f is not None:
+            f.write(csv_header(cfg))
+        for enc in read_daa_parts(daa):
+            res = run(enc, cfg, ownship, filters)
+            if f is not None:
+                write_rows(res, cfg, f)
+            rows, alerts, parts = rows + len(res.level), alerts + int((res.level > 0).sum()), parts + 1
+            steps += len(np.unique(res.time_s))
+            traffic.update(np.unique(res.traffic).tolist())
+    return AlertingSummary(rows, len(traffic), alerts, steps, parts)
