@@ -260,7 +260,7 @@ def read_daa(path: str | Path) -> Encounter:
     return _encounter(lay, names, data, lambda row: _data_line(text, lay.units_line, row))
 
 
-PART_BYTES = 32 * 2 ** 20  # read_daa_parts: text read at a time
+PART_BYTES = 4 * 2 ** 20  # read_daa_parts: text read at a time (peak memory is some 50× it: 4 MB → 240 MB)
 
 
 def read_daa_parts(path: str | Path, part_bytes: int | None = None):
