@@ -8,6 +8,7 @@ from __future__ import annotations
 import asyncio
 import functools
 import math
+import multiprocessing
 from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
@@ -109,7 +110,8 @@ def _fly(name: str) -> dict:
 @functools.cache
 def flights() -> dict[str, dict]:
     names = [*GEOMETRIES, "head-on cut"]
-    with ProcessPoolExecutor(POOL_WORKERS) as pool:
+    # spawned, not forked: the suite's process has Zenoh's runtime threads by now, which a fork does not survive
+    with ProcessPoolExecutor(POOL_WORKERS, mp_context=multiprocessing.get_context("spawn")) as pool:
         return dict(zip(names, pool.map(_fly, names)))
 
 
