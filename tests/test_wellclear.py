@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import assume, given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
 from daa_service.detection.wellclear import (FT, NMAC, NMI, SUAS_WELL_CLEAR, WcvTaumod, almost_less,
@@ -80,6 +80,7 @@ def test_co_altitude_reduces_to_the_horizontal_test(x, y, v):
 
 
 @given(st.floats(-20000, 20000), st.floats(-5000, 5000), st.floats(-80, 80))
+@example(6580.0, 1224.0, -1.1943441926583962e-166)  # a closing speed whose square underflows: no root to trust
 def test_parallel_tracks_conflict_only_when_the_offset_is_inside_dthr(along, offset, closing):
     """Same heading, different speeds: the lateral offset never changes, so it alone decides."""
     assume(abs(abs(offset) - DWC.dthr_m) > 1.0)

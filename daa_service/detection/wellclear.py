@@ -92,7 +92,8 @@ class WcvTaumod:
         static_inside = (a <= _TINY) & (sqs <= sq_d)
         inside = ~static_inside & (sqs <= sq_d)
         discr = b * b - 4 * a * c
-        approaching = ~static_inside & ~inside & (sdotv < 0) & (discr >= 0)
+        # (a pair not moving relative to each other, outside, never enters: not a root of a vanishing quadratic)
+        approaching = ~static_inside & ~inside & (a > _TINY) & (sdotv < 0) & (discr >= 0)
         with np.errstate(divide="ignore", invalid="ignore"):
             t_entry = (-b - np.sqrt(np.maximum(discr, 0.0))) / (2 * np.where(a > 0, a, 1.0))
         enters = approaching & (delta(s2, v2, self.dthr_m) >= 0) & (t_entry <= horizon)
