@@ -29,7 +29,6 @@ from .sectors import (HOLD, OFFSET, RESOLVE, Party, Plan, Role, collision_angle_
 
 
 NONCOOPERATIVE, NEGOTIATING = "noncooperative", "negotiating"  # an intent's manoeuvre besides the roles
-_ENGAGE_BELOW = 0  # negotiate from this many levels below the avoid level
 _PLAN_MARGIN = 1.1  # a plan keeps this much more than the separation: the tracks the bands judge it on are noisy
 
 
@@ -103,8 +102,8 @@ class Cooperation:
              lookahead_s: float, others_free, can_resolve, kinematics: tuple[float, float] = (0.57, 2.4),
              track_aim=None) -> Outcome:
         """``rel_position_m``, ``track_velocity_mps``: the tracks (relative, absolute); ``vertical_m``: the volume's
-        half-height; ``separation_m``: our protection radius × 2 (the peer's is in its intent); ``others_free(i, v)``: is
-        velocity ``v`` (3,) free of every intruder but track ``i`` (the bands); ``can_resolve(rel, v_other, v0,
+        half-height; ``separation_m``: our protection radius × 2 (the peer's is in its intent);
+        ``others_free(i, v)``: is velocity ``v`` (3,) free of every intruder but track ``i`` (the bands); ``can_resolve(rel, v_other, v0,
         top)``: has an aircraft at velocity ``v0`` (top speed ``top``) a conflict-free velocity against one at
         ``rel`` (relative position) flying ``v_other`` (the bands); ``kinematics``: (response s, acceleration
         m/s²) of the vehicles, for the plans' lag; ``track_aim(i)``: the miss our resolution aims for against
@@ -115,7 +114,7 @@ class Cooperation:
         anchor = geo.Anchor(ownship.lat_deg, ownship.lon_deg, ownship.alt_msl_m)
         own_v = np.array([ownship.vn_mps, ownship.ve_mps, ownship.vd_mps])
         advice, states, fallback, pending = {}, {}, set(), set()
-        engage_level = max(1, avoid_level - _ENGAGE_BELOW)
+        engage_level = max(1, avoid_level)  # negotiated at the avoid level (docs/COOPERATIVE.md: measured)
         peers = {}
         for i, icao in enumerate(icaos):
             h = heard.get(icao) if icao else None
@@ -180,7 +179,6 @@ class Cooperation:
             state = neg.step(now, offer, fresh, engaged, make_plan, acceptable)
             if state == COMMITTED:
                 others = np.flatnonzero(levels >= avoid_level)
-                theirs = neg.plan.role(it.icao)
                 if any(j != i for j in others.tolist()):
                     neg.override("another intruder at the avoid level")
                 elif (t_in := _time_inside(rel_position_m[i], track_velocity_mps[i] - own_v, 0.9 * need,

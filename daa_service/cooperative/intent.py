@@ -76,6 +76,13 @@ def _get(d: dict, key: str, kind: type, where: str, *, finite: bool = True, low:
     return v
 
 
+def _choice(d: dict, key: str, options: tuple[str, ...], where: str) -> str:
+    v = _get(d, key, str, where)
+    if v not in options:
+        raise IntentError(f"key '{where}{key}': got {v!r}, expected one of {', '.join(options)}")
+    return v
+
+
 def _floats(d: dict, key: str, n: int, where: str) -> tuple[float, ...]:
     v = d.get(key) if isinstance(d, dict) else None
     if not isinstance(v, list) or len(v) != n:
@@ -90,16 +97,12 @@ def _plan_from_wire(d: dict, where: str) -> Plan:
     out = []
     for k, r in enumerate(roles):
         at = f"{where}roles[{k}]."
-        kind = _get(r, "kind", str, at)
-        if kind not in KINDS:
-            raise IntentError(f"key '{at}kind': got {kind!r}, expected one of {', '.join(KINDS)}")
+        kind = _choice(r, "kind", KINDS, at)
         out.append((_get(r, "icao", int, at, low=0, high=0xFFFFFF),
                     Role(kind, math.radians(_get(r, "course_deg", float, at, low=-360.0, high=360.0)),
                          _get(r, "speed_mps", float, at, low=0.0, high=400.0),
                          _get(r, "offset_m", float, at, low=-20000.0, high=20000.0))))
-    sector = _get(d, "sector", str, where)
-    if sector not in ("A", "B", "C", "D"):
-        raise IntentError(f"key '{where}sector': got {sector!r}, expected A, B, C or D")
+    sector = _choice(d, "sector", ("A", "B", "C", "D"), where)
     return Plan(sector, _get(d, "computing", int, where, low=0, high=0xFFFFFF), tuple(out),
                 math.radians(_get(d, "intercept_deg", float, where, low=0.0, high=90.0)))
 
@@ -120,9 +123,7 @@ def from_wire(d: object) -> Intent:
     parsed = []
     for k, o in enumerate(offers):
         at = f"offers[{k}]."
-        phase = _get(o, "phase", str, at)
-        if phase not in PHASES:
-            raise IntentError(f"key '{at}phase': got {phase!r}, expected one of {', '.join(PHASES)}")
+        phase = _choice(o, "phase", PHASES, at)
         plan = None if o.get("plan") is None else _plan_from_wire(o["plan"], f"{at}plan.")
         reason = o.get("reason", "")
         parsed.append(Offer(_get(o, "to", int, at, low=0, high=0xFFFFFF),

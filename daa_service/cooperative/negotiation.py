@@ -106,20 +106,12 @@ class Negotiator:
             if mine and o.phase == ACCEPT:
                 self._commit(self.offer.plan)
             elif mine and o.phase == COUNTER and o.plan is not None:
-                why = acceptable(o.plan)
-                if why is None:
-                    self._commit(o.plan)
-                else:
-                    self._fallback(f"the peer's counter: {why}")
+                self._commit_if(o.plan, acceptable, "the peer's counter")
             elif now - self._since > self.timeout_s:
                 self._fallback(f"no answer to the proposal within {self.timeout_s:g} s")
         elif self.state == ANSWERED:
             if o is not None and o.phase == COMMIT and (o.proposer, o.number) == self._answered:
-                why = acceptable(o.plan) if o.plan is not None else "no plan"
-                if why is None:
-                    self._commit(o.plan)
-                else:
-                    self._fallback(f"the peer committed a plan we cannot fly: {why}")
+                self._commit_if(o.plan, acceptable, "the peer committed a plan we cannot fly")
             elif now - self._since > self.timeout_s:
                 self._fallback(f"no commit within {self.timeout_s:g} s of our answer")
         return self.state
@@ -141,6 +133,14 @@ class Negotiator:
             self.state, self.offer = ANSWERED, Offer(self.peer, o.proposer, o.number, COUNTER, mine, why)
             return
         self._fallback(why if isinstance(mine, Plan) else f"{why}; {mine}")
+
+    def _commit_if(self, plan: Plan | None, acceptable, refusal: str) -> None:
+        """Commit ``plan`` when we can fly it, else fall back saying why."""
+        why = acceptable(plan) if plan is not None else "no plan"
+        if why is None:
+            self._commit(plan)
+        else:
+            self._fallback(f"{refusal}: {why}")
 
     def _commit(self, plan: Plan) -> None:
         self.state, self.plan, self.reason, self.committed_s = COMMITTED, plan, "", self._now
