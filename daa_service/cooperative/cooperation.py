@@ -102,12 +102,13 @@ class Cooperation:
              lookahead_s: float, others_free, can_resolve, kinematics: tuple[float, float] = (0.57, 2.4),
              track_aim=None) -> Outcome:
         """``rel_position_m``, ``track_velocity_mps``: the tracks (relative, absolute); ``vertical_m``: the
-        volume's half-height; ``separation_m``: our protection radius × 2 (the peer's is in its intent); ``others_free(i, v)``: is
-        velocity ``v`` (3,) free of every intruder but track ``i`` (the bands); ``can_resolve(rel, v_other, v0, top)``:
-        has an aircraft at velocity ``v0`` (top speed ``top``) a conflict-free velocity against one at ``rel`` (relative
-        position) flying ``v_other`` (the bands); ``kinematics``: (response s, acceleration m/s²) of the vehicles, for
-        the plans' lag; ``track_aim(i)``: the miss our resolution aims for against track ``i`` (its uncertainty
-        included): the separation a plan keeps is at least that, as the bands judge it on that track."""
+        volume's half-height; ``separation_m``: our protection radius × 2 (the peer's is in its intent);
+        ``others_free(i, v)``: is velocity ``v`` (3,) free of every intruder but track ``i`` (the bands);
+        ``can_resolve(rel, v_other, v0, top)``: has an aircraft at velocity ``v0`` (top speed ``top``) a
+        conflict-free velocity against one at ``rel`` (relative position) flying ``v_other`` (the bands);
+        ``kinematics``: (response s, acceleration m/s²) of the vehicles, for the plans' lag; ``track_aim(i)``: the
+        miss our resolution aims for against track ``i`` (its uncertainty included): the separation a plan keeps
+        is at least that, as the bands judge it on that track."""
         if not self.enabled:
             return self.last
         anchor = geo.Anchor(ownship.lat_deg, ownship.lon_deg, ownship.alt_msl_m)
