@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import faulthandler
 import logging
 import sys
 
@@ -36,6 +37,9 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     cfg = _config(args)
     _logging(args.log_level or cfg.service.log_level)
+    # a fatal signal (an abort in a native library, a hang killed by systemd's watchdog) leaves every thread's
+    # Python stack in the journal
+    faulthandler.enable()
     asyncio.run(Service(cfg).run())
     return 0
 

@@ -153,6 +153,8 @@ class StatusBus:
             self._wake.notify()
         if self._thread is not None:
             self._thread.join(10.0)
+            if self._thread.is_alive():
+                log.error("status bus: the Zenoh session did not close within 10 s")
 
     # -- the worker thread ------------------------------------------------------------------------------------
     def _run(self) -> None:

@@ -177,7 +177,7 @@ def test_the_companion_port_streams_nothing_until_asked_then_at_the_rates_asked(
 def test_the_service_ran_clean_and_stopped_on_sigterm(campaigns):
     for name, c in campaigns.items():
         c.finished.wait(1200)
-        assert c.service_rc == 0, f"{name}: daa-service exited {c.service_rc}"
+        assert c.service_rc == 0, f"{name}: daa-service exited {c.service_rc}: {c.service_log[-6000:]}"
         assert "Traceback" not in c.service_log, f"{name}: {c.service_log[-3000:]}"
         assert "clock runs at" not in c.service_log, f"{name}: the SITL did not keep the speed-up"
     assert "override: mode changed to LOITER" in campaigns["arducopter-sitl"].service_log
