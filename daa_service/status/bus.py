@@ -21,6 +21,9 @@ from . import payloads
 
 log = logging.getLogger(__name__)
 _RESTART_SEQ = 50
+_INTENT_RING = 256  # peers' intents held between drains; the oldest go first (a newer one supersedes them)
+_QUERY_RING = 16
+_POLL_S = 0.02  # the longest a peer's intent or a query waits for the bus's thread
 
 
 @dataclass(frozen=True, slots=True)
@@ -126,7 +129,7 @@ class StatusBus:
             self.intents_rejected[reason] = self.intents_rejected.get(reason, 0) + 1
 
     def _on_intent(self, sample) -> None:
-        """Zenoh's thread: check a peer's intent and keep it if it is newer than what we had."""
+        """The bus's thread: check a peer's intent and keep it if it is newer than what we had."""
         try:
             intent = from_wire(json.loads(sample.payload.to_string()))
         except (ValueError, UnicodeDecodeError) as exc:  # IntentError and json's errors are ValueErrors
@@ -166,24 +169,33 @@ class StatusBus:
             log.error("status bus: %s", self.error)
             self._ready.set()
             return
+        import zenoh
+
         vid = self.vehicle_id
         try:
+            # Peers' intents and config queries come through bounded channels this thread drains, not Python
+            # callbacks: a callback still running on one of Zenoh's threads as the interpreter exits aborts the
+            # process (glibc "exception not rethrown": about 1 exit in 50 measured with one subscriber callback).
             pubs = {t: session.declare_publisher(payloads.key(vid, t)) for t in (*payloads.TOPICS, "intent")}
-            peers = session.declare_subscriber(payloads.key("*", "intent"), self._on_intent)
+            peers = session.declare_subscriber(payloads.key("*", "intent"), zenoh.handlers.RingChannel(_INTENT_RING))
             token = session.liveliness().declare_token(payloads.alive_key(vid))
-            queryable = session.declare_queryable(
-                payloads.config_key(vid), lambda q: q.reply(payloads.config_key(vid), self._config_json))
+            queryable = session.declare_queryable(payloads.config_key(vid), zenoh.handlers.RingChannel(_QUERY_RING))
             log.info("status bus: Zenoh %s on %s, publishing daa/%s/*", c.mode, list(c.listen) or list(c.connect), vid)
             self._ready.set()
             while True:
+                while (sample := peers.try_recv()) is not None:
+                    self._on_intent(sample)
+                while (query := queryable.try_recv()) is not None:
+                    query.reply(payloads.config_key(vid), self._config_json)
                 with self._wake:
-                    while not self._queue and not self._stop:
-                        self._wake.wait()
+                    if not self._queue and not self._stop:
+                        self._wake.wait(_POLL_S)
                     if self._stop and not self._queue:
                         break
-                    topic, text = self._queue.popleft()
-                pubs[topic].put(text)
-                self.published += 1
+                    item = self._queue.popleft() if self._queue else None
+                if item is not None:
+                    pubs[item[0]].put(item[1])
+                    self.published += 1
             queryable.undeclare()
             peers.undeclare()
             token.undeclare()

@@ -18,6 +18,8 @@ from importlib import resources
 from .bus import Tls, open_session
 
 log = logging.getLogger(__name__)
+_RING = 4096  # samples held between drains (a fleet of tens of vehicles at their status rates)
+_DRAIN_S = 0.1
 
 
 class DashboardState:
@@ -168,19 +170,12 @@ class Dashboard:
         session = await loop.run_in_executor(None, lambda: open_session(
             self.mode, connect=self.connect, tls=self._tls, access_control_file=self._acl))
 
-        def on_sample(sample) -> None:  # Zenoh's thread
-            try:
-                payload = json.loads(sample.payload.to_string())
-            except ValueError:
-                return
-            loop.call_soon_threadsafe(self.state.apply, str(sample.key_expr), payload)
+        import zenoh
 
-        def on_alive(sample) -> None:  # Zenoh's thread
-            alive = str(sample.kind).endswith("PUT")
-            loop.call_soon_threadsafe(self.state.apply, str(sample.key_expr), None, alive)
-
-        sub = session.declare_subscriber("daa/**", on_sample)
-        live = session.liveliness().declare_subscriber("daa/*/alive", on_alive, history=True)
+        # Bounded channels drained here, not callbacks on Zenoh's threads (one still running as the interpreter
+        # exits aborts the process); a full ring drops the oldest sample: the newest of each topic is what shows.
+        sub = session.declare_subscriber("daa/**", zenoh.handlers.RingChannel(_RING))
+        live = session.liveliness().declare_subscriber("daa/*/alive", zenoh.handlers.RingChannel(_RING), history=True)
         server = await asyncio.start_server(lambda r, w: _http(self.state, r, w), self.http_host, self.http_port)
         self.bound_port = server.sockets[0].getsockname()[1]
         log.info("dashboard on http://%s:%d/ (Zenoh %s %s)", self.http_host, self.bound_port, self.mode, self.connect)
@@ -188,8 +183,13 @@ class Dashboard:
         try:
             async with server:
                 t0 = loop.time()
+                next_view = t0 + 1.0
                 while duration_s is None or loop.time() - t0 < duration_s:
-                    await asyncio.sleep(1.0)
+                    await asyncio.sleep(_DRAIN_S)
+                    self._drain(sub, live)
+                    if loop.time() < next_view:
+                        continue
+                    next_view += 1.0
                     # Reconcile with a liveliness query too: tokens declared before our link came up are not
                     # always replayed to the subscriber.
                     alive = await loop.run_in_executor(None, lambda: {
@@ -209,6 +209,17 @@ class Dashboard:
             live.undeclare()
             sub.undeclare()
             await loop.run_in_executor(None, session.close)
+
+
+    def _drain(self, sub, live) -> None:
+        while (sample := sub.try_recv()) is not None:
+            try:
+                payload = json.loads(sample.payload.to_string())
+            except ValueError:
+                continue
+            self.state.apply(str(sample.key_expr), payload)
+        while (sample := live.try_recv()) is not None:
+            self.state.apply(str(sample.key_expr), None, str(sample.kind).endswith("PUT"))
 
 
 async def run_router(listen: list[str], duration_s: float | None = None) -> None:
