@@ -355,7 +355,8 @@ class Commander:
             return []  # nothing reported and nothing to report
         out: list[Command] = []
         period = 1.0 / self._cfg.collision_report_hz
-        avoided = decision.advisory.threat.key if decision.advisory is not None and self.in_control else None
+        adv = decision.advisory
+        avoided = adv.threat.key if adv is not None and adv.threat is not None and self.in_control else None
         seen = set()
         for threat in decision.threats:
             last = self._last_report.get(threat.key)

@@ -188,5 +188,5 @@ class Advisory:
 
     law: str
     setpoint: Setpoint
-    threat: Threat
+    threat: Threat | None  # None for a planned manoeuvre (manoeuvres/), flown with no intruder to resolve
     reason: str

@@ -11,6 +11,7 @@ Either way, what is decided and commanded comes from this code alone.
 
 from __future__ import annotations
 
+import logging
 import math
 from collections.abc import Generator
 from dataclasses import dataclass
@@ -25,9 +26,13 @@ from .cooperative.intent import Intent
 from .decision import Decider, Decision, Snapshot, snapshot_from_tracks
 from .detection.detector import Assessment, Detector, assess, make_detector, within_screen
 from .resolution.aim import aim_miss_m
-from .model import GuidedTarget, LocalPosition, OwnshipState, RouteTarget, TrafficReport, VehicleStatus
+from .manoeuvres import Plan, PlanFollower
+from .model import (Advisory, GuidedTarget, LocalPosition, OwnshipState, RouteTarget, Setpoint, TrafficReport,
+                    VehicleStatus)
 from .tracking.dead_reckoning import DeadReckoning
 from .tracking.manager import TrackManager, TrackView
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True, slots=True)
@@ -153,6 +158,7 @@ class Pipeline:
         self._engaged_before = False  # a decision to avoid before the last tick
         self.cooperation = Cooperation(cfg.cooperative, cfg.ingest.own_icao)
         self._seq = 0  # our intents' sequence
+        self._plan: PlanFollower | None = None  # a planned manoeuvre being flown (fly())
 
     def step(self, t_s: float, reports: list[TrafficReport], ownship: OwnshipState | None,
              autopilot: Autopilot, heard: dict[int, Heard] | None = None) -> Tick:
@@ -188,10 +194,47 @@ class Pipeline:
                 decision = self.decider.step(snap, assessment, resume_clear, coop)
             else:  # nothing within reach: not assessed (its alert filters wait), and the answer is "clear"
                 decision = Decision(t_s, [], None, False, "clear")
-                if self.commander.idle:  # and a clear tick would change nothing of the commander's
+                if self.commander.idle and self._plan is None:  # and a clear tick would change nothing
                     self.last = Tick(t_s, decision, [], view, self._intent(t_s, ownship, decision, view))
                     return self.last
+        if self._plan is not None and decision is not None:
+            decision = self._planned(t_s, decision, ownship, autopilot)
         return self._command(t_s, ownship, autopilot, decision, view)
+
+    # -- planned manoeuvres (manoeuvres/) ---------------------------------------------------------------------
+    def fly(self, plan: Plan, autopilot: Autopilot) -> None:
+        """Fly ``plan`` (points in the autopilot's local frame: north, east, altitude above its origin) from
+        where the vehicle is now; detect-and-avoid overrides it whenever it has an advisory of its own."""
+        here = autopilot.local_position
+        if here is None:
+            raise ValueError("no local position from the autopilot: a plan has no frame to be flown in")
+        self._plan = PlanFollower(plan, (here.x_m, here.y_m, -here.z_m))
+        log.info("manoeuvre %s planned: %s (%d legs, rejoin item %d, %+.0f s)", plan.kind, plan.note,
+                 len(plan.legs), plan.rejoin_item, plan.delay_s)
+
+    @property
+    def flying_plan(self) -> Plan | None:
+        return self._plan.plan if self._plan is not None else None
+
+    def _planned(self, t_s: float, decision: Decision, ownship: OwnshipState | None,
+                 autopilot: Autopilot) -> Decision:
+        """The plan's leg as this tick's advisory, unless detect-and-avoid has one (it always wins)."""
+        if decision.advisory is not None:
+            return decision
+        here, plan = autopilot.local_position, self._plan.plan
+        if here is None or ownship is None or t_s - here.t_s > self.cfg.commander.ownship_max_age_s:
+            log.warning("manoeuvre %s abandoned: no fresh local position", plan.kind)
+            self._plan = None
+            return decision
+        v = self._plan.step((here.x_m, here.y_m, -here.z_m), self.cfg.resolution.climb_speed_mps,
+                            self.cfg.resolution.descent_speed_mps)
+        if v is None:
+            log.info("manoeuvre %s flown: back to the route (item %d)", plan.kind, plan.rejoin_item)
+            self._plan = None
+            return Decision(t_s, decision.threats, None, False, f"manoeuvre {plan.kind} flown")
+        reason = f"manoeuvre {plan.kind}: leg {self._plan.leg + 1} of {len(plan.legs)}"
+        advisory = Advisory(f"manoeuvre:{plan.kind}", Setpoint(v[0], v[1], -v[2]), None, reason)
+        return Decision(t_s, decision.threats, advisory, True, reason, conflict=True)
 
     def _peers_on_resume(self, snap: Snapshot, heard: dict[int, Heard]) -> np.ndarray | None:
         """The traffic's velocities once we hand back: an equipped peer that is avoiding too resumes its own
@@ -223,7 +266,10 @@ class Pipeline:
         resolution."""
         if used is not None:
             return used.role.kind
-        pending, top = self.cooperation.last.pending, decision.advisory.threat.key
+        threat = decision.advisory.threat
+        if threat is None:  # a planned manoeuvre: no negotiation over it
+            return NONCOOPERATIVE
+        pending, top = self.cooperation.last.pending, threat.key
         if pending and view is not None and top in view.keys and view.keys.index(top) in pending:
             return NEGOTIATING
         return NONCOOPERATIVE

@@ -233,6 +233,12 @@ class Service:
         self._keep_record()
         return tick
 
+    def fly_plan(self, plan) -> None:
+        """Fly a planned manoeuvre (manoeuvres/: points in the autopilot's local frame) through the commander,
+        from the next tick; detect-and-avoid overrides it while it has an advisory of its own, and the vehicle
+        is handed back when the plan's last leg is flown (AUTO resumes its mission)."""
+        self.pipeline.fly(plan, Autopilot(self.ingest.status, local_position=self.ingest.local))
+
     def _peers(self, now: float) -> dict[int, Heard]:
         """Equipped peers' latest intents from the bus, stamped when taken (the service's clock)."""
         if self.bus is None:
@@ -316,7 +322,7 @@ class Service:
             levels = {t.key: t.alert_level for t in dec.threats} if dec is not None else {}
             view = self.pipeline.last.view if self.pipeline.last is not None else None
             avoided = dec.advisory.threat.key if dec is not None and dec.advisory is not None and \
-                self.commander.in_control else None
+                dec.advisory.threat is not None and self.commander.in_control else None
             return payloads.tracks(vid, now, wall, ing.ownship, view, levels, avoided, det.avoid_level)
         if topic == "alerts":
             return payloads.alerts(vid, now, wall, dec)

@@ -199,8 +199,8 @@ def test_a_compound_manoeuvre_absorbs_what_fanning_alone_cannot():
 @given(st.floats(10, 60), st.floats(120, 200), st.floats(5, 120))
 def test_a_level_off_is_the_highest_eligible_level(alt, conflict, hold):
     start, nxt = (0.0, 0.0, alt), (3000.0, 0.0, 120.0)
-    top = min(conflict - 76.2, 120.0)
-    if math.floor(top / 5) * 5 < alt + 15:
+    top = conflict - 76.2
+    if top >= 120.0 or math.floor(top / 5) * 5 < alt + 15:  # the climb ends clear / no room for a level
         with pytest.raises(ValueError):
             level_off.temporary_level_off(start, nxt, 1, 15.0, 120.0, conflict, hold)
         return

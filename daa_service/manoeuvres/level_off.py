@@ -17,6 +17,9 @@ def temporary_level_off(start_m: Point, next_m: Point, next_item: int, speed_mps
     level on a ``level_step_m`` grid; hold it for ``resume_after_s``, then climb on to ``target_alt_m``."""
     alt = start_m[2]
     top = min(conflict_alt_m - min_below_m, target_alt_m)
+    if top >= target_alt_m:
+        raise ValueError(f"the climb to {target_alt_m:.0f} m ends {min_below_m:.0f} m or more below the conflict: "
+                         "nothing to level off for")
     level = math.floor(top / level_step_m) * level_step_m
     if level < alt + min_above_m:
         raise ValueError(f"no level between {alt + min_above_m:.0f} m and {top:.0f} m: climb cannot be held")
