@@ -6,6 +6,7 @@ import functools
 import numpy as np
 import pytest
 
+from daa_service.clock import run_virtual
 from daa_service.commander import State
 from daa_service import config as config_mod
 from daa_service.config import Config
@@ -206,8 +207,7 @@ def test_service_tick_with_the_suas_alerter():
 _SEVERAL = ("two_suas", "three_suas")  # scripted inside the small-UAS well clear: flown with the shipped default
 
 
-POOL_SCALE = 10.0  # the flights share the machine, each at this clock scale
-POOL_WORKERS = 3  # each flight keeps about half a core busy at that scale: three fit on two cores
+POOL_WORKERS = 2
 SETTLE_S = 20.0  # a flight ends this long after the hand-back once its intruders are past (a flip-flop shows sooner)
 
 
@@ -224,7 +224,9 @@ def _fly_law(job: tuple[str, str]) -> tuple[str, str, str]:
             cfg = config_mod.replace(cfg, resolution={"law": law})
     else:
         cfg = config_mod.replace(CFG, resolution={"law": law, "required_miss_m": 200.0})
-    res = asyncio.run(fly(s, cfg, time_scale=POOL_SCALE, settle_s=SETTLE_S))
+    # on simulated time (the loop's clock jumps to its next timer; the sockets are real): no flight waits on
+    # the wall clock, and none is disturbed by the others sharing the machine
+    res = run_virtual(fly(s, cfg, virtual=True, settle_s=SETTLE_S))
     try:
         if name in _SEVERAL:
             from daa_service.detection.detector import make_detector
@@ -251,13 +253,13 @@ def _fly_law(job: tuple[str, str]) -> tuple[str, str, str]:
     return law, name, ""
 
 
-@pytest.mark.timeout(480)  # thirteen flights, three at a time (about 55 s)
+@pytest.mark.timeout(480)  # thirteen flights, two at a time on simulated time
 def test_every_law_flies_every_scripted_encounter_end_to_end():
     """Each seed law and the baseline on the fake vehicle over loopback: head-on and crossing (dg), overtaking
     (perpendicular, adrc, dg; the cylinder, 200 m aim), two and three intruders (every law) (the shipped default with that law, and as it ships: sUAS
     alerter, dg through the bands arbiter, vertical escape; each intruder scripted inside the small-UAS well
     clear, each passing outside it): resolved, one take-over and one hand-back, the mission resumed.
-    (perpendicular's head-on and crossing have tests of their own.) Three flights at a time: they are
+    (perpendicular's head-on and crossing have tests of their own.) Two flights at a time: they are
     independent, the suite is serial."""
     from concurrent.futures import ProcessPoolExecutor
 
