@@ -1,0 +1,224 @@
+"""Seed 002's ground traffic agent: it keeps the fleet's queues (queues.py) from what each vehicle publishes
+(``daa.landing/1``: its request, stage and state), and each second serves the merged queue from the top:
+
+* a collision threat at level 2 (within the scaled 1 mi and 500 ft) gets one aircraft an "avoid": climb or
+  descend away from the other; at level 3 and closer, a turn (right). The aircraft told is the one with the
+  lower landing priority, never the one landing;
+* landing: one aircraft lands at a time; the highest-priority request is cleared to land when nobody is landing
+  or the one landing has reached stage 3 (lined up on final); every other request is told to hold, each at its
+  own holding fix;
+* a vehicle silent for ``timeout_s`` is dropped from every queue, and the rest proceed.
+
+Clearances carry a sequence number per vehicle and a validity; one not acknowledged is sent again every
+``resend_s`` while valid. Pure: plain data and ``now`` in, clearances out; the Zenoh side is atc/run.py.
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+import math
+from dataclasses import dataclass, field
+
+from .. import geo
+from .clearance import Ack, Clearance, LandingStatus
+from .landing import HOLD_SLOTS
+from .queues import TURN_LEVEL, VERTICAL_LEVEL, CollisionThreat, Queues, threat_level
+
+log = logging.getLogger(__name__)
+REFUSED_HOLD_S = 10.0  # a vehicle that refused to land is not asked again before this
+
+
+@dataclass(slots=True)
+class _Sent:
+    clearance: Clearance
+    sent_s: float
+    acked: bool | None = None  # None: no answer yet; True accepted; False refused
+    answer: str = ""
+
+
+@dataclass(slots=True)
+class _Vehicle:
+    status: LandingStatus
+    heard_s: float
+
+
+@dataclass(slots=True)
+class AgentState:
+    """What the dashboard shows: the merged queue, who is landing, who holds where, the clearances."""
+
+    queue: list = field(default_factory=list)
+    landing: str | None = None
+    holding: dict[str, int] = field(default_factory=dict)
+    dropped: list[str] = field(default_factory=list)
+
+
+class Agent:
+    def __init__(self, name: str = "atc", timeout_s: float = 5.0, valid_s: float = 30.0, resend_s: float = 2.0,
+                 avoid_every_s: float = 15.0) -> None:
+        self.name = name
+        self.timeout_s, self.valid_s, self.resend_s, self.avoid_every_s = timeout_s, valid_s, resend_s, avoid_every_s
+        self.queues = Queues()
+        self.fleet: dict[str, _Vehicle] = {}
+        self.sent: dict[str, _Sent] = {}  # the newest clearance to each vehicle
+        self.history: list[Clearance] = []
+        self.landing: str | None = None  # the latest cleared to land, until the next is
+        self.cleared: set[str] = set()  # cleared to land and not landed (nor refused, nor dropped)
+        self.landed: list[str] = []
+        self.slots: dict[str, int] = {}
+        self.dropped: list[str] = []
+        self.refused: list[Ack] = []
+        self._seq: dict[str, itertools.count] = {}
+        self._last_avoid: dict[str, float] = {}
+        self._refused_until: dict[str, float] = {}
+        self._now = 0.0
+
+    # -- input ------------------------------------------------------------------------------------------------
+    def heard(self, status: LandingStatus, now: float) -> None:
+        if status.vehicle_id in self.dropped:
+            self.dropped.remove(status.vehicle_id)  # back after a silence: a new start
+        self.fleet[status.vehicle_id] = _Vehicle(status, now)
+
+    def acknowledged(self, ack: Ack) -> None:
+        s = self.sent.get(ack.vehicle_id)
+        if s is None or s.clearance.seq != ack.seq:
+            return  # an answer to one already superseded
+        s.acked, s.answer = ack.accepted, ack.reason
+        if not ack.accepted:
+            self.refused.append(ack)
+            log.warning("%s refused %s: %s", ack.vehicle_id, s.clearance.kind, ack.reason)
+            if s.clearance.kind == "clear_to_land":
+                self.cleared.discard(ack.vehicle_id)
+                self._refused_until[ack.vehicle_id] = self._now + REFUSED_HOLD_S
+                if self.landing == ack.vehicle_id:
+                    self.landing = None  # it cannot land now: the next one may
+
+    # -- the second's work ------------------------------------------------------------------------------------
+    def step(self, now: float, wall_s: float) -> list[Clearance]:
+        self._now = now
+        self._forget_silent(now)
+        self._update_queues(now)
+        out: list[Clearance] = []
+        for entry in self.queues.merged():
+            if entry.kind == "collision":
+                out += self._resolve(entry.vehicles, entry.priority, now, wall_s)
+        out += self._sequence_landings(now, wall_s)
+        out += self._resend(now, wall_s, {c.vehicle_id for c in out})
+        return out
+
+    def _forget_silent(self, now: float) -> None:
+        for vid, v in list(self.fleet.items()):
+            if now - v.heard_s > self.timeout_s:
+                log.warning("%s silent for %.0f s: dropped from the queues", vid, now - v.heard_s)
+                self._drop(vid)
+                self.dropped.append(vid)
+
+    def _drop(self, vid: str) -> None:
+        self.fleet.pop(vid, None)
+        self.queues.drop(vid)
+        self.slots.pop(vid, None)
+        self.sent.pop(vid, None)
+        self.cleared.discard(vid)
+        if self.landing == vid:
+            self.landing = None
+
+    def _update_queues(self, now: float) -> None:
+        for vid, v in list(self.fleet.items()):
+            s = v.status
+            if s.stage == "landed":
+                if vid not in self.landed:
+                    self.landed.append(vid)
+                    log.info("%s landed", vid)
+                self._drop(vid)
+                continue
+            if s.priority >= 0:
+                self.queues.request_landing(vid, s.priority, now)
+            if s.stage == "holding":
+                self.queues.hold(vid)
+            elif vid in self.queues.holding:
+                self.queues.release(vid)
+        threats = []
+        ids = sorted(self.fleet)
+        if ids:
+            ref = self.fleet[ids[0]].status
+            anchor = geo.Anchor(ref.lat_deg, ref.lon_deg, ref.alt_msl_m)
+            pos = {vid: geo.to_ned(anchor, self.fleet[vid].status.lat_deg, self.fleet[vid].status.lon_deg,
+                                   self.fleet[vid].status.alt_msl_m) for vid in ids}
+            for a, b in itertools.combinations(ids, 2):
+                sa, sb = self.fleet[a].status, self.fleet[b].status
+                if "4" in (sa.stage, sb.stage):
+                    continue  # one is landing on the pad under the autopilot's LAND: not to be moved
+                rel = [float(pos[b][0] - pos[a][0]), float(pos[b][1] - pos[a][1])]
+                vel = [sb.vn_mps - sa.vn_mps, sb.ve_mps - sa.ve_mps]
+                dz = -(float(pos[b][2]) - float(pos[a][2]))
+                landing = any(s.stage not in ("",) for s in (sa, sb))
+                level = threat_level(rel, vel, dz, -(sb.vd_mps - sa.vd_mps), landing)
+                if level > 0:
+                    threats.append(CollisionThreat((a, b), level, now))
+        self.queues.set_collisions(threats)
+
+    def _issue(self, vid: str, kind: str, now: float, wall_s: float, reason: str, avoid: str = "",
+               slot: int = 0) -> Clearance:
+        seq = next(self._seq.setdefault(vid, itertools.count(1)))
+        c = Clearance(self.name, vid, seq, wall_s, self.valid_s, kind, avoid, slot, reason)
+        self.sent[vid] = _Sent(c, now)
+        self.history.append(c)
+        log.info("clearance %s #%d to %s: %s", kind + (f" {avoid}" if avoid else ""), seq, vid, reason)
+        return c
+
+    def _resolve(self, pair: tuple[str, str], level: float, now: float, wall_s: float) -> list[Clearance]:
+        if level < VERTICAL_LEVEL:
+            return []
+        prio = {vid: self.queues.landing[vid].priority if vid in self.queues.landing else -1 for vid in pair}
+        movable = [vid for vid in pair if vid not in self.cleared]  # never one cleared to land
+        if not movable:
+            return []
+        vid = min(movable, key=lambda v: (prio[v], v))
+        if now - self._last_avoid.get(vid, -math.inf) < self.avoid_every_s:
+            return []
+        self._last_avoid[vid] = now
+        other = pair[1] if vid == pair[0] else pair[0]
+        if level >= TURN_LEVEL:
+            avoid = "turn_right"
+        else:
+            avoid = "climb" if self.fleet[vid].status.alt_msl_m >= self.fleet[other].status.alt_msl_m else "descend"
+        return [self._issue(vid, "avoid", now, wall_s, f"collision threat level {level:.1f} with {other}", avoid)]
+
+    def _sequence_landings(self, now: float, wall_s: float) -> list[Clearance]:
+        out = []
+        current = self.fleet.get(self.landing) if self.landing else None
+        free = current is None or current.status.stage in ("3", "4", "landed")
+        for req in self.queues.landing_order():
+            vid = req.vehicle_id
+            if vid in self.cleared or now < self._refused_until.get(vid, -math.inf):
+                continue  # already landing, or refused a moment ago: the next one goes first
+            if free:
+                self.slots.pop(vid, None)
+                self.landing, free = vid, False
+                self.cleared.add(vid)
+                out.append(self._issue(vid, "clear_to_land", now, wall_s,
+                                       f"landing priority {req.priority}: next to land"))
+            elif vid not in self.slots:
+                taken = set(self.slots.values())
+                slot = next((k for k in range(HOLD_SLOTS) if k not in taken), None)
+                if slot is None:
+                    continue  # every fix taken: it waits where it is, asked again next second
+                self.slots[vid] = slot
+                out.append(self._issue(vid, "enter_holding", now, wall_s,
+                                       f"{self.landing} is landing: hold at fix {slot}", slot=slot))
+        return out
+
+    def _resend(self, now: float, wall_s: float, just_sent: set[str]) -> list[Clearance]:
+        out = []
+        for vid, s in self.sent.items():
+            if vid in just_sent or s.acked is not None or now - s.sent_s < self.resend_s:
+                continue
+            if wall_s - s.clearance.issued_wall_s > s.clearance.valid_s:
+                continue  # expired unanswered: the queue logic issues a new one if it still applies
+            s.sent_s = now
+            out.append(s.clearance)
+        return out
+
+    def state(self) -> AgentState:
+        return AgentState([(e.kind, round(e.priority, 2), list(e.vehicles)) for e in self.queues.merged()],
+                          self.landing, dict(self.slots), list(self.dropped))

@@ -1,0 +1,104 @@
+"""A drone's landing at the fleet's pad and its holding pattern, as seed 002's procedure scaled to drones:
+stage 0 — cleared, flying to the downwind entry abeam the pad; 1 — on the downwind leg, flown opposite to the
+final course; 2 — the turn to final; 3 — lined up on final; 4 — over the pad, landing (the autopilot's LAND).
+Holding: a circle around one of the pad's holding fixes. Pure geometry in the vehicle's local frame (north,
+east, altitude above the autopilot's origin); :mod:`daa_service.manoeuvres` plans, flown by the commander.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .. import angles
+from ..manoeuvres.plan import Leg, Plan, Point
+
+HOLD_SLOTS = 4
+
+
+@dataclass(frozen=True, slots=True)
+class Pad:
+    """The pad in the vehicle's local frame and its procedure's dimensions (config ``[atc]``)."""
+
+    at_m: Point  # the pad: north, east, altitude (of the ground there) in the local frame
+    final_course_rad: float  # the course flown on final, towards the pad
+    final_m: float = 300.0  # the final approach fix's distance from the pad
+    pattern_m: float = 250.0  # the downwind leg's offset to the right of the final course
+    approach_height_m: float = 30.0  # above the pad, downwind and at the final approach fix
+    flare_height_m: float = 10.0  # above the pad at the end of final, where LAND takes over
+    hold_distance_m: float = 700.0  # holding fixes from the pad
+    hold_radius_m: float = 120.0
+    hold_height_m: float = 40.0
+    hold_spacing_m: float = 10.0  # each slot's circle this much higher than the one before it
+    protection_radius_m: float = 150.0  # the pad's airspace: one airborne vehicle in it at a time
+    speed_mps: float = 8.0
+
+    def _p(self, ne, height: float) -> Point:
+        return (float(ne[0]), float(ne[1]), float(self.at_m[2] + height))
+
+    @property
+    def _u(self) -> np.ndarray:
+        return angles.direction(self.final_course_rad)
+
+    @property
+    def _right(self) -> np.ndarray:
+        return angles.direction(self.final_course_rad + math.pi / 2)
+
+    def points(self) -> dict[str, Point]:
+        """The procedure's fixes: downwind entry (abeam the pad), downwind end (abeam the final fix), the final
+        approach fix, and the point over the pad where LAND takes over."""
+        pad = np.array(self.at_m[:2], float)
+        faf = pad - self.final_m * self._u
+        return {"entry": self._p(pad + self.pattern_m * self._right, self.approach_height_m),
+                "downwind_end": self._p(faf + self.pattern_m * self._right, self.approach_height_m),
+                "faf": self._p(faf, self.approach_height_m),
+                "over_pad": self._p(pad, self.flare_height_m)}
+
+    def approach(self) -> Plan:
+        """Stage 0 to stage 3: to the entry, down the downwind leg, the turn to final, final to over the pad."""
+        p = self.points()
+        legs = tuple(Leg(p[k], self.speed_mps) for k in ("entry", "downwind_end", "faf", "over_pad"))
+        return Plan("landing_approach", legs, 0, 0.0, "downwind, base, final to the pad")
+
+    def hold_fix(self, slot: int) -> Point:
+        if not 0 <= slot < HOLD_SLOTS:
+            raise ValueError(f"holding slot {slot}: 0 … {HOLD_SLOTS - 1}")
+        # beyond the pad and to either side of the final course's line: clear of the approach (which comes in
+        # from the other side, downwind on the right)
+        bearing = self.final_course_rad + (slot - (HOLD_SLOTS - 1) / 2) * math.radians(60.0)
+        ne = np.array(self.at_m[:2], float) + self.hold_distance_m * angles.direction(bearing)
+        return self._p(ne, self.hold_height_m + slot * self.hold_spacing_m)
+
+    def holding(self, slot: int, laps: int = 30, points_per_lap: int = 12) -> Plan:
+        """To the holding fix's circle, then round it clockwise (right turns, as a standard hold)."""
+        fix = self.hold_fix(slot)
+        centre = np.array(fix[:2])
+        legs = []
+        for k in range(laps * points_per_lap + 1):
+            a = 2 * math.pi * k / points_per_lap
+            ne = centre + self.hold_radius_m * angles.direction(a)
+            legs.append(Leg((float(ne[0]), float(ne[1]), fix[2]), self.speed_mps))
+        return Plan("holding", tuple(legs), 0, 0.0, f"holding at slot {slot}, {self.hold_radius_m:.0f} m circle")
+
+    def stage(self, plan_leg: int | None, landing: bool, landed: bool, pos_m: Point, heading_rad: float) -> str:
+        """The landing stage of a vehicle flying the approach (``plan_leg``: its current leg, None when not on
+        the plan), landing (the autopilot's LAND), or landed."""
+        if landed:
+            return "landed"
+        if landing:
+            return "4"
+        if plan_leg is None:
+            return ""
+        if plan_leg == 0:
+            return "0"
+        if plan_leg == 1:
+            return "1"
+        if plan_leg == 2:
+            return "2"
+        # on final: lined up once the heading is within 15° of the final course
+        return "3" if abs(angles.wrap(heading_rad - self.final_course_rad)) <= math.radians(15.0) else "2"
+
+    def inside(self, pos_m: Point) -> bool:
+        return math.hypot(pos_m[0] - self.at_m[0], pos_m[1] - self.at_m[1]) <= self.protection_radius_m

@@ -1,0 +1,236 @@
+"""The traffic agent's pure parts: threat levels, queue ordering, landing sequencing and stages, clearances and
+their checks on the vehicle's side."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from daa_service import geo
+from daa_service.atc import clearance as cl
+from daa_service.atc.agent import Agent
+from daa_service.atc.client import LandingClient, avoid_plan
+from daa_service.atc.landing import HOLD_SLOTS, Pad
+from daa_service.atc.queues import DRONE_SCALE, MILE_M, FOOT_M, Queues, level_now, threat_level
+from daa_service.manoeuvres import check
+from daa_service.manoeuvres.plan import Leg, Plan
+
+HOME = geo.Anchor(51.5, -0.1, 50.0)
+
+
+# -- threat levels --------------------------------------------------------------------------------------------------
+def test_the_seeds_thresholds_scaled_give_its_levels():
+    s = DRONE_SCALE
+    for level, h, v in ((1, 2.0, 1000), (2, 1.0, 500), (3, 0.75, 400), (4, 0.5, 300)):
+        assert math.isclose(level_now(s * h * MILE_M, s * v * FOOT_M), level)
+    assert level_now(s * 3.0 * MILE_M, 0.0) == 0.0  # beyond level 1
+    assert level_now(0.0, s * 2000 * FOOT_M) == 0.0  # vertically separated: the lower of the two
+    assert 1.0 < level_now(s * 1.32 * MILE_M, s * 950 * FOOT_M) < 2.0  # fractional between thresholds
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.floats(0, 4000), st.floats(0, 4000), st.floats(-150, 150))
+def test_levels_grow_as_aircraft_close(h1, h2, v):
+    near, far = min(h1, h2), max(h1, h2)
+    assert level_now(near, v) >= level_now(far, v)
+    assert level_now(near, v) >= level_now(near, 2 * v)
+
+
+def test_a_closing_pair_is_rated_above_an_opening_one_at_the_same_distance():
+    rel = [600.0, 0.0]
+    opening = threat_level(rel, [20.0, 0.0], 10.0, 0.0, landing=False)
+    closing = threat_level(rel, [-20.0, 0.0], 10.0, 0.0, landing=False)
+    assert closing > opening > 0
+
+
+# -- queues ---------------------------------------------------------------------------------------------------------
+def test_landing_order_is_priority_then_first_asked_then_id():
+    q = Queues()
+    q.request_landing("c", 0, 1.0)
+    q.request_landing("a", 0, 1.0)
+    q.request_landing("b", 0, 0.5)
+    q.request_landing("d", 4, 3.0)
+    assert [r.vehicle_id for r in q.landing_order()] == ["d", "b", "a", "c"]
+    q.request_landing("c", 4, 9.0)  # an emergency declared later: up the queue, its first request time kept
+    assert [r.vehicle_id for r in q.landing_order()] == ["c", "d", "b", "a"]
+    with pytest.raises(ValueError):
+        q.request_landing("x", 5, 0.0)
+
+
+def test_the_merged_queue_puts_a_collision_threat_above_a_lower_landing_priority():
+    from daa_service.atc.queues import CollisionThreat
+
+    q = Queues()
+    q.request_landing("b", 2, 0.0)
+    q.request_landing("c", 0, 0.0)
+    q.hold("c")
+    q.set_collisions([CollisionThreat(("a", "d"), 2.4, 0.0)])
+    assert [(e.kind, e.vehicles) for e in q.merged()] == [("collision", ("a", "d")), ("landing", ("b",)),
+                                                         ("holding", ("c",))]
+    q.set_collisions([])  # re-evaluated: the threat is gone
+    q.drop("b")
+    assert [e.vehicles for e in q.merged()] == [("c",)]
+
+
+# -- the agent ------------------------------------------------------------------------------------------------------
+def _status(vid, n, e, alt=40.0, prio=0, stage="requested", v=(0.0, 0.0, 0.0)):
+    lat, lon, a = geo.from_ned(HOME, n, e, -alt)
+    return cl.LandingStatus(vid, prio, stage, float(lat), float(lon), float(a), *v)
+
+
+def _spread(agent, now, stages, prios=None):
+    """Four vehicles well apart (no collision threat between them)."""
+    spots = {"a": (0, 0), "b": (0, 2000), "c": (2000, 0), "d": (2000, 2000)}
+    for vid, stage in stages.items():
+        agent.heard(_status(vid, *spots[vid], prio=(prios or {}).get(vid, 0), stage=stage), now)
+
+
+def test_one_lands_at_a_time_the_emergency_first_the_others_hold_each_at_its_own_fix():
+    ag = Agent()
+    _spread(ag, 0.0, dict.fromkeys("abcd", "requested"), {"c": 4})
+    out = ag.step(0.0, 1000.0)
+    kinds = {c.vehicle_id: c.kind for c in out}
+    assert kinds == {"c": "clear_to_land", "a": "enter_holding", "b": "enter_holding", "d": "enter_holding"}
+    assert len({c.hold_slot for c in out if c.kind == "enter_holding"}) == 3
+    for c in out:
+        ag.acknowledged(cl.Ack(c.vehicle_id, c.seq, True, ""))
+    # c on its approach (stages 0–2): nobody else is cleared
+    for stage in ("0", "1", "2"):
+        _spread(ag, 1.0, {"c": stage, "a": "holding", "b": "holding", "d": "holding"}, {"c": 4})
+        assert not [c for c in ag.step(1.0, 1001.0) if c.kind == "clear_to_land"]
+    # c lined up on final (stage 3): the next by priority, then first asked, then id — a
+    _spread(ag, 2.0, {"c": "3", "a": "holding", "b": "holding", "d": "holding"}, {"c": 4})
+    out = ag.step(2.0, 1002.0)
+    assert [(c.vehicle_id, c.kind) for c in out] == [("a", "clear_to_land")]
+    assert out[0].seq == 2  # each vehicle's own sequence
+
+
+def test_an_unanswered_clearance_is_sent_again_and_a_silent_vehicle_dropped():
+    ag = Agent(timeout_s=5.0, resend_s=2.0)
+    _spread(ag, 0.0, {"a": "requested", "b": "requested"})
+    first = ag.step(0.0, 1000.0)
+    assert {c.vehicle_id for c in first} == {"a", "b"}
+    ag.acknowledged(cl.Ack("b", next(c.seq for c in first if c.vehicle_id == "b"), True, ""))
+    _spread(ag, 2.5, {"b": "holding"})  # a answers nothing, and is heard no more
+    again = ag.step(2.5, 1002.5)
+    assert [(c.vehicle_id, c.kind) for c in again] == [("a", "clear_to_land")]  # the same clearance again
+    assert again[0].seq == next(c.seq for c in first if c.vehicle_id == "a")
+    _spread(ag, 6.0, {"b": "holding"})
+    out = ag.step(6.0, 1006.0)
+    assert "a" in ag.dropped and ag.landing == "b"  # a dropped; the rest proceed: b cleared
+    assert [(c.vehicle_id, c.kind) for c in out] == [("b", "clear_to_land")]
+
+
+def test_a_refused_landing_lets_the_next_one_go():
+    ag = Agent()
+    _spread(ag, 0.0, {"a": "requested", "b": "requested"})
+    out = ag.step(0.0, 1000.0)
+    land = next(c for c in out if c.kind == "clear_to_land")
+    ag.acknowledged(cl.Ack(land.vehicle_id, land.seq, False, "traffic"))
+    other = "b" if land.vehicle_id == "a" else "a"
+    _spread(ag, 1.0, {land.vehicle_id: "requested", other: "holding"})
+    out = ag.step(1.0, 1001.0)
+    assert [(c.vehicle_id, c.kind) for c in out if c.kind == "clear_to_land"] == [(other, "clear_to_land")]
+
+
+def test_a_collision_threat_moves_the_lower_priority_aircraft_vertically_then_by_a_turn():
+    ag = Agent()
+    s = DRONE_SCALE
+    ag.heard(_status("a", 0, 0, alt=40.0, prio=3, stage="holding"), 0.0)
+    ag.heard(_status("b", 0.9 * s * MILE_M, 0, alt=50.0, prio=0, stage="holding"), 0.0)  # level ~2.2, b above
+    out = [c for c in ag.step(0.0, 1000.0) if c.kind == "avoid"]
+    assert [(c.vehicle_id, c.avoid) for c in out] == [("b", "climb")]
+    ag2 = Agent()
+    ag2.heard(_status("a", 0, 0, alt=40.0, prio=3, stage="holding"), 0.0)
+    ag2.heard(_status("b", 0.6 * s * MILE_M, 0, alt=45.0, prio=0, stage="holding"), 0.0)  # level ~3.6
+    out = [c for c in ag2.step(0.0, 1000.0) if c.kind == "avoid"]
+    assert [(c.vehicle_id, c.avoid) for c in out] == [("b", "turn_right")]
+
+
+# -- clearances on the wire ------------------------------------------------------------------------------------------
+def test_clearance_ack_and_landing_round_trip_and_bad_ones_name_the_key():
+    c = cl.Clearance("atc", "v1", 3, 1000.0, 30.0, "enter_holding", "", 2, "why")
+    assert cl.clearance_from_wire(cl.clearance_to_wire(c)) == c
+    a = cl.Ack("v1", 3, False, "no")
+    assert cl.ack_from_wire(cl.ack_to_wire(a)) == a
+    s = _status("v1", 10.0, 20.0)
+    back = cl.landing_from_wire(cl.landing_to_wire(s))
+    assert back.vehicle_id == "v1" and abs(back.lat_deg - s.lat_deg) < 1e-7
+    w = cl.clearance_to_wire(c)
+    for key, bad in (("kind", "land_now"), ("seq", 0), ("seq", True), ("valid_s", float("nan")), ("hold_slot", 99),
+                     ("avoid", "climb"), ("schema", "daa.clearance/2")):
+        with pytest.raises(cl.MessageError, match=f"'{key}'"):
+            cl.clearance_from_wire(dict(w, **{key: bad}))
+    with pytest.raises(cl.MessageError, match="'agent' missing"):
+        cl.clearance_from_wire({k: v for k, v in w.items() if k != "agent"})
+    with pytest.raises(cl.MessageError, match="not a JSON object"):
+        cl.clearance_from_wire([1, 2])
+
+
+# -- the vehicle's side -----------------------------------------------------------------------------------------------
+PAD = Pad((0.0, 0.0, 0.0), 0.0)
+
+
+def _handle(client, c, wall=1000.0, conflict=lambda p: ""):
+    return client.handle(c, wall, PAD, (-800.0, 300.0, 40.0), 0.0, (), conflict)
+
+
+def test_a_vehicle_accepts_in_order_refuses_unsafe_stale_and_out_of_order_and_flies_nothing_then():
+    v = LandingClient("v1")
+    hold = cl.Clearance("atc", "v1", 1, 1000.0, 30.0, "enter_holding", "", 1, "")
+    ack, fly = _handle(v, hold)
+    assert ack.accepted is False and "no landing requested" in ack.reason and fly is None  # not asked for
+    v.request(0)
+    land = cl.Clearance("atc", "v1", 2, 1000.0, 30.0, "clear_to_land", "", 0, "")
+    ack, fly = _handle(v, land, conflict=lambda p: "would pass 120 m from icao:ABC123 in 14 s")
+    assert ack.accepted is False and "icao:ABC123" in ack.reason and fly is None and v.phase == "requested"
+    stale = cl.Clearance("atc", "v1", 3, 900.0, 30.0, "clear_to_land", "", 0, "")
+    ack, fly = _handle(v, stale)
+    assert not ack.accepted and "expired" in ack.reason and fly is None and v.rejected == {"expired": 1}
+    other = cl.Clearance("atc", "v2", 4, 1000.0, 30.0, "clear_to_land", "", 0, "")
+    assert _handle(v, other) == (None, None) and v.rejected["for another vehicle"] == 1
+    ok = cl.Clearance("atc", "v1", 5, 1000.0, 30.0, "clear_to_land", "", 0, "")
+    ack, fly = _handle(v, ok)
+    assert ack.accepted and fly.plan.kind == "landing_approach" and v.phase == "cleared"
+    ack, fly = _handle(v, ok)  # the agent resent it: answered again, nothing flown twice
+    assert ack.accepted and fly is None
+    assert _handle(v, land) == (None, None)  # an older one: superseded
+
+
+def test_the_landing_procedure_and_its_stages():
+    pad = Pad((100.0, 50.0, 0.0), math.radians(90.0))  # final flown east onto the pad
+    p = pad.points()
+    assert np.allclose(p["faf"][:2], (100.0, 50.0 - 300.0)) and np.allclose(p["over_pad"][:2], (100.0, 50.0))
+    assert np.allclose(p["entry"][:2], (100.0 - 250.0, 50.0))  # downwind on the right of the final: south
+    assert [leg.to_m for leg in pad.approach().legs] == [p[k] for k in ("entry", "downwind_end", "faf", "over_pad")]
+    assert pad.stage(0, False, False, p["entry"], 0.0) == "0"
+    assert pad.stage(3, False, False, p["faf"], math.radians(95.0)) == "3"
+    assert pad.stage(3, False, False, p["faf"], math.radians(140.0)) == "2"  # still turning onto final
+    assert pad.stage(3, True, False, p["over_pad"], 0.0) == "4"
+    assert pad.stage(None, False, True, p["faf"], 0) == "landed"
+    fixes = [np.array(pad.hold_fix(k)) for k in range(HOLD_SLOTS)]
+    for i in range(HOLD_SLOTS):  # every holding circle clear of the others and of the pad's airspace
+        assert math.hypot(*(fixes[i][:2] - np.array(pad.at_m[:2]))) - pad.hold_radius_m > pad.protection_radius_m
+        for j in range(i):
+            assert math.hypot(*(fixes[i][:2] - fixes[j][:2])) > 2 * pad.hold_radius_m + 150.0
+
+
+def test_the_conflict_check_flies_the_plan_against_straight_line_traffic():
+    plan = Plan("t", (Leg((1000.0, 0.0, 40.0), 10.0),), 0, 0.0)
+    start = (0.0, 0.0, 40.0)
+    p = check.path(plan, start, 150.0, 2.5, 1.5)
+    assert np.allclose(p[10], (100.0, 0.0, 40.0)) and np.allclose(p[-1], (1000.0, 0.0, 40.0))
+    head_on = check.first_conflict(plan, start, np.array([[2000.0, 0.0, 40.0]]), np.array([[-30.0, 0.0, 0.0]]),
+                                   609.6, 76.2, 60.0, 2.5, 1.5)
+    assert head_on is not None and head_on[0] == 0 and 30.0 <= head_on[1] <= 40.0
+    above = check.first_conflict(plan, start, np.array([[2000.0, 0.0, 140.0]]), np.array([[-30.0, 0.0, 0.0]]),
+                                 609.6, 76.2, 60.0, 2.5, 1.5)
+    assert above is None
+
+
+def test_an_avoid_plan_returns_to_what_was_flown():
+    rest = (Leg((0.0, 500.0, 40.0), 8.0),)
+    p = avoid_plan("turn_right", (0.0, 0.0, 40.0), 0.0, rest)
+    assert p.legs[1:] == rest and math.isclose(math.degrees(math.atan2(p.legs[0].to_m[1], p.legs[0].to_m[0])), 60.0)
+    assert avoid_plan("climb", (0.0, 0.0, 40.0), 0.0, ()).legs[0].to_m[2] == 60.0
