@@ -3,7 +3,7 @@ the straight-line relative motion — across sensitivity levels too, for a climb
 golden files, tests/daidalus/expected/*__TCAS3D.csv, are level flight: one sensitivity level each.)"""
 
 import numpy as np
-from hypothesis import example, given, settings, strategies as st
+from hypothesis import assume, example, given, settings, strategies as st
 
 from daa_service.detection.alerting import load_conf
 from conftest import ROOT
@@ -33,6 +33,8 @@ def _level_windows(det, own_alt, own_vz):
 def test_the_interval_is_where_the_instantaneous_test_holds(sx, sy, sz, vx, vy, vz, own_alt, own_vz, which):
     """Within each sensitivity level's stretch the interval is exactly where the test holds; over a level change
     the interval is their hull (as DAIDALUS's RA3D: one [in, out] per aircraft, gaps between levels filled)."""
+    # above the ground throughout: RA3D, as DAIDALUS's, stops at the lowest level's lower bound (0 m)
+    assume(own_alt + T * own_vz > 1.0)
     det = TA if which == "TA" else RA
     s, v = np.array([[sx, sy, sz]]), np.array([[vx, vy, vz]])
     so, vo = np.array([[0.0, 0.0, own_alt]]), np.array([[0.0, 0.0, own_vz]])
