@@ -165,6 +165,22 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_atc(args: argparse.Namespace) -> int:
+    import asyncio
+
+    from .atc.agent import Agent
+    from .atc.run import AgentRunner
+
+    _logging(args.log_level or "INFO")
+    agent = Agent(args.name, timeout_s=args.timeout)
+    runner = AgentRunner(agent, args.connect, mode=args.mode, tls_root_ca_file=args.tls_root_ca or "")
+    with contextlib.suppress(KeyboardInterrupt):
+        asyncio.run(runner.run(args.duration))
+    print(f"traffic agent {agent.name}: {len(agent.history)} clearances, landed {agent.landed}, "
+          f"dropped {agent.dropped}, refused {len(agent.refused)}, rejected {runner.rejected}")
+    return 0
+
+
 def cmd_zenoh_router(args: argparse.Namespace) -> int:
     import asyncio
 
@@ -362,6 +378,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, help="stop after this many seconds")
     p.add_argument("--log-level", help="DEBUG, INFO, WARNING, ERROR")
     p.set_defaults(func=cmd_dashboard)
+
+    p = sub.add_parser("atc", help="the fleet's traffic agent: landing sequence, holding, collision queue "
+                                   "(seed 002; docs/ATC.md)")
+    p.add_argument("--connect", nargs="+", default=["tcp/127.0.0.1:7447"], help="Zenoh endpoints to connect to")
+    p.add_argument("--mode", default="peer", choices=["peer", "client"],
+                   help="Zenoh mode: peer (default) or client of a router")
+    p.add_argument("--tls-root-ca", metavar="FILE", help="the CA (PEM) to trust for tls/ endpoints")
+    p.add_argument("--name", default="atc", help="the agent's name in its clearances")
+    p.add_argument("--timeout", type=float, default=5.0, help="a vehicle silent this long (s) leaves the queues")
+    p.add_argument("--duration", type=float, help="stop after this many seconds")
+    p.add_argument("--log-level", help="DEBUG, INFO, WARNING, ERROR")
+    p.set_defaults(func=cmd_atc)
 
     p = sub.add_parser("zenoh-router", help="a Zenoh router, so a fleet can mesh across machines")
     p.add_argument("--listen", nargs="+", default=["tcp/127.0.0.1:7447"],

@@ -324,6 +324,14 @@ class Commander:
         self.record(now, "resumed", reason, origin_mode)
         return True
 
+    def hand_back_to(self, mode: str) -> None:
+        """The coming hand-back goes to ``mode`` instead of the mode taken from (a landing approach ends in the
+        autopilot's LAND)."""
+        if self.in_control and mode:
+            log.info("hand-back will be to %s (taken from %s)", mode, self.origin_mode)
+            self.origin_mode = mode
+            self.origin_target = None
+
     def hand_back_now(self, now: float, reason: str) -> list[Command]:
         """Give control back at once, outside the tick (the tick failed, the service stops); the hand-back is
         then confirmed by the next ticks as usual."""

@@ -236,6 +236,20 @@ class CooperativeConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class AtcConfig:
+    """The fleet's traffic agent (seed 002's ATC, docs/ATC.md): this vehicle's side — its landing requests, the
+    clearances it takes — and the pad it lands at. Off unless enabled (and a pad is given to land)."""
+
+    enabled: bool = False
+    pad_lat_deg: float = 0.0
+    pad_lon_deg: float = 0.0
+    pad_alt_msl_m: float = 0.0  # the ground at the pad
+    final_course_deg: float = 0.0  # the course flown on final, towards the pad
+    speed_mps: float = 8.0  # the approach's and the holding's speed
+    status_hz: float = 1.0  # daa/<vehicle_id>/landing while a landing is requested
+
+
+@dataclass(frozen=True, slots=True)
 class StatusConfig:
     """The Zenoh status bus. The default is a peer listening on loopback only, with multicast scouting off."""
 
@@ -272,6 +286,7 @@ class Config:
     resolution: ResolutionConfig = field(default_factory=ResolutionConfig)
     commander: CommanderConfig = field(default_factory=CommanderConfig)
     cooperative: CooperativeConfig = field(default_factory=CooperativeConfig)
+    atc: AtcConfig = field(default_factory=AtcConfig)
     status: StatusConfig = field(default_factory=StatusConfig)
 
 
@@ -381,6 +396,9 @@ _RANGES: dict[str, tuple[float, float, bool]] = {
     "cooperative.intent_timeout_s": (0.0, 60.0, True), "cooperative.answer_timeout_s": (0.0, 60.0, True),
     "cooperative.max_disagreement_m": (0.0, 50000.0, True), "cooperative.last_resort_s": (0.0, 300.0, False),
     "cooperative.min_speed_mps": (0.0, 400.0, False), "cooperative.offset_gain_per_s": (0.0, 10.0, True),
+    "atc.pad_lat_deg": (-90.0, 90.0, False), "atc.pad_lon_deg": (-180.0, 180.0, False),
+    "atc.pad_alt_msl_m": (-500.0, 10000.0, False), "atc.final_course_deg": (0.0, 360.0, False),
+    "atc.speed_mps": (0.0, 100.0, True), "atc.status_hz": (0.0, 50.0, True),
     "commander.ownship_max_age_s": (0.0, 60.0, True), "commander.heartbeat_timeout_s": (0.0, 60.0, True),
     "commander.mode_confirm_timeout_s": (0.0, 60.0, True), "commander.mode_retries": (0, 100, False),
     "commander.collision_report_hz": (0.0, 50.0, True),

@@ -202,9 +202,14 @@ class Pipeline:
         return self._command(t_s, ownship, autopilot, decision, view)
 
     # -- planned manoeuvres (manoeuvres/) ---------------------------------------------------------------------
-    def fly(self, plan: Plan, autopilot: Autopilot) -> None:
+    def fly(self, plan: Plan | None, autopilot: Autopilot) -> None:
         """Fly ``plan`` (points in the autopilot's local frame: north, east, altitude above its origin) from
         where the vehicle is now; detect-and-avoid overrides it whenever it has an advisory of its own."""
+        if plan is None:  # stop: the next tick hands back (if nothing else keeps us in control)
+            if self._plan is not None:
+                log.info("manoeuvre %s stopped", self._plan.plan.kind)
+            self._plan = None
+            return
         here = autopilot.local_position
         if here is None:
             raise ValueError("no local position from the autopilot: a plan has no frame to be flown in")
@@ -215,6 +220,18 @@ class Pipeline:
     @property
     def flying_plan(self) -> Plan | None:
         return self._plan.plan if self._plan is not None else None
+
+    @property
+    def plan_leg(self) -> int | None:
+        """The leg of the plan being flown, None without one."""
+        return self._plan.leg if self._plan is not None else None
+
+    def tracker_view(self) -> TrackView | None:
+        """The tracks of the last tick."""
+        return self.last.view if self.last is not None else None
+
+    def remaining_legs(self) -> tuple:
+        return self._plan.plan.legs[self._plan.leg:] if self._plan is not None else ()
 
     def _planned(self, t_s: float, decision: Decision, ownship: OwnshipState | None,
                  autopilot: Autopilot) -> Decision:
@@ -229,8 +246,10 @@ class Pipeline:
         v = self._plan.step((here.x_m, here.y_m, -here.z_m), self.cfg.resolution.climb_speed_mps,
                             self.cfg.resolution.descent_speed_mps)
         if v is None:
-            log.info("manoeuvre %s flown: back to the route (item %d)", plan.kind, plan.rejoin_item)
+            log.info("manoeuvre %s flown: %s", plan.kind, f"then {plan.then_mode}" if plan.then_mode
+                     else f"back to the route (item {plan.rejoin_item})")
             self._plan = None
+            self.commander.hand_back_to(plan.then_mode)
             return Decision(t_s, decision.threats, None, False, f"manoeuvre {plan.kind} flown")
         reason = f"manoeuvre {plan.kind}: leg {self._plan.leg + 1} of {len(plan.legs)}"
         advisory = Advisory(f"manoeuvre:{plan.kind}", Setpoint(v[0], v[1], -v[2]), None, reason)

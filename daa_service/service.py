@@ -38,6 +38,7 @@ from .link.mav import dialect
 from .link.transport import Endpoint
 from .systemd import Notifier
 from .status import payloads
+from .atc.onboard import Onboard
 from .pipeline import Autopilot, Pipeline, Tick
 from .status.bus import StatusBus
 
@@ -119,6 +120,7 @@ class Service:
         self._recorded: str | None = None  # the origin mode our control record on disk says
         self._inherited = control_record.load(self._state_dir, cfg.service.vehicle_id) \
             if self._state_dir is not None else None
+        self.atc = Onboard(cfg, self.pipeline, self.ingest) if cfg.atc.enabled else None
         self._stop = asyncio.Event()
         self.started = asyncio.Event()
 
@@ -223,6 +225,10 @@ class Service:
         ing.expire_traffic(now)
         if self._inherited is not None and ing.status is not None:
             self._inherit(now, ing.status)
+        if self.atc is not None and self.bus is not None:
+            here = Autopilot(ing.status, local_position=ing.local)
+            for ack in self.atc.take(self.bus.clearances(), time.time(), here):
+                self.bus.offer("clearance_ack", self.atc.ack_wire(ack))
         ack = next((ModeAck(a.t_s, a.result == dialect.MAV_RESULT_ACCEPTED) for a in reversed(ing.acks)
                     if a.command == dialect.MAV_CMD_DO_SET_MODE), None)
         tick = self.pipeline.step(now, ing.drain_reports(), ing.ownship, Autopilot(ing.status, ack, ing.guided_target,
@@ -232,6 +238,12 @@ class Service:
             self.bus.offer_intent(intent_wire(tick.intent))
         self._keep_record()
         return tick
+
+    def request_landing(self, priority: int = 0) -> None:
+        """Ask the fleet's traffic agent to land at the pad ([atc]); 4 is an emergency."""
+        if self.atc is None:
+            raise RuntimeError("[atc] enabled = false: no traffic agent to ask")
+        self.atc.request_landing(priority)
 
     def fly_plan(self, plan) -> None:
         """Fly a planned manoeuvre (manoeuvres/: points in the autopilot's local frame) through the commander,
@@ -290,6 +302,8 @@ class Service:
                  "advisory": st.advisory_hz, "health": st.health_hz}
         if self._live_bands is not None:
             rates["bands"] = st.bands_hz
+        if self.atc is not None:
+            rates["landing"] = self.cfg.atc.status_hz
         due = dict.fromkeys(rates, self.clock.now())
         ticker = Ticker(self.clock, max(rates.values()) * 2)
         while True:
@@ -301,9 +315,12 @@ class Service:
                         if topic == "bands":  # tens of ms of DAIDALUS search: off the loop that ticks
                             payload = await asyncio.get_running_loop().run_in_executor(None, self._bands_payload,
                                                                                        now)
+                        elif topic == "landing":
+                            payload = self.atc.status()  # None: no landing requested
                         else:
                             payload = self._payload(topic, now)
-                        self.bus.offer(topic, payload)
+                        if payload is not None:
+                            self.bus.offer(topic, payload)
                     except Exception:  # a status bug must never take avoidance down with it
                         self.status_errors += 1
                         if self.status_errors == 1:

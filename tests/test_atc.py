@@ -106,6 +106,21 @@ def test_one_lands_at_a_time_the_emergency_first_the_others_hold_each_at_its_own
     assert out[0].seq == 2  # each vehicle's own sequence
 
 
+def test_an_emergency_declared_behind_an_early_lander_goes_first_and_the_lander_holds():
+    ag = Agent()
+    _spread(ag, 0.0, {"a": "requested"})
+    assert [(c.vehicle_id, c.kind) for c in ag.step(0.0, 1000.0)] == [("a", "clear_to_land")]
+    _spread(ag, 1.0, {"a": "0", "c": "requested"}, {"c": 4})
+    out = ag.step(1.0, 1001.0)
+    assert [(c.vehicle_id, c.kind) for c in out] == [("a", "enter_holding"), ("c", "clear_to_land")]
+    # once past stage 1 a lander is not moved: a later emergency waits for its stage 3
+    ag2 = Agent()
+    _spread(ag2, 0.0, {"a": "requested"})
+    ag2.step(0.0, 1000.0)
+    _spread(ag2, 1.0, {"a": "2", "c": "requested"}, {"c": 4})
+    assert [(c.vehicle_id, c.kind) for c in ag2.step(1.0, 1001.0)] == [("c", "enter_holding")]
+
+
 def test_an_unanswered_clearance_is_sent_again_and_a_silent_vehicle_dropped():
     ag = Agent(timeout_s=5.0, resend_s=2.0)
     _spread(ag, 0.0, {"a": "requested", "b": "requested"})
@@ -234,3 +249,18 @@ def test_an_avoid_plan_returns_to_what_was_flown():
     p = avoid_plan("turn_right", (0.0, 0.0, 40.0), 0.0, rest)
     assert p.legs[1:] == rest and math.isclose(math.degrees(math.atan2(p.legs[0].to_m[1], p.legs[0].to_m[0])), 60.0)
     assert avoid_plan("climb", (0.0, 0.0, 40.0), 0.0, ()).legs[0].to_m[2] == 60.0
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.floats(-math.pi, math.pi), st.floats(-math.pi, math.pi), st.floats(160, 2000), st.floats(300, 2000))
+def test_the_way_to_a_fix_goes_round_the_pads_airspace(b1, b2, r1, r2):
+    from daa_service.atc.landing import _distance_to_segment
+
+    pad = Pad((0.0, 0.0, 0.0), 0.0)
+    a = (r1 * math.cos(b1), r1 * math.sin(b1), 40.0)
+    b = (r2 * math.cos(b2), r2 * math.sin(b2), 40.0)
+    pts = [np.array(a[:2]), *(np.array(w[:2]) for w in pad.around(a, b)), np.array(b[:2])]
+    clear = pad.protection_radius_m + 100.0
+    closest = min(_distance_to_segment(np.zeros(2), p, q) for p, q in zip(pts, pts[1:]))
+    # (from inside the margin, a way that comes no more than 1 m closer than the start is flown as it is)
+    assert closest >= min(clear, r1, r2) - 1.0

@@ -68,6 +68,7 @@ class Agent:
         self.slots: dict[str, int] = {}
         self.dropped: list[str] = []
         self.refused: list[Ack] = []
+        self.asked: dict[str, float] = {}  # when each vehicle first asked to land (kept after it has)
         self._seq: dict[str, itertools.count] = {}
         self._last_avoid: dict[str, float] = {}
         self._refused_until: dict[str, float] = {}
@@ -133,6 +134,7 @@ class Agent:
                 continue
             if s.priority >= 0:
                 self.queues.request_landing(vid, s.priority, now)
+                self.asked.setdefault(vid, now)
             if s.stage == "holding":
                 self.queues.hold(vid)
             elif vid in self.queues.holding:
@@ -185,7 +187,7 @@ class Agent:
         return [self._issue(vid, "avoid", now, wall_s, f"collision threat level {level:.1f} with {other}", avoid)]
 
     def _sequence_landings(self, now: float, wall_s: float) -> list[Clearance]:
-        out = []
+        out = self._make_way_for_an_emergency(now, wall_s)
         current = self.fleet.get(self.landing) if self.landing else None
         free = current is None or current.status.stage in ("3", "4", "landed")
         for req in self.queues.landing_order():
@@ -207,6 +209,27 @@ class Agent:
                 out.append(self._issue(vid, "enter_holding", now, wall_s,
                                        f"{self.landing} is landing: hold at fix {slot}", slot=slot))
         return out
+
+    def _make_way_for_an_emergency(self, now: float, wall_s: float) -> list[Clearance]:
+        """An emergency waiting behind a lander still early on its way in (not yet past stage 1) and of lower
+        priority: that one is told to hold, and the emergency goes first. (Seed 002 sends no second aircraft
+        while one is in stages 0–2; re-sequencing the first is ours.)"""
+        current = self.fleet.get(self.landing) if self.landing else None
+        if current is None or current.status.stage not in ("requested", "0", "1"):
+            return []
+        waiting = [r for r in self.queues.landing_order() if r.vehicle_id not in self.cleared]
+        mine = self.queues.landing.get(self.landing)
+        if not waiting or waiting[0].priority < 4 or mine is None or mine.priority >= waiting[0].priority:
+            return []
+        vid = self.landing
+        slot = next((k for k in range(HOLD_SLOTS) if k not in set(self.slots.values())), None)
+        if slot is None:
+            return []  # nowhere to send it: it lands, the emergency next
+        self.cleared.discard(vid)
+        self.landing = None
+        self.slots[vid] = slot
+        return [self._issue(vid, "enter_holding", now, wall_s,
+                            f"emergency {waiting[0].vehicle_id} lands first: hold at fix {slot}", slot=slot)]
 
     def _resend(self, now: float, wall_s: float, just_sent: set[str]) -> list[Clearance]:
         out = []

@@ -86,11 +86,11 @@ class LandingClient:
         if c.kind == "clear_to_land":
             if self.phase not in ("requested", "holding"):
                 return f"no landing requested (phase {self.phase or 'none'})", None
-            return "", pad.approach()
-        if c.kind == "enter_holding":
-            if self.phase not in ("requested", "holding"):
+            return "", pad.approach(here_m)
+        if c.kind == "enter_holding":  # (a vehicle cleared may be re-sequenced behind an emergency)
+            if self.phase not in ("requested", "holding", "cleared"):
                 return f"no landing requested (phase {self.phase or 'none'})", None
-            return "", pad.holding(c.hold_slot)
+            return "", pad.holding(c.hold_slot, here_m)
         if c.kind == "leave_holding":
             if self.phase != "holding":
                 return "not holding", None

@@ -27,6 +27,7 @@ class Plan:
     rejoin_item: int  # the route's waypoint flown to after the last leg (AUTO resumes there)
     delay_s: float  # time to the rejoin point against the route flown as planned (negative: earlier)
     note: str = ""
+    then_mode: str = ""  # the mode handed to at the end instead of the one taken from ("LAND" after an approach)
 
     def points(self, start_m: Point) -> np.ndarray:
         return np.array([start_m, *(leg.to_m for leg in self.legs)], dtype=float)

@@ -135,19 +135,21 @@ class FleetMember:
 
 async def fly_fleet(members: list[FleetMember], time_scale: float, duration_s: float, settle_s: float = 10.0,
                     hook: Callable[[list[FakeVehicle], list[Service | None], Clock], Awaitable[None]] | None = None,
-                    ) -> list[EncounterResult]:
+                    hear_each_other: bool = True,
+                    until: Callable[[list[Service | None]], bool] | None = None) -> list[EncounterResult]:
     """Every member's fake vehicle and service over loopback, each vehicle hearing the others as ADS-B
-    traffic (their true state at 1 Hz; in each result's trace after its scripted intruders). The services
-    find each other on the status bus their configurations give (listen and connect endpoints). Ends after
-    ``duration_s`` (scenario time), or earlier once every service that took over has handed back and
-    ``settle_s`` has passed since the last hand-back."""
+    traffic (their true state at 1 Hz; in each result's trace after its scripted intruders) unless not
+    ``hear_each_other``. The services find each other on the status bus their configurations give (listen and
+    connect endpoints). Ends after ``duration_s`` (scenario time), or earlier once ``until(services)`` holds —
+    by default, once every service that took over has handed back and ``settle_s`` has passed since the last
+    hand-back."""
     clock = Clock(time_scale)
     vehicles = [FakeVehicle(m.scenario, "tcpin:127.0.0.1:0", clock,
                             autopilot=m.cfg.links.autopilot_kind if m.cfg is not None else "ardupilot")
                 for m in members]
     for v, m in zip(vehicles, members):
         for other, o in zip(vehicles, members):
-            if other is not v:
+            if other is not v and hear_each_other:
                 v.add_peer(other, o.icao)
     services: list[Service | None] = []
     async with asyncio.TaskGroup() as tg:
@@ -165,6 +167,11 @@ async def fly_fleet(members: list[FleetMember], time_scale: float, duration_s: f
         htask = tg.create_task(hook(vehicles, services, clock), name="hook") if hook else None
         t0 = clock.now()
         while (t := clock.now() - t0) < duration_s:
+            if until is not None:
+                if until(services):
+                    break
+                await clock.sleep(1.0)
+                continue
             backs = []
             for s in (x for x in services if x is not None):
                 c = s.commander

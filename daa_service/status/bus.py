@@ -16,6 +16,7 @@ from collections import deque
 from dataclasses import dataclass
 
 from ..config import ConfigError, StatusConfig
+from ..atc.clearance import MessageError, clearance_from_wire
 from ..cooperative.intent import Intent, IntentError, from_wire
 from . import payloads
 
@@ -98,6 +99,8 @@ class StatusBus:
         self._lock = threading.Lock()
         self.intents_received = 0
         self.intents_rejected: dict[str, int] = {}  # by reason
+        self._orders: list = []  # clearances not yet taken
+        self.clearances_rejected: dict[str, int] = {}  # malformed ones, by reason
 
     # -- called from the event loop ---------------------------------------------------------------------------
     def start(self) -> None:
@@ -150,6 +153,25 @@ class StatusBus:
             self._heard[intent.icao] = intent
             self.intents_received += 1
 
+    def _on_clearance(self, sample) -> None:
+        """The bus's thread: a clearance from the traffic agent, checked; the tick takes it (``clearances``)."""
+        try:
+            c = clearance_from_wire(json.loads(sample.payload.to_string()))
+        except ValueError as exc:  # MessageError and json's errors are ValueErrors
+            with self._lock:
+                reason = str(exc) if isinstance(exc, MessageError) else "not JSON"
+                self.clearances_rejected[reason] = self.clearances_rejected.get(reason, 0) + 1
+            log.warning("clearance rejected: %s", reason)
+            return
+        with self._lock:
+            self._orders.append(c)
+
+    def clearances(self) -> list:
+        """The traffic agent's clearances received since the last call, in order."""
+        with self._lock:
+            out, self._orders = self._orders, []
+        return out
+
     def stop(self) -> None:
         with self._wake:
             self._stop = True
@@ -176,10 +198,12 @@ class StatusBus:
             # Peers' intents and config queries come through bounded channels this thread drains, not Python
             # callbacks: a callback still running on one of Zenoh's threads as the interpreter exits aborts the
             # process (glibc "exception not rethrown": about 1 exit in 50 measured with one subscriber callback).
-            pubs = {t: session.declare_publisher(payloads.key(vid, t)) for t in (*payloads.TOPICS, "intent")}
+            pubs = {t: session.declare_publisher(payloads.key(vid, t))
+                    for t in (*payloads.TOPICS, "intent", "landing", "clearance_ack")}
             peers = session.declare_subscriber(payloads.key("*", "intent"), zenoh.handlers.RingChannel(_INTENT_RING))
             token = session.liveliness().declare_token(payloads.alive_key(vid))
             queryable = session.declare_queryable(payloads.config_key(vid), zenoh.handlers.RingChannel(_QUERY_RING))
+            orders = session.declare_subscriber(payloads.key(vid, "clearance"), zenoh.handlers.RingChannel(_QUERY_RING))
             log.info("status bus: Zenoh %s on %s, publishing daa/%s/*", c.mode, list(c.listen) or list(c.connect), vid)
             self._ready.set()
             while True:
@@ -187,6 +211,8 @@ class StatusBus:
                     self._on_intent(sample)
                 while (query := queryable.try_recv()) is not None:
                     query.reply(payloads.config_key(vid), self._config_json)
+                while (sample := orders.try_recv()) is not None:
+                    self._on_clearance(sample)
                 with self._wake:
                     if not self._queue and not self._stop:
                         self._wake.wait(_POLL_S)
@@ -197,6 +223,7 @@ class StatusBus:
                     pubs[item[0]].put(item[1])
                     self.published += 1
             queryable.undeclare()
+            orders.undeclare()
             peers.undeclare()
             token.undeclare()
             for p in pubs.values():
@@ -208,5 +235,7 @@ class StatusBus:
     def summary(self) -> dict:
         with self._lock:
             rejected = dict(self.intents_rejected)
+            clearances = dict(self.clearances_rejected)
         return {"published": self.published, "drops": self.drops, "error": self.error,
-                "intents_received": self.intents_received, "intents_rejected": rejected}
+                "intents_received": self.intents_received, "intents_rejected": rejected,
+                "clearances_rejected": clearances}

@@ -77,7 +77,33 @@ class DashboardState:
             for e in (st.get("control") or [])[-3:]:
                 lines.append(f"    {e['t_s']} s {e['kind']}: {e['reason']}")
             lines += [f"    {x}" for x in negotiation_lines(v.get("intent"))]
+            lines += [f"    {x}" for x in atc_lines(v)]
         return "\n".join(lines)
+
+
+def atc_lines(v: dict) -> list[str]:
+    """The traffic agent's queues (its ``daa/atc/queues``), or a vehicle's landing stage and latest clearance
+    and answer (docs/ATC.md)."""
+    out = []
+    q = v.get("queues")
+    if isinstance(q, dict):
+        holding = ", ".join(f"{k} at fix {s}" for k, s in (q.get("holding") or {}).items()) or "nobody"
+        line = f"traffic agent {q.get('agent')}: landing {q.get('landing') or 'nobody'} · holding {holding}"
+        if q.get("dropped"):
+            line += f" · dropped {', '.join(q['dropped'])}"
+        out.append(line)
+        out += [f"  {kind} {prio}: {' / '.join(ids)}" for kind, prio, ids in q.get("queue") or []]
+    if isinstance(v.get("landing"), dict):
+        out.append(f"landing: priority {v['landing'].get('priority')}, stage {v['landing'].get('stage')}")
+    c = v.get("clearance")
+    if isinstance(c, dict):
+        out.append(f"clearance #{c.get('seq')}: {c.get('kind')}{' ' + c['avoid'] if c.get('avoid') else ''}"
+                   f" — {c.get('reason')}")
+    a = v.get("clearance_ack")
+    if isinstance(a, dict):
+        answer = "accepted" if a.get("accepted") else f"refused: {a.get('reason')}"
+        out.append(f"answered #{a.get('seq')}: {answer}")
+    return out
 
 
 def _role(r: dict) -> str:

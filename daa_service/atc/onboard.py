@@ -1,0 +1,128 @@
+"""The traffic agent's side in the service: each tick, the clearances the bus received are answered and flown
+(``LandingClient``), in the autopilot's local frame, after a check against the traffic we track; each second
+while a landing is requested, our request and stage go out on ``daa/<vehicle_id>/landing``."""
+
+from __future__ import annotations
+
+import logging
+import math
+
+import numpy as np
+
+from .. import geo
+from ..config import Config
+from ..manoeuvres import check
+from ..manoeuvres.plan import Plan
+from .clearance import Ack, LandingStatus, ack_to_wire, landing_to_wire
+from .client import LandingClient
+from .landing import Pad
+
+log = logging.getLogger(__name__)
+
+
+class Onboard:
+    def __init__(self, cfg: Config, pipeline, ingest) -> None:
+        self.cfg = cfg
+        self.pipeline, self.ingest = pipeline, ingest
+        self.client = LandingClient(cfg.service.vehicle_id)
+        self.acks: list[Ack] = []
+
+    def request_landing(self, priority: int) -> None:
+        self.client.request(priority)
+
+    # -- frames ---------------------------------------------------------------------------------------------
+    def _here(self):
+        """Our position in the autopilot's local frame (north, east, altitude) and our heading, or None."""
+        lp, own = self.ingest.local, self.ingest.ownship
+        if lp is None or own is None:
+            return None
+        return (lp.x_m, lp.y_m, -lp.z_m), math.atan2(own.ve_mps, own.vn_mps)
+
+    def pad(self) -> Pad | None:
+        """The configured pad in our local frame: where it is from us, added to where we are in that frame."""
+        a, own, here = self.cfg.atc, self.ingest.ownship, self._here()
+        if here is None or (a.pad_lat_deg == 0.0 and a.pad_lon_deg == 0.0):
+            return None
+        n, e, d = geo.to_ned(geo.Anchor(own.lat_deg, own.lon_deg, own.alt_msl_m), a.pad_lat_deg, a.pad_lon_deg,
+                             a.pad_alt_msl_m)
+        p = here[0]
+        return Pad((p[0] + float(n), p[1] + float(e), p[2] - float(d)), math.radians(a.final_course_deg),
+                   speed_mps=a.speed_mps)
+
+    def _conflict(self, plan: Plan) -> str:
+        """Why flying ``plan`` would bring tracked traffic inside the alerter's volume, or ""."""
+        view, here = self.pipeline.tracker_view(), self._here()
+        if view is None or here is None or not len(view.keys):
+            return ""
+        start = here[0]
+        rel = view.rel_position_m
+        pos = np.column_stack([start[0] + rel[:, 0], start[1] + rel[:, 1], start[2] - rel[:, 2]])
+        vel = np.column_stack([view.velocity_mps[:, 0], view.velocity_mps[:, 1], -view.velocity_mps[:, 2]])
+        det, res = self.pipeline.detector, self.cfg.resolution
+        hit = check.first_conflict(plan, start, pos, vel, det.volume_horizontal_m, det.volume_vertical_m,
+                                   det.lookahead_s, res.climb_speed_mps, res.descent_speed_mps)
+        if hit is None:
+            return ""
+        k, t, h = hit
+        return f"would lose well clear of {view.keys[k]} in {t:.0f} s ({h:.0f} m)"
+
+    # -- the tick's part ---------------------------------------------------------------------------------------
+    def take(self, clearances, wall_s: float, autopilot) -> list[Ack]:
+        """Answer and fly this tick's clearances; the acknowledgements to publish."""
+        out = []
+        here = self._here()
+        for c in clearances:
+            if here is None:
+                ack = Ack(self.client.vehicle_id, c.seq, False, "no position yet")
+                out.append(ack)
+                continue
+            ack, fly = self.client.handle(c, wall_s, self.pad(), here[0], here[1], self.pipeline.remaining_legs(),
+                                          self._conflict)
+            if fly is not None:
+                self.pipeline.fly(fly.plan, autopilot)
+            if ack is not None:
+                out.append(ack)
+        self._follow_phase()
+        return out
+
+    def _follow_phase(self) -> None:
+        """Landing → landed as the autopilot flies it."""
+        st, c = self.ingest.status, self.client
+        if st is None:
+            return
+        if c.phase == "cleared" and st.mode == "LAND":
+            c.phase = "landing"
+        elif c.phase == "landing" and not st.armed:
+            c.phase = "landed"
+            log.info("landed")
+
+    def stage(self) -> str:
+        c = self.client
+        if c.phase in ("requested", "holding", "landed"):
+            return c.phase
+        if c.phase == "landing":
+            return "4"
+        if c.phase == "cleared":
+            plan = self.pipeline.flying_plan
+            here = self._here()
+            pad = self.pad()
+            if plan is None or plan.kind != "landing_approach":
+                return "3"  # the approach flown to its end, the autopilot's LAND asked for
+            if pad is None or here is None:
+                return "0"
+            leg = self.pipeline.plan_leg - pad.approach_leg_offset(plan)  # counted from the entry
+            return pad.stage(leg, False, False, here[0], here[1]) or "0"
+        return ""
+
+    def status(self) -> dict | None:
+        """``daa.landing/1`` while a landing is requested (and once more when landed), else None."""
+        own = self.ingest.ownship
+        if self.client.priority < 0 or own is None:
+            return None
+        return landing_to_wire(LandingStatus(self.client.vehicle_id, self.client.priority, self.stage(),
+                                             own.lat_deg, own.lon_deg, own.alt_msl_m, own.vn_mps, own.ve_mps,
+                                             own.vd_mps))
+
+    @staticmethod
+    def ack_wire(ack: Ack) -> dict:
+        return ack_to_wire(ack)

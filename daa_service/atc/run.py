@@ -1,0 +1,87 @@
+"""``daa-service atc``: the traffic agent on the fleet's Zenoh bus. It hears every vehicle's landing status and
+clearance acknowledgements (checked; the bad ones counted), steps the agent each second, publishes its
+clearances on ``daa/<vehicle_id>/clearance`` and its queues on ``daa/atc/queues`` for the dashboard."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+import time
+from dataclasses import asdict
+
+from ..clock import Clock
+from ..status.bus import Tls, open_session
+from .agent import Agent
+from .clearance import MessageError, ack_from_wire, clearance_to_wire, landing_from_wire
+
+log = logging.getLogger(__name__)
+QUEUES_KEY = "daa/atc/queues"
+_RING = 1024
+
+
+class AgentRunner:
+    def __init__(self, agent: Agent, connect: list[str], listen: list[str] = (), mode: str = "peer",
+                 clock: Clock | None = None, tls_root_ca_file: str = "") -> None:
+        self.agent = agent
+        self.connect, self.listen, self.mode = list(connect), list(listen), mode
+        self.clock = clock or Clock()
+        self._tls = Tls(root_ca_file=tls_root_ca_file)
+        self.rejected: dict[str, int] = {}
+        self.published = 0
+        self.ready = asyncio.Event()
+
+    def _reject(self, why: str) -> None:
+        self.rejected[why] = self.rejected.get(why, 0) + 1
+        if self.rejected[why] == 1:
+            log.warning("traffic agent: rejected a message: %s", why)
+
+    def _drain(self, landing, acks) -> None:
+        now = self.clock.now()
+        while (s := landing.try_recv()) is not None:
+            try:
+                st = landing_from_wire(json.loads(s.payload.to_string()))
+            except ValueError as exc:
+                self._reject(str(exc) if isinstance(exc, MessageError) else "not JSON")
+                continue
+            if str(s.key_expr) != f"daa/{st.vehicle_id}/landing":
+                self._reject("vehicle_id does not match the key")
+                continue
+            self.agent.heard(st, now)
+        while (s := acks.try_recv()) is not None:
+            try:
+                ack = ack_from_wire(json.loads(s.payload.to_string()))
+            except ValueError as exc:
+                self._reject(str(exc) if isinstance(exc, MessageError) else "not JSON")
+                continue
+            if str(s.key_expr) != f"daa/{ack.vehicle_id}/clearance_ack":
+                self._reject("vehicle_id does not match the key")
+                continue
+            self.agent.acknowledged(ack)
+
+    async def run(self, duration_s: float | None = None) -> None:
+        import zenoh
+
+        loop = asyncio.get_running_loop()
+        session = await loop.run_in_executor(None, lambda: open_session(
+            self.mode, listen=self.listen, connect=self.connect, tls=self._tls))
+        # drained channels, not callbacks on Zenoh's threads (see status/bus.py)
+        landing = session.declare_subscriber("daa/*/landing", zenoh.handlers.RingChannel(_RING))
+        acks = session.declare_subscriber("daa/*/clearance_ack", zenoh.handlers.RingChannel(_RING))
+        log.info("traffic agent %s on Zenoh %s %s", self.agent.name, self.mode, self.connect or self.listen)
+        self.ready.set()
+        t0 = self.clock.now()
+        try:
+            while duration_s is None or self.clock.now() - t0 < duration_s:
+                self._drain(landing, acks)
+                for c in self.agent.step(self.clock.now(), time.time()):
+                    session.put(f"daa/{c.vehicle_id}/clearance", json.dumps(clearance_to_wire(c)))
+                    self.published += 1
+                st = self.agent.state()
+                session.put(QUEUES_KEY, json.dumps({"schema": "daa.atc_queues/1", "agent": self.agent.name,
+                                                    "t_s": round(self.clock.now(), 2), **asdict(st)}))
+                await self.clock.sleep(1.0)
+        finally:
+            landing.undeclare()
+            acks.undeclare()
+            await loop.run_in_executor(None, session.close)

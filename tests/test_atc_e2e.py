@@ -1,0 +1,175 @@
+"""The traffic agent end to end over loopback: four fake vehicles, four services and the agent on one real
+Zenoh mesh. Four drones ask to land at one pad, one of them an emergency: it lands first, the others hold —
+each at its own fix — and land one at a time in queue order; no two airborne inside the pad's airspace at once;
+every clearance acknowledged; each vehicle landed and disarmed at the end. And a vehicle that goes silent is
+dropped from the queue while the rest land.
+
+The fleet's drones do not hear each other as ADS-B here: their separation is the agent's job in this test (each
+one's detect-and-avoid still guards it against traffic it tracks)."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+
+import numpy as np
+import pytest
+
+from daa_service import config as config_mod
+from daa_service import geo
+from daa_service.atc.agent import Agent
+from daa_service.atc.landing import Pad
+from daa_service.atc.run import AgentRunner
+from daa_service.sim.encounter import FleetMember, fly_fleet
+from daa_service.sim.scenario import Scenario, VehicleSpec
+from test_status import free_port
+
+pytestmark = [pytest.mark.e2e, pytest.mark.timeout(400)]
+PAD = geo.Anchor(51.5, -0.1, 50.0)
+SCALE = 20.0
+ALT = 40.0
+NAMES = ("uav1", "uav2", "uav3", "uav4")
+
+
+def _member(k: int, port0: int, port: int) -> FleetMember:
+    bearing = math.radians(45.0 + 90.0 * k)
+    start = 900.0 * np.array([math.cos(bearing), math.sin(bearing)])
+    lat, lon, _ = geo.from_ned(PAD, start[0], start[1], 0.0)
+    goal = tuple(float(x) for x in 1.6 * start) + (ALT,)  # an AUTO leg outwards until the agent says otherwise
+    s = Scenario(NAMES[k], 900.0, VehicleSpec(float(lat), float(lon), PAD.alt_m, True, "AUTO", ALT, 6.0,
+                                              (goal,), seed=k + 1))
+    status = {"listen": [f"tcp/127.0.0.1:{port}"], "bands_hz": 0.0}
+    if k:
+        status["connect"] = [f"tcp/127.0.0.1:{port0}"]
+    cfg = config_mod.replace(config_mod.Config(), service={"vehicle_id": NAMES[k]}, status=status,
+                             cooperative={"enabled": False},
+                             atc={"enabled": True, "pad_lat_deg": PAD.lat_deg, "pad_lon_deg": PAD.lon_deg,
+                                  "pad_alt_msl_m": PAD.alt_m, "final_course_deg": 0.0, "speed_mps": 12.0})
+    return FleetMember(s, cfg, 0xA7C000 + k)
+
+
+def _fly(priorities: dict[str, int], silent: str | None = None):
+    ports = [free_port() for _ in NAMES]
+    members = [_member(k, ports[0], ports[k]) for k in range(len(NAMES))]
+    agent = Agent("atc-test", timeout_s=5.0)
+    record: dict = {"order": [], "stages": {}, "runner": None}
+
+    async def hook(vehicles, services, clock):
+        runner = AgentRunner(agent, [f"tcp/127.0.0.1:{ports[0]}"], clock=clock)
+        record["runner"] = runner
+        task = asyncio.create_task(runner.run())
+        try:
+            while any(s.ingest.local is None or s.ingest.ownship is None for s in services):
+                await clock.sleep(0.5)
+            await clock.sleep(3.0)  # the mesh formed
+            for s in services:
+                s.request_landing(priorities.get(s.cfg.service.vehicle_id, 0))
+            if silent is not None:  # it asked and was told to hold, then its link to the bus goes: its status stops
+                while silent not in agent.slots:
+                    await clock.sleep(0.5)
+                svc = next(s for s in services if s.cfg.service.vehicle_id == silent)
+                svc.atc.client.priority = -1  # (nothing more published: as a vehicle that stopped answering)
+            while True:
+                observe(services)
+                await clock.sleep(0.5)
+        finally:
+            task.cancel()
+
+    def observe(services) -> None:
+        for s in services:
+            vid = s.cfg.service.vehicle_id
+            stage = s.atc.stage() if s.atc.client.priority >= 0 else "silent"
+            if record["stages"].get(vid) != stage:
+                record["stages"][vid] = stage
+                if stage == "landed":
+                    record["order"].append(vid)
+
+    def done(services) -> bool:
+        observe(services)
+        want = [s for s in services if s.cfg.service.vehicle_id != silent]
+        return all(s.atc.client.phase == "landed" for s in want)
+
+    results = asyncio.run(fly_fleet(members, SCALE, 900.0, hook=hook, hear_each_other=False, until=done))
+    return results, agent, record, members
+
+
+def _airborne_inside(results, members) -> tuple[int, list]:
+    """The most vehicles airborne inside the pad's protection radius at any one time (trace rows at 10 Hz),
+    and when (t, vehicle, north, east, height, mode) for each."""
+    radius = Pad((0.0, 0.0, 0.0), 0.0).protection_radius_m
+    n = min(len(r.trace) for r in results)
+    most, worst = 0, []
+    for i in range(0, n, 5):
+        inside = []
+        for r, m in zip(results, members):
+            row = r.trace[i]
+            lat, lon, _ = geo.from_ned(geo.Anchor(m.scenario.vehicle.home_lat_deg, m.scenario.vehicle.home_lon_deg,
+                                                  PAD.alt_m), *row.pos)
+            n_m, e_m, _ = geo.to_ned(PAD, lat, lon, PAD.alt_m)
+            if math.hypot(n_m, e_m) <= radius and -row.pos[2] > 1.0:
+                inside.append((round(row.t_s), r.scenario, round(float(n_m)), round(float(e_m)), round(-row.pos[2]),
+                               row.mode))
+        if len(inside) > most:
+            most, worst = len(inside), inside
+    return most, worst
+
+
+def test_four_drones_land_one_at_a_time_the_emergency_first():
+    results, agent, record, members = _fly({"uav3": 4})
+    assert record["order"][0] == "uav3", record
+    assert sorted(record["order"]) == sorted(NAMES), record
+    # the others in queue order: the same priority, so as first asked (then by id)
+    assert record["order"][1:] == sorted(["uav1", "uav2", "uav4"], key=lambda v: (agent.asked[v], v)), record
+    most, when = _airborne_inside(results, members)
+    assert most <= 1, when
+    sent = agent.history
+    assert {c.kind for c in sent} >= {"clear_to_land", "enter_holding"}
+    assert len({c.hold_slot for c in sent if c.kind == "enter_holding"}) == 3  # each its own fix
+    acked = {(s.clearance.vehicle_id, s.clearance.seq) for s in agent.sent.values() if s.acked}
+    # every clearance answered, and accepted (the newest to each vehicle is what the agent keeps)
+    assert not agent.refused and all(s.acked for s in agent.sent.values()), agent.sent
+    assert len(acked) == len(agent.sent)
+    for r in results:
+        assert r.final_mode == "LAND" and not r.health["commander"] == "avoiding", (r.scenario, r.final_mode)
+        kinds = [e.kind for e in r.events]
+        assert kinds.count("takeover") == 1 and kinds.count("handback_confirmed") == 1, (r.scenario, kinds)
+
+
+def test_a_vehicle_that_stops_answering_is_dropped_and_the_rest_land():
+    results, agent, record, members = _fly({}, silent="uav4")  # the last in the queue: holding when it goes
+    assert "uav4" in agent.dropped
+    assert record["order"] == sorted(["uav1", "uav2", "uav3"], key=lambda v: (agent.asked[v], v)), record
+
+
+def test_a_clearance_that_would_lose_well_clear_of_tracked_traffic_is_refused_on_the_bus():
+    """One drone asks to land while an intruder it tracks dawdles by the pad: the approach would lose well clear
+    of it, so the clear-to-land is refused, the reason on the bus names the track, and nothing is flown."""
+    from daa_service.sim.scenario import IntruderSpec
+
+    ports = [free_port()]
+    m = _member(0, ports[0], ports[0])
+    pad_from_home = geo.to_ned(geo.Anchor(m.scenario.vehicle.home_lat_deg, m.scenario.vehicle.home_lon_deg,
+                                          PAD.alt_m), PAD.lat_deg, PAD.lon_deg, PAD.alt_m)
+    loiterer = IntruderSpec(icao=0xA0B0C0, speed_mps=3.0, start_n_m=float(pad_from_home[0]),
+                            start_e_m=float(pad_from_home[1]) - 150.0, start_alt_rel_m=ALT, course_deg=90.0)
+    m = FleetMember(Scenario(m.scenario.name, 300.0, m.scenario.vehicle, (loiterer,)), m.cfg, m.icao)
+    agent = Agent("atc-test")
+
+    async def hook(vehicles, services, clock):
+        runner = AgentRunner(agent, [f"tcp/127.0.0.1:{ports[0]}"], clock=clock)
+        task = asyncio.create_task(runner.run())
+        try:
+            while services[0].ingest.local is None or not services[0].pipeline.tracker_view() or \
+                    not len(services[0].pipeline.tracker_view().keys):
+                await clock.sleep(0.5)
+            services[0].request_landing(0)
+            await asyncio.Event().wait()
+        finally:
+            task.cancel()
+
+    results = asyncio.run(fly_fleet([m], SCALE, 120.0, hook=hook, hear_each_other=False,
+                                    until=lambda services: bool(agent.refused)))
+    assert agent.refused, "no refusal heard on the bus"
+    why = agent.refused[0].reason
+    assert "would lose well clear of" in why and "A0B0C0" in why.upper(), why
+    assert not [e for e in results[0].events if e.kind == "takeover"], results[0].events
