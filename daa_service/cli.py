@@ -77,7 +77,32 @@ def cmd_fake_vehicle(args: argparse.Namespace) -> int:
     scen = sc.load(args.scenario) if args.scenario else default_scenario()
     if args.no_traffic:
         scen = sc.Scenario(scen.name, scen.duration_s, scen.vehicle, ())
-    vehicle = FakeVehicle(scen, args.listen, Clock(args.time_scale), replay=args.replay, record=args.record,
+    clock = Clock(args.time_scale)
+    if args.fleet > 1:
+        from .sim.fleet import FLEET_ICAO, fleet_endpoints, fleet_scenarios
+
+        try:
+            ends = fleet_endpoints(args.listen, args.fleet)
+        except ValueError:
+            raise ConfigError(f"--listen {args.listen!r}: expected kind:host:port for a fleet") from None
+        vehicles = [FakeVehicle(s, end, clock, autopilot=args.autopilot)
+                    for s, end in zip(fleet_scenarios(scen, args.fleet), ends)]
+        for v in vehicles:
+            for k, other in enumerate(vehicles):
+                if other is not v:
+                    v.add_peer(other, FLEET_ICAO + k)
+        print(f"fleet of {args.fleet} fake vehicles on {', '.join(ends)} (each hears the others as ADS-B "
+              f"{FLEET_ICAO:06X}+k)", flush=True)
+
+        async def run_all() -> None:
+            async with asyncio.TaskGroup() as tg:
+                for k, v in enumerate(vehicles):
+                    tg.create_task(v.run(), name=f"fake-vehicle-{k + 1}")
+
+        with contextlib.suppress(KeyboardInterrupt):
+            asyncio.run(run_all())
+        return 0
+    vehicle = FakeVehicle(scen, args.listen, clock, replay=args.replay, record=args.record,
                           autopilot=args.autopilot)
     try:
         asyncio.run(vehicle.run())
@@ -340,6 +365,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="ArduCopter's modes and rules (default) or PX4's (docs/PX4.md)")
     p.add_argument("--time-scale", type=float, default=1.0,
                    help="clock speed-up (default 1); a service flying it needs the same [service] time_scale")
+    p.add_argument("--fleet", type=int, default=1, metavar="N",
+                   help="N vehicles on consecutive ports from --listen's, homes on a 900 m circle round the "
+                        "scenario's, each hearing the others as ADS-B (no scripted intruders)")
     p.add_argument("--log-level", help="DEBUG, INFO, WARNING, ERROR")
     p.set_defaults(func=cmd_fake_vehicle)
 

@@ -264,3 +264,40 @@ def test_the_way_to_a_fix_goes_round_the_pads_airspace(b1, b2, r1, r2):
     closest = min(_distance_to_segment(np.zeros(2), p, q) for p, q in zip(pts, pts[1:]))
     # (from inside the margin, a way that comes no more than 1 m closer than the start is flown as it is)
     assert closest >= min(clear, r1, r2) - 1.0
+
+
+def test_the_bus_takes_checked_clearances_and_counts_the_malformed():
+    """On a real Zenoh session: a good clearance reaches the tick; malformed ones are counted by reason, never
+    handed on (so never answered or flown)."""
+    import json
+    import time
+
+    from daa_service.config import StatusConfig
+    from daa_service.status.bus import StatusBus, open_session
+    from test_status import free_port
+
+    port = free_port()
+    bus = StatusBus(StatusConfig(listen=(f"tcp/127.0.0.1:{port}",)), "uav1", {})
+    bus.start()
+    agent = open_session("peer", connect=[f"tcp/127.0.0.1:{port}"])
+    try:
+        good = cl.clearance_to_wire(cl.Clearance("atc", "uav1", 1, 1000.0, 30.0, "clear_to_land"))
+        got, deadline = [], time.monotonic() + 10.0
+        while not got and time.monotonic() < deadline:  # until the bus's subscriber is there
+            agent.put("daa/uav1/clearance", json.dumps(good))
+            time.sleep(0.1)
+            got = bus.clearances()
+        assert got and got[0].kind == "clear_to_land"
+        time.sleep(0.3)
+        bus.clearances()
+        for bad in ({**good, "kind": "land_now"}, {**good, "seq": -3}, "{not json"):
+            agent.put("daa/uav1/clearance", bad if isinstance(bad, str) else json.dumps(bad))
+        while time.monotonic() < deadline and sum(bus.summary()["clearances_rejected"].values()) < 3:
+            time.sleep(0.05)
+        rejected = bus.summary()["clearances_rejected"]
+        assert rejected.get("not JSON") == 1 and sum(rejected.values()) == 3, rejected
+        assert any("'kind'" in k for k in rejected) and any("'seq'" in k for k in rejected), rejected
+        assert not bus.clearances()
+    finally:
+        agent.close()
+        bus.stop()

@@ -191,3 +191,48 @@ def test_the_alerting_command_imports_only_what_it_needs(tmp_path):
                           str(tmp_path / "o.csv")], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip().splitlines()[-1] == "[]", out.stdout
+
+
+def test_fake_vehicle_fleet_serves_each_vehicle_on_its_own_port_each_hearing_the_others():
+    """``fake-vehicle --fleet 3``: three autopilots on consecutive ports, homes apart, each streaming the other
+    two as ADS-B traffic."""
+    from pymavlink import mavutil
+
+    ports = [free_port()]
+    while len(ports) < 3:  # three consecutive free ports
+        base = free_port()
+        ports = [base, base + 1, base + 2]
+        try:
+            for p in ports[1:]:
+                with socket.socket() as s:
+                    s.bind(("127.0.0.1", p))
+        except OSError:
+            ports = [base]
+    proc = subprocess.Popen(CLI + ["fake-vehicle", "--fleet", "3", "--listen", f"tcpin:127.0.0.1:{ports[0]}"],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        seen = {}
+        for p in ports:
+            deadline = time.monotonic() + 30
+            while True:
+                try:
+                    link = mavutil.mavlink_connection(f"tcp:127.0.0.1:{p}", source_system=200)
+                    break
+                except OSError:
+                    assert time.monotonic() < deadline and proc.poll() is None
+                    time.sleep(0.1)
+            icaos, pos = set(), None
+            while (len(icaos) < 2 or pos is None) and time.monotonic() < deadline:
+                m = link.recv_match(type=["ADSB_VEHICLE", "GLOBAL_POSITION_INT"], blocking=True, timeout=1)
+                if m is not None and m.get_type() == "ADSB_VEHICLE":
+                    icaos.add(m.ICAO_address)
+                elif m is not None:
+                    pos = (m.lat, m.lon)
+            link.close()
+            seen[p] = (icaos, pos)
+        assert all(len(icaos) == 2 for icaos, _ in seen.values()), seen
+        assert len({pos for _, pos in seen.values()}) == 3  # three vehicles, three places
+        assert len(set().union(*(icaos for icaos, _ in seen.values()))) == 3  # each heard by the other two
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
