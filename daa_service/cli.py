@@ -194,7 +194,7 @@ def cmd_atc(args: argparse.Namespace) -> int:
     import asyncio
 
     from .atc.agent import Agent
-    from .atc.run import AgentRunner
+    from .status.traffic_agent import AgentRunner
 
     _logging(args.log_level or "INFO")
     agent = Agent(args.name, timeout_s=args.timeout)

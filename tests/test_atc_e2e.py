@@ -19,7 +19,7 @@ from daa_service import config as config_mod
 from daa_service import geo
 from daa_service.atc.agent import Agent
 from daa_service.atc.landing import Pad
-from daa_service.atc.run import AgentRunner
+from daa_service.status.traffic_agent import AgentRunner
 from daa_service.sim.encounter import FleetMember, fly_fleet
 from daa_service.sim.scenario import Scenario, VehicleSpec
 from test_status import free_port

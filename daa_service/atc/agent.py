@@ -10,7 +10,8 @@
 * a vehicle silent for ``timeout_s`` is dropped from every queue, and the rest proceed.
 
 Clearances carry a sequence number per vehicle and a validity; one not acknowledged is sent again every
-``resend_s`` while valid. Pure: plain data and ``now`` in, clearances out; the Zenoh side is atc/run.py.
+``resend_s`` while valid. Pure: plain data and ``now`` in, clearances out; the Zenoh side is
+status/traffic_agent.py.
 """
 
 from __future__ import annotations

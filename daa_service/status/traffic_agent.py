@@ -10,10 +10,10 @@ import logging
 import time
 from dataclasses import asdict
 
+from ..atc.agent import Agent
+from ..atc.clearance import MessageError, ack_from_wire, clearance_to_wire, landing_from_wire
 from ..clock import Clock
-from ..status.bus import Tls, open_session
-from .agent import Agent
-from .clearance import MessageError, ack_from_wire, clearance_to_wire, landing_from_wire
+from .bus import Tls, open_session
 
 log = logging.getLogger(__name__)
 QUEUES_KEY = "daa/atc/queues"
@@ -65,7 +65,7 @@ class AgentRunner:
         loop = asyncio.get_running_loop()
         session = await loop.run_in_executor(None, lambda: open_session(
             self.mode, listen=self.listen, connect=self.connect, tls=self._tls))
-        # drained channels, not callbacks on Zenoh's threads (see status/bus.py)
+        # drained channels, not callbacks on Zenoh's threads (see bus.py)
         landing = session.declare_subscriber("daa/*/landing", zenoh.handlers.RingChannel(_RING))
         acks = session.declare_subscriber("daa/*/clearance_ack", zenoh.handlers.RingChannel(_RING))
         log.info("traffic agent %s on Zenoh %s %s", self.agent.name, self.mode, self.connect or self.listen)
