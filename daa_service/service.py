@@ -245,6 +245,12 @@ class Service:
             raise RuntimeError("[atc] enabled = false: no traffic agent to ask")
         self.atc.request_landing(priority)
 
+    def cancel_landing(self) -> None:
+        """Withdraw the landing request (a vehicle holding is then told to leave its fix: AUTO resumes)."""
+        if self.atc is None:
+            raise RuntimeError("[atc] enabled = false: no landing request to withdraw")
+        self.atc.client.cancel()
+
     def fly_plan(self, plan) -> None:
         """Fly a planned manoeuvre (manoeuvres/: points in the autopilot's local frame) through the commander,
         from the next tick; detect-and-avoid overrides it while it has an advisory of its own, and the vehicle

@@ -301,3 +301,25 @@ def test_the_bus_takes_checked_clearances_and_counts_the_malformed():
     finally:
         agent.close()
         bus.stop()
+
+
+def test_a_request_withdrawn_while_holding_gets_a_leave_holding_and_the_vehicle_goes_back_to_its_route():
+    ag = Agent()
+    _spread(ag, 0.0, {"a": "requested", "b": "requested"})
+    first = ag.step(0.0, 1000.0)
+    held = next(c.vehicle_id for c in first if c.kind == "enter_holding")
+    _spread(ag, 1.0, {held: "holding"}, {held: -1})  # b withdraws, still at its fix
+    out = ag.step(1.0, 1001.0)
+    assert [(c.vehicle_id, c.kind) for c in out] == [(held, "leave_holding")]
+    assert held not in ag.queues.landing and held not in ag.slots
+    v = LandingClient(held)
+    v.request(0)
+    _handle(v, cl.Clearance("atc", held, 1, 1000.0, 30.0, "enter_holding", "", 0, ""))
+    v.cancel()
+    assert v.phase == "holding" and v.priority == -1  # still holding until told to leave
+    ack, fly = _handle(v, cl.Clearance("atc", held, 2, 1000.0, 30.0, "leave_holding", "", 0, ""))
+    assert ack.accepted and fly is not None and fly.plan is None and v.phase == ""  # the plan stops: AUTO resumes
+    v.request(0)
+    _handle(v, cl.Clearance("atc", held, 3, 1000.0, 30.0, "clear_to_land", "", 0, ""))
+    with pytest.raises(ValueError, match="already cleared"):
+        v.cancel()

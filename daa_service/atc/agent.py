@@ -73,6 +73,7 @@ class Agent:
         self._seq: dict[str, itertools.count] = {}
         self._last_avoid: dict[str, float] = {}
         self._refused_until: dict[str, float] = {}
+        self._leaving: list[str] = []  # withdrawn while holding: to be told to leave
         self._now = 0.0
 
     # -- input ------------------------------------------------------------------------------------------------
@@ -100,7 +101,9 @@ class Agent:
         self._now = now
         self._forget_silent(now)
         self._update_queues(now)
-        out: list[Clearance] = []
+        out: list[Clearance] = [self._issue(vid, "leave_holding", now, wall_s, "landing request withdrawn")
+                                for vid in self._leaving]
+        self._leaving = []
         for entry in self.queues.merged():
             if entry.kind == "collision":
                 out += self._resolve(entry.vehicles, entry.priority, now, wall_s)
@@ -133,6 +136,8 @@ class Agent:
                     log.info("%s landed", vid)
                 self._drop(vid)
                 continue
+            if s.priority < 0 and (vid in self.queues.landing or vid in self.slots):
+                self._withdraw(vid, s.stage == "holding")
             if s.priority >= 0:
                 self.queues.request_landing(vid, s.priority, now)
                 self.asked.setdefault(vid, now)
@@ -159,6 +164,19 @@ class Agent:
                 if level > 0:
                     threats.append(CollisionThreat((a, b), level, now))
         self.queues.set_collisions(threats)
+
+    def _withdraw(self, vid: str, holding: bool) -> None:
+        """A request withdrawn: out of the landing queue (still watched for collisions); told to leave its
+        holding fix if it holds."""
+        log.info("%s withdrew its landing request", vid)
+        self.queues.landing.pop(vid, None)
+        self.queues.release(vid)
+        self.slots.pop(vid, None)
+        self.cleared.discard(vid)
+        if self.landing == vid:
+            self.landing = None
+        if holding:
+            self._leaving.append(vid)
 
     def _issue(self, vid: str, kind: str, now: float, wall_s: float, reason: str, avoid: str = "",
                slot: int = 0) -> Clearance:

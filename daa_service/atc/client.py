@@ -47,6 +47,16 @@ class LandingClient:
             self.phase = "requested"
         log.info("landing requested, priority %d", priority)
 
+    def cancel(self) -> None:
+        """Withdraw the landing request: the agent takes us out of its queue (and out of holding, with a
+        leave-holding clearance); once cleared to land it is too late (the approach is flown)."""
+        if self.phase in ("cleared", "landing", "landed"):
+            raise ValueError(f"landing request not withdrawn: already {self.phase}")
+        self.priority = -1
+        if self.phase == "requested":
+            self.phase = ""
+        log.info("landing request withdrawn")
+
     def reject(self, reason: str) -> None:
         self.rejected[reason] = self.rejected.get(reason, 0) + 1
 
@@ -74,8 +84,8 @@ class LandingClient:
             self.last_seq = c.seq
             return Ack(self.vehicle_id, c.seq, False, why), None
         self.last_seq = c.seq
-        self.phase = {"clear_to_land": "cleared", "enter_holding": "holding", "leave_holding": "requested"}.get(
-            c.kind, self.phase)
+        self.phase = {"clear_to_land": "cleared", "enter_holding": "holding",
+                      "leave_holding": "requested" if self.priority >= 0 else ""}.get(c.kind, self.phase)
         log.info("clearance %s #%d accepted: %s", c.kind + (f" {c.avoid}" if c.avoid else ""), c.seq, c.reason)
         return Ack(self.vehicle_id, c.seq, True, ""), Fly(plan)
 

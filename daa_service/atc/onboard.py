@@ -115,9 +115,10 @@ class Onboard:
         return ""
 
     def status(self) -> dict | None:
-        """``daa.landing/1`` while a landing is requested (and once more when landed), else None."""
+        """``daa.landing/1`` while a landing is requested, or withdrawn while still holding (priority −1), or
+        landed; else None."""
         own = self.ingest.ownship
-        if self.client.priority < 0 or own is None:
+        if own is None or (self.client.priority < 0 and self.client.phase not in ("holding", "landed")):
             return None
         return landing_to_wire(LandingStatus(self.client.vehicle_id, self.client.priority, self.stage(),
                                              own.lat_deg, own.lon_deg, own.alt_msl_m, own.vn_mps, own.ve_mps,
