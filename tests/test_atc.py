@@ -323,3 +323,36 @@ def test_a_request_withdrawn_while_holding_gets_a_leave_holding_and_the_vehicle_
     _handle(v, cl.Clearance("atc", held, 3, 1000.0, 30.0, "clear_to_land", "", 0, ""))
     with pytest.raises(ValueError, match="already cleared"):
         v.cancel()
+
+
+def test_a_vehicle_not_landing_is_watched_from_its_status_and_moved_for_one_that_lands():
+    ag = Agent()
+    s = DRONE_SCALE
+    ag.heard(_status("a", 0, 0, alt=40.0, prio=0, stage="holding"), 0.0)
+    lat, lon, alt = geo.from_ned(HOME, 0.6 * s * MILE_M, 0.0, -45.0)
+    ag.seen("b", float(lat), float(lon), float(alt), 0.0, 0.0, 0.0, 0.0)  # passing by, no landing request
+    out = [c for c in ag.step(0.0, 1000.0) if c.kind == "avoid"]
+    assert [(c.vehicle_id, c.avoid) for c in out] == [("b", "turn_right")]  # the one not landing moves
+    ag.seen("a", 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)  # a status of one that has asked: its landing status stands
+    assert ag.fleet["a"].status.stage == "holding"
+
+
+def test_the_dashboard_shows_the_agents_queues_and_each_vehicles_landing_and_clearance():
+    from dataclasses import asdict
+
+    from daa_service.status.dashboard import DashboardState
+
+    ag = Agent("tower")
+    _spread(ag, 0.0, {"a": "requested", "b": "requested"}, {"b": 4})
+    out = ag.step(0.0, 1000.0)
+    st = DashboardState()
+    st.apply("daa/atc/queues", {"schema": "daa.atc_queues/1", "agent": "tower", "t_s": 0.0, **asdict(ag.state())})
+    st.apply("daa/a/landing", cl.landing_to_wire(_status("a", 0, 0, stage="requested")))
+    st.apply("daa/a/clearance", cl.clearance_to_wire(next(c for c in out if c.vehicle_id == "a")))
+    st.apply("daa/a/clearance_ack", cl.ack_to_wire(cl.Ack("a", 1, False, "would lose well clear of icao:A1")))
+    view = st.terminal_view()
+    assert "traffic agent tower: landing b · holding a at fix 0" in view
+    assert "landing 4.0: b" in view and "landing 0.0: a" in view  # (holding once its status says so)
+    assert "landing: priority 0, stage requested" in view
+    assert "clearance #1: enter_holding — b is landing: hold at fix 0" in view
+    assert "answered #1: refused: would lose well clear of icao:A1" in view

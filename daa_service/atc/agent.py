@@ -82,6 +82,16 @@ class Agent:
             self.dropped.remove(status.vehicle_id)  # back after a silence: a new start
         self.fleet[status.vehicle_id] = _Vehicle(status, now)
 
+    def seen(self, vehicle_id: str, lat_deg: float, lon_deg: float, alt_msl_m: float, vn_mps: float, ve_mps: float,
+             vd_mps: float, now: float) -> None:
+        """A vehicle's position from its status (``daa/*/status``): every vehicle of the fleet is in the
+        collision watch, whether it asks to land or not. One that has asked is kept from its landing status."""
+        v = self.fleet.get(vehicle_id)
+        if v is not None and (v.status.priority >= 0 or v.status.stage):
+            return
+        self.fleet[vehicle_id] = _Vehicle(LandingStatus(vehicle_id, -1, "", lat_deg, lon_deg, alt_msl_m, vn_mps,
+                                                        ve_mps, vd_mps), now)
+
     def acknowledged(self, ack: Ack) -> None:
         s = self.sent.get(ack.vehicle_id)
         if s is None or s.clearance.seq != ack.seq:

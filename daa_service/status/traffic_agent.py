@@ -1,12 +1,14 @@
-"""``daa-service atc``: the traffic agent on the fleet's Zenoh bus. It hears every vehicle's landing status and
-clearance acknowledgements (checked; the bad ones counted), steps the agent each second, publishes its
-clearances on ``daa/<vehicle_id>/clearance`` and its queues on ``daa/atc/queues`` for the dashboard."""
+"""``daa-service atc``: the traffic agent on the fleet's Zenoh bus. It hears every vehicle's status (its
+position, for the collision watch), landing status and clearance acknowledgements (checked; the bad ones
+counted), steps the agent each second, publishes its clearances on ``daa/<vehicle_id>/clearance`` and its queues
+on ``daa/atc/queues`` for the dashboard."""
 
 from __future__ import annotations
 
 import asyncio
 import json
 import logging
+import math
 import time
 from dataclasses import asdict
 
@@ -36,8 +38,22 @@ class AgentRunner:
         if self.rejected[why] == 1:
             log.warning("traffic agent: rejected a message: %s", why)
 
-    def _drain(self, landing, acks) -> None:
+    def _drain(self, landing, acks, statuses) -> None:
         now = self.clock.now()
+        while (s := statuses.try_recv()) is not None:
+            try:
+                d = json.loads(s.payload.to_string())
+                vid, own = d["vehicle_id"], d["ownship"]
+                if own is None:
+                    continue  # no position yet
+                args = [float(own[k]) for k in ("lat_deg", "lon_deg", "alt_msl_m", "vn_mps", "ve_mps", "vd_mps")]
+            except (ValueError, KeyError, TypeError):
+                self._reject("status: not a daa status with an ownship")
+                continue
+            if str(s.key_expr) != f"daa/{vid}/status" or not all(map(math.isfinite, args)):
+                self._reject("status: vehicle_id does not match the key, or a position not finite")
+                continue
+            self.agent.seen(vid, *args, now)
         while (s := landing.try_recv()) is not None:
             try:
                 st = landing_from_wire(json.loads(s.payload.to_string()))
@@ -68,12 +84,13 @@ class AgentRunner:
         # drained channels, not callbacks on Zenoh's threads (see bus.py)
         landing = session.declare_subscriber("daa/*/landing", zenoh.handlers.RingChannel(_RING))
         acks = session.declare_subscriber("daa/*/clearance_ack", zenoh.handlers.RingChannel(_RING))
+        statuses = session.declare_subscriber("daa/*/status", zenoh.handlers.RingChannel(_RING))
         log.info("traffic agent %s on Zenoh %s %s", self.agent.name, self.mode, self.connect or self.listen)
         self.ready.set()
         t0 = self.clock.now()
         try:
             while duration_s is None or self.clock.now() - t0 < duration_s:
-                self._drain(landing, acks)
+                self._drain(landing, acks, statuses)
                 for c in self.agent.step(self.clock.now(), time.time()):
                     session.put(f"daa/{c.vehicle_id}/clearance", json.dumps(clearance_to_wire(c)))
                     self.published += 1
@@ -84,4 +101,5 @@ class AgentRunner:
         finally:
             landing.undeclare()
             acks.undeclare()
+            statuses.undeclare()
             await loop.run_in_executor(None, session.close)
