@@ -356,3 +356,39 @@ def test_the_dashboard_shows_the_agents_queues_and_each_vehicles_landing_and_cle
     assert "landing: priority 0, stage requested" in view
     assert "clearance #1: enter_holding — b is landing: hold at fix 0" in view
     assert "answered #1: refused: would lose well clear of icao:A1" in view
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.floats(500, 3000), st.floats(1, 300), st.floats(6, 20))
+def test_an_absorb_delay_slows_first_then_stretches_at_the_slower_speed(dist, delay, v):
+    from daa_service.atc.client import absorb_delay_plan
+
+    here, wp = (0.0, 0.0, 40.0), (dist, 0.0, 40.0)
+    try:
+        p = absorb_delay_plan(here, wp, v, delay)
+    except ValueError:  # more than a stretch within 80° can absorb
+        assert delay > dist / (0.5 * v) * (1 / math.cos(math.radians(80)) - 1)
+        return
+    assert math.isclose(p.duration_s(here) - dist / v, p.delay_s, rel_tol=1e-6, abs_tol=1e-6)
+    assert abs(p.delay_s - delay) <= 0.5 + 1e-6 and p.legs[-1].to_m == wp
+    slowest = 0.5 * v
+    if delay <= dist / slowest - dist / v:  # the speed reduction alone could
+        assert p.kind == "speed_reduction"
+    else:
+        assert p.kind == "speed_reduction+symmetric_path_stretch"
+        assert all(math.isclose(leg.speed_mps, slowest) for leg in p.legs)
+
+
+def test_an_absorb_delay_clearance_checks_its_delay_and_needs_a_route():
+    w = cl.clearance_to_wire(cl.Clearance("atc", "v1", 1, 1000.0, 30.0, "absorb_delay", delay_s=40.0))
+    assert cl.clearance_from_wire(w).delay_s == 40.0
+    for bad in ({**w, "delay_s": 0.0}, {**w, "kind": "clear_to_land"}):
+        with pytest.raises(cl.MessageError, match="'delay_s'"):
+            cl.clearance_from_wire(bad)
+    v = LandingClient("v1")
+    c = cl.clearance_from_wire(w)
+    ack, fly = v.handle(c, 1000.0, PAD, (0.0, 0.0, 40.0), 0.0, (), lambda p: "")
+    assert not ack.accepted and "no route" in ack.reason
+    ack, fly = v.handle(cl.Clearance("atc", "v1", 2, 1000.0, 30.0, "absorb_delay", delay_s=40.0), 1000.0, PAD,
+                        (0.0, 0.0, 40.0), 0.0, (), lambda p: "", route_m=(2000.0, 0.0, 40.0), speed_mps=10.0)
+    assert ack.accepted and fly.plan.kind == "speed_reduction" and abs(fly.plan.delay_s - 40.0) < 1e-6

@@ -173,3 +173,64 @@ def test_a_clearance_that_would_lose_well_clear_of_tracked_traffic_is_refused_on
     why = agent.refused[0].reason
     assert "would lose well clear of" in why and "A0B0C0" in why.upper(), why
     assert not [e for e in results[0].events if e.kind == "takeover"], results[0].events
+
+
+def test_an_absorb_delay_clearance_is_flown_as_catalogue_manoeuvres_and_the_route_resumed():
+    """A sequencing clearance (absorb 60 s) to a drone on an AUTO leg: acknowledged on the bus, flown as a speed
+    reduction and a path stretch, handed back to AUTO, and the waypoint reached about a minute later than the
+    leg flown as it was."""
+    import json
+    import time
+
+    from daa_service.atc import clearance as cl
+    from daa_service.status.bus import open_session
+
+    port = free_port()
+    base = _member(0, port, port)
+    v = base.scenario.vehicle
+    goal = (v.mission[0][0] * 2.0, v.mission[0][1] * 2.0, ALT)  # a long leg outwards
+    m = FleetMember(Scenario("seq", 600.0, VehicleSpec(v.home_lat_deg, v.home_lon_deg, v.home_alt_msl_m, True,
+                                                       "AUTO", ALT, 10.0, (goal,), seed=9), ()), base.cfg, base.icao)
+    record: dict = {"acks": []}
+
+    async def hook(vehicles, services, clock):
+        s = services[0]
+        while s.ingest.route_target is None or s.ingest.local is None:
+            await clock.sleep(0.5)
+        await clock.sleep(5.0)
+        session = await asyncio.get_running_loop().run_in_executor(
+            None, lambda: open_session("peer", connect=[f"tcp/127.0.0.1:{port}"]))
+        import zenoh
+
+        acks = session.declare_subscriber("daa/uav1/clearance_ack", zenoh.handlers.RingChannel(16))
+        lp = s.ingest.local
+        record["t0"], record["at0"] = vehicles[0].t, (lp.x_m, lp.y_m)  # on the vehicle's clock, as its trace
+        c = cl.Clearance("atc-test", "uav1", 1, time.time(), 30.0, "absorb_delay", reason="sequencing",
+                         delay_s=60.0)
+        try:
+            while not record["acks"]:
+                session.put("daa/uav1/clearance", json.dumps(cl.clearance_to_wire(c)))
+                await clock.sleep(1.0)
+                while (a := acks.try_recv()) is not None:
+                    record["acks"].append(cl.ack_from_wire(json.loads(a.payload.to_string())))
+            await asyncio.Event().wait()
+        finally:
+            acks.undeclare()
+            session.close()
+
+    def arrived(services) -> bool:
+        s = services[0]
+        back = any(e.kind == "handback_confirmed" for e in s.commander.events)
+        return back and math.hypot(s.ingest.local.x_m - goal[0], s.ingest.local.y_m - goal[1]) < 30.0
+
+    results = asyncio.run(fly_fleet([m], SCALE, 600.0, hook=hook, hear_each_other=False, until=arrived))
+    r = results[0]
+    assert record["acks"] and record["acks"][0].accepted, record["acks"]
+    kinds = [e.kind for e in r.events]
+    assert kinds.count("takeover") == 1 and kinds.count("handback_confirmed") == 1 and r.final_mode == "AUTO"
+    assert "speed_reduction+symmetric_path_stretch" in r.events[0].reason or "speed_reduction" in r.events[0].reason
+    t_arrive = next(row.t_s for row in r.trace if math.hypot(*(row.pos[:2] - np.array(goal[:2]))) < 30.0)
+    nominal = record["t0"] + math.hypot(*(np.array(goal[:2]) - np.array(record["at0"]))) / 10.0
+    late = t_arrive - nominal
+    print(f"arrived {late:.1f} s late (asked 60 s)")
+    assert 45.0 < late < 80.0, late

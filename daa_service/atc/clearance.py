@@ -15,7 +15,7 @@ import math
 from dataclasses import dataclass
 
 CLEARANCE, ACK, LANDING = "daa.clearance/1", "daa.clearance_ack/1", "daa.landing/1"
-KINDS = ("clear_to_land", "enter_holding", "leave_holding", "avoid")
+KINDS = ("clear_to_land", "enter_holding", "leave_holding", "avoid", "absorb_delay")
 AVOID = ("turn_left", "turn_right", "climb", "descend")
 STAGES = ("requested", "holding", "0", "1", "2", "3", "4", "landed")  # landing stages 0–4 (seed 002)
 
@@ -35,6 +35,7 @@ class Clearance:
     avoid: str = ""  # for "avoid": one of AVOID
     hold_slot: int = 0  # for "enter_holding": which of the pad's holding fixes (docs/ATC.md)
     reason: str = ""
+    delay_s: float = 0.0  # for "absorb_delay": arrive this much later at the route's waypoint (a catalogue manoeuvre)
 
 
 @dataclass(frozen=True, slots=True)
@@ -80,7 +81,7 @@ def _schema(d, want: str, where: str) -> None:
 def clearance_to_wire(c: Clearance) -> dict:
     return {"schema": CLEARANCE, "agent": c.agent, "vehicle_id": c.vehicle_id, "seq": c.seq,
             "issued_wall_s": round(c.issued_wall_s, 3), "valid_s": c.valid_s, "kind": c.kind, "avoid": c.avoid,
-            "hold_slot": c.hold_slot, "reason": c.reason}
+            "hold_slot": c.hold_slot, "reason": c.reason, "delay_s": c.delay_s}
 
 
 def clearance_from_wire(d) -> Clearance:
@@ -94,7 +95,10 @@ def clearance_from_wire(d) -> Clearance:
                      float(_get(d, "issued_wall_s", (int, float), w, lambda t: t > 0, "> 0")),
                      float(_get(d, "valid_s", (int, float), w, lambda t: 0 < t <= 600, "in (0, 600]")),
                      kind, avoid, _get(d, "hold_slot", int, w, lambda s: 0 <= s < 16, "0 … 15"),
-                     _get(d, "reason", str, w))
+                     _get(d, "reason", str, w),
+                     float(_get(d, "delay_s", (int, float), w,
+                                (lambda t: 0 < t <= 600) if kind == "absorb_delay" else (lambda t: t == 0),
+                                "in (0, 600]" if kind == "absorb_delay" else "0 (only absorb_delay has one)")))
 
 
 def ack_to_wire(a: Ack) -> dict:

@@ -12,7 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import angles
-from ..manoeuvres.plan import Leg, Plan, Point
+from ..manoeuvres import path_stretch, speed
+from ..manoeuvres.plan import Leg, Plan, Point, Route
 from .clearance import Ack, Clearance
 from .landing import Pad
 
@@ -61,10 +62,12 @@ class LandingClient:
         self.rejected[reason] = self.rejected.get(reason, 0) + 1
 
     def handle(self, c: Clearance, wall_s: float, pad: Pad | None, here_m: Point, heading_rad: float,
-               remaining: tuple[Leg, ...], conflict: Callable[[Plan], str]) -> tuple[Ack | None, Fly | None]:
+               remaining: tuple[Leg, ...], conflict: Callable[[Plan], str], route_m: Point | None = None,
+               speed_mps: float = 0.0) -> tuple[Ack | None, Fly | None]:
         """The answer to a clearance (None for one not to be answered: not ours, a repeat) and what to fly.
         ``remaining``: the legs still to fly of the plan being flown (an avoid returns to them);
-        ``conflict(plan)``: why flying it would lose well clear of tracked traffic, or ""."""
+        ``conflict(plan)``: why flying it would lose well clear of tracked traffic, or ""; ``route_m`` and
+        ``speed_mps``: the route's waypoint AUTO flies to and our speed now (an absorb-delay plans to them)."""
         if c.vehicle_id != self.vehicle_id:
             self.reject("for another vehicle")
             return None, None
@@ -75,7 +78,7 @@ class LandingClient:
         if age > c.valid_s or age < -CLOCK_SKEW_S:
             self.reject("expired")
             return Ack(self.vehicle_id, c.seq, False, f"expired: issued {age:.0f} s ago, valid {c.valid_s:.0f} s"), None
-        why, plan = self._plan(c, pad, here_m, heading_rad, remaining)
+        why, plan = self._plan(c, pad, here_m, heading_rad, remaining, route_m, speed_mps)
         if not why and plan is not None:
             why = conflict(plan)
         if why:
@@ -89,8 +92,8 @@ class LandingClient:
         log.info("clearance %s #%d accepted: %s", c.kind + (f" {c.avoid}" if c.avoid else ""), c.seq, c.reason)
         return Ack(self.vehicle_id, c.seq, True, ""), Fly(plan)
 
-    def _plan(self, c: Clearance, pad: Pad | None, here_m: Point, heading_rad: float,
-              remaining: tuple[Leg, ...]) -> tuple[str, Plan | None]:
+    def _plan(self, c: Clearance, pad: Pad | None, here_m: Point, heading_rad: float, remaining: tuple[Leg, ...],
+              route_m: Point | None, speed_mps: float) -> tuple[str, Plan | None]:
         if c.kind in ("clear_to_land", "enter_holding") and pad is None:
             return "no pad configured ([atc] pad_*)", None
         if c.kind == "clear_to_land":
@@ -107,6 +110,13 @@ class LandingClient:
             return "", None
         if self.phase in ("landing", "landed"):
             return "landing: not to be moved", None
+        if c.kind == "absorb_delay":
+            if route_m is None or speed_mps < 1.0:
+                return "no route being flown to absorb a delay on", None
+            try:
+                return "", absorb_delay_plan(here_m, route_m, speed_mps, c.delay_s)
+            except ValueError as exc:
+                return str(exc), None
         return "", avoid_plan(c.avoid, here_m, heading_rad, remaining)
 
 
@@ -125,3 +135,18 @@ def avoid_plan(kind: str, here_m: Point, heading_rad: float, remaining: tuple[Le
     speed = remaining[0].speed_mps if remaining else speed_mps
     legs = (Leg((float(ne[0]), float(ne[1]), float(alt)), speed), *remaining)
     return Plan(f"avoid_{kind}", legs, 0, 0.0, f"{kind.replace('_', ' ')} on the traffic agent's clearance")
+
+
+def absorb_delay_plan(here_m: Point, route_m: Point, speed_mps: float, delay_s: float,
+                      min_speed_fraction: float = 0.5) -> Plan:
+    """Seed 002's preference for sequencing: a speed reduction to the route's waypoint first; what it cannot
+    absorb, a symmetric path stretch flown at the reduced speed (as its trombone and path stretch do)."""
+    route = Route((route_m,), speed_mps)
+    slow = speed.speed_reduction(here_m, route, 0, 0, delay_s, min_speed_fraction * speed_mps)
+    rest = delay_s - slow.delay_s
+    if rest <= 0.5:
+        return slow
+    v = slow.legs[0].speed_mps
+    stretch = path_stretch.symmetric_for_delay(here_m, route_m, 0, v, rest)
+    return Plan("speed_reduction+symmetric_path_stretch", stretch.legs, 0, slow.delay_s + stretch.delay_s,
+                f"{slow.note}; {stretch.note}")

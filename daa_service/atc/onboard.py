@@ -49,6 +49,20 @@ class Onboard:
         return Pad((p[0] + float(n), p[1] + float(e), p[2] - float(d)), math.radians(a.final_course_deg),
                    speed_mps=a.speed_mps)
 
+    def _route(self):
+        """AUTO's waypoint in our local frame, or None."""
+        rt, own, here = self.ingest.route_target, self.ingest.ownship, self._here()
+        if rt is None or here is None:
+            return None
+        n, e, d = geo.to_ned(geo.Anchor(own.lat_deg, own.lon_deg, own.alt_msl_m), rt.lat_deg, rt.lon_deg,
+                             rt.alt_msl_m)
+        p = here[0]
+        return (p[0] + float(n), p[1] + float(e), p[2] - float(d))
+
+    def _speed(self) -> float:
+        own = self.ingest.ownship
+        return math.hypot(own.vn_mps, own.ve_mps) if own is not None else 0.0
+
     def _conflict(self, plan: Plan) -> str:
         """Why flying ``plan`` would bring tracked traffic inside the alerter's volume, or ""."""
         view, here = self.pipeline.tracker_view(), self._here()
@@ -77,7 +91,7 @@ class Onboard:
                 out.append(ack)
                 continue
             ack, fly = self.client.handle(c, wall_s, self.pad(), here[0], here[1], self.pipeline.remaining_legs(),
-                                          self._conflict)
+                                          self._conflict, self._route(), self._speed())
             if fly is not None:
                 self.pipeline.fly(fly.plan, autopilot)
             if ack is not None:
