@@ -392,3 +392,20 @@ def test_an_absorb_delay_clearance_checks_its_delay_and_needs_a_route():
     ack, fly = v.handle(cl.Clearance("atc", "v1", 2, 1000.0, 30.0, "absorb_delay", delay_s=40.0), 1000.0, PAD,
                         (0.0, 0.0, 40.0), 0.0, (), lambda p: "", route_m=(2000.0, 0.0, 40.0), speed_mps=10.0)
     assert ack.accepted and fly.plan.kind == "speed_reduction" and abs(fly.plan.delay_s - 40.0) < 1e-6
+
+
+def test_a_vehicles_own_alert_of_another_of_the_fleet_raises_the_pairs_threat_level():
+    ag = Agent()
+    # far apart on the agent's own pairwise check (level 0), but a's detector alerts on b (warning, level 3)
+    ag.heard(_status("a", 0, 0, alt=40.0, prio=2, stage="holding"), 0.0)
+    ag.heard(_status("b", 3000, 0, alt=40.0, prio=0, stage="holding"), 0.0)
+    ag.identified("b", 0xABC001)
+    ag.alerted("a", 0xABC001, 3, 0.0)
+    ag.alerted("a", 0x123456, 3, 0.0)  # a track that is not one of the fleet: not the agent's to resolve
+    out = [c for c in ag.step(0.0, 1000.0) if c.kind == "avoid"]
+    assert [(c.vehicle_id, c.avoid) for c in out] == [("b", "turn_right")] and "level 4.0" in out[0].reason
+    assert [e.priority for e in ag.queues.merged() if e.kind == "collision"] == [4.0]
+    ag.heard(_status("a", 0, 0, alt=40.0, prio=2, stage="holding"), 5.0)
+    ag.heard(_status("b", 3000, 0, alt=40.0, prio=0, stage="holding"), 5.0)
+    ag.step(5.0, 1005.0)  # the alert is 5 s old: gone
+    assert not [e for e in ag.queues.merged() if e.kind == "collision"]

@@ -28,6 +28,7 @@ from .queues import TURN_LEVEL, VERTICAL_LEVEL, CollisionThreat, Queues, threat_
 
 log = logging.getLogger(__name__)
 REFUSED_HOLD_S = 10.0  # a vehicle that refused to land is not asked again before this
+ALERT_FRESH_S = 3.0  # a vehicle's alert counts this long (alerts are published at 2 Hz)
 
 
 @dataclass(slots=True)
@@ -74,6 +75,8 @@ class Agent:
         self._last_avoid: dict[str, float] = {}
         self._refused_until: dict[str, float] = {}
         self._leaving: list[str] = []  # withdrawn while holding: to be told to leave
+        self._icao_of: dict[int, str] = {}
+        self._alerts: dict[tuple[str, int], tuple[int, float]] = {}  # (alerting vehicle, track ICAO): level, when
         self._now = 0.0
 
     # -- input ------------------------------------------------------------------------------------------------
@@ -91,6 +94,17 @@ class Agent:
             return
         self.fleet[vehicle_id] = _Vehicle(LandingStatus(vehicle_id, -1, "", lat_deg, lon_deg, alt_msl_m, vn_mps,
                                                         ve_mps, vd_mps), now)
+
+    def identified(self, vehicle_id: str, icao: int) -> None:
+        """A vehicle's ADS-B address, from its intent (``daa/*/intent``, where it publishes one): the others'
+        alerts name it by that address."""
+        self._icao_of[icao] = vehicle_id
+
+    def alerted(self, vehicle_id: str, icao: int, alert_level: int, now: float) -> None:
+        """A vehicle's own alert on a track (``daa/*/alerts``): when the track is another of the fleet, the pair
+        is a collision threat at least at the seed's level alert_level + 1 (the detector's preventive alert is
+        the seed's "1 mi and 500 ft", its warning the closest)."""
+        self._alerts[(vehicle_id, icao)] = (alert_level, now)
 
     def acknowledged(self, ack: Ack) -> None:
         s = self.sent.get(ack.vehicle_id)
@@ -170,10 +184,23 @@ class Agent:
                 vel = [sb.vn_mps - sa.vn_mps, sb.ve_mps - sa.ve_mps]
                 dz = -(float(pos[b][2]) - float(pos[a][2]))
                 landing = any(s.stage not in ("",) for s in (sa, sb))
-                level = threat_level(rel, vel, dz, -(sb.vd_mps - sa.vd_mps), landing)
+                level = max(threat_level(rel, vel, dz, -(sb.vd_mps - sa.vd_mps), landing),
+                            self._alerted_level(a, b, now))
                 if level > 0:
                     threats.append(CollisionThreat((a, b), level, now))
         self.queues.set_collisions(threats)
+
+    def _alerted_level(self, a: str, b: str, now: float) -> float:
+        """The seed's level the pair's own alerts of each other give (fresh within ``ALERT_FRESH_S``)."""
+        best = 0.0
+        for (who, icao), (lvl, t) in list(self._alerts.items()):
+            if now - t > ALERT_FRESH_S:
+                del self._alerts[(who, icao)]
+                continue
+            other = self._icao_of.get(icao)
+            if lvl > 0 and {who, other} == {a, b}:
+                best = max(best, float(min(4, lvl + 1)))
+        return best
 
     def _withdraw(self, vid: str, holding: bool) -> None:
         """A request withdrawn: out of the landing queue (still watched for collisions); told to leave its

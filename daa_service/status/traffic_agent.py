@@ -1,5 +1,6 @@
 """``daa-service atc``: the traffic agent on the fleet's Zenoh bus. It hears every vehicle's status (its
-position, for the collision watch), landing status and clearance acknowledgements (checked; the bad ones
+position, for the collision watch), alerts and intent (its own alerts of another of the fleet, named by the
+ADS-B address its intent gives), landing status and clearance acknowledgements (checked; the bad ones
 counted), steps the agent each second, publishes its clearances on ``daa/<vehicle_id>/clearance`` and its queues
 on ``daa/atc/queues`` for the dashboard."""
 
@@ -38,8 +39,29 @@ class AgentRunner:
         if self.rejected[why] == 1:
             log.warning("traffic agent: rejected a message: %s", why)
 
-    def _drain(self, landing, acks, statuses) -> None:
+    def _drain(self, landing, acks, statuses, alerts=None, intents=None) -> None:
         now = self.clock.now()
+        while intents is not None and (s := intents.try_recv()) is not None:
+            try:
+                d = json.loads(s.payload.to_string())
+                vid, icao = d["vehicle_id"], d["icao"]
+                assert isinstance(vid, str) and isinstance(icao, int) and 0 < icao < 1 << 24
+            except (ValueError, KeyError, TypeError, AssertionError):
+                self._reject("intent: no vehicle_id and ICAO address")
+                continue
+            if str(s.key_expr) == f"daa/{vid}/intent":
+                self.agent.identified(vid, icao)
+        while alerts is not None and (s := alerts.try_recv()) is not None:
+            try:
+                d = json.loads(s.payload.to_string())
+                vid = d["vehicle_id"]
+                items = [(int(a["icao"]), int(a["alert_level"])) for a in d["alerts"] if a.get("icao") is not None]
+            except (ValueError, KeyError, TypeError):
+                self._reject("alerts: not a daa alerts payload")
+                continue
+            if str(s.key_expr) == f"daa/{vid}/alerts":
+                for icao, level in items:
+                    self.agent.alerted(vid, icao, level, now)
         while (s := statuses.try_recv()) is not None:
             try:
                 d = json.loads(s.payload.to_string())
@@ -85,12 +107,14 @@ class AgentRunner:
         landing = session.declare_subscriber("daa/*/landing", zenoh.handlers.RingChannel(_RING))
         acks = session.declare_subscriber("daa/*/clearance_ack", zenoh.handlers.RingChannel(_RING))
         statuses = session.declare_subscriber("daa/*/status", zenoh.handlers.RingChannel(_RING))
+        alerts = session.declare_subscriber("daa/*/alerts", zenoh.handlers.RingChannel(_RING))
+        intents = session.declare_subscriber("daa/*/intent", zenoh.handlers.RingChannel(_RING))
         log.info("traffic agent %s on Zenoh %s %s", self.agent.name, self.mode, self.connect or self.listen)
         self.ready.set()
         t0 = self.clock.now()
         try:
             while duration_s is None or self.clock.now() - t0 < duration_s:
-                self._drain(landing, acks, statuses)
+                self._drain(landing, acks, statuses, alerts, intents)
                 for c in self.agent.step(self.clock.now(), time.time()):
                     session.put(f"daa/{c.vehicle_id}/clearance", json.dumps(clearance_to_wire(c)))
                     self.published += 1
@@ -102,4 +126,6 @@ class AgentRunner:
             landing.undeclare()
             acks.undeclare()
             statuses.undeclare()
+            alerts.undeclare()
+            intents.undeclare()
             await loop.run_in_executor(None, session.close)
