@@ -174,12 +174,14 @@ class Threat:
 
 @dataclass(frozen=True, slots=True)
 class Setpoint:
-    """Velocity in local NED, optional yaw (rad, clockwise from north)."""
+    """Velocity in local NED, optional yaw (rad, clockwise from north); with ``pos_ned_m`` (the autopilot's local
+    NED frame) a position target the velocity feeds forward to (a planned manoeuvre's point on its path)."""
 
     vn_mps: float
     ve_mps: float
     vd_mps: float
     yaw_rad: float | None = None
+    pos_ned_m: tuple[float, float, float] | None = None
 
 
 @dataclass(frozen=True, slots=True)

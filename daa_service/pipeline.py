@@ -33,6 +33,7 @@ from .tracking.dead_reckoning import DeadReckoning
 from .tracking.manager import TrackManager, TrackView
 
 log = logging.getLogger(__name__)
+_PLAN_GIVE_UP_S = 3.0  # a plan whose local position stays stale this long is given up (GUIDED's own timeout)
 
 
 @dataclass(frozen=True, slots=True)
@@ -239,12 +240,17 @@ class Pipeline:
         if decision.advisory is not None:
             return decision
         here, plan = autopilot.local_position, self._plan.plan
-        if here is None or ownship is None or t_s - here.t_s > self.cfg.commander.ownship_max_age_s:
-            log.warning("manoeuvre %s abandoned: no fresh local position", plan.kind)
+        age = math.inf if here is None or ownship is None else t_s - here.t_s
+        if age > _PLAN_GIVE_UP_S:
+            log.warning("manoeuvre %s abandoned: no local position for %.1f s", plan.kind, age)
             self._plan = None
             return decision
+        if age > self.cfg.commander.ownship_max_age_s:  # a gap: stop and hold, from nothing stale, until it ends
+            reason = f"manoeuvre {plan.kind}: local position {age:.1f} s old, holding"
+            return Decision(t_s, decision.threats, Advisory(f"manoeuvre:{plan.kind}", Setpoint(0.0, 0.0, 0.0), None,
+                                                            reason), True, reason, conflict=True)
         v = self._plan.step((here.x_m, here.y_m, -here.z_m), self.cfg.resolution.climb_speed_mps,
-                            self.cfg.resolution.descent_speed_mps)
+                            self.cfg.resolution.descent_speed_mps, max(0.0, age))
         if v is None:
             log.info("manoeuvre %s flown: %s", plan.kind, f"then {plan.then_mode}" if plan.then_mode
                      else f"back to the route (item {plan.rejoin_item})")
@@ -252,7 +258,9 @@ class Pipeline:
             self.commander.hand_back_to(plan.then_mode)
             return Decision(t_s, decision.threats, None, False, f"manoeuvre {plan.kind} flown")
         reason = f"manoeuvre {plan.kind}: leg {self._plan.leg + 1} of {len(plan.legs)}"
-        advisory = Advisory(f"manoeuvre:{plan.kind}", Setpoint(v[0], v[1], -v[2]), None, reason)
+        c = self._plan.carrot  # a position on the path with the velocity as its feed-forward
+        advisory = Advisory(f"manoeuvre:{plan.kind}", Setpoint(v[0], v[1], -v[2], None, (c[0], c[1], -c[2])), None,
+                            reason)
         return Decision(t_s, decision.threats, advisory, True, reason, conflict=True)
 
     def _peers_on_resume(self, snap: Snapshot, heard: dict[int, Heard]) -> np.ndarray | None:

@@ -153,14 +153,18 @@ def test_a_collision_threat_moves_the_lower_priority_aircraft_vertically_then_by
     ag = Agent()
     s = DRONE_SCALE
     ag.heard(_status("a", 0, 0, alt=40.0, prio=3, stage="holding"), 0.0)
-    ag.heard(_status("b", 0.9 * s * MILE_M, 0, alt=50.0, prio=0, stage="holding"), 0.0)  # level ~2.2, b above
+    ag.heard(_status("b", 0.9 * s * MILE_M, 0, alt=50.0, prio=0, stage="requested"), 0.0)  # level ~2.2, b above
     out = [c for c in ag.step(0.0, 1000.0) if c.kind == "avoid"]
     assert [(c.vehicle_id, c.avoid) for c in out] == [("b", "climb")]
     ag2 = Agent()
     ag2.heard(_status("a", 0, 0, alt=40.0, prio=3, stage="holding"), 0.0)
-    ag2.heard(_status("b", 0.6 * s * MILE_M, 0, alt=45.0, prio=0, stage="holding"), 0.0)  # level ~3.6
+    ag2.heard(_status("b", 0.6 * s * MILE_M, 0, alt=45.0, prio=0, stage="requested"), 0.0)  # level ~3.6
     out = [c for c in ag2.step(0.0, 1000.0) if c.kind == "avoid"]
     assert [(c.vehicle_id, c.avoid) for c in out] == [("b", "turn_right")]
+    ag3 = Agent()  # both on the agent's procedures (holding, approach): separated by design, not moved
+    ag3.heard(_status("a", 0, 0, alt=40.0, prio=3, stage="holding"), 0.0)
+    ag3.heard(_status("b", 0.6 * s * MILE_M, 0, alt=45.0, prio=0, stage="2"), 0.0)
+    assert not [c for c in ag3.step(0.0, 1000.0) if c.kind == "avoid"]
 
 
 # -- clearances on the wire ------------------------------------------------------------------------------------------
@@ -335,6 +339,11 @@ def test_a_vehicle_not_landing_is_watched_from_its_status_and_moved_for_one_that
     assert [(c.vehicle_id, c.avoid) for c in out] == [("b", "turn_right")]  # the one not landing moves
     ag.seen("a", 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)  # a status of one that has asked: its landing status stands
     assert ag.fleet["a"].status.stage == "holding"
+    ag.seen("b", float(lat), float(lon), float(alt), 0.0, 0.0, 0.0, 2.0, armed=False)  # on the ground: no threat
+    assert "b" not in ag.fleet
+    ag.landed.append("c")
+    ag.seen("c", float(lat), float(lon), float(alt), 0.0, 0.0, 0.0, 2.0)  # landed here, parked: no threat
+    assert "c" not in ag.fleet
 
 
 def test_the_dashboard_shows_the_agents_queues_and_each_vehicles_landing_and_clearance():
@@ -398,7 +407,7 @@ def test_a_vehicles_own_alert_of_another_of_the_fleet_raises_the_pairs_threat_le
     ag = Agent()
     # far apart on the agent's own pairwise check (level 0), but a's detector alerts on b (warning, level 3)
     ag.heard(_status("a", 0, 0, alt=40.0, prio=2, stage="holding"), 0.0)
-    ag.heard(_status("b", 3000, 0, alt=40.0, prio=0, stage="holding"), 0.0)
+    ag.heard(_status("b", 3000, 0, alt=40.0, prio=0, stage="requested"), 0.0)
     ag.identified("b", 0xABC001)
     ag.alerted("a", 0xABC001, 3, 0.0)
     ag.alerted("a", 0x123456, 3, 0.0)  # a track that is not one of the fleet: not the agent's to resolve
@@ -406,6 +415,6 @@ def test_a_vehicles_own_alert_of_another_of_the_fleet_raises_the_pairs_threat_le
     assert [(c.vehicle_id, c.avoid) for c in out] == [("b", "turn_right")] and "level 4.0" in out[0].reason
     assert [e.priority for e in ag.queues.merged() if e.kind == "collision"] == [4.0]
     ag.heard(_status("a", 0, 0, alt=40.0, prio=2, stage="holding"), 5.0)
-    ag.heard(_status("b", 3000, 0, alt=40.0, prio=0, stage="holding"), 5.0)
+    ag.heard(_status("b", 3000, 0, alt=40.0, prio=0, stage="requested"), 5.0)
     ag.step(5.0, 1005.0)  # the alert is 5 s old: gone
     assert not [e for e in ag.queues.merged() if e.kind == "collision"]

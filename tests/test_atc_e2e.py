@@ -26,7 +26,7 @@ from test_status import free_port
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(400)]
 PAD = geo.Anchor(51.5, -0.1, 50.0)
-SCALE = 20.0
+SCALE = 15.0
 ALT = 40.0
 NAMES = ("uav1", "uav2", "uav3", "uav4")
 

@@ -28,6 +28,7 @@ from .queues import TURN_LEVEL, VERTICAL_LEVEL, CollisionThreat, Queues, threat_
 
 log = logging.getLogger(__name__)
 REFUSED_HOLD_S = 10.0  # a vehicle that refused to land is not asked again before this
+_PROCEDURAL = frozenset({"holding", "0", "1", "2", "3", "4"})
 ALERT_FRESH_S = 3.0  # a vehicle's alert counts this long (alerts are published at 2 Hz)
 
 
@@ -86,10 +87,15 @@ class Agent:
         self.fleet[status.vehicle_id] = _Vehicle(status, now)
 
     def seen(self, vehicle_id: str, lat_deg: float, lon_deg: float, alt_msl_m: float, vn_mps: float, ve_mps: float,
-             vd_mps: float, now: float) -> None:
-        """A vehicle's position from its status (``daa/*/status``): every vehicle of the fleet is in the
-        collision watch, whether it asks to land or not. One that has asked is kept from its landing status."""
+             vd_mps: float, now: float, armed: bool = True) -> None:
+        """A vehicle's position from its status (``daa/*/status``): every vehicle of the fleet in the air is in
+        the collision watch, whether it asks to land or not. One that has asked is kept from its landing status;
+        one on the ground (disarmed, or landed here) is nobody's threat."""
         v = self.fleet.get(vehicle_id)
+        if not armed or vehicle_id in self.landed:
+            if v is not None and v.status.priority < 0 and not v.status.stage:
+                del self.fleet[vehicle_id]
+            return
         if v is not None and (v.status.priority >= 0 or v.status.stage):
             return
         self.fleet[vehicle_id] = _Vehicle(LandingStatus(vehicle_id, -1, "", lat_deg, lon_deg, alt_msl_m, vn_mps,
@@ -227,6 +233,8 @@ class Agent:
     def _resolve(self, pair: tuple[str, str], level: float, now: float, wall_s: float) -> list[Clearance]:
         if level < VERTICAL_LEVEL:
             return []
+        if all(self.fleet[v].status.stage in _PROCEDURAL for v in pair):
+            return []  # both on the agent's own procedures (holding fixes, the approach): separated by design
         prio = {vid: self.queues.landing[vid].priority if vid in self.queues.landing else -1 for vid in pair}
         movable = [vid for vid in pair if vid not in self.cleared]  # never one cleared to land
         if not movable:

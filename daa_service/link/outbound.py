@@ -14,6 +14,7 @@ _IGNORE_YAW = 0b0000_0100_0000_0000
 _IGNORE_YAW_RATE = 0b0000_1000_0000_0000
 VELOCITY_YAW_MASK = _IGNORE_POS | _IGNORE_ACC | _IGNORE_YAW_RATE  # 2503
 VELOCITY_MASK = VELOCITY_YAW_MASK | _IGNORE_YAW  # 3527
+POSITION_VELOCITY_MASK = _IGNORE_ACC | _IGNORE_YAW | _IGNORE_YAW_RATE  # 3520: a position and its feed-forward
 
 
 def heartbeat(mav):
@@ -29,9 +30,13 @@ def set_mode(mav, target_system: int, target_component: int, mode: str, kind: st
 
 def velocity_setpoint(mav, target_system: int, target_component: int, sp: Setpoint, time_boot_ms: int):
     mask = VELOCITY_MASK if sp.yaw_rad is None else VELOCITY_YAW_MASK
+    pos = (0.0, 0.0, 0.0)
+    if sp.pos_ned_m is not None:  # position target with velocity feed-forward (a planned manoeuvre's path)
+        mask, pos = (POSITION_VELOCITY_MASK if sp.yaw_rad is None else POSITION_VELOCITY_MASK & ~_IGNORE_YAW), \
+            sp.pos_ned_m
     return mav.set_position_target_local_ned_encode(
         time_boot_ms & 0xFFFFFFFF, target_system, target_component, dialect.MAV_FRAME_LOCAL_NED, mask,
-        0, 0, 0, sp.vn_mps, sp.ve_mps, sp.vd_mps, 0, 0, 0, sp.yaw_rad or 0.0, 0)
+        *pos, sp.vn_mps, sp.ve_mps, sp.vd_mps, 0, 0, 0, sp.yaw_rad or 0.0, 0)
 
 
 POSITION_MASK = 0b0000_1101_1111_1000  # position only: velocity, acceleration, yaw and yaw rate ignored

@@ -15,6 +15,7 @@ from .dynamics import CopterState, Response, VelocityLoop, hold_velocity, stoppi
 
 log = logging.getLogger(__name__)
 
+POS_P_PER_S = 1.0  # ArduCopter's PSC_POSXY_P (and PSC_POSZ_P): metres of position error to m/s
 MODES_ACCEPTED = {"STABILIZE", "ALT_HOLD", "AUTO", "GUIDED", "LOITER", "RTL", "LAND", "BRAKE", "POSHOLD",
                   "AVOID_ADSB", "SMART_RTL"}
 
@@ -79,14 +80,13 @@ class Copter:
 
     def setpoint(self, t: float, velocity: np.ndarray | None, position: np.ndarray | None,
                  yaw: float | None) -> None:
-        """A GUIDED target (velocity, else position); ignored outside GUIDED and while a take-off still climbs."""
+        """A GUIDED target (velocity, position, or a position with its velocity feed-forward); ignored outside
+        GUIDED and while a take-off still climbs."""
         if self.mode != "GUIDED" or self.takeoff_alt_m is not None:
             return
         self.last_setpoint_t = t
-        if velocity is not None:
-            self.guided_velocity, self.guided_position = velocity, None
-        elif position is not None:
-            self.guided_position, self.guided_velocity = position, None
+        if velocity is not None or position is not None:
+            self.guided_velocity, self.guided_position = velocity, position
         self.guided_yaw = yaw
 
     def demand(self, t: float) -> tuple[np.ndarray, float | None]:
@@ -102,6 +102,17 @@ class Copter:
                 self.hold_at = s.pos.copy()
             return waypoint_velocity(s.pos, target, r), None
         if self.mode == "GUIDED":
+            if self.guided_velocity is not None and self.guided_position is not None:
+                if t - self.last_setpoint_t > r.guided_timeout_s:  # the stream stopped: stop at the position
+                    return waypoint_velocity(s.pos, self.guided_position, r), self.guided_yaw
+                # AC_PosControl: the target moves on with its feed-forward from when it came; the feed-forward
+                # plus the position error at its P gain, within its speed
+                target = self.guided_position + (t - self.last_setpoint_t) * self.guided_velocity
+                v = self.guided_velocity + POS_P_PER_S * (target - s.pos)
+                n = float(np.hypot(v[0], v[1]))
+                if n > r.max_speed_mps:
+                    v[:2] *= r.max_speed_mps / n
+                return v, self.guided_yaw
             if self.guided_velocity is not None:
                 if t - self.last_setpoint_t > r.guided_timeout_s:
                     return np.zeros(3), None  # ArduCopter: no velocity setpoint for 3 s → velocity target zero

@@ -57,7 +57,7 @@ class CopterState:
 def clip_horizontal(v: np.ndarray, limit: float) -> np.ndarray:
     """``v`` scaled so that its horizontal part is at most ``limit`` long; (…, 2) or (…, 3) arrays."""
     n = np.hypot(v[..., 0], v[..., 1])
-    scale = np.where(n > limit, limit / np.where(n > 0, n, 1.0), 1.0)  # limit: a number or one per vehicle
+    scale = np.where(n > limit, limit / np.maximum(n, 1e-12), 1.0)  # limit: a number or one per vehicle
     return v * scale[..., None]
 
 

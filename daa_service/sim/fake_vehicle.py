@@ -245,7 +245,7 @@ class FakeVehicle:
         self.setpoints_received += 1
         mask = msg.type_mask
         velocity = np.array([msg.vx, msg.vy, msg.vz]) if not mask & _VEL_IGNORED else None
-        position = np.array([msg.x, msg.y, msg.z]) if velocity is None and not mask & _POS_IGNORED else None
+        position = np.array([msg.x, msg.y, msg.z]) if not mask & _POS_IGNORED else None  # both: a feed-forward
         self._setpoint_rx_t, self._setpoint_rx = self.t, (velocity, position, None if mask & _YAW_IGNORED else msg.yaw)
         self.copter.setpoint(self.t, *self._setpoint_rx)
 

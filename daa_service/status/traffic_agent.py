@@ -65,7 +65,7 @@ class AgentRunner:
         while (s := statuses.try_recv()) is not None:
             try:
                 d = json.loads(s.payload.to_string())
-                vid, own = d["vehicle_id"], d["ownship"]
+                vid, own, armed = d["vehicle_id"], d["ownship"], d.get("armed") is not False
                 if own is None:
                     continue  # no position yet
                 args = [float(own[k]) for k in ("lat_deg", "lon_deg", "alt_msl_m", "vn_mps", "ve_mps", "vd_mps")]
@@ -75,7 +75,7 @@ class AgentRunner:
             if str(s.key_expr) != f"daa/{vid}/status" or not all(map(math.isfinite, args)):
                 self._reject("status: vehicle_id does not match the key, or a position not finite")
                 continue
-            self.agent.seen(vid, *args, now)
+            self.agent.seen(vid, *args, now, armed)
         while (s := landing.try_recv()) is not None:
             try:
                 st = landing_from_wire(json.loads(s.payload.to_string()))
