@@ -10,7 +10,10 @@ one's detect-and-avoid still guards it against traffic it tracks)."""
 from __future__ import annotations
 
 import asyncio
+import functools
 import math
+import multiprocessing
+from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 import pytest
@@ -114,31 +117,56 @@ def _airborne_inside(results, members) -> tuple[int, list]:
     return most, worst
 
 
-def test_four_drones_land_one_at_a_time_the_emergency_first():
+def _four() -> dict:
     results, agent, record, members = _fly({"uav3": 4})
-    assert record["order"][0] == "uav3", record
-    assert sorted(record["order"]) == sorted(NAMES), record
+    return {"order": record["order"], "asked": dict(agent.asked), "inside": _airborne_inside(results, members),
+            "history": [(c.kind, c.hold_slot) for c in agent.history], "refused": list(agent.refused),
+            "acked": {vid: s.acked for vid, s in agent.sent.items()},
+            "results": [(r.scenario, r.final_mode, r.health["commander"], [e.kind for e in r.events])
+                        for r in results]}
+
+
+def _silent() -> dict:
+    results, agent, record, members = _fly({}, silent="uav4")  # the last in the queue: holding when it goes
+    return {"dropped": list(agent.dropped), "order": record["order"], "asked": dict(agent.asked)}
+
+
+def _job(name: str) -> dict:
+    return {"four": _four, "silent": _silent, "absorb": _absorb}[name]()
+
+
+@functools.cache
+def flights() -> dict[str, dict]:
+    """The three long flights, two at a time (their own ports): spawned, not forked — the suite's process has
+    Zenoh's runtime threads by now, which a fork does not survive."""
+    names = ["four", "silent", "absorb"]
+    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:
+        return dict(zip(names, pool.map(_job, names)))
+
+
+def test_four_drones_land_one_at_a_time_the_emergency_first():
+    f = flights()["four"]
+    order = f["order"]
+    assert order[0] == "uav3", f
+    assert sorted(order) == sorted(NAMES), f
     # the others in queue order: the same priority, so as first asked (then by id)
-    assert record["order"][1:] == sorted(["uav1", "uav2", "uav4"], key=lambda v: (agent.asked[v], v)), record
-    most, when = _airborne_inside(results, members)
+    assert order[1:] == sorted(["uav1", "uav2", "uav4"], key=lambda v: (f["asked"][v], v)), f
+    most, when = f["inside"]
     assert most <= 1, when
-    sent = agent.history
-    assert {c.kind for c in sent} >= {"clear_to_land", "enter_holding"}
-    assert len({c.hold_slot for c in sent if c.kind == "enter_holding"}) == 3  # each its own fix
-    acked = {(s.clearance.vehicle_id, s.clearance.seq) for s in agent.sent.values() if s.acked}
+    kinds = {k for k, _ in f["history"]}
+    assert kinds >= {"clear_to_land", "enter_holding"}
+    assert len({slot for k, slot in f["history"] if k == "enter_holding"}) == 3  # each its own fix
     # every clearance answered, and accepted (the newest to each vehicle is what the agent keeps)
-    assert not agent.refused and all(s.acked for s in agent.sent.values()), agent.sent
-    assert len(acked) == len(agent.sent)
-    for r in results:
-        assert r.final_mode == "LAND" and not r.health["commander"] == "avoiding", (r.scenario, r.final_mode)
-        kinds = [e.kind for e in r.events]
-        assert kinds.count("takeover") == 1 and kinds.count("handback_confirmed") == 1, (r.scenario, kinds)
+    assert not f["refused"] and all(f["acked"].values()), f["acked"]
+    for name, final, commander, events in f["results"]:
+        assert final == "LAND" and commander != "avoiding", (name, final)
+        assert events.count("takeover") == 1 and events.count("handback_confirmed") == 1, (name, events)
 
 
 def test_a_vehicle_that_stops_answering_is_dropped_and_the_rest_land():
-    results, agent, record, members = _fly({}, silent="uav4")  # the last in the queue: holding when it goes
-    assert "uav4" in agent.dropped
-    assert record["order"] == sorted(["uav1", "uav2", "uav3"], key=lambda v: (agent.asked[v], v)), record
+    f = flights()["silent"]
+    assert "uav4" in f["dropped"]
+    assert f["order"] == sorted(["uav1", "uav2", "uav3"], key=lambda v: (f["asked"][v], v)), f
 
 
 def test_a_clearance_that_would_lose_well_clear_of_tracked_traffic_is_refused_on_the_bus():
@@ -175,7 +203,7 @@ def test_a_clearance_that_would_lose_well_clear_of_tracked_traffic_is_refused_on
     assert not [e for e in results[0].events if e.kind == "takeover"], results[0].events
 
 
-def test_an_absorb_delay_clearance_is_flown_as_catalogue_manoeuvres_and_the_route_resumed():
+def _absorb() -> dict:
     """A sequencing clearance (absorb 60 s) to a drone on an AUTO leg: acknowledged on the bus, flown as a speed
     reduction and a path stretch, handed back to AUTO, and the waypoint reached about a minute later than the
     leg flown as it was."""
@@ -225,12 +253,18 @@ def test_an_absorb_delay_clearance_is_flown_as_catalogue_manoeuvres_and_the_rout
 
     results = asyncio.run(fly_fleet([m], SCALE, 600.0, hook=hook, hear_each_other=False, until=arrived))
     r = results[0]
-    assert record["acks"] and record["acks"][0].accepted, record["acks"]
-    kinds = [e.kind for e in r.events]
-    assert kinds.count("takeover") == 1 and kinds.count("handback_confirmed") == 1 and r.final_mode == "AUTO"
-    assert "speed_reduction+symmetric_path_stretch" in r.events[0].reason or "speed_reduction" in r.events[0].reason
     t_arrive = next(row.t_s for row in r.trace if math.hypot(*(row.pos[:2] - np.array(goal[:2]))) < 30.0)
     nominal = record["t0"] + math.hypot(*(np.array(goal[:2]) - np.array(record["at0"]))) / 10.0
-    late = t_arrive - nominal
-    print(f"arrived {late:.1f} s late (asked 60 s)")
-    assert 45.0 < late < 80.0, late
+    return {"acks": [a.accepted for a in record["acks"]], "events": [e.kind for e in r.events],
+            "reason": r.events[0].reason if r.events else "", "final": r.final_mode, "late": t_arrive - nominal}
+
+
+def test_an_absorb_delay_clearance_is_flown_as_catalogue_manoeuvres_and_the_route_resumed():
+    """A sequencing clearance (absorb 60 s) to a drone on an AUTO leg: acknowledged on the bus, flown as a speed
+    reduction (and a path stretch where that is not enough), handed back to AUTO, and the waypoint reached about
+    a minute later than the leg flown as it was."""
+    f = flights()["absorb"]
+    assert f["acks"] and f["acks"][0], f
+    assert f["events"].count("takeover") == 1 and f["events"].count("handback_confirmed") == 1, f
+    assert f["final"] == "AUTO" and "speed_reduction" in f["reason"], f
+    assert 45.0 < f["late"] < 80.0, f  # measured: 56 s
