@@ -145,6 +145,17 @@ def test_each_pairs_negotiation_state_and_roles_show_in_the_terminal_and_on_the_
     st.apply("daa/uav1/intent", intent)
     line = "cooperative with C00001: commit · sector A, C00000 computes: C00000 offset left 640 m, C00001 hold"
     assert line in st.terminal_view() and "flying: offset" in st.terminal_view()
+    # and the traffic agent's queues, a vehicle's landing stage and its latest clearance (docs/ATC.md)
+    st.apply("daa/atc/queues", {"schema": "daa.atc_queues/1", "agent": "tower", "t_s": 1.0, "landing": "uav2",
+                                "holding": {"uav1": 0}, "dropped": [], "queue": [["landing", 4.0, ["uav2"]],
+                                                                                ["holding", 0.0, ["uav1"]]]})
+    st.apply("daa/uav1/landing", {"schema": "daa.landing/1", "vehicle_id": "uav1", "priority": 0,
+                                  "stage": "holding"})
+    st.apply("daa/uav1/clearance", {"schema": "daa.clearance/1", "seq": 2, "kind": "enter_holding", "avoid": "",
+                                    "reason": "uav2 is landing: hold at fix 0"})
+    atc = ["traffic agent tower: landing uav2 · holding uav1 at fix 0", "landing: priority 0, stage holding",
+           "clearance #2: enter_holding — uav2 is landing: hold at fix 0"]
+    assert all(x in st.terminal_view() for x in atc)
 
     from daa_service.status.dashboard import _http
 
@@ -165,6 +176,8 @@ def test_each_pairs_negotiation_state_and_roles_show_in_the_terminal_and_on_the_
                        tmp=tmp_path / "profile").stdout
         assert f'<div class="negotiation">{line}</div>' in dom
         assert '<div class="negotiation">flying: offset</div>' in dom
+        for x in atc:
+            assert f'<div class="negotiation">{x}</div>' in dom, x
     finally:
         loop = loop_box.get("loop")
         if loop is not None:
