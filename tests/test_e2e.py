@@ -51,9 +51,9 @@ def assert_resolved_and_resumed(res, s, mission_mode="AUTO", intruder=0):
 @pytest.mark.parametrize("name", ["headon", "crossing"])
 def test_encounter_is_resolved_and_the_mission_resumes(name):
     s = scenario(name)
-    unequipped = asyncio.run(fly(s, None, time_scale=20.0, settle_s=SETTLE_S))
+    unequipped = run_virtual(fly(s, None, virtual=True, settle_s=SETTLE_S))
     assert unequipped.separation(H, V).lost  # the geometry really is a conflict
-    res = asyncio.run(fly(s, CFG, time_scale=SCALE, settle_s=SETTLE_S))
+    res = run_virtual(fly(s, CFG, virtual=True, settle_s=SETTLE_S))  # simulated time, real sockets
     assert_resolved_and_resumed(res, s)
     assert res.health["links"]["autopilot"]["bad_crc"] == 0
     assert res.health["accepted"]["ADSB_VEHICLE"] > 10
@@ -196,7 +196,7 @@ def test_service_tick_with_the_suas_alerter():
     cfg = config_mod.replace(CFG, detection={"alerter": "sUAS"}, resolution={"avoid_speed_mps": 10.0})
     # the 2000 ft volume is left ~30 s after the pass and the alerter's hysteresis holds a few seconds more: the
     # hand-back comes near 100 s, so fly past the scenario's 110 s
-    res = asyncio.run(fly(scenario("headon"), cfg, time_scale=SCALE, duration_s=140.0, settle_s=SETTLE_S))
+    res = run_virtual(fly(scenario("headon"), cfg, virtual=True, duration_s=140.0, settle_s=SETTLE_S))
     kinds = [e.kind for e in res.events]
     assert kinds.count("takeover") == 1 and kinds.count("handback_confirmed") == 1
     assert "sUAS level 2" in res.events[0].reason
@@ -281,4 +281,4 @@ def test_every_law_flies_every_scripted_encounter_end_to_end():
 @functools.cache
 def _unequipped_loses_separation(name: str) -> bool:
     """The geometry really is a conflict: unequipped, it loses the cylinder's separation."""
-    return asyncio.run(fly(scenario(name), None, time_scale=20.0, settle_s=SETTLE_S)).separation(H, V).lost
+    return run_virtual(fly(scenario(name), None, virtual=True, settle_s=SETTLE_S)).separation(H, V).lost

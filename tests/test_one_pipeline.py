@@ -3,7 +3,6 @@ step the same ``Pipeline``, so the same encounter flown both ways gives the same
 the same hand-back. And the batched backend of fast time answers exactly what each piece of work's own ``run``
 would."""
 
-import asyncio
 import dataclasses
 import math
 from collections.abc import Sequence
@@ -12,6 +11,7 @@ import numpy as np
 import pytest
 
 from daa_service import config as config_mod
+from daa_service.clock import run_virtual
 from daa_service import geo
 from daa_service.config import Config
 from daa_service.detection.alerting import AlertFilterBank
@@ -59,13 +59,13 @@ def test_the_service_and_the_closed_loop_take_over_escape_and_hand_back_alike():
     s = sc.load(FIXTURES / "scenarios" / "headon.toml")
     # Meeting at 60 s: the take-over (about 22 s) comes long after the vehicle is up to speed (about 4 s).
     s = dataclasses.replace(s, duration_s=90.0, intruders=(dataclasses.replace(s.intruders[0], encounter_time_s=60.0),))
-    unequipped = asyncio.run(fly(s, None, time_scale=20.0))
+    unequipped = run_virtual(fly(s, None, virtual=True))  # simulated time over the real sockets
     boot = {}
 
     async def note_boot(vehicle, service, clock):
         boot["t0"] = vehicle.t0
 
-    served = asyncio.run(fly(s, CFG, time_scale=8.0, hook=note_boot))
+    served = run_virtual(fly(s, CFG, virtual=True, hook=note_boot))
     enc = _encounter_from(unequipped.trace, s.vehicle, s.intruders[0].emitter_type, s.vehicle.wp_speed_mps)
     spec = LoopSpec(tick_hz=CFG.service.tick_hz, dynamics_dt_s=0.1, mode_delay_s=0.0, sensor=EXACT_SENSOR)
     flown = fly_equipped(enc, CFG, spec, np.random.default_rng(0))
