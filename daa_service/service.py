@@ -38,6 +38,7 @@ from .link.mav import dialect
 from .link.transport import Endpoint
 from .systemd import Notifier
 from .status import payloads
+from .atc.clearance import ack_to_wire
 from .atc.onboard import Onboard
 from .pipeline import Autopilot, Pipeline, Tick
 from .status.bus import StatusBus
@@ -228,7 +229,7 @@ class Service:
         if self.atc is not None and self.bus is not None:
             here = Autopilot(ing.status, local_position=ing.local)
             for ack in self.atc.take(self.bus.clearances(), time.time(), here):
-                self.bus.offer("clearance_ack", self.atc.ack_wire(ack))
+                self.bus.offer("clearance_ack", ack_to_wire(ack))
         ack = next((ModeAck(a.t_s, a.result == dialect.MAV_RESULT_ACCEPTED) for a in reversed(ing.acks)
                     if a.command == dialect.MAV_CMD_DO_SET_MODE), None)
         tick = self.pipeline.step(now, ing.drain_reports(), ing.ownship, Autopilot(ing.status, ack, ing.guided_target,

@@ -143,9 +143,6 @@ class Pad:
         # on final: lined up once the heading is within 15° of the final course
         return "3" if abs(angles.wrap(heading_rad - self.final_course_rad)) <= math.radians(15.0) else "2"
 
-    def inside(self, pos_m: Point) -> bool:
-        return math.hypot(pos_m[0] - self.at_m[0], pos_m[1] - self.at_m[1]) <= self.protection_radius_m
-
 
 def _distance_to_segment(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
     ab = b - a

@@ -13,7 +13,7 @@ from .. import geo
 from ..config import Config
 from ..manoeuvres import check
 from ..manoeuvres.plan import Plan
-from .clearance import Ack, LandingStatus, ack_to_wire, landing_to_wire
+from .clearance import Ack, LandingStatus, landing_to_wire
 from .client import LandingClient
 from .landing import Pad
 
@@ -137,7 +137,3 @@ class Onboard:
         return landing_to_wire(LandingStatus(self.client.vehicle_id, self.client.priority, self.stage(),
                                              own.lat_deg, own.lon_deg, own.alt_msl_m, own.vn_mps, own.ve_mps,
                                              own.vd_mps))
-
-    @staticmethod
-    def ack_wire(ack: Ack) -> dict:
-        return ack_to_wire(ack)

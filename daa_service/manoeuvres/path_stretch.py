@@ -10,8 +10,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from .. import angles
 from .plan import Leg, Plan, Point, distance, horizontal
 
@@ -75,8 +73,3 @@ def elliptic(start_m: Point, heading_rad: float, return_m: Point, return_item: i
     return Plan("elliptic_path_stretch", legs, return_item, delay_s,
                 f"{math.degrees(turn_rad):+.0f}° off the heading, {r:.0f} m out, {s - length:.0f} m longer")
 
-
-def turn_to_reach(start_m: Point, heading_rad: float, target) -> float:
-    """The signed turn from ``heading_rad`` to the bearing of ``target``."""
-    d = np.asarray(target[:2], float) - horizontal(start_m)
-    return angles.wrap(angles.heading_of(d) - heading_rad)

@@ -8,12 +8,13 @@ the turn point, turn 90° towards the next fix at an auxiliary waypoint, then re
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 
 from .. import angles
-from .plan import Leg, Plan, Point, Route, horizontal
+from .plan import Leg, Plan, Point, Route, horizontal, point
 
 STEP_M = 100.0  # ½ nm for an airliner at 250 kt is ~13 s of flight; for a drone at 15 m/s the same is ~100 m
 MAX_STEPS = 20
@@ -67,16 +68,13 @@ def delayed_turn_back(start_m: Point, route: Route, turn_item: int, extension_m:
         u, math.copysign(math.pi / 2, turn))
     alt = wps[turn_item][2]
     v = route.speed_mps
-    legs = (Leg(_at(aux1, alt), v), Leg(_at(aux2, alt), v), Leg(wps[turn_item + 1], v))
-    plan = Plan("delayed_turn_back", legs, turn_item + 1, 0.0)
-    nominal = route.length_m(start_m, turn_item, turn_item + 1) / v
-    return Plan(plan.kind, legs, turn_item + 1, plan.duration_s(start_m) - nominal,
+    legs = (Leg(point(aux1, alt), v), Leg(point(aux2, alt), v), Leg(wps[turn_item + 1], v))
+    plan = Plan("delayed_turn_back", legs, turn_item + 1, 0.0,
                 f"{extension_m:.0f} m past the turn, then 90° {'right' if turn > 0 else 'left'}")
+    nominal = route.length_m(start_m, turn_item, turn_item + 1) / v
+    return dataclasses.replace(plan, delay_s=plan.duration_s(start_m) - nominal)
 
 
 def _moved(p: Point, shift) -> Point:
     return (float(p[0] + shift[0]), float(p[1] + shift[1]), float(p[2]))
 
-
-def _at(ne, alt: float) -> Point:
-    return (float(ne[0]), float(ne[1]), float(alt))

@@ -13,6 +13,7 @@ leaves that to a trial plan).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -158,7 +159,7 @@ def vector_turn(start_m: Point, heading_rad: float, speed_mps: float, intruder_m
     nominal = math.hypot(*(np.array(return_m[:2], float) - own)) / speed_mps
     plan = Plan("vector_turn", legs, return_item, 0.0,
                 f"{math.degrees(turn):+.0f}° for {sep_m:.0f} m, auxiliary waypoint {t_cpa + lead:.0f} s out")
-    return Plan(plan.kind, legs, return_item, plan.duration_s(start_m) - nominal, plan.note)
+    return dataclasses.replace(plan, delay_s=plan.duration_s(start_m) - nominal)
 
 
 def _leg_separation_m(a, b, speed_mps: float, intruder, vi) -> float:

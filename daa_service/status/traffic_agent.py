@@ -76,26 +76,24 @@ class AgentRunner:
                 self._reject("status: vehicle_id does not match the key, or a position not finite")
                 continue
             self.agent.seen(vid, *args, now, armed)
-        while (s := landing.try_recv()) is not None:
-            try:
-                st = landing_from_wire(json.loads(s.payload.to_string()))
-            except ValueError as exc:
-                self._reject(str(exc) if isinstance(exc, MessageError) else "not JSON")
-                continue
-            if str(s.key_expr) != f"daa/{st.vehicle_id}/landing":
-                self._reject("vehicle_id does not match the key")
-                continue
+        for st in self._checked(landing, landing_from_wire, "landing"):
             self.agent.heard(st, now)
-        while (s := acks.try_recv()) is not None:
+        for ack in self._checked(acks, ack_from_wire, "clearance_ack"):
+            self.agent.acknowledged(ack)
+
+    def _checked(self, channel, from_wire, topic: str):
+        """The messages waiting on ``channel`` that parse and were published under their own vehicle's key;
+        the others counted by reason."""
+        while (s := channel.try_recv()) is not None:
             try:
-                ack = ack_from_wire(json.loads(s.payload.to_string()))
+                msg = from_wire(json.loads(s.payload.to_string()))
             except ValueError as exc:
                 self._reject(str(exc) if isinstance(exc, MessageError) else "not JSON")
                 continue
-            if str(s.key_expr) != f"daa/{ack.vehicle_id}/clearance_ack":
+            if str(s.key_expr) != f"daa/{msg.vehicle_id}/{topic}":
                 self._reject("vehicle_id does not match the key")
                 continue
-            self.agent.acknowledged(ack)
+            yield msg
 
     async def run(self, duration_s: float | None = None) -> None:
         import zenoh
