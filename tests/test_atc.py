@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import example, given, settings, strategies as st
 
 from daa_service import geo
 from daa_service.atc import clearance as cl
@@ -369,6 +369,7 @@ def test_the_dashboard_shows_the_agents_queues_and_each_vehicles_landing_and_cle
 
 @settings(max_examples=100, deadline=None)
 @given(st.floats(500, 3000), st.floats(1, 300), st.floats(6, 20))
+@example(597.0, 86.5, 6.9375)  # 0.45 s beyond the slowest speed's: not worth a stretch (the planner's 0.5 s)
 def test_an_absorb_delay_slows_first_then_stretches_at_the_slower_speed(dist, delay, v):
     from daa_service.atc.client import absorb_delay_plan
 
@@ -381,7 +382,7 @@ def test_an_absorb_delay_slows_first_then_stretches_at_the_slower_speed(dist, de
     assert math.isclose(p.duration_s(here) - dist / v, p.delay_s, rel_tol=1e-6, abs_tol=1e-6)
     assert abs(p.delay_s - delay) <= 0.5 + 1e-6 and p.legs[-1].to_m == wp
     slowest = 0.5 * v
-    if delay <= dist / slowest - dist / v:  # the speed reduction alone could
+    if delay <= dist / slowest - dist / v + 0.5:  # the speed reduction alone could (within the planner's 0.5 s)
         assert p.kind == "speed_reduction"
     else:
         assert p.kind == "speed_reduction+symmetric_path_stretch"
