@@ -119,6 +119,34 @@ def _fly(alt, intruder_rel, intruder_v, seconds=60.0, res=RES, dt=0.5):
     return np.array(alts)
 
 
+def _separation_at_cpa(alt, intruder_rel, intruder_v, dt=0.5):
+    """|Δh| when the intruder passes (our ground speed 10 m/s north, it flies south), and the climb's sign
+    changes on the way."""
+    seconds = intruder_rel[0] / (10.0 - intruder_v[0])
+    alts = _fly(alt, intruder_rel, intruder_v, seconds=seconds, dt=dt)
+    intruder_alt = alt - intruder_rel[2] - intruder_v[2] * seconds
+    signs = np.sign(np.diff(alts)[np.abs(np.diff(alts)) > 0.05 * dt])
+    return abs(alts[-1] - intruder_alt), int(np.count_nonzero(np.diff(signs)))
+
+
+def test_just_under_the_ceilings_threshold_the_vehicle_does_not_dither_level():
+    """31.5 m below the ceiling, a level intruder head-on: the table used to be chosen afresh each tick by the
+    room alone, so every metre climbed switched to the no-climb table (descend) and every metre back to the full
+    one (climb): level flight into an NMAC (the generator's enc001442). One choice, kept."""
+    sep, reversals = _separation_at_cpa(RES.max_alt_rel_m - 31.5, [2300.0, 0.0, -1.1], [-57.0, 0.0, 0.0])
+    assert sep > 30.48 and reversals == 0
+
+
+def test_a_direction_the_room_cuts_short_is_planned_without():
+    """50 m below the ceiling, an intruder 21 m above, descending slowly: the full table climbs through it (its
+    climb is faster than our descent — past the ceiling). The ceiling caps the climb's separation below what the
+    descent opens, so the vehicle descends (the generator's enc000394)."""
+    alt = RES.max_alt_rel_m - 50.0
+    sep, _ = _separation_at_cpa(alt, [2650.0, 0.0, -21.3], [-59.0, 0.0, 0.5])
+    alts = _fly(alt, [2650.0, 0.0, -21.3], [-59.0, 0.0, 0.5], seconds=10.0)
+    assert alts[-1] < alt and sep > 45.0
+
+
 @settings(max_examples=25, deadline=None)
 @given(st.floats(RES.min_alt_rel_m, RES.max_alt_rel_m), st.floats(-40.0, 40.0), st.floats(-3.0, 3.0))
 def test_never_commands_past_the_altitude_floor_or_ceiling(alt, dz, intruder_climb):

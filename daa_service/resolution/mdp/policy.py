@@ -145,8 +145,17 @@ class VerticalChoice:
     held: bool  # the action chosen earlier, still held
 
 
-# Less altitude than this to the ceiling (floor): a climb (descent) cannot open an NMAC's height, plan without it.
-ROOM_M = 30.48
+# Within this of the ceiling (floor) mid-manoeuvre the vehicle is there: plan on without that direction.
+AT_LIMIT_M = 1.0
+
+
+def reach_m(v0_mps: float, v_max_mps: float, accel_mps2: float, t_s: float) -> float:
+    """How far the vehicle moves one way in ``t_s`` from vertical speed ``v0_mps`` (that way positive),
+    accelerating at ``accel_mps2`` to ``v_max_mps``."""
+    v0, t = min(v0_mps, v_max_mps), max(t_s, 0.0)
+    t_acc = min(t, (v_max_mps - v0) / accel_mps2)
+    d = v0 * t_acc + 0.5 * accel_mps2 * t_acc ** 2 + v_max_mps * (t - t_acc)
+    return d
 
 
 class MdpVertical:
@@ -170,9 +179,11 @@ class MdpVertical:
         if note:
             log.warning("MDP table %s: %s", self.params.digest(), note)
         self._held: tuple[float, float, float, int] | None = None  # (since, accel, target climb m/s, threats)
+        self._variant: str | None = None  # the table this manoeuvre plans with (``variant``)
 
     def reset(self) -> None:
         self._held = None
+        self._variant = None
 
     def inside(self, states: np.ndarray) -> np.ndarray:
         """The threats the model covers: inside the grid on X (from closing to just past) and Y."""
@@ -180,15 +191,49 @@ class MdpVertical:
         return (states[:, 0] >= x_lo) & (states[:, 0] <= x_hi) & (np.abs(states[:, 1]) <= y_top) \
             & np.isfinite(states).all(axis=1)
 
-    def variant(self, own_alt_rel_m: float) -> str:
-        """The table for the vertical room the vehicle has."""
+    def variant(self, own_alt_rel_m: float, states: np.ndarray | None = None) -> str:
+        """The table for the vertical room the vehicle has. The tables do not know the room: the full one plans
+        climbs past the ceiling and descents through the floor. So when a manoeuvre starts, the separation each
+        direction can open against every threat by its closest approach (``states``: the threats inside the
+        grid) is worked out with and without the room: a direction the room cuts short, to less than the other
+        direction gives, is planned without (no climb, no descent). The choice is kept through the manoeuvre:
+        chosen afresh each tick, a vehicle just below the ceiling flipped tables with every metre it climbed or
+        descended and dithered level into an NMAC. Mid-manoeuvre the full table gives way only at the ceiling
+        or floor itself, where its plan to go on is no longer possible."""
+        res = self._res
+        if self._variant is None:
+            (up, up_free), (down, down_free) = self.separations(own_alt_rel_m, states)
+            if up < up_free - 1e-6 and up < down:
+                self._variant = "no_climb"
+            elif down < down_free - 1e-6 and down < up:
+                self._variant = "no_descent"
+            else:
+                self._variant = "full"
+        elif self._variant == "full":
+            above, below = res.max_alt_rel_m - own_alt_rel_m, own_alt_rel_m - res.min_alt_rel_m
+            if min(above, below) < AT_LIMIT_M:
+                self._variant = "no_climb" if above < below else "no_descent"
+        return self._variant
+
+    def separations(self, own_alt_rel_m: float, states: np.ndarray | None
+                    ) -> tuple[tuple[float, float], tuple[float, float]]:
+        """((climb, climb without the ceiling), (descent, descent without the floor)): the least vertical
+        separation over the threats (``states``, the model's coordinates) at their closest approach when the
+        vehicle climbs (descends) from now as fast as it can, each threat holding its vertical speed. With no
+        threat given: the room, and no limit."""
         res = self._res
         above, below = res.max_alt_rel_m - own_alt_rel_m, own_alt_rel_m - res.min_alt_rel_m
-        if above < ROOM_M and below > above:
-            return "no_climb"
-        if below < ROOM_M:
-            return "no_descent"
-        return "full"
+        if states is None or not len(states):
+            return (above, math.inf), (below, math.inf)
+        a = self.params.own_accel_mps2
+        up, up_free, down, down_free = math.inf, math.inf, math.inf, math.inf
+        for x, y, closure, vy, own_vy in np.asarray(states, dtype=float):
+            t = x / closure if closure > 1e-6 and x > 0 else 0.0
+            y_cpa = y + vy * t  # its height above where we are now, then, holding its vertical speed
+            climb, descent = reach_m(own_vy, res.climb_speed_mps, a, t), reach_m(-own_vy, res.descent_speed_mps, a, t)
+            up, up_free = min(up, min(climb, above) - y_cpa), min(up_free, climb - y_cpa)
+            down, down_free = min(down, min(descent, below) + y_cpa), min(down_free, descent + y_cpa)
+        return (up, up_free), (down, down_free)
 
     def q(self, states: np.ndarray, variant: str = "full", inside: np.ndarray | None = None) -> np.ndarray:
         """Fused Q over ``states`` (those inside the grid); zeros when none is."""
@@ -225,7 +270,7 @@ class MdpVertical:
         if n_in == 0:
             k = int(np.argmin(np.abs(targets)))  # nothing to avoid: towards level flight
         else:
-            q = self.q(states, self.variant(own_alt_rel_m), ins)
+            q = self.q(states, self.variant(own_alt_rel_m, states[ins]), ins)
             feasible = (targets <= up + 1e-6) & (targets >= -down - 1e-6)
             if feasible.any():
                 k = int(np.argmax(np.where(feasible, q, -np.inf)))
