@@ -7,6 +7,7 @@ from pathlib import Path
 import pytest
 
 from conftest import ROOT
+from daa_service.detection.daidalus_alerting import alerting_command
 
 REF = ROOT / "tests" / "daidalus"
 CASES = sorted(p.stem for p in (REF / "expected").glob("*.csv"))
@@ -21,24 +22,16 @@ def as_number(x: str) -> float:
     return float("inf") if x == "infty" else float(x)
 
 
-@pytest.mark.parametrize("case", CASES)
-def test_alerting_matches_daidalus(case, tmp_path):
-    nohys = case.endswith("__nohys")
-    scenario, conf = case.removesuffix("__nohys").split("__")
-    out = tmp_path / "out.csv"
-    cmd = [sys.executable, "-m", "daa_service", "alerting", "--conf", str(REF / "configs" / f"{conf}.conf"),
-           str(REF / "scenarios" / f"{scenario}.daa"), "-o", str(out)] + (["--nohys"] if nohys else [])
-    run = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
-    assert run.returncode == 0, run.stderr
-    want, want_head = rows(REF / "expected" / f"{case}.csv")
-    got, got_head = rows(out)
+def compare(want_path: Path, got_path: Path) -> None:
+    """Every row's keys and alert level identical, every time to volume within 0.1 s (both infinite alike),
+    every other column within DAIDALUS's printed precision."""
+    want, want_head = rows(want_path)
+    got, got_head = rows(got_path)
     assert [c.strip() for c in got_head[0].split(",")] == [c.strip() for c in want_head[0].split(",")]
     assert len(got) == len(want)
-    levels_same = sum(a[4] == b[4] for a, b in zip(want, got)) / len(want)
-    assert levels_same >= 0.995
     n_levels = sum(1 for c in want_head[0].split(",") if "Time to Volume" in c)
     for a, b in zip(want, got):
-        assert a[:4] == b[:4]  # time, ownship, traffic, alerter
+        assert a[:5] == b[:5], (a[:5], b[:5])  # time, ownship, traffic, alerter, alert level
         for k in range(5, 5 + n_levels):
             x, y = as_number(a[k]), as_number(b[k])
             assert (x == y == float("inf")) or abs(x - y) <= 0.1, (a[0], k, a[k], b[k])
@@ -48,6 +41,35 @@ def test_alerting_matches_daidalus(case, tmp_path):
                 assert a[k] == b[k], (a[0], k, a[k], b[k])
             else:
                 assert as_number(b[k]) == pytest.approx(as_number(a[k]), rel=1e-5, abs=2e-6), (a[0], k)
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_alerting_matches_daidalus(case, tmp_path):
+    """Every public scenario × every configuration DAIDALUS ships, with and without hysteresis (in-process:
+    the command's own function, the same bytes it writes)."""
+    nohys = case.endswith("__nohys")
+    scenario, conf = case.removesuffix("__nohys").split("__")
+    out = tmp_path / "out.csv"
+    alerting_command(str(REF / "configs" / f"{conf}.conf"), str(REF / "scenarios" / f"{scenario}.daa"), str(out),
+                     nohys, None)
+    compare(REF / "expected" / f"{case}.csv", out)
+
+
+def test_every_scenario_and_configuration_has_its_daidalus_output():
+    """The goldens cover the whole cross product (tests/daidalus/SOURCE.md says how they were made)."""
+    scenarios = sorted(p.stem for p in (REF / "scenarios").glob("*.daa"))
+    confs = sorted(p.stem for p in (REF / "configs").glob("*.conf"))
+    want = sorted(f"{s}__{c}{h}" for s in scenarios for c in confs for h in ("", "__nohys"))
+    assert CASES == want and len(confs) == 8
+
+
+def test_the_command_line_writes_what_daidalus_wrote(tmp_path):
+    out = tmp_path / "out.csv"
+    cmd = [sys.executable, "-m", "daa_service", "alerting", "--conf", str(REF / "configs" / "DO_365A_SUM.conf"),
+           str(REF / "scenarios" / "H1_SUM.daa"), "-o", str(out), "--nohys"]
+    run = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+    compare(REF / "expected" / "H1_SUM__DO_365A_SUM__nohys.csv", out)
 
 
 def test_hysteresis_changes_something_the_golden_files_see():

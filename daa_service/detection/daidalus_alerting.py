@@ -251,6 +251,7 @@ def alerting_command(conf: str, daa: str, out: str | None, nohys: bool, ownship:
             if f is not None:
                 write_rows(res, cfg, f)
             rows, alerts, parts = rows + len(res.level), alerts + int((res.level > 0).sum()), parts + 1
-            steps += len(np.unique(res.time_s))
-            traffic.update(np.unique(res.traffic).tolist())
+            # sets, not np.unique: its plain form imports numpy.ma (35 ms of a 0.45 s command)
+            steps += len(set(res.time_s.tolist()))
+            traffic.update(res.traffic.tolist())
     return AlertingSummary(rows, len(traffic), alerts, steps, parts)
