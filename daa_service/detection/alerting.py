@@ -229,6 +229,7 @@ def _tcas_table(conf, p: str, dpre: str, num, text) -> Tcas3d:
 class LevelAssessment:
     levels: np.ndarray  # (N,) raw alert level, 0 = none
     time_to_volume_s: np.ndarray  # (N, L) time to each level's volume within the lookahead, +inf if none
+    early: np.ndarray  # (N, L) bool: each level's conflict within its early alerting time (``raise_held``)
 
 
 def assess(alerter: Alerter, s: np.ndarray, v: np.ndarray, lookahead_s: float,
@@ -246,24 +247,28 @@ def assess(alerter: Alerter, s: np.ndarray, v: np.ndarray, lookahead_s: float,
     n = len(s)
     levels = np.zeros(n, dtype=int)
     ttv = np.full((n, alerter.most_severe), np.inf)
+    early = np.zeros((n, alerter.most_severe), dtype=bool)
     for i, lvl in enumerate(alerter.levels):
         det = detectors[i] if detectors is not None else lvl.detector
+        times = (lvl.alerting_time_s, lvl.early_alerting_time_s)
         if getattr(det, "needs_own", False):  # TCAS3D: DAIDALUS's rule as written
-            ttv[:, i], hit = _conflict_before(*det.interval(s, v, 0.0, lookahead_s, own), lvl.alerting_time_s)
+            t_in, t_out = det.interval(s, v, 0.0, lookahead_s, own)
+            ttv[:, i], hit = _conflict_before(t_in, t_out, times[0])
+            early[:, i] = _conflict_before(t_in, t_out, times[1])[1]
         else:
             t_in, t_out = det.interval(s, v, 0.0, lookahead_s)
             ttv[:, i] = np.where(almost_less(t_in, t_out), t_in, np.inf)
             # Within the alerting time: the lookahead's violation interval clipped to it. Relative motion is
             # straight, so the violation times form one interval and clipping equals detecting over [0, alerting time].
-            horizon = min(lookahead_s, lvl.alerting_time_s)
-            a_in, a_out = (t_in, np.minimum(t_out, horizon)) if horizon != lookahead_s else (t_in, t_out)
-            hit = almost_less(a_in, a_out) | det.violation(s, v)
+            now_in = det.violation(s, v)
+            hit, early[:, i] = (almost_less(t_in, np.minimum(t_out, min(lookahead_s, t))) | now_in for t in times)
             if lvl.sum and sum_errors is not None and (uncertain := (sum_errors != 0).any(axis=1)).any():
                 # rows with sensor uncertainty: DAIDALUS's SUM geometry, and its rule as written
                 sum_in, sum_out = _sum_intervals(det, s[uncertain], v[uncertain], lookahead_s, sum_errors[uncertain])
-                ttv[uncertain, i], hit[uncertain] = _conflict_before(sum_in, sum_out, lvl.alerting_time_s)
+                ttv[uncertain, i], hit[uncertain] = _conflict_before(sum_in, sum_out, times[0])
+                early[uncertain, i] = _conflict_before(sum_in, sum_out, times[1])[1]
         levels = np.where(hit, i + 1, levels)  # later (more severe) levels overwrite
-    return LevelAssessment(levels, ttv)
+    return LevelAssessment(levels, ttv, early)
 
 
 def _conflict_before(t_in: np.ndarray, t_out: np.ndarray, alerting_time_s: float) -> tuple[np.ndarray, np.ndarray]:
@@ -305,7 +310,9 @@ class AlertFilterBank:
       counts for every level below it) — i.e. the M-th largest of the last N;
     * persistence: a filtered level that drops is held until ``persistence_time_s`` after it was raised;
     * a key not updated for more than ``hysteresis_time_s`` (or time going back) starts over, seeded with its
-      current level so a fresh alert shows at once.
+      current level so a fresh alert shows at once;
+    * early alerting time: a level the key is at stays raised while its conflict comes within the level's early
+      alerting time (``early``, DaidalusCore.check_alerting_thresholds), not only its alerting time.
     """
 
     def __init__(self, cfg: AlertingConfig, capacity: int = 64) -> None:
@@ -356,14 +363,23 @@ class AlertFilterBank:
         for a in (self._queue, self._max, self._init_t, self._last_t, self._last):
             a[dst] = a[src]
 
-    def update(self, keys, levels: np.ndarray, now_s: float) -> np.ndarray:
-        """Filtered levels for ``keys`` (distinct) whose raw levels at ``now_s`` are ``levels``."""
-        return self.update_slots(self.slots(keys), levels, now_s)
+    def update(self, keys, levels: np.ndarray, now_s: float, early: np.ndarray | None = None) -> np.ndarray:
+        """Filtered levels for ``keys`` (distinct) whose raw levels at ``now_s`` are ``levels``; ``early``:
+        (N, L) each level's conflict within its early alerting time (``LevelAssessment.early``)."""
+        return self.update_slots(self.slots(keys), levels, now_s, early)
 
-    def update_slots(self, idx: np.ndarray, levels: np.ndarray, now_s: float) -> np.ndarray:
+    def update_slots(self, idx: np.ndarray, levels: np.ndarray, now_s, early: np.ndarray | None = None
+                     ) -> np.ndarray:
         """``update`` for keys already given their slots (``slots(keys)``, once for a whole file)."""
-        lv = np.asarray(levels, dtype=np.int64)
+        lv = np.array(levels, dtype=np.int64)
         last_t = self._last_t[idx]
+        if early is not None and len(lv):
+            # DAIDALUS judges the level a key was last at against that level's early alerting time
+            prev = self._last[idx]
+            at = np.flatnonzero(~np.isnan(last_t) & (last_t < now_s) & (prev >= 1) & (prev <= early.shape[1])
+                                & (lv >= 0))
+            held = at[early[at, prev[at] - 1]]
+            lv[held] = np.maximum(lv[held], prev[held])
         reset = np.isnan(last_t) | (now_s <= last_t) | (now_s - last_t > self._hyst)
         q = self._queue[idx]
         vmax = self._max[idx]
@@ -397,6 +413,11 @@ class AlertFilterBank:
         vehicles: their updates can then be one vectorised call."""
         return FilterScope(self, owner)
 
+    def clear(self) -> None:
+        """Every key starts over at its next update (DAIDALUS clears all hysteresis when the ownship's time goes
+        back or jumps by more than the hysteresis time)."""
+        self._last_t[:] = np.nan
+
     def forget(self, keys) -> None:
         """Drop keys (deleted tracks); their slots are reused from scratch."""
         for key in keys:
@@ -417,8 +438,8 @@ class FilterScope:
     def keys(self, keys) -> list[tuple]:
         return [(self.owner, k) for k in keys]
 
-    def update(self, keys, levels: np.ndarray, now_s: float) -> np.ndarray:
-        return self.bank.update(self.keys(keys), levels, now_s)
+    def update(self, keys, levels: np.ndarray, now_s: float, early: np.ndarray | None = None) -> np.ndarray:
+        return self.bank.update(self.keys(keys), levels, now_s, early)
 
     def forget(self, keys) -> None:
         self.bank.forget(self.keys(keys))

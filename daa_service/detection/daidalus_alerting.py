@@ -81,6 +81,7 @@ class Filters:
 
     levels: AlertFilterBank
     dta: AlertFilterBank
+    last_step_s: float | None = None  # the previous time step's (DAIDALUS clears all hysteresis on a jump)
 
     @classmethod
     def of(cls, cfg: AlertingConfig) -> "Filters":
@@ -103,7 +104,8 @@ def run(enc: Encounter, cfg: AlertingConfig, ownship: str | None = None,
     t, own, tr = step_rows(enc, ownship)
     alerter_idx = enc.alerter[own] if cfg.ownship_centric else enc.alerter[tr]
     if cfg.dta is not None:
-        alerter_idx = _dta_alerters(enc, cfg, t, own if cfg.ownship_centric else tr, alerter_idx, filters.dta)
+        alerter_idx = _dta_alerters(enc, cfg, t, own if cfg.ownship_centric else tr, alerter_idx, filters.dta,
+                                    filters.last_step_s)
     # DAIDALUS's SUM: for WCV_TAUMOD_SUM levels, from the scenario's standard deviations where it has them
     uses_sum = bool(enc.std) and any(lvl.sum for a in cfg.alerters for lvl in a.levels)
 
@@ -113,6 +115,7 @@ def run(enc: Encounter, cfg: AlertingConfig, ownship: str | None = None,
         s, v = so - si, vo - vi
         raw = np.zeros(len(s), dtype=int)
         ttv = np.full((len(s), cfg.max_alert_level), np.inf)
+        early = np.zeros((len(s), cfg.max_alert_level), dtype=bool)
         errs = None
         if uses_sum:
             errs = wcv_sum.errors(cfg.sum, {k: c[own[rows]] for k, c in enc.std.items()},
@@ -124,9 +127,10 @@ def run(enc: Encounter, cfg: AlertingConfig, ownship: str | None = None,
                              sum_errors=None if errs is None else errs[mine])
                 raw[mine] = res.levels
                 ttv[mine, :alerter.most_severe] = res.time_to_volume_s
-        return s, v, raw, ttv
+                early[mine, :alerter.most_severe] = res.early
+        return s, v, raw, ttv, early
 
-    s, v, raw, ttv = (np.concatenate(parts) for parts in zip(*chunks.map_rows(raw_levels, len(t))))
+    s, v, raw, ttv, early = (np.concatenate(parts) for parts in zip(*chunks.map_rows(raw_levels, len(t))))
     bank = filters.levels
     names = enc.names
     traffic = names[tr].astype(str)
@@ -136,7 +140,11 @@ def run(enc: Encounter, cfg: AlertingConfig, ownship: str | None = None,
     bounds = np.flatnonzero(np.diff(t) != 0) + 1  # rows come grouped by time step
     for rows in np.split(np.arange(len(t)), bounds):
         if len(rows):
-            level[rows] = bank.update_slots(slot[rows], raw[rows], float(t[rows[0]]))
+            now = float(t[rows[0]])
+            if filters.last_step_s is not None and not 0 <= now - filters.last_step_s <= cfg.hysteresis_time_s:
+                bank.clear()  # DAIDALUS's setOwnshipState: time back, or a jump past the hysteresis time
+            filters.last_step_s = now
+            level[rows] = bank.update_slots(slot[rows], raw[rows], now, early[rows])
     valid = (alerter_idx >= 1) & (alerter_idx <= len(cfg.alerters))
     level = np.where(valid, level, -1)
     res = AlertingResult(t, names[own].astype(str), traffic, alerter_idx, level, ttv, s, v)
@@ -145,7 +153,7 @@ def run(enc: Encounter, cfg: AlertingConfig, ownship: str | None = None,
 
 
 def _dta_alerters(enc: Encounter, cfg: AlertingConfig, t: np.ndarray, ac: np.ndarray,
-                  alerter_idx: np.ndarray, bank: AlertFilterBank) -> np.ndarray:
+                  alerter_idx: np.ndarray, bank: AlertFilterBank, last_step_s: float | None) -> np.ndarray:
     """DAIDALUS's DTA: each aircraft whose alerter decides (the ownship, when ownship-centric) is inside the
     area or not, that 0/1 through the alerting hysteresis (per aircraft, once per time step); inside, the DTA's
     alerter instead of its own."""
@@ -160,11 +168,15 @@ def _dta_alerters(enc: Encounter, cfg: AlertingConfig, t: np.ndarray, ac: np.nda
     status = np.zeros(len(t), dtype=int)
     for rows in np.split(np.arange(len(t)), np.flatnonzero(np.diff(t) != 0) + 1):
         if len(rows):
+            now = float(t[rows[0]])
+            if last_step_s is not None and not 0 <= now - last_step_s <= cfg.hysteresis_time_s:
+                bank.clear()  # as the levels' filters (``run``)
+            last_step_s = now
             first = {}  # one update per aircraft per step, as DAIDALUS's DTA hysteresis caches it
             for r in rows:
                 first.setdefault(which[r], r)
             keys = np.fromiter(first, dtype=int)
-            done = bank.update_slots(slots[keys], inside[[first[k] for k in keys]].astype(int), float(t[rows[0]]))
+            done = bank.update_slots(slots[keys], inside[[first[k] for k in keys]].astype(int), now)
             got = dict(zip(keys.tolist(), done.tolist()))
             status[rows] = [got[w] for w in which[rows]]
     return np.where(status == 1, dta.alerter, alerter_idx)

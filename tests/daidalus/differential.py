@@ -1,0 +1,134 @@
+"""`daa-service alerting` against NASA's DaidalusAlerting on fresh scenarios, side by side (not in the suite: it
+needs a DAIDALUS binary, see make_expected.sh for building one).
+
+    python tests/daidalus/differential.py --daidalus PATH/DaidalusAlerting DIR [DIR ...] [--count N] [--merge K]
+
+Every ``.daa`` file of each DIR (the first N) × every configuration in tests/daidalus/configs, with and without
+hysteresis: DaidalusAlerting's CSV and ours (the command's own function, in-process) compared as the golden tests
+compare them — keys and alert level identical, times to volume within 0.1 s, every other column to the printed
+precision. ``--merge K``: also each run of K consecutive files flown as one scenario (the first file's ownship,
+every file's traffic, renamed), for several intruders per time step. Prints one JSON line of totals and the
+cases that differ. Encounters from ``daa-service encounters generate`` are in DAIDALUS's format.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import subprocess
+import tempfile
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+from daa_service.detection.daidalus_alerting import alerting_command
+
+CONFS = sorted((Path(__file__).parent / "configs").glob("*.conf"))
+
+
+def _num(x: str) -> float:
+    return math.inf if x == "infty" else float(x)
+
+
+def _rows(p: Path) -> tuple[list[list[str]], str]:
+    lines = p.read_text().splitlines()
+    return [[c.strip() for c in ln.split(",")] for ln in lines[2:]], lines[0]
+
+
+def differences(want_path: Path, got_path: Path) -> dict[str, int]:
+    want, head = _rows(want_path)
+    got, _ = _rows(got_path)
+    if len(want) != len(got):
+        return {"rows": abs(len(want) - len(got)), "level": 0, "time_to_volume": 0, "other": 0}
+    n_levels = sum(1 for c in head.split(",") if "Time to Volume" in c)
+    d = {"rows": 0, "level": 0, "time_to_volume": 0, "other": 0}
+    for a, b in zip(want, got):
+        d["level"] += a[:5] != b[:5]
+        d["time_to_volume"] += sum(not (_num(a[k]) == _num(b[k]) == math.inf or abs(_num(a[k]) - _num(b[k])) <= 0.1)
+                                   for k in range(5, 5 + n_levels))
+        for k in range(5 + n_levels, len(a)):
+            if a[k] == "" or b[k] == "":
+                d["other"] += a[k] != b[k]
+            else:
+                x, y = _num(a[k]), _num(b[k])
+                d["other"] += not (x == y or abs(x - y) <= max(2e-6, 1e-5 * abs(x)))
+    return d
+
+
+def merged(files: list[Path], out: Path) -> Path:
+    """One scenario: the first file's ownship and every file's traffic (renamed), grouped by time."""
+    def parse(p: Path):
+        lines = [ln for ln in p.read_text().splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
+        cols = [c.strip().lower() for c in lines[0].split(",")]
+        return lines[0], lines[1], [ln.split(",") for ln in lines[2:]], cols.index("time"), cols.index("name")
+    head, units, _, t_col, n_col = parse(files[0])
+    by_t: dict[float, list[list[str]]] = {}
+    for j, f in enumerate(files):
+        _, _, rows, tc, nc = parse(f)
+        owner = rows[0][nc].strip()
+        for r in rows:
+            if j and r[nc].strip() == owner:
+                continue
+            if j:
+                r = list(r)
+                r[nc] = f"f{j}_{r[nc].strip()}"
+            by_t.setdefault(float(r[tc]), []).append(r)
+    owner = parse(files[0])[2][0][n_col].strip()
+    with open(out, "w") as fh:
+        fh.write(f"{head}\n{units}\n")
+        for t in sorted(by_t):
+            rows = sorted(by_t[t], key=lambda r: r[n_col].strip() != owner)
+            if rows[0][n_col].strip() == owner:
+                fh.write("".join(",".join(r) + "\n" for r in rows))
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--daidalus", required=True, help="the DaidalusAlerting binary")
+    ap.add_argument("dirs", nargs="+", type=Path)
+    ap.add_argument("--count", type=int, default=100, help="files per directory (default 100)")
+    ap.add_argument("--merge", type=int, default=0, help="also K consecutive files as one scenario")
+    args = ap.parse_args()
+    tmp = Path(tempfile.mkdtemp(prefix="daidalus-diff-"))
+    scenarios = []
+    for d in args.dirs:
+        files = sorted(d.glob("*.daa"))[:args.count]
+        scenarios += files
+        if args.merge > 1:
+            scenarios += [merged(files[i:i + args.merge], tmp / f"{d.name}_merged{i:04d}.daa")
+                          for i in range(0, len(files) - args.merge + 1, args.merge)]
+    def out_name(s: Path, c: Path, nohys: bool) -> str:
+        return f"{s.stem if s.parent == tmp else s.parent.name + '_' + s.stem}__{c.stem}{'__nohys' if nohys else ''}"
+
+    jobs = [(s, c, nohys, tmp / f"{out_name(s, c, nohys)}.csv")
+            for s in scenarios for c in CONFS for nohys in (False, True)]
+
+    def theirs(job) -> None:
+        s, c, nohys, out = job
+        subprocess.run([args.daidalus, *(["--nohystereis"] if nohys else []), "--config", str(c), "--output",
+                        str(out), str(s)], capture_output=True, check=True)
+
+    with ThreadPoolExecutor(2) as ex:
+        list(ex.map(theirs, jobs))
+    totals = {"scenarios": len(scenarios), "pairs": 0, "rows": 0, "rows_differing": 0, "level": 0,
+              "time_to_volume": 0, "other": 0}
+    differing = []
+    for s, c, nohys, out in jobs:
+        ours = out.with_suffix(".ours.csv")
+        alerting_command(str(c), str(s), str(ours), nohys, None)
+        d = differences(out, ours)
+        totals["pairs"] += 1
+        totals["rows"] += len(_rows(out)[0])
+        totals["rows_differing"] += d["rows"]
+        for k in ("level", "time_to_volume", "other"):
+            totals[k] += d[k]
+        if any(d.values()):
+            differing.append({"case": out.stem, **d})
+    print(json.dumps(totals))
+    for case in differing:
+        print(json.dumps(case))
+
+
+if __name__ == "__main__":
+    main()
