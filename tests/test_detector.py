@@ -1,5 +1,7 @@
 """Detectors in the decision tick: the cylinder baseline and alerters from presets, with their filters."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -62,6 +64,26 @@ def test_alert_filters_hold_a_level_for_the_persistence_time():
     # 2 of 4 to raise (at t=3), persistence 4 s holds it until t=7, M-of-N drops it as zeros fill the window.
     assert out[:3] == [0, 0, 0] and out[3] == 3
     assert out[4:7] == [3, 3, 3] and out[-1] == 0
+
+
+def test_a_level_is_held_while_its_conflict_stays_within_its_early_alerting_time():
+    """DAIDALUS (DaidalusCore.check_alerting_thresholds): a key at level L is judged against L's early alerting
+    time (sUAS level 3: 30 s, not 20 s). A head-on at 30 m/s closing: 25 s from the 2000 ft volume it is level 2
+    afresh, but a track already at level 3 stays there; at 35 s it drops (M-of-N and persistence off here)."""
+    det = make_detector(DetectionConfig(alerter="sUAS"))
+    cfg = dataclasses.replace(load_conf(alerter_path("sUAS")), alerting_m=0, alerting_n=0, persistence_time_s=0.0)
+    bank = AlertFilterBank(cfg)
+    vol = 2000 * 0.3048
+    rel_v = np.array([[-30.0, 0.0, 0.0]])
+
+    def step(key, t, seconds_out):
+        g = det.geometry(np.array([[vol + 30.0 * seconds_out, 0.0, 0.0]]), rel_v)
+        return int(g.levels[0]), int(bank.update([key], g.levels, t, g.early)[0])
+
+    assert step("held", 0.0, 15.0) == (3, 3)
+    assert step("held", 1.0, 25.0) == (2, 3)  # raw 2 (outside 20 s), held: within the early 30 s
+    assert step("fresh", 1.0, 25.0) == (2, 2)
+    assert step("held", 2.0, 35.0) == (1, 1)  # past level 3's early time: the raw level (level 1's 40 s)
 
 
 def test_alert_filters_restart_after_a_gap():

@@ -42,18 +42,19 @@ class Geometry:
     time_to_volume_s: np.ndarray  # (N,) time to the avoid level's volume, +inf when not predicted
     cpa: Cpa
     clear: np.ndarray  # (N,) clear with margin: what a hand-back asks of the velocity the vehicle will resume
+    early: np.ndarray | None = None  # (N, L) each level's conflict within its early alerting time (alerters)
 
     def rows(self, rows: slice) -> "Geometry":
         c = self.cpa
         return Geometry(self.levels[rows], self.time_to_volume_s[rows],
                         Cpa(c.time_s[rows], c.horizontal_m[rows], c.vertical_m[rows], c.range_m[rows]),
-                        self.clear[rows])
+                        self.clear[rows], None if self.early is None else self.early[rows])
 
 
 class AlertFilters(Protocol):
     """An alerter's memory per intruder key (hysteresis, persistence, M-of-N)."""
 
-    def update(self, keys, levels: np.ndarray, now_s: float) -> np.ndarray: ...
+    def update(self, keys, levels: np.ndarray, now_s: float, early: np.ndarray | None = None) -> np.ndarray: ...
 
     def forget(self, keys) -> None: ...
 
@@ -84,7 +85,7 @@ def assess(detector: Detector, now_s: float, keys, rel_pos: np.ndarray, rel_vel:
            pos_cov: np.ndarray | None = None, vel_cov: np.ndarray | None = None) -> Assessment:
     """One vehicle's assessment at ``now_s``: geometry, then the alert filters advanced with it."""
     g = detector.geometry(rel_pos, rel_vel, pos_cov, vel_cov)
-    return detector.assessment(g, filtered(detector, keys, g.levels, now_s))
+    return detector.assessment(g, filtered(detector, keys, g.levels, now_s, g.early))
 
 
 def within_screen(detector: Detector, rel_pos: np.ndarray, rel_vel: np.ndarray) -> np.ndarray:
@@ -94,9 +95,10 @@ def within_screen(detector: Detector, rel_pos: np.ndarray, rel_vel: np.ndarray) 
     return horizontal_cpa(rel_pos, rel_vel, detector.lookahead_s).horizontal_m < detector.screen_m
 
 
-def filtered(detector: Detector, keys, levels: np.ndarray, now_s: float) -> np.ndarray:
+def filtered(detector: Detector, keys, levels: np.ndarray, now_s: float, early: np.ndarray | None = None
+             ) -> np.ndarray:
     f = detector.filters
-    return f.update(keys, levels, now_s) if f is not None and len(keys) else levels
+    return f.update(keys, levels, now_s, early) if f is not None and len(keys) else levels
 
 
 _RELEASE_MARGIN = 1.5
@@ -178,6 +180,7 @@ class AlerterDetector:
         cpa = horizontal_cpa(rel_pos, rel_vel, self.cfg.lookahead_s)
         n = len(cpa.time_s)
         levels, ttv = np.zeros(n, dtype=int), np.full(n, np.inf)
+        early = np.zeros((n, self.alerter.most_severe), dtype=bool)
         near = cpa.horizontal_m < self.screen_m  # the traffic screen, pair by pair (beyond: level 0, clear)
         if near.any():
             p, w = np.asarray(rel_pos, dtype=float)[near], np.asarray(rel_vel, dtype=float)[near]
@@ -186,8 +189,9 @@ class AlerterDetector:
             if self.sensor_uncertainty and pos_cov is not None and vel_cov is not None:
                 detectors = self._inflated(p, pos_cov[near], vel_cov[near])
             lv = alerting.assess(self.alerter, s, v, self.cfg.lookahead_s, detectors)
-            levels[near], ttv[near] = lv.levels, lv.time_to_volume_s[:, self.avoid_level - 1]
-        return Geometry(levels, ttv, cpa, levels == 0)  # clear: not even the least severe level
+            levels[near], ttv[near], early[near] = lv.levels, lv.time_to_volume_s[:, self.avoid_level - 1], lv.early
+        # clear: not even the least severe level (within its alerting time: a hand-back is a fresh judgement)
+        return Geometry(levels, ttv, cpa, levels == 0, early)
 
     def assessment(self, geometry: Geometry, levels: np.ndarray) -> Assessment:
         return Assessment(levels, geometry.time_to_volume_s, geometry.cpa, self.avoid_level, self.volume)

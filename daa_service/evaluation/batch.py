@@ -105,7 +105,7 @@ def _detect(works: list[Detect]) -> list:
         (s.rel_position_m, v, s.position_cov, s.velocity_cov) for s, v in zip(snaps, traffic)]))
     rel_v = vel - np.repeat(own_v, counts, axis=0)
     geometry = works[0].detector.geometry(rel_p, rel_v, pos_cov, vel_cov)  # pure, and every detector is alike
-    levels = _filtered(works, geometry.levels, spans)
+    levels = _filtered(works, geometry.levels, spans, geometry.early)
     out, resume_spans = [], iter(spans[len(works):])
     for w, own, lv in zip(works, spans, levels):
         clear = geometry.clear[next(resume_spans)] if w.resume_velocity is not None else None
@@ -113,19 +113,21 @@ def _detect(works: list[Detect]) -> list:
     return out
 
 
-def _filtered(works: list[Detect], raw_levels: np.ndarray, spans: list[slice]) -> list[np.ndarray]:
+def _filtered(works: list[Detect], raw_levels: np.ndarray, spans: list[slice], early: np.ndarray | None
+              ) -> list[np.ndarray]:
     """Each vehicle's filtered levels: one update for vehicles whose filters are scopes of one bank."""
     scopes = [w.detector.filters for w in works]
     banks = {id(f.bank) for f in scopes if isinstance(f, FilterScope)}
     if len(banks) != 1 or not all(isinstance(f, FilterScope) for f in scopes):
-        return [filtered(w.detector, w.snapshot.keys, raw_levels[sp], w.snapshot.t_s) for w, sp in zip(works, spans)]
+        return [filtered(w.detector, w.snapshot.keys, raw_levels[sp], w.snapshot.t_s,
+                         None if early is None else early[sp]) for w, sp in zip(works, spans)]
     bank: AlertFilterBank = scopes[0].bank
     keys = [k for f, w in zip(scopes, works) for k in f.keys(w.snapshot.keys)]
     stop = spans[len(works) - 1].stop
     if not keys:
         return [raw_levels[sp] for sp in spans[:len(works)]]
     now = np.repeat([w.snapshot.t_s for w in works], [len(w.snapshot.keys) for w in works])
-    levels = bank.update_slots(bank.slots(keys), raw_levels[:stop], now)
+    levels = bank.update_slots(bank.slots(keys), raw_levels[:stop], now, None if early is None else early[:stop])
     return [levels[sp] for sp in spans[:len(works)]]
 
 
