@@ -8,15 +8,14 @@ import faulthandler
 import logging
 import sys
 
-from . import config as config_mod
-from .config import ConfigError
+from .config_base import CONFIG_ENV, ConfigError
 from .detection.daidalus import DaidalusFormatError
 
 # The service's settings, asyncio and the laws are imported by the commands that use them: the file commands
 # (alerting, bands) start in a fraction of the time.
 
 
-def _config(args: argparse.Namespace) -> config_mod.Config:
+def _config(args: argparse.Namespace):
     from . import settings
 
     cfg = settings.load(args.config)
@@ -248,6 +247,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
     # A config file is taken as it is; without one, the embedded default, exactly as the service ships it.
     cfg = settings.load(args.config)
+    from . import config as config_mod
+
     cfg = config_mod.replace(cfg, status={"enabled": False})
     if args.vertical:
         cfg = config_mod.replace(cfg, resolution={"vertical": args.vertical})
@@ -332,7 +333,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = ap.add_subparsers(dest="command", required=True)
 
     def with_config(p: argparse.ArgumentParser) -> None:
-        p.add_argument("--config", help=f"TOML config file (default: ${config_mod.CONFIG_ENV} or the embedded default)")
+        p.add_argument("--config", help=f"TOML config file (default: ${CONFIG_ENV} or the embedded default)")
         p.add_argument("--log-level", help="DEBUG, INFO, WARNING, ERROR")
 
     p = sub.add_parser("run", help="run the service (default config: the fake vehicle on loopback)")
@@ -455,7 +456,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tick-hz", type=float, help="decision tick in fast time (default 2)")
     p.add_argument("--no-plots", action="store_true", help="no PNG plots (summary and CSV only)")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
-    p.add_argument("--config", help=f"TOML config, used as it is (default: ${config_mod.CONFIG_ENV} or the embedded "
+    p.add_argument("--config", help=f"TOML config, used as it is (default: ${CONFIG_ENV} or the embedded "
                                     "default, configs/default.toml: what the service ships)")
     p.add_argument("--vertical", choices=["escape", "mdp", "off"],
                    help="override [resolution] vertical: the escape, seed 002's MDP, or level")

@@ -18,7 +18,7 @@ import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 
-CONFIG_ENV = "DAA_SERVICE_CONFIG"
+from .config_base import CONFIG_ENV, ConfigError  # noqa: F401  (re-exported: both are this module's API)
 
 _UNITS = {
     "_m": "metres",
@@ -32,10 +32,6 @@ _UNITS = {
     "_degps": "degrees per second",
     "_ft": "feet",
 }
-
-
-class ConfigError(ValueError):
-    """A configuration value is missing, unknown or of the wrong type."""
 
 
 def unit_of(key: str) -> str | None:

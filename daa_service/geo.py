@@ -5,16 +5,27 @@ A local frame is a tangent plane at an anchor (lat0, lon0, alt0). Works on scala
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
 import numpy as np
-import pymap3d
 
 G = 9.80665  # standard gravity, m/s² (coordinated turns, the laws' accelerations)
 
 
-WGS84 = pymap3d.Ellipsoid.from_name("wgs84")  # built once: pymap3d would build it again on every call
+# pymap3d is imported on first use: the file commands (alerting, bands) never need it, and it is a tenth of
+# their start-up.
+@functools.cache
+def _pymap3d():
+    import pymap3d
+
+    return pymap3d
+
+
+@functools.cache
+def _wgs84():
+    return _pymap3d().Ellipsoid.from_name("wgs84")  # built once: pymap3d would build it again on every call
 
 
 @dataclass(frozen=True, slots=True)
@@ -26,12 +37,13 @@ class Anchor:
 
 def to_ned(anchor: Anchor, lat_deg, lon_deg, alt_m):
     """Geodetic → (north, east, down) metres in the anchor's tangent plane."""
-    return pymap3d.geodetic2ned(lat_deg, lon_deg, alt_m, anchor.lat_deg, anchor.lon_deg, anchor.alt_m, ell=WGS84)
+    return _pymap3d().geodetic2ned(lat_deg, lon_deg, alt_m, anchor.lat_deg, anchor.lon_deg, anchor.alt_m,
+                                   ell=_wgs84())
 
 
 def from_ned(anchor: Anchor, n_m, e_m, d_m):
     """(north, east, down) metres in the anchor's tangent plane → geodetic (lat°, lon°, alt m)."""
-    return pymap3d.ned2geodetic(n_m, e_m, d_m, anchor.lat_deg, anchor.lon_deg, anchor.alt_m, ell=WGS84)
+    return _pymap3d().ned2geodetic(n_m, e_m, d_m, anchor.lat_deg, anchor.lon_deg, anchor.alt_m, ell=_wgs84())
 
 
 def frame_rotation(old: Anchor, new: Anchor) -> np.ndarray:
@@ -61,7 +73,6 @@ def horizontal_distance_m(lat1_deg, lon1_deg, lat2_deg, lon2_deg) -> float:
 # tangent plane at the ownship (altitude kept as z), and projects a velocity by flying it along the great circle
 # for 10 s and differencing. Alerting results on lat/lon files depend on this choice, so it lives here too.
 DAIDALUS_EARTH_RADIUS_M = 1852.0 * 60.0 * 180.0 / math.pi  # larcfm GreatCircle.spherical_earth_radius
-_DAIDALUS_SPHERE = pymap3d.Ellipsoid(DAIDALUS_EARTH_RADIUS_M, DAIDALUS_EARTH_RADIUS_M, "daidalus-sphere")
 _VELOCITY_STEP_S = 10.0
 
 
@@ -81,7 +92,9 @@ def sphere_tangent_en(lat0_deg, lon0_deg, lat_deg, lon_deg):
 
 def sphere_tangent_en_pymap3d(lat0_deg, lon0_deg, lat_deg, lon_deg):
     """The same projection through pymap3d (the reference the closed form is tested against)."""
-    e, n, _ = pymap3d.geodetic2enu(lat_deg, lon_deg, 0.0, lat0_deg, lon0_deg, 0.0, ell=_DAIDALUS_SPHERE)
+    pm = _pymap3d()
+    sphere = pm.Ellipsoid(DAIDALUS_EARTH_RADIUS_M, DAIDALUS_EARTH_RADIUS_M, "daidalus-sphere")
+    e, n, _ = pm.geodetic2enu(lat_deg, lon_deg, 0.0, lat0_deg, lon0_deg, 0.0, ell=sphere)
     return e, n
 
 

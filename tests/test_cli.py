@@ -177,14 +177,15 @@ def test_version():
 
 
 def test_the_alerting_command_imports_only_what_it_needs(tmp_path):
-    """Start-up is most of a small file's time: no laws, no pandas below its threshold, no scipy, plots, bus or
-    MAVLink for `daa-service alerting`."""
+    """Start-up is most of a small file's time: no laws, no pandas below its threshold, no scipy, plots, bus,
+    MAVLink, pymap3d, numpy.ma or the service's configuration for `daa-service alerting`."""
     from conftest import ROOT
 
     ref = ROOT / "tests" / "daidalus"
     code = ("import sys; from daa_service.cli import main; main(sys.argv[1:]); "
             "print(sorted({m.split('.')[0] if not m.startswith('daa_service') else m for m in sys.modules "
-            "if m.split('.')[0] in ('pandas', 'scipy', 'matplotlib', 'zenoh', 'pymavlink', 'mavsdk', 'filterpy') "
+            "if m.split('.')[0] in ('pandas', 'scipy', 'matplotlib', 'zenoh', 'pymavlink', 'mavsdk', 'filterpy', "
+            "'pymap3d', 'tomllib') or m in ('numpy.ma', 'daa_service.config') "
             "or m.startswith(('daa_service.resolution', 'daa_service.status', 'daa_service.link'))}))")
     conf, daa = ref / "configs" / "DO_365A_no_SUM.conf", ref / "scenarios" / "H1.daa"
     out = subprocess.run([sys.executable, "-c", code, "alerting", "--conf", str(conf), str(daa), "-o",
