@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import logging
 import json
+import os
 import math
 import subprocess
 import sys
@@ -104,15 +105,23 @@ def _ms(seconds: list[float]) -> str:
 
 def main(args: argparse.Namespace) -> int:
     if args.what == "alerting":
-        result = bench_alerting(args.file, args.conf)
+        result = bench_alerting(args.file, args.conf, daidalus=getattr(args, "daidalus", None))
         if args.json:
             print(json.dumps(result))
         else:
+            if "daidalus_process_seconds" in result:
+                theirs = (f"DaidalusAlerting (C++), measured in this run on the same file and .conf: "
+                          f"{result['daidalus_us_per_intruder_step']:.2f} µs per intruder-step, "
+                          f"{result['daidalus_process_seconds']:.2f} s as a process, peak "
+                          f"{result['daidalus_peak_rss_mb']:.0f} MB (ours {result['speedup_per_intruder_step']:.1f}× "
+                          f"faster per intruder-step, {result['process_ratio']:.2f}× its process time)")
+            else:
+                theirs = (f"DaidalusAlerting (C++) ≈ {result['quoted_daidalus_cpp_us_per_intruder_step']:g} µs "
+                          "(quoted, not measured in this run: give --daidalus to measure it)")
             print(f"alerting: {result['us_per_intruder_step']:.2f} µs per intruder-step for the whole command "
                   f"({result['intruders']} intruders × {result['steps']} steps, read + alert + write CSV in "
                   f"{result['seconds']:.3f} s on {result['threads']} thread(s), {result['cpu_seconds']:.3f} s of CPU); "
-                  f"DaidalusAlerting (C++) ≈ 33 µs (quoted, not measured in this run), target ≤ "
-                  f"{result['target_us_per_intruder_step']} µs. As a fresh process, start-up included: "
+                  f"{theirs}. As a fresh process, start-up included: "
                   f"{result['process_seconds']:.2f} s, peak memory {result['peak_rss_mb']:.0f} MB")
         return 0
     if args.what == "decide":
@@ -263,9 +272,11 @@ sys.exit(code)
 """
 
 
-def bench_alerting(daa_path: str | None, conf: str | None, repeats: int = 5) -> dict:
+def bench_alerting(daa_path: str | None, conf: str | None, repeats: int = 5, daidalus: str | None = None) -> dict:
     """The whole `daa-service alerting` command (read .daa, alert, write CSV) per intruder-step, best of N in
-    this process (with the CPU time its threads used), and once as a fresh process for the fixed start-up cost."""
+    this process (with the CPU time its threads used), and once as a fresh process for the fixed start-up cost.
+    ``daidalus``: NASA's DaidalusAlerting, run on the same file and .conf as a fresh process (best of 3) and
+    measured; without it its figure is the labelled quote of an earlier session's measurement."""
     import tempfile
     from importlib import resources
     from pathlib import Path
@@ -298,13 +309,36 @@ def bench_alerting(daa_path: str | None, conf: str | None, repeats: int = 5) -> 
     peak_kb = int(out.stderr.strip().splitlines()[-1])
     from .detection import chunks
 
-    return {"file": daa_path, "intruders": res.traffic_aircraft, "steps": res.time_steps, "rows": rows,
-            "parts": res.parts,
-            "us_per_intruder_step": round(best / rows * 1e6, 3), "seconds": round(best, 4),
-            "cpu_seconds": round(best_cpu, 4), "threads": chunks.workers(),
-            "process_seconds": round(process_s, 3), "peak_rss_mb": round(peak_kb / 1024, 1),
-            # not measured here: DaidalusAlerting's (C++) figure on this machine in an earlier session, quoted
-            "quoted_daidalus_cpp_us_per_intruder_step": 33.0, "target_us_per_intruder_step": round(33.0 / 6, 2)}
+    result = {"file": daa_path, "intruders": res.traffic_aircraft, "steps": res.time_steps, "rows": rows,
+              "parts": res.parts,
+              "us_per_intruder_step": round(best / rows * 1e6, 3), "seconds": round(best, 4),
+              "cpu_seconds": round(best_cpu, 4), "threads": chunks.workers(),
+              "process_seconds": round(process_s, 3), "peak_rss_mb": round(peak_kb / 1024, 1)}
+    if daidalus is None:
+        # not measured here: DaidalusAlerting's (C++) figure on this machine in an earlier session, quoted
+        return {**result, "quoted_daidalus_cpp_us_per_intruder_step": 33.0,
+                "target_us_per_intruder_step": round(33.0 / 6, 2)}
+    # Its peak memory through GNU time when there is one (a child forked from this process would carry this
+    # process's resident set in its ru_maxrss); its time measured here, the wrapper's millisecond included.
+    gnu_time = "/usr/bin/time" if os.access("/usr/bin/time", os.X_OK) else None
+    theirs = []
+    for _ in range(3):
+        cmd = [daidalus, "--config", conf, "--output", str(tmp / "out_daidalus.csv"), daa_path]
+        t0 = time.perf_counter()
+        done = subprocess.run(([gnu_time, "-f", "%M"] if gnu_time else []) + cmd, stdout=subprocess.DEVNULL,
+                              stderr=subprocess.PIPE, text=True)
+        elapsed = time.perf_counter() - t0
+        if done.returncode != 0:
+            raise RuntimeError(f"{daidalus} exited {done.returncode}: {done.stderr[-500:]}")
+        theirs.append((elapsed, int(done.stderr.strip().splitlines()[-1]) if gnu_time else math.nan))
+    their_s, their_kb = min(theirs)
+    their_us = their_s / rows * 1e6  # its whole process: a C++ program's start-up is a few milliseconds
+    return {**result, "daidalus_process_seconds": round(their_s, 3),
+            "daidalus_us_per_intruder_step": round(their_us, 3), "daidalus_peak_rss_mb": round(their_kb / 1024, 1),
+            "speedup_per_intruder_step": round(their_us / result["us_per_intruder_step"], 2),
+            "process_ratio": round(process_s / their_s, 3)}
+
+
 
 
 def bench_tracking(runs_per_kind: int = 12, seed: int = 11, tracking=None, n_tracks: int = 1000) -> dict:

@@ -478,6 +478,9 @@ def build_parser() -> argparse.ArgumentParser:
     _law_option(p, "decide: the resolution law, one of %(laws)s (default: the configuration's)")
     p.add_argument("file", nargs="?", help="alerting: the .daa file (default: a synthetic 200-intruder file)")
     p.add_argument("--conf", help="alerting: the .conf (default: the DO-365A preset)")
+    p.add_argument("--daidalus", help="alerting: NASA's DaidalusAlerting binary, run on the same file in the same "
+                                      "run and measured (tests/daidalus/make_expected.sh builds one); without "
+                                      "it the DAIDALUS figure printed is a labelled quote")
     p.add_argument("--quick", action="store_true", help="tracking, ingest: a small run (for smoke tests)")
     p.add_argument("--frames", type=int, default=200_000,
                    help="ingest: frames in the mixed stream (default 200,000); fuzz: frames (default 1,000,000)")
