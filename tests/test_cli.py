@@ -8,6 +8,7 @@ import sys
 import threading
 import time
 
+import pytest
 
 from conftest import ROOT
 
@@ -103,6 +104,26 @@ def test_bench_alerting_json_has_the_promised_keys(tmp_path):
     assert result["intruders"] == 10 and result["steps"] == 20 and result["us_per_intruder_step"] > 0
     assert result["process_seconds"] > 0 and 20 < result["peak_rss_mb"] < 1000  # the fresh process's own peak
     assert "daidalus_cpp_us_per_intruder_step" not in result  # DAIDALUS's figure only as a quoted one
+
+
+def test_bench_alerting_measures_a_given_daidalus_on_the_same_file(tmp_path):
+    """--daidalus: the other tool run on the same file and .conf, timed and its memory read, ratios printed (a
+    stand-in program here: the suite has no DAIDALUS build; it sleeps 0.2 s and writes what DaidalusAlerting
+    would be asked to)."""
+    from daa_service.bench import bench_alerting, synthetic_daa
+
+    daa = tmp_path / "small.daa"
+    synthetic_daa(daa, intruders=10, steps=20)
+    fake = tmp_path / "DaidalusAlerting"
+    fake.write_text("#!/bin/sh\nsleep 0.2\nwhile [ $# -gt 1 ]; do [ \"$1\" = --output ] && : > \"$2\"; shift; done\n")
+    fake.chmod(0o755)
+    r = bench_alerting(str(daa), None, repeats=1, daidalus=str(fake))
+    assert r["daidalus_process_seconds"] >= 0.2 and "quoted_daidalus_cpp_us_per_intruder_step" not in r
+    per_step = r["daidalus_process_seconds"] / r["rows"] * 1e6
+    assert r["daidalus_us_per_intruder_step"] == pytest.approx(per_step, rel=0.01)
+    assert r["speedup_per_intruder_step"] == pytest.approx(r["daidalus_us_per_intruder_step"]
+                                                           / r["us_per_intruder_step"], rel=0.01)
+    assert r["process_ratio"] == pytest.approx(r["process_seconds"] / r["daidalus_process_seconds"], rel=0.01)
 
 
 def test_bench_tracking_json_has_the_promised_keys():
