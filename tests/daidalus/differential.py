@@ -2,6 +2,7 @@
 needs a DAIDALUS binary, see make_expected.sh for building one).
 
     python tests/daidalus/differential.py --daidalus PATH/DaidalusAlerting DIR [DIR ...] [--count N] [--merge K]
+    python tests/daidalus/differential.py --batch PATH/DaidalusBatch --confs A.conf,B.conf DIR [...] [--count N]
 
 Every ``.daa`` file of each DIR (the first N) × every configuration in tests/daidalus/configs, with and without
 hysteresis: DaidalusAlerting's CSV and ours (the command's own function, in-process) compared as the golden tests
@@ -9,6 +10,10 @@ compare them — keys and alert level identical, times to volume within 0.1 s, e
 precision. ``--merge K``: also each run of K consecutive files flown as one scenario (the first file's ownship,
 every file's traffic, renamed), for several intruders per time step. Prints one JSON line of totals and the
 cases that differ. Encounters from ``daa-service encounters generate`` are in DAIDALUS's format.
+
+``--batch``: `daa-service bands` against DaidalusBatch instead, judged as tests/test_daidalus_bands.py judges
+the goldens (regions identical, bands and resolutions within one step, preferred direction, recovery); kinematic
+configurations only (``--confs``, default DO_365A_no_SUM: CD3D and TCAS3D ask for instantaneous bands).
 """
 
 from __future__ import annotations
@@ -83,9 +88,92 @@ def merged(files: list[Path], out: Path) -> Path:
     return out
 
 
+STEP = {"hdir": 1.0, "hs": 5.0, "vs": 100.0, "alt": 100.0}  # the configurations' steps, in the printed units
+
+
+def _value(x) -> float:
+    return {None: math.nan, "inf": math.inf, "-inf": -math.inf}.get(x, x) if not isinstance(x, float) else x
+
+
+def _close(got: float, want: float, tol: float) -> bool:
+    if math.isfinite(got) and math.isfinite(want):
+        return abs(got - want) <= tol
+    return (math.isnan(got) and math.isnan(want)) or got == want
+
+
+def bands_disagreements(batch_txt: Path, ours_jsonl: Path) -> dict[str, int]:
+    """Per kind of disagreement, the time steps that have it (DaidalusBatch's printout against ours)."""
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).parent / "bands"))
+    from make_goldens import parse
+
+    ours = {}
+    for line in ours_jsonl.read_text().splitlines():
+        r = json.loads(line)
+        ours[(r["time_s"], r["dimension"])] = r
+    kinds: dict[str, int] = {"steps": 0, "steps_disagreeing": 0}
+    for ref in parse(batch_txt):
+        why = set()
+        for dim, tol in STEP.items():
+            if dim not in ref:
+                continue
+            got, want, tol = ours[(ref["time"], dim)], ref[dim], tol * 1.0001
+            if got["region"] != want.get("region"):
+                why.add(f"{dim} region")
+            gb, wb = got["bands"], want["bands"]
+            if len(gb) != len(wb) or any(g[2] != w[2] or abs(g[0] - w[0]) > tol or abs(g[1] - w[1]) > tol
+                                         for g, w in zip(gb, wb)):
+                why.add(f"{dim} bands")
+            for key, w in zip(("resolution_up", "resolution_down"), want["res"]):
+                if not _close(_value(got[key]), _value(w), tol):
+                    why.add(f"{dim} {key}")
+            if (got["preferred"] in ("up", "right")) != want.get("preferred_up"):
+                why.add(f"{dim} preferred")
+            if got["recovery"]["nfactor"] != want["recovery"][3] or \
+                    not _close(_value(got["recovery"]["time_s"]), _value(want["recovery"][0]), 1e-3):
+                why.add(f"{dim} recovery")
+        kinds["steps"] += 1
+        kinds["steps_disagreeing"] += bool(why)
+        for w in why:
+            kinds[w] = kinds.get(w, 0) + 1
+    return kinds
+
+
+def run_bands(batch: str, confs: list[Path], scenarios: list[Path], tmp: Path) -> None:
+    from daa_service.detection.daidalus_bands import bands_command
+
+    jobs = [(s, c, nohys, tmp / f"{s.parent.name}_{s.stem}__{c.stem}{'__nohys' if nohys else ''}")
+            for s in scenarios for c in confs for nohys in (False, True)]
+
+    def theirs(job) -> None:
+        s, c, nohys, out = job
+        subprocess.run([batch, *(["--nohysteresis"] if nohys else []), "--config", str(c), "--out",
+                        str(out.with_suffix(".txt")), str(s)], capture_output=True, check=True)
+
+    with ThreadPoolExecutor(2) as ex:
+        list(ex.map(theirs, jobs))
+    totals: dict[str, int] = {"scenarios": len(scenarios), "pairs": 0}
+    differing = []
+    for s, c, nohys, out in jobs:
+        bands_command(str(c), str(s), str(out.with_suffix(".jsonl")), nohys=nohys, ownship=None)
+        kinds = bands_disagreements(out.with_suffix(".txt"), out.with_suffix(".jsonl"))
+        totals["pairs"] += 1
+        for k, n in kinds.items():
+            totals[k] = totals.get(k, 0) + n
+        if kinds["steps_disagreeing"]:
+            differing.append({"case": out.name, **kinds})
+    print(json.dumps(totals))
+    for case in differing:
+        print(json.dumps(case))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--daidalus", required=True, help="the DaidalusAlerting binary")
+    tool = ap.add_mutually_exclusive_group(required=True)
+    tool.add_argument("--daidalus", help="the DaidalusAlerting binary (alerting)")
+    tool.add_argument("--batch", help="the DaidalusBatch binary (bands)")
+    ap.add_argument("--confs", help="--batch: comma-separated .conf files (default: DO_365A_no_SUM)")
     ap.add_argument("dirs", nargs="+", type=Path)
     ap.add_argument("--count", type=int, default=100, help="files per directory (default 100)")
     ap.add_argument("--merge", type=int, default=0, help="also K consecutive files as one scenario")
@@ -101,6 +189,11 @@ def main() -> None:
     def out_name(s: Path, c: Path, nohys: bool) -> str:
         return f"{s.stem if s.parent == tmp else s.parent.name + '_' + s.stem}__{c.stem}{'__nohys' if nohys else ''}"
 
+    if args.batch:
+        confs = [Path(c) for c in args.confs.split(",")] if args.confs else \
+            [Path(__file__).parent / "configs" / "DO_365A_no_SUM.conf"]
+        run_bands(args.batch, confs, scenarios, tmp)
+        return
     jobs = [(s, c, nohys, tmp / f"{out_name(s, c, nohys)}.csv")
             for s in scenarios for c in CONFS for nohys in (False, True)]
 
