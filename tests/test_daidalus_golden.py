@@ -24,23 +24,24 @@ def as_number(x: str) -> float:
 
 def compare(want_path: Path, got_path: Path) -> None:
     """Every row's keys and alert level identical, every time to volume within 0.1 s (both infinite alike),
-    every other column within DAIDALUS's printed precision."""
+    every text cell (the DTA's) identical, every other column within DAIDALUS's printed precision."""
     want, want_head = rows(want_path)
     got, got_head = rows(got_path)
-    assert [c.strip() for c in got_head[0].split(",")] == [c.strip() for c in want_head[0].split(",")]
+    names = [c.strip() for c in want_head[0].split(",")]
+    assert [c.strip() for c in got_head[0].split(",")] == names
+    assert got_head[1].replace(" ", "") == want_head[1].replace(" ", "")  # the units line
     assert len(got) == len(want)
-    n_levels = sum(1 for c in want_head[0].split(",") if "Time to Volume" in c)
+    ttv = {k for k, n in enumerate(names) if n.startswith("Time to Volume")}
     for a, b in zip(want, got):
         assert a[:5] == b[:5], (a[:5], b[:5])  # time, ownship, traffic, alerter, alert level
-        for k in range(5, 5 + n_levels):
-            x, y = as_number(a[k]), as_number(b[k])
-            assert (x == y == float("inf")) or abs(x - y) <= 0.1, (a[0], k, a[k], b[k])
-        # separations and projected CPA columns agree to DAIDALUS's printed precision
-        for k in range(5 + n_levels, len(a)):
-            if a[k] == "" or b[k] == "":
-                assert a[k] == b[k], (a[0], k, a[k], b[k])
-            else:
-                assert as_number(b[k]) == pytest.approx(as_number(a[k]), rel=1e-5, abs=2e-6), (a[0], k)
+        for k in range(5, len(a)):
+            if k in ttv:
+                x, y = as_number(a[k]), as_number(b[k])
+                assert (x == y == float("inf")) or abs(x - y) <= 0.1, (a[0], k, a[k], b[k])
+            elif a[k] == "" or b[k] == "" or a[k] in ("true", "false") or a[k].isalpha():
+                assert a[k] == b[k], (a[0], names[k], a[k], b[k])
+            else:  # separations and projected CPA columns agree to DAIDALUS's printed precision
+                assert as_number(b[k]) == pytest.approx(as_number(a[k]), rel=1e-5, abs=2e-6), (a[0], names[k])
 
 
 @pytest.mark.parametrize("case", CASES)
@@ -53,6 +54,22 @@ def test_alerting_matches_daidalus(case, tmp_path):
     alerting_command(str(REF / "configs" / f"{conf}.conf"), str(REF / "scenarios" / f"{scenario}.daa"), str(out),
                      nohys, None)
     compare(REF / "expected" / f"{case}.csv", out)
+
+
+DTA_CASES = sorted(p.stem for p in (REF / "dta" / "expected").glob("*.csv"))
+
+
+@pytest.mark.parametrize("case", DTA_CASES)
+def test_the_dta_matches_daidalus_columns_and_all(case, tmp_path):
+    """DAIDALUS's terminal area (dta_logic ±1, intruder- and ownship-centric, over H1's closest approach and
+    around our M3 scenario's ownship): the alerter each aircraft gets, its levels and DaidalusAlerting's DTA
+    Active / DTA Guidance / Distance to DTA columns."""
+    nohys = case.endswith("__nohys")
+    scenario, conf = case.removesuffix("__nohys").split("__")
+    out = tmp_path / "out.csv"
+    alerting_command(str(REF / "dta" / f"{conf}.conf"), str(REF / "scenarios" / f"{scenario}.daa"), str(out),
+                     nohys, None)
+    compare(REF / "dta" / "expected" / f"{case}.csv", out)
 
 
 def test_every_scenario_and_configuration_has_its_daidalus_output():

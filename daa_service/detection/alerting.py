@@ -94,6 +94,13 @@ class AlertingConfig:
     source: str = ""
     units: dict[str, str] = field(default_factory=dict)  # display units DAIDALUS's output uses
 
+    @property
+    def dta_areas(self) -> bool:
+        """A DTA that can change an alerter: an area and an alerter (DAIDALUS prints its columns whenever
+        ``dta_logic`` ≠ 0, and changes nothing without these)."""
+        d = self.dta
+        return d is not None and d.alerter != 0 and d.radius_m > 0 and d.height_m > 0
+
     def without_hysteresis(self) -> "AlertingConfig":
         """``--nohys``: hysteresis, persistence and M-of-N off."""
         return replace(self, hysteresis_time_s=0.0, persistence_time_s=0.0, alerting_m=0, alerting_n=0)
@@ -187,13 +194,14 @@ def load_conf(path: str | Path) -> AlertingConfig:
 
 
 def _dta(conf, p: str, num, n_alerters: int) -> Dta | None:
-    """The DTA keys; None when its logic is off or it has no area or alerter (DAIDALUS ignores it then)."""
+    """The DTA keys; None when its logic is off (with no area or alerter it changes nothing, but DAIDALUS
+    still prints its columns: ``AlertingConfig.dta_areas``)."""
     logic, alerter = int(num("dta_logic", 0.0)), int(num("dta_alerter", 0.0))
     dta = Dta(logic, num("dta_latitude", 0.0), num("dta_longitude", 0.0), num("dta_radius", 0.0),
               num("dta_height", 0.0), alerter)
-    if logic == 0 or alerter == 0 or dta.radius_m <= 0 or dta.height_m <= 0:
+    if logic == 0:
         return None
-    if not 1 <= alerter <= n_alerters:
+    if alerter != 0 and not 1 <= alerter <= n_alerters:
         raise DaidalusFormatError(f"{p}:{conf['dta_alerter'].line}: dta_alerter = {alerter}: there are "
                                   f"{n_alerters} alerter(s)")
     return dta
@@ -230,6 +238,7 @@ class LevelAssessment:
     levels: np.ndarray  # (N,) raw alert level, 0 = none
     time_to_volume_s: np.ndarray  # (N, L) time to each level's volume within the lookahead, +inf if none
     early: np.ndarray  # (N, L) bool: each level's conflict within its early alerting time (``raise_held``)
+    hits: np.ndarray  # (N, L) bool: each level's conflict within its alerting time (levels: the most severe)
 
 
 def assess(alerter: Alerter, s: np.ndarray, v: np.ndarray, lookahead_s: float,
@@ -248,6 +257,7 @@ def assess(alerter: Alerter, s: np.ndarray, v: np.ndarray, lookahead_s: float,
     levels = np.zeros(n, dtype=int)
     ttv = np.full((n, alerter.most_severe), np.inf)
     early = np.zeros((n, alerter.most_severe), dtype=bool)
+    hits = np.zeros((n, alerter.most_severe), dtype=bool)
     for i, lvl in enumerate(alerter.levels):
         det = detectors[i] if detectors is not None else lvl.detector
         times = (lvl.alerting_time_s, lvl.early_alerting_time_s)
@@ -267,8 +277,9 @@ def assess(alerter: Alerter, s: np.ndarray, v: np.ndarray, lookahead_s: float,
                 sum_in, sum_out = _sum_intervals(det, s[uncertain], v[uncertain], lookahead_s, sum_errors[uncertain])
                 ttv[uncertain, i], hit[uncertain] = _conflict_before(sum_in, sum_out, times[0])
                 early[uncertain, i] = _conflict_before(sum_in, sum_out, times[1])[1]
+        hits[:, i] = hit
         levels = np.where(hit, i + 1, levels)  # later (more severe) levels overwrite
-    return LevelAssessment(levels, ttv, early)
+    return LevelAssessment(levels, ttv, early, hits)
 
 
 def _conflict_before(t_in: np.ndarray, t_out: np.ndarray, alerting_time_s: float) -> tuple[np.ndarray, np.ndarray]:
@@ -412,6 +423,10 @@ class AlertFilterBank:
         """One vehicle's filters in this bank (its keys become ``(owner, key)``), for a bank shared by many
         vehicles: their updates can then be one vectorised call."""
         return FilterScope(self, owner)
+
+    def state(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(last filtered level, time it was raised, last update) of slots ``idx``, copies."""
+        return self._last[idx].copy(), self._init_t[idx].copy(), self._last_t[idx].copy()
 
     def clear(self) -> None:
         """Every key starts over at its next update (DAIDALUS clears all hysteresis when the ownship's time goes

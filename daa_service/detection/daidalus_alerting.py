@@ -31,6 +31,10 @@ class AlertingResult:
     time_to_volume_s: np.ndarray  # (R, max level)
     s: np.ndarray  # (R, 3) ownship − intruder, m
     v: np.ndarray  # (R, 3)
+    # DaidalusAlerting's DTA columns (configurations with dta_logic ≠ 0), else None
+    dta_active: np.ndarray | None = None  # (R,) bool, per time step
+    dta_guidance: np.ndarray | None = None  # (R,) "Departing", "Landing" or ""
+    dta_distance_m: np.ndarray | None = None  # (R,) to the DTA's centre; NaN when it has no area
 
 
 def step_rows(enc: Encounter, ownship: str | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -103,7 +107,7 @@ def run(enc: Encounter, cfg: AlertingConfig, ownship: str | None = None,
     filters = filters or Filters.of(cfg)
     t, own, tr = step_rows(enc, ownship)
     alerter_idx = enc.alerter[own] if cfg.ownship_centric else enc.alerter[tr]
-    if cfg.dta is not None:
+    if cfg.dta_areas:
         alerter_idx = _dta_alerters(enc, cfg, t, own if cfg.ownship_centric else tr, alerter_idx, filters.dta,
                                     filters.last_step_s)
     # DAIDALUS's SUM: for WCV_TAUMOD_SUM levels, from the scenario's standard deviations where it has them
@@ -116,6 +120,7 @@ def run(enc: Encounter, cfg: AlertingConfig, ownship: str | None = None,
         raw = np.zeros(len(s), dtype=int)
         ttv = np.full((len(s), cfg.max_alert_level), np.inf)
         early = np.zeros((len(s), cfg.max_alert_level), dtype=bool)
+        hits = np.zeros((len(s), cfg.max_alert_level), dtype=bool)
         errs = None
         if uses_sum:
             errs = wcv_sum.errors(cfg.sum, {k: c[own[rows]] for k, c in enc.std.items()},
@@ -128,15 +133,18 @@ def run(enc: Encounter, cfg: AlertingConfig, ownship: str | None = None,
                 raw[mine] = res.levels
                 ttv[mine, :alerter.most_severe] = res.time_to_volume_s
                 early[mine, :alerter.most_severe] = res.early
-        return s, v, raw, ttv, early
+                hits[mine, :alerter.most_severe] = res.hits
+        return s, v, raw, ttv, early, hits
 
-    s, v, raw, ttv, early = (np.concatenate(parts) for parts in zip(*chunks.map_rows(raw_levels, len(t))))
+    s, v, raw, ttv, early, hits = (np.concatenate(parts) for parts in zip(*chunks.map_rows(raw_levels, len(t))))
     bank = filters.levels
     names = enc.names
     traffic = names[tr].astype(str)
     traffic_names, which = np.unique(traffic, return_inverse=True)
     slot = bank.slots(traffic_names)[which]  # one slot per traffic aircraft, looked up once
     level = np.empty(len(t), dtype=int)
+    valid = (alerter_idx >= 1) & (alerter_idx <= len(cfg.alerters))
+    guidance = np.zeros(len(t), dtype=bool) if cfg.dta is not None else None
     bounds = np.flatnonzero(np.diff(t) != 0) + 1  # rows come grouped by time step
     for rows in np.split(np.arange(len(t)), bounds):
         if len(rows):
@@ -144,12 +152,68 @@ def run(enc: Encounter, cfg: AlertingConfig, ownship: str | None = None,
             if filters.last_step_s is not None and not 0 <= now - filters.last_step_s <= cfg.hysteresis_time_s:
                 bank.clear()  # DAIDALUS's setOwnshipState: time back, or a jump past the hysteresis time
             filters.last_step_s = now
+            before = bank.state(slot[rows]) if guidance is not None else None
             level[rows] = bank.update_slots(slot[rows], raw[rows], now, early[rows])
-    valid = (alerter_idx >= 1) & (alerter_idx <= len(cfg.alerters))
+            if guidance is not None:
+                guidance[rows] = _beyond_corrective(cfg, rows, valid, alerter_idx, hits, early, before,
+                                                    bank.state(slot[rows]), now)
     level = np.where(valid, level, -1)
-    res = AlertingResult(t, names[own].astype(str), traffic, alerter_idx, level, ttv, s, v)
+    dta_cols = {}
+    if cfg.dta is not None:
+        dta_cols = _dta_columns(enc, cfg, t, own if cfg.ownship_centric else tr, alerter_idx, valid, guidance)
+    res = AlertingResult(t, names[own].astype(str), traffic, alerter_idx, level, ttv, s, v, **dta_cols)
     # DAIDALUS writes no row for an intruder whose alerter index names no alerter
-    return res if valid.all() else AlertingResult(*(getattr(res, f)[valid] for f in res.__dataclass_fields__))
+    return res if valid.all() else AlertingResult(*(None if getattr(res, f) is None else getattr(res, f)[valid]
+                                                    for f in res.__dataclass_fields__))
+
+
+def _beyond_corrective(cfg: AlertingConfig, rows: np.ndarray, valid: np.ndarray, alerter_idx: np.ndarray,
+                       hits: np.ndarray, early: np.ndarray, before, after, now: float) -> bool:
+    """DaidalusCore.greater_than_corrective for one time step: some aircraft in conflict, within the alerting
+    time, at a level whose bands region is more severe than the corrective region. Early alerting times count
+    as DAIDALUS's conflict_aircraft counts them: a level the aircraft was raised to before now and is still at.
+    DaidalusAlerting asks once per step, right after the first written row's alert level: that aircraft's
+    hysteresis is then this step's, every other one's the step before's (``before``/``after``: (last level,
+    raise time, last update) per row)."""
+    from .alerting import REGIONS
+
+    written = rows[valid[rows]]
+    if not len(written):
+        return False
+    need = REGIONS.index(cfg.corrective_region)
+    for j, r in enumerate(rows):
+        if not valid[r]:
+            continue
+        last, init_t, last_t = (x[j] for x in (after if r == written[0] else before))
+        alerter = cfg.alerters[alerter_idx[r] - 1]
+        for region in REGIONS[need + 1:]:
+            level = next((k for k, lvl in enumerate(alerter.levels, 1) if lvl.region == region), 0)
+            if level == 0:
+                continue
+            known = not np.isnan(last_t)
+            held = known and not np.isnan(init_t) and init_t < now and last == level
+            if (early if held else hits)[r, level - 1]:
+                return True
+    return False
+
+
+def _dta_columns(enc: Encounter, cfg: AlertingConfig, t: np.ndarray, ac: np.ndarray, alerter_idx: np.ndarray,
+                 valid: np.ndarray, guidance: np.ndarray) -> dict:
+    """DaidalusAlerting's DTA Active (some aircraft — the ownship, when ownship-centric — has the DTA's alerter
+    this step), DTA Guidance (active and beyond the corrective region: "Departing" with dta_logic > 0, else
+    "Landing") and Distance to DTA (the deciding aircraft's, along DAIDALUS's sphere)."""
+    dta = cfg.dta
+    in_dta = valid & (alerter_idx == dta.alerter) if dta.alerter != 0 else np.zeros(len(t), dtype=bool)
+    active = np.zeros(len(t), dtype=bool)
+    for rows in np.split(np.arange(len(t)), np.flatnonzero(np.diff(t) != 0) + 1):
+        if len(rows):
+            active[rows] = in_dta[rows].any()
+    words = np.where(active & guidance, "Departing" if dta.logic > 0 else "Landing", "")
+    if dta.radius_m == 0 and dta.height_m == 0 or not enc.latlon:
+        distance = np.full(len(t), np.nan)
+    else:
+        distance = geo.great_circle_m(dta.lat_deg, dta.lon_deg, enc.lat_deg[ac], enc.lon_deg[ac])
+    return {"dta_active": active, "dta_guidance": words, "dta_distance_m": distance}
 
 
 def _dta_alerters(enc: Encounter, cfg: AlertingConfig, t: np.ndarray, ac: np.ndarray,
@@ -197,12 +261,15 @@ def csv_header(cfg: AlertingConfig) -> bytes:
     lvls = cfg.max_alert_level
     # DAIDALUS names the TAUMOD column only for well-clear detectors (a CD3D row still ends with its blank cell)
     wcv = not all(isinstance(lvl.detector, (CdCylinder, Tcas3d)) for a in cfg.alerters for lvl in a.levels)
+    dta = cfg.dta is not None  # DaidalusAlerting's DTA columns, whenever dta_logic ≠ 0
     header = (" Time, Ownship, Traffic, Alerter, Alert Level"
+              + (", DTA Active, DTA Guidance, Distance to DTA" if dta else "")
               + "".join(f", Time to Volume of Alert({k})" for k in range(1, lvls + 1))
               + ", Horizontal Separation, Vertical Separation, Horizontal Closure Rate, Vertical Closure Rate, "
                 "Projected HMD, Projected VMD, Projected TCPA, Projected DCPA, Projected TCOA"
               + (", Projected TAUMOD (WCV*)\n" if wcv else "\n")
-              + "[s],,,," + ", [s]" * lvls + f", [{uh}], [{uv}], [{uhs}], [{uvs}], [{uh}], [{uv}], [s], [{uh}], [s]"
+              + "[s],,,," + (f",,, [{uh}]" if dta else "") + ", [s]" * lvls
+              + f", [{uh}], [{uv}], [{uhs}], [{uvs}], [{uh}], [{uv}], [s], [{uh}], [s]"
               + (", [s]\n" if wcv else "\n"))
     return header.encode()
 
@@ -236,6 +303,9 @@ def _csv_rows(res: AlertingResult, cfg: AlertingConfig, scales: tuple[float, ...
     cells = [csvbytes.fixed6(res.time_s[rows]), csvbytes.strings(res.ownship[rows]),
              csvbytes.strings(res.traffic[rows]), csvbytes.integers(res.alerter[rows]),
              csvbytes.integers(res.level[rows])]
+    if res.dta_active is not None:
+        cells += [csvbytes.strings(np.where(res.dta_active[rows], "true", "false")),
+                  csvbytes.strings(res.dta_guidance[rows]), csvbytes.fixed6(res.dta_distance_m[rows] * kh)]
     cells += [csvbytes.fixed6(res.time_to_volume_s[rows, k]) for k in range(cfg.max_alert_level)]
     cells += [csvbytes.fixed6(c) for c in cols]
     cells.append(csvbytes.fixed6(np.where(tcoa >= 0, tcoa, np.nan)))  # blank unless closing vertically

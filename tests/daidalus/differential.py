@@ -41,23 +41,39 @@ def _rows(p: Path) -> tuple[list[list[str]], str]:
 
 
 def differences(want_path: Path, got_path: Path) -> dict[str, int]:
+    """Rows missing or extra; rows whose keys or level differ; times to volume beyond 0.1 s; other cells beyond
+    the printed precision (text cells, as the DTA's, exactly). Columns are found by the header's names."""
     want, head = _rows(want_path)
-    got, _ = _rows(got_path)
-    if len(want) != len(got):
-        return {"rows": abs(len(want) - len(got)), "level": 0, "time_to_volume": 0, "other": 0}
-    n_levels = sum(1 for c in head.split(",") if "Time to Volume" in c)
+    got, got_head = _rows(got_path)
     d = {"rows": 0, "level": 0, "time_to_volume": 0, "other": 0}
+    names, got_names = [c.strip() for c in head.split(",")], [c.strip() for c in got_head.split(",")]
+    if names != got_names:
+        d["other"] = max(len(want), 1)  # a different layout: every row differs
+        return d
+    if len(want) != len(got):
+        return {**d, "rows": abs(len(want) - len(got))}
+    ttv = [k for k, n in enumerate(names) if n.startswith("Time to Volume")]
     for a, b in zip(want, got):
         d["level"] += a[:5] != b[:5]
         d["time_to_volume"] += sum(not (_num(a[k]) == _num(b[k]) == math.inf or abs(_num(a[k]) - _num(b[k])) <= 0.1)
-                                   for k in range(5, 5 + n_levels))
-        for k in range(5 + n_levels, len(a)):
-            if a[k] == "" or b[k] == "":
+                                   for k in ttv)
+        for k in range(5, len(a)):
+            if k in ttv:
+                continue
+            if a[k] == "" or b[k] == "" or not _numeric(a[k]):
                 d["other"] += a[k] != b[k]
             else:
                 x, y = _num(a[k]), _num(b[k])
                 d["other"] += not (x == y or abs(x - y) <= max(2e-6, 1e-5 * abs(x)))
     return d
+
+
+def _numeric(x: str) -> bool:
+    try:
+        _num(x)
+    except ValueError:
+        return False
+    return True
 
 
 def merged(files: list[Path], out: Path) -> Path:
@@ -173,7 +189,8 @@ def main() -> None:
     tool = ap.add_mutually_exclusive_group(required=True)
     tool.add_argument("--daidalus", help="the DaidalusAlerting binary (alerting)")
     tool.add_argument("--batch", help="the DaidalusBatch binary (bands)")
-    ap.add_argument("--confs", help="--batch: comma-separated .conf files (default: DO_365A_no_SUM)")
+    ap.add_argument("--confs", help="comma-separated .conf files (default: --daidalus every one in "
+                                    "tests/daidalus/configs, --batch DO_365A_no_SUM)")
     ap.add_argument("dirs", nargs="+", type=Path)
     ap.add_argument("--count", type=int, default=100, help="files per directory (default 100)")
     ap.add_argument("--merge", type=int, default=0, help="also K consecutive files as one scenario")
@@ -194,8 +211,9 @@ def main() -> None:
             [Path(__file__).parent / "configs" / "DO_365A_no_SUM.conf"]
         run_bands(args.batch, confs, scenarios, tmp)
         return
+    confs = [Path(c) for c in args.confs.split(",")] if args.confs else CONFS
     jobs = [(s, c, nohys, tmp / f"{out_name(s, c, nohys)}.csv")
-            for s in scenarios for c in CONFS for nohys in (False, True)]
+            for s in scenarios for c in confs for nohys in (False, True)]
 
     def theirs(job) -> None:
         s, c, nohys, out = job
