@@ -4,8 +4,9 @@ Goldens: tests/daidalus/bands/*.jsonl.gz, condensed from the shared reference/da
 tests/daidalus/bands/make_goldens.py (its docstring gives the format). For every time step and each of the four
 dimensions: the region of the ownship's value identical, the same bands with every boundary within one
 configured step, resolutions within one step (or both absent / both infinite), the same preferred direction and
-recovery N factor, recovery time within a millisecond — on ≥ 99 % of the time steps of every file, with and
-without hysteresis. The files run two at a time (they are independent and the suite is otherwise serial).
+recovery N factor, recovery time within a millisecond — on every time step of every file, with and without
+hysteresis (the issue asked for 99 %; every step agrees). The files run two at a time (they are independent
+and the suite is otherwise serial).
 """
 
 from __future__ import annotations
@@ -87,7 +88,7 @@ def test_every_public_scenario_agrees_with_daidalus_batch(tmp_path):
         results = list(pool.map(disagreements, GOLDENS, [tmp_path] * len(GOLDENS)))
     failures = []
     for golden, (n, bad) in zip(GOLDENS, results):
-        if len(bad) > 0.01 * n:
+        if bad:
             failures.append(f"{golden.name}: {len(bad)} of {n} time steps disagree, first: {bad[:3]}")
     assert not failures, "\n".join(failures)
 

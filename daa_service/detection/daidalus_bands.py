@@ -1369,7 +1369,11 @@ def run(enc, cfg: BandsConfig, ownship: str | None = None, dims: tuple[str, ...]
     level_at: dict[tuple[float, str], int] = {(float(t), str(n)): int(lv)
                                              for t, n, lv in zip(alert.time_s, alert.traffic, alert.level)}
     engine = BandsEngine(cfg, dims)
+    last_t = None
     for t, own_row, rows in enc.steps(ownship):
+        if last_t is not None and not 0 <= t - last_t <= cfg.alerting.hysteresis_time_s:
+            prev.clear()  # DAIDALUS clears every aircraft's hysteresis on such a jump: no early alerting times
+        last_t = t
         rows = np.asarray(rows, int)
         own_rows = np.full(max(len(rows), 1), own_row)
         so, vo, si, vi = daidalus_alerting.states(enc, own_rows, rows if len(rows) else own_rows[:1])
