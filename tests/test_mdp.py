@@ -240,3 +240,27 @@ def test_the_single_threat_path_is_the_vectorised_lookup(x, y, closure, intruder
     np.testing.assert_allclose(lookup.one(state), lookup(state[None])[0], rtol=1e-9, atol=1e-6)
     rel, vel, own = np.array([x, y, -closure]), np.array([-closure, intruder_vy, own_vy]), np.array([5.0, -1.0, 0.5])
     np.testing.assert_allclose(encounter_state(rel, vel, own), encounter_states(rel[None], vel[None], own)[0])
+
+
+def test_the_vertical_bound_resolves_what_time_allows_and_no_more():
+    """The perfect-knowledge vertical bound (evaluation/vertical_bound.py): a co-altitude head-on meeting at
+    t = 70 s at 80 m above ground. Taken over 40 s before, climbing 2.5 m/s clears the NMAC's 100 ft; 5 s
+    before, neither sense can; near the ceiling the climb stops under it and the descent is the better one."""
+    from daa_service.evaluation import encounters as E
+    from daa_service.evaluation.vertical_bound import best_separation_m
+
+    def head_on(height_m):
+        t = np.arange(0.0, 140.0, 1.0)
+        own = E.Aircraft("ownship", t, np.column_stack([20.0 * t, 0 * t, -height_m + 0 * t]),
+                         np.tile([20.0, 0, 0], (len(t), 1)))
+        intr = E.Aircraft("ga", t, np.column_stack([80.0 * 70 - 60.0 * t, 0 * t, -height_m + 0 * t]),
+                          np.tile([-60.0, 0, 0], (len(t), 1)), 1)
+        return E.Encounter("head-on", own, (intr,), E.HOME)
+
+    early = best_separation_m(head_on(80.0), 30.0, RES)
+    assert 30.48 < early <= RES.climb_speed_mps * 40.0
+    assert best_separation_m(head_on(80.0), 65.0, RES) < 30.48
+    under_ceiling = best_separation_m(head_on(RES.max_alt_rel_m - 5.0), 30.0, RES)
+    inside_s = 70.0 - 152.4 / 80.0 - 30.0 - RES.response_time_s  # descending until the NMAC radius is entered
+    assert under_ceiling == pytest.approx(RES.descent_speed_mps * inside_s
+                                          - RES.descent_speed_mps ** 2 / (2 * RES.vertical_accel_mps2), abs=0.5)
