@@ -264,3 +264,17 @@ def test_the_vertical_bound_resolves_what_time_allows_and_no_more():
     inside_s = 70.0 - 152.4 / 80.0 - 30.0 - RES.response_time_s  # descending until the NMAC radius is entered
     assert under_ceiling == pytest.approx(RES.descent_speed_mps * inside_s
                                           - RES.descent_speed_mps ** 2 / (2 * RES.vertical_accel_mps2), abs=0.5)
+
+
+@settings(max_examples=150, deadline=None, derandomize=True)  # fixed examples: two lookups' last-ulp ties
+@given(st.floats(-800, 4400), st.floats(-300, 300), st.floats(-60, 60), st.floats(-6, 6), st.floats(-2.0, 3.0),
+       st.floats(RES.min_alt_rel_m - 5, RES.max_alt_rel_m + 5))
+def test_the_single_threat_choice_is_the_general_one(x, y, vn, vz, climb, alt):
+    """choose() against one threat takes a plain-float path; the same threat given twice goes the general way
+    (summed Q: the same best action). Both must fly the same setpoint."""
+    rel, vel, own = np.array([[x, 40.0, -y]]), np.array([[vn, -3.0, -vz]]), np.array([12.0, 1.0, -climb])
+    one, two = MdpVertical(RES), MdpVertical(RES)
+    a = one.choose(0.0, rel, vel, own, alt)
+    b = two.choose(0.0, np.repeat(rel, 2, axis=0), np.repeat(vel, 2, axis=0), own, alt)
+    assert (a.vd_mps, a.accel_mps2, a.held) == (b.vd_mps, b.accel_mps2, b.held)
+    assert b.threats == 2 * a.threats

@@ -84,17 +84,23 @@ class QLookup:
         self._corner_offsets = bits @ strides
         self._centres_list = [c.tolist() for c in self.centres]
         self._strides_list = [int(x) for x in strides]
+        self._last_index = [len(c) - 2 for c in self.centres]
 
     def one(self, state) -> np.ndarray:
         """Q of one state (5 floats): the same interpolation in plain Python up to the gather, as the tick
         mostly sees a single threat and numpy's per-call cost dominates there."""
-        base, weights = 0, [1.0]
-        for d, c in enumerate(self._centres_list):
-            v = min(max(float(state[d]), c[0]), c[-1])
-            i = min(bisect.bisect_right(c, v) - 1, len(c) - 2)
-            f = (v - c[i]) / (c[i + 1] - c[i])
-            base += i * self._strides_list[d]
-            weights = [w * g for w in weights for g in (1.0 - f, f)]  # the corners in C order, as the offsets
+        base, fracs = 0, []
+        for v, c, stride, last in zip(state, self._centres_list, self._strides_list, self._last_index):
+            v = c[0] if v < c[0] else c[-1] if v > c[-1] else v
+            i = bisect.bisect_right(c, v) - 1
+            i = last if i > last else i
+            fracs.append((v - c[i]) / (c[i + 1] - c[i]))
+            base += i * stride
+        a, b, c, d, e = fracs  # the 32 corners' weights in C order, as the offsets
+        w2 = ((1.0 - a) * (1.0 - b), (1.0 - a) * b, a * (1.0 - b), a * b)
+        w3 = [x * y for x in w2 for y in (1.0 - c, c)]
+        w4 = [x * y for x in w3 for y in (1.0 - d, d)]
+        weights = [x * y for x in w4 for y in (1.0 - e, e)]
         return np.array(weights) @ self._q[self._corner_offsets + base]
 
     def __call__(self, states: np.ndarray) -> np.ndarray:
@@ -128,9 +134,9 @@ def encounter_states(rel_ned: np.ndarray, intruder_v_ned: np.ndarray, own_v_ned:
 
 def encounter_state(rel_ned, intruder_v_ned, own_v_ned) -> tuple[float, float, float, float, float]:
     """``encounter_states`` for one threat, in plain floats (the tick's usual case)."""
-    rn, re, rd = (float(x) for x in rel_ned)
-    vn, ve, vd = (float(x) for x in intruder_v_ned)
-    on, oe, od = (float(x) for x in own_v_ned)
+    rn, re, rd = np.asarray(rel_ned, dtype=float).tolist()  # tolist: numpy scalars one by one cost more
+    vn, ve, vd = np.asarray(intruder_v_ned, dtype=float).tolist()
+    on, oe, od = np.asarray(own_v_ned, dtype=float).tolist()
     un, ue = vn - on, ve - oe
     closure = math.hypot(un, ue)
     along = -(rn * un + re * ue) / closure if closure > 1e-6 else math.hypot(rn, re)
@@ -172,6 +178,8 @@ class MdpVertical:
         self._x_range, self._y_top = self.params.edges[0][[0, -1]], self.params.edges[1][-1]
         self._actions = self.params.actions_mps2
         self._steps = self._actions * self.params.step_s  # each action's change of vertical speed over its hold
+        self._steps_list, self._actions_list = self._steps.tolist(), self._actions.tolist()
+        self._x_range_f, self._y_top_f = tuple(self._x_range.tolist()), float(self._y_top)
         self._fusion = res.mdp_fusion
         if self._fusion not in FUSIONS:
             raise ValueError(f"mdp_fusion: got {self._fusion!r}, expected one of {', '.join(FUSIONS)}")
@@ -257,10 +265,8 @@ class MdpVertical:
             target = min(max(held[2], -down), up)
             return VerticalChoice(-target, held[1], held[3], True)
         if len(rel_ned) == 1:  # the usual case, in plain floats
-            one = encounter_state(rel_ned[0], intruder_v_ned[0], own_v_ned)
-            (x_lo, x_hi), y_top = self._x_range, self._y_top
-            inside = x_lo <= one[0] <= x_hi and abs(one[1]) <= y_top and all(map(math.isfinite, one))
-            states, ins = np.array([one]), np.array([inside])
+            return self._choose_one(now_s, encounter_state(rel_ned[0], intruder_v_ned[0], own_v_ned), climb_now,
+                                    up, down, own_alt_rel_m)
         else:
             states = encounter_states(rel_ned, intruder_v_ned, own_v_ned)
             ins = self.inside(states)
@@ -279,3 +285,26 @@ class MdpVertical:
         target = float(min(max(targets[k], -down), up))
         self._held = (now_s, float(acts[k]), target, n_in)
         return VerticalChoice(-target, float(acts[k]), n_in, False)
+
+    def _choose_one(self, now_s: float, one: tuple, climb_now: float, up: float, down: float,
+                    own_alt_rel_m: float) -> VerticalChoice:
+        """``choose`` against a single threat, in plain floats: the same choice (a test holds them equal)."""
+        res = self._res
+        (x_lo, x_hi), y_top = self._x_range_f, self._y_top_f
+        lo, hi = -res.descent_speed_mps, res.climb_speed_mps
+        targets = [min(max(climb_now + step, lo), hi) for step in self._steps_list]
+        if not (x_lo <= one[0] <= x_hi and abs(one[1]) <= y_top and all(map(math.isfinite, one))):
+            k = min(range(len(targets)), key=lambda j: (abs(targets[j]), j))  # nothing to avoid: towards level
+            n_in = 0
+        else:
+            n_in = 1
+            q = self._lookups[self.variant(own_alt_rel_m, np.array([one]))].one(one).tolist()
+            feasible = [j for j, x in enumerate(targets) if -down - 1e-6 <= x <= up + 1e-6]
+            if feasible:
+                k = max(feasible, key=lambda j: (q[j], -j))  # the first of equal maxima, as argmax
+            else:  # past what it can stop from: the action that turns back hardest
+                k = 0 if climb_now > up else len(targets) - 1
+        accel = self._actions_list[k]
+        target = min(max(targets[k], -down), up)
+        self._held = (now_s, accel, target, n_in)
+        return VerticalChoice(-target, accel, n_in, False)
