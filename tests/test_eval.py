@@ -384,3 +384,14 @@ def test_max_lateral_deviation_is_exactly_the_all_pairs_maximum(n_path, n_pos, w
     along = path[np.minimum(np.arange(n_pos) * n_path // n_pos, n_path - 1)]
     pos = along + rng.normal(0, 1, (n_pos, 3)) * rng.uniform(0, wander)  # flown near it, sometimes far off
     assert metrics.max_lateral_deviation(pos, path) == metrics.lateral_deviation(pos, path).max()
+
+
+def test_the_escape_bound_finds_an_escape_when_time_allows_and_none_when_not(cfg):
+    """evaluation/escape_bound.py: a co-altitude head-on at 60 m/s meeting at t = 70 s. Taken over 45 s
+    before, some constant command (a turn away at top speed) keeps 2000 ft; 3 s before, none does."""
+    from daa_service.evaluation.escape_bound import escapes
+    from daa_service.sim.dynamics import Response
+
+    enc, r = _head_on(), Response.recorded()
+    assert escapes(enc, 25.0, cfg, r)
+    assert not escapes(enc, 67.0, cfg, r)

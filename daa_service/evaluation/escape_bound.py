@@ -1,0 +1,115 @@
+"""How far any resolution can go on an encounter set: a perfect-knowledge bound for the default's losses of
+well clear.
+
+For every encounter whose unequipped flight loses small-UAS well clear: from the moment the configured law takes
+over (flown as the evaluation flies it), the ownship flies one constant velocity command — every 10° of heading,
+stopped, at cruise or at its top speed, level, climbing or descending, ceiling and floor kept — through the same
+fitted GUIDED response as the closed loop (dead time, acceleration and jerk limits), knowing the intruders'
+true futures; the loss is counted only if every one of those 324 commands loses well clear too. Not a true upper
+bound on every strategy (a command that changes midway could do better), but it says how much of what is left
+no timely manoeuvre of this vehicle can prevent after that take-over.
+
+    python -m daa_service.evaluation.escape_bound ENCOUNTERS_DIR [--config FILE] [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from .. import settings
+from ..sim.dynamics import Response, accelerate, limit_command
+from .closed_loop import LoopSpec, top_speed_mps
+from .encounters import load
+from .evaluate import _pair_rows, run_encounters, unequipped_metrics
+
+DT_S = 0.1
+HEADINGS_DEG = np.arange(0.0, 360.0, 10.0)
+
+
+def commands(v_now: np.ndarray, top_speed_mps: float, climb_mps: float, descent_mps: float) -> np.ndarray:
+    """(K, 3) NED velocity commands: headings × {stop, cruise, top speed} × {level, climb, descend}."""
+    cruise = max(float(np.hypot(v_now[0], v_now[1])), 1.0)
+    heading = math.atan2(v_now[1], v_now[0])
+    out = []
+    for speed in (0.0, cruise, top_speed_mps):
+        for d in (0.0, -climb_mps, descent_mps):
+            for h in np.radians(HEADINGS_DEG) + heading if speed > 0 else [heading]:
+                out.append((speed * math.cos(h), speed * math.sin(h), d))
+    return np.array(out)
+
+
+def escapes(enc, t_takeover_s: float, cfg, r: Response) -> bool:
+    """Whether some constant command from ``t_takeover_s`` keeps well clear of every intruder."""
+    t = np.arange(enc.t0_s, enc.t1_s + 1e-9, DT_S)
+    nominal_p, nominal_v = enc.ownship.at(t)
+    k0 = int(np.searchsorted(t, t_takeover_s))
+    res = cfg.resolution
+    cmd = limit_command(commands(nominal_v[k0], top_speed_mps(cfg, enc), res.climb_speed_mps,
+                                 res.descent_speed_mps), r, top_speed_mps(cfg, enc))
+    m = len(cmd)
+    pos = np.repeat(nominal_p[k0][None], m, axis=0)
+    vel = np.repeat(nominal_v[k0][None], m, axis=0)
+    acc = np.zeros((m, 3))
+    traj_p = np.repeat(nominal_p[None], m, axis=0)  # (M, T, 3): nominal until the take-over
+    traj_v = np.repeat(nominal_v[None], m, axis=0)
+    dead = int(round(r.dead_time_s / DT_S))
+    floor, ceiling = res.min_alt_rel_m, res.max_alt_rel_m
+    for k in range(k0 + 1, len(t)):
+        target = cmd if k - k0 > dead else vel
+        # the ceiling and floor: a climb (descent) stops where it can brake before them
+        height = -pos[:, 2]
+        brake = np.sqrt(2 * r.max_vertical_accel_mps2 * np.maximum(ceiling - height, 0.0))
+        sink = np.sqrt(2 * r.max_vertical_accel_mps2 * np.maximum(height - floor, 0.0))
+        target = target.copy()
+        target[:, 2] = np.clip(target[:, 2], -brake, sink)
+        pos, vel, acc = accelerate(pos, vel, acc, target, r, DT_S)
+        traj_p[:, k], traj_v[:, k] = pos, vel
+    return any(not _pair_rows(enc, t, traj_p[j], traj_v[j]).lowc_suas for j in range(m))
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("encounters", type=Path)
+    ap.add_argument("--config", help="TOML config (default: the embedded default)")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args(argv)
+    cfg = settings.load(args.config)
+    law = cfg.resolution.law
+    paths = sorted(args.encounters.glob("*.daa"))
+    encs = [load(p) for p in paths]
+    lost = [(i, e) for i, e in enumerate(encs) if unequipped_metrics(e).lowc_suas]
+    # each encounter with the sensor noise the evaluation gives it: (seed 0, its place in the sorted set)
+    rows, flights = run_encounters([e for _, e in lost], [i for i, _ in lost], [law], cfg, LoopSpec(), 0)
+    r = Response.recorded()
+    w_all = w_bound = w_law = 0.0
+    unavoidable, no_takeover = [], 0
+    for (_, enc), flight, row in zip(lost, flights[law], rows):
+        w_all += enc.weight
+        w_law += enc.weight * row["lowc_suas"]
+        takeover = next((e.t_s for e in flight.events if e.kind == "takeover"), None)
+        if takeover is None:
+            no_takeover += 1
+        if takeover is None or not escapes(enc, takeover, cfg, r):
+            w_bound += enc.weight
+            unavoidable.append(enc.name)
+    out = {"law": law, "unequipped_lowc": len(lost), "bound_lowc": len(unavoidable),
+           "bound_risk_ratio_lowc": w_bound / w_all if w_all else 0.0, "never_taken_over": no_takeover,
+           "law_lowc": int(sum(r["lowc_suas"] for r in rows)),
+           "law_risk_ratio_lowc": w_law / w_all if w_all else 0.0, "unavoidable": unavoidable}
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(f"{len(lost)} unequipped losses of well clear; a constant escape from the {law} law's take-over with "
+              f"perfect knowledge leaves {out['bound_lowc']} (LoWC risk ratio {out['bound_risk_ratio_lowc']:.3f}; "
+              f"{no_takeover} never taken over); the {law} law: {out['law_lowc']} "
+              f"({out['law_risk_ratio_lowc']:.3f})")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
