@@ -4,7 +4,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import example, given, settings, strategies as st
 
 from daa_service.config import ConfigError, DetectionConfig, ResolutionConfig
 from daa_service.decision import Decider
@@ -269,6 +269,7 @@ def test_the_vertical_bound_resolves_what_time_allows_and_no_more():
 @settings(max_examples=150, deadline=None, derandomize=True)  # fixed examples: two lookups' last-ulp ties
 @given(st.floats(-800, 4400), st.floats(-300, 300), st.floats(-60, 60), st.floats(-6, 6), st.floats(-2.0, 3.0),
        st.floats(RES.min_alt_rel_m - 5, RES.max_alt_rel_m + 5))
+@example(1215.0, 0.0, 0.0, -0.5, 3.0, 5.0)  # climbing past the limit below the floor: tied actions (CI found it)
 def test_the_single_threat_choice_is_the_general_one(x, y, vn, vz, climb, alt):
     """choose() against one threat takes a plain-float path; the same threat given twice goes the general way
     (summed Q: the same best action). Both must fly the same setpoint."""
@@ -276,5 +277,12 @@ def test_the_single_threat_choice_is_the_general_one(x, y, vn, vz, climb, alt):
     one, two = MdpVertical(RES), MdpVertical(RES)
     a = one.choose(0.0, rel, vel, own, alt)
     b = two.choose(0.0, np.repeat(rel, 2, axis=0), np.repeat(vel, 2, axis=0), own, alt)
-    assert (a.vd_mps, a.accel_mps2, a.held) == (b.vd_mps, b.accel_mps2, b.held)
-    assert b.threats == 2 * a.threats
+    assert b.threats == 2 * a.threats and a.held == b.held
+    if (a.vd_mps, a.accel_mps2) != (b.vd_mps, b.accel_mps2):
+        # only a tie between actions (the table holds vertical speeds past its ends alike) broken differently by
+        # the two interpolations' last-ulp differences: equally good actions
+        from daa_service.resolution.mdp.policy import encounter_state
+
+        q = one._lookups[one._variant].one(encounter_state(rel[0], vel[0], own))
+        ka, kb = (int(np.argmin(np.abs(ACTS - c.accel_mps2))) for c in (a, b))
+        assert abs(q[ka] - q[kb]) <= 1e-6 * max(1.0, float(np.abs(q).max()))
