@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import gzip
 import json
-import math
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
@@ -21,9 +20,11 @@ import pytest
 
 from daa_service.detection import daidalus_bands as bands
 from daa_service.detection.daidalus import DaidalusFormatError
+from daidalus.differential import our_bands, step_disagreements  # tests/daidalus/: the one comparison
 
 HERE = Path(__file__).parent / "daidalus"
-STEP = {"hdir": 1.0, "hs": 5.0, "vs": 100.0, "alt": 100.0}  # the configs' steps, in the printed units
+
+
 def _with_sum(conf: str) -> bool:  # the SUM bands golden waits for SUM in the bands (the alerting has it)
     return conf.endswith("_SUM") and not conf.endswith("no_SUM")
 
@@ -31,16 +32,6 @@ def _with_sum(conf: str) -> bool:  # the SUM bands golden waits for SUM in the b
 GOLDENS = sorted(p for p in (HERE / "bands").glob("*.jsonl.gz")
                  if (HERE / "configs" / (p.name.removesuffix(".jsonl.gz").split("__")[1] + ".conf")).exists()
                  and not _with_sum(p.name.removesuffix(".jsonl.gz").split("__")[1]))
-
-
-def _number(x) -> float:
-    return {None: math.nan, "inf": math.inf, "-inf": -math.inf}.get(x, x) if not isinstance(x, float) else x
-
-
-def _close(got: float, want: float, tol: float) -> bool:
-    if math.isfinite(got) and math.isfinite(want):
-        return abs(got - want) <= tol
-    return (math.isnan(got) and math.isnan(want)) or got == want
 
 
 def disagreements(golden: Path, tmp: Path, scenario_file: Path | None = None) -> tuple[int, list[str]]:
@@ -51,34 +42,14 @@ def disagreements(golden: Path, tmp: Path, scenario_file: Path | None = None) ->
     steps = bands.bands_command(str(HERE / "configs" / f"{conf}.conf"),
                                 str(scenario_file or HERE / "scenarios" / f"{scenario}.daa"),
                                 str(out), nohys=rest == ["nohys"], ownship=None)
-    ours: dict[tuple[float, str], dict] = {}
-    for line in out.read_text().splitlines():
-        r = json.loads(line)
-        ours[(r["time_s"], r["dimension"])] = r
-    bad = []
+    ours = our_bands(out)
     reference = [json.loads(line) for line in gzip.open(golden, "rt")]
     assert steps == len(reference), f"{steps} time steps, DaidalusBatch printed {len(reference)}"
+    bad = []
     for ref in reference:
-        why = []
-        for dim, tol in STEP.items():
-            got, want = ours[(ref["time"], dim)], ref[dim]
-            tol *= 1.0001
-            if got["region"] != want["region"]:
-                why.append(f"{dim} region {got['region']} ≠ {want['region']}")
-            gb, wb = got["bands"], want["bands"]
-            if len(gb) != len(wb) or any(g[2] != w[2] or abs(g[0] - w[0]) > tol or abs(g[1] - w[1]) > tol
-                                         for g, w in zip(gb, wb)):
-                why.append(f"{dim} bands {gb} ≠ {wb}")
-            for key, w in zip(("resolution_up", "resolution_down"), want["res"]):
-                if not _close(_number(got[key]), w, tol):
-                    why.append(f"{dim} {key} {got[key]} ≠ {w}")
-            if (got["preferred"] in ("up", "right")) != want["preferred_up"]:
-                why.append(f"{dim} preferred {got['preferred']}")
-            rec_t, rec_n = _number(got["recovery"]["time_s"]), got["recovery"]["nfactor"]
-            if rec_n != want["recovery"][3] or not _close(rec_t, want["recovery"][0], 1e-3):
-                why.append(f"{dim} recovery {got['recovery']} ≠ {want['recovery']}")
+        why = step_disagreements(ref, ours)
         if why:
-            bad.append(f"t={ref['time']}: " + "; ".join(why))
+            bad.append(f"t={ref['time']}: " + "; ".join(f"{kind} {detail}" for kind, detail in why))
     return len(reference), bad
 
 

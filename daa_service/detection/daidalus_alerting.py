@@ -15,7 +15,7 @@ import numpy as np
 
 from .. import geo
 from . import chunks, csvbytes, wcv_sum
-from .alerting import AlertFilterBank, AlertingConfig, assess
+from .alerting import REGIONS, AlertFilterBank, AlertingConfig, assess
 from .daidalus import UNITS, DaidalusFormatError, Encounter, read_daa_parts
 from .tcas3d import Tcas3d
 from .wellclear import CdCylinder, tcpa_s
@@ -175,8 +175,6 @@ def _beyond_corrective(cfg: AlertingConfig, rows: np.ndarray, valid: np.ndarray,
     DaidalusAlerting asks once per step, right after the first written row's alert level: that aircraft's
     hysteresis is then this step's, every other one's the step before's (``before``/``after``: (last level,
     raise time, last update) per row)."""
-    from .alerting import REGIONS
-
     written = rows[valid[rows]]
     if not len(written):
         return False

@@ -14,18 +14,15 @@ no timely manoeuvre of this vehicle can prevent after that take-over.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
-from pathlib import Path
 
 import numpy as np
 
-from .. import settings
 from ..sim.dynamics import Response, accelerate, limit_command
-from .closed_loop import LoopSpec, top_speed_mps
-from .encounters import load
-from .evaluate import _pair_rows, run_encounters, unequipped_metrics
+from .bounds import arguments, reflown, weighted_share
+from .closed_loop import top_speed_mps
+from .evaluate import _pair_rows
 
 DT_S = 0.1
 HEADINGS_DEG = np.arange(0.0, 360.0, 10.0)
@@ -73,38 +70,20 @@ def escapes(enc, t_takeover_s: float, cfg, r: Response) -> bool:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("encounters", type=Path)
-    ap.add_argument("--config", help="TOML config (default: the embedded default)")
-    ap.add_argument("--json", action="store_true")
-    args = ap.parse_args(argv)
-    cfg = settings.load(args.config)
-    law = cfg.resolution.law
-    paths = sorted(args.encounters.glob("*.daa"))
-    encs = [load(p) for p in paths]
-    lost = [(i, e) for i, e in enumerate(encs) if unequipped_metrics(e).lowc_suas]
-    # each encounter with the sensor noise the evaluation gives it: (seed 0, its place in the sorted set)
-    rows, flights = run_encounters([e for _, e in lost], [i for i, _ in lost], [law], cfg, LoopSpec(), 0)
-    r = Response.recorded()
-    w_all = w_bound = w_law = 0.0
-    unavoidable, no_takeover = [], 0
-    for (_, enc), flight, row in zip(lost, flights[law], rows):
-        w_all += enc.weight
-        w_law += enc.weight * row["lowc_suas"]
-        takeover = next((e.t_s for e in flight.events if e.kind == "takeover"), None)
-        if takeover is None:
-            no_takeover += 1
-        if takeover is None or not escapes(enc, takeover, cfg, r):
-            w_bound += enc.weight
-            unavoidable.append(enc.name)
-    out = {"law": law, "unequipped_lowc": len(lost), "bound_lowc": len(unavoidable),
-           "bound_risk_ratio_lowc": w_bound / w_all if w_all else 0.0, "never_taken_over": no_takeover,
-           "law_lowc": int(sum(r["lowc_suas"] for r in rows)),
-           "law_risk_ratio_lowc": w_law / w_all if w_all else 0.0, "unavoidable": unavoidable}
-    if args.json:
+    cfg, encs, as_json = arguments(__doc__, argv)
+    law, r = cfg.resolution.law, Response.recorded()
+    flown = reflown(encs, "lowc_suas", law, cfg)
+    left = [f.takeover_s is None or not escapes(f.enc, f.takeover_s, cfg, r) for f in flown]
+    no_takeover = sum(f.takeover_s is None for f in flown)
+    out = {"law": law, "unequipped_lowc": len(flown), "bound_lowc": sum(left),
+           "bound_risk_ratio_lowc": weighted_share(flown, left), "never_taken_over": no_takeover,
+           "law_lowc": sum(f.law_event for f in flown),
+           "law_risk_ratio_lowc": weighted_share(flown, [f.law_event for f in flown]),
+           "unavoidable": [f.enc.name for f, x in zip(flown, left) if x]}
+    if as_json:
         print(json.dumps(out))
     else:
-        print(f"{len(lost)} unequipped losses of well clear; a constant escape from the {law} law's take-over with "
+        print(f"{len(flown)} unequipped losses of well clear; a constant escape from the {law} law's take-over with "
               f"perfect knowledge leaves {out['bound_lowc']} (LoWC risk ratio {out['bound_risk_ratio_lowc']:.3f}; "
               f"{no_takeover} never taken over); the {law} law: {out['law_lowc']} "
               f"({out['law_risk_ratio_lowc']:.3f})")

@@ -13,17 +13,13 @@ vertical speed), but close for these vehicles, and measured on the same encounte
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
-from pathlib import Path
 
 import numpy as np
 
-from .. import settings
-from .closed_loop import LoopSpec
-from .encounters import load
-from .evaluate import run_encounters, unequipped_metrics
+from ..detection.wellclear import NMAC
+from .bounds import arguments, reflown, weighted_share
 
 DT_S = 0.05
 
@@ -34,7 +30,7 @@ def best_separation_m(enc, t_takeover_s: float, res) -> float:
     t = np.arange(enc.t0_s, enc.t1_s, DT_S)
     own, _ = enc.ownship.at(t)
     intr, _ = enc.intruders[0].at(t)
-    near = np.hypot(*(intr[:, :2] - own[:, :2]).T) < 500 * 0.3048
+    near = np.hypot(*(intr[:, :2] - own[:, :2]).T) < NMAC.horizontal_m
     if not near.any():
         return math.inf
     best = 0.0
@@ -55,35 +51,19 @@ def best_separation_m(enc, t_takeover_s: float, res) -> float:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("encounters", type=Path)
-    ap.add_argument("--config", help="TOML config (default: the embedded default)")
-    ap.add_argument("--json", action="store_true")
-    args = ap.parse_args(argv)
-    cfg = settings.load(args.config)
-    paths = sorted(args.encounters.glob("*.daa"))
-    encs = [load(p) for p in paths]
-    nmac = [(i, e) for i, e in enumerate(encs) if unequipped_metrics(e).nmac]
-    # each encounter with the sensor noise the evaluation gives it: (seed 0, its place in the sorted set)
-    rows, flights = run_encounters([e for _, e in nmac], [i for i, _ in nmac], ["mdp"], cfg, LoopSpec(), 0)
-    w_all = w_bound = w_law = 0.0
-    unresolvable = []
-    for (_, enc), flight, row in zip(nmac, flights["mdp"], rows):
-        w_all += enc.weight
-        w_law += enc.weight * row["nmac"]
-        takeover = next((e.t_s for e in flight.events if e.kind == "takeover"), None)
-        sep = best_separation_m(enc, takeover, cfg.resolution) if takeover is not None else 0.0
-        if sep < 100 * 0.3048:
-            w_bound += enc.weight
-            unresolvable.append(enc.name)
-    out = {"unequipped_nmac": len(nmac), "bound_nmac": len(unresolvable),
-           "bound_risk_ratio_nmac": w_bound / w_all if w_all else 0.0,
-           "mdp_nmac": int(sum(r["nmac"] for r in rows)), "mdp_risk_ratio_nmac": w_law / w_all if w_all else 0.0,
-           "unresolvable": unresolvable}
-    if args.json:
+    cfg, encs, as_json = arguments(__doc__, argv)
+    flown = reflown(encs, "nmac", "mdp", cfg)
+    left = [f.takeover_s is None or best_separation_m(f.enc, f.takeover_s, cfg.resolution) < NMAC.vertical_m
+            for f in flown]
+    unresolvable = [f.enc.name for f, x in zip(flown, left) if x]
+    out = {"unequipped_nmac": len(flown), "bound_nmac": len(unresolvable),
+           "bound_risk_ratio_nmac": weighted_share(flown, left),
+           "mdp_nmac": sum(f.law_event for f in flown),
+           "mdp_risk_ratio_nmac": weighted_share(flown, [f.law_event for f in flown]), "unresolvable": unresolvable}
+    if as_json:
         print(json.dumps(out))
     else:
-        print(f"{len(nmac)} unequipped NMACs; vertical-only from the mdp law's take-over with perfect knowledge: "
+        print(f"{len(flown)} unequipped NMACs; vertical-only from the mdp law's take-over with perfect knowledge: "
               f"{out['bound_nmac']} left (NMAC risk ratio {out['bound_risk_ratio_nmac']:.3f}); the mdp law: "
               f"{out['mdp_nmac']} ({out['mdp_risk_ratio_nmac']:.3f}). Unresolvable: {', '.join(unresolvable)}")
     return 0

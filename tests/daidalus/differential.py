@@ -117,6 +117,38 @@ def _close(got: float, want: float, tol: float) -> bool:
     return (math.isnan(got) and math.isnan(want)) or got == want
 
 
+def step_disagreements(ref: dict, ours: dict) -> list[tuple[str, str]]:
+    """One time step of DaidalusBatch's bands (``make_goldens`` format) against ours (``ours``: our JSON rows by
+    (time, dimension)): (kind, detail) per disagreement — the region of the current value, the bands within one
+    step, the resolutions within one step, the preferred direction, the recovery N factor and time (1 ms)."""
+    why = []
+    for dim, tol in STEP.items():
+        if dim not in ref:
+            continue
+        got, want, tol = ours[(ref["time"], dim)], ref[dim], tol * 1.0001
+        if got["region"] != want.get("region"):
+            why.append((f"{dim} region", f"{got['region']} ≠ {want.get('region')}"))
+        gb, wb = got["bands"], want["bands"]
+        if len(gb) != len(wb) or any(g[2] != w[2] or abs(g[0] - w[0]) > tol or abs(g[1] - w[1]) > tol
+                                     for g, w in zip(gb, wb)):
+            why.append((f"{dim} bands", f"{gb} ≠ {wb}"))
+        for key, w in zip(("resolution_up", "resolution_down"), want["res"]):
+            if not _close(_value(got[key]), _value(w), tol):
+                why.append((f"{dim} {key}", f"{got[key]} ≠ {w}"))
+        if (got["preferred"] in ("up", "right")) != want.get("preferred_up"):
+            why.append((f"{dim} preferred", got["preferred"]))
+        if got["recovery"]["nfactor"] != want["recovery"][3] or \
+                not _close(_value(got["recovery"]["time_s"]), _value(want["recovery"][0]), 1e-3):
+            why.append((f"{dim} recovery", f"{got['recovery']} ≠ {want['recovery']}"))
+    return why
+
+
+def our_bands(jsonl: Path) -> dict[tuple[float, str], dict]:
+    """`daa-service bands` output by (time, dimension)."""
+    rows = (json.loads(line) for line in jsonl.read_text().splitlines())
+    return {(r["time_s"], r["dimension"]): r for r in rows}
+
+
 def bands_disagreements(batch_txt: Path, ours_jsonl: Path) -> dict[str, int]:
     """Per kind of disagreement, the time steps that have it (DaidalusBatch's printout against ours)."""
     import sys
@@ -124,31 +156,10 @@ def bands_disagreements(batch_txt: Path, ours_jsonl: Path) -> dict[str, int]:
     sys.path.insert(0, str(Path(__file__).parent / "bands"))
     from make_goldens import parse
 
-    ours = {}
-    for line in ours_jsonl.read_text().splitlines():
-        r = json.loads(line)
-        ours[(r["time_s"], r["dimension"])] = r
+    ours = our_bands(ours_jsonl)
     kinds: dict[str, int] = {"steps": 0, "steps_disagreeing": 0}
     for ref in parse(batch_txt):
-        why = set()
-        for dim, tol in STEP.items():
-            if dim not in ref:
-                continue
-            got, want, tol = ours[(ref["time"], dim)], ref[dim], tol * 1.0001
-            if got["region"] != want.get("region"):
-                why.add(f"{dim} region")
-            gb, wb = got["bands"], want["bands"]
-            if len(gb) != len(wb) or any(g[2] != w[2] or abs(g[0] - w[0]) > tol or abs(g[1] - w[1]) > tol
-                                         for g, w in zip(gb, wb)):
-                why.add(f"{dim} bands")
-            for key, w in zip(("resolution_up", "resolution_down"), want["res"]):
-                if not _close(_value(got[key]), _value(w), tol):
-                    why.add(f"{dim} {key}")
-            if (got["preferred"] in ("up", "right")) != want.get("preferred_up"):
-                why.add(f"{dim} preferred")
-            if got["recovery"]["nfactor"] != want["recovery"][3] or \
-                    not _close(_value(got["recovery"]["time_s"]), _value(want["recovery"][0]), 1e-3):
-                why.add(f"{dim} recovery")
+        why = {kind for kind, _ in step_disagreements(ref, ours)}
         kinds["steps"] += 1
         kinds["steps_disagreeing"] += bool(why)
         for w in why:
