@@ -40,6 +40,7 @@ class Snapshot:
     velocity_mps: np.ndarray  # (N, 3) NED, absolute
     position_cov: np.ndarray | None = None  # (N, 3, 3) from the tracker, for sensor-uncertainty mitigation
     velocity_cov: np.ndarray | None = None
+    turn_rate_radps: np.ndarray | None = None  # (N,) the tracker's turn-rate estimate, clockwise positive
 
     @property
     def own_velocity_mps(self) -> np.ndarray:
@@ -50,7 +51,12 @@ class Snapshot:
 def snapshot_from_tracks(view: TrackView, ownship: OwnshipState) -> Snapshot:
     """The tracker's confirmed tracks at the tick time (positions already relative to the ownship)."""
     return Snapshot(view.t_s, ownship, view.keys, view.icaos, view.rel_position_m, view.velocity_mps,
-                    view.position_cov, view.velocity_cov)
+                    view.position_cov, view.velocity_cov, view.turn_rate_radps)
+
+
+def _turns(snap: Snapshot, which: np.ndarray) -> np.ndarray | None:
+    """The tracker's turn rates of the intruders ``which`` selects (None when it has none)."""
+    return None if snap.turn_rate_radps is None else snap.turn_rate_radps[which]
 
 
 def threats(snap: Snapshot, a: Assessment) -> list[Threat]:
@@ -236,7 +242,7 @@ class Decider:
             reason = f"{top.key} predicted inside the {a.volume} in {top.time_to_volume_s:.1f} s " \
                      f"(closest approach {top.horizontal_miss_m:.0f} m in {top.time_to_cpa_s:.1f} s)"
             if closing:
-                reason += ": no conflict-free velocity left at the corrective volume, avoiding before its alert"
+                reason += ": waiting for the corrective alert would leave no conflict-free velocity, avoiding before it"
             elif agreed.any():
                 reason += ": a cooperative manoeuvre agreed with it, flown from the agreement"
         else:
@@ -317,7 +323,10 @@ class Decider:
         self._cooperating = True
         vel = snap.velocity_mps.copy()
         vel[i] = advice.peer_velocity
-        seen = dataclasses.replace(snap, velocity_mps=vel)
+        turn = snap.turn_rate_radps.copy() if snap.turn_rate_radps is not None else None
+        if turn is not None:
+            turn[i] = 0.0  # the peer flies the plan's velocity
+        seen = dataclasses.replace(snap, velocity_mps=vel, turn_rate_radps=turn)
         v = advice.velocity
         if advice.role.kind == RESOLVE:
             enc = Encounter(snap.rel_position_m[i], vel[i], snap.own_velocity_mps, snap.ownship.alt_rel_m,
@@ -361,9 +370,12 @@ class Decider:
         return Setpoint(float(rv[0]), float(rv[1]), vd, math.atan2(rv[1], rv[0]))
 
     def _escape_closing(self, snap: Snapshot, a: Assessment) -> bool:
-        """One level below the avoid level (the preventive alert), and already no velocity the bands could fly
-        keeps the most urgent of those intruders out of the avoid level's volume grown to the aim: waiting for
-        the corrective alert would leave nothing to resolve it with. Bands arbiter only."""
+        """One level below the avoid level (the preventive alert), and waiting for the corrective alert would
+        leave no velocity the bands could fly that keeps the most urgent of those intruders out of the avoid
+        level's volume grown to the aim, with the bands' room (``_ROOM``): judged as if the vehicle flew on at
+        its velocity until that intruder is within the corrective level's alerting time of its volume, and only
+        then manoeuvred. Against fast traffic the corrective alert comes when a slow vehicle has nothing left to
+        fly (measured: docs/EVALUATION.md). Bands arbiter only."""
         res = self._res
         if not res.early_takeover or res.arbiter != "bands" or a.avoid_level < 2 or not len(a.levels):
             return False
@@ -381,9 +393,13 @@ class Decider:
         up, down = guidance.vertical_room(own.alt_rel_m, res) if vertical else (0.0, 0.0)
         cands = velocity_bands.candidates(v0, top, up, down, up > 0.1, down > 0.1)
         room_up, room_down = self._room(own.alt_rel_m)
-        b = velocity_bands.bands(snap.rel_position_m[warned], snap.velocity_mps[warned], v0, cands, self._kin, aim,
-                                 self.detector.volume_vertical_m, self.detector.lookahead_s, room_up_m=room_up,
-                                 room_down_m=room_down, rank=False)
+        wait = float(a.time_to_volume_s[i]) - self.detector.alerter.levels[a.avoid_level - 1].alerting_time_s
+        kin = self._kin if not (np.isfinite(wait) and wait > 0.0) else \
+            dataclasses.replace(self._kin, response_s=self._kin.response_s + wait)
+        b = velocity_bands.bands(snap.rel_position_m[warned], snap.velocity_mps[warned], v0, cands, kin,
+                                 _ROOM * aim, _ROOM * self.detector.volume_vertical_m, self.detector.lookahead_s,
+                                 room_up_m=room_up, room_down_m=room_down, rank=False,
+                                 turn_radps=_turns(snap, warned))
         return not b.free.any()
 
     def separation_m(self, own_velocity_mps: np.ndarray) -> float:
@@ -413,7 +429,8 @@ class Decider:
         aim = max(self._aim_m, self.separation_m(snap.own_velocity_mps))
         b = velocity_bands.bands(snap.rel_position_m[others], snap.velocity_mps[others], snap.own_velocity_mps,
                                  velocity[None, :], self._kin, aim, self.detector.volume_vertical_m,
-                                 self.detector.lookahead_s, room_up_m=room_up, room_down_m=room_down, rank=False)
+                                 self.detector.lookahead_s, room_up_m=room_up, room_down_m=room_down, rank=False,
+                                 turn_radps=_turns(snap, others))
         return bool(b.free[0])
 
     def _room(self, alt_rel_m: float) -> tuple[float, float]:
@@ -499,12 +516,12 @@ class Decider:
             (np.abs(rel[:, 2]) - reach_v < _ROOM * self.detector.volume_vertical_m)
         if ignore is not None:
             near[ignore] = False
-        rel, vel = rel[near], vel[near]
+        rel, vel, turn = rel[near], vel[near], _turns(snap, near)
 
         def banded(grow: float, rank: bool = True) -> velocity_bands.Bands:
             return velocity_bands.bands(rel, vel, snap.own_velocity_mps, cands, self._kin, grow * self._aim_m,
                                         grow * self.detector.volume_vertical_m, look, room_up_m=room_up,
-                                        room_down_m=room_down, rank=rank)
+                                        room_down_m=room_down, rank=rank, turn_radps=turn)
 
         def fly(k: int, note: str) -> tuple[Setpoint, str]:
             vn, ve, vd = (float(x) for x in cands[k])

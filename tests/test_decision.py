@@ -308,9 +308,31 @@ def test_at_the_preventive_alert_it_takes_over_when_nothing_is_free_of_the_corre
     d = Decider(suas, ResolutionConfig(law="dg", vertical="off"))
     assert d.detector.geometry(fast.rel_position_m, fast.velocity_mps - fast.own_velocity_mps).levels.tolist() == [1]
     dec = decide(d, fast)
-    assert dec.avoiding and dec.conflict and "no conflict-free velocity left" in dec.reason
+    assert dec.avoiding and dec.conflict and "would leave no conflict-free velocity" in dec.reason
     assert not decide(Decider(suas, ResolutionConfig(law="dg", vertical="off")), slow).avoiding
     assert not decide(Decider(suas, ResolutionConfig(law="dg", vertical="off", early_takeover=False)), fast).avoiding
+
+
+def test_at_the_preventive_alert_it_takes_over_when_waiting_for_the_corrective_one_would_leave_nothing():
+    """A 40 m/s head-on 38 s from the corrective volume: escapes with room are still free now, but not if the
+    drone flew on the 8 s until the corrective alert (30 s) before manoeuvring: it takes over now. A 20 m/s
+    intruder leaves escapes after the wait too: it waits."""
+    from daa_service.decision import _ROOM
+    from daa_service.detection import velocity_bands as vb
+
+    suas = DetectionConfig(alerter="sUAS")
+    s = _high(0.0, [609.6 + 38 * 55, 0, 0], [-40, 0, 0])
+    d = Decider(suas, ResolutionConfig(law="dg", vertical="off"))
+    assert d.detector.geometry(s.rel_position_m, s.velocity_mps - s.own_velocity_mps).levels.tolist() == [1]
+    cands = vb.candidates(s.own_velocity_mps, 15.0, 0.0, 0.0, False, False)
+    aim = d._aim(s, 0, 0.0)
+    d._aim_m = 0.0
+    assert vb.bands(s.rel_position_m, s.velocity_mps, s.own_velocity_mps, cands, d._kin, _ROOM * aim,
+                    _ROOM * d.detector.volume_vertical_m, d.detector.lookahead_s).free.any()  # free now
+    dec = decide(d, s)
+    assert dec.avoiding and "waiting for the corrective alert would leave no conflict-free velocity" in dec.reason
+    slow = _high(0.0, [609.6 + 38 * 35, 0, 0], [-20, 0, 0])
+    assert not decide(Decider(suas, ResolutionConfig(law="dg", vertical="off")), slow).avoiding
 
 
 def test_clear_but_far_below_the_mission_it_climbs_back_before_handing_back():

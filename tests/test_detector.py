@@ -40,7 +40,9 @@ def test_bad_alerter_in_config_names_the_key(tmp_path):
 
 
 def test_suas_alerter_escalates_at_its_corrective_time_and_says_why():
-    d = Decider(SUAS, ResolutionConfig())
+    # (without the early take-over: a 10 m/s drone waiting 8 s for this alert keeps no escape with room, and
+    # takes over at the preventive one — test_decision's subject)
+    d = Decider(SUAS, ResolutionConfig(early_takeover=False))
     # Head-on, closing at 30 m/s; sUAS corrective (level 2) at 30 s before the 2000 ft cylinder.
     far = 610 + 30 * 30 + 250  # ~8 s before the corrective alerting time, inside the preventive one
     dec = decide(d, snap(0.0, [far, 0, 0], [-20, 0, 0]))

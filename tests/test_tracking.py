@@ -200,6 +200,28 @@ def test_imm_beats_constant_velocity_on_a_turning_aircraft():
     assert errors[True] < errors[False]
 
 
+def test_the_track_view_carries_the_turn_it_is_flying_and_none_on_a_straight_leg():
+    """Reports of a 2°/s turn with ADS-B's noise: the view's turn rate is within 0.8°/s of 2°/s from a few seconds
+    into the turn to its end, and 0 on the straight legs before and after (the resolution predicts along it)."""
+    rng = np.random.default_rng(7)
+    tm = TrackManager(TrackingConfig())
+    heading, speed, pos = 0.0, 60.0, np.array([2000.0, 0.0, -300.0])
+    seen = {}
+    for k in range(80):
+        t = float(k)
+        if 20 <= k < 50:
+            heading += math.radians(2.0)
+        vel = speed * np.array([math.cos(heading), math.sin(heading), 0.0])
+        pos = pos + vel
+        tm.step(t, [report(t, pos + rng.normal(0, [15, 15, 10]), tuple(vel + rng.normal(0, 1.5, 3)), emitter=1)],
+                own(t))
+        view = tm.predict_all(t, own(t))
+        if len(view.keys):  # confirmed
+            seen[k] = math.degrees(view.turn_rate_radps[0])
+    assert all(abs(seen[k] - 2.0) < 0.8 for k in range(25, 52))  # the IMM's output wanders ±0.7°/s about it
+    assert all(seen[k] == 0.0 for k in range(2, 20)) and all(seen[k] == 0.0 for k in range(60, 80))
+
+
 def test_stacked_imm_is_filterpys_imm_estimator():
     """The tracker's IMM does filterpy's IMMEstimator cycle with stacked modes: same estimates, step by step."""
     from filterpy.kalman import IMMEstimator, KalmanFilter

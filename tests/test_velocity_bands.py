@@ -105,3 +105,43 @@ def test_a_climb_is_credited_only_up_to_the_ceiling():
     assert free_air.clearance[0] > free_air.clearance[1]  # the unlimited climb looks best
     assert capped.clearance[1] > capped.clearance[0]  # within the room, the turn is
     assert capped.clearance[0] < 20.0 / H + 1e-6  # no more than the 20 m it can climb, at zero miss
+
+
+def arc(p0: np.ndarray, v0: np.ndarray, omega: float, t: np.ndarray, duration: float) -> np.ndarray:
+    """An intruder turning at ``omega`` (clockwise) for ``duration``, then straight: integrated densely."""
+    dt = np.diff(t, prepend=0.0)
+    heading = np.arctan2(v0[1], v0[0]) + omega * np.minimum(t, duration)
+    speed = np.hypot(v0[0], v0[1])
+    vel = np.column_stack([speed * np.cos(heading), speed * np.sin(heading), np.full(len(t), v0[2])])
+    return p0 + np.cumsum(vel * dt[:, None], axis=0)
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.tuples(st.floats(-3000, 3000), st.floats(-3000, 3000), st.floats(-150, 150)).map(np.array),
+       st.tuples(st.floats(-80, 80), st.floats(-80, 80), st.floats(-5, 5)).map(np.array),
+       st.floats(-0.06, 0.06).filter(lambda w: abs(w) > 1e-3), vec, vec)
+def test_a_turning_intruder_is_judged_along_its_turn(p, vi, omega, v0, vc):
+    """Free with a turn seen means the own path stays out of the volume around the intruder flying that turn
+    (for the lookahead or a quarter turn, then straight), within the chords' error."""
+    b = vb.bands(p[None], vi[None], v0, vc[None], KIN, R, H, T, turn_radps=np.array([omega]))
+    t = np.linspace(0.0, 5 * T, 150_001)
+    duration = min(T, vb.TURN_LIMIT_RAD / abs(omega))
+    rel = arc(p, vi, omega, t, duration) - own_path(v0, vc, t)
+    dv = vc - v0
+    radius = np.hypot(vi[0], vi[1]) / abs(omega)
+    err = np.hypot(dv[0], dv[1]) ** 2 / (8 * KIN.accel_mps2 * 9) + dv[2] ** 2 / (8 * KIN.vertical_accel_mps2 * 9) \
+        + radius * (1 - np.cos(vb.TURN_CHORD_RAD / 2)) + 0.5
+    h, z = np.hypot(rel[:, 0], rel[:, 1]), np.abs(rel[:, 2])
+    if b.free[0]:
+        assert not ((h < R - err) & (z < H - err) & (t <= T)).any()
+
+
+def test_an_intruder_turning_into_the_escape_takes_it_away():
+    """Flying east 900 m north of a drone that escapes south, the intruder passes clear; seen turning right
+    (toward the south) at 3°/s, it sweeps across that escape. Without a turn the bands are the straight ones."""
+    own, rel, vi = np.array([10.0, 0.0, 0.0]), np.array([[900.0, -1500.0, 0.0]]), np.array([[0.0, 60.0, 0.0]])
+    south = np.array([[-10.0, 0.0, 0.0]])
+    assert vb.bands(rel, vi, own, south, KIN, R, H, T).free[0]
+    assert not vb.bands(rel, vi, own, south, KIN, R, H, T, turn_radps=np.array([np.radians(3.0)])).free[0]
+    same = vb.bands(rel, vi, own, south, KIN, R, H, T, turn_radps=np.zeros(1))
+    assert same.free[0] and same.entry_s[0] == np.inf

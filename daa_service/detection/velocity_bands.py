@@ -93,36 +93,84 @@ def _least_cylinder_distance(p: np.ndarray, v: np.ndarray, t0: np.ndarray, t1: n
 def bands(rel_pos: np.ndarray, intruder_vel: np.ndarray, v0: np.ndarray, candidates: np.ndarray,
           kin: Kinematics, radius_m: float, half_height_m: float, lookahead_s: float,
           rank_all: bool = False, room_up_m: float = np.inf, room_down_m: float = np.inf,
-          rank: bool = True) -> Bands:
+          rank: bool = True, turn_radps: np.ndarray | None = None) -> Bands:
     """``rank``: with no candidate free, rank them (``clearance``, ``spread``); False leaves both None (a first
-    try whose ranking would not be used). ``rank_all``: rank even when some are free."""
+    try whose ranking would not be used). ``rank_all``: rank even when some are free. ``turn_radps``: per
+    intruder, the turn it is seen flying (clockwise positive, 0: straight): it is judged along that turn
+    (``intruder_paths``)."""
     rel_pos, intruder_vel = np.atleast_2d(rel_pos).astype(float), np.atleast_2d(intruder_vel).astype(float)
     candidates, v0 = np.atleast_2d(candidates).astype(float), np.asarray(v0, dtype=float)
     c = len(candidates)
     if not len(rel_pos):
         return Bands(np.ones(c, bool), np.full(c, np.inf), np.zeros(c), np.full(c, np.inf), np.full(c, np.inf))
     start, vel, t0, t1 = _pieces(v0, candidates, kin, room_up_m, room_down_m)  # (P, C, 3) ×2, (P, C) ×2
-    p = rel_pos[None, None, :, :] - start[:, :, None, :]  # (P, C, N, 3)
-    w = intruder_vel[None, None, :, :] - vel[:, :, None, :]
+    i_start, i_vel, s0, s1 = intruder_paths(rel_pos, intruder_vel, turn_radps, lookahead_s)  # (M, 3) ×2, (M,) ×2
+    p = i_start[None, None, :, :] - start[:, :, None, :]  # (P, C, M, 3)
+    w = i_vel[None, None, :, :] - vel[:, :, None, :]
     # The hold is judged until the pair diverges (its horizontal closest approach), not only over the lookahead:
     # running ahead of a slightly faster intruder along its track is free for the lookahead and a conflict later.
+    # A turn's chords end within the lookahead; the last piece of each path is open.
     hp, hw = p[-1], w[-1]  # the last piece: the hold's horizontal velocity (level once the room is used)
     ww = np.einsum("cni,cni->cn", hw[..., :2], hw[..., :2])
     with np.errstate(divide="ignore", invalid="ignore"):
         t_cpa = np.where(ww > 1e-9, -np.einsum("cni,cni->cn", hp[..., :2], hw[..., :2]) / ww, 0.0)
-    horizon = np.maximum(t_cpa, lookahead_s)[None]  # (1, C, N)
-    t0, t1 = np.minimum(t0[..., None], horizon), np.minimum(t1[..., None], horizon)
+    t_cpa = np.where(np.isinf(s1), t_cpa, 0.0)  # (C, M)
+    horizon = np.maximum(t_cpa, lookahead_s)[None]  # (1, C, M)
+    t0 = np.minimum(np.maximum(t0[..., None], s0), horizon)
+    t1 = np.minimum(np.minimum(t1[..., None], s1), horizon)
     entry = _entry(p, w, t0, t1, radius_m, half_height_m).min(axis=(0, 2))
     free = np.isinf(entry)
     diverging = np.maximum(t_cpa, 0.0).max(axis=1)
     if (free.any() or not rank) and not rank_all:
         return Bands(free, entry, diverging, None)
     scale = np.array([radius_m, radius_m, half_height_m])
-    deep = _least_cylinder_distance(p, w, t0, t1, radius_m, half_height_m).min(axis=(0, 2))
+    apart = t0 > t1  # an own piece and a turn's chord that do not overlap in time
+    deep = np.where(apart, np.inf, _least_cylinder_distance(p, w, t0, t1, radius_m, half_height_m)).min(axis=(0, 2))
     shallow = deep >= deep.max() - RECOVERY_STEP  # only these are ranked further
     near = np.full(c, -np.inf)
-    near[shallow] = _least_scaled(p[:, shallow], w[:, shallow], t0[:, shallow], t1[:, shallow], scale).min(axis=(0, 2))
+    near[shallow] = np.where(apart[:, shallow], np.inf, _least_scaled(p[:, shallow], w[:, shallow], t0[:, shallow],
+                                                                      t1[:, shallow], scale)).min(axis=(0, 2))
     return Bands(free, entry, diverging, deep, near)
+
+
+# A turn seen is judged flown on through this much more heading, then straight (measured, docs/EVALUATION.md:
+# 90° and 45° lost more encounters than they saved — most turns end sooner —, 30° and 15° saved a few).
+TURN_LIMIT_RAD = np.radians(30.0)
+TURN_CHORD_RAD = np.radians(15.0)  # its chords: the arc strays R(1 − cos 7.5°) inside, 9 m at 60 m/s and 3°/s
+
+
+def intruder_paths(rel_pos: np.ndarray, vel: np.ndarray, turn_radps: np.ndarray | None,
+                   lookahead_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Each intruder's path: straight, or for a turning one along its turn (flown on for the lookahead or
+    ``TURN_LIMIT_RAD``, whichever ends first, then straight) as chords of the arc. Stacked pieces (straight
+    intruders first): back-projected starts (M, 3) and velocities (M, 3), valid over [s0, s1] (M,). Without
+    turns, the intruders themselves over [0, ∞). (Judging a turning intruder both straight and turning was
+    measured too: it leaves nothing free more often and lost more than it saved.)"""
+    n = len(rel_pos)
+    opened = (np.zeros(n), np.full(n, np.inf))
+    if turn_radps is None or not np.any(turn_radps):
+        return rel_pos, vel, *opened
+    straight = turn_radps == 0
+    starts, vels, s0s, s1s = [rel_pos[straight]], [vel[straight]], [opened[0][straight]], [opened[1][straight]]
+    for k in np.flatnonzero(turn_radps):
+        omega = float(turn_radps[k])
+        duration = min(lookahead_s, TURN_LIMIT_RAD / abs(omega))
+        chords = max(1, int(np.ceil(abs(omega) * duration / TURN_CHORD_RAD)))
+        t = np.linspace(0.0, duration, chords + 1)
+        heading, speed = np.arctan2(vel[k, 1], vel[k, 0]), float(np.hypot(vel[k, 0], vel[k, 1]))
+        along = heading + omega * t
+        radius = speed / omega  # signed: dn/dt = V cos ψ, de/dt = V sin ψ, ψ = ψ0 + ω t
+        pos = np.column_stack([rel_pos[k, 0] + radius * (np.sin(along) - np.sin(heading)),
+                               rel_pos[k, 1] - radius * (np.cos(along) - np.cos(heading)),
+                               rel_pos[k, 2] + vel[k, 2] * t])
+        v = np.diff(pos, axis=0) / np.diff(t)[:, None]
+        v_out = np.array([speed * np.cos(along[-1]), speed * np.sin(along[-1]), vel[k, 2]])
+        v = np.concatenate([v, v_out[None]])
+        starts.append(pos - v * t[:, None])
+        vels.append(v)
+        s0s.append(t)
+        s1s.append(np.append(t[1:], np.inf))
+    return np.concatenate(starts), np.concatenate(vels), np.concatenate(s0s), np.concatenate(s1s)
 
 
 def _pieces(v0: np.ndarray, candidates: np.ndarray, kin: Kinematics, room_up_m: float = np.inf,

@@ -21,6 +21,7 @@ from ..config import TrackingConfig
 from ..model import OwnshipState, TrafficReport, TrafficSource
 from .consistency import GROUPS, VelocityCheck
 from .models import DIM, TrackFilter, imm_gated_updates, mahalanobis2, measurement, noise_sigmas, process_noise
+from .turn import TurnEstimate
 
 
 class Status(enum.Enum):
@@ -41,6 +42,7 @@ class Track:
     status: Status = Status.TENTATIVE
     outliers: list = field(default_factory=list)  # consecutive gate failures: (t, z, H, R) in the local frame
     velocity_check: VelocityCheck | None = None  # reported velocity against the positions (made on first use)
+    turn: TurnEstimate = field(default_factory=TurnEstimate)  # the filtered heading's recent rate
 
 
 @dataclass(frozen=True, slots=True)
@@ -55,6 +57,7 @@ class TrackView:
     position_cov: np.ndarray | None  # (N, 3, 3); None without filters (dead reckoning)
     velocity_cov: np.ndarray | None
     coasting: np.ndarray  # (N,) bool
+    turn_rate_radps: np.ndarray | None = None  # (N,) tracking/turn.py's, clockwise positive; None: not estimated
 
 
 # -- roles -----------------------------------------------------------------------------------------------------
@@ -250,6 +253,7 @@ class TrackManager:
         track.outliers.clear()
         track.last_report_t_s = report.t_s
         track.hits += 1
+        track.turn.add(report.t_s, float(track.filter.x[3]), float(track.filter.x[4]))
         if report.has_velocity:
             self._check_velocity(track, report, z[:3])
         if report.callsign and report.callsign != track.callsign:
@@ -368,14 +372,15 @@ class Prediction:
         live = self._lives[j]
         a, b = self._bounds[j], self._bounds[j + 1]
         if a == b:
-            return TrackView(self.t_s, (), (), _EMPTY3, _EMPTY3, _EMPTY33, _EMPTY33, _NONE)
+            return TrackView(self.t_s, (), (), _EMPTY3, _EMPTY3, _EMPTY33, _EMPTY33, _NONE, _EMPTY)
         x, p = self.x[a:b], self.p[a:b]
         return TrackView(self.t_s, tuple([t.key for t in live]), tuple([t.icao for t in live]),
                          x[:, :3] - self._own_p[j], x[:, 3:], p[:, :3, :3], p[:, 3:, 3:],
-                         np.array([t.status is Status.COASTING for t in live], dtype=bool))
+                         np.array([t.status is Status.COASTING for t in live], dtype=bool),
+                         np.array([t.turn.rate_radps for t in live]))
 
 
-_EMPTY3, _EMPTY33, _NONE = np.zeros((0, 3)), np.zeros((0, 3, 3)), np.zeros(0, dtype=bool)
+_EMPTY, _EMPTY3, _EMPTY33, _NONE = np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3, 3)), np.zeros(0, dtype=bool)
 
 
 def _update_imm_many(items: list[tuple[TrackManager, tuple]]) -> None:
