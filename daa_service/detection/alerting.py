@@ -293,9 +293,7 @@ def _conflict_before(t_in: np.ndarray, t_out: np.ndarray, alerting_time_s: float
 def _sum_intervals(det: WcvTaumod, s, v, lookahead_s: float, errors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     from .wcv_sum import WcvTaumodSum
 
-    sum_det = WcvTaumodSum(det)
-    out = np.array([sum_det.interval(si, vi, 0.0, lookahead_s, tuple(e)) for si, vi, e in zip(s, v, errors)])
-    return out[:, 0], out[:, 1]
+    return WcvTaumodSum(det).intervals(s, v, 0.0, lookahead_s, errors)
 
 
 def inflate(det: WcvTaumod, cfg: SensorUncertainty, range_m: np.ndarray, pos_std_h_m: np.ndarray,

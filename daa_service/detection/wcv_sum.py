@@ -5,8 +5,9 @@ The relative position and velocity are each known within a disc (radius ``s_err`
 ``sz_err``, ``vz_err``): the violation interval is where *some* position and velocity in those discs violates
 well clear — horizontally from the tangent lines of the two discs (the worst-case pair), vertically from the
 interval's extremes. The errors come from the two aircraft's standard deviations (a scenario's ``*_std``
-columns) times the configuration's z-scores; the horizontal velocity's z-score falls from max to min with
-range. Scalar per pair: the alerting command's SUM files are its only users.
+columns, or a track's covariance in the service) times the configuration's z-scores; the horizontal velocity's
+z-score falls from max to min with range. Vectorised over pairs: the alerting command and the service's
+detector use this one implementation.
 """
 
 from __future__ import annotations
@@ -21,172 +22,174 @@ MIN_ERROR = 0.001  # ACCoRD's floor on each error once any is non-zero
 
 
 def _hat(v: np.ndarray) -> np.ndarray:
-    n = math.hypot(v[0], v[1])
-    return np.zeros(2) if n == 0.0 else v / n
+    n = np.hypot(v[:, 0], v[:, 1])[:, None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(n == 0.0, 0.0, v / n)
 
 
-def _det(a: np.ndarray, b: np.ndarray) -> float:
-    return float(a[0] * b[1] - a[1] * b[0])
+def _det(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
 
 
-def _tangent_line(s: np.ndarray, d: float, eps: int) -> np.ndarray:
+def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1]
+
+
+def _tangent_line(s: np.ndarray, d: np.ndarray, eps: int) -> np.ndarray:
     """ACCoRD TangentLine: the direction from ``s`` to the tangent point of the disc of radius ``d``."""
-    sq_s, sq_d = float(s @ s), d * d
-    if almost_equals(sq_s, sq_d):
-        return np.array([eps * s[1], -eps * s[0]])
+    sq_s, sq_d = _dot(s, s), d * d
+    on = (sq_s == sq_d) | (np.abs(sq_s - sq_d) <= 2.2e-14 * np.maximum(np.abs(sq_s), np.abs(sq_d)))
     delta = sq_s - sq_d
-    if delta < 0:
-        return np.zeros(2)
-    alpha, beta = sq_d / sq_s, d * math.sqrt(delta) / sq_s
-    q = np.array([alpha * s[0] + eps * beta * s[1], alpha * s[1] - eps * beta * s[0]])
-    return q - s if q.any() else q
+    with np.errstate(divide="ignore", invalid="ignore"):
+        alpha, beta = sq_d / sq_s, d * np.sqrt(np.maximum(delta, 0.0)) / sq_s
+    q = np.column_stack([alpha * s[:, 0] + eps * beta * s[:, 1], alpha * s[:, 1] - eps * beta * s[:, 0]])
+    q = np.where((q != 0).any(axis=1)[:, None], q - s, q)
+    q = np.where((delta < 0)[:, None], 0.0, q)
+    return np.where(on[:, None], np.column_stack([eps * s[:, 1], -eps * s[:, 0]]), q)
 
 
-def _sumof(v1: np.ndarray, v2: np.ndarray, w: np.ndarray) -> bool:
+def _sumof(v1: np.ndarray, v2: np.ndarray, w: np.ndarray) -> np.ndarray:
     d21 = _det(v2, v1)
-    return _det(w, v1) * d21 >= 0 and _det(w, v2) * d21 <= 0
+    return (_det(w, v1) * d21 >= 0) & (_det(w, v2) * d21 <= 0)
 
 
 def _optimal_pair(v1, v2, w1, w2) -> tuple[np.ndarray, np.ndarray]:
     """ACCoRD's optimal pair of the cones (v1, v2) and (w1, w2): a shared direction where one lies in the other,
-    else the closest pair of edges."""
-    for ok, a, b in ((_sumof(v1, v2, w1) and _sumof(v1, v2, w2), w1, w2),
-                     (_sumof(w1, w2, v1) and _sumof(w1, w2, v2), v1, v2),
-                     (_sumof(w1, w2, v1) and _sumof(v1, v2, w1), v1, w1),
-                     (_sumof(w1, w2, v1) and _sumof(v1, v2, w2), v1, w2),
-                     (_sumof(w1, w2, v2) and _sumof(v1, v2, w1), v2, w1),
-                     (_sumof(w1, w2, v2) and _sumof(v1, v2, w2), v2, w2)):
-        if ok:
-            avg = _hat(a + b)
-            return avg, avg
+    else the closest pair of edges (the first of equal maxima, as ACCoRD's >= chain)."""
     pairs = ((v1, w1), (v1, w2), (v2, w1), (v2, w2))
-    dots = [float(a @ b) for a, b in pairs]
-    return pairs[max(range(4), key=lambda k: (dots[k], -k))]  # the first of equal maxima, as ACCoRD's >= chain
+    dots = np.stack([_dot(a, b) for a, b in pairs], axis=1)
+    k = np.argmax(dots, axis=1)
+    first = np.choose(k[:, None], [a for a, _ in pairs])
+    second = np.choose(k[:, None], [b for _, b in pairs])
+    cases = ((_sumof(v1, v2, w1) & _sumof(v1, v2, w2), w1, w2),
+             (_sumof(w1, w2, v1) & _sumof(w1, w2, v2), v1, v2),
+             (_sumof(w1, w2, v1) & _sumof(v1, v2, w1), v1, w1),
+             (_sumof(w1, w2, v1) & _sumof(v1, v2, w2), v1, w2),
+             (_sumof(w1, w2, v2) & _sumof(v1, v2, w1), v2, w1),
+             (_sumof(w1, w2, v2) & _sumof(v1, v2, w2), v2, w2))
+    for ok, a, b in reversed(cases):  # the first case that holds wins: applied last
+        avg = _hat(a + b)
+        first, second = np.where(ok[:, None], avg, first), np.where(ok[:, None], avg, second)
+    return first, second
 
 
 class WcvTaumodSum:
-    """The SUM interval for one WCV_TAUMOD level's thresholds and a configuration's z-scores."""
+    """The SUM interval for one WCV_TAUMOD level's thresholds and a configuration's z-scores, vectorised over
+    pairs (each row as ACCoRD's scalar code computes it: its branches become masks)."""
 
     def __init__(self, det: WcvTaumod) -> None:
         self.det = det
 
-    def interval(self, s: np.ndarray, v: np.ndarray, b: float, t: float,
-                 errors: tuple[float, float, float, float]) -> tuple[float, float]:
-        """The violation interval within [b, t] of one pair (time_in ≥ time_out: none)."""
-        if not any(errors):
-            lo, hi = self.det.interval(s[None, :], v[None, :], b, t)
-            return float(lo[0]), float(hi[0])
-        s_err, sz_err, v_err, vz_err = (max(e, MIN_ERROR) for e in errors)
-        vlo, vhi = self._vertical_interval(b, t, float(s[2]), float(v[2]), sz_err, vz_err)
-        if vlo > vhi:
-            return vlo, vhi
-        hlo, hhi = self._horizontal_interval(s[:2], v[:2], s_err, v_err, t)
-        if hlo > hhi:
-            return hlo, hhi
-        if hhi < b:
-            return math.inf, -math.inf
-        return max(vlo, hlo), min(vhi, hhi)
+    def intervals(self, s: np.ndarray, v: np.ndarray, b: float, t: float,
+                  errors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The violation intervals within [b, t] of N pairs, s and v (N, 3) z up, errors (N, 4) (s_err, sz_err,
+        v_err, vz_err) (time_in ≥ time_out: none)."""
+        s, v = np.atleast_2d(np.asarray(s, float)), np.atleast_2d(np.asarray(v, float))
+        errors = np.atleast_2d(np.asarray(errors, float))
+        n = len(s)
+        lo, hi = np.full(n, math.inf), np.full(n, -math.inf)
+        exact = ~(errors != 0).any(axis=1)
+        if exact.any():
+            lo[exact], hi[exact] = self.det.interval(s[exact], v[exact], b, t)
+        k = ~exact
+        if not k.any():
+            return lo, hi
+        sk, vk = s[k], v[k]
+        s_err, sz_err, v_err, vz_err = np.maximum(errors[k], MIN_ERROR).T
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # every branch is computed, one kept
+            vlo, vhi = self._vertical_interval(b, t, sk[:, 2], vk[:, 2], sz_err, vz_err)
+            hlo, hhi = self._horizontal_interval(sk[:, :2], vk[:, :2], s_err, v_err, t)
+        v_none, h_none = vlo > vhi, hlo > hhi
+        out_lo = np.where(v_none, vlo, np.where(h_none, hlo, np.where(hhi < b, math.inf, np.maximum(vlo, hlo))))
+        out_hi = np.where(v_none, vhi, np.where(h_none, hhi, np.where(hhi < b, -math.inf, np.minimum(vhi, hhi))))
+        lo[k], hi[k] = out_lo, out_hi
+        return lo, hi
 
     # -- horizontal -----------------------------------------------------------------------------------------
-    def _h_wcv(self, s: np.ndarray, v: np.ndarray) -> bool:
-        return bool(self.det.horizontal_violation(s[None, :], v[None, :])[0])
-
-    def _h_interval(self, horizon: float, s: np.ndarray, v: np.ndarray) -> tuple[float, float]:
-        lo, hi = self.det.horizontal_interval(np.array([horizon]), s[None, :], v[None, :])
-        return float(lo[0]), float(hi[0])
+    def _h_interval(self, horizon: float, s: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return self.det.horizontal_interval(np.full(len(s), horizon), s, v)
 
     def _optimal_wcv_pair(self, s, v, s_err, v_err) -> tuple[np.ndarray, np.ndarray]:
         v1, v2 = _hat(_tangent_line(s, s_err, -1)), _hat(_tangent_line(s, s_err, 1))
         w = -v
         w1, w2 = _hat(_tangent_line(w, v_err, -1)), _hat(_tangent_line(w, v_err, 1))
         first, second = _optimal_pair(v1, v2, w1, w2)
-        norm_s, norm_v = math.hypot(*s), math.hypot(*v)
-        return -first * (norm_s - s_err), second * (norm_v + v_err)
+        norm_s, norm_v = np.hypot(s[:, 0], s[:, 1]), np.hypot(v[:, 0], v[:, 1])
+        return -first * (norm_s - s_err)[:, None], second * (norm_v + v_err)[:, None]
 
-    def _entry(self, s, v, s_err, v_err, horizon) -> float:
-        dthr = self.det.dthr_m
-        if self._h_wcv(s, v) or float(s @ s) <= (dthr + s_err) ** 2:
-            return 0.0
-        if float(v @ v) <= v_err * v_err:
-            s_hat = _hat(s)
-            lo, hi = self._h_interval(horizon, s_hat * (math.hypot(*s) - s_err), s_hat * -(math.hypot(*v) + v_err))
-            return horizon + 1 if hi < lo else lo
+    def _slow_interval(self, s, v, s_err, v_err, horizon) -> tuple[np.ndarray, np.ndarray]:
+        """The relative velocity's disc holds zero: the worst case flies straight at the ownship."""
+        s_hat = _hat(s)
+        return self._h_interval(horizon, s_hat * (np.hypot(s[:, 0], s[:, 1]) - s_err)[:, None],
+                                s_hat * -(np.hypot(v[:, 0], v[:, 1]) + v_err)[:, None])
+
+    def _entry(self, s, v, s_err, v_err, horizon, slow, slow_lo, slow_hi) -> np.ndarray:
+        now = self.det.horizontal_violation(s, v) | (_dot(s, s) <= (self.det.dthr_m + s_err) ** 2)
         ps, pv = self._optimal_wcv_pair(s, v, s_err, v_err)
-        if float(ps @ pv) < 0:
-            return min(self._h_interval(horizon, s, v)[0], self._h_interval(horizon, ps, pv)[0])
-        return horizon + 1
+        towards = np.minimum(self._h_interval(horizon, s, v)[0], self._h_interval(horizon, ps, pv)[0])
+        moving = np.where(_dot(ps, pv) < 0, towards, horizon + 1)
+        return np.where(now, 0.0, np.where(slow, np.where(slow_hi < slow_lo, horizon + 1, slow_lo), moving))
 
-    def _theta_d_uncertain(self, s, v, s_err, v_err, eps: int) -> float:
-        if float(v @ v) <= v_err * v_err:
-            return -1.0
+    def _theta_d_uncertain(self, s, v, s_err, v_err, eps: int) -> np.ndarray:
         d = self.det.dthr_m + s_err
-        a, bb, c = float(v @ v) - v_err * v_err, 2 * (float(s @ v) - v_err * d), float(s @ s) - d * d
+        a, bb, c = _dot(v, v) - v_err * v_err, 2 * (_dot(s, v) - v_err * d), _dot(s, s) - d * d
         disc = bb * bb - 4 * a * c
-        if a == 0 or disc < 0:
-            return -1.0
-        return (-bb + eps * math.sqrt(disc)) / (2 * a)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            root = (-bb + eps * np.sqrt(np.maximum(disc, 0.0))) / (2 * a)
+        return np.where((_dot(v, v) <= v_err * v_err) | (a == 0) | (disc < 0), -1.0, root)
 
-    def _exit(self, s, v, s_err, v_err, horizon) -> float:
-        dthr = self.det.dthr_m
-        slow = float(v @ v) <= v_err * v_err
-        if slow and float(s @ s) <= (dthr + s_err) ** 2:
-            return horizon
-        if slow:
-            s_hat = _hat(s)
-            lo, hi = self._h_interval(horizon, s_hat * (math.hypot(*s) - s_err), s_hat * -(math.hypot(*v) + v_err))
-            return -1.0 if hi < lo else horizon
-        return self._theta_d_uncertain(s, v, s_err, v_err, 1)
+    def _exit(self, s, v, s_err, v_err, horizon, slow, slow_lo, slow_hi) -> np.ndarray:
+        inside = _dot(s, s) <= (self.det.dthr_m + s_err) ** 2
+        slow_exit = np.where(inside, horizon, np.where(slow_hi < slow_lo, -1.0, horizon))
+        return np.where(slow, slow_exit, self._theta_d_uncertain(s, v, s_err, v_err, 1))
 
-    def _horizontal_interval(self, s, v, s_err, v_err, horizon) -> tuple[float, float]:
-        entry, exit_ = self._entry(s, v, s_err, v_err, horizon), self._exit(s, v, s_err, v_err, horizon)
-        if entry > horizon or exit_ < 0 or entry > exit_:
-            return math.inf, -math.inf
-        return max(0.0, entry), min(horizon, exit_)
+    def _horizontal_interval(self, s, v, s_err, v_err, horizon) -> tuple[np.ndarray, np.ndarray]:
+        slow = _dot(v, v) <= v_err * v_err
+        slow_lo, slow_hi = self._slow_interval(s, v, s_err, v_err, horizon)
+        entry = self._entry(s, v, s_err, v_err, horizon, slow, slow_lo, slow_hi)
+        exit_ = self._exit(s, v, s_err, v_err, horizon, slow, slow_lo, slow_hi)
+        none = (entry > horizon) | (exit_ < 0) | (entry > exit_)
+        return np.where(none, math.inf, np.maximum(0.0, entry)), np.where(none, -math.inf, np.minimum(horizon, exit_))
 
     # -- vertical -------------------------------------------------------------------------------------------
-    def _v_interval(self, b: float, t: float, sz: float, vz: float) -> tuple[float, float]:
-        lo, hi = self.det.vertical_interval(np.array([sz]), np.array([vz]), b, t)
-        return float(lo[0]), float(hi[0])
-
-    def _szpos_vzpos(self, t, minsz, minvz):
-        return self._v_interval(0.0, t, minsz, minvz)
+    def _v_interval(self, t: float, sz: np.ndarray, vz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return self.det.vertical_interval(sz, vz, 0.0, t)
 
     def _szpos_vzneg(self, t, minsz, maxsz, minvz, maxvz):
-        entry = self._v_interval(0.0, t, minsz, minvz)
-        exit_ = self._v_interval(0.0, t, maxsz, maxvz)
-        if entry[0] > entry[1]:
-            return math.inf, -math.inf
-        if exit_[0] > exit_[1]:
-            return entry[0], t
-        return entry[0], exit_[1]
+        e_lo, e_hi = self._v_interval(t, minsz, minvz)
+        x_lo, x_hi = self._v_interval(t, maxsz, maxvz)
+        none = e_lo > e_hi
+        return np.where(none, math.inf, e_lo), np.where(none, -math.inf, np.where(x_lo > x_hi, t, x_hi))
+
+    @staticmethod
+    def _union(only_pos, only_neg, intp, intn):
+        """ACCoRD's join of the two signs' intervals: one alone when the other is excluded or empty."""
+        p_none, n_none = intp[0] > intp[1], intn[0] > intn[1]
+        use_p, use_n = only_pos | n_none, ~(only_pos | n_none) & (only_neg | p_none)
+        lo = np.where(use_p, intp[0], np.where(use_n, intn[0], np.minimum(intp[0], intn[0])))
+        hi = np.where(use_p, intp[1], np.where(use_n, intn[1], np.maximum(intp[1], intn[1])))
+        return lo, hi
 
     def _szpos(self, t, minsz, maxsz, minvz, maxvz):
         only_pos = minvz >= 0
-        only_neg = not only_pos and maxvz <= 0
-        intp = (math.inf, -math.inf) if only_neg else self._szpos_vzpos(t, minsz, max(minvz, 0.0))
-        intn = (math.inf, -math.inf) if only_pos else self._szpos_vzneg(t, minsz, maxsz, minvz, min(maxvz, 0.0))
-        if only_pos or intn[0] > intn[1]:
-            return intp
-        if only_neg or intp[0] > intp[1]:
-            return intn
-        return min(intp[0], intn[0]), max(intp[1], intn[1])
+        only_neg = ~only_pos & (maxvz <= 0)
+        intp = self._v_interval(t, minsz, np.maximum(minvz, 0.0))
+        intp = np.where(only_neg, math.inf, intp[0]), np.where(only_neg, -math.inf, intp[1])
+        intn = self._szpos_vzneg(t, minsz, maxsz, minvz, np.minimum(maxvz, 0.0))
+        intn = np.where(only_pos, math.inf, intn[0]), np.where(only_pos, -math.inf, intn[1])
+        return self._union(only_pos, only_neg, intp, intn)
 
-    def _split(self, t, minsz, maxsz, minvz, maxvz):
+    def _vertical_interval(self, b, t, sz, vz, sz_err, vz_err) -> tuple[np.ndarray, np.ndarray]:
+        minsz, maxsz, minvz, maxvz = sz - sz_err, sz + sz_err, vz - vz_err, vz + vz_err
         only_pos = minsz >= 0
-        only_neg = not only_pos and maxsz <= 0
-        intp = (math.inf, -math.inf) if only_neg else self._szpos(t, max(minsz, 0.0), maxsz, minvz, maxvz)
-        intn = (math.inf, -math.inf) if only_pos else self._szpos(t, -min(maxsz, 0.0), -minsz, -maxvz, -minvz)
-        if only_pos or intn[0] > intn[1]:
-            return intp
-        if only_neg or intp[0] > intp[1]:
-            return intn
-        return min(intp[0], intn[0]), max(intp[1], intn[1])
-
-    def _vertical_interval(self, b, t, sz, vz, sz_err, vz_err) -> tuple[float, float]:
-        lo, hi = self._split(t, sz - sz_err, sz + sz_err, vz - vz_err, vz + vz_err)
-        if lo > hi or hi < b:
-            return math.inf, -math.inf
-        return max(b, lo), min(t, hi)
+        only_neg = ~only_pos & (maxsz <= 0)
+        intp = self._szpos(t, np.maximum(minsz, 0.0), maxsz, minvz, maxvz)
+        intp = np.where(only_neg, math.inf, intp[0]), np.where(only_neg, -math.inf, intp[1])
+        intn = self._szpos(t, -np.minimum(maxsz, 0.0), -minsz, -maxvz, -minvz)
+        intn = np.where(only_pos, math.inf, intn[0]), np.where(only_pos, -math.inf, intn[1])
+        lo, hi = self._union(only_pos, only_neg, intp, intn)
+        none = (lo > hi) | (hi < b)
+        return np.where(none, math.inf, np.maximum(b, lo)), np.where(none, -math.inf, np.minimum(t, hi))
 
 
 def horizontal_uncertainty(x_std, y_std, xy_std):
