@@ -157,8 +157,8 @@ class DetectionConfig:
     lookahead_s: float = 30.0
     horizontal_protection_m: float = 150.0
     vertical_protection_m: float = 40.0
-    # Alerters: grow the thresholds by z-scores of each track's position/velocity covariance (DO-365 sensor
-    # uncertainty mitigation, the alerter's z-scores)
+    # Alerters: DAIDALUS's WCV_TAUMOD_SUM geometry with each track's position/velocity covariance as the errors
+    # (DO-365 sensor uncertainty mitigation, the alerter's z-scores; detection/wcv_sum.py)
     sensor_uncertainty: bool = True
     # Traffic screen: while not avoiding, a tick whose every track's straight-line horizontal closest approach
     # within the lookahead stays this far beyond the detector's reach is not assessed (nothing could alert; the

@@ -103,20 +103,24 @@ def test_seed_threat_levels_and_fractional_priority():
     assert prio[2] == 0.0
 
 
-def test_sensor_uncertainty_inflation_turns_a_near_miss_into_an_alert():
-    from daa_service.detection.alerting import SensorUncertainty, assess, inflate
-    from daa_service.detection.wellclear import WcvTaumod
+def test_sensor_uncertainty_turns_a_near_miss_into_an_alert():
+    """DAIDALUS's SUM geometry on the sUAS levels: a pass 650 m abeam (just outside 2000 ft) is no alert on the
+    nominal states, and an alert with 30 m of position σ (1.5σ = 45 m of error)."""
+    import dataclasses
+
+    from daa_service.detection.alerting import SensorUncertainty, assess
+    from daa_service.detection.wcv_sum import z_scored
 
     cfg = load_conf(alerter_path("sUAS"))
     alerter = cfg.alerters[0]
-    # Passing 650 m abeam (just outside 2000 ft) in 20 s: no alert on the nominal states.
     s, v = np.array([[650.0, 600.0, 0.0]]), np.array([[0.0, -30.0, 0.0]])
     assert assess(alerter, s, v, cfg.lookahead_s).levels[0] == 0
-    sigma = np.array([30.0])  # 30 m horizontal position error
-    dets = tuple(inflate(lvl.detector, SensorUncertainty(), np.array([900.0]), sigma, np.array([5.0]),
-                         np.array([1.0]), np.array([0.5])) for lvl in alerter.levels)
-    assert isinstance(dets[0], WcvTaumod) and dets[0].dthr_m[0] == pytest.approx(2000 * 0.3048 + 1.5 * 30)  # TTHR 0: no velocity term
-    assert assess(alerter, s, v, cfg.lookahead_s, dets).levels[0] >= 2
+    summed = dataclasses.replace(alerter, levels=tuple(dataclasses.replace(lvl, sum=True) for lvl in alerter.levels))
+    errors = z_scored(SensorUncertainty(), np.array([900.0]), np.array([30.0]), np.array([5.0]), np.array([0.1]),
+                      np.array([0.1]))
+    assert errors[0, 0] == pytest.approx(45.0)
+    assert assess(summed, s, v, cfg.lookahead_s, sum_errors=errors * 0).levels[0] == 0
+    assert assess(summed, s, v, cfg.lookahead_s, sum_errors=errors).levels[0] >= 2
 
 
 def test_a_copied_filter_state_goes_on_exactly_as_the_original():
@@ -146,17 +150,19 @@ def _suas(sensor_uncertainty=True):
 
 def test_track_covariance_grows_the_well_clear_in_the_tick():
     """An intruder 640 m abeam, co-altitude, flying with us: outside the 2000 ft (609.6 m) well clear when its
-    position is certain; with a 30 m σ track, DTHR grows by 1.5·30 m and it is inside."""
+    position is certain (σ 1 m, velocity σ 0.1 m/s: 6 m in the minute's lookahead); with a 30 m σ track,
+    DAIDALUS's SUM geometry (1.5·30 m of position error) puts it inside."""
     rel, vel = np.array([[0.0, 640.0, 0.0]]), np.array([[20.0, 0.0, 0.0]])
     own = OwnshipState(0.0, 51.5, -0.1, 80.0, 50.0, 20.0, 0.0, 0.0, None)
     tight = np.diag([1.0, 1.0, 1.0])[None]
+    still = np.diag([0.01, 0.01, 0.01])[None]
     loose = np.diag([900.0, 900.0, 100.0])[None]
     levels = {}
     for name, pos_cov in (("tight", tight), ("loose", loose)):
-        snap = Snapshot(0.0, own, ("a",), (1,), rel, vel, pos_cov, tight)
+        snap = Snapshot(0.0, own, ("a",), (1,), rel, vel, pos_cov, still)
         levels[name] = max(t.alert_level for t in decide(Decider(DetectionConfig(alerter="sUAS"),
                                                                   ResolutionConfig()), snap).threats)
     assert levels["tight"] == 0 and levels["loose"] > 0
     det = _suas(sensor_uncertainty=False)  # switched off: the covariance is ignored
-    assert det.geometry(rel, np.zeros((1, 3)), loose, tight).levels[0] == 0
-    assert _suas().geometry(rel, np.zeros((1, 3)), loose, tight).levels[0] > 0
+    assert det.geometry(rel, np.zeros((1, 3)), loose, still).levels[0] == 0
+    assert _suas().geometry(rel, np.zeros((1, 3)), loose, still).levels[0] > 0

@@ -5,8 +5,9 @@ within that level's alerting time (DO-365 / DAIDALUS). Hysteresis, persistence a
 intruder over time (:class:`AlertHysteresis`), escalating at once and de-escalating only after a hold. Levels are
 vectorised over intruders; only the per-intruder filter is sequential.
 
-Also here: sensor-uncertainty mitigation (thresholds inflated by z-scores of each track's covariance), the
-seed's threat levels 1–4 with a fractional priority (seed 002), and most-urgent ordering.
+Sensor uncertainty: levels marked ``sum`` are judged by DAIDALUS's WCV_TAUMOD_SUM geometry (wcv_sum.py) on
+the rows given errors — a scenario's std columns, or the service's track covariances. Also here: the seed's
+threat levels 1–4 with a fractional priority (seed 002), and most-urgent ordering.
 """
 
 from __future__ import annotations
@@ -247,7 +248,7 @@ def assess(alerter: Alerter, s: np.ndarray, v: np.ndarray, lookahead_s: float,
            sum_errors: np.ndarray | None = None) -> LevelAssessment:
     """Raw levels for N intruders against one alerter. ``s``, ``v``: ownship − intruder, (N, 3), z up.
 
-    ``detectors`` overrides each level's detector (sensor-uncertainty inflation, per-intruder thresholds);
+    ``detectors`` overrides each level's detector (per-intruder thresholds);
     ``own``: the ownship's own (position, velocity), for detectors whose thresholds depend on it (TCAS3D);
     ``sum_errors``: (N, 4) relative errors (s, sz, v, vz) for WCV_TAUMOD_SUM levels (DAIDALUS's SUM geometry on
     the rows that have any).
@@ -258,6 +259,7 @@ def assess(alerter: Alerter, s: np.ndarray, v: np.ndarray, lookahead_s: float,
     ttv = np.full((n, alerter.most_severe), np.inf)
     early = np.zeros((n, alerter.most_severe), dtype=bool)
     hits = np.zeros((n, alerter.most_severe), dtype=bool)
+    memo: dict = {}  # the SUM levels' shared horizontal intervals (same pairs, same errors)
     for i, lvl in enumerate(alerter.levels):
         det = detectors[i] if detectors is not None else lvl.detector
         times = (lvl.alerting_time_s, lvl.early_alerting_time_s)
@@ -274,7 +276,8 @@ def assess(alerter: Alerter, s: np.ndarray, v: np.ndarray, lookahead_s: float,
             hit, early[:, i] = (almost_less(t_in, np.minimum(t_out, min(lookahead_s, t))) | now_in for t in times)
             if lvl.sum and sum_errors is not None and (uncertain := (sum_errors != 0).any(axis=1)).any():
                 # rows with sensor uncertainty: DAIDALUS's SUM geometry, and its rule as written
-                sum_in, sum_out = _sum_intervals(det, s[uncertain], v[uncertain], lookahead_s, sum_errors[uncertain])
+                sum_in, sum_out = _sum_intervals(det, s[uncertain], v[uncertain], lookahead_s, sum_errors[uncertain],
+                                                 memo)
                 ttv[uncertain, i], hit[uncertain] = _conflict_before(sum_in, sum_out, times[0])
                 early[uncertain, i] = _conflict_before(sum_in, sum_out, times[1])[1]
         hits[:, i] = hit
@@ -290,25 +293,11 @@ def _conflict_before(t_in: np.ndarray, t_out: np.ndarray, alerting_time_s: float
     return np.where(conflict, t_in, np.inf), hit
 
 
-def _sum_intervals(det: WcvTaumod, s, v, lookahead_s: float, errors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _sum_intervals(det: WcvTaumod, s, v, lookahead_s: float, errors: np.ndarray,
+                   memo: dict) -> tuple[np.ndarray, np.ndarray]:
     from .wcv_sum import WcvTaumodSum
 
-    return WcvTaumodSum(det).intervals(s, v, 0.0, lookahead_s, errors)
-
-
-def inflate(det: WcvTaumod, cfg: SensorUncertainty, range_m: np.ndarray, pos_std_h_m: np.ndarray,
-            pos_std_v_m: np.ndarray, vel_std_h_mps: np.ndarray, vel_std_v_mps: np.ndarray) -> WcvTaumod:
-    """Sensor-uncertainty mitigation: thresholds grown by z-scored relative position and velocity errors.
-
-    DTHR grows by z_pos·σ_pos + z_vel·σ_vel·TTHR (the error a velocity error accrues over the tau horizon); the
-    velocity z-score falls from its max to its min as the intruder gets farther than h_vel_z_distance.
-    ZTHR grows likewise with the vertical errors. Returns a detector with per-intruder (array) thresholds.
-    """
-    frac = np.clip(range_m / cfg.h_vel_z_distance_m, 0.0, 1.0)
-    z_vel = cfg.h_vel_z_score_max + (cfg.h_vel_z_score_min - cfg.h_vel_z_score_max) * frac
-    dthr = det.dthr_m + cfg.h_pos_z_score * pos_std_h_m + z_vel * vel_std_h_mps * det.tthr_s
-    zthr = det.zthr_m + cfg.v_pos_z_score * pos_std_v_m + cfg.v_vel_z_score * vel_std_v_mps * max(det.tthr_s, 1.0)
-    return type(det)(dthr, zthr, det.tthr_s, det.tcoa_s)  # type: ignore[arg-type]
+    return WcvTaumodSum(det).intervals(s, v, 0.0, lookahead_s, errors, memo)
 
 
 # -- hysteresis, persistence, M-of-N ---------------------------------------------------------------------------

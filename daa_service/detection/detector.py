@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import functools
 
+import dataclasses
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -17,9 +18,10 @@ import numpy as np
 
 from .. import geo
 from ..config import ConfigError, DetectionConfig
-from . import alerting
-from .alerting import AlertFilterBank, AlertingConfig, inflate, load_conf
+from . import alerting, wcv_sum
+from .alerting import AlertFilterBank, AlertingConfig, load_conf
 from .cpa import Cpa, cylinder_conflict, horizontal_cpa
+from .wellclear import WcvTaumod
 
 PRESETS = ("sUAS", "DO_365A", "DO_365B")
 
@@ -159,6 +161,11 @@ class AlerterDetector:
         self.cfg = alerting
         self.sensor_uncertainty = sensor_uncertainty
         self.alerter = alerting.alerters[0]
+        # With sensor uncertainty, every well-clear level judged by DAIDALUS's WCV_TAUMOD_SUM geometry (the
+        # alerting command's code), whatever the .conf's detector names: the tracks always carry a covariance.
+        self._sum_alerter = dataclasses.replace(self.alerter, levels=tuple(
+            dataclasses.replace(lvl, sum=True) if type(lvl.detector) is WcvTaumod else lvl
+            for lvl in self.alerter.levels))
         self.avoid_level = avoid_at_level or self.alerter.corrective_level(alerting.corrective_region)
         self.name = name or self.alerter.name
         self.filters = filters if filters is not None else AlertFilterBank(alerting)
@@ -185,10 +192,11 @@ class AlerterDetector:
         if near.any():
             p, w = np.asarray(rel_pos, dtype=float)[near], np.asarray(rel_vel, dtype=float)[near]
             s, v = geo.ned_to_daidalus_relative(p, w)
-            detectors = None
             if self.sensor_uncertainty and pos_cov is not None and vel_cov is not None:
-                detectors = self._inflated(p, pos_cov[near], vel_cov[near])
-            lv = alerting.assess(self.alerter, s, v, self.cfg.lookahead_s, detectors)
+                lv = alerting.assess(self._sum_alerter, s, v, self.cfg.lookahead_s,
+                                     sum_errors=self._sum_errors(p, pos_cov[near], vel_cov[near]))
+            else:
+                lv = alerting.assess(self.alerter, s, v, self.cfg.lookahead_s)
             levels[near], ttv[near], early[near] = lv.levels, lv.time_to_volume_s[:, self.avoid_level - 1], lv.early
         # clear: not even the least severe level (within its alerting time: a hand-back is a fresh judgement)
         return Geometry(levels, ttv, cpa, levels == 0, early)
@@ -196,14 +204,12 @@ class AlerterDetector:
     def assessment(self, geometry: Geometry, levels: np.ndarray) -> Assessment:
         return Assessment(levels, geometry.time_to_volume_s, geometry.cpa, self.avoid_level, self.volume)
 
-    def _inflated(self, rel_pos: np.ndarray, pos_cov: np.ndarray, vel_cov: np.ndarray) -> tuple:
-        """Each level's detector with per-intruder thresholds grown by the tracks' uncertainty: horizontal σ is
-        the covariance ellipse's semi-major axis, vertical σ the down variance's root."""
+    def _sum_errors(self, rel_pos: np.ndarray, pos_cov: np.ndarray, vel_cov: np.ndarray) -> np.ndarray:
+        """DAIDALUS's SUM errors from the tracks' covariances (the ownship's own error taken as 0): horizontal σ
+        the covariance ellipse's semi-major axis, vertical σ the down variance's root, times the z-scores."""
         rng = np.hypot(rel_pos[:, 0], rel_pos[:, 1])
         pos_h, vel_h = (np.sqrt(np.linalg.eigvalsh(c[:, :2, :2])[:, -1]) for c in (pos_cov, vel_cov))
-        pos_v, vel_v = np.sqrt(pos_cov[:, 2, 2]), np.sqrt(vel_cov[:, 2, 2])
-        return tuple(inflate(lvl.detector, self.cfg.sum, rng, pos_h, pos_v, vel_h, vel_v)
-                     for lvl in self.alerter.levels)
+        return wcv_sum.z_scored(self.cfg.sum, rng, pos_h, np.sqrt(pos_cov[:, 2, 2]), vel_h, np.sqrt(vel_cov[:, 2, 2]))
 
     def forget(self, keys) -> None:
         self.filters.forget(keys)

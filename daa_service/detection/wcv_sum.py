@@ -16,7 +16,7 @@ import math
 
 import numpy as np
 
-from .wellclear import WcvTaumod, almost_equals
+from .wellclear import WcvTaumod
 
 MIN_ERROR = 0.001  # ACCoRD's floor on each error once any is non-zero
 
@@ -61,15 +61,14 @@ def _optimal_pair(v1, v2, w1, w2) -> tuple[np.ndarray, np.ndarray]:
     k = np.argmax(dots, axis=1)
     first = np.choose(k[:, None], [a for a, _ in pairs])
     second = np.choose(k[:, None], [b for _, b in pairs])
-    cases = ((_sumof(v1, v2, w1) & _sumof(v1, v2, w2), w1, w2),
-             (_sumof(w1, w2, v1) & _sumof(w1, w2, v2), v1, v2),
-             (_sumof(w1, w2, v1) & _sumof(v1, v2, w1), v1, w1),
-             (_sumof(w1, w2, v1) & _sumof(v1, v2, w2), v1, w2),
-             (_sumof(w1, w2, v2) & _sumof(v1, v2, w1), v2, w1),
-             (_sumof(w1, w2, v2) & _sumof(v1, v2, w2), v2, w2))
+    in_v1, in_v2 = _sumof(w1, w2, v1), _sumof(w1, w2, v2)  # v1 / v2 within the cone (w1, w2), and vice versa
+    in_w1, in_w2 = _sumof(v1, v2, w1), _sumof(v1, v2, w2)
+    cases = ((in_w1 & in_w2, w1, w2), (in_v1 & in_v2, v1, v2), (in_v1 & in_w1, v1, w1), (in_v1 & in_w2, v1, w2),
+             (in_v2 & in_w1, v2, w1), (in_v2 & in_w2, v2, w2))
     for ok, a, b in reversed(cases):  # the first case that holds wins: applied last
-        avg = _hat(a + b)
-        first, second = np.where(ok[:, None], avg, first), np.where(ok[:, None], avg, second)
+        if ok.any():
+            avg = _hat(a + b)
+            first, second = np.where(ok[:, None], avg, first), np.where(ok[:, None], avg, second)
     return first, second
 
 
@@ -80,10 +79,12 @@ class WcvTaumodSum:
     def __init__(self, det: WcvTaumod) -> None:
         self.det = det
 
-    def intervals(self, s: np.ndarray, v: np.ndarray, b: float, t: float,
-                  errors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def intervals(self, s: np.ndarray, v: np.ndarray, b: float, t: float, errors: np.ndarray,
+                  memo: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
         """The violation intervals within [b, t] of N pairs, s and v (N, 3) z up, errors (N, 4) (s_err, sz_err,
-        v_err, vz_err) (time_in ≥ time_out: none)."""
+        v_err, vz_err) (time_in ≥ time_out: none). ``memo``: shared by the levels of one alerter judging the same
+        pairs, so levels with the same horizontal thresholds (the sUAS levels differ only in height) compute
+        the horizontal interval, three quarters of the cost, once."""
         s, v = np.atleast_2d(np.asarray(s, float)), np.atleast_2d(np.asarray(v, float))
         errors = np.atleast_2d(np.asarray(errors, float))
         n = len(s)
@@ -98,7 +99,13 @@ class WcvTaumodSum:
         s_err, sz_err, v_err, vz_err = np.maximum(errors[k], MIN_ERROR).T
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # every branch is computed, one kept
             vlo, vhi = self._vertical_interval(b, t, sk[:, 2], vk[:, 2], sz_err, vz_err)
-            hlo, hhi = self._horizontal_interval(sk[:, :2], vk[:, :2], s_err, v_err, t)
+            key = (type(self.det), self.det.dthr_m, self.det.tthr_s, t)
+            if memo is not None and key in memo:
+                hlo, hhi = memo[key]
+            else:
+                hlo, hhi = self._horizontal_interval(sk[:, :2], vk[:, :2], s_err, v_err, t)
+                if memo is not None:
+                    memo[key] = hlo, hhi
         v_none, h_none = vlo > vhi, hlo > hhi
         out_lo = np.where(v_none, vlo, np.where(h_none, hlo, np.where(hhi < b, math.inf, np.maximum(vlo, hlo))))
         out_hi = np.where(v_none, vhi, np.where(h_none, hhi, np.where(hhi < b, -math.inf, np.minimum(vhi, hhi))))
@@ -213,12 +220,17 @@ def errors(z, own_std: dict, ac_std: dict, range_m: np.ndarray) -> np.ndarray:
 
     def h(std: dict, p: str) -> np.ndarray:
         return horizontal_uncertainty(col(std, f"{p}_EW_std"), col(std, f"{p}_NS_std"), col(std, f"{p}_EN_std"))
-    s_err = z.h_pos_z_score * (h(own_std, "s") + h(ac_std, "s"))
-    sz_err = z.v_pos_z_score * (col(own_std, "sz_std") + col(ac_std, "sz_std"))
+    return z_scored(z, range_m, h(own_std, "s") + h(ac_std, "s"), col(own_std, "sz_std") + col(ac_std, "sz_std"),
+                    h(own_std, "v") + h(ac_std, "v"), col(own_std, "vz_std") + col(ac_std, "vz_std"))
+
+
+def z_scored(z, range_m: np.ndarray, pos_h: np.ndarray, pos_v: np.ndarray, vel_h: np.ndarray,
+             vel_v: np.ndarray) -> np.ndarray:
+    """(N, 4) errors from the pair's summed standard deviations (horizontal: semi-major axes) and the z-scores;
+    the horizontal velocity's z-score falls from max to min as the range beyond the position error grows."""
+    s_err = z.h_pos_z_score * pos_h
     r = np.maximum(range_m - s_err, 0.0)
-    perc = r / z.h_vel_z_distance_m if z.h_vel_z_distance_m > 0 else np.ones(n)
+    perc = r / z.h_vel_z_distance_m if z.h_vel_z_distance_m > 0 else np.ones(len(r))
     zv = np.where(r >= z.h_vel_z_distance_m, z.h_vel_z_score_min,
                   (1 - perc) * z.h_vel_z_score_max + perc * z.h_vel_z_score_min)
-    v_err = zv * (h(own_std, "v") + h(ac_std, "v"))
-    vz_err = z.v_vel_z_score * (col(own_std, "vz_std") + col(ac_std, "vz_std"))
-    return np.stack([s_err, sz_err, v_err, vz_err], axis=1)
+    return np.stack([s_err, z.v_pos_z_score * pos_v, zv * vel_h, z.v_vel_z_score * vel_v], axis=1)
