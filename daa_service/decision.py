@@ -370,12 +370,12 @@ class Decider:
         return Setpoint(float(rv[0]), float(rv[1]), vd, math.atan2(rv[1], rv[0]))
 
     def _escape_closing(self, snap: Snapshot, a: Assessment) -> bool:
-        """One level below the avoid level (the preventive alert), and waiting for the corrective alert would
-        leave no velocity the bands could fly that keeps the most urgent of those intruders out of the avoid
-        level's volume grown to the aim, with the bands' room (``_ROOM``): judged as if the vehicle flew on at
-        its velocity until that intruder is within the corrective level's alerting time of its volume, and only
-        then manoeuvred. Against fast traffic the corrective alert comes when a slow vehicle has nothing left to
-        fly (measured: docs/EVALUATION.md). Bands arbiter only."""
+        """One level below the avoid level (the preventive alert), and no velocity the bands could fly keeps the
+        most urgent of those intruders out of the avoid level's volume grown to the aim any more — or none
+        would with the bands' room (``_ROOM``) if the vehicle waited for the corrective alert (flew on at its
+        velocity until that intruder is within the corrective level's alerting time of its volume, and only
+        then manoeuvred). Against fast traffic the corrective alert comes when a slow vehicle has nothing left
+        to fly (measured: docs/EVALUATION.md). Bands arbiter only."""
         res = self._res
         if not res.early_takeover or res.arbiter != "bands" or a.avoid_level < 2 or not len(a.levels):
             return False
@@ -394,13 +394,19 @@ class Decider:
         cands = velocity_bands.candidates(v0, top, up, down, up > 0.1, down > 0.1)
         room_up, room_down = self._room(own.alt_rel_m)
         wait = float(a.time_to_volume_s[i]) - self.detector.alerter.levels[a.avoid_level - 1].alerting_time_s
-        kin = self._kin if not (np.isfinite(wait) and wait > 0.0) else \
-            dataclasses.replace(self._kin, response_s=self._kin.response_s + wait)
-        b = velocity_bands.bands(snap.rel_position_m[warned], snap.velocity_mps[warned], v0, cands, kin,
-                                 _ROOM * aim, _ROOM * self.detector.volume_vertical_m, self.detector.lookahead_s,
-                                 room_up_m=room_up, room_down_m=room_down, rank=False,
-                                 turn_radps=_turns(snap, warned))
-        return not b.free.any()
+
+        def free(grow: float, wait_s: float) -> bool:
+            kin = dataclasses.replace(self._kin, response_s=self._kin.response_s + wait_s) if wait_s else self._kin
+            return bool(velocity_bands.bands(
+                snap.rel_position_m[warned], snap.velocity_mps[warned], v0, cands, kin, grow * aim,
+                grow * self.detector.volume_vertical_m, self.detector.lookahead_s, room_up_m=room_up,
+                room_down_m=room_down, rank=False, turn_radps=_turns(snap, warned)).free.any())
+
+        if not free(1.0, 0.0):
+            return True  # nothing free even now
+        # Nothing with room once the corrective alert has come. (Asking also that something with room be free
+        # now — else waiting would lose nothing — was measured: 85 losses against 81.)
+        return bool(np.isfinite(wait) and wait > 0.0 and not free(_ROOM, wait))
 
     def separation_m(self, own_velocity_mps: np.ndarray) -> float:
         """The separation we keep from a peer whose position we know from its own GPS: the volume plus the
@@ -505,7 +511,10 @@ class Decider:
             verticals = [0.0] + [vz for vz, ok in away if ok]
             on_course = [np.array([*(f * cruise * u), vz]) for f in _ROUTE_SPEEDS for vz in verticals]
         held = self._held
-        extra = (*on_course, *([held] if held is not None else []), want)  # the law's last, the bands' before it
+        # the held velocity, and (when it climbs or descends) the same flown level: a climb the bands chose is
+        # held only while level flight would not do (held to the ceiling it cost a minute back to the mission)
+        keep = [] if held is None else [held] if abs(held[2]) < 1e-6 else [np.array([held[0], held[1], 0.0]), held]
+        extra = (*on_course, *keep, want)  # the law's last, the bands' before it
         cands = velocity_bands.candidates(snap.own_velocity_mps, top, up, down, can_climb, can_descend, extra=extra)
         first_extra = len(cands) - len(extra)
         # Only the traffic that could reach the grown volume within the lookahead, whatever we fly.
@@ -550,6 +559,9 @@ class Decider:
         # the law only when the law's velocity is free with room: re-choosing each tick from a law that swings
         # with the geometry flew the vehicle to and fro between opposite escapes and cleared neither.
         if held is not None and b.free[-2] and not (b is roomy and b.free[-1]):
+            if len(keep) == 2 and roomy.free[-3]:  # level keeps clear with room (without: 88 losses, not 81)
+                self._held = cands[-3].copy()
+                return fly(len(cands) - 3, " (bands: holding the conflict-free velocity, level)")
             return fly(len(cands) - 2, " (bands: holding the conflict-free velocity)")
         if b.free[-1]:
             self._held = None

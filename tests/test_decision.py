@@ -291,6 +291,23 @@ def test_the_bands_keep_their_own_choice_while_it_stays_free():
     assert d._held is None  # a new encounter chooses afresh
 
 
+def test_a_held_climb_is_flown_level_once_level_flight_would_do():
+    """The bands hold the climbing escape they chose while it stays free, but fly it level as soon as its
+    horizontal velocity alone keeps clear (held to the 120 m ceiling, a climb cost the demo a minute back)."""
+    from daa_service.model import Setpoint
+
+    d = Decider(DetectionConfig(alerter="sUAS"), ResolutionConfig(law="perpendicular", vertical="escape",
+                                                                   preference="law"))
+    o = OwnshipState(0.0, 51.5, -0.1, 110.0, 60.0, 10.0, 0.0, 0.0, None)
+    s = Snapshot(0.0, o, ("icao:A",), (0xA,), np.array([[1300.0, 0.0, 110.0]]), np.array([[-40.0, 0.0, 0.0]]))
+    d._resume_velocity, d._aim_m = np.array([10.0, 0.0, 0.0]), 620.0
+    d._held = np.array([0.0, 10.0, -2.5])  # east, climbing: chosen on an earlier tick
+    sp, note = d._bands(s, 0, Setpoint(10.0, 0.0, 1.5, 0.0), 2)  # the law: on, descending onto it (not free)
+    assert "holding the conflict-free velocity, level" in note
+    assert (sp.vn_mps, sp.ve_mps, sp.vd_mps) == (0.0, 10.0, 0.0)
+    assert d._held.tolist() == [0.0, 10.0, 0.0]
+
+
 def _high(t, rel, v_int, vn=15.0):
     """``snap`` with the ownship 115 m up: 5 m under the ceiling, 105 m above the floor."""
     o = OwnshipState(t, 51.5, -0.1, 165.0, 115.0, vn, 0.0, 0.0, None)
