@@ -225,7 +225,11 @@ class Decider:
         ranked = RankedThreats(snap, a)
         conflict = a.levels >= a.avoid_level
         if not self.avoiding:
-            closing = not conflict.any() and self._escape_closing(snap, a)
+            # an equipped peer is left to the negotiation, which starts at the avoid level: two early take-overs
+            # chose the same side independently and flew together (the cooperative overtake, 6 m apart)
+            peers = np.array([cooperative is not None and icao in cooperative.states and i not in cooperative.fallback
+                              for i, icao in enumerate(snap.icaos)], dtype=bool)
+            closing = not conflict.any() and self._escape_closing(snap, a, peers)
             # a committed cooperative plan is a promise to the peer: flown from the commit
             agreed = self._agreed(len(snap.keys), cooperative.advice if cooperative and not conflict.any()
                                   and not closing else None)
@@ -369,17 +373,18 @@ class Decider:
         vd = float(np.clip(-error / max(res.clear_hold_s, 1.0), -up, down))
         return Setpoint(float(rv[0]), float(rv[1]), vd, math.atan2(rv[1], rv[0]))
 
-    def _escape_closing(self, snap: Snapshot, a: Assessment) -> bool:
+    def _escape_closing(self, snap: Snapshot, a: Assessment, peers: np.ndarray | None = None) -> bool:
         """One level below the avoid level (the preventive alert), and no velocity the bands could fly keeps the
         most urgent of those intruders out of the avoid level's volume grown to the aim any more — or none
         would with the bands' room (``_ROOM``) if the vehicle waited for the corrective alert (flew on at its
         velocity until that intruder is within the corrective level's alerting time of its volume, and only
         then manoeuvred). Against fast traffic the corrective alert comes when a slow vehicle has nothing left
-        to fly (measured: docs/EVALUATION.md). Bands arbiter only."""
+        to fly (measured: docs/EVALUATION.md). ``peers``: equipped peers, left out (cooperation resolves them).
+        Bands arbiter only."""
         res = self._res
         if not res.early_takeover or res.arbiter != "bands" or a.avoid_level < 2 or not len(a.levels):
             return False
-        warned = np.flatnonzero(a.levels == a.avoid_level - 1)
+        warned = np.flatnonzero((a.levels == a.avoid_level - 1) & (~peers if peers is not None else True))
         if not len(warned):
             return False
         i = int(warned[np.argmin(a.time_to_volume_s[warned])])

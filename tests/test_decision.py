@@ -350,6 +350,13 @@ def test_at_the_preventive_alert_it_takes_over_when_waiting_for_the_corrective_o
     assert dec.avoiding and "waiting for the corrective alert would leave no conflict-free velocity" in dec.reason
     slow = _high(0.0, [609.6 + 38 * 35, 0, 0], [-20, 0, 0])
     assert not decide(Decider(suas, ResolutionConfig(law="dg", vertical="off")), slow).avoiding
+    # an equipped peer is left to the negotiation (it starts at the avoid level): no early take-over against it
+    from daa_service.cooperative.cooperation import Outcome
+    from daa_service.pipeline import detect
+
+    peer = Decider(suas, ResolutionConfig(law="dg", vertical="off"))
+    heard = Outcome({}, (), {0xA: "idle"}, frozenset())
+    assert not peer.step(s, *detect(peer.detector, s, None), cooperative=heard).avoiding
 
 
 def test_clear_but_far_below_the_mission_it_climbs_back_before_handing_back():
