@@ -198,8 +198,10 @@ class AlerterDetector:
             else:
                 lv = alerting.assess(self.alerter, s, v, self.cfg.lookahead_s)
             levels[near], ttv[near], early[near] = lv.levels, lv.time_to_volume_s[:, self.avoid_level - 1], lv.early
-        # clear: not even the least severe level (within its alerting time: a hand-back is a fresh judgement)
-        return Geometry(levels, ttv, cpa, levels == 0, early)
+        # clear: not even the least severe level, within even its early alerting time — the margin DAIDALUS's
+        # early alerting times give a level it holds (handed back just outside the preventive alerting time, the
+        # early take-over took the vehicle again a few ticks later: two take-overs for one encounter)
+        return Geometry(levels, ttv, cpa, (levels == 0) & ~early.any(axis=1), early)
 
     def assessment(self, geometry: Geometry, levels: np.ndarray) -> Assessment:
         return Assessment(levels, geometry.time_to_volume_s, geometry.cpa, self.avoid_level, self.volume)
