@@ -1,9 +1,10 @@
 """Guidance: a law's velocity request made flyable within the vehicle's limits. Pure.
 
-Limits: horizontal speed in [max(avoid speed, cruise), max(max speed, cruise)]; heading change per step bounded by the coordinated-turn
-rate ψ̇ = g·tan φmax / V over the setpoint horizon; acceleration toward the request bounded; climb and descent
-rates; the altitude floor and ceiling (no climb or descent faster than the vehicle can stop from before them). Returning to the
-route is the commander's hand-back to AUTO, which resumes the mission at its current item.
+Limits: horizontal speed in [max(avoid speed, cruise), max(max speed, cruise)]; heading change per step bounded
+by the coordinated-turn rate ψ̇ = g·tan φmax / V over the setpoint horizon; acceleration toward the request
+bounded; climb and descent rates; the altitude floor and ceiling (no climb or descent faster than the vehicle can
+stop from before them). Returning to the route is the commander's hand-back to AUTO, which resumes the mission at
+its current item.
 """
 
 from __future__ import annotations
@@ -49,13 +50,11 @@ def vertical_room(own_alt_rel_m: float, cfg: ResolutionConfig) -> tuple[float, f
     ceiling and floor, within the climb and descent limits: it goes on for its response time τ, then
     decelerates at its vertical acceleration a — v·τ + v²/(2a) ≤ d."""
     a, tau = max(cfg.vertical_accel_mps2, 1e-3), max(cfg.response_time_s, 0.0)
-
-    def fastest(d: float) -> float:
-        return -a * tau + math.sqrt((a * tau) ** 2 + 2 * a * max(d, 0.0))
-
-    up = min(cfg.climb_speed_mps, fastest(cfg.max_alt_rel_m - own_alt_rel_m))
-    down = min(cfg.descent_speed_mps, fastest(own_alt_rel_m - cfg.min_alt_rel_m))
-    return up, down
+    above, below = cfg.max_alt_rel_m - own_alt_rel_m, own_alt_rel_m - cfg.min_alt_rel_m
+    at = a * tau  # in the decision tick of every vertical law: plain arithmetic, no helper calls
+    up = -at + math.sqrt(at * at + 2 * a * above) if above > 0.0 else 0.0
+    down = -at + math.sqrt(at * at + 2 * a * below) if below > 0.0 else 0.0
+    return (min(max(up, 0.0), cfg.climb_speed_mps), min(max(down, 0.0), cfg.descent_speed_mps))
 
 
 def vertical_escape(request: Setpoint, rel_position_m: np.ndarray, own_alt_rel_m: float,

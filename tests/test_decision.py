@@ -2,6 +2,8 @@
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from daa_service.config import DetectionConfig, ResolutionConfig
 from daa_service.decision import Decider, Snapshot
@@ -377,3 +379,23 @@ def test_clear_but_far_below_the_mission_it_climbs_back_before_handing_back():
         assert decide(d, at(t, 12.0)).avoiding  # still below: no hold, no hand-back
     assert decide(d, at(30.0, 27.0)).avoiding  # within 5 m: the hold starts
     assert not decide(d, at(33.5, 28.0)).avoiding  # and ends
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.floats(-20, 200), st.floats(0.2, 5.0), st.floats(0.0, 3.0), st.floats(0.5, 8.0), st.floats(0.5, 8.0))
+def test_vertical_room_stops_before_the_limits_and_no_sooner(alt_m, accel, tau, climb, descent):
+    """v·τ + v²/(2a) ≤ d to the ceiling (floor), within the climb (descent) limit, with equality unless the limit
+    binds: the fastest speed from which the vehicle still stops in time."""
+    import math
+
+    from daa_service.guidance import vertical_room
+
+    res = ResolutionConfig(vertical_accel_mps2=accel, response_time_s=tau, climb_speed_mps=climb,
+                           descent_speed_mps=descent, min_alt_rel_m=10.0, max_alt_rel_m=120.0)
+    up, down = vertical_room(alt_m, res)
+    for v, room, limit in ((up, res.max_alt_rel_m - alt_m, climb), (down, alt_m - res.min_alt_rel_m, descent)):
+        assert 0.0 <= v <= limit
+        stop = v * tau + v * v / (2 * accel)
+        assert stop <= max(room, 0.0) + 1e-6
+        if v < limit - 1e-9:
+            assert math.isclose(stop, max(room, 0.0), rel_tol=1e-9, abs_tol=1e-6)

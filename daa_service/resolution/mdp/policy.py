@@ -77,31 +77,36 @@ class QLookup:
         self._index = [np.arange(len(c), dtype=float) for c in self.centres]
         shape = p.shape
         self._q = np.ascontiguousarray(table.q.reshape(-1, p.n_actions), dtype=np.float64)
+        self._q_grid = self._q.reshape(shape + (p.n_actions,))  # the same memory, indexed by cell
         strides = np.cumprod((1,) + shape[::-1])[:-1][::-1]  # C order over the state dims
         self._strides = strides
         bits = np.array(np.meshgrid(*[[0, 1]] * len(shape), indexing="ij")).reshape(len(shape), -1).T  # (32, 5)
         self._bits = bits
         self._corner_offsets = bits @ strides
-        self._centres_list = [c.tolist() for c in self.centres]
-        self._strides_list = [int(x) for x in strides]
-        self._last_index = [len(c) - 2 for c in self.centres]
+        # per dimension, for the single-state path: centres, first and last centre, last cell
+        self._dims = [(c.tolist(), float(c[0]), float(c[-1]), len(c) - 2) for c in self.centres]
 
     def one(self, state) -> np.ndarray:
         """Q of one state (5 floats): the same interpolation in plain Python up to the gather, as the tick
-        mostly sees a single threat and numpy's per-call cost dominates there."""
-        base, fracs = 0, []
-        for v, c, stride, last in zip(state, self._centres_list, self._strides_list, self._last_index):
-            v = c[0] if v < c[0] else c[-1] if v > c[-1] else v
-            i = bisect.bisect_right(c, v) - 1
-            i = last if i > last else i
-            fracs.append((v - c[i]) / (c[i + 1] - c[i]))
-            base += i * stride
-        a, b, c, d, e = fracs  # the 32 corners' weights in C order, as the offsets
-        w2 = ((1.0 - a) * (1.0 - b), (1.0 - a) * b, a * (1.0 - b), a * b)
-        w3 = [x * y for x in w2 for y in (1.0 - c, c)]
-        w4 = [x * y for x in w3 for y in (1.0 - d, d)]
-        weights = [x * y for x in w4 for y in (1.0 - e, e)]
-        return np.array(weights) @ self._q[self._corner_offsets + base]
+        mostly sees a single threat and numpy's per-call cost dominates there (≈ 8 µs against ≈ 30)."""
+        cell, fracs = [], []
+        for v, (c, first, final, last) in zip(state, self._dims):
+            if v <= first:  # held at the end centres
+                i, f = 0, 0.0
+            elif v >= final:
+                i, f = last, 1.0
+            else:
+                i = bisect.bisect_right(c, v) - 1
+                f = (v - c[i]) / (c[i + 1] - c[i])
+            fracs.append(f)
+            cell.append(slice(i, i + 2))
+        a, b, c, d, e = fracs  # the 32 corners' weights in C order: (a, b) outer (c, d, e)
+        ab = ((1.0 - a) * (1.0 - b), (1.0 - a) * b, a * (1.0 - b), a * b)
+        cd = ((1.0 - c) * (1.0 - d), (1.0 - c) * d, c * (1.0 - d), c * d)
+        f = 1.0 - e
+        cde = (cd[0] * f, cd[0] * e, cd[1] * f, cd[1] * e, cd[2] * f, cd[2] * e, cd[3] * f, cd[3] * e)
+        weights = np.array([x * y for x in ab for y in cde])
+        return weights @ self._q_grid[tuple(cell)].reshape(32, -1)
 
     def __call__(self, states: np.ndarray) -> np.ndarray:
         """``states`` (N, 5) in the table's units and order → Q (N, n_actions)."""
@@ -134,13 +139,18 @@ def encounter_states(rel_ned: np.ndarray, intruder_v_ned: np.ndarray, own_v_ned:
 
 def encounter_state(rel_ned, intruder_v_ned, own_v_ned) -> tuple[float, float, float, float, float]:
     """``encounter_states`` for one threat, in plain floats (the tick's usual case)."""
-    rn, re, rd = np.asarray(rel_ned, dtype=float).tolist()  # tolist: numpy scalars one by one cost more
-    vn, ve, vd = np.asarray(intruder_v_ned, dtype=float).tolist()
-    on, oe, od = np.asarray(own_v_ned, dtype=float).tolist()
+    rn, re, rd = _floats(rel_ned)
+    vn, ve, vd = _floats(intruder_v_ned)
+    on, oe, od = _floats(own_v_ned)
     un, ue = vn - on, ve - oe
     closure = math.hypot(un, ue)
     along = -(rn * un + re * ue) / closure if closure > 1e-6 else math.hypot(rn, re)
     return along, -rd, closure, -vd, -od
+
+
+def _floats(v) -> list[float]:
+    # tolist: numpy scalars one by one cost more; a float array as it is (the tick's), anything else converted
+    return v.tolist() if type(v) is np.ndarray and v.dtype == np.float64 else np.asarray(v, dtype=float).tolist()
 
 
 @dataclass(frozen=True, slots=True)
@@ -179,6 +189,8 @@ class MdpVertical:
         self._actions = self.params.actions_mps2
         self._steps = self._actions * self.params.step_s  # each action's change of vertical speed over its hold
         self._steps_list, self._actions_list = self._steps.tolist(), self._actions.tolist()
+        if self._actions_list != sorted(self._actions_list):  # the single-threat path relies on the order
+            raise ValueError(f"MDP table {self.params.digest()}: actions not in ascending order")
         self._x_range_f, self._y_top_f = tuple(self._x_range.tolist()), float(self._y_top)
         self._fusion = res.mdp_fusion
         if self._fusion not in FUSIONS:
@@ -292,19 +304,21 @@ class MdpVertical:
         res = self._res
         (x_lo, x_hi), y_top = self._x_range_f, self._y_top_f
         lo, hi = -res.descent_speed_mps, res.climb_speed_mps
-        targets = [min(max(climb_now + step, lo), hi) for step in self._steps_list]
+        # nondecreasing in the action (the accelerations are sorted): the feasible actions are one run of them
+        targets = [hi if (t := climb_now + step) > hi else lo if t < lo else t for step in self._steps_list]
         if not (x_lo <= one[0] <= x_hi and abs(one[1]) <= y_top and all(map(math.isfinite, one))):
             k = min(range(len(targets)), key=lambda j: (abs(targets[j]), j))  # nothing to avoid: towards level
             n_in = 0
         else:
             n_in = 1
-            q = self._lookups[self.variant(own_alt_rel_m, np.array([one]))].one(one).tolist()
-            feasible = [j for j, x in enumerate(targets) if -down - 1e-6 <= x <= up + 1e-6]
-            if feasible:
-                k = max(feasible, key=lambda j: (q[j], -j))  # the first of equal maxima, as argmax
+            lookup = self._lookups[self.variant(own_alt_rel_m, np.array([one]) if self._variant is None else None)]
+            first, end = bisect.bisect_left(targets, -down - 1e-6), bisect.bisect_right(targets, up + 1e-6)
+            if first < end:
+                q = lookup.one(one)
+                k = int(q.argmax()) if end - first == len(q) else first + int(q[first:end].argmax())  # first of ties
             else:  # past what it can stop from: the action that turns back hardest
                 k = 0 if climb_now > up else len(targets) - 1
         accel = self._actions_list[k]
-        target = min(max(targets[k], -down), up)
+        target = up if targets[k] > up else -down if targets[k] < -down else targets[k]
         self._held = (now_s, accel, target, n_in)
         return VerticalChoice(-target, accel, n_in, False)
