@@ -24,11 +24,14 @@ pytestmark = [pytest.mark.sitl, pytest.mark.timeout(900)]
 ROOT = Path(__file__).resolve().parents[2]
 CONFIGS = {"arducopter-sitl": (ROOT / "configs" / "arducopter-sitl.toml").read_text()}
 PLANS = {"arducopter-sitl": list(enc.ENCOUNTERS) + list(enc.FAULTS)}
-# The ones whose geometry lets a 10 m/s drone keep well clear with room. The oblique one is kept too but at the
-# volume's edge (609–622 m of 609.6 in six runs) and is not asserted; not pinned down yet, the likeliest cause:
-# the hand-back asks the resume velocity for no alert at any level — the 2000 ft volume itself, no margin — and
-# AUTO's turn back costs a few metres of it (issue 22).
-WELL_CLEAR = {"crossing-left", "crossing-right"}
+# configs/arducopter-sitl.toml is the shipped default but for the link and the vehicle's name (test_config.py
+# holds them equal), so this campaign is the default configuration against the real autopilot.
+# The ones whose geometry lets a 10 m/s drone keep well clear with room (tests/sitl/bound.py: an escape exists
+# until 26–27 s after the intruder appears; taken over at ~8 s, they pass 710–770 m apart against 609.6 m).
+# The oblique one sat at the volume's edge (609–622 m) until the early take-over judged the wait for the
+# corrective alert (issue 22): 710–732 m in three runs since. The overtaking one has no escape at all (the bound);
+# the descending head-on has one, 2 m wide, if taken over by 12.7 s (taken over at ~10 s).
+WELL_CLEAR = {"crossing-left", "crossing-right", "oblique"}
 SPEEDUP = h.speedup()
 
 
