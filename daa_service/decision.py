@@ -230,6 +230,9 @@ class Decider:
             peers = np.array([cooperative is not None and icao in cooperative.states and i not in cooperative.fallback
                               for i, icao in enumerate(snap.icaos)], dtype=bool)
             closing = not conflict.any() and self._escape_closing(snap, a, peers)
+            turning = None if conflict.any() or closing else self._turning_conflict(snap, a, snap.own_velocity_mps,
+                                                                                    peers)
+            closing = closing or turning is not None
             # a committed cooperative plan is a promise to the peer: flown from the commit
             agreed = self._agreed(len(snap.keys), cooperative.advice if cooperative and not conflict.any()
                                   and not closing else None)
@@ -245,7 +248,12 @@ class Decider:
             top = ranked[0]
             reason = f"{top.key} predicted inside the {a.volume} in {top.time_to_volume_s:.1f} s " \
                      f"(closest approach {top.horizontal_miss_m:.0f} m in {top.time_to_cpa_s:.1f} s)"
-            if closing:
+            if turning is not None:
+                rate = math.degrees(float(snap.turn_rate_radps[turning]))
+                reason = f"{snap.keys[turning]} turning at {abs(rate):.1f}°/s {'right' if rate > 0 else 'left'}: " \
+                         f"flown on along its turn it comes inside the {a.volume} within its alerting time " \
+                         f"(straight, it would not)"
+            elif closing:
                 reason += ": waiting for the corrective alert would leave no conflict-free velocity, avoiding before it"
             elif agreed.any():
                 reason += ": a cooperative manoeuvre agreed with it, flown from the agreement"
@@ -255,6 +263,9 @@ class Decider:
             if conflict.any() or not resume_clear.all():
                 self._clear_since = None
                 reason = "avoiding"
+            elif self._turning_conflict(snap, a, self.resume_velocity) is not None:
+                self._clear_since = None  # the straight-line alert is clear, but the turn seen is not
+                reason = "avoiding a turning intruder"
             else:
                 back = self._back_to_altitude(snap) if len(ranked) else None
                 if back is not None:
@@ -372,6 +383,29 @@ class Decider:
         up, down = guidance.vertical_room(snap.ownship.alt_rel_m, res)
         vd = float(np.clip(-error / max(res.clear_hold_s, 1.0), -up, down))
         return Setpoint(float(rv[0]), float(rv[1]), vd, math.atan2(rv[1], rv[0]))
+
+    def _turning_conflict(self, snap: Snapshot, a: Assessment, velocity: np.ndarray,
+                          peers: np.ndarray | None = None) -> int | None:
+        """The first intruder seen turning that, flown on along its turn as the bands fly it (``intruder_paths``),
+        comes inside the avoid level's volume within that level's alerting time if we fly ``velocity`` (None if
+        none does). The alerter projects straight lines (as DAIDALUS does) and sees a turn only once it has
+        pointed the intruder at us: against GA turns that came 4–5 s after the turn was tracked, with nothing
+        conflict-free left by then. Asked before a take-over (at the current velocity) and before a hand-back (at
+        the resume velocity). ``peers``: equipped peers, left out. Bands arbiter only."""
+        turn, alerter = snap.turn_rate_radps, getattr(self.detector, "alerter", None)
+        if self._res.arbiter != "bands" or turn is None or alerter is None or a.avoid_level < 1 or not np.any(turn):
+            return None
+        alerting_s = alerter.levels[a.avoid_level - 1].alerting_time_s
+        v = np.asarray(velocity, dtype=float)[None, :]
+        for i in np.flatnonzero(turn):
+            if peers is not None and peers[i]:
+                continue
+            b = velocity_bands.bands(snap.rel_position_m[i:i + 1], snap.velocity_mps[i:i + 1], snap.own_velocity_mps,
+                                     v, self._kin, self.detector.volume_horizontal_m, self.detector.volume_vertical_m,
+                                     alerting_s, rank=False, turn_radps=turn[i:i + 1])
+            if b.entry_s[0] <= alerting_s:
+                return int(i)
+        return None
 
     def _escape_closing(self, snap: Snapshot, a: Assessment, peers: np.ndarray | None = None) -> bool:
         """One level below the avoid level (the preventive alert), and no velocity the bands could fly keeps the

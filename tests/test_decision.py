@@ -399,3 +399,33 @@ def test_vertical_room_stops_before_the_limits_and_no_sooner(alt_m, accel, tau, 
         assert stop <= max(room, 0.0) + 1e-6
         if v < limit - 1e-9:
             assert math.isclose(stop, max(room, 0.0), rel_tol=1e-9, abs_tol=1e-6)
+
+
+def _turning(t, rel, vel, turn_degps, vn=10.0):
+    o = OwnshipState(t, 51.5, -0.1, 80.0, 60.0, vn, 0.0, 0.0, None)
+    return Snapshot(t, o, ("icao:A",), (0xA,), np.array([rel], float), np.array([vel], float),
+                    turn_rate_radps=np.array([np.radians(turn_degps)]))
+
+
+def test_a_turning_intruder_is_avoided_before_its_straight_line_alerts_and_not_handed_back_into_its_turn():
+    """GA 1.9 km away flying west at 61 m/s, its straight line 1.2 km clear of a drone flying north: no alert.
+    Turning left at 2°/s (towards the drone), flown on along that turn it would be inside the corrective volume
+    within its alerting time: taken over now (against the straight-line alert the take-over came 4–5 s after the
+    turn was tracked, with nothing free left). Turning the other way, or straight, it is left alone. Once
+    avoiding, a hand-back is not started while the resume velocity would meet it along its turn."""
+    suas = DetectionConfig(alerter="sUAS")
+    rel, vel = [1200.0, 1500.0, 0.0], [-10.0, -60.0, 0.0]
+    d = Decider(suas, ResolutionConfig(law="dg"))
+    s = _turning(0.0, rel, vel, -2.0)
+    assert d.detector.geometry(s.rel_position_m, s.velocity_mps - s.own_velocity_mps).levels.tolist() == [0]
+    dec = decide(d, s)
+    assert dec.avoiding and dec.reason.startswith("icao:A turning at 2.0°/s left: flown on along its turn")
+    for turn in (2.0, 0.0):
+        assert not decide(Decider(suas, ResolutionConfig(law="dg")), _turning(0.0, rel, vel, turn)).avoiding
+    # avoiding, the straight-line alert clear and the resume velocity clear of its straight line: not released
+    # while the turn goes on (the resume velocity, north, meets it along its turn) ...
+    held = [decide(d, _turning(0.5 * k, rel, vel, -2.0)) for k in range(1, 12)]
+    assert all(x.avoiding and x.reason.startswith("avoiding a turning intruder") for x in held)
+    # ... and released after the hold once the turn is no longer seen
+    after = [decide(d, _turning(6.0 + 0.5 * k, rel, vel, 0.0)) for k in range(0, 12)]
+    assert after[0].avoiding and not after[-1].avoiding
