@@ -397,15 +397,23 @@ class Decider:
             return None
         alerting_s = alerter.levels[a.avoid_level - 1].alerting_time_s
         v = np.asarray(velocity, dtype=float)[None, :]
-        for i in np.flatnonzero(turn):
-            if peers is not None and peers[i]:
-                continue
-            b = velocity_bands.bands(snap.rel_position_m[i:i + 1], snap.velocity_mps[i:i + 1], snap.own_velocity_mps,
-                                     v, self._kin, self.detector.volume_horizontal_m, self.detector.volume_vertical_m,
-                                     alerting_s, rank=False, turn_radps=turn[i:i + 1])
-            if b.entry_s[0] <= alerting_s:
-                return int(i)
-        return None
+        rel, vel = snap.rel_position_m, snap.velocity_mps
+        # only those that could reach the volume in time at all, whatever either flies
+        own_speed = max(float(np.hypot(*snap.own_velocity_mps[:2])), float(np.hypot(*v[0, :2])))
+        reach = (np.hypot(vel[:, 0], vel[:, 1]) + own_speed) * (alerting_s + self._kin.response_s)
+        which = (turn != 0) & (np.hypot(rel[:, 0], rel[:, 1]) - reach < self.detector.volume_horizontal_m)
+        if peers is not None:
+            which &= ~peers
+
+        def meets(sel: np.ndarray) -> bool:
+            b = velocity_bands.bands(rel[sel], vel[sel], snap.own_velocity_mps, v, self._kin,
+                                     self.detector.volume_horizontal_m, self.detector.volume_vertical_m, alerting_s,
+                                     rank=False, turn_radps=turn[sel])
+            return bool(b.entry_s[0] <= alerting_s)
+
+        if not which.any() or not meets(which):  # all at once first: in busy airspace most ticks end here
+            return None
+        return next((int(i) for i in np.flatnonzero(which) if meets(np.arange(len(turn)) == i)), None)
 
     def _escape_closing(self, snap: Snapshot, a: Assessment, peers: np.ndarray | None = None) -> bool:
         """One level below the avoid level (the preventive alert), and no velocity the bands could fly keeps the

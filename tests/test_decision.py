@@ -429,3 +429,16 @@ def test_a_turning_intruder_is_avoided_before_its_straight_line_alerts_and_not_h
     # ... and released after the hold once the turn is no longer seen
     after = [decide(d, _turning(6.0 + 0.5 * k, rel, vel, 0.0)) for k in range(0, 12)]
     assert after[0].avoiding and not after[-1].avoiding
+
+
+def test_the_turning_intruder_that_meets_us_is_named_among_many_turning_far_away():
+    rng = np.random.default_rng(3)
+    far = np.column_stack([rng.uniform(8000, 20000, 40) * np.cos(a := rng.uniform(0, 2 * np.pi, 40)),
+                           rng.uniform(8000, 20000, 40) * np.sin(a), np.zeros(40)])
+    rel = np.vstack([far[:20], [[1200.0, 1500.0, 0.0]], far[20:]])
+    vel = np.tile([-10.0, -60.0, 0.0], (len(rel), 1))
+    keys = tuple(f"icao:{i:02d}" for i in range(len(rel)))
+    o = OwnshipState(0.0, 51.5, -0.1, 80.0, 60.0, 10.0, 0.0, 0.0, None)
+    s = Snapshot(0.0, o, keys, tuple(range(len(rel))), rel, vel, turn_rate_radps=np.full(len(rel), np.radians(-2.0)))
+    dec = decide(Decider(DetectionConfig(alerter="sUAS"), ResolutionConfig(law="dg")), s)
+    assert dec.avoiding and dec.reason.startswith("icao:20 turning at 2.0°/s left")
