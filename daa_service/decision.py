@@ -447,7 +447,7 @@ class Decider:
             return bool(velocity_bands.bands(
                 snap.rel_position_m[warned], snap.velocity_mps[warned], v0, cands, kin, grow * aim,
                 grow * self.detector.volume_vertical_m, self.detector.lookahead_s, room_up_m=room_up,
-                room_down_m=room_down, rank=False, turn_radps=_turns(snap, warned)).free.any())
+                room_down_m=room_down, rank=False, turn_radps=_turns(snap, warned), first_entry=False).free.any())
 
         if not free(1.0, 0.0):
             return True  # nothing free even now
@@ -470,7 +470,8 @@ class Decider:
         separation kept from a peer) against one at ``rel_m`` flying ``other_velocity``?"""
         cands = velocity_bands.candidates(v0, top_speed_mps, 0.0, 0.0, False, False)
         b = velocity_bands.bands(rel_m[None, :], other_velocity[None, :], v0, cands, self._kin, self.separation_m(v0),
-                                 self.detector.volume_vertical_m, self.detector.lookahead_s, rank=False)
+                                 self.detector.volume_vertical_m, self.detector.lookahead_s, rank=False,
+                                 first_entry=False)
         return bool(b.free.any())
 
     def free_of_others(self, snap: Snapshot, i: int, velocity: np.ndarray) -> bool:
@@ -483,7 +484,7 @@ class Decider:
         b = velocity_bands.bands(snap.rel_position_m[others], snap.velocity_mps[others], snap.own_velocity_mps,
                                  velocity[None, :], self._kin, aim, self.detector.volume_vertical_m,
                                  self.detector.lookahead_s, room_up_m=room_up, room_down_m=room_down, rank=False,
-                                 turn_radps=_turns(snap, others))
+                                 turn_radps=_turns(snap, others), first_entry=False)
         return bool(b.free[0])
 
     def _room(self, alt_rel_m: float) -> tuple[float, float]:
@@ -577,7 +578,7 @@ class Decider:
         def banded(grow: float, rank: bool = True) -> velocity_bands.Bands:
             return velocity_bands.bands(rel, vel, snap.own_velocity_mps, cands, self._kin, grow * self._aim_m,
                                         grow * self.detector.volume_vertical_m, look, room_up_m=room_up,
-                                        room_down_m=room_down, rank=rank, turn_radps=turn)
+                                        room_down_m=room_down, rank=rank, turn_radps=turn, first_entry=rank)
 
         def fly(k: int, note: str) -> tuple[Setpoint, str]:
             vn, ve, vd = (float(x) for x in cands[k])

@@ -145,3 +145,22 @@ def test_an_intruder_turning_into_the_escape_takes_it_away():
     assert not vb.bands(rel, vi, own, south, KIN, R, H, T, turn_radps=np.array([np.radians(3.0)])).free[0]
     same = vb.bands(rel, vi, own, south, KIN, R, H, T, turn_radps=np.zeros(1))
     assert same.free[0] and same.entry_s[0] == np.inf
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.integers(0, 10_000), st.integers(1, 12), st.booleans())
+def test_asking_only_which_are_free_gives_the_same_free(seed, n, turning):
+    """``first_entry=False`` stops testing a candidate's pieces once one enters: the same ``free`` as the full
+    computation, on random crowds, with and without turns and with little room to the ceiling."""
+    rng = np.random.default_rng(seed)
+    rel = np.column_stack([rng.uniform(-3000, 3000, n), rng.uniform(-3000, 3000, n), rng.uniform(-150, 150, n)])
+    vel = np.column_stack([rng.uniform(-70, 70, n), rng.uniform(-70, 70, n), rng.uniform(-5, 5, n)])
+    turn = rng.uniform(-0.05, 0.05, n) * (rng.random(n) < 0.5) if turning else None
+    v0 = np.array([rng.uniform(-15, 15), rng.uniform(-15, 15), 0.0])
+    cands = vb.candidates(v0, 15.0, 2.5, 1.5, True, True)
+    args = (rel, vel, v0, cands, KIN, 609.6, 76.2, 60.0)
+    kw = dict(room_up_m=float(rng.uniform(0, 50)), room_down_m=100.0, rank=False, turn_radps=turn)
+    full, quick = vb.bands(*args, **kw), vb.bands(*args, **kw, first_entry=False)
+    assert np.array_equal(full.free, quick.free)
+    assert np.array_equal(np.isnan(quick.entry_s), ~full.free) and np.all(np.isinf(quick.entry_s[quick.free]))
+    np.testing.assert_array_equal(full.diverging_s, quick.diverging_s)

@@ -37,7 +37,7 @@ class Bands:
     how far it stays from any intruder over the lookahead (the recovery ranking: larger is better)."""
 
     free: np.ndarray  # (C,) bool
-    entry_s: np.ndarray  # (C,)
+    entry_s: np.ndarray  # (C,) NaN where not free when asked without ``first_entry``
     diverging_s: np.ndarray  # (C,) when the last pair reaches its horizontal closest approach on the hold
     clearance: np.ndarray | None  # (C,) least max(h/R, |z|/H); computed only when no candidate is free
     spread: np.ndarray | None = None  # (C,) least √((h/R)² + (z/H)²) where the clearance is within
@@ -93,11 +93,13 @@ def _least_cylinder_distance(p: np.ndarray, v: np.ndarray, t0: np.ndarray, t1: n
 def bands(rel_pos: np.ndarray, intruder_vel: np.ndarray, v0: np.ndarray, candidates: np.ndarray,
           kin: Kinematics, radius_m: float, half_height_m: float, lookahead_s: float,
           rank_all: bool = False, room_up_m: float = np.inf, room_down_m: float = np.inf,
-          rank: bool = True, turn_radps: np.ndarray | None = None) -> Bands:
+          rank: bool = True, turn_radps: np.ndarray | None = None, first_entry: bool = True) -> Bands:
     """``rank``: with no candidate free, rank them (``clearance``, ``spread``); False leaves both None (a first
     try whose ranking would not be used). ``rank_all``: rank even when some are free. ``turn_radps``: per
     intruder, the turn it is seen flying (clockwise positive, 0: straight): it is judged along that turn
-    (``intruder_paths``)."""
+    (``intruder_paths``). ``first_entry`` False (with ``rank`` False): only which candidates are free is asked
+    — ``entry_s`` is NaN where not free — and a candidate's pieces stop being tested once one enters (the hold
+    first, where most conflicts are): the same ``free``, for a fraction of the work in a crowd."""
     rel_pos, intruder_vel = np.atleast_2d(rel_pos).astype(float), np.atleast_2d(intruder_vel).astype(float)
     candidates, v0 = np.atleast_2d(candidates).astype(float), np.asarray(v0, dtype=float)
     c = len(candidates)
@@ -118,9 +120,11 @@ def bands(rel_pos: np.ndarray, intruder_vel: np.ndarray, v0: np.ndarray, candida
     horizon = np.maximum(t_cpa, lookahead_s)[None]  # (1, C, M)
     t0 = np.minimum(np.maximum(t0[..., None], s0), horizon)
     t1 = np.minimum(np.minimum(t1[..., None], s1), horizon)
+    diverging = np.maximum(t_cpa, 0.0).max(axis=1)
+    if not (first_entry or rank or rank_all):
+        return Bands(*_free_only(p, w, t0, t1, radius_m, half_height_m), diverging, None)
     entry = _entry(p, w, t0, t1, radius_m, half_height_m).min(axis=(0, 2))
     free = np.isinf(entry)
-    diverging = np.maximum(t_cpa, 0.0).max(axis=1)
     if (free.any() or not rank) and not rank_all:
         return Bands(free, entry, diverging, None)
     scale = np.array([radius_m, radius_m, half_height_m])
@@ -131,6 +135,21 @@ def bands(rel_pos: np.ndarray, intruder_vel: np.ndarray, v0: np.ndarray, candida
     near[shallow] = np.where(apart[:, shallow], np.inf, _least_scaled(p[:, shallow], w[:, shallow], t0[:, shallow],
                                                                       t1[:, shallow], scale)).min(axis=(0, 2))
     return Bands(free, entry, diverging, deep, near)
+
+
+def _free_only(p: np.ndarray, w: np.ndarray, t0: np.ndarray, t1: np.ndarray, r_m: float, h_m: float
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """(free, entry) of ``bands`` with ``first_entry`` False: the pieces (P, C, M) one at a time from the hold
+    back to the response, each only for the candidates none has entered yet."""
+    n_pieces, c = p.shape[:2]
+    free = np.ones(c, dtype=bool)
+    for k in (n_pieces - 2, n_pieces - 1, *range(n_pieces - 2)):  # the hold, the level after it, then the rest
+        alive = np.flatnonzero(free)
+        if not len(alive):
+            break
+        entered = np.isfinite(_entry(p[k, alive], w[k, alive], t0[k, alive], t1[k, alive], r_m, h_m)).any(axis=1)
+        free[alive[entered]] = False
+    return free, np.where(free, np.inf, np.nan)
 
 
 # A turn seen is judged flown on through this much more heading, then straight (measured, docs/EVALUATION.md:
