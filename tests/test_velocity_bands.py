@@ -1,6 +1,7 @@
 """Conflict-free velocities (detection/velocity_bands.py) against the path they promise, sampled densely."""
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -160,7 +161,10 @@ def test_asking_only_which_are_free_gives_the_same_free(seed, n, turning):
     cands = vb.candidates(v0, 15.0, 2.5, 1.5, True, True)
     args = (rel, vel, v0, cands, KIN, 609.6, 76.2, 60.0)
     kw = dict(room_up_m=float(rng.uniform(0, 50)), room_down_m=100.0, rank=False, turn_radps=turn)
-    full, quick = vb.bands(*args, **kw), vb.bands(*args, **kw, first_entry=False)
+    full = vb.bands(*args, **kw)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(vb, "_PROGRESSIVE_PAIRS", 0)  # piece by piece whatever the crowd
+        quick = vb.bands(*args, **kw, first_entry=False)
     assert np.array_equal(full.free, quick.free)
     assert np.array_equal(np.isnan(quick.entry_s), ~full.free) and np.all(np.isinf(quick.entry_s[quick.free]))
     np.testing.assert_array_equal(full.diverging_s, quick.diverging_s)

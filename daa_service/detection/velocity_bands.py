@@ -22,6 +22,10 @@ import numpy as np
 from .cpa import cylinder_interval
 
 _RAMP_PIECES = 3
+# Piece × candidate × intruder triples above which a free-only question is answered piece by piece (below, the
+# per-call cost of the extra numpy calls outweighs the work saved: measured, the fast-time evaluation's few
+# intruders ran 18 % slower piece by piece; 200 intruders 2.5 ms faster a tick).
+_PROGRESSIVE_PAIRS = 20_000
 RECOVERY_STEP = 0.05  # nothing free: candidates entering within this fraction of the volume count as deep
 
 @dataclass(frozen=True, slots=True)
@@ -37,7 +41,7 @@ class Bands:
     how far it stays from any intruder over the lookahead (the recovery ranking: larger is better)."""
 
     free: np.ndarray  # (C,) bool
-    entry_s: np.ndarray  # (C,) NaN where not free when asked without ``first_entry``
+    entry_s: np.ndarray  # (C,) may be NaN where not free when asked without ``first_entry``
     diverging_s: np.ndarray  # (C,) when the last pair reaches its horizontal closest approach on the hold
     clearance: np.ndarray | None  # (C,) least max(h/R, |z|/H); computed only when no candidate is free
     spread: np.ndarray | None = None  # (C,) least √((h/R)² + (z/H)²) where the clearance is within
@@ -98,8 +102,8 @@ def bands(rel_pos: np.ndarray, intruder_vel: np.ndarray, v0: np.ndarray, candida
     try whose ranking would not be used). ``rank_all``: rank even when some are free. ``turn_radps``: per
     intruder, the turn it is seen flying (clockwise positive, 0: straight): it is judged along that turn
     (``intruder_paths``). ``first_entry`` False (with ``rank`` False): only which candidates are free is asked
-    — ``entry_s`` is NaN where not free — and a candidate's pieces stop being tested once one enters (the hold
-    first, where most conflicts are): the same ``free``, for a fraction of the work in a crowd."""
+    — ``entry_s`` may be NaN where not free — and in a crowd a candidate's pieces stop being tested once one
+    enters (the hold first, where most conflicts are): the same ``free``, for a fraction of the work."""
     rel_pos, intruder_vel = np.atleast_2d(rel_pos).astype(float), np.atleast_2d(intruder_vel).astype(float)
     candidates, v0 = np.atleast_2d(candidates).astype(float), np.asarray(v0, dtype=float)
     c = len(candidates)
@@ -121,7 +125,7 @@ def bands(rel_pos: np.ndarray, intruder_vel: np.ndarray, v0: np.ndarray, candida
     t0 = np.minimum(np.maximum(t0[..., None], s0), horizon)
     t1 = np.minimum(np.minimum(t1[..., None], s1), horizon)
     diverging = np.maximum(t_cpa, 0.0).max(axis=1)
-    if not (first_entry or rank or rank_all):
+    if not (first_entry or rank or rank_all) and p[..., 0].size > _PROGRESSIVE_PAIRS:
         return Bands(*_free_only(p, w, t0, t1, radius_m, half_height_m), diverging, None)
     entry = _entry(p, w, t0, t1, radius_m, half_height_m).min(axis=(0, 2))
     free = np.isinf(entry)
