@@ -198,6 +198,9 @@ class ResolutionConfig:
     # (¾ mi and 400 ft) turn — then the nearest to the law's; "vertical" a climb or descent on course whenever
     # one keeps clear with room, before the law's velocity (docs/EVALUATION.md measures the three).
     preference: str = "route"
+    # Take over before the corrective alert: when waiting for it would leave nothing free with room, or when a
+    # turning intruder flown on along its turn meets the volume within its alerting time (the hand-back waits
+    # for such a turn either way).
     early_takeover: bool = True
     max_accel_mps2: float = 2.4  # the vehicle's horizontal acceleration (the fitted GUIDED model's 2.39)
     vertical_accel_mps2: float = 1.0  # and vertical (fitted 1.06)

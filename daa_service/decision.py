@@ -230,8 +230,8 @@ class Decider:
             peers = np.array([cooperative is not None and icao in cooperative.states and i not in cooperative.fallback
                               for i, icao in enumerate(snap.icaos)], dtype=bool)
             closing = not conflict.any() and self._escape_closing(snap, a, peers)
-            turning = None if conflict.any() or closing else self._turning_conflict(snap, a, snap.own_velocity_mps,
-                                                                                    peers)
+            turning = None if conflict.any() or closing or not self._res.early_takeover else \
+                self._turning_conflict(snap, a, snap.own_velocity_mps, peers)
             closing = closing or turning is not None
             # a committed cooperative plan is a promise to the peer: flown from the commit
             agreed = self._agreed(len(snap.keys), cooperative.advice if cooperative and not conflict.any()

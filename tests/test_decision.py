@@ -422,6 +422,7 @@ def test_a_turning_intruder_is_avoided_before_its_straight_line_alerts_and_not_h
     assert dec.avoiding and dec.reason.startswith("icao:A turning at 2.0°/s left: flown on along its turn")
     for turn in (2.0, 0.0):
         assert not decide(Decider(suas, ResolutionConfig(law="dg")), _turning(0.0, rel, vel, turn)).avoiding
+    assert not decide(Decider(suas, ResolutionConfig(law="dg", early_takeover=False)), s).avoiding  # the option
     # avoiding, the straight-line alert clear and the resume velocity clear of its straight line: not released
     # while the turn goes on (the resume velocity, north, meets it along its turn) ...
     held = [decide(d, _turning(0.5 * k, rel, vel, -2.0)) for k in range(1, 12)]
