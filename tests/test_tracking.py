@@ -261,7 +261,8 @@ def test_stacked_imm_is_filterpys_imm_estimator():
         np.testing.assert_allclose(mine.x, ref.x, rtol=1e-9, atol=1e-9)
         np.testing.assert_allclose(mine.P, ref.P, rtol=1e-9, atol=1e-9)
         np.testing.assert_allclose(mine.mu, ref.mu, rtol=1e-9, atol=1e-12)
-        assert d2 == pytest.approx(float(kfs[0].mahalanobis) ** 2, rel=1e-9)
+        # the gate's d²: the mode that explains the report best
+        assert d2 == pytest.approx(min(float(kf.mahalanobis) ** 2 for kf in kfs), rel=1e-9)
 
 
 @pytest.mark.parametrize("imm", [False, True])
@@ -377,3 +378,23 @@ def test_honest_noisy_reports_are_never_doubted():
             tm.step(t, [report(t, pos + rng.normal(0, [15, 15, 10]), vel=tuple(vel + rng.normal(0, [1.5, 1.5, 1.0])),
                                key=key, emitter=1)], own(t))
     assert not any(k.startswith("velocity_doubted") for k in tm.counts), dict(tm.counts)
+
+
+@pytest.mark.parametrize("rate_degps", [2.0, 3.0, -3.0])
+def test_a_turns_first_reports_are_not_gated_out_and_the_track_is_kept(rate_degps):
+    """GA at 75 m/s entering a standard-rate turn, ADS-B's noise: the IMM's turn modes explain the onset, so no
+    report is gated and the track is never started over (gated on the constant-velocity mode alone, a 2.6°/s
+    turn lost three reports and its turn history, and was seen turning 11 s after it began)."""
+    for seed in range(5):
+        rng = np.random.default_rng(seed)
+        tm = TrackManager(TrackingConfig())
+        heading, speed, pos = 0.0, 75.0, np.array([3000.0, 0.0, -300.0])
+        for k in range(60):
+            t = float(k)
+            if k >= 20:
+                heading += math.radians(rate_degps)
+            vel = speed * np.array([math.cos(heading), math.sin(heading), 0.0])
+            pos = pos + vel
+            tm.step(t, [report(t, pos + rng.normal(0, [15, 15, 10]), tuple(vel + rng.normal(0, 1.5, 3)), emitter=1)],
+                    own(t))
+        assert tm.rejected.get("gate", 0) == 0 and tm.counts.get("reinitiated", 0) == 0, (seed, tm.rejected)

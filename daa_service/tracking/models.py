@@ -200,10 +200,11 @@ class StackedImm:
         self._combine()
 
     def update(self, z: np.ndarray, h: np.ndarray, r: np.ndarray) -> float:
-        """Update every mode with ``z``; returns the first (constant-velocity) mode's innovation Mahalanobis²."""
+        """Update every mode with ``z``; returns the innovation Mahalanobis² of the mode that explains it best
+        (the gate's: a report one of the modes predicts is the aircraft flying as that mode models)."""
         xs, ps, mu, d2 = imm_update(self.xs[None], self.ps[None], self.cbar[None], z[None], h, r[None])
         self.set(xs[0], ps[0], mu[0])
-        return float(d2[0, 0])
+        return float(d2[0].min())
 
     def state(self) -> tuple:
         return self.xs.copy(), self.ps.copy(), self.mu.copy(), self.x.copy(), self.P.copy()
@@ -237,6 +238,10 @@ def imm_gated_updates(filters: list["TrackFilter"], t_s: np.ndarray, z: np.ndarr
     xp = np.where(moving[:, None, None], xp, xs)
     pp = np.where(moving[:, None, None, None], pp, ps)
     xu, pu, mu_u, d2 = imm_update(xp, pp, cbar, z, h, r)
+    # Gated on the mode that explains the report best: gated on the constant-velocity mode alone, a turn's first
+    # reports fell outside, the track was started over after them and its turn history lost (a GA turn at
+    # 2.6°/s was seen turning 11 s after it began, not 5)
+    d2 = d2.min(axis=1, keepdims=True)
     accepted = d2[:, 0] <= threshold
     take = np.flatnonzero(accepted)
     if len(take):
@@ -340,7 +345,7 @@ class TrackFilter:
         if self._imm is not None:
             saved, t_saved = self._imm.state(), self.t_s
             self.predict_to(t_s)
-            d2 = self._imm.update(z, h, r)  # the constant-velocity mode's innovation
+            d2 = self._imm.update(z, h, r)  # the best-explaining mode's innovation
             if d2 > threshold:
                 self._imm.restore(saved)
                 self.t_s = t_saved
