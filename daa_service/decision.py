@@ -413,7 +413,7 @@ class Decider:
 
         if not which.any() or not meets(which):  # all at once first: in busy airspace most ticks end here
             return None
-        return next((int(i) for i in np.flatnonzero(which) if meets(np.arange(len(turn)) == i)), None)
+        return next((int(i) for i in np.flatnonzero(which) if meets(np.array([i]))), None)
 
     def _escape_closing(self, snap: Snapshot, a: Assessment, peers: np.ndarray | None = None) -> bool:
         """One level below the avoid level (the preventive alert), and no velocity the bands could fly keeps the

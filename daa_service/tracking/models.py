@@ -240,9 +240,9 @@ def imm_gated_updates(filters: list["TrackFilter"], t_s: np.ndarray, z: np.ndarr
     xu, pu, mu_u, d2 = imm_update(xp, pp, cbar, z, h, r)
     # Gated on the mode that explains the report best: gated on the constant-velocity mode alone, a turn's first
     # reports fell outside, the track was started over after them and its turn history lost (a GA turn at
-    # 2.6°/s was seen turning 11 s after it began, not 5)
-    d2 = d2.min(axis=1, keepdims=True)
-    accepted = d2[:, 0] <= threshold
+    # 2.6°/s was seen turning 11 s after it began, not 4)
+    d2 = d2.min(axis=1)
+    accepted = d2 <= threshold
     take = np.flatnonzero(accepted)
     if len(take):
         xu, pu, mu_u = xu[take], pu[take], mu_u[take]
@@ -252,7 +252,7 @@ def imm_gated_updates(filters: list["TrackFilter"], t_s: np.ndarray, z: np.ndarr
             imms[i].assign(xu[k], pu[k], mu_u[k], cbar_u[k], omega_u[k], x_u[k], p_u[k])
             if moving[i]:
                 filters[i].t_s = float(t_s[i])
-    return accepted, d2[:, 0]
+    return accepted, d2
 
 
 class TrackFilter:
