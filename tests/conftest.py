@@ -29,10 +29,15 @@ settings.register_profile("dev", deadline=None, print_blob=True)
 settings.load_profile("ci" if os.environ.get("CI") else "dev")
 
 
+def _real_autopilot(item) -> bool:
+    return "sitl" in item.keywords or "px4" in item.keywords  # tests/sitl/ (ArduCopter), tests/px4/ (PX4)
+
+
 def pytest_collection_modifyitems(config, items):
-    """The real-SITL tests (tests/sitl/, marker ``sitl``) last, so their CPU does not compete with the rest, and
-    skipped, saying why, without a SITL binary."""
-    items.sort(key=lambda item: "sitl" in item.keywords)
+    """The real autopilots' campaigns (tests/sitl/, tests/px4/) last — with two workers (addopts) one each, side
+    by side, once the rest is done, so their real-time flights meet the least competing CPU — and the ArduCopter
+    one skipped, saying why, without a SITL binary. The order is kept: xdist is told not to reorder modules."""
+    items.sort(key=_real_autopilot)
     sitl = [item for item in items if "sitl" in item.keywords]
     if sitl:
         import sys

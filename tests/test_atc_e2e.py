@@ -13,6 +13,7 @@ import asyncio
 import functools
 import math
 import multiprocessing
+import os
 from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
@@ -137,10 +138,12 @@ def _job(name: str) -> dict:
 
 @functools.cache
 def flights() -> dict[str, dict]:
-    """The three long flights, two at a time (their own ports): spawned, not forked — the suite's process has
-    Zenoh's runtime threads by now, which a fork does not survive."""
+    """The three long flights, two at a time (their own ports) — one while the suite's other worker runs another
+    module (xdist): real-time flights, not to be slowed by three processes on two cores. Spawned, not forked:
+    the suite's process has Zenoh's runtime threads by now, which a fork does not survive."""
     names = ["four", "silent", "absorb"]
-    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:
+    workers = 1 if os.environ.get("PYTEST_XDIST_WORKER") else 2
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
         return dict(zip(names, pool.map(_job, names)))
 
 

@@ -33,6 +33,7 @@ def test_run_talks_to_a_fake_vehicle_on_loopback_and_stops_on_sigterm(tmp_path):
     port = free_port()
     cfg = tmp_path / "c.toml"
     text = (ROOT / "configs" / "default.toml").read_text().replace("tcp:127.0.0.1:5760", f"tcp:127.0.0.1:{port}")
+    text = text.replace("tcp/127.0.0.1:7447", f"tcp/127.0.0.1:{free_port()}")  # the suite runs two at a time
     cfg.write_text(text.replace("health_period_s = 10.0", "health_period_s = 1.0"))
     vehicle = subprocess.Popen(CLI + ["fake-vehicle", "--listen", f"tcpin:127.0.0.1:{port}", "--no-traffic"],
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

@@ -9,6 +9,7 @@ import asyncio
 import functools
 import math
 import multiprocessing
+import os
 from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
@@ -26,7 +27,9 @@ HOME = geo.Anchor(51.5, -0.1, 50.0)
 ALT = 60.0
 ICAO = (0xC0FFE1, 0xC0FFE2)
 SCALE = 8.0
-POOL_WORKERS = 2  # the five flights are independent (their own ports): two at a time
+# The five flights are independent (their own ports): two at a time — one while the suite's other worker runs
+# another module (xdist), so the real-time flights are not slowed by three processes sharing two cores.
+POOL_WORKERS = 1 if os.environ.get("PYTEST_XDIST_WORKER") else 2
 WELL_CLEAR_M = 2000 * 0.3048
 
 

@@ -260,7 +260,7 @@ def test_every_law_flies_every_scripted_encounter_end_to_end():
     alerter, dg through the bands arbiter, vertical escape; each intruder scripted inside the small-UAS well
     clear, each passing outside it): resolved, one take-over and one hand-back, the mission resumed.
     (perpendicular's head-on and crossing have tests of their own.) Two flights at a time: they are
-    independent, the suite is serial."""
+    independent (the suite's other worker runs another module meanwhile)."""
     from concurrent.futures import ProcessPoolExecutor
 
     from daa_service.detection.detector import make_detector

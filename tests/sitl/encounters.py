@@ -8,6 +8,7 @@ zero miss, closest approach a minute after they first appear (ADS-B In sees such
 from __future__ import annotations
 
 import math
+import socket
 import tomllib
 from dataclasses import dataclass
 
@@ -65,6 +66,9 @@ class Flight:
         cfg.setdefault("links", {}).update(autopilot=f"tcp:127.0.0.1:{self.tap.port}",
                                            reconnect_initial_s=0.2)
         cfg.setdefault("service", {}).update(time_scale=self.sitl.speedup, vehicle_id=f"sitl{self.sitl.instance}")
+        with socket.socket() as s:  # its status bus on a port of its own: the suite runs two modules at a time
+            s.bind(("127.0.0.1", 0))
+            cfg.setdefault("status", {}).update(listen=[f"tcp/127.0.0.1:{s.getsockname()[1]}"])
         return h.toml(cfg)
 
     def _quiet_probe(self, seconds: float = 10.0) -> dict[str, int]:
