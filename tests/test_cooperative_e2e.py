@@ -130,13 +130,16 @@ def test_a_pair_resolves_with_the_seeds_sector_roles(name):
     flown = f["flown"]
     assert f["separation"] >= WELL_CLEAR_M, (name, f)
     assert {x[0] for k in (0, 1) for x in flown[k]} == {sector}, f  # as the computing aircraft (a) sees it
-    for k in (0, 1):
-        assert _control(f, k, "takeover") == _control(f, k, "handback") == 1, f["events"][k]
+    for k in (0, 1):  # at most once each, and every take-over handed back
+        assert _control(f, k, "takeover") == _control(f, k, "handback") <= 1, f["events"][k]
         assert f["final"][k] == "AUTO"
     kinds = {k: {x[1] for x in flown[k]} for k in (0, 1)}
     if sector in "AD":
         offset = [k for k in (0, 1) if S.OFFSET in kinds[k]]
         assert len(offset) == 1, kinds  # one aircraft offsets
+        assert _control(f, offset[0], "takeover") == 1
+        # the other holds its course: under control (GUIDED, flying `hold`), or — when the offset has cleared
+        # the conflict before its own alert came (seen once under CI's load) — still on its mission in AUTO
         assert kinds[1 - offset[0]] <= {S.HOLD}
         assert f["lateral"][1 - offset[0]] < 30.0  # the other held its course: nothing mirrored
         if sector == "D":
