@@ -106,6 +106,7 @@ def _flown(p, vi, v, heading, turn, rate, dt=0.02, t_end=400.0):
 @given(st.floats(1500, 5000), st.floats(-math.pi, math.pi), st.floats(20, 80), st.floats(-0.6, 0.6),
        st.floats(8, 20), st.floats(3, 20), st.sampled_from(["right", "left", "either"]))
 @example(3000.0, 0.0, 50.0, 0.0, 15.0, 10.0, "either")  # head-on
+@example(2907.0, 3.125, 20.0, 0.0, 16.0, 3.0, "right")  # overshot by more than the narrowing's step (CI found it)
 def test_the_vector_turn_keeps_the_separation_with_the_smallest_turn(rng, bearing, vi_speed, off, v, rate_deg, side):
     # an intruder at `bearing`, flying roughly at us (`off` rad off the line of sight)
     p = rng * angles.direction(bearing)

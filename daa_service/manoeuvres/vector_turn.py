@@ -119,11 +119,18 @@ def minimum_turn(p, vi, speed_mps: float, heading_rad: float, sep_m: float, rate
 
 
 def _narrowed(p, vi, speed_mps, heading_rad, sep_m, rate_rad_s, turn, sgn) -> float:
-    """The iteration lands a little past the smallest turn (it sees the cone from where the turn ends): bisect
-    back over the last few degrees while the flown separation holds."""
-    lo = turn - sgn * _NARROW_RAD
-    if sgn * lo <= 0 or flown_min_separation_m(p, vi, speed_mps, heading_rad, lo, rate_rad_s) >= sep_m:
-        return turn
+    """The iteration lands a little past the smallest turn (it sees the cone from where the turn ends), at times
+    by more than a step back: step back while the flown separation still holds (down to no turn, which does not
+    keep it: the conflict), then bisect the last step."""
+    lo = turn
+    while True:
+        lo -= sgn * _NARROW_RAD
+        if sgn * lo <= 0.0:
+            lo = 0.0
+            break
+        if flown_min_separation_m(p, vi, speed_mps, heading_rad, lo, rate_rad_s) < sep_m:
+            break
+        turn = lo
     hi = turn
     for _ in range(12):
         mid = 0.5 * (lo + hi)
