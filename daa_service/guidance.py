@@ -49,12 +49,16 @@ def vertical_room(own_alt_rel_m: float, cfg: ResolutionConfig) -> tuple[float, f
     """The fastest climb and descent (m/s, both ≥ 0) from which the vehicle still stops before the altitude
     ceiling and floor, within the climb and descent limits: it goes on for its response time τ, then
     decelerates at its vertical acceleration a — v·τ + v²/(2a) ≤ d."""
-    a, tau = max(cfg.vertical_accel_mps2, 1e-3), max(cfg.response_time_s, 0.0)
+    # in the decision tick of every vertical law: plain arithmetic and conditionals, no helper calls
+    a, tau = cfg.vertical_accel_mps2, cfg.response_time_s
+    a, tau = (a if a > 1e-3 else 1e-3), (tau if tau > 0.0 else 0.0)
     above, below = cfg.max_alt_rel_m - own_alt_rel_m, own_alt_rel_m - cfg.min_alt_rel_m
-    at = a * tau  # in the decision tick of every vertical law: plain arithmetic, no helper calls
+    at = a * tau
     up = -at + math.sqrt(at * at + 2 * a * above) if above > 0.0 else 0.0
     down = -at + math.sqrt(at * at + 2 * a * below) if below > 0.0 else 0.0
-    return (min(max(up, 0.0), cfg.climb_speed_mps), min(max(down, 0.0), cfg.descent_speed_mps))
+    up, down = (up if up > 0.0 else 0.0), (down if down > 0.0 else 0.0)
+    climb, descent = cfg.climb_speed_mps, cfg.descent_speed_mps
+    return (up if up < climb else climb), (down if down < descent else descent)
 
 
 def vertical_escape(request: Setpoint, rel_position_m: np.ndarray, own_alt_rel_m: float,

@@ -105,8 +105,9 @@ class QLookup:
         cd = ((1.0 - c) * (1.0 - d), (1.0 - c) * d, c * (1.0 - d), c * d)
         f = 1.0 - e
         cde = (cd[0] * f, cd[0] * e, cd[1] * f, cd[1] * e, cd[2] * f, cd[2] * e, cd[3] * f, cd[3] * e)
-        weights = np.array([x * y for x in ab for y in cde])
-        return weights @ self._q_grid[tuple(cell)].reshape(32, -1)
+        # contracted in two stages, (a, b) then (c, d, e): fewer Python products than the 32 corner weights
+        by_ab = np.array(ab).dot(self._q_grid[tuple(cell)].reshape(4, -1))
+        return np.array(cde).dot(by_ab.reshape(8, -1))
 
     def __call__(self, states: np.ndarray) -> np.ndarray:
         """``states`` (N, 5) in the table's units and order → Q (N, n_actions)."""
@@ -303,22 +304,27 @@ class MdpVertical:
         """``choose`` against a single threat, in plain floats: the same choice (a test holds them equal)."""
         res = self._res
         (x_lo, x_hi), y_top = self._x_range_f, self._y_top_f
-        lo, hi = -res.descent_speed_mps, res.climb_speed_mps
-        # nondecreasing in the action (the accelerations are sorted): the feasible actions are one run of them
-        targets = [hi if (t := climb_now + step) > hi else lo if t < lo else t for step in self._steps_list]
+        lo, hi, steps = -res.descent_speed_mps, res.climb_speed_mps, self._steps_list
         if not (x_lo <= one[0] <= x_hi and abs(one[1]) <= y_top and all(map(math.isfinite, one))):
+            targets = [hi if (t := climb_now + step) > hi else lo if t < lo else t for step in steps]
             k = min(range(len(targets)), key=lambda j: (abs(targets[j]), j))  # nothing to avoid: towards level
             n_in = 0
         else:
             n_in = 1
             lookup = self._lookups[self.variant(own_alt_rel_m, np.array([one]) if self._variant is None else None)]
-            first, end = bisect.bisect_left(targets, -down - 1e-6), bisect.bisect_right(targets, up + 1e-6)
+            # The targets clip(climb_now + step) are nondecreasing in the action (the accelerations are sorted),
+            # so the feasible actions are one run of them, found on the steps: a bound beyond the clip admits all.
+            floor_, ceiling = -down - 1e-6, up + 1e-6
+            first = 0 if floor_ <= lo else bisect.bisect_left(steps, floor_ - climb_now)
+            end = len(steps) if ceiling >= hi else bisect.bisect_right(steps, ceiling - climb_now)
             if first < end:
                 q = lookup.one(one)
                 k = int(q.argmax()) if end - first == len(q) else first + int(q[first:end].argmax())  # first of ties
             else:  # past what it can stop from: the action that turns back hardest
-                k = 0 if climb_now > up else len(targets) - 1
+                k = 0 if climb_now > up else len(steps) - 1
         accel = self._actions_list[k]
-        target = up if targets[k] > up else -down if targets[k] < -down else targets[k]
+        t = climb_now + steps[k]
+        t = hi if t > hi else lo if t < lo else t
+        target = up if t > up else -down if t < -down else t
         self._held = (now_s, accel, target, n_in)
         return VerticalChoice(-target, accel, n_in, False)
