@@ -3,6 +3,7 @@ command on a process pool and on a Dask LocalCluster."""
 
 from __future__ import annotations
 
+import csv
 import json
 import math
 from pathlib import Path
@@ -115,6 +116,33 @@ def test_the_airspace_profile_manoeuvres_anywhere_within_its_envelope():
             until = own.t_s <= (p["manoeuvre_start_s"] if p["manoeuvre"] != "straight" else np.inf)
             h, _, _ = metrics.min_horizontal((intr.pos_m - own.pos_m)[until])
             assert h == pytest.approx(p["hmd_m"], abs=0.5)  # untouched through CPA: the designed miss
+
+
+def test_every_generated_encounter_begins_with_time_before_the_well_clear():
+    """Flown on their first velocities, no pair of either profile comes inside the small-UAS well clear sooner
+    than the lead after the start (slow overtakes begin earlier); a moved encounter is the drawn one, begun
+    earlier along its first velocities, its times shifted with it."""
+    from daa_service.detection.cpa import cylinder_interval
+
+    for spec in (E.STANDARD, E.AIRSPACE):
+        encs = E.generate(400, 1, spec)
+        moved = [e for e in encs if e.params["start_moved_s"] > 0]
+        assert moved and len(moved) < len(encs) // 10
+        for e in encs:
+            own, intr = e.ownship, e.intruders[0]
+            lo, hi = cylinder_interval(intr.pos_m[0] - own.pos_m[0], intr.vel_mps[0] - own.vel_mps[0],
+                                       metrics.SUAS_WELL_CLEAR.horizontal_m, metrics.SUAS_WELL_CLEAR.vertical_m)
+            assert not (lo < hi and hi > 0 and lo < E.START_LEAD_S - 1e-6), e.name
+            assert e.t0_s == 0.0
+        for e in moved:
+            drawn = E._drawn(np.random.default_rng([1, int(e.name[3:])]), spec, e.name)
+            move = e.params["start_moved_s"]
+            k = int(round(move / spec.step_s))
+            np.testing.assert_allclose(e.intruders[0].pos_m[k:], drawn.intruders[0].pos_m)
+            np.testing.assert_allclose(e.ownship.t_s[k:], drawn.ownship.t_s + move)
+            assert e.params["t_cpa_s"] == pytest.approx(drawn.params["t_cpa_s"] + move, abs=1e-3)
+            np.testing.assert_allclose(np.diff(e.intruders[0].pos_m[:k + 1], axis=0), np.tile(
+                e.intruders[0].vel_mps[0] * spec.step_s, (k, 1)), atol=1e-9)  # straight, at its first velocity
 
 
 def test_importance_weights_are_unbiased():
@@ -277,6 +305,26 @@ def test_without_a_law_the_eval_flies_the_shipped_default(encounter_dir, tmp_pat
                  "--json"]) == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["law"] == Config().resolution.law and [r["law"] for r in summary["rows"]][1:] == [summary["law"]]
+
+
+def test_an_encounter_begun_inside_the_volume_is_named_for_what_it_is(tmp_path, capsys):
+    """A set not from our generator may begin a pair inside the small-UAS well clear: its loss is counted (as
+    DAIDALUS-style metrics count it), flagged per encounter and in the summary, and said in the table."""
+    enc_dir = tmp_path / "encs"
+    enc_dir.mkdir()
+    t = np.arange(0.0, 90.0, 1.0)
+    own = E.Aircraft("ownship", t, np.column_stack([15.0 * t, 0 * t, -80 + 0 * t]), np.tile([15.0, 0, 0], (90, 1)))
+    beside = E.Aircraft("drone", t, np.column_stack([15.0 * t, 300 + 0 * t, -80 + 0 * t]),
+                        np.tile([15.0, 0, 0], (90, 1)), 14)  # 300 m abeam, same course and speed
+    E.save(E.Encounter("beside", own, (beside,), E.HOME), enc_dir / "beside.daa")
+    E.save(_head_on(hmd=2000.0), enc_dir / "far.daa")  # starts 8 km apart
+    assert main(["eval", str(enc_dir), "--law", "perpendicular", "--workers", "1", "--no-plots",
+                 "--out", str(tmp_path / "e")]) == 0
+    assert "1 of the encounters lose well clear from their first sample" in capsys.readouterr().out
+    summary = json.loads((tmp_path / "e" / "summary.json").read_text())
+    assert summary["rows"][1]["lowc_starting_inside"] == 1 and summary["rows"][1]["lowc_equipped"] == 1
+    rows = {r["encounter"]: r for r in csv.DictReader((tmp_path / "e" / "encounters.csv").open())}
+    assert rows["beside"]["starts_inside"] == "True" and rows["far"]["starts_inside"] == "False"
 
 
 def test_unknown_law_is_refused(encounter_dir, capsys):

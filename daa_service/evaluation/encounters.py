@@ -16,6 +16,7 @@ so weighted rates estimate the nominal model's (importance sampling).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,6 +25,8 @@ import numpy as np
 
 from .. import geo
 from ..detection import daidalus
+from ..detection.cpa import cylinder_interval
+from ..detection.wellclear import SUAS_WELL_CLEAR
 
 HOME = geo.Anchor(-35.363262, 149.165237, 584.0)  # ArduPilot SITL's default home (CMAC), MSL
 
@@ -203,7 +206,48 @@ def _backward_path(p_end: np.ndarray, v_end: np.ndarray, t_end: float, t: np.nda
     return out_p, out_v
 
 
+# An encounter begins with time to act: flown on their first velocities, the pair comes inside the small-UAS well
+# clear no sooner than this after the start (the corrective alert's time); else it starts earlier, both aircraft
+# flown back along those velocities. Without it a slow overtake (a drone 1–5 m/s faster) drawn 60–90 s before
+# its closest approach began inside the volume: a loss no resolution can prevent, counted against every law
+# alike (11 of seed 1's 2000 generated encounters, the same 11 in its drone-vs-drone pairs).
+START_LEAD_S = 30.0
+MAX_START_MOVE_S = 1200.0  # a pair closing at well under 1 m/s flies in formation more than it meets
+
+
+def with_lead(enc: Encounter, step_s: float) -> Encounter:
+    """``enc``, begun earlier if its start gives less than ``START_LEAD_S`` before the well clear (params'
+    times shifted with it, ``start_moved_s`` saying by how much)."""
+    own = enc.ownship
+    move = 0.0
+    for intr in enc.intruders:
+        lo, hi = cylinder_interval(intr.pos_m[0] - own.pos_m[0], intr.vel_mps[0] - own.vel_mps[0],
+                                   SUAS_WELL_CLEAR.horizontal_m, SUAS_WELL_CLEAR.vertical_m)
+        if lo < hi and hi > 0.0 and lo < START_LEAD_S:
+            move = max(move, START_LEAD_S - float(lo))
+    move = min(math.ceil(move / step_s - 1e-9) * step_s, MAX_START_MOVE_S)
+    params = {**enc.params, "start_moved_s": move}
+    if move <= 0.0:
+        return dataclasses.replace(enc, params=params)
+    for key in ("t_cpa_s", "manoeuvre_start_s", "manoeuvre_end_s"):
+        if key in params:
+            params[key] = round(params[key] + move, 3)
+    back = np.arange(-move, 0.0 - 1e-9, step_s)  # before the old start, along the first velocities
+
+    def earlier(ac: Aircraft) -> Aircraft:
+        pre_p, pre_v = ac.pos_m[0] + np.outer(back, ac.vel_mps[0]), np.tile(ac.vel_mps[0], (len(back), 1))
+        return dataclasses.replace(ac, t_s=np.concatenate([back, ac.t_s]) + move,
+                                   pos_m=np.vstack([pre_p, ac.pos_m]), vel_mps=np.vstack([pre_v, ac.vel_mps]))
+
+    return dataclasses.replace(enc, ownship=earlier(own), intruders=tuple(earlier(i) for i in enc.intruders),
+                               params=params)
+
+
 def generate_one(rng: np.random.Generator, spec: GeneratorSpec, name: str) -> Encounter:
+    return with_lead(_drawn(rng, spec, name), spec.step_s)
+
+
+def _drawn(rng: np.random.Generator, spec: GeneratorSpec, name: str) -> Encounter:
     own_speed = rng.uniform(*spec.own_speed_mps)
     ga = rng.random() < spec.ga_fraction
     intr_speed = rng.uniform(*(spec.ga_speed_mps if ga else spec.drone_speed_mps))

@@ -74,6 +74,7 @@ def flight_row(enc: Encounter, law: str, flight: Flight, avoid_level: int, unequ
         # an event the unequipped flight did not have was made by the avoidance; one it had was not resolved
         "nmac_induced": m.nmac and not unequipped.nmac, "nmac_unresolved": m.nmac and unequipped.nmac,
         "lowc_induced": m.lowc_suas and not unequipped.lowc_suas,
+        "starts_inside": metrics.starts_inside(enc.ownship.pos_m, [i.pos_m for i in enc.intruders]),
         "max_lateral_deviation_m": metrics.max_lateral_deviation(flight.pos_m, enc.ownship.pos_m),
         "max_vertical_excursion_m": float(np.abs(flight.pos_m[:, 2] - nominal_pos[:, 2]).max(initial=0.0)),
         "extra_path_m": metrics.extra_path_m(flight.pos_m, nominal_pos),
@@ -147,6 +148,8 @@ def summarise(rows: list[dict], law: str, seed: int = 0) -> dict:
         "nmac_induced": int(_col(mine, "nmac_induced").sum()),
         "nmac_unresolved": int(_col(mine, "nmac_unresolved").sum()),
         "lowc_induced": int(_col(mine, "lowc_induced").sum()),
+        # losses in encounters that begin inside the volume: no resolution can prevent them
+        "lowc_starting_inside": int(sum(bool(r["lowc_suas"]) and bool(r.get("starts_inside")) for r in mine)),
         "lowc_dwc_equipped": int(_col(mine, "lowc_dwc").sum()),
         "lowc_dwc_unequipped": int(_col(mine, "unequipped_lowc_dwc").sum()),
         "risk_ratio_nmac": _finite(nmac_rr.value), "risk_ratio_lowc": _finite(lowc_rr.value),
@@ -337,6 +340,10 @@ def table(summary: dict) -> str:
         lines.append("starting well clear: " + ", ".join(
             f"{k} {v['lowc_equipped']} LoWC of {v['lowc_unequipped']} unequipped in {v['encounters']}"
             for k, v in summary["started_clear"].items()))
+    inside = max((r.get("lowc_starting_inside", 0) for r in summary["rows"]), default=0)
+    if inside:
+        lines.append(f"{inside} of the encounters lose well clear from their first sample: they begin inside the "
+                     "volume, no resolution can prevent it (column starts_inside)")
     lines.append(f"{summary['encounters']} encounters × {len(summary['laws'])} laws in {summary['wall_s']:.1f} s on "
                  f"{summary['workers']} worker(s): {summary['encounters_per_s']:.1f} encounters/s per core")
     return "\n".join(lines)

@@ -75,6 +75,12 @@ def pair_metrics(rel: np.ndarray, rel_vel: np.ndarray) -> PairMetrics:
                        dwc_violated(rel, rel_vel))
 
 
+def starts_inside(own_pos_m: np.ndarray, intruders_pos_m) -> bool:
+    """Some intruder is inside the small-UAS well-clear volume at the first sample already: a loss of well clear
+    no avoidance can prevent (the generator begins its encounters with time to act; other sets may not)."""
+    return any(bool(SUAS_WELL_CLEAR.inside((p[0] - own_pos_m[0])[None, :])[0]) for p in intruders_pos_m)
+
+
 def worst(pairs: list[PairMetrics]) -> PairMetrics:
     """Over every intruder of an encounter: the smallest separations, any violation."""
     if not pairs:

@@ -101,10 +101,8 @@ def run_pairs(encs: Sequence[Encounter], indices: Sequence[int], cfg: Config, lo
 
 
 def starts_inside(enc: Encounter) -> bool:
-    """The pair is inside the small-UAS well-clear volume at the start already (a slow overtake the generator
-    begins 60–90 s before its closest approach): a loss of well clear no avoidance can prevent."""
-    rel = enc.intruders[0].pos_m[0] - enc.ownship.pos_m[0]
-    return bool(metrics.SUAS_WELL_CLEAR.inside(rel[None, :])[0])
+    """The pair is inside the small-UAS well-clear volume at the start already (``metrics.starts_inside``)."""
+    return metrics.starts_inside(enc.ownship.pos_m, [enc.intruders[0].pos_m])
 
 
 def counts(rows: list[dict], key: str) -> dict[str, int]:
