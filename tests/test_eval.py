@@ -443,3 +443,18 @@ def test_the_escape_bound_finds_an_escape_when_time_allows_and_none_when_not(cfg
     enc, r = _head_on(), Response.recorded()
     assert escapes(enc, 25.0, cfg, r)
     assert not escapes(enc, 67.0, cfg, r)
+
+
+def test_the_escape_bound_at_the_services_speed_is_the_services(cfg):
+    """A drone overtaken on its own line by one 10 m/s faster from 800 m behind: the evaluation's vehicle
+    (1.2× the 20 m/s cruise) can still fly out of the way, the service's top speed (the cruise) cannot."""
+    from daa_service.evaluation.escape_bound import escapes, service_top_speed_mps
+    from daa_service.sim.dynamics import Response
+
+    t = np.arange(0.0, 200.0, 1.0)
+    own = E.Aircraft("ownship", t, np.column_stack([20.0 * t, 0 * t, -80 + 0 * t]), np.tile([20.0, 0, 0], (200, 1)))
+    behind = E.Aircraft("drone", t, np.column_stack([-800.0 + 30.0 * t, 0 * t, -80 + 0 * t]),
+                        np.tile([30.0, 0, 0], (200, 1)), 14)
+    enc, r = E.Encounter("overtaken", own, (behind,), E.HOME), Response.recorded()
+    assert service_top_speed_mps(cfg, enc) == pytest.approx(20.0)
+    assert escapes(enc, 0.0, cfg, r) and not escapes(enc, 0.0, cfg, r, service_top_speed_mps(cfg, enc))

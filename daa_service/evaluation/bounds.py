@@ -15,9 +15,10 @@ from .encounters import Encounter, load
 from .evaluate import run_encounters, unequipped_metrics
 
 
-def arguments(doc: str, argv: list[str] | None):
-    """(configuration, every encounter of the directory in sorted order, --json)."""
-    ap = argparse.ArgumentParser(description=doc.splitlines()[0])
+def arguments(doc: str, argv: list[str] | None, parents: tuple[argparse.ArgumentParser, ...] = ()):
+    """(configuration, every encounter of the directory in sorted order, --json); ``parents``: a bound's own
+    options, parsed (and shown by --help) with these."""
+    ap = argparse.ArgumentParser(description=doc.splitlines()[0], parents=list(parents))
     ap.add_argument("encounters", type=Path)
     ap.add_argument("--config", help="TOML config (default: the embedded default)")
     ap.add_argument("--json", action="store_true")

@@ -71,8 +71,12 @@ def top_speed_mps(cfg: Config, enc: Encounter) -> float:
     """The world's vehicle: as fast as its configured limit, or 20 % above the cruise its mission flies (the
     10 m/s default is ArduCopter's WPNAV_SPEED; the generated ownships cruise at 10–30 m/s). The service is
     configured as it ships: it learns the cruise from the vehicle (guidance.limit)."""
-    cruise = float(np.max(np.hypot(enc.ownship.vel_mps[:, 0], enc.ownship.vel_mps[:, 1])))
-    return max(cfg.resolution.max_speed_mps, 1.2 * cruise)
+    return max(cfg.resolution.max_speed_mps, 1.2 * cruise_mps(enc))
+
+
+def cruise_mps(enc: Encounter) -> float:
+    """The fastest the encounter's mission flies."""
+    return float(np.max(np.hypot(enc.ownship.vel_mps[:, 0], enc.ownship.vel_mps[:, 1])))
 
 
 def adsb_reports(enc: Encounter, spec: SensorSpec, rng: np.random.Generator) -> list[tuple[float, TrafficReport]]:

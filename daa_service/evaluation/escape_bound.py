@@ -9,11 +9,16 @@ true futures; the loss is counted only if every one of those 324 commands loses 
 bound on every strategy (a command that changes midway could do better), but it says how much of what is left
 no timely manoeuvre of this vehicle can prevent after that take-over.
 
-    python -m daa_service.evaluation.escape_bound ENCOUNTERS_DIR [--config FILE] [--json]
+    python -m daa_service.evaluation.escape_bound ENCOUNTERS_DIR [--config FILE] [--speed world|service] [--json]
+
+``--speed``: the top speed the commands may fly — "world" (the default), the evaluation vehicle's (1.2× the
+mission's cruise, or ``max_speed_mps``); "service", what the service itself commands at most (``max_speed_mps``
+or the cruise): a loss escapable only faster than that is out of the service's reach as configured.
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
 
@@ -21,7 +26,7 @@ import numpy as np
 
 from ..sim.dynamics import Response, accelerate, limit_command
 from .bounds import arguments, reflown, weighted_share
-from .closed_loop import top_speed_mps
+from .closed_loop import cruise_mps, top_speed_mps
 from .evaluate import _pair_rows
 
 DT_S = 0.1
@@ -40,14 +45,20 @@ def commands(v_now: np.ndarray, top_speed_mps: float, climb_mps: float, descent_
     return np.array(out)
 
 
-def escapes(enc, t_takeover_s: float, cfg, r: Response) -> bool:
-    """Whether some constant command from ``t_takeover_s`` keeps well clear of every intruder."""
+def service_top_speed_mps(cfg, enc) -> float:
+    """The fastest the service commands on this encounter: its configured limit, or the mission's cruise."""
+    return max(cfg.resolution.max_speed_mps, cruise_mps(enc))
+
+
+def escapes(enc, t_takeover_s: float, cfg, r: Response, top_mps: float | None = None) -> bool:
+    """Whether some constant command from ``t_takeover_s`` keeps well clear of every intruder, flying at most
+    ``top_mps`` (default: the evaluation vehicle's top speed)."""
     t = np.arange(enc.t0_s, enc.t1_s + 1e-9, DT_S)
     nominal_p, nominal_v = enc.ownship.at(t)
     k0 = int(np.searchsorted(t, t_takeover_s))
     res = cfg.resolution
-    cmd = limit_command(commands(nominal_v[k0], top_speed_mps(cfg, enc), res.climb_speed_mps,
-                                 res.descent_speed_mps), r, top_speed_mps(cfg, enc))
+    top = top_speed_mps(cfg, enc) if top_mps is None else top_mps
+    cmd = limit_command(commands(nominal_v[k0], top, res.climb_speed_mps, res.descent_speed_mps), r, top)
     m = len(cmd)
     pos = np.repeat(nominal_p[k0][None], m, axis=0)
     vel = np.repeat(nominal_v[k0][None], m, axis=0)
@@ -70,12 +81,19 @@ def escapes(enc, t_takeover_s: float, cfg, r: Response) -> bool:
 
 
 def main(argv: list[str] | None = None) -> int:
-    cfg, encs, as_json = arguments(__doc__, argv)
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--speed", choices=("world", "service"), default="world",
+                     help="the top speed the escapes may fly: the evaluation vehicle's, or the service's own")
+    cfg, encs, as_json = arguments(__doc__, argv, (pre,))
+    known, _ = pre.parse_known_args(argv)
     law, r = cfg.resolution.law, Response.recorded()
     flown = reflown(encs, "lowc_suas", law, cfg)
-    left = [f.takeover_s is None or not escapes(f.enc, f.takeover_s, cfg, r) for f in flown]
+    service = known.speed == "service"
+    left = [f.takeover_s is None or not escapes(f.enc, f.takeover_s, cfg, r,
+                                                service_top_speed_mps(cfg, f.enc) if service else None)
+            for f in flown]
     no_takeover = sum(f.takeover_s is None for f in flown)
-    out = {"law": law, "unequipped_lowc": len(flown), "bound_lowc": sum(left),
+    out = {"law": law, "speed": known.speed, "unequipped_lowc": len(flown), "bound_lowc": sum(left),
            "bound_risk_ratio_lowc": weighted_share(flown, left), "never_taken_over": no_takeover,
            "law_lowc": sum(f.law_event for f in flown),
            "law_risk_ratio_lowc": weighted_share(flown, [f.law_event for f in flown]),
@@ -84,7 +102,8 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(out))
     else:
         print(f"{len(flown)} unequipped losses of well clear; a constant escape from the {law} law's take-over with "
-              f"perfect knowledge leaves {out['bound_lowc']} (LoWC risk ratio {out['bound_risk_ratio_lowc']:.3f}; "
+              f"perfect knowledge, at the {known.speed}'s top speed, leaves {out['bound_lowc']} "
+              f"(LoWC risk ratio {out['bound_risk_ratio_lowc']:.3f}; "
               f"{no_takeover} never taken over); the {law} law: {out['law_lowc']} "
               f"({out['law_risk_ratio_lowc']:.3f})")
     return 0
