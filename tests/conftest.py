@@ -1,3 +1,5 @@
+import contextlib
+import fcntl
 import os
 from pathlib import Path
 
@@ -34,9 +36,10 @@ def _real_autopilot(item) -> bool:
 
 
 def pytest_collection_modifyitems(config, items):
-    """The real autopilots' campaigns (tests/sitl/, tests/px4/) last — with two workers (addopts) one each, side
-    by side, once the rest is done, so their real-time flights meet the least competing CPU — and the ArduCopter
-    one skipped, saying why, without a SITL binary. The order is kept: xdist is told not to reorder modules."""
+    """The real autopilots' campaigns (tests/sitl/, tests/px4/) last, once the rest is done, so their real-time
+    flights meet the least competing CPU (and one after the other: ``one_autopilot_at_a_time``) — and the
+    ArduCopter one skipped, saying why, without a SITL binary. The order is kept: xdist is told not to reorder
+    modules."""
     items.sort(key=_real_autopilot)
     sitl = [item for item in items if "sitl" in item.keywords]
     if sitl:
@@ -50,6 +53,26 @@ def pytest_collection_modifyitems(config, items):
                                            "shared sitl/ folder beside the project (../shared/sitl/arducopter)")
             for item in sitl:
                 item.add_marker(skip)
+
+
+@pytest.fixture(scope="session")
+def one_autopilot_at_a_time(tmp_path_factory):
+    """A context manager held while a real autopilot flies (tests/sitl/, tests/px4/): with two workers the two
+    campaigns come last together, and side by side on two cores the ArduCopter SITL fell behind its 10× speed-up
+    (its clock at 0.74×, the ownship stale, setpoints suspended: the oblique encounter lost well clear). A file
+    lock in the run's shared temporary directory, so the second waits for the first."""
+    base = tmp_path_factory.getbasetemp()
+    path = (base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base) / "real-autopilot.lock"
+
+    @contextlib.contextmanager
+    def held():
+        with open(path, "a") as f:
+            fcntl.flock(f, fcntl.LOCK_EX)
+            try:
+                yield
+            finally:
+                fcntl.flock(f, fcntl.LOCK_UN)
+    return held
 
 
 async def until(cond, clock, timeout_s):

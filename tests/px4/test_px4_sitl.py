@@ -60,8 +60,9 @@ def _offboard_without_setpoints(flight: h.Flight) -> dict:
 
 
 class Campaign(threading.Thread):
-    def __init__(self) -> None:
+    def __init__(self, lock) -> None:
         super().__init__(daemon=True, name="px4-sitl")
+        self.lock = lock  # one real autopilot at a time (tests/conftest.py)
         self.results: dict[str, object] = {}
         self.ready = {name: threading.Event() for name in PLAN}
         self.finished = threading.Event()
@@ -71,7 +72,7 @@ class Campaign(threading.Thread):
     def run(self) -> None:
         error: BaseException | None = None
         try:
-            with h.Flight(h.distribution(), 4, SPEEDUP, CONFIG) as flight:
+            with self.lock(), h.Flight(h.distribution(), 4, SPEEDUP, CONFIG) as flight:
                 self.offboard_probe = _offboard_without_setpoints(flight)
                 for name in PLAN:
                     try:
@@ -97,8 +98,8 @@ class Campaign(threading.Thread):
 
 
 @pytest.fixture(scope="module")
-def campaign():
-    c = Campaign()
+def campaign(one_autopilot_at_a_time):
+    c = Campaign(one_autopilot_at_a_time)
     c.start()
     yield c
     c.finished.wait(120)

@@ -38,8 +38,9 @@ SPEEDUP = h.speedup()
 class Campaign(threading.Thread):
     """One flight flying its plan in the background; ``result(name)`` waits for that part."""
 
-    def __init__(self, instance: int, config: str) -> None:
+    def __init__(self, instance: int, config: str, lock) -> None:
         super().__init__(daemon=True, name=f"sitl-{config}")
+        self.lock = lock  # one real autopilot at a time (tests/conftest.py)
         self.config = config
         self.instance = instance
         self.results: dict[str, object] = {}
@@ -54,7 +55,8 @@ class Campaign(threading.Thread):
     def run(self) -> None:
         error: BaseException | None = None
         try:
-            with enc.Flight(h.binary(), self.instance, SPEEDUP, CONFIGS[self.config], reboot_first=True) as flight:
+            with self.lock(), enc.Flight(h.binary(), self.instance, SPEEDUP, CONFIGS[self.config],
+                                         reboot_first=True) as flight:
                 self.reboot, self.unasked = flight.reboot, flight.unasked
                 for name in PLANS[self.config]:
                     try:
@@ -88,8 +90,8 @@ class Campaign(threading.Thread):
 
 
 @pytest.fixture(scope="session")
-def campaigns():
-    runs = {name: Campaign(i + 1, name) for i, name in enumerate(CONFIGS)}
+def campaigns(one_autopilot_at_a_time):
+    runs = {name: Campaign(i + 1, name, one_autopilot_at_a_time) for i, name in enumerate(CONFIGS)}
     for c in runs.values():
         c.start()
     yield runs
