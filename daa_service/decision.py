@@ -24,7 +24,7 @@ from .detection.detector import Assessment, Detector, make_detector
 from . import guidance
 from .model import Advisory, OwnshipState, Setpoint, Threat, ThreatLevel
 from .resolution import Encounter, Law, make_law
-from .resolution.aim import aim_miss_m
+from .resolution.aim import aim_miss_m, aim_vertical_m
 from .tracking.manager import TrackView
 
 
@@ -169,7 +169,7 @@ class Decider:
         self._clear_since: float | None = None
         self._active_key: str | None = None
         self._last_advisory: Advisory | None = None
-        self._aim_m = 0.0
+        self._aim_m = self._aim_v_m = 0.0
         self._held: np.ndarray | None = None  # the bands' own choice while the law's velocity is not free
         self._origin_alt_m = 0.0  # the altitude at take-over: given back at it
         self._cooperating = False  # the last advisory flew a cooperative role
@@ -188,7 +188,7 @@ class Decider:
         self._clear_since = None
         self._active_key = None
         self._last_advisory = None
-        self._aim_m = 0.0
+        self._aim_m = self._aim_v_m = 0.0
         self._held = None
         self._cooperating = False
         self.advice_used = None
@@ -303,7 +303,7 @@ class Decider:
                 top = blocking[0]
         if top.key != self._active_key and self._active_key is not None:
             self.law.reset()  # a different threat: the law's side, observer and κu were for the other one
-            self._aim_m = 0.0
+            self._aim_m = self._aim_v_m = 0.0
             self._held = None
         self._active_key = top.key
         i = index[top.key]
@@ -357,12 +357,13 @@ class Decider:
             setpoint, note = self._arbitrate(seen, i, request, avoid_level)
             return setpoint, advice.note + note
         # judged at the separation the pair agreed on (their positions are each one's GPS, not a track's)
-        aim, self._aim_m = self._aim_m, advice.separation_m
+        aim, self._aim_m = (self._aim_m, self._aim_v_m), advice.separation_m
+        self._aim_v_m = self.detector.volume_vertical_m
         try:
             setpoint, note = self._bands(seen, i, request, avoid_level, cooperative=True,
                                          ignore=i if advice.role.kind == HOLD else None)
         finally:
-            self._aim_m = aim
+            self._aim_m, self._aim_v_m = aim
         return setpoint, advice.note + note
 
     def _agreed(self, n: int, cooperative: Mapping[int, Advice] | None) -> np.ndarray:
@@ -500,6 +501,9 @@ class Decider:
         speed = float(np.hypot(*snap.own_velocity_mps[:2]))
         aim = aim_miss_m(self._res, self.detector.volume_horizontal_m, speed, t_cpa_s, pos_cov, vel_cov)
         self._aim_m = max(self._aim_m, aim)
+        aim_v = aim_vertical_m(self._res, self.detector.volume_vertical_m, float(snap.own_velocity_mps[2]), t_cpa_s,
+                               pos_cov, vel_cov)
+        self._aim_v_m = max(self._aim_v_m, aim_v)
         return self._aim_m
 
     @property
@@ -567,17 +571,18 @@ class Decider:
         first_extra = len(cands) - len(extra)
         # Only the traffic that could reach the grown volume within the lookahead, whatever we fly.
         look, rel, vel = self.detector.lookahead_s, snap.rel_position_m, snap.velocity_mps
+        aim_v = max(self._aim_v_m, self.detector.volume_vertical_m)  # the height aimed for (resolution/aim.py)
         reach_h = (np.hypot(vel[:, 0], vel[:, 1]) + top) * look
         reach_v = (np.abs(vel[:, 2]) + max(res.climb_speed_mps, res.descent_speed_mps)) * look
         near = (np.hypot(rel[:, 0], rel[:, 1]) - reach_h < _ROOM * self._aim_m) & \
-            (np.abs(rel[:, 2]) - reach_v < _ROOM * self.detector.volume_vertical_m)
+            (np.abs(rel[:, 2]) - reach_v < _ROOM * aim_v)
         if ignore is not None:
             near[ignore] = False
         rel, vel, turn = rel[near], vel[near], _turns(snap, near)
 
         def banded(grow: float, rank: bool = True) -> velocity_bands.Bands:
             return velocity_bands.bands(rel, vel, snap.own_velocity_mps, cands, self._kin, grow * self._aim_m,
-                                        grow * self.detector.volume_vertical_m, look, room_up_m=room_up,
+                                        max(grow * self.detector.volume_vertical_m, aim_v), look, room_up_m=room_up,
                                         room_down_m=room_down, rank=rank, turn_radps=turn, first_entry=rank)
 
         def fly(k: int, note: str) -> tuple[Setpoint, str]:

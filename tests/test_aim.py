@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 from daa_service import config, settings
 from daa_service.config import ConfigError, ResolutionConfig
 from daa_service.detection.detector import make_detector
-from daa_service.resolution.aim import aim_miss_m, horizontal_sigma_m
+from daa_service.resolution.aim import aim_miss_m, aim_vertical_m, horizontal_sigma_m, vertical_sigma_m
 
 CFG = ResolutionConfig()
 
@@ -54,3 +54,12 @@ def test_the_response_time_is_the_fitted_guided_models():
     fit = json.loads(resources.files("daa_service.presets").joinpath("guided_response.json").read_text())["constants"]
     expected = fit["dead_time_s"] + 1.0 / fit["velocity_gain_per_s"]
     assert CFG.response_time_s == pytest.approx(expected, abs=0.005)
+
+
+@given(st.floats(0.0, 30.0), st.floats(0.0, 3.0), st.floats(0.0, 120.0), st.floats(-5.0, 5.0))
+def test_the_vertical_aim_is_the_half_height_plus_the_altitudes_uncertainty_and_the_response(sz, svz, t, vz):
+    pos, vel = np.diag([400.0, 400.0, sz * sz]), np.diag([4.0, 4.0, svz * svz])
+    aim = aim_vertical_m(CFG, 76.2, vz, t, pos, vel)
+    assert aim == pytest.approx(76.2 + 2.0 * np.sqrt(sz * sz + svz * svz * t * t) + abs(vz) * CFG.response_time_s)
+    assert aim_vertical_m(CFG, 76.2, vz, t + 10.0, pos, vel) >= aim >= 76.2
+    assert vertical_sigma_m(None, None, t) == 0.0 and aim_vertical_m(CFG, 76.2, 0.0, t) == 76.2

@@ -443,3 +443,24 @@ def test_the_turning_intruder_that_meets_us_is_named_among_many_turning_far_away
     s = Snapshot(0.0, o, keys, tuple(range(len(rel))), rel, vel, turn_rate_radps=np.full(len(rel), np.radians(-2.0)))
     dec = decide(Decider(DetectionConfig(alerter="sUAS"), ResolutionConfig(law="dg")), s)
     assert dec.avoiding and dec.reason.startswith("icao:20 turning at 2.0°/s left")
+
+
+def test_the_bands_keep_the_tracks_altitude_uncertainty_as_a_vertical_margin():
+    """A head-on intruder passing 85 m below, level: outside the 76.2 m half-height, so with its altitude known
+    exactly the law's level flight on course is free and flown; with the track's altitude uncertain (σ 10 m,
+    its rate 0.5 m/s) it is not — the vertical aim (resolution/aim.py) — and the bands fly something else."""
+    from daa_service.model import Setpoint
+
+    o = OwnshipState(0.0, 51.5, -0.1, 160.0, 110.0, 10.0, 0.0, 0.0, None)
+    flown = {}
+    for sz, svz in ((0.0, 0.0), (10.0, 0.5)):
+        s = Snapshot(0.0, o, ("icao:A",), (0xA,), np.array([[1300.0, 0.0, 85.0]]), np.array([[-40.0, 0.0, 0.0]]),
+                     np.array([np.diag([25.0, 25.0, sz * sz])]), np.array([np.diag([0.25, 0.25, svz * svz])]))
+        d = Decider(DetectionConfig(alerter="sUAS"), ResolutionConfig(law="perpendicular", vertical="off",
+                                                                       preference="law"))  # level bands
+        d._resume_velocity = np.array([10.0, 0.0, 0.0])
+        d._aim(s, 0, 26.0)
+        flown[sz] = d._bands(s, 0, Setpoint(10.0, 0.0, 0.0, 0.0), 2)
+    (exact, exact_note), (uncertain, uncertain_note) = flown[0.0], flown[10.0]
+    assert exact_note == "" and (exact.vn_mps, exact.ve_mps, exact.vd_mps) == (10.0, 0.0, 0.0)
+    assert uncertain_note != "" and (uncertain.vn_mps, uncertain.ve_mps, uncertain.vd_mps) != (10.0, 0.0, 0.0)

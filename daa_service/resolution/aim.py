@@ -6,6 +6,11 @@ approach, σh(t) = √(λmax(Pp) + λmax(Pv)·t²), at ``aim_z_score`` standard 
 ownship covers while the autopilot responds (``response_time_s``: the fitted GUIDED model's dead time plus its
 velocity time constant). Recomputed every tick, so the aim shrinks as the track firms up and the CPA nears.
 ``required_miss_m`` can only raise it.
+
+The vertical aim is the same for the volume's height: σz(t) = √(Pp,zz + Pv,zz·t²) at ``aim_z_score``, plus the
+height the vehicle covers while it responds. Without it the bands called a velocity free at the bare height:
+a drone that had descended to 77 m under a 76.2 m half-height levelled off there, and the altitude's noise
+(ADS-B, 10 m) put the intruder back inside.
 """
 
 from __future__ import annotations
@@ -22,6 +27,22 @@ def horizontal_sigma_m(pos_cov: np.ndarray | None, vel_cov: np.ndarray | None, t
     p = float(np.linalg.eigvalsh(np.asarray(pos_cov)[:2, :2])[-1])
     v = float(np.linalg.eigvalsh(np.asarray(vel_cov)[:2, :2])[-1])
     return float(np.sqrt(max(p, 0.0) + max(v, 0.0) * t_s * t_s))
+
+
+def vertical_sigma_m(pos_cov: np.ndarray | None, vel_cov: np.ndarray | None, t_s: float) -> float:
+    """σz of a track's altitude ``t_s`` ahead."""
+    if pos_cov is None or vel_cov is None:
+        return 0.0
+    p, v = float(np.asarray(pos_cov)[2, 2]), float(np.asarray(vel_cov)[2, 2])
+    return float(np.sqrt(max(p, 0.0) + max(v, 0.0) * t_s * t_s))
+
+
+def aim_vertical_m(cfg: ResolutionConfig, volume_vertical_m: float, own_climb_mps: float, t_cpa_s: float,
+                   pos_cov: np.ndarray | None = None, vel_cov: np.ndarray | None = None) -> float:
+    """The vertical separation aimed for: the volume's half-height plus the track's and the vehicle's margins."""
+    t = max(float(t_cpa_s), 0.0) if np.isfinite(t_cpa_s) else 0.0
+    margin = cfg.aim_z_score * vertical_sigma_m(pos_cov, vel_cov, t) + abs(own_climb_mps) * cfg.response_time_s
+    return volume_vertical_m + margin
 
 
 def aim_miss_m(cfg: ResolutionConfig, volume_horizontal_m: float, own_speed_mps: float, t_cpa_s: float,
