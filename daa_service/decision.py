@@ -417,8 +417,7 @@ class Decider:
         return next((int(i) for i in np.flatnonzero(which) if meets(np.array([i]))), None)
 
     def _escape_closing(self, snap: Snapshot, a: Assessment, peers: np.ndarray | None = None) -> bool:
-        """One level below the avoid level (the preventive alert), or not yet alerted but within the preventive
-        level's early alerting time of the avoid level's volume, and no velocity the bands could fly keeps the
+        """One level below the avoid level (the preventive alert), and no velocity the bands could fly keeps the
         most urgent of those intruders out of the avoid level's volume grown to the aim any more — or none
         would with the bands' room (``_ROOM``) if the vehicle waited for the corrective alert (flew on at its
         velocity until that intruder is within the corrective level's alerting time of its volume, and only
@@ -428,11 +427,7 @@ class Decider:
         res = self._res
         if not res.early_takeover or res.arbiter != "bands" or a.avoid_level < 2 or not len(a.levels):
             return False
-        # at the preventive alert, or within its early alerting time of the avoid level's volume (the alert's
-        # own hold: against 60–80 m/s traffic a slow drone's last escape came before the alert itself)
-        early = self.detector.alerter.levels[a.avoid_level - 2].early_alerting_time_s
-        coming = (a.levels == a.avoid_level - 1) | ((a.levels < a.avoid_level - 1) & (a.time_to_volume_s <= early))
-        warned = np.flatnonzero(coming & (~peers if peers is not None else True))
+        warned = np.flatnonzero((a.levels == a.avoid_level - 1) & (~peers if peers is not None else True))
         if not len(warned):
             return False
         i = int(warned[np.argmin(a.time_to_volume_s[warned])])
