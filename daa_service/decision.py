@@ -357,13 +357,13 @@ class Decider:
             setpoint, note = self._arbitrate(seen, i, request, avoid_level)
             return setpoint, advice.note + note
         # judged at the separation the pair agreed on (their positions are each one's GPS, not a track's)
-        aim, self._aim_m = (self._aim_m, self._aim_v_m), advice.separation_m
-        self._aim_v_m = self.detector.volume_vertical_m
+        saved = self._aim_m, self._aim_v_m
+        self._aim_m, self._aim_v_m = advice.separation_m, self.detector.volume_vertical_m
         try:
             setpoint, note = self._bands(seen, i, request, avoid_level, cooperative=True,
                                          ignore=i if advice.role.kind == HOLD else None)
         finally:
-            self._aim_m, self._aim_v_m = aim
+            self._aim_m, self._aim_v_m = saved
         return setpoint, advice.note + note
 
     def _agreed(self, n: int, cooperative: Mapping[int, Advice] | None) -> np.ndarray:

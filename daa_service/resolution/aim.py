@@ -29,6 +29,11 @@ def horizontal_sigma_m(pos_cov: np.ndarray | None, vel_cov: np.ndarray | None, t
     return float(np.sqrt(max(p, 0.0) + max(v, 0.0) * t_s * t_s))
 
 
+def _ahead_s(t_cpa_s: float) -> float:
+    """How far ahead a margin grows: the time to closest approach, 0 when it is past or unknown."""
+    return max(float(t_cpa_s), 0.0) if np.isfinite(t_cpa_s) else 0.0
+
+
 def vertical_sigma_m(pos_cov: np.ndarray | None, vel_cov: np.ndarray | None, t_s: float) -> float:
     """σz of a track's altitude ``t_s`` ahead."""
     if pos_cov is None or vel_cov is None:
@@ -40,14 +45,14 @@ def vertical_sigma_m(pos_cov: np.ndarray | None, vel_cov: np.ndarray | None, t_s
 def aim_vertical_m(cfg: ResolutionConfig, volume_vertical_m: float, own_climb_mps: float, t_cpa_s: float,
                    pos_cov: np.ndarray | None = None, vel_cov: np.ndarray | None = None) -> float:
     """The vertical separation aimed for: the volume's half-height plus the track's and the vehicle's margins."""
-    t = max(float(t_cpa_s), 0.0) if np.isfinite(t_cpa_s) else 0.0
+    t = _ahead_s(t_cpa_s)
     margin = cfg.aim_z_score * vertical_sigma_m(pos_cov, vel_cov, t) + abs(own_climb_mps) * cfg.response_time_s
     return volume_vertical_m + margin
 
 
 def aim_miss_m(cfg: ResolutionConfig, volume_horizontal_m: float, own_speed_mps: float, t_cpa_s: float,
                pos_cov: np.ndarray | None = None, vel_cov: np.ndarray | None = None) -> float:
-    t = max(float(t_cpa_s), 0.0) if np.isfinite(t_cpa_s) else 0.0
+    t = _ahead_s(t_cpa_s)
     margin = cfg.aim_z_score * horizontal_sigma_m(pos_cov, vel_cov, t) + own_speed_mps * cfg.response_time_s
     return max(cfg.required_miss_m, volume_horizontal_m + margin)
 
