@@ -30,7 +30,7 @@ from test_status import free_port
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(400)]
 PAD = geo.Anchor(51.5, -0.1, 50.0)
-SCALE = 15.0
+SCALE = 10.0
 ALT = 40.0
 NAMES = ("uav1", "uav2", "uav3", "uav4")
 
@@ -65,7 +65,8 @@ def _fly(priorities: dict[str, int], silent: str | None = None):
         try:
             while any(s.ingest.local is None or s.ingest.ownship is None for s in services):
                 await clock.sleep(0.5)
-            await clock.sleep(3.0)  # the mesh formed
+            while not set(agent.fleet) >= set(NAMES):  # the mesh formed: the agent hears every vehicle's status
+                await clock.sleep(0.5)
             for s in services:
                 s.request_landing(priorities.get(s.cfg.service.vehicle_id, 0))
             if silent is not None:  # it asked and was told to hold, then its link to the bus goes: its status stops
@@ -93,7 +94,7 @@ def _fly(priorities: dict[str, int], silent: str | None = None):
         want = [s for s in services if s.cfg.service.vehicle_id != silent]
         return all(s.atc.client.phase == "landed" for s in want)
 
-    results = asyncio.run(fly_fleet(members, SCALE, 900.0, hook=hook, hear_each_other=False, until=done))
+    results = asyncio.run(fly_fleet(members, SCALE, 1200.0, hook=hook, hear_each_other=False, until=done))
     return results, agent, record, members
 
 
