@@ -80,11 +80,23 @@ def threats(snap: Snapshot, a: Assessment) -> list[Threat]:
 class RankedThreats(Sequence):
     """``threats(snap, a)``, built on first use: most ticks are clear, and then only the highest level is asked."""
 
-    __slots__ = ("_snap", "_a", "_items", "max_alert_level")
+    __slots__ = ("_snap", "_a", "_items", "max_alert_level", "avoided")
 
     def __init__(self, snap: Snapshot, a: Assessment) -> None:
         self._snap, self._a, self._items = snap, a, None
         self.max_alert_level = int(a.levels.max()) if len(a.levels) else 0
+        self.avoided: str | None = None
+
+    def avoiding(self, key: str) -> Threat:
+        """The threat ``key``, which we are avoiding: reported at least LOW. A take-over ahead of its alert (the
+        early take-over's question) or the hold after its alert has gone is still action against it, and the
+        ground station is told so (COLLISION with our action), not that it is no threat."""
+        self.avoided = key
+        items = self._built()
+        j = next(j for j, t in enumerate(items) if t.key == key)
+        if items[j].level == ThreatLevel.NONE:
+            items[j] = dataclasses.replace(items[j], level=ThreatLevel.LOW)
+        return items[j]
 
     def _built(self) -> list[Threat]:
         if self._items is None:
@@ -109,8 +121,8 @@ class RankedThreats(Sequence):
 
 def none_reported(threats: Sequence[Threat]) -> bool:
     """Every threat at MAVLink threat level NONE (nothing for a COLLISION report)."""
-    if isinstance(threats, RankedThreats):
-        return threats.max_alert_level == 0  # NONE exactly when the alert level is 0
+    if isinstance(threats, RankedThreats):  # NONE exactly when the alert level is 0, and nothing is avoided
+        return threats.max_alert_level == 0 and threats.avoided is None
     return all(t.level == ThreatLevel.NONE for t in threats)
 
 
@@ -175,6 +187,10 @@ class Decider:
         self._cooperating = False  # the last advisory flew a cooperative role
         self.advice_used: Advice | None = None  # and which (the intent tells the peer)
         self._flown_plan = None  # the last cooperative plan flown (its agreement starts no second take-over)
+        # the intruders of the last hand-back: the early take-over asks no more about them while they are tracked
+        # (judged clear at the resume velocity, the mission's way back brought the question up again and took
+        # the vehicle a second time, for a miss outside the volume); their corrective alerts still take over
+        self._handed_back: frozenset[str] = frozenset()
         self._kin = velocity_bands.Kinematics(resolution.max_accel_mps2, resolution.vertical_accel_mps2,
                                               resolution.response_time_s)
 
@@ -275,11 +291,13 @@ class Decider:
                     self._clear_since = None
                     off = snap.ownship.alt_rel_m - self._origin_alt_m
                     reason = f"clear, back to the mission's altitude ({off:+.0f} m)"
-                    self._last_advisory = Advisory(self.law.name, back, ranked[0], reason)
+                    top = ranked.avoiding(self._active_key) if self._active_key in snap.keys else ranked[0]
+                    self._last_advisory = Advisory(self.law.name, back, top, reason)
                     return Decision(now, ranked, self._last_advisory, True, reason)
                 self._clear_since = now if self._clear_since is None else self._clear_since
                 if now - self._clear_since >= self._res.clear_hold_s:
                     self.reset()
+                    self._handed_back = frozenset(snap.keys)
                     return Decision(now, ranked, None, False, f"clear of conflict for {self._res.clear_hold_s:g} s")
                 reason = "clear, holding"
         if not ranked:  # every track gone mid-manoeuvre: hold the last escape through the hold, nothing to resolve
@@ -327,7 +345,7 @@ class Decider:
                 self._cooperating = False
                 self.law.reset()
             setpoint, note = arbitrate(snap, i, self.law.resolve(now, enc), a.avoid_level)
-        self._last_advisory = Advisory(self.law.name, setpoint, top, reason + note)
+        self._last_advisory = Advisory(self.law.name, setpoint, ranked.avoiding(top.key), reason + note)
         return Decision(now, ranked, self._last_advisory, True, reason + note, bool(conflict.any()))
 
     def _cooperative(self, snap: Snapshot, i: int, advice: Advice, avoid_level: int,
@@ -417,17 +435,26 @@ class Decider:
         return next((int(i) for i in np.flatnonzero(which) if meets(np.array([i]))), None)
 
     def _escape_closing(self, snap: Snapshot, a: Assessment, peers: np.ndarray | None = None) -> bool:
-        """One level below the avoid level (the preventive alert), and no velocity the bands could fly keeps the
+        """One level below the avoid level (the preventive alert), or not yet alerted but within the preventive
+        level's early alerting time of the avoid level's volume, and no velocity the bands could fly keeps the
         most urgent of those intruders out of the avoid level's volume grown to the aim any more — or none
         would with the bands' room (``_ROOM``) if the vehicle waited for the corrective alert (flew on at its
         velocity until that intruder is within the corrective level's alerting time of its volume, and only
         then manoeuvred). Against fast traffic the corrective alert comes when a slow vehicle has nothing left
-        to fly (measured: docs/EVALUATION.md). ``peers``: equipped peers, left out (cooperation resolves them).
-        Bands arbiter only."""
+        to fly (measured: docs/EVALUATION.md). ``peers``: equipped peers, left out (cooperation resolves them);
+        so are the intruders of the last hand-back (``_handed_back``). Bands arbiter only."""
         res = self._res
         if not res.early_takeover or res.arbiter != "bands" or a.avoid_level < 2 or not len(a.levels):
             return False
-        warned = np.flatnonzero((a.levels == a.avoid_level - 1) & (~peers if peers is not None else True))
+        # at the preventive alert, or within its early alerting time of the avoid level's volume (the alert's
+        # own hold: against 60–80 m/s traffic a slow drone's last escape came before the alert itself)
+        early = self.detector.alerter.levels[a.avoid_level - 2].early_alerting_time_s
+        ahead = (a.levels < a.avoid_level - 1) & (a.time_to_volume_s <= early)
+        coming = (a.levels == a.avoid_level - 1) | ahead
+        if self._handed_back:  # asked once an intruder (while it is tracked): then its corrective alert says when
+            self._handed_back = self._handed_back & frozenset(snap.keys)
+            coming &= np.array([k not in self._handed_back for k in snap.keys], dtype=bool)
+        warned = np.flatnonzero(coming & (~peers if peers is not None else True))
         if not len(warned):
             return False
         i = int(warned[np.argmin(a.time_to_volume_s[warned])])

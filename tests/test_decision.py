@@ -6,10 +6,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from daa_service.config import DetectionConfig, ResolutionConfig
-from daa_service.decision import Decider, Snapshot
+from daa_service.decision import Decider, Snapshot, none_reported
 from daa_service.pipeline import decide
 from daa_service.tracking.dead_reckoning import DeadReckoning
-from daa_service.model import AltitudeType, OwnshipState, TrafficReport, TrafficSource
+from daa_service.model import AltitudeType, OwnshipState, ThreatLevel, TrafficReport, TrafficSource
 
 CYL = DetectionConfig(alerter="cylinder")  # the decider's mechanics on the baseline's simple geometry
 
@@ -359,6 +359,24 @@ def test_at_the_preventive_alert_it_takes_over_when_waiting_for_the_corrective_o
     peer = Decider(suas, ResolutionConfig(law="dg", vertical="off"))
     heard = Outcome({}, (), {0xA: "idle"}, frozenset())
     assert not peer.step(s, *detect(peer.detector, s, None), cooperative=heard).avoiding
+
+
+def test_within_the_preventive_alerts_early_time_the_wait_is_judged_before_the_alert_itself():
+    """A 40 m/s head-on 46 s from the corrective volume: no alert yet (the preventive one comes at 40 s), but
+    within the preventive level's early alerting time (50 s), and waiting for the corrective alert would leave
+    nothing with room: it takes over now. 55 s out it waits (against 60–80 m/s GA a slow drone's last escape
+    came before the preventive alert)."""
+    suas = DetectionConfig(alerter="sUAS")
+    s = _high(0.0, [609.6 + 46 * 55, 0, 0], [-40, 0, 0])
+    d = Decider(suas, ResolutionConfig(law="dg", vertical="off"))
+    assert d.detector.geometry(s.rel_position_m, s.velocity_mps - s.own_velocity_mps).levels.tolist() == [0]
+    dec = decide(d, s)
+    assert dec.avoiding and "waiting for the corrective alert would leave no conflict-free velocity" in dec.reason
+    # no alert level, but the intruder we avoid is reported (COLLISION, threat level LOW), as is the advisory's
+    assert dec.threats[0].alert_level == 0 and dec.threats[0].level == ThreatLevel.LOW
+    assert dec.advisory.threat.level == ThreatLevel.LOW and not none_reported(dec.threats)
+    far = _high(0.0, [609.6 + 55 * 55, 0, 0], [-40, 0, 0])
+    assert not decide(Decider(suas, ResolutionConfig(law="dg", vertical="off")), far).avoiding
 
 
 def test_clear_but_far_below_the_mission_it_climbs_back_before_handing_back():
