@@ -64,11 +64,15 @@ class Campaign(threading.Thread):
                     except h.SitlError as exc:
                         self.results[name] = exc
                     if name == "head-on" and not isinstance(self.results[name], BaseException):
-                        # the streams over the AUTO cruise before the take-over (in GUIDED ArduCopter sends no
-                        # POSITION_TARGET_GLOBAL_INT: there is no waypoint)
+                        # the streams over the AUTO flight before the take-over (in GUIDED ArduCopter sends no
+                        # POSITION_TARGET_GLOBAL_INT: there is no waypoint): from 10 s before the intruder appears
+                        # (the early take-over comes a second or two after it), within AUTO
                         out = self.results[name]
                         t1 = out.t0_s + (out.first("GUIDED") or 0.0)
-                        self.rates = {k: flight.tap.rate_hz(k, out.t0_s + 2.0, t1) for k in (
+                        auto = max((t for t, m in flight.gcs.rec.modes if m == "AUTO" and t <= out.t0_s),
+                                   default=out.t0_s)
+                        start = max(out.t0_s - 10.0, auto + 1.0)
+                        self.rates = {k: flight.tap.rate_hz(k, start, t1) for k in (
                             "GLOBAL_POSITION_INT", "LOCAL_POSITION_NED", "ATTITUDE", "POSITION_TARGET_GLOBAL_INT")}
                     self.ready[name].set()
                 self.service_rc = flight.service.stop()
