@@ -447,10 +447,13 @@ class Decider:
         if not res.early_takeover or res.arbiter != "bands" or a.avoid_level < 2 or not len(a.levels):
             return False
         # at the preventive alert, or within its early alerting time of the avoid level's volume (the alert's
-        # own hold: against 60–80 m/s traffic a slow drone's last escape came before the alert itself)
-        early = self.detector.alerter.levels[a.avoid_level - 2].early_alerting_time_s
-        ahead = (a.levels < a.avoid_level - 1) & (a.time_to_volume_s <= early)
-        coming = (a.levels == a.avoid_level - 1) | ahead
+        # own hold: against 60–80 m/s traffic a slow drone's last escape came before the alert itself) — not for
+        # the vertical-only law, which does not fly the bands: the MDP's choices that far out are its weakest
+        # (from 50 s: 20 NMAC on the generator's set, against 17 from the alert)
+        coming = a.levels == a.avoid_level - 1
+        if self.law.name != "mdp":
+            early = self.detector.alerter.levels[a.avoid_level - 2].early_alerting_time_s
+            coming = coming | (a.levels < a.avoid_level - 1) & (a.time_to_volume_s <= early)
         if self._handed_back:  # asked once an intruder (while it is tracked): then its corrective alert says when
             self._handed_back = self._handed_back & frozenset(snap.keys)
             coming &= np.array([k not in self._handed_back for k in snap.keys], dtype=bool)

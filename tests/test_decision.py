@@ -377,6 +377,8 @@ def test_within_the_preventive_alerts_early_time_the_wait_is_judged_before_the_a
     assert dec.advisory.threat.level == ThreatLevel.LOW and not none_reported(dec.threats)
     far = _high(0.0, [609.6 + 55 * 55, 0, 0], [-40, 0, 0])
     assert not decide(Decider(suas, ResolutionConfig(law="dg", vertical="off")), far).avoiding
+    # the vertical-only law flies no bands: it waits for the preventive alert (its choices that far out are weak)
+    assert not decide(Decider(suas, ResolutionConfig(law="mdp")), s).avoiding
 
 
 def test_clear_but_far_below_the_mission_it_climbs_back_before_handing_back():
