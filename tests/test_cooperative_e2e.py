@@ -57,7 +57,9 @@ GEOMETRIES = {  # (a's start, course, speed), (b's ...): a flies north; they mee
     "crossing-left": (((0, 0), 0, 12.0), ((1500, -1740), 90, 12.0), "B"),
     # from a's right, 20 s ahead of a: b (a on its left) speeds up, a slows
     "crossing-right": (((0, 0), 0, 12.0), ((1500, 1260), 270, 12.0), "C"),
-    "overtake": (((0, 0), 0, 14.0), ((950, 20), 0, 5.0), "D"),
+    # a closes at 9 m/s from 1300 m: the early take-over's question (from 50 s before the corrective volume) comes
+    # about 27 s in, when the peers have heard each other (from 950 m it came at the first track, before that)
+    "overtake": (((0, 0), 0, 14.0), ((1300, 20), 0, 5.0), "D"),
 }
 
 
