@@ -610,10 +610,12 @@ class Decider:
             near[ignore] = False
         rel, vel, turn = rel[near], vel[near], _turns(snap, near)
 
-        def banded(grow: float, rank: bool = True) -> velocity_bands.Bands:
-            return velocity_bands.bands(rel, vel, snap.own_velocity_mps, cands, self._kin, grow * self._aim_m,
-                                        max(grow * self.detector.volume_vertical_m, aim_v), look, room_up_m=room_up,
-                                        room_down_m=room_down, rank=rank, turn_radps=turn, first_entry=rank)
+        paths = velocity_bands.paths(rel, vel, snap.own_velocity_mps, cands, self._kin, look, room_up, room_down, turn)
+
+        def banded(grow: float, rank: bool = True) -> velocity_bands.Bands:  # with room, then without: one path set
+            return velocity_bands.bands_of(paths, grow * self._aim_m,
+                                           max(grow * self.detector.volume_vertical_m, aim_v), rank=rank,
+                                           first_entry=rank)
 
         def fly(k: int, note: str) -> tuple[Setpoint, str]:
             vn, ve, vd = (float(x) for x in cands[k])

@@ -94,21 +94,28 @@ def _least_cylinder_distance(p: np.ndarray, v: np.ndarray, t0: np.ndarray, t1: n
     return np.sqrt(np.maximum(best, 0.0))
 
 
-def bands(rel_pos: np.ndarray, intruder_vel: np.ndarray, v0: np.ndarray, candidates: np.ndarray,
-          kin: Kinematics, radius_m: float, half_height_m: float, lookahead_s: float,
-          rank_all: bool = False, room_up_m: float = np.inf, room_down_m: float = np.inf,
-          rank: bool = True, turn_radps: np.ndarray | None = None, first_entry: bool = True) -> Bands:
-    """``rank``: with no candidate free, rank them (``clearance``, ``spread``); False leaves both None (a first
-    try whose ranking would not be used). ``rank_all``: rank even when some are free. ``turn_radps``: per
-    intruder, the turn it is seen flying (clockwise positive, 0: straight): it is judged along that turn
-    (``intruder_paths``). ``first_entry`` False (with ``rank`` False): only which candidates are free is asked
-    — ``entry_s`` may be NaN where not free — and in a crowd a candidate's pieces stop being tested once one
-    enters (the hold first, where most conflicts are): the same ``free``, for a fraction of the work."""
+@dataclass(frozen=True, slots=True)
+class Paths:
+    """Every candidate's path against every intruder's, piece by piece, before any volume is asked (``paths``):
+    one set of paths answers the bands of several volumes (the decider asks with room, then without)."""
+
+    count: int  # candidates
+    p: np.ndarray | None  # (P, C, M, 3) relative positions back-projected to t = 0; None: no intruder
+    w: np.ndarray | None  # (P, C, M, 3) relative velocities
+    t0: np.ndarray | None  # (P, C, M) each piece's window
+    t1: np.ndarray | None
+    diverging: np.ndarray | None  # (C,)
+
+
+def paths(rel_pos: np.ndarray, intruder_vel: np.ndarray, v0: np.ndarray, candidates: np.ndarray,
+          kin: Kinematics, lookahead_s: float, room_up_m: float = np.inf, room_down_m: float = np.inf,
+          turn_radps: np.ndarray | None = None) -> Paths:
+    """The relative paths ``bands`` tests (its arguments of the same names)."""
     rel_pos, intruder_vel = np.atleast_2d(rel_pos).astype(float), np.atleast_2d(intruder_vel).astype(float)
     candidates, v0 = np.atleast_2d(candidates).astype(float), np.asarray(v0, dtype=float)
     c = len(candidates)
     if not len(rel_pos):
-        return Bands(np.ones(c, bool), np.full(c, np.inf), np.zeros(c), np.full(c, np.inf), np.full(c, np.inf))
+        return Paths(c, None, None, None, None, None)
     start, vel, t0, t1 = _pieces(v0, candidates, kin, room_up_m, room_down_m)  # (P, C, 3) ×2, (P, C) ×2
     i_start, i_vel, s0, s1 = intruder_paths(rel_pos, intruder_vel, turn_radps, lookahead_s)  # (M, 3) ×2, (M,) ×2
     p = i_start[None, None, :, :] - start[:, :, None, :]  # (P, C, M, 3)
@@ -124,7 +131,30 @@ def bands(rel_pos: np.ndarray, intruder_vel: np.ndarray, v0: np.ndarray, candida
     horizon = np.maximum(t_cpa, lookahead_s)[None]  # (1, C, M)
     t0 = np.minimum(np.maximum(t0[..., None], s0), horizon)
     t1 = np.minimum(np.minimum(t1[..., None], s1), horizon)
-    diverging = np.maximum(t_cpa, 0.0).max(axis=1)
+    return Paths(c, p, w, t0, t1, np.maximum(t_cpa, 0.0).max(axis=1))
+
+
+def bands(rel_pos: np.ndarray, intruder_vel: np.ndarray, v0: np.ndarray, candidates: np.ndarray,
+          kin: Kinematics, radius_m: float, half_height_m: float, lookahead_s: float,
+          rank_all: bool = False, room_up_m: float = np.inf, room_down_m: float = np.inf,
+          rank: bool = True, turn_radps: np.ndarray | None = None, first_entry: bool = True) -> Bands:
+    """``rank``: with no candidate free, rank them (``clearance``, ``spread``); False leaves both None (a first
+    try whose ranking would not be used). ``rank_all``: rank even when some are free. ``turn_radps``: per
+    intruder, the turn it is seen flying (clockwise positive, 0: straight): it is judged along that turn
+    (``intruder_paths``). ``first_entry`` False (with ``rank`` False): only which candidates are free is asked
+    — ``entry_s`` may be NaN where not free — and in a crowd a candidate's pieces stop being tested once one
+    enters (the hold first, where most conflicts are): the same ``free``, for a fraction of the work."""
+    return bands_of(paths(rel_pos, intruder_vel, v0, candidates, kin, lookahead_s, room_up_m, room_down_m,
+                          turn_radps), radius_m, half_height_m, rank_all, rank, first_entry)
+
+
+def bands_of(pp: Paths, radius_m: float, half_height_m: float, rank_all: bool = False, rank: bool = True,
+             first_entry: bool = True) -> Bands:
+    """``bands`` on paths already built (``paths``), for the cylinder ``radius_m`` × ``half_height_m``."""
+    c = pp.count
+    if pp.p is None:
+        return Bands(np.ones(c, bool), np.full(c, np.inf), np.zeros(c), np.full(c, np.inf), np.full(c, np.inf))
+    p, w, t0, t1, diverging = pp.p, pp.w, pp.t0, pp.t1, pp.diverging
     if not (first_entry or rank or rank_all) and p[..., 0].size > _PROGRESSIVE_PAIRS:
         return Bands(*_free_only(p, w, t0, t1, radius_m, half_height_m), diverging, None)
     entry = _entry(p, w, t0, t1, radius_m, half_height_m).min(axis=(0, 2))
