@@ -147,6 +147,41 @@ def test_a_direction_the_room_cuts_short_is_planned_without():
     assert alts[-1] < alt and sep > 45.0
 
 
+def test_the_sense_that_does_not_cross_is_kept_when_it_opens_enough():
+    """43 m below the ceiling, a level intruder 16 m below closing at 32 m/s, its measured climb 0.2 m/s: the
+    ceiling cuts the climb to ~59 m of separation, the descent (crossing its altitude) would open more on paper
+    — and was chosen, waited for, and crossed too late into an NMAC (the generator's enc000617). Climbing does
+    not cross and opens enough: climb."""
+    alt = RES.max_alt_rel_m - 43.0
+    sep, _ = _separation_at_cpa(alt, [1580.0, 0.0, 16.0], [-22.0, 0.0, -0.2])
+    alts = _fly(alt, [1580.0, 0.0, 16.0], [-22.0, 0.0, -0.2], seconds=10.0)
+    assert alts[-1] > alt + 3.0 and sep > 45.0
+
+
+@pytest.mark.parametrize("intruder_climb, expect", [(-0.9, "no_climb"), (-2.0, "no_descent")])
+def test_a_level_intruders_measured_vertical_speed_does_not_pick_the_crossing_sense(intruder_climb, expect):
+    """5 m below the ceiling, an intruder 15 m below, 48 s away. Read as descending at 0.9 m/s (what a level
+    aircraft's track shows at a take-over), holding that speed it would be 58 m below us and the climb the sense
+    to fly; it was level (the generator's enc000706), the 5 m climb left 20 m: an NMAC. Within 1 m/s the sense
+    is chosen as if it were level (descend through it: 57 m); at 2 m/s it is descending, and we climb."""
+    mdp = MdpVertical(RES)
+    states = np.array([[2730.0, -15.0, 56.5, intruder_climb, 0.0]])
+    assert mdp.variant(RES.max_alt_rel_m - 5.0, states) == expect
+
+
+def test_a_single_sense_manoeuvre_reverses_once_when_a_threat_turns_towards_it():
+    """Climbing away from an intruder 60 m below; at the ceiling it starts climbing at 3 m/s and will pass 50 m
+    above us: the climb cannot keep the NMAC's height, the descent opens it — reverse. Only once: when it levels
+    off again below us the descent is kept."""
+    mdp = MdpVertical(RES)
+    assert mdp.variant(100.0, np.array([[2000.0, -60.0, 50.0, 0.0, 0.0]])) == "no_descent"
+    assert mdp.variant(RES.max_alt_rel_m, np.array([[1900.0, -58.0, 50.0, 0.0, 0.0]])) == "no_descent"
+    assert mdp.variant(RES.max_alt_rel_m, np.array([[1500.0, -40.0, 50.0, 3.0, 0.0]])) == "no_climb"
+    assert mdp.variant(100.0, np.array([[1000.0, 10.0, 50.0, -3.0, -1.5]])) == "no_climb"
+    mdp.reset()
+    assert mdp.variant(100.0, np.array([[2000.0, -60.0, 50.0, 0.0, 0.0]])) == "no_descent"
+
+
 @settings(max_examples=25, deadline=None)
 @given(st.floats(RES.min_alt_rel_m, RES.max_alt_rel_m), st.floats(-40.0, 40.0), st.floats(-3.0, 3.0))
 def test_never_commands_past_the_altitude_floor_or_ceiling(alt, dz, intruder_climb):
@@ -167,7 +202,8 @@ def test_the_action_is_held_for_the_models_step():
 
 def test_nothing_in_the_grid_means_level_off():
     mdp = MdpVertical(RES)
-    c = mdp.choose(0.0, np.array([[9000.0, 0.0, 0.0]]), np.array([[-40.0, 0.0, 0.0]]), np.array([10.0, 0.0, -2.0]), 60.0)
+    c = mdp.choose(0.0, np.array([[9000.0, 0.0, 0.0]]), np.array([[-40.0, 0.0, 0.0]]), np.array([10.0, 0.0, -2.0]),
+                   60.0)
     assert c.threats == 0 and c.accel_mps2 < 0 and -c.vd_mps < 2.0  # climbing 2 m/s: slow towards level
 
 

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from ...config import ResolutionConfig
+from ...detection.wellclear import NMAC
 from ...guidance import vertical_room
 from .model import centres
 from .solve import Tables, load
@@ -154,6 +155,13 @@ def _floats(v) -> list[float]:
     return v.tolist() if type(v) is np.ndarray and v.dtype == np.float64 else np.asarray(v, dtype=float).tolist()
 
 
+def steady(states: np.ndarray) -> np.ndarray:
+    """``states`` with every vertical speed within ``LEVEL_VY_MPS`` taken as level."""
+    out = np.array(states, dtype=float)
+    out[np.abs(out[:, 3]) <= LEVEL_VY_MPS, 3] = 0.0
+    return out
+
+
 @dataclass(frozen=True, slots=True)
 class VerticalChoice:
     vd_mps: float  # the setpoint, NED (positive down)
@@ -164,6 +172,12 @@ class VerticalChoice:
 
 # Within this of the ceiling (floor) mid-manoeuvre the vehicle is there: plan on without that direction.
 AT_LIMIT_M = 1.0
+# The separation at the closest approach that makes a sense good enough to keep to (``variant``): the NMAC's
+# 100 ft and half as much again for what the straight-line projection of a threat's climb cannot know.
+ADEQUATE_M = 1.5 * NMAC.vertical_m
+# A threat's vertical speed within this is taken as level when the sense is chosen: a level aircraft's tracked
+# vertical speed reads up to ~0.9 m/s at a take-over (NACv-style noise), 10–40 m over the minute looked ahead.
+LEVEL_VY_MPS = 1.0
 
 
 def reach_m(v0_mps: float, v_max_mps: float, accel_mps2: float, t_s: float) -> float:
@@ -201,6 +215,7 @@ class MdpVertical:
             log.warning("MDP table %s: %s", self.params.digest(), note)
         self._held: tuple[float, float, float, int] | None = None  # (since, accel, target climb m/s, threats)
         self._variant: str | None = None  # the table this manoeuvre plans with (``variant``)
+        self._reversed = False  # a single-sense manoeuvre reverses once
 
     def reset(self) -> None:
         self._held = None
@@ -216,25 +231,42 @@ class MdpVertical:
         """The table for the vertical room the vehicle has. The tables do not know the room: the full one plans
         climbs past the ceiling and descents through the floor. So when a manoeuvre starts, the separation each
         direction can open against every threat by its closest approach (``states``: the threats inside the
-        grid) is worked out with and without the room: a direction the room cuts short, to less than the other
-        direction gives, is planned without (no climb, no descent). The choice is kept through the manoeuvre:
-        chosen afresh each tick, a vehicle just below the ceiling flipped tables with every metre it climbed or
-        descended and dithered level into an NMAC. Mid-manoeuvre the full table gives way only at the ceiling
-        or floor itself, where its plan to go on is no longer possible."""
+        grid) is worked out with and without the room. Where the room cuts neither short, the full table plans.
+        Otherwise the manoeuvre keeps to one sense, chosen as TCAS chooses it: away from the threats (not
+        crossing their altitude) when that opens at least ``ADEQUATE_M``, else the sense that opens more — each
+        with the threats holding their vertical speed, one within ``LEVEL_VY_MPS`` taken as level (a level
+        aircraft's measured vertical speed, projected over the minute the model looks ahead, moves it 10–40 m
+        and picked the sense crossing it). The choice is kept: chosen afresh each tick, a vehicle just below the ceiling
+        flipped tables with every metre and dithered level into an NMAC. A single-sense manoeuvre reverses once,
+        when its sense no longer keeps the NMAC's height and the other opens ``ADEQUATE_M`` (a threat that
+        starts climbing or descending towards us); the full table gives way only at the ceiling or floor
+        itself, where its plan to go on is no longer possible."""
         res = self._res
         if self._variant is None:
-            (up, up_free), (down, down_free) = self.separations(own_alt_rel_m, states)
-            if up < up_free - 1e-6 and up < down:
-                self._variant = "no_climb"
-            elif down < down_free - 1e-6 and down < up:
-                self._variant = "no_descent"
-            else:
-                self._variant = "full"
+            self._variant, self._reversed = self._first_variant(own_alt_rel_m, states), False
         elif self._variant == "full":
             above, below = res.max_alt_rel_m - own_alt_rel_m, own_alt_rel_m - res.min_alt_rel_m
             if min(above, below) < AT_LIMIT_M:
                 self._variant = "no_climb" if above < below else "no_descent"
+        elif states is not None and len(states) and not self._reversed:
+            (up, _), (down, _) = self.separations(own_alt_rel_m, steady(states))
+            kept, other = (up, down) if self._variant == "no_descent" else (down, up)
+            if kept < NMAC.vertical_m and other >= ADEQUATE_M:
+                self._variant = "no_climb" if self._variant == "no_descent" else "no_descent"
+                self._reversed = True
         return self._variant
+
+    def _first_variant(self, own_alt_rel_m: float, states: np.ndarray | None) -> str:
+        (up, up_free), (down, down_free) = self.separations(own_alt_rel_m, states)
+        if up >= up_free - 1e-6 and down >= down_free - 1e-6:
+            return "full"
+        level = steady(states)
+        (up, _), (down, _) = self.separations(own_alt_rel_m, level)
+        if (level[:, 1] < 0).all() and up >= ADEQUATE_M:  # every threat below: climbing does not cross
+            return "no_descent"
+        if (level[:, 1] > 0).all() and down >= ADEQUATE_M:
+            return "no_climb"
+        return "no_descent" if up > down else "no_climb"
 
     def separations(self, own_alt_rel_m: float, states: np.ndarray | None
                     ) -> tuple[tuple[float, float], tuple[float, float]]:
@@ -311,7 +343,7 @@ class MdpVertical:
             n_in = 0
         else:
             n_in = 1
-            lookup = self._lookups[self.variant(own_alt_rel_m, np.array([one]) if self._variant is None else None)]
+            lookup = self._lookups[self.variant(own_alt_rel_m, None if self._variant == "full" else np.array([one]))]
             # The targets clip(climb_now + step) are nondecreasing in the action (the accelerations are sorted),
             # so the feasible actions are one run of them, found on the steps: a bound beyond the clip admits all.
             floor_, ceiling = -down - 1e-6, up + 1e-6
