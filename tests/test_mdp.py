@@ -68,10 +68,10 @@ def test_the_policy_climbs_from_an_intruder_below_and_descends_from_one_above(x)
 
 
 @pytest.mark.parametrize("y", [-240.0, -200.0, 200.0, 240.0])
-def test_the_policy_holds_level_once_the_intruder_has_passed_vertically_separated(y):
-    """(Before the closest approach it still climbs or descends away from these: docs/MDP.md, the box method's
-    spread over a long horizon.)"""
-    assert abs(ACTS[np.argmax(q_at(-100.0, y))]) <= 0.25
+def test_once_the_intruder_has_passed_vertically_separated_the_policy_never_closes_on_it(y):
+    """Level or away, never towards it. (With the level-flight penalty at 0.5 the table may go on away from it
+    for a while — the box method's spread over the horizon, docs/MDP.md; the decider hands back once clear.)"""
+    assert ACTS[np.argmax(q_at(-100.0, y))] * np.sign(y) <= 0.0
 
 
 def test_under_the_ceiling_the_policy_descends_rather_than_holding_level():

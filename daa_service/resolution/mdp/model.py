@@ -33,6 +33,9 @@ limits) and our displacement over a step is the mean of the speeds at its ends. 
 numbers, not its structure: the collision cost is ten times the protected-volume cost (the seed has both
 −1000). A drone climbing at 2.5 m/s cannot leave a 250 ft volume in the time general aviation gives it, so with
 equal costs the volume's unavoidable cost drowns the difference between passing 30 m apart and colliding.
+The level-flight penalty is 0.5 per step at the climb limit (2.0 until 2026-12-23): with 2.0 the table waited
+out a crossing descent until the last seconds its model allowed, and the real vehicle's lag and the track's
+noise left it short (the generator's enc000706); 0.5 and 0.2 resolved the same encounters.
 """
 
 from __future__ import annotations
@@ -71,7 +74,7 @@ class MdpParams:
     protected_vertical_m: float = 250 * FOOT_M
     collision_cost: float = 10000.0  # the seed's 1000, ×10: see below
     protected_cost: float = 1000.0
-    level_penalty: float = 2.0  # per step, at the largest |own vertical speed| bin centre
+    level_penalty: float = 0.5  # per step, at the largest |own vertical speed| bin centre (was 2.0: see above)
     closure_accel_mps2: tuple[float, ...] = (-1.0, 0.0, 1.0)
     vertical_accel_mps2: tuple[float, ...] = (-0.5, 0.0, 0.5)
     closure_accel_probs: tuple[float, ...] = (0.25, 0.5, 0.25)
