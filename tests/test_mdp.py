@@ -169,17 +169,15 @@ def test_a_level_intruders_measured_vertical_speed_does_not_pick_the_crossing_se
     assert mdp.variant(RES.max_alt_rel_m - 5.0, states) == expect
 
 
-def test_a_single_sense_manoeuvre_reverses_once_when_a_threat_turns_towards_it():
-    """Climbing away from an intruder 60 m below; at the ceiling it starts climbing at 3 m/s and will pass 50 m
-    above us: the climb cannot keep the NMAC's height, the descent opens it — reverse. Only once: when it levels
-    off again below us the descent is kept."""
+def test_the_sense_is_kept_when_a_threat_climbs_at_it():
+    """Climbing away from an intruder 60 m below; at the ceiling it climbs at 3 m/s and would pass 50 m above us.
+    The climb is kept: a reversal (descending through it) was measured as a coin flip against aircraft that level
+    off after a climb (3 NMACs saved, 2 caused on the generator's set), and none is flown."""
     mdp = MdpVertical(RES)
     assert mdp.variant(100.0, np.array([[2000.0, -60.0, 50.0, 0.0, 0.0]])) == "no_descent"
-    assert mdp.variant(RES.max_alt_rel_m, np.array([[1900.0, -58.0, 50.0, 0.0, 0.0]])) == "no_descent"
-    assert mdp.variant(RES.max_alt_rel_m, np.array([[1500.0, -40.0, 50.0, 3.0, 0.0]])) == "no_climb"
-    assert mdp.variant(100.0, np.array([[1000.0, 10.0, 50.0, -3.0, -1.5]])) == "no_climb"
+    assert mdp.variant(RES.max_alt_rel_m, np.array([[1500.0, -40.0, 50.0, 3.0, 0.0]])) == "no_descent"
     mdp.reset()
-    assert mdp.variant(100.0, np.array([[2000.0, -60.0, 50.0, 0.0, 0.0]])) == "no_descent"
+    assert mdp.variant(RES.max_alt_rel_m - 20, np.array([[1500.0, 40.0, 50.0, 0.0, 0.0]])) == "no_climb"
 
 
 @settings(max_examples=25, deadline=None)

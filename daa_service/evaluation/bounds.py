@@ -6,6 +6,7 @@ a bound leaves."""
 from __future__ import annotations
 
 import argparse
+import logging
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -37,6 +38,7 @@ def reflown(encs: list[Encounter], event: str, law: str, cfg) -> list[Reflown]:
     """The encounters whose unequipped flight has ``event`` ("nmac", "lowc_suas"), flown with ``law``, each with
     the sensor noise the evaluation gives it (seed 0, its place in the sorted set)."""
     chosen = [(i, e) for i, e in enumerate(encs) if getattr(unequipped_metrics(e), event)]
+    logging.getLogger("daa_service").setLevel(logging.ERROR)  # the take-overs are the point, not news (run_job)
     rows, flights = run_encounters([e for _, e in chosen], [i for i, _ in chosen], [law], cfg, LoopSpec(), 0)
     return [Reflown(enc, next((ev.t_s for ev in flight.events if ev.kind == "takeover"), None), bool(row[event]))
             for (_, enc), flight, row in zip(chosen, flights[law], rows)]

@@ -215,7 +215,6 @@ class MdpVertical:
             log.warning("MDP table %s: %s", self.params.digest(), note)
         self._held: tuple[float, float, float, int] | None = None  # (since, accel, target climb m/s, threats)
         self._variant: str | None = None  # the table this manoeuvre plans with (``variant``)
-        self._reversed = False  # a single-sense manoeuvre reverses once
 
     def reset(self) -> None:
         self._held = None
@@ -236,24 +235,19 @@ class MdpVertical:
         crossing their altitude) when that opens at least ``ADEQUATE_M``, else the sense that opens more — each
         with the threats holding their vertical speed, one within ``LEVEL_VY_MPS`` taken as level (a level
         aircraft's measured vertical speed, projected over the minute the model looks ahead, moves it 10–40 m
-        and picked the sense crossing it). The choice is kept: chosen afresh each tick, a vehicle just below the ceiling
-        flipped tables with every metre and dithered level into an NMAC. A single-sense manoeuvre reverses once,
-        when its sense no longer keeps the NMAC's height and the other opens ``ADEQUATE_M`` (a threat that
-        starts climbing or descending towards us); the full table gives way only at the ceiling or floor
-        itself, where its plan to go on is no longer possible."""
+        and picked the sense crossing it). The choice is kept: chosen afresh each tick, a vehicle just below the
+        ceiling flipped tables with every metre and dithered level into an NMAC. It does not reverse (measured:
+        a reversal when the kept sense could no longer keep the NMAC's height against a threat climbing or
+        descending at us saved 3 NMACs of the generator's set and caused 2, where the threat levelled off after
+        it). The full table gives way only at the ceiling or floor itself, where its plan to go on is no longer
+        possible."""
         res = self._res
         if self._variant is None:
-            self._variant, self._reversed = self._first_variant(own_alt_rel_m, states), False
+            self._variant = self._first_variant(own_alt_rel_m, states)
         elif self._variant == "full":
             above, below = res.max_alt_rel_m - own_alt_rel_m, own_alt_rel_m - res.min_alt_rel_m
             if min(above, below) < AT_LIMIT_M:
                 self._variant = "no_climb" if above < below else "no_descent"
-        elif states is not None and len(states) and not self._reversed:
-            (up, _), (down, _) = self.separations(own_alt_rel_m, steady(states))
-            kept, other = (up, down) if self._variant == "no_descent" else (down, up)
-            if kept < NMAC.vertical_m and other >= ADEQUATE_M:
-                self._variant = "no_climb" if self._variant == "no_descent" else "no_descent"
-                self._reversed = True
         return self._variant
 
     def _first_variant(self, own_alt_rel_m: float, states: np.ndarray | None) -> str:
@@ -343,7 +337,7 @@ class MdpVertical:
             n_in = 0
         else:
             n_in = 1
-            lookup = self._lookups[self.variant(own_alt_rel_m, None if self._variant == "full" else np.array([one]))]
+            lookup = self._lookups[self.variant(own_alt_rel_m, np.array([one]) if self._variant is None else None)]
             # The targets clip(climb_now + step) are nondecreasing in the action (the accelerations are sorted),
             # so the feasible actions are one run of them, found on the steps: a bound beyond the clip admits all.
             floor_, ceiling = -down - 1e-6, up + 1e-6
