@@ -164,6 +164,10 @@ class DetectionConfig:
     # within the lookahead stays this far beyond the detector's reach is not assessed (nothing could alert; the
     # margin covers tracking error, sensor-uncertainty growth and the ownship's own manoeuvres)
     screen_margin_m: float = 300.0
+    # The alert filters (the alerter's M-of-N and persistence, which count samples) sample a track at most this
+    # often, whatever the tick's rate: fed every 10 Hz tick, DAIDALUS's 2 of 4 spanned 0.4 s, not the 2 s it
+    # spans at the evaluation's 2 Hz decision tick, and the service alerted more (docs/EVALUATION.md)
+    alert_sample_s: float = 0.5
 
 
 @dataclass(frozen=True, slots=True)
@@ -383,7 +387,7 @@ _RANGES: dict[str, tuple[float, float, bool]] = {
     "tracking.reanchor_distance_m": (0.0, 1e6, True),
     "detection.avoid_at_level": (0, 10, False), "detection.lookahead_s": (0.0, 600.0, True),
     "detection.horizontal_protection_m": (0.0, 1e5, True), "detection.vertical_protection_m": (0.0, 1e5, True),
-    "detection.screen_margin_m": (0.0, 1e5, False),
+    "detection.screen_margin_m": (0.0, 1e5, False), "detection.alert_sample_s": (0.0, 10.0, False),
     "resolution.avoid_speed_mps": (0.0, 400.0, True), "resolution.climb_speed_mps": (0.0, 100.0, True),
     "resolution.descent_speed_mps": (0.0, 100.0, True), "resolution.min_alt_rel_m": (-1000.0, 100_000.0, False),
     "resolution.max_alt_rel_m": (-1000.0, 100_000.0, False), "resolution.clear_hold_s": (0.0, 600.0, False),

@@ -48,13 +48,13 @@ def test_suas_alerter_escalates_at_its_corrective_time_and_says_why():
     dec = decide(d, snap(0.0, [far, 0, 0], [-20, 0, 0]))
     assert dec.advisory is None and dec.threats[0].alert_level == 1  # preventive (40 s) already
     near = 610 + 30 * 29
-    dec1 = decide(d, snap(0.1, [near, 0, 0], [-20, 0, 0]))
-    assert dec1.advisory is None  # M-of-N: one tick at level 2 is not yet two of four
-    dec2 = decide(d, snap(0.2, [near - 3, 0, 0], [-20, 0, 0]))
+    dec1 = decide(d, snap(0.5, [near, 0, 0], [-20, 0, 0]))
+    assert dec1.advisory is None  # M-of-N: one sample at level 2 is not yet two of four
+    dec2 = decide(d, snap(1.0, [near - 15, 0, 0], [-20, 0, 0]))  # the next sample (detection.alert_sample_s)
     assert dec2.advisory is not None
     t = dec2.advisory.threat
     assert t.alert_level == 2 and t.level == ThreatLevel.HIGH
-    assert t.time_to_volume_s == pytest.approx((near - 3 - 2000 * 0.3048) / 30, abs=0.05)
+    assert t.time_to_volume_s == pytest.approx((near - 15 - 2000 * 0.3048) / 30, abs=0.05)
     assert "sUAS level 2" in dec2.advisory.reason and "sUAS level 2" in t.reason
 
 
@@ -86,6 +86,32 @@ def test_a_level_is_held_while_its_conflict_stays_within_its_early_alerting_time
     assert step("held", 1.0, 25.0) == (2, 3)  # raw 2 (outside 20 s), held: within the early 30 s
     assert step("fresh", 1.0, 25.0) == (2, 2)
     assert step("held", 2.0, 35.0) == (1, 1)  # past level 3's early time: the raw level (level 1's 40 s)
+
+
+@pytest.mark.parametrize("hz", [1.0, 2.0, 5.0, 10.0, 20.0])
+def test_sampled_alert_filters_filter_the_same_time_at_any_tick_rate(hz):
+    """A raw level-3 spike 0.3 s long, and later a conflict that stays: fed at every tick, 2 of 4 samples at
+    10 Hz span 0.4 s and the spike alerts (the service at 10 Hz alerted more than the evaluation at 2 Hz);
+    sampled every 0.5 s the filters see what they see at 2 Hz, whatever the tick."""
+    cfg = load_conf(alerter_path("DO_365A"))
+
+    def raw(t: float) -> int:
+        return 3 if 4.0 <= t < 4.3 or t >= 12.0 else 0
+
+    def run(bank: AlertFilterBank, rate: float) -> dict[float, int]:
+        n = int(20 * rate)
+        return {round(k / rate, 6): int(bank.update(["x"], np.array([raw(k / rate)]), k / rate)[0])
+                for k in range(n)}
+
+    sampled = run(AlertFilterBank(cfg, sample_s=0.5), hz)
+    reference = run(AlertFilterBank(cfg), 2.0)
+    if hz in (2.0, 10.0, 20.0):  # ticks on the half seconds: there, the answers of the 2 Hz filters
+        assert {t: v for t, v in sampled.items() if t in reference} == reference
+    assert max(v for t, v in sampled.items() if t < 8.0) == 0  # the spike never alerts
+    assert sampled[max(sampled)] == 3  # the conflict that stays does
+    if hz == 10.0:
+        unsampled = run(AlertFilterBank(cfg), hz)
+        assert max(v for t, v in unsampled.items() if t < 8.0) == 3  # what every tick alerted
 
 
 def test_alert_filters_restart_after_a_gap():

@@ -115,7 +115,8 @@ def test_the_batched_backend_answers_what_each_pipeline_would_alone(alerter):
     cfg = config_mod.replace(CFG, detection={"alerter": alerter}, resolution={"required_miss_m": 700.0})
     encs = generate(4, 7)
     alone = [Pipeline(cfg) for _ in encs]
-    bank = AlertFilterBank(make_detector(cfg.detection).cfg) if alerter != "cylinder" else None
+    bank = AlertFilterBank(make_detector(cfg.detection).cfg, sample_s=cfg.detection.alert_sample_s) \
+        if alerter != "cylinder" else None
     together = [Pipeline(cfg, detector=make_detector(cfg.detection, bank.scope(i) if bank else None))
                 for i in range(len(encs))]  # the alert filters in one shared bank, as in fast time
     reports = [adsb_reports(e, SensorSpec(), np.random.default_rng(i)) for i, e in enumerate(encs)]

@@ -310,14 +310,18 @@ class AlertFilterBank:
     * a key not updated for more than ``hysteresis_time_s`` (or time going back) starts over, seeded with its
       current level so a fresh alert shows at once;
     * early alerting time: a level the key is at stays raised while its conflict comes within the level's early
-      alerting time (``early``, DaidalusCore.check_alerting_thresholds), not only its alerting time.
+      alerting time (``early``, DaidalusCore.check_alerting_thresholds), not only its alerting time;
+    * ``sample_s`` > 0: a key takes a sample at most that often; between samples its filtered level is held.
+      M-of-N counts samples, so fed every tick its window shrinks with the tick's period (DAIDALUS's runs: 0,
+      every call).
     """
 
-    def __init__(self, cfg: AlertingConfig, capacity: int = 64) -> None:
+    def __init__(self, cfg: AlertingConfig, capacity: int = 64, sample_s: float = 0.0) -> None:
         self.m, self.n = cfg.alerting_m, cfg.alerting_n
         self._mofn = 0 < self.m <= self.n
         self._hyst = cfg.hysteresis_time_s
         self._persist = cfg.persistence_time_s
+        self._sample_s = sample_s
         self._slots: dict[str, int] = {}
         self._free: list[int] = []
         self._alloc(capacity)
@@ -329,11 +333,13 @@ class AlertFilterBank:
         vmax = np.full(capacity, -1, dtype=np.int64)
         init_t, last_t = np.full(capacity, np.nan), np.full(capacity, np.nan)
         last = np.full(capacity, -1, dtype=np.int64)
+        sample_t = np.full(capacity, np.nan)
         if old is not None:
             k = len(old)
-            queue[:k], vmax[:k], init_t[:k], last_t[:k], last[:k] = (
-                old, self._max, self._init_t, self._last_t, self._last)
+            queue[:k], vmax[:k], init_t[:k], last_t[:k], last[:k], sample_t[:k] = (
+                old, self._max, self._init_t, self._last_t, self._last, self._sample_t)
         self._queue, self._max, self._init_t, self._last_t, self._last = queue, vmax, init_t, last_t, last
+        self._sample_t = sample_t
 
     def slots(self, keys) -> np.ndarray:
         out = np.empty(len(keys), dtype=np.int64)
@@ -358,7 +364,7 @@ class AlertFilterBank:
             return
         src = np.array([a for a, _ in pairs])
         dst = self.slots([b for _, b in pairs])
-        for a in (self._queue, self._max, self._init_t, self._last_t, self._last):
+        for a in (self._queue, self._max, self._init_t, self._last_t, self._last, self._sample_t):
             a[dst] = a[src]
 
     def update(self, keys, levels: np.ndarray, now_s: float, early: np.ndarray | None = None) -> np.ndarray:
@@ -370,6 +376,21 @@ class AlertFilterBank:
                      ) -> np.ndarray:
         """``update`` for keys already given their slots (``slots(keys)``, once for a whole file)."""
         lv = np.array(levels, dtype=np.int64)
+        if self._sample_s > 0.0 and len(lv):
+            last_t = self._last_t[idx]
+            fresh = np.isnan(last_t) | (now_s <= last_t) | (now_s - last_t > self._hyst)
+            between = ~fresh & (lv >= 0) & (now_s - self._sample_t[idx] < self._sample_s - 1e-6)
+            if between.any():
+                out = self._last[idx].copy()  # held since the key's last sample
+                self._last_t[idx[between]] = now_s
+                take = np.flatnonzero(~between)
+                if len(take):
+                    out[take] = self._sampled(idx[take], lv[take], now_s, None if early is None else early[take])
+                return out
+        return self._sampled(idx, lv, now_s, early)
+
+    def _sampled(self, idx: np.ndarray, lv: np.ndarray, now_s, early: np.ndarray | None) -> np.ndarray:
+        self._sample_t[idx] = now_s
         last_t = self._last_t[idx]
         if early is not None and len(lv):
             # DAIDALUS judges the level a key was last at against that level's early alerting time

@@ -156,8 +156,9 @@ class AlerterDetector:
 
     def __init__(self, alerting: AlertingConfig, avoid_at_level: int = 0, name: str = "",
                  sensor_uncertainty: bool = True, filters: AlertFilters | None = None,
-                 screen_margin_m: float | None = None) -> None:
-        """``screen_margin_m``: screen pairs beyond the reach plus this (None: assess every pair)."""
+                 screen_margin_m: float | None = None, alert_sample_s: float = 0.0) -> None:
+        """``screen_margin_m``: screen pairs beyond the reach plus this (None: assess every pair);
+        ``alert_sample_s``: the alert filters' sampling period (``AlertFilterBank``), for filters made here."""
         self.cfg = alerting
         self.sensor_uncertainty = sensor_uncertainty
         self.alerter = alerting.alerters[0]
@@ -168,7 +169,7 @@ class AlerterDetector:
             for lvl in self.alerter.levels))
         self.avoid_level = avoid_at_level or self.alerter.corrective_level(alerting.corrective_region)
         self.name = name or self.alerter.name
-        self.filters = filters if filters is not None else AlertFilterBank(alerting)
+        self.filters = filters if filters is not None else AlertFilterBank(alerting, sample_s=alert_sample_s)
         self._reach_m = max(lvl.detector.dthr_m for lvl in self.alerter.levels)
         self.screen_m = self._reach_m + screen_margin_m if screen_margin_m is not None else np.inf
         lvl = self.alerter.levels[self.avoid_level - 1]
@@ -255,4 +256,4 @@ def make_detector(cfg: DetectionConfig, filters: AlertFilters | None = None) -> 
         raise ConfigError(f"key 'detection.avoid_at_level': got {cfg.avoid_at_level}, expected at most "
                           f"{alerting.alerters[0].most_severe} for alerter {cfg.alerter}")
     return AlerterDetector(alerting, cfg.avoid_at_level, Path(path).stem, cfg.sensor_uncertainty, filters,
-                           cfg.screen_margin_m)
+                           cfg.screen_margin_m, cfg.alert_sample_s)

@@ -306,7 +306,8 @@ def fly_laws(encs: list[Encounter], cfg: Config, laws: list[str], spec: LoopSpec
     law_cfgs = {law: config_mod.replace(cfg, resolution={"law": law}) for law in laws}
     # One alert-filter bank for every vehicle (each pipeline's filters are its scope of it): one vectorised
     # update a tick filters exactly as each pipeline's own bank would.
-    bank = AlertFilterBank(make_detector(cfg.detection).cfg) if cfg.detection.alerter != "cylinder" else None
+    bank = AlertFilterBank(make_detector(cfg.detection).cfg, sample_s=cfg.detection.alert_sample_s) \
+        if cfg.detection.alerter != "cylinder" else None
 
     def pipeline(c: Config, w: int) -> Pipeline:
         return Pipeline(c, detector=make_detector(c.detection, bank.scope(w) if bank is not None else None))
