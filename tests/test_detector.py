@@ -114,6 +114,21 @@ def test_sampled_alert_filters_filter_the_same_time_at_any_tick_rate(hz):
         assert max(v for t, v in unsampled.items() if t < 8.0) == 3  # what every tick alerted
 
 
+def test_sampled_alert_filters_take_a_batch_with_each_key_at_its_own_time():
+    """Fast time updates every vehicle's keys at once, each at its own clock (``run_ticks``): the same answers
+    as each key alone."""
+    cfg = load_conf(alerter_path("DO_365A"))
+    together, alone = AlertFilterBank(cfg, sample_s=0.5), [AlertFilterBank(cfg, sample_s=0.5) for _ in range(3)]
+    idx = together.slots(["a", "b", "c"])
+    rng = np.random.default_rng(3)
+    for k in range(60):
+        now = np.array([0.1 * k, 0.1 * k + 0.03, 0.1 * k + 0.07])
+        raw = rng.integers(0, 4, 3)
+        got = together.update_slots(idx, raw, now)
+        want = [int(b.update(["x"], raw[i:i + 1], float(now[i]))[0]) for i, b in enumerate(alone)]
+        assert got.tolist() == want
+
+
 def test_alert_filters_restart_after_a_gap():
     bank = AlertFilterBank(load_conf(alerter_path("DO_365A")))
     bank.update(["x"], np.array([0]), 0.0)

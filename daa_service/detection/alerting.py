@@ -377,15 +377,16 @@ class AlertFilterBank:
         """``update`` for keys already given their slots (``slots(keys)``, once for a whole file)."""
         lv = np.array(levels, dtype=np.int64)
         if self._sample_s > 0.0 and len(lv):
+            now = np.broadcast_to(np.asarray(now_s, dtype=float), lv.shape)  # a batch: each key its own time
             last_t = self._last_t[idx]
-            fresh = np.isnan(last_t) | (now_s <= last_t) | (now_s - last_t > self._hyst)
-            between = ~fresh & (lv >= 0) & (now_s - self._sample_t[idx] < self._sample_s - 1e-6)
+            fresh = np.isnan(last_t) | (now <= last_t) | (now - last_t > self._hyst)
+            between = ~fresh & (lv >= 0) & (now - self._sample_t[idx] < self._sample_s - 1e-6)
             if between.any():
                 out = self._last[idx].copy()  # held since the key's last sample
-                self._last_t[idx[between]] = now_s
+                self._last_t[idx[between]] = now[between]
                 take = np.flatnonzero(~between)
                 if len(take):
-                    out[take] = self._sampled(idx[take], lv[take], now_s, None if early is None else early[take])
+                    out[take] = self._sampled(idx[take], lv[take], now[take], None if early is None else early[take])
                 return out
         return self._sampled(idx, lv, now_s, early)
 
