@@ -378,9 +378,8 @@ class AlertFilterBank:
         lv = np.array(levels, dtype=np.int64)
         if self._sample_s > 0.0 and len(lv):
             now = np.broadcast_to(np.asarray(now_s, dtype=float), lv.shape)  # a batch: each key its own time
-            last_t = self._last_t[idx]
-            fresh = np.isnan(last_t) | (now <= last_t) | (now - last_t > self._hyst)
-            between = ~fresh & (lv >= 0) & (now - self._sample_t[idx] < self._sample_s - 1e-6)
+            between = ~self._restarts(self._last_t[idx], now) & (lv >= 0) & \
+                (now - self._sample_t[idx] < self._sample_s - 1e-6)
             if between.any():
                 out = self._last[idx].copy()  # held since the key's last sample
                 self._last_t[idx[between]] = now[between]
@@ -389,6 +388,10 @@ class AlertFilterBank:
                     out[take] = self._sampled(idx[take], lv[take], now[take], None if early is None else early[take])
                 return out
         return self._sampled(idx, lv, now_s, early)
+
+    def _restarts(self, last_t: np.ndarray, now_s) -> np.ndarray:
+        """Keys that start over: never updated, time gone back, or a gap past the hysteresis time."""
+        return np.isnan(last_t) | (now_s <= last_t) | (now_s - last_t > self._hyst)
 
     def _sampled(self, idx: np.ndarray, lv: np.ndarray, now_s, early: np.ndarray | None) -> np.ndarray:
         self._sample_t[idx] = now_s
@@ -400,7 +403,7 @@ class AlertFilterBank:
                                 & (lv >= 0))
             held = at[early[at, prev[at] - 1]]
             lv[held] = np.maximum(lv[held], prev[held])
-        reset = np.isnan(last_t) | (now_s <= last_t) | (now_s - last_t > self._hyst)
+        reset = self._restarts(last_t, now_s)
         q = self._queue[idx]
         vmax = self._max[idx]
         init_t = self._init_t[idx]

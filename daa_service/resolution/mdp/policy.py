@@ -155,13 +155,6 @@ def _floats(v) -> list[float]:
     return v.tolist() if type(v) is np.ndarray and v.dtype == np.float64 else np.asarray(v, dtype=float).tolist()
 
 
-def steady(states: np.ndarray) -> np.ndarray:
-    """``states`` with every vertical speed within ``LEVEL_VY_MPS`` taken as level."""
-    out = np.array(states, dtype=float)
-    out[np.abs(out[:, 3]) <= LEVEL_VY_MPS, 3] = 0.0
-    return out
-
-
 @dataclass(frozen=True, slots=True)
 class VerticalChoice:
     vd_mps: float  # the setpoint, NED (positive down)
@@ -178,6 +171,13 @@ ADEQUATE_M = 1.5 * NMAC.vertical_m
 # A threat's vertical speed within this is taken as level when the sense is chosen: a level aircraft's tracked
 # vertical speed reads up to ~0.9 m/s at a take-over (NACv-style noise), 10–40 m over the minute looked ahead.
 LEVEL_VY_MPS = 1.0
+
+
+def steady(states: np.ndarray) -> np.ndarray:
+    """``states`` with every vertical speed within ``LEVEL_VY_MPS`` taken as level."""
+    out = np.array(states, dtype=float)
+    out[np.abs(out[:, 3]) <= LEVEL_VY_MPS, 3] = 0.0
+    return out
 
 
 def reach_m(v0_mps: float, v_max_mps: float, accel_mps2: float, t_s: float) -> float:
@@ -236,11 +236,9 @@ class MdpVertical:
         with the threats holding their vertical speed, one within ``LEVEL_VY_MPS`` taken as level (a level
         aircraft's measured vertical speed, projected over the minute the model looks ahead, moves it 10–40 m
         and picked the sense crossing it). The choice is kept: chosen afresh each tick, a vehicle just below the
-        ceiling flipped tables with every metre and dithered level into an NMAC. It does not reverse (measured:
-        a reversal when the kept sense could no longer keep the NMAC's height against a threat climbing or
-        descending at us saved 3 NMACs of the generator's set and caused 2, where the threat levelled off after
-        it). The full table gives way only at the ceiling or floor itself, where its plan to go on is no longer
-        possible."""
+        ceiling flipped tables with every metre and dithered level into an NMAC. No reversal: against threats
+        that level off after a climb it was a coin flip (docs/MDP.md). The full table gives way only at the
+        ceiling or floor itself, where its plan to go on is no longer possible."""
         res = self._res
         if self._variant is None:
             self._variant = self._first_variant(own_alt_rel_m, states)
@@ -250,7 +248,7 @@ class MdpVertical:
                 self._variant = "no_climb" if above < below else "no_descent"
         return self._variant
 
-    def _first_variant(self, own_alt_rel_m: float, states: np.ndarray | None) -> str:
+    def _first_variant(self, own_alt_rel_m: float, states: np.ndarray) -> str:
         (up, up_free), (down, down_free) = self.separations(own_alt_rel_m, states)
         if up >= up_free - 1e-6 and down >= down_free - 1e-6:
             return "full"
