@@ -487,51 +487,68 @@ def bench_flood(new_per_s: int = 1000, seconds: float = 13.0, tick_hz: float = 1
             "near_intruder_tracked": "icao:A0C001" in pipeline.tracker.tracks}
 
 
-def bench_decide(law: str | None = None, alerter: str = "sUAS", repeats: int = 100) -> dict:
-    """The service's whole pipeline tick — tracks predicted to now, detection/alerting, the law, the bands
-    arbiter, the commander — per intruder count, in CPU milliseconds (tracks already confirmed; the tick's own
-    work only). The traffic converges on the ownship, so the ticks avoid and the bands run (``avoiding``)."""
+def bench_decide(law: str | None = None, alerter: str = "sUAS", repeats: int = 100,
+                 counts: tuple[int, ...] = (1, 20, 200)) -> dict:
+    """The service's whole pipeline tick at 10 Hz — the tick's ADS-B reports into the tracks (each intruder once
+    a second, spread over the ticks), the tracks predicted to now, detection/alerting, the law, the bands
+    arbiter, the commander — per intruder count, in CPU milliseconds. Every intruder is a confirmed track before
+    the ticks are timed: the tracker starts at most ``max_initiations_per_step`` tracks a step (a flood of new
+    addresses waits), so the traffic is flown in for as many seconds as that takes (until 2026-12-24 it was not,
+    and "200 intruders" timed 20–40 tracks). The traffic converges on the ownship, so the ticks avoid and the
+    bands run (``avoiding``); ``tracks``: the live (confirmed or coasting) tracks per timed tick."""
     import dataclasses
 
     from . import config as config_mod
     from . import geo
     from .config import Config
     from .pipeline import Autopilot, Pipeline
-    from .tracking.manager import TrackManager
 
     law = law or Config().resolution.law
     cfg = config_mod.replace(Config(), resolution={"law": law}, detection={"alerter": alerter})
     anchor = geo.Anchor(51.5, -0.1, 100.0)
     own = OwnshipState(0.0, 51.5, -0.1, 100.0, 30.0, 5.0, 0.0, 0.0, 0.0)
     logging.getLogger("daa_service.commander").setLevel(logging.ERROR)  # no autopilot here: it says so once
+    hz, closing_mps = 10, 15.0
 
-    def ticks(c: Config, n: int) -> tuple[float, float]:
+    def ticks(c: Config, n: int) -> tuple[float, float, float]:
         rng = np.random.default_rng(n)
-        tm = TrackManager(c.tracking)
         brg = rng.uniform(0, 2 * math.pi, n)
-        dist = rng.uniform(300, 6000, n)
-        for t in (0.0, 1.0):  # two reports each: confirmed
-            pos_n, pos_e = dist * np.cos(brg) - 15 * np.cos(brg) * t, dist * np.sin(brg) - 15 * np.sin(brg) * t
-            lat, lon, alt = geo.from_ned(anchor, pos_n, pos_e, np.zeros(n))
-            reports = [TrafficReport(t, f"icao:{i:06X}", TrafficSource.ADSB, i, "", float(lat[i]), float(lon[i]),
-                                     float(alt[i]), AltitudeType.GEOMETRIC, float(-15 * math.cos(brg[i])),
-                                     float(-15 * math.sin(brg[i])), 0.0, emitter_type=3) for i in range(n)]
-            tm.step(t, reports, own)
-        pipeline = Pipeline(c, tracker=tm)
-        t0, busy = time.process_time(), 0
+        dist = rng.uniform(300, 6000, n)  # at the first timed tick
+        phase = rng.integers(0, hz, n)  # the tick of each second an intruder's report arrives in
+
+        def reports(k: int) -> list[TrafficReport]:
+            t = k / hz
+            due = np.flatnonzero(phase == k % hz)
+            r = dist[due] - closing_mps * t
+            lat, lon, alt = geo.from_ned(anchor, r * np.cos(brg[due]), r * np.sin(brg[due]), np.zeros(len(due)))
+            return [TrafficReport(t, f"icao:{i:06X}", TrafficSource.ADSB, int(i), "", float(la), float(lo), float(al),
+                                  AltitudeType.GEOMETRIC, float(-closing_mps * math.cos(brg[i])),
+                                  float(-closing_mps * math.sin(brg[i])), 0.0, emitter_type=3)
+                    for i, la, lo, al in zip(due.tolist(), lat.tolist(), lon.tolist(), alt.tolist())]
+
+        pipeline = Pipeline(c)
+
+        def step(k: int):
+            now = k / hz
+            return pipeline.step(now, reports(k), dataclasses.replace(own, t_s=now), Autopilot(None))
+
+        rounds = -(-n // c.tracking.max_initiations_per_step) + c.tracking.confirm_reports
+        for k in range(-rounds * hz, 0):  # flown in: every intruder a confirmed track
+            step(k)
+        t0, busy, tracks = time.process_time(), 0, 0
         for k in range(repeats):
-            now = 1.0 + 0.1 * k
-            busy += pipeline.step(now, [], dataclasses.replace(own, t_s=now), Autopilot(None)).decision.avoiding
-        return round((time.process_time() - t0) / repeats * 1000, 3), busy / repeats
+            busy += step(k).decision.avoiding
+            tracks += len(pipeline.tracker.live())
+        return round((time.process_time() - t0) / repeats * 1000, 3), busy / repeats, tracks / repeats
 
     # the same ticks with the former arbiter (no bands): the difference is what the bands cost
     plain = config_mod.replace(cfg, resolution={"arbiter": "candidates"})
-    out, avoiding, bands = {}, {}, {}
-    for n in (1, 20, 200):
-        out[str(n)], avoiding[str(n)] = ticks(cfg, n)
+    out, avoiding, bands, tracks = {}, {}, {}, {}
+    for n in counts:
+        out[str(n)], avoiding[str(n)], tracks[str(n)] = ticks(cfg, n)
         bands[str(n)] = round(out[str(n)] - ticks(plain, n)[0], 3) if cfg.resolution.arbiter == "bands" else 0.0
     return {"law": law, "alerter": alerter, "arbiter": cfg.resolution.arbiter, "tick_ms": out,
-            "bands_ms": bands, "avoiding": avoiding, "target_ms_200": 20.0,
+            "bands_ms": bands, "avoiding": avoiding, "tracks": tracks, "target_ms_200": 20.0,
             "mdp_us_per_threat": bench_mdp_lookup(), "mdp_target_us": 20.0}
 
 

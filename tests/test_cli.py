@@ -155,6 +155,9 @@ def test_bench_decide_json_has_tick_ms_by_intruder_count():
     r = json.loads(out.stdout)
     assert set(r["tick_ms"]) == {"1", "20", "200"} and all(v > 0 for v in r["tick_ms"].values())
     assert set(r["bands_ms"]) == set(r["tick_ms"]) and r["arbiter"] == "bands" and r["avoiding"]["200"] > 0.5
+    # the ticks carry the intruders they are named for (the tracker starts 20 tracks a step at most: until
+    # 2026-12-24 "200" timed 20–40)
+    assert r["tracks"] == {"1": 1.0, "20": 20.0, "200": 200.0}
     assert set(r["mdp_us_per_threat"]) == {"1", "20", "200"} and all(v > 0 for v in r["mdp_us_per_threat"].values())
 
 
