@@ -615,7 +615,7 @@ class Decider:
         def banded(grow: float, rank: bool = True) -> velocity_bands.Bands:  # with room, then without: one path set
             return velocity_bands.bands_of(paths, grow * self._aim_m,
                                            max(grow * self.detector.volume_vertical_m, aim_v), rank=rank,
-                                           first_entry=rank)
+                                           first_entry=False)
 
         def fly(k: int, note: str) -> tuple[Setpoint, str]:
             vn, ve, vd = (float(x) for x in cands[k])

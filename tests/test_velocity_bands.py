@@ -168,3 +168,39 @@ def test_asking_only_which_are_free_gives_the_same_free(seed, n, turning):
     assert np.array_equal(full.free, quick.free)
     assert np.array_equal(np.isnan(quick.entry_s), ~full.free) and np.all(np.isinf(quick.entry_s[quick.free]))
     np.testing.assert_array_equal(full.diverging_s, quick.diverging_s)
+
+
+@settings(max_examples=120, deadline=None)
+@given(st.integers(0, 10_000), st.integers(1, 40), st.booleans())
+def test_a_crowds_ranking_with_nothing_free_picks_as_the_full_ranking(seed, n, turning):
+    """With nothing free, a crowd's ranking (``_ranked_in_a_crowd``: candidates bounded against the nearest few
+    intruders first) ranks exactly as the full computation: the same shallowest set, the same depths, spreads and
+    first entries there, and the same candidate chosen as the decider chooses it."""
+    rng = np.random.default_rng(seed)
+    ang = rng.uniform(0, 2 * np.pi, n)
+    dist = rng.uniform(300, 2500, n)
+    rel = np.column_stack([dist * np.cos(ang), dist * np.sin(ang), rng.uniform(-80, 80, n)])
+    speed = rng.uniform(10, 70, n)  # converging on the ownship, most of them: rarely anything free
+    vel = np.column_stack([-speed * np.cos(ang), -speed * np.sin(ang), rng.uniform(-3, 3, n)])
+    vel[:, :2] += rng.normal(0, 5, (n, 2))
+    turn = rng.uniform(-0.05, 0.05, n) * (rng.random(n) < 0.5) if turning else None
+    v0 = np.array([rng.uniform(-15, 15), rng.uniform(-15, 15), 0.0])
+    cands = vb.candidates(v0, 15.0, 2.5, 1.5, True, True)
+    args = (rel, vel, v0, cands, KIN, 609.6, 76.2, 60.0)
+    kw = dict(room_up_m=float(rng.uniform(0, 50)), room_down_m=100.0, turn_radps=turn)
+    full = vb.bands(*args, **kw, rank_all=True)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(vb, "_PROGRESSIVE_PAIRS", 0)  # the crowd's path whatever the crowd
+        crowd = vb.bands(*args, **kw, first_entry=False)
+    assert np.array_equal(full.free, crowd.free)
+    if full.free.any():
+        assert crowd.clearance is None
+        return
+    ranked = full.clearance >= full.clearance.max() - vb.RECOVERY_STEP
+    assert np.array_equal(ranked, np.isfinite(crowd.spread))
+    np.testing.assert_array_equal(full.clearance[ranked], crowd.clearance[ranked])
+    assert np.all(crowd.clearance[~ranked] < full.clearance.max() - vb.RECOVERY_STEP)
+    np.testing.assert_array_equal(full.spread[ranked], crowd.spread[ranked])
+    np.testing.assert_array_equal(full.entry_s[ranked], crowd.entry_s[ranked])
+    pick = np.lexsort((-full.entry_s, -np.where(ranked, full.spread, -np.inf)))[0]
+    assert np.lexsort((-crowd.entry_s, -crowd.spread))[0] == pick

@@ -155,8 +155,11 @@ def bands_of(pp: Paths, radius_m: float, half_height_m: float, rank_all: bool = 
     if pp.p is None:
         return Bands(np.ones(c, bool), np.full(c, np.inf), np.zeros(c), np.full(c, np.inf), np.full(c, np.inf))
     p, w, t0, t1, diverging = pp.p, pp.w, pp.t0, pp.t1, pp.diverging
-    if not (first_entry or rank or rank_all) and p[..., 0].size > _PROGRESSIVE_PAIRS:
-        return Bands(*_free_only(p, w, t0, t1, radius_m, half_height_m), diverging, None)
+    if not (first_entry or rank_all) and p[..., 0].size > _PROGRESSIVE_PAIRS:
+        free, entry = _free_only(p, w, t0, t1, radius_m, half_height_m)
+        if free.any() or not rank:
+            return Bands(free, entry, diverging, None)
+        return _ranked_in_a_crowd(p, w, t0, t1, radius_m, half_height_m, free, entry, diverging)
     entry = _entry(p, w, t0, t1, radius_m, half_height_m).min(axis=(0, 2))
     free = np.isinf(entry)
     if (free.any() or not rank) and not rank_all:
@@ -168,6 +171,47 @@ def bands_of(pp: Paths, radius_m: float, half_height_m: float, rank_all: bool = 
     near = np.full(c, -np.inf)
     near[shallow] = np.where(apart[:, shallow], np.inf, _least_scaled(p[:, shallow], w[:, shallow], t0[:, shallow],
                                                                       t1[:, shallow], scale)).min(axis=(0, 2))
+    return Bands(free, entry, diverging, deep, near)
+
+
+# The intruders a crowd's ranking is first worked out against (``_ranked_in_a_crowd``): the nearest, scaled.
+_FIRST_RANKED = 8
+
+
+def _ranked_in_a_crowd(p: np.ndarray, w: np.ndarray, t0: np.ndarray, t1: np.ndarray, r_m: float, h_m: float,
+                       free: np.ndarray, entry: np.ndarray, diverging: np.ndarray) -> Bands:
+    """``bands_of``'s ranking with nothing free, in a crowd, with the same answer for less work: a candidate's
+    depth is its least over the intruders, so against the nearest few it is an upper bound; a candidate whose
+    bound is below the depth of the one bounded best (computed exactly), less ``RECOVERY_STEP``, can be neither
+    the shallowest nor within a step of it, and is not worked out further. ``clearance`` is exact where it
+    ranks (within ``RECOVERY_STEP`` of the best) and an upper bound below that elsewhere; ``entry_s`` (the
+    ranking's tie-break) is worked out for the ranked candidates alone, NaN elsewhere."""
+    apart = t0 > t1
+    here = p[0, 0]  # the pieces start at t = 0 from where the pair is now: the same for every candidate
+    scaled = np.maximum(np.hypot(here[:, 0], here[:, 1]) / r_m, np.abs(here[:, 2]) / h_m)
+    first = np.zeros(p.shape[2], dtype=bool)
+    first[np.argsort(scaled, kind="stable")[:_FIRST_RANKED]] = True
+
+    def depth(cand, which) -> np.ndarray:  # candidates × intruders, each an index or mask of its own axis
+        pc, wc, a, b, gap = (x[:, cand][:, :, which] for x in (p, w, t0, t1, apart))
+        return np.where(gap, np.inf, _least_cylinder_distance(pc, wc, a, b, r_m, h_m)).min(axis=(0, 2))
+
+    every = slice(None)
+    bound = depth(every, first)  # (C,): ≥ the depth
+    best = int(np.argmax(bound))
+    floor = depth([best], every)[0] - RECOVERY_STEP  # the best depth is at least this plus the step
+    kept = np.flatnonzero(bound >= floor)
+    deep = bound.copy()
+    if (~first).any():
+        deep[kept] = np.minimum(bound[kept], depth(kept, ~first))
+    shallow = deep >= deep.max() - RECOVERY_STEP
+    sub = (slice(None), shallow)
+    scale = np.array([r_m, r_m, h_m])
+    near = np.full(len(deep), -np.inf)
+    spread = _least_scaled(p[sub], w[sub], t0[sub], t1[sub], scale)
+    near[shallow] = np.where(apart[sub], np.inf, spread).min(axis=(0, 2))
+    entry = entry.copy()
+    entry[shallow] = _entry(p[sub], w[sub], t0[sub], t1[sub], r_m, h_m).min(axis=(0, 2))
     return Bands(free, entry, diverging, deep, near)
 
 
