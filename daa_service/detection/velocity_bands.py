@@ -118,8 +118,7 @@ def paths(rel_pos: np.ndarray, intruder_vel: np.ndarray, v0: np.ndarray, candida
         return Paths(c, None, None, None, None, None)
     start, vel, t0, t1 = _pieces(v0, candidates, kin, room_up_m, room_down_m)  # (P, C, 3) ×2, (P, C) ×2
     i_start, i_vel, s0, s1 = intruder_paths(rel_pos, intruder_vel, turn_radps, lookahead_s)  # (M, 3) ×2, (M,) ×2
-    p = i_start[None, None, :, :] - start[:, :, None, :]  # (P, C, M, 3)
-    w = i_vel[None, None, :, :] - vel[:, :, None, :]
+    p, w = _pairwise(i_start, start), _pairwise(i_vel, vel)  # (P, C, M, 3)
     # The hold is judged until the pair diverges (its horizontal closest approach), not only over the lookahead:
     # running ahead of a slightly faster intruder along its track is free for the lookahead and a conflict later.
     # A turn's chords end within the lookahead; the last piece of each path is open.
@@ -132,6 +131,15 @@ def paths(rel_pos: np.ndarray, intruder_vel: np.ndarray, v0: np.ndarray, candida
     t0 = np.minimum(np.maximum(t0[..., None], s0), horizon)
     t1 = np.minimum(np.minimum(t1[..., None], s1), horizon)
     return Paths(c, p, w, t0, t1, np.maximum(t_cpa, 0.0).max(axis=1))
+
+
+def _pairwise(intruder: np.ndarray, own: np.ndarray) -> np.ndarray:
+    """intruder (M, 3) − own (P, C, 3) → (P, C, M, 3), a component at a time: broadcast over a last axis of
+    3 the same subtraction takes three times as long (1.2 ms against 0.3 for 6 × 220 × 70 pairs)."""
+    out = np.empty(own.shape[:2] + intruder.shape[:1] + (3,))
+    for i in range(3):
+        np.subtract(intruder[None, None, :, i], own[:, :, None, i], out=out[..., i])
+    return out
 
 
 def bands(rel_pos: np.ndarray, intruder_vel: np.ndarray, v0: np.ndarray, candidates: np.ndarray,
