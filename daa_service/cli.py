@@ -8,6 +8,7 @@ import faulthandler
 import logging
 import sys
 
+from . import allocator
 from .config_base import CONFIG_ENV, ConfigError
 from .detection.daidalus import DaidalusFormatError
 
@@ -493,6 +494,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    allocator.tune()  # before the first tick: the service, its benchmarks and the evaluation alike
     try:
         return args.func(args)
     except ConfigError as exc:

@@ -134,12 +134,13 @@ def paths(rel_pos: np.ndarray, intruder_vel: np.ndarray, v0: np.ndarray, candida
 
 
 def _pairwise(intruder: np.ndarray, own: np.ndarray) -> np.ndarray:
-    """intruder (M, 3) − own (P, C, 3) → (P, C, M, 3), a component at a time: broadcast over a last axis of
-    3 the same subtraction takes three times as long (1.2 ms against 0.3 for 6 × 220 × 70 pairs)."""
-    out = np.empty(own.shape[:2] + intruder.shape[:1] + (3,))
+    """intruder (M, 3) − own (P, C, 3) → (P, C, M, 3), a component at a time, held component first: each
+    component of every pair is one contiguous block, so the tests' arithmetic on ``p[..., 0]`` and the like runs
+    on contiguous memory (broadcast over a last axis of 3, the subtraction alone took 3.5× as long)."""
+    out = np.empty((3,) + own.shape[:2] + intruder.shape[:1])
     for i in range(3):
-        np.subtract(intruder[None, None, :, i], own[:, :, None, i], out=out[..., i])
-    return out
+        np.subtract(intruder[None, None, :, i], own[:, :, None, i], out=out[i])
+    return np.moveaxis(out, 0, -1)
 
 
 def bands(rel_pos: np.ndarray, intruder_vel: np.ndarray, v0: np.ndarray, candidates: np.ndarray,
