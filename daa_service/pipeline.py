@@ -24,7 +24,7 @@ from .config import AUTOPILOT_MODES, Config
 from .cooperative.cooperation import NEGOTIATING, NONCOOPERATIVE, Cooperation, Heard
 from .cooperative.intent import Intent
 from .decision import Decider, Decision, Snapshot, snapshot_from_tracks
-from .detection.detector import Assessment, Detector, assess, make_detector, within_screen
+from .detection.detector import Assessment, Detector, assess, filtered, make_detector, within_screen
 from .resolution.aim import aim_miss_m
 from .manoeuvres import Plan, PlanFollower
 from .model import (Advisory, GuidedTarget, LocalPosition, OwnshipState, RouteTarget, Setpoint, TrafficReport,
@@ -123,14 +123,23 @@ def route_offset(ownship: OwnshipState, target: RouteTarget | None) -> np.ndarra
 
 def detect(detector: Detector, snap: Snapshot, resume_velocity: np.ndarray | None,
            traffic_on_resume: np.ndarray | None = None) -> tuple[Assessment, np.ndarray | None]:
-    """``Detect`` for one vehicle."""
-    a = assess(detector, snap.t_s, snap.keys, snap.rel_position_m, snap.velocity_mps - snap.own_velocity_mps,
-               snap.position_cov, snap.velocity_cov)
+    """``Detect`` for one vehicle: one geometry call over the pairs at the ownship's velocity and, while
+    avoiding, at the resume velocity too (as ``evaluation.batch`` does for many vehicles: the call's fixed cost
+    is most of it against a few intruders, and a third of the tick's detection against 200)."""
+    rel_v = snap.velocity_mps - snap.own_velocity_mps
     if resume_velocity is None:
-        return a, None
+        return assess(detector, snap.t_s, snap.keys, snap.rel_position_m, rel_v, snap.position_cov,
+                      snap.velocity_cov), None
     traffic = snap.velocity_mps if traffic_on_resume is None else traffic_on_resume
-    return a, detector.geometry(snap.rel_position_m, traffic - resume_velocity, snap.position_cov,
-                                snap.velocity_cov).clear
+
+    def twice(x):
+        return None if x is None else np.concatenate([x, x])
+
+    n = len(snap.keys)
+    g = detector.geometry(twice(snap.rel_position_m), np.concatenate([rel_v, traffic - resume_velocity]),
+                          twice(snap.position_cov), twice(snap.velocity_cov))  # pure, pair by pair
+    own = g.rows(slice(0, n))
+    return detector.assessment(own, filtered(detector, snap.keys, own.levels, snap.t_s, own.early)), g.clear[n:]
 
 
 def decide(decider: Decider, snap: Snapshot) -> Decision:
