@@ -612,10 +612,10 @@ class Decider:
 
         paths = velocity_bands.paths(rel, vel, snap.own_velocity_mps, cands, self._kin, look, room_up, room_down, turn)
 
-        def banded(grow: float, rank: bool = True) -> velocity_bands.Bands:  # with room, then without: one path set
-            return velocity_bands.bands_of(paths, grow * self._aim_m,
+        def banded(grow: float, rank: bool = True, only: np.ndarray | None = None) -> velocity_bands.Bands:
+            return velocity_bands.bands_of(paths, grow * self._aim_m,  # with room, without: one path set
                                            max(grow * self.detector.volume_vertical_m, aim_v), rank=rank,
-                                           first_entry=False)
+                                           first_entry=False, only=only)
 
         def fly(k: int, note: str) -> tuple[Setpoint, str]:
             vn, ve, vd = (float(x) for x in cands[k])
@@ -624,9 +624,18 @@ class Decider:
 
         # Free with room to spare first: the nearest velocity that only just clears leaves the tracking error,
         # the vehicle's lag and a late manoeuvre of the intruder nothing.
-        roomy = banded(_ROOM, rank=False)
-        # a cooperative role carries its own margin (the plan's): it needs to be free, not free with room
-        b = roomy if roomy.free.any() and not cooperative else banded(1.0)
+        # A cooperative role carries its own margin (the plan's): it needs to be free, not free with room.
+        if paths.crowded:
+            # The aim's volume lies inside the roomy one, so what is not free of it is not free with room
+            # either: in a crowd the aim's bands first, then room asked only of what they leave free — with
+            # nothing free, one pass over the pairs instead of two. (Against a few intruders, room first: it is
+            # mostly free, and then the aim's bands are not needed.)
+            tight = banded(1.0)
+            roomy = banded(_ROOM, rank=False, only=tight.free)
+            b = roomy if roomy.free.any() and not cooperative else tight
+        else:
+            roomy = banded(_ROOM, rank=False)
+            b = roomy if roomy.free.any() and not cooperative else banded(1.0)
         if on_course and roomy.free.any():
             # On the mission's track, when that keeps clear with room: "vertical" the first free climb or descent
             # in the order away from the threat; "route" the free one that changes least (a m/s of climb as 4).

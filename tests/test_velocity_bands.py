@@ -204,3 +204,25 @@ def test_a_crowds_ranking_with_nothing_free_picks_as_the_full_ranking(seed, n, t
     np.testing.assert_array_equal(full.entry_s[ranked], crowd.entry_s[ranked])
     pick = np.lexsort((-full.entry_s, -np.where(ranked, full.spread, -np.inf)))[0]
     assert np.lexsort((-crowd.entry_s, -crowd.spread))[0] == pick
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.integers(0, 10_000), st.integers(1, 30), st.booleans())
+def test_room_asked_only_of_what_the_aim_leaves_free_is_the_same_room(seed, n, crowd):
+    """The decider asks the roomy cylinder only of the candidates free of the aim's, which lies inside it
+    (``only``): the same ``free`` as asking every candidate, in a crowd's progressive path and out of it."""
+    rng = np.random.default_rng(seed)
+    rel = np.column_stack([rng.uniform(-4000, 4000, n), rng.uniform(-4000, 4000, n), rng.uniform(-150, 150, n)])
+    vel = np.column_stack([rng.uniform(-70, 70, n), rng.uniform(-70, 70, n), rng.uniform(-5, 5, n)])
+    v0 = np.array([rng.uniform(-15, 15), rng.uniform(-15, 15), 0.0])
+    cands = vb.candidates(v0, 15.0, 2.5, 1.5, True, True)
+    pp = vb.paths(rel, vel, v0, cands, KIN, 60.0, float(rng.uniform(0, 50)), 100.0)
+    aim, aim_v = float(rng.uniform(609.6, 900.0)), float(rng.uniform(76.2, 120.0))
+    with pytest.MonkeyPatch.context() as mp:
+        if crowd:
+            mp.setattr(vb, "_PROGRESSIVE_PAIRS", 0)
+        tight = vb.bands_of(pp, aim, aim_v, rank=False, first_entry=False)
+        every = vb.bands_of(pp, 1.25 * aim, max(1.25 * 76.2, aim_v), rank=False, first_entry=False)
+        asked = vb.bands_of(pp, 1.25 * aim, max(1.25 * 76.2, aim_v), rank=False, first_entry=False, only=tight.free)
+    assert np.array_equal(every.free, asked.free)
+    assert not (asked.free & ~tight.free).any()

@@ -106,6 +106,11 @@ class Paths:
     t1: np.ndarray | None
     diverging: np.ndarray | None  # (C,)
 
+    @property
+    def crowded(self) -> bool:
+        """So many pieces × candidates × intruders that which candidates are free is asked piece by piece."""
+        return self.p is not None and self.p[..., 0].size > _PROGRESSIVE_PAIRS
+
 
 def paths(rel_pos: np.ndarray, intruder_vel: np.ndarray, v0: np.ndarray, candidates: np.ndarray,
           kin: Kinematics, lookahead_s: float, room_up_m: float = np.inf, room_down_m: float = np.inf,
@@ -158,13 +163,27 @@ def bands(rel_pos: np.ndarray, intruder_vel: np.ndarray, v0: np.ndarray, candida
 
 
 def bands_of(pp: Paths, radius_m: float, half_height_m: float, rank_all: bool = False, rank: bool = True,
-             first_entry: bool = True) -> Bands:
-    """``bands`` on paths already built (``paths``), for the cylinder ``radius_m`` × ``half_height_m``."""
+             first_entry: bool = True, only: np.ndarray | None = None) -> Bands:
+    """``bands`` on paths already built (``paths``), for the cylinder ``radius_m`` × ``half_height_m``.
+    ``only`` (C,) bool, with ``rank`` and ``first_entry`` False: the candidates that can be free at all (free
+    of a cylinder inside this one, say); the others are not tested, not free, entry NaN."""
     c = pp.count
     if pp.p is None:
-        return Bands(np.ones(c, bool), np.full(c, np.inf), np.zeros(c), np.full(c, np.inf), np.full(c, np.inf))
+        free = np.ones(c, bool) if only is None else only.copy()
+        return Bands(free, np.where(free, np.inf, np.nan), np.zeros(c), np.full(c, np.inf), np.full(c, np.inf))
     p, w, t0, t1, diverging = pp.p, pp.w, pp.t0, pp.t1, pp.diverging
-    if not (first_entry or rank_all) and p[..., 0].size > _PROGRESSIVE_PAIRS:
+    if only is not None:
+        if rank or first_entry or rank_all:
+            raise ValueError("bands_of: only= asks which are free, without ranking or first entries")
+        idx = np.flatnonzero(only)
+        entry = np.full(c, np.nan)
+        if len(idx) and pp.crowded:
+            entry = np.where(_free_only(p, w, t0, t1, radius_m, half_height_m, only)[0], np.inf, np.nan)
+        elif len(idx):
+            sub = [_take(x, idx, slice(None)) for x in (p, w, t0, t1)]
+            entry[idx] = _entry(*sub, radius_m, half_height_m).min(axis=(0, 2))
+        return Bands(np.isinf(entry), entry, diverging, None)
+    if not (first_entry or rank_all) and pp.crowded:
         free, entry = _free_only(p, w, t0, t1, radius_m, half_height_m)
         if free.any() or not rank:
             return Bands(free, entry, diverging, None)
@@ -202,7 +221,7 @@ def _ranked_in_a_crowd(p: np.ndarray, w: np.ndarray, t0: np.ndarray, t1: np.ndar
     first[np.argsort(scaled, kind="stable")[:_FIRST_RANKED]] = True
 
     def depth(cand, which) -> np.ndarray:  # candidates × intruders, each an index or mask of its own axis
-        pc, wc, a, b, gap = (x[:, cand][:, :, which] for x in (p, w, t0, t1, apart))
+        pc, wc, a, b, gap = (_take(x, cand, which) for x in (p, w, t0, t1, apart))
         return np.where(gap, np.inf, _least_cylinder_distance(pc, wc, a, b, r_m, h_m)).min(axis=(0, 2))
 
     every = slice(None)
@@ -214,27 +233,35 @@ def _ranked_in_a_crowd(p: np.ndarray, w: np.ndarray, t0: np.ndarray, t1: np.ndar
     if (~first).any():
         deep[kept] = np.minimum(bound[kept], depth(kept, ~first))
     shallow = deep >= deep.max() - RECOVERY_STEP
-    sub = (slice(None), shallow)
-    scale = np.array([r_m, r_m, h_m])
+    ps, ws, a, b, gap = (_take(x, shallow, every) for x in (p, w, t0, t1, apart))
     near = np.full(len(deep), -np.inf)
-    spread = _least_scaled(p[sub], w[sub], t0[sub], t1[sub], scale)
-    near[shallow] = np.where(apart[sub], np.inf, spread).min(axis=(0, 2))
+    near[shallow] = np.where(gap, np.inf, _least_scaled(ps, ws, a, b, np.array([r_m, r_m, h_m]))).min(axis=(0, 2))
     entry = entry.copy()
-    entry[shallow] = _entry(p[sub], w[sub], t0[sub], t1[sub], r_m, h_m).min(axis=(0, 2))
+    entry[shallow] = _entry(ps, ws, a, b, r_m, h_m).min(axis=(0, 2))
     return Bands(free, entry, diverging, deep, near)
 
 
-def _free_only(p: np.ndarray, w: np.ndarray, t0: np.ndarray, t1: np.ndarray, r_m: float, h_m: float
-               ) -> tuple[np.ndarray, np.ndarray]:
+def _take(x: np.ndarray, cand, which) -> np.ndarray:
+    """``x[:, cand][:, :, which]`` (pieces × candidates × intruders, each an index, mask or slice of its own
+    axis), a (…, 3) array of ``_pairwise``'s kept component first: indexed as it lies, the copy stays contiguous
+    per component."""
+    if x.ndim == 3:
+        return x[:, cand][:, :, which]
+    return np.moveaxis(np.moveaxis(x, -1, 0)[:, :, cand][:, :, :, which], 0, -1)
+
+
+def _free_only(p: np.ndarray, w: np.ndarray, t0: np.ndarray, t1: np.ndarray, r_m: float, h_m: float,
+               only: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(free, entry) of ``bands`` with ``first_entry`` False: the pieces (P, C, M) one at a time from the hold
-    back to the response, each only for the candidates none has entered yet."""
+    back to the response, each only for the candidates none has entered yet (of ``only``, when given)."""
     n_pieces, c = p.shape[:2]
-    free = np.ones(c, dtype=bool)
+    free = np.ones(c, dtype=bool) if only is None else only.copy()
     for k in (n_pieces - 2, n_pieces - 1, *range(n_pieces - 2)):  # the hold, the level after it, then the rest
         alive = np.flatnonzero(free)
         if not len(alive):
             break
-        entered = np.isfinite(_entry(p[k, alive], w[k, alive], t0[k, alive], t1[k, alive], r_m, h_m)).any(axis=1)
+        pk, wk = (_take(x[k][None], alive, slice(None))[0] for x in (p, w))
+        entered = np.isfinite(_entry(pk, wk, t0[k, alive], t1[k, alive], r_m, h_m)).any(axis=1)
         free[alive[entered]] = False
     return free, np.where(free, np.inf, np.nan)
 
