@@ -514,6 +514,7 @@ def bench_decide(law: str | None = None, alerter: str = "sUAS", repeats: int = 1
         rng = np.random.default_rng(n)
         brg = rng.uniform(0, 2 * math.pi, n)
         dist = rng.uniform(300, 6000, n)  # at the first timed tick
+        dist[0] = 900.0  # the first from near, inside the alerting time: a single intruder's ticks avoid too
         phase = rng.integers(0, hz, n)  # the tick of each second an intruder's report arrives in
 
         def reports(k: int) -> list[TrafficReport]:

@@ -154,7 +154,8 @@ def test_bench_decide_json_has_tick_ms_by_intruder_count():
     assert out.returncode == 0, out.stderr
     r = json.loads(out.stdout)
     assert set(r["tick_ms"]) == {"1", "20", "200"} and all(v > 0 for v in r["tick_ms"].values())
-    assert set(r["bands_ms"]) == set(r["tick_ms"]) and r["arbiter"] == "bands" and r["avoiding"]["200"] > 0.5
+    assert set(r["bands_ms"]) == set(r["tick_ms"]) and r["arbiter"] == "bands"
+    assert all(r["avoiding"][n] > 0.5 for n in ("1", "20", "200"))  # the ticks the bands run in
     # the ticks carry the intruders they are named for (the tracker starts 20 tracks a step at most: until
     # 2026-12-24 "200" timed 20–40)
     assert r["tracks"] == {"1": 1.0, "20": 20.0, "200": 200.0}
