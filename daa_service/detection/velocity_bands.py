@@ -43,7 +43,8 @@ class Bands:
     free: np.ndarray  # (C,) bool
     entry_s: np.ndarray  # (C,) may be NaN where not free when asked without ``first_entry``
     diverging_s: np.ndarray  # (C,) when the last pair reaches its horizontal closest approach on the hold
-    clearance: np.ndarray | None  # (C,) least max(h/R, |z|/H); computed only when no candidate is free
+    clearance: np.ndarray | None  # (C,) least max(h/R, |z|/H); computed only when no candidate is free (in a
+    # crowd exact where it ranks, within RECOVERY_STEP of the best, and an upper bound below that elsewhere)
     spread: np.ndarray | None = None  # (C,) least √((h/R)² + (z/H)²) where the clearance is within
     # RECOVERY_STEP of the best, −inf elsewhere (not computed); with ``clearance`` (``rank_all`` forces both)
 
