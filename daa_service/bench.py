@@ -415,33 +415,41 @@ def bench_tracking(runs_per_kind: int = 12, seed: int = 11, tracking=None, n_tra
 
 
 def _tracking_throughput(rng, anchor, own, imm_share: float = 0.15, n_tracks: int = 1000) -> dict:
-    """Updates per second of CPU for one track manager; the CPU share of 1000 tracks reported at 2 Hz."""
+    """Updates per second of CPU for one track manager with ``n_tracks`` live tracks, and the CPU share of 1000
+    tracks reported at 2 Hz. Every track is started before the timed steps: the tracker starts at most
+    ``max_initiations_per_step`` a step, and until 2026-12-24 the ten timed seconds held 20–400 tracks (0.042
+    of a core reported for 1000 tracks was the share of about 200)."""
     from . import geo
     from .config import TrackingConfig
     from .model import AltitudeType, TrafficReport, TrafficSource
     from .tracking.manager import TrackManager
 
     seconds, rate = 10, 2.0
-    tm = TrackManager(TrackingConfig())
+    cfg = TrackingConfig()
+    tm = TrackManager(cfg)
     start = rng.uniform(-20000, 20000, (n_tracks, 3)) * np.array([1, 1, 0.02]) - np.array([0, 0, 500])
     vel = rng.normal(0, 40, (n_tracks, 3)) * np.array([1, 1, 0.02])
     emitters = np.where(rng.random(n_tracks) < imm_share, 1, 3)  # manoeuvring light aircraft (IMM), rest CV
+    warm = -(-n_tracks // cfg.max_initiations_per_step) + cfg.confirm_reports  # steps until all are confirmed
     batches = []
-    for step in range(int(seconds * rate)):
+    for step in range(-warm, int(seconds * rate)):
         t = step / rate
-        p = start + vel * t + rng.normal(0, 1, (n_tracks, 3)) * np.array([15.0, 15.0, 10.0])  # the configured ADS-B noise
+        p = start + vel * t + rng.normal(0, 1, (n_tracks, 3)) * np.array([15.0, 15.0, 10.0])  # ADS-B's noise
         lat, lon, alt = geo.from_ned(anchor, p[:, 0], p[:, 1], p[:, 2])
         batches.append((t, [TrafficReport(t, f"icao:{i:06X}", TrafficSource.ADSB, i, "", float(lat[i]),
                                           float(lon[i]), float(alt[i]), AltitudeType.GEOMETRIC,
                                           *map(float, vel[i]), emitter_type=int(emitters[i]))
                             for i in range(n_tracks)]))
+    for t, reports in batches[:warm]:
+        tm.step(t, reports, own)
+    before = tm.counts["updates"] + tm.counts["initiated"]
     t0 = time.process_time()
-    for t, reports in batches:
+    for t, reports in batches[warm:]:
         tm.step(t, reports, own)
         tm.predict_all(t, own)
     cpu = time.process_time() - t0
-    updates = tm.counts["updates"] + tm.counts["initiated"]
-    return {"updates_per_s": round(updates / cpu), "tracks": len(tm.tracks), "gate_rejections": tm.rejected["gate"],
+    updates = tm.counts["updates"] + tm.counts["initiated"] - before
+    return {"updates_per_s": round(updates / cpu), "tracks": len(tm.live()), "gate_rejections": tm.rejected["gate"],
             "core_fraction_1000_tracks_2hz": round(cpu / seconds * 1000 / n_tracks, 3), "imm_share": imm_share}
 
 

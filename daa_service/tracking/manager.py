@@ -20,7 +20,8 @@ from .. import geo
 from ..config import TrackingConfig
 from ..model import OwnshipState, TrafficReport, TrafficSource
 from .consistency import GROUPS, VelocityCheck
-from .models import DIM, TrackFilter, imm_gated_updates, mahalanobis2, measurement, noise_sigmas, process_noise
+from .models import (DIM, TrackFilter, cv_gated_updates, imm_gated_updates, mahalanobis2, measurement,
+                     noise_sigmas, process_noise)
 from .turn import TurnEstimate
 
 
@@ -152,8 +153,8 @@ class TrackManager:
         return self._sweep(now_s)
 
     def _associate(self, reports: list[TrafficReport], ownship: OwnshipState | None) -> list[tuple]:
-        """Place and associate every report, start tracks and update constant-velocity ones; the IMM updates are
-        returned to be done together (one per track: a second report for a track first flushes the others)."""
+        """Place and associate every report and start tracks; the updates are returned to be done together (one
+        per track: a second report for a track first flushes the others)."""
         reports = self._prepare(reports, ownship)
         return self._associate_placed(reports, self._place(reports))
 
@@ -200,10 +201,8 @@ class TrackManager:
                 self.counts["initiated"] += 1
             elif report.t_s <= track.filter.t_s:
                 self.rejected["older_than_track"] += 1
-            elif track.filter.is_imm:
-                batch[track.key] = (track, report, z, h, r)
             else:
-                self._update(track, report, z, h, r)
+                batch[track.key] = (track, report, z, h, r)
         return list(batch.values())
 
     def _start(self, key: str, report: TrafficReport, z, r) -> None:
@@ -233,10 +232,6 @@ class TrackManager:
             ned = self._place([report])[0]
         vel = np.array([report.vn_mps, report.ve_mps, report.vd_mps]) if report.has_velocity else None
         return measurement(self.cfg, report, ned, vel)
-
-    def _update(self, track: Track, report: TrafficReport, z, h, r) -> None:
-        accepted, _ = track.filter.gated_update(report.t_s, z, h, r, self.gate.threshold(len(z)))
-        self._updated(track, report, z, h, r, accepted)
 
     def _update_imm(self, items: list[tuple]) -> None:
         _update_imm_many([(self, it) for it in items])
@@ -384,18 +379,23 @@ _EMPTY, _EMPTY3, _EMPTY33, _NONE = np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3
 
 
 def _update_imm_many(items: list[tuple[TrackManager, tuple]]) -> None:
-    """Gated updates of many IMM tracks (of one tracker or of several configured alike) in one vectorised step
-    per measurement size (with and without velocity), then each track's bookkeeping in report order."""
+    """Gated updates of many tracks (of one tracker or of several configured alike) in one vectorised step per
+    filter kind (IMM, constant velocity) and measurement model (with and without velocity, and the rows a
+    doubted velocity leaves), then each track's bookkeeping in report order. (Grouped by the measurement's size
+    alone until 2026-12-24: two tracks whose doubted velocity axes differed were updated with the first one's
+    model.)"""
     if not items:
         return
     gate = items[0][0].gate
     results: dict[int, bool] = {}
-    for dim in {len(it[2]) for _, it in items}:
-        group = [i for i, (_, it) in enumerate(items) if len(it[2]) == dim]
-        accepted, _ = imm_gated_updates(
+    groups: dict[tuple, list[int]] = {}
+    for i, (_, (track, _, _, h, _)) in enumerate(items):
+        groups.setdefault((track.filter.is_imm, h.shape, h.tobytes()), []).append(i)
+    for (imm, _, _), group in groups.items():
+        accepted, _ = (imm_gated_updates if imm else cv_gated_updates)(
             [items[i][1][0].filter for i in group], np.array([items[i][1][1].t_s for i in group]),
             np.array([items[i][1][2] for i in group]), items[group[0]][1][3],
-            np.array([items[i][1][4] for i in group]), gate.threshold(dim))
+            np.array([items[i][1][4] for i in group]), gate.threshold(items[group[0]][1][3].shape[0]))
         results.update(zip(group, accepted.tolist()))
     for i, (manager, (track, report, z, h, r)) in enumerate(items):
         manager._updated(track, report, z, h, r, results[i])

@@ -255,6 +255,29 @@ def imm_gated_updates(filters: list["TrackFilter"], t_s: np.ndarray, z: np.ndarr
     return accepted, d2
 
 
+def cv_gated_updates(filters: list["TrackFilter"], t_s: np.ndarray, z: np.ndarray, h: np.ndarray, r: np.ndarray,
+                     threshold: float) -> tuple[np.ndarray, np.ndarray]:
+    """``gated_update`` for many constant-velocity track filters (configured alike, one measurement model
+    ``h``) in one vectorised step: predicted to each report's time, updated in filterpy's Joseph form (``imm_update``
+    with one mode), gated on the innovation's Mahalanobis²; a rejected track is left untouched. Returns
+    (accepted, d²) per track. One by one through filterpy's ``KalmanFilter`` this was most of a tracker step's
+    time against a crowd of non-manoeuvring traffic (``daa-service bench tracking``)."""
+    kfs = [f._kf for f in filters]
+    cfg = filters[0]._cfg
+    x, p = np.stack([kf.x for kf in kfs]), np.stack([kf.P for kf in kfs])
+    dt = np.maximum(np.asarray(t_s, dtype=float) - np.array([f.t_s for f in filters]), 0.0)
+    f = _EYE + _SHIFT * dt[:, None, None]
+    xp = np.einsum("tij,tj->ti", f, x)
+    pp = f @ p @ f.transpose(0, 2, 1) + process_noise(dt, cfg.accel_density_m2ps3, cfg.vertical_accel_density_m2ps3)
+    xu, pu, _, d2 = imm_update(xp[:, None], pp[:, None], np.ones((len(kfs), 1)), z, h, r)
+    d2 = d2[:, 0]
+    accepted = d2 <= threshold
+    for i in np.flatnonzero(accepted).tolist():
+        kfs[i].x, kfs[i].P = xu[i, 0], pu[i, 0]
+        filters[i].t_s = max(filters[i].t_s, float(t_s[i]))
+    return accepted, d2
+
+
 class TrackFilter:
     """One track's estimator: filterpy's constant-velocity KF, or an IMM of CV and ±coordinated turns."""
 
