@@ -73,7 +73,11 @@ def _fly(priorities: dict[str, int], silent: str | None = None):
                 while silent not in agent.slots:
                     await clock.sleep(0.5)
                 svc = next(s for s in services if s.cfg.service.vehicle_id == silent)
-                svc.atc.client.priority = -1  # (nothing more published: as a vehicle that stopped answering)
+                svc.atc.client.priority = -1
+                # nothing more published, whatever its phase: as a vehicle that stopped answering (priority −1
+                # alone is a withdrawal, still published once it holds — under CI's load the hold sometimes
+                # came first, and the agent heard it leave rather than fall silent)
+                svc.atc.status = lambda: None
             while True:
                 observe(services)
                 await clock.sleep(0.5)
