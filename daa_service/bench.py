@@ -414,6 +414,12 @@ def bench_tracking(runs_per_kind: int = 12, seed: int = 11, tracking=None, n_tra
     return result
 
 
+def _steps_to_confirm(n_tracks: int, cfg) -> int:
+    """Report rounds until ``n_tracks`` new addresses are all confirmed tracks: the tracker starts at most
+    ``max_initiations_per_step`` a step, and each needs ``confirm_reports``."""
+    return -(-n_tracks // cfg.max_initiations_per_step) + cfg.confirm_reports
+
+
 def _tracking_throughput(rng, anchor, own, imm_share: float = 0.15, n_tracks: int = 1000) -> dict:
     """Updates per second of CPU for one track manager with ``n_tracks`` live tracks, and the CPU share of 1000
     tracks reported at 2 Hz. Every track is started before the timed steps: the tracker starts at most
@@ -430,7 +436,7 @@ def _tracking_throughput(rng, anchor, own, imm_share: float = 0.15, n_tracks: in
     start = rng.uniform(-20000, 20000, (n_tracks, 3)) * np.array([1, 1, 0.02]) - np.array([0, 0, 500])
     vel = rng.normal(0, 40, (n_tracks, 3)) * np.array([1, 1, 0.02])
     emitters = np.where(rng.random(n_tracks) < imm_share, 1, 3)  # manoeuvring light aircraft (IMM), rest CV
-    warm = -(-n_tracks // cfg.max_initiations_per_step) + cfg.confirm_reports  # steps until all are confirmed
+    warm = _steps_to_confirm(n_tracks, cfg)
     batches = []
     for step in range(-warm, int(seconds * rate)):
         t = step / rate
@@ -541,7 +547,7 @@ def bench_decide(law: str | None = None, alerter: str = "sUAS", repeats: int = 1
             now = k / hz
             return pipeline.step(now, reports(k), dataclasses.replace(own, t_s=now), Autopilot(None))
 
-        rounds = -(-n // c.tracking.max_initiations_per_step) + c.tracking.confirm_reports
+        rounds = _steps_to_confirm(n, c.tracking)
         for k in range(-rounds * hz, 0):  # flown in: every intruder a confirmed track
             step(k)
         t0, busy, tracks = time.process_time(), 0, 0

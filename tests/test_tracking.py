@@ -276,58 +276,32 @@ def test_position_only_reports_update_the_track(imm):
     assert f.x[0] == pytest.approx(30.0, abs=2.0) and np.trace(f.P[:3, :3]) < before + 3 * 0.1
 
 
-def test_batched_imm_updates_equal_one_by_one():
+@pytest.mark.parametrize("imm", [True, False], ids=["imm", "constant_velocity"])
+def test_batched_updates_equal_one_by_one(imm):
+    """``imm_gated_updates`` / ``cv_gated_updates`` (every track of a step at once) against each filter's own
+    ``gated_update`` (the constant-velocity one through filterpy's ``KalmanFilter``): the same gate decisions,
+    states and covariances (to rounding), rejected tracks untouched; constant velocity with full and
+    position-only reports."""
     import copy
 
-    from daa_service.tracking.models import H_FULL, imm_gated_updates
+    from daa_service.tracking.models import H_FULL, H_POS, cv_gated_updates, imm_gated_updates
 
-    rng = np.random.default_rng(9)
+    rng = np.random.default_rng(9 if imm else 10)
     cfg = TrackingConfig()
     filters = [TrackFilter(np.array([0, 0, -300, 40.0, 5.0 * k, 0]), np.diag([200.0] * 3 + [25.0] * 3), 0.0, cfg,
-                           True) for k in range(6)]
-    for f in filters:  # give each its own history and mode probabilities
+                           imm) for k in range(6)]
+    for f in filters:  # give each its own history (and mode probabilities)
         for t in (1.0, 2.0, 3.0):
             f.gated_update(t + rng.uniform(0, 0.5), f.x + rng.normal(0, 5, 6), H_FULL, np.eye(6) * 25, 1e9)
-    singles = copy.deepcopy(filters)
-    t = np.array([4.0, 4.5, 5.0, 4.2, f.t_s, 6.0])  # one at its own time: no prediction
-    z = np.array([f.predicted(tk)[0] for f, tk in zip(filters, t)]) + rng.normal(0, 5, (6, 6))
-    z[3, :3] += 2000.0  # a spoofed jump: rejected, left untouched
-    r = np.repeat((np.eye(6) * 25)[None], 6, axis=0)
-    before = copy.deepcopy(filters[3])
-    accepted, d2 = imm_gated_updates(filters, t, z, H_FULL, r, 30.0)
-    for f, s, tk, zk, ok, dk in zip(filters, singles, t, z, accepted, d2):
-        ok1, d1 = s.gated_update(float(tk), zk, H_FULL, np.eye(6) * 25, 30.0)
-        assert ok == ok1 and dk == pytest.approx(d1, rel=1e-9)
-        np.testing.assert_allclose(f.x, s.x, rtol=1e-9, atol=1e-9)
-        np.testing.assert_allclose(f.P, s.P, rtol=1e-9, atol=1e-9)
-        assert f.t_s == s.t_s
-    assert list(accepted) == [True, True, True, False, True, True]
-    np.testing.assert_array_equal(filters[3].x, before.x)
-
-
-def test_constant_velocity_updates_batched_equal_filterpys_one_by_one():
-    """``cv_gated_updates`` (every constant-velocity track of a step at once) against each filter's own
-    ``gated_update`` through filterpy's ``KalmanFilter``: the same gate decisions, states and covariances (to
-    rounding), rejected tracks untouched; with full and position-only reports."""
-    import copy
-
-    from daa_service.tracking.models import H_FULL, H_POS, cv_gated_updates
-
-    rng = np.random.default_rng(10)
-    cfg = TrackingConfig()
-    filters = [TrackFilter(np.array([0, 0, -300, 40.0, 5.0 * k, 0]), np.diag([200.0] * 3 + [25.0] * 3), 0.0, cfg,
-                           False) for k in range(6)]
-    for f in filters:
-        for t in (1.0, 2.0, 3.0):
-            f.gated_update(t + rng.uniform(0, 0.5), f.x + rng.normal(0, 5, 6), H_FULL, np.eye(6) * 25, 1e9)
-    for h, k in ((H_FULL, 6), (H_POS, 3)):
+    batched = imm_gated_updates if imm else cv_gated_updates
+    for h, k in ((H_FULL, 6),) if imm else ((H_FULL, 6), (H_POS, 3)):
         singles = copy.deepcopy(filters)
-        t = np.array([4.0, 4.5, 5.0, 4.2, filters[4].t_s, 6.0]) + (2.0 if k == 3 else 0.0)
+        t = np.array([4.0, 4.5, 5.0, 4.2, filters[4].t_s, 6.0]) + (2.0 if k == 3 else 0.0)  # one at its own time
         z = np.array([(h @ f.predicted(tk)[0]) for f, tk in zip(filters, t)]) + rng.normal(0, 5, (6, k))
         z[3, :3] += 2000.0  # a spoofed jump: rejected, left untouched
         r = np.repeat((np.eye(k) * 25)[None], 6, axis=0)
         before = copy.deepcopy(filters[3])
-        accepted, d2 = cv_gated_updates(filters, t, z, h, r, 30.0)
+        accepted, d2 = batched(filters, t, z, h, r, 30.0)
         for f, s, tk, zk, ok, dk in zip(filters, singles, t, z, accepted, d2):
             ok1, d1 = s.gated_update(float(tk), zk, h, np.eye(k) * 25, 30.0)
             assert ok == ok1 and dk == pytest.approx(d1, rel=1e-9)
@@ -343,7 +317,7 @@ def test_tracks_whose_doubted_velocity_axes_differ_are_updated_with_their_own_mo
     updated each with its own measurement model, as one by one."""
     import copy
 
-    from daa_service.tracking.manager import _update_imm_many
+    from daa_service.tracking.manager import _update_many
     from daa_service.tracking.models import H_FULL
 
     cfg = TrackingConfig()
@@ -360,7 +334,7 @@ def test_tracks_whose_doubted_velocity_axes_differ_are_updated_with_their_own_mo
                  for i, (f, z, h, r) in enumerate(tracks)]
         calls = []
         tm._updated = lambda track, report, z, h, r, accepted: calls.append(accepted)
-        _update_imm_many(items)
+        _update_many(items)
         assert calls == [True, True]
         for (f, z, h, r), s in zip(tracks, singles):
             assert s.gated_update(1.0, z, h, r, 1e9)[0]

@@ -149,7 +149,7 @@ class TrackManager:
     # The whole loop: place, associate, gate, update (or start a track), then sweep and cap.
     def step(self, now_s: float, reports: list[TrafficReport], ownship: OwnshipState | None = None) -> list[str]:
         """Advance to ``now_s`` with ``reports``; returns the keys of tracks deleted on the way."""
-        self._update_imm(self._associate(reports, ownship))
+        self._update_batch(self._associate(reports, ownship))
         return self._sweep(now_s)
 
     def _associate(self, reports: list[TrafficReport], ownship: OwnshipState | None) -> list[tuple]:
@@ -187,7 +187,7 @@ class TrackManager:
             z, h, r = self._measure(report, ned)
             track = self.associator.associate(report, self.tracks, self.gate, z, h, r)
             if track is not None and track.key in batch:
-                self._update_imm(list(batch.values()))
+                self._update_batch(list(batch.values()))
                 batch.clear()
                 track = self.tracks.get(track.key)
             if track is not None and len(z) == 6 and track.velocity_check is not None:
@@ -233,8 +233,8 @@ class TrackManager:
         vel = np.array([report.vn_mps, report.ve_mps, report.vd_mps]) if report.has_velocity else None
         return measurement(self.cfg, report, ned, vel)
 
-    def _update_imm(self, items: list[tuple]) -> None:
-        _update_imm_many([(self, it) for it in items])
+    def _update_batch(self, items: list[tuple]) -> None:
+        _update_many([(self, it) for it in items])
 
     def _updated(self, track: Track, report: TrafficReport, z, h, r, accepted: bool) -> None:
         if not accepted:
@@ -378,7 +378,7 @@ class Prediction:
 _EMPTY, _EMPTY3, _EMPTY33, _NONE = np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3, 3)), np.zeros(0, dtype=bool)
 
 
-def _update_imm_many(items: list[tuple[TrackManager, tuple]]) -> None:
+def _update_many(items: list[tuple[TrackManager, tuple]]) -> None:
     """Gated updates of many tracks (of one tracker or of several configured alike) in one vectorised step per
     filter kind (IMM, constant velocity) and measurement model (with and without velocity, and the rows a
     doubted velocity leaves), then each track's bookkeeping in report order. (Grouped by the measurement's size
@@ -409,7 +409,7 @@ def step_many(managers: list[TrackManager], now_s: list[float], reports: list[li
     prepared = [m._prepare(rep, own) for m, rep, own in zip(managers, reports, ownships)]
     placed = _place_many(managers, prepared)
     pending = [(m, it) for m, rep, ned in zip(managers, prepared, placed) for it in m._associate_placed(rep, ned)]
-    _update_imm_many(pending)
+    _update_many(pending)
     return [m._sweep(t) for m, t in zip(managers, now_s)]
 
 
