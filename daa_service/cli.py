@@ -440,10 +440,11 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--count", type=int, default=2000, help="how many encounters (default 2000)")
     g.add_argument("--seed", type=int, default=1, help="random seed: encounter i depends only on it and i (default 1)")
     g.add_argument("--out", default="encounters", help="directory for the .daa files")
-    g.add_argument("--profile", choices=["standard", "airspace"], default="standard",
+    g.add_argument("--profile", choices=["standard", "airspace", "close"], default="standard",
                    help="standard: manoeuvres end 5-25 s before CPA (the designed miss is flown); airspace: GA at "
                         "40-100 m/s turning, climbing and changing speed at any time, the drone at 10-25 m/s "
-                        "near 120 m (docs/EVALUATION.md)")
+                        "near 120 m; close: the airspace's GA alone, every designed miss within 900 m and 100 m, "
+                        "the drone at 115-122 m (docs/EVALUATION.md)")
     g.set_defaults(func=cmd_encounters)
 
     p = sub.add_parser("eval", help="closed-loop evaluation over encounters: risk ratios, CSV, plots")

@@ -124,10 +124,11 @@ def test_every_generated_encounter_begins_with_time_before_the_well_clear():
     earlier along its first velocities, its times shifted with it."""
     from daa_service.detection.cpa import cylinder_interval
 
-    for spec in (E.STANDARD, E.AIRSPACE):
+    for spec in (E.STANDARD, E.AIRSPACE, E.CLOSE):
         encs = E.generate(400, 1, spec)
         moved = [e for e in encs if e.params["start_moved_s"] > 0]
-        assert moved and len(moved) < len(encs) // 10
+        assert len(moved) < len(encs) // 10
+        assert moved or spec is E.CLOSE  # its GA alone, none drawn so close to the start that it moves
         for e in encs:
             own, intr = e.ownship, e.intruders[0]
             lo, hi = cylinder_interval(intr.pos_m[0] - own.pos_m[0], intr.vel_mps[0] - own.vel_mps[0],
@@ -458,3 +459,13 @@ def test_the_escape_bound_at_the_services_speed_is_the_services(cfg):
     enc, r = E.Encounter("overtaken", own, (behind,), E.HOME), Response.recorded()
     assert service_top_speed_mps(cfg, enc) == pytest.approx(20.0)
     assert escapes(enc, 0.0, cfg, r) and not escapes(enc, 0.0, cfg, r, service_top_speed_mps(cfg, enc))
+
+
+def test_the_close_profile_is_the_airspaces_ga_at_near_misses():
+    """Every intruder general aviation, every designed miss within 900 m and 100 m, the drone up to 400 ft."""
+    encs = E.generate(80, 4, E.CLOSE)
+    assert {e.params["class"] for e in encs} == {"ga"}
+    assert {e.params["manoeuvre"] for e in encs} == {"straight", "turn", "climb", "combined"}
+    assert max(e.params["hmd_m"] for e in encs) <= 900.0 and max(abs(e.params["vmd_m"]) for e in encs) <= 100.0
+    heights = [-e.ownship.pos_m[0, 2] for e in encs]
+    assert 115.0 <= min(heights) and max(heights) <= 122.0 and max(heights) > 120.0  # some above the ceiling

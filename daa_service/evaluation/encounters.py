@@ -172,7 +172,11 @@ STANDARD = GeneratorSpec()
 # or descends (≤ 1500 ft/min) and changes speed at any time; the drone at 10–25 m/s, 100–120 m above ground.
 AIRSPACE = GeneratorSpec(own_speed_mps=(10.0, 25.0), ga_speed_mps=(40.0, 100.0), own_alt_agl_m=(100.0, 120.0),
                          turn_fraction=0.25, climb_fraction=0.25, manoeuvre_anytime=True)
-PROFILES = {"standard": STANDARD, "airspace": AIRSPACE}
+# The airspace's traffic with most encounters near misses, as a set built around conflicts is: GA only, designed
+# misses within 900 m and 100 m, the drone at 115–122 m (up to 400 ft, above the 120 m default ceiling). Half the
+# unequipped flights lose well clear; the rest pass just outside it, where unnecessary alerts are made.
+CLOSE = dataclasses.replace(AIRSPACE, ga_fraction=1.0, max_hmd_m=900.0, max_vmd_m=100.0, own_alt_agl_m=(115.0, 122.0))
+PROFILES = {"standard": STANDARD, "airspace": AIRSPACE, "close": CLOSE}
 
 
 def _proposal(rng: np.random.Generator, max_value: float, power: float) -> tuple[float, float]:
