@@ -161,6 +161,12 @@ def seed002_kind(rel_ned: np.ndarray) -> str | None:
     return None
 
 
+# What starts a manoeuvre (``Decider.trigger``): an intruder at the avoid level; the early take-over (waiting
+# for that alert would leave nothing free); a turn seen that would bring one inside within the alerting time; a
+# cooperative plan agreed with a peer.
+TRIGGERS = ("corrective", "early", "turning", "cooperative")
+
+
 class Decider:
     """Owns when avoidance starts and ends; the detector says how bad, the law says how to fly meanwhile."""
 
@@ -186,6 +192,8 @@ class Decider:
         self._origin_alt_m = 0.0  # the altitude at take-over: given back at it
         self._cooperating = False  # the last advisory flew a cooperative role
         self.advice_used: Advice | None = None  # and which (the intent tells the peer)
+        # What started the manoeuvre flown now, or the last one: one of TRIGGERS ("" before any)
+        self.trigger = ""
         self._flown_plan = None  # the last cooperative plan flown (its agreement starts no second take-over)
         # the intruders of the last hand-back: the early take-over asks no more about them while they are tracked
         # (judged clear at the resume velocity, the mission's way back brought the question up again and took
@@ -248,6 +256,7 @@ class Decider:
             closing = not conflict.any() and self._escape_closing(snap, a, peers)
             turning = None if conflict.any() or closing or not self._res.early_takeover else \
                 self._turning_conflict(snap, a, snap.own_velocity_mps, peers)
+            conflict_now, closing_now = bool(conflict.any()), closing
             closing = closing or turning is not None
             # a committed cooperative plan is a promise to the peer: flown from the commit
             agreed = self._agreed(len(snap.keys), cooperative.advice if cooperative and not conflict.any()
@@ -264,6 +273,8 @@ class Decider:
             top = ranked[0]
             reason = f"{top.key} predicted inside the {a.volume} in {top.time_to_volume_s:.1f} s " \
                      f"(closest approach {top.horizontal_miss_m:.0f} m in {top.time_to_cpa_s:.1f} s)"
+            self.trigger = "corrective" if conflict_now else "turning" if turning is not None else \
+                "early" if closing_now else "cooperative"
             if turning is not None:
                 rate = math.degrees(float(snap.turn_rate_radps[turning]))
                 reason = f"{snap.keys[turning]} turning at {abs(rate):.1f}°/s {'right' if rate > 0 else 'left'}: " \

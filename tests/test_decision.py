@@ -32,6 +32,7 @@ def test_escalates_on_the_first_conflicting_tick():
     dec = decide(d, snap(0.1, [500, 0, 0], [-15, 0, 0]))
     assert dec.advisory is not None and dec.avoiding
     assert dec.advisory.threat.key == "icao:A" and "predicted inside the 150 m / 40 m cylinder" in dec.advisory.reason
+    assert d.trigger == "corrective"
 
 
 def test_holds_while_the_resume_velocity_would_still_conflict_then_releases_after_the_hold():
@@ -348,8 +349,10 @@ def test_at_the_preventive_alert_it_takes_over_when_waiting_for_the_corrective_o
     d._aim_m = 0.0
     assert vb.bands(s.rel_position_m, s.velocity_mps, s.own_velocity_mps, cands, d._kin, _ROOM * aim,
                     _ROOM * d.detector.volume_vertical_m, d.detector.lookahead_s).free.any()  # free now
+    assert d.trigger == ""
     dec = decide(d, s)
     assert dec.avoiding and "waiting for the corrective alert would leave no conflict-free velocity" in dec.reason
+    assert d.trigger == "early"  # what the evaluation counts unnecessary alerts by
     slow = _high(0.0, [609.6 + 38 * 35, 0, 0], [-20, 0, 0])
     assert not decide(Decider(suas, ResolutionConfig(law="dg", vertical="off")), slow).avoiding
     # an equipped peer is left to the negotiation (it starts at the avoid level): no early take-over against it
@@ -440,6 +443,7 @@ def test_a_turning_intruder_is_avoided_before_its_straight_line_alerts_and_not_h
     assert d.detector.geometry(s.rel_position_m, s.velocity_mps - s.own_velocity_mps).levels.tolist() == [0]
     dec = decide(d, s)
     assert dec.avoiding and dec.reason.startswith("icao:A turning at 2.0°/s left: flown on along its turn")
+    assert d.trigger == "turning"
     for turn in (2.0, 0.0):
         assert not decide(Decider(suas, ResolutionConfig(law="dg")), _turning(0.0, rel, vel, turn)).avoiding
     assert not decide(Decider(suas, ResolutionConfig(law="dg", early_takeover=False)), s).avoiding  # the option

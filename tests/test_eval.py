@@ -4,6 +4,7 @@ command on a process pool and on a Dask LocalCluster."""
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 from pathlib import Path
@@ -15,6 +16,7 @@ from hypothesis import strategies as st
 
 from daa_service import config as config_mod
 from daa_service.cli import main
+from daa_service.decision import TRIGGERS
 from daa_service.evaluation import encounters as E
 from daa_service.evaluation import evaluate, metrics
 from daa_service.evaluation.closed_loop import LoopSpec, fly_equipped
@@ -297,6 +299,14 @@ def test_eval_command_writes_summary_csv_and_plots(encounter_dir, tmp_path, caps
     lines = (out / "encounters.csv").read_text().splitlines()
     assert len(lines) == 1 + 6 and lines[0].startswith("encounter,weight,law,")
     assert (out / "min_separation.png").stat().st_size > 10_000
+    # what started each take-over, per encounter, and the unnecessary alerts counted by it
+    rows = list(csv.DictReader(io.StringIO("\n".join(lines))))
+    assert any(int(r["takeovers"]) for r in rows)
+    for r in rows:
+        assert (r["takeover_trigger"] in TRIGGERS) if int(r["takeovers"]) else r["takeover_trigger"] == ""
+    row = summary["rows"][1]
+    assert sum(row["unnecessary_by_trigger"].values()) == row["unnecessary_alerts"]
+    assert set(row["unnecessary_by_trigger"]) == {*TRIGGERS, "alert_only"}
 
 
 def test_without_a_law_the_eval_flies_the_shipped_default(encounter_dir, tmp_path, capsys):

@@ -65,6 +65,7 @@ class Flight:
     handback_t_s: float | None  # the last hand-back
     rejoin_t_s: float | None  # back on the mission path after the last hand-back
     events: list
+    trigger: str = ""  # what started the first take-over (decision.TRIGGERS); "" without one
 
 
 def top_speed_mps(cfg: Config, enc: Encounter) -> float:
@@ -228,6 +229,7 @@ class _World:
     intent_t: float = -math.inf
     in_control: bool = False  # the commander, after the last tick
     takeovers: int = 0
+    trigger: str = ""  # the first take-over's (decision.TRIGGERS)
     handback_t: float | None = None
     rejoin_t: float | None = None
 
@@ -442,6 +444,7 @@ def fly_laws(encs: list[Encounter], cfg: Config, laws: list[str], spec: LoopSpec
             was, w.in_control = w.in_control, w.pipeline.commander.in_control
             if w.in_control and not was:
                 w.takeovers += 1
+                w.trigger = w.trigger or w.pipeline.decider.trigger
             if was and not w.in_control:
                 w.handback_t, w.rejoin_t = tn, None
             veh.rec_avoid[i, k] = w.in_control
@@ -457,7 +460,7 @@ def fly_laws(encs: list[Encounter], cfg: Config, laws: list[str], spec: LoopSpec
         n = w.n_ticks
         flight = Flight(veh.t0[i] + np.arange(n) * tick_dt, veh.rec_pos[i, :n], veh.rec_vel[i, :n],
                         veh.rec_avoid[i, :n], veh.rec_level[i, :n], w.takeovers, w.handback_t, w.rejoin_t,
-                        list(w.pipeline.commander.events))
+                        list(w.pipeline.commander.events), w.trigger)
         for law in w.laws:  # laws that never acted share one flight (one object: its metrics are computed once)
             flights[law][w.enc_index] = flight
     return flights

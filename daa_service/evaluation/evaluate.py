@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from ..config import Config
+from ..decision import TRIGGERS
 from . import metrics
 from ..detection.detector import make_detector
 from .closed_loop import Flight, LoopSpec, fly_laws
@@ -70,7 +71,8 @@ def flight_row(enc: Encounter, law: str, flight: Flight, avoid_level: int, unequ
         "encounter": enc.name, "weight": enc.weight, "law": law,
         "min_horizontal_m": m.min_horizontal_m, "vertical_at_min_m": m.vertical_at_min_m,
         "min_slant_m": m.min_slant_m, "nmac": m.nmac, "lowc_suas": m.lowc_suas, "lowc_dwc": m.lowc_dwc,
-        "alerted": alerted, "takeovers": flight.takeovers, "unnecessary_alert": alerted and not unequipped.lowc_suas,
+        "alerted": alerted, "takeovers": flight.takeovers, "takeover_trigger": flight.trigger,
+        "unnecessary_alert": alerted and not unequipped.lowc_suas,
         # an event the unequipped flight did not have was made by the avoidance; one it had was not resolved
         "nmac_induced": m.nmac and not unequipped.nmac, "nmac_unresolved": m.nmac and unequipped.nmac,
         "lowc_induced": m.lowc_suas and not unequipped.lowc_suas,
@@ -158,6 +160,7 @@ def summarise(rows: list[dict], law: str, seed: int = 0) -> dict:
         "alerts": int(alerted.sum()), "alert_rate": weighted_rate(alerted),
         "unnecessary_alerts": int(unnecessary.sum()),
         "unnecessary_alert_rate": _finite(weighted_rate(alerted, clear_unequipped)),
+        "unnecessary_by_trigger": unnecessary_by_trigger(mine),
         "mean_max_lateral_deviation_m": float(dev[alerted].mean()) if alerted.any() else 0.0,
         "mean_max_vertical_excursion_m": float(_col(mine, "max_vertical_excursion_m")[alerted].mean())
         if alerted.any() else 0.0,
@@ -165,6 +168,16 @@ def summarise(rows: list[dict], law: str, seed: int = 0) -> dict:
         "mean_time_to_rejoin_s": _finite(float(np.nanmean(rejoin))) if np.isfinite(rejoin).any() else None,
         "min_horizontal_m": float(_col(mine, "min_horizontal_m").min()) if mine else None,
     }
+
+
+def unnecessary_by_trigger(rows: list[dict]) -> dict[str, int]:
+    """The unnecessary alerts by what started the take-over (decision.TRIGGERS), and ``alert_only``: the avoid
+    level reached without a take-over (the pilot was alerted all the same)."""
+    out = dict.fromkeys((*TRIGGERS, "alert_only"), 0)
+    for r in rows:
+        if r["unnecessary_alert"]:
+            out[r.get("takeover_trigger") or "alert_only"] += 1
+    return out
 
 
 def unequipped_summary(rows: list[dict], law: str) -> dict:
@@ -340,6 +353,10 @@ def table(summary: dict) -> str:
         lines.append("starting well clear: " + ", ".join(
             f"{k} {v['lowc_equipped']} LoWC of {v['lowc_unequipped']} unequipped in {v['encounters']}"
             for k, v in summary["started_clear"].items()))
+    for r in summary["rows"]:
+        if r.get("unnecessary_alerts"):
+            lines.append(f"{r['law']}: unnecessary alerts by what started the take-over — " + ", ".join(
+                f"{k.replace('_', ' ')} {n}" for k, n in r["unnecessary_by_trigger"].items()))
     inside = max((r.get("lowc_starting_inside", 0) for r in summary["rows"]), default=0)
     if inside:
         lines.append(f"{inside} of the encounters lose well clear from their first sample: they begin inside the "

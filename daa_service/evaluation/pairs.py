@@ -64,6 +64,7 @@ def pair_row(enc: Encounter, mode: str, a: Flight, b: Flight, avoid_level: int,
         "min_slant_m": m.min_slant_m, "nmac": m.nmac, "lowc_suas": m.lowc_suas, "lowc_dwc": m.lowc_dwc,
         "alerted": alerted, "takeovers": a.takeovers + b.takeovers,
         "takeovers_ownship": a.takeovers, "takeovers_intruder": b.takeovers,
+        "takeover_trigger": a.trigger or b.trigger,  # the ownship's first take-over's, else the intruder's
         "mirrored": mirrored(enc, a, b), "starts_inside": starts_inside(enc),
         "retaken": max(a.takeovers, b.takeovers) > 1,  # a vehicle handed back too early and took over again
         "unnecessary_alert": alerted and not unequipped.lowc_suas,
