@@ -256,7 +256,8 @@ class Decider:
             closing = not conflict.any() and self._escape_closing(snap, a, peers)
             turning = None if conflict.any() or closing or not self._res.early_takeover else \
                 self._turning_conflict(snap, a, snap.own_velocity_mps, peers)
-            conflict_now, closing_now = bool(conflict.any()), closing
+            trigger = "corrective" if conflict.any() else "early" if closing else \
+                "turning" if turning is not None else "cooperative"
             closing = closing or turning is not None
             # a committed cooperative plan is a promise to the peer: flown from the commit
             agreed = self._agreed(len(snap.keys), cooperative.advice if cooperative and not conflict.any()
@@ -273,8 +274,7 @@ class Decider:
             top = ranked[0]
             reason = f"{top.key} predicted inside the {a.volume} in {top.time_to_volume_s:.1f} s " \
                      f"(closest approach {top.horizontal_miss_m:.0f} m in {top.time_to_cpa_s:.1f} s)"
-            self.trigger = "corrective" if conflict_now else "turning" if turning is not None else \
-                "early" if closing_now else "cooperative"
+            self.trigger = trigger
             if turning is not None:
                 rate = math.degrees(float(snap.turn_rate_radps[turning]))
                 reason = f"{snap.keys[turning]} turning at {abs(rate):.1f}°/s {'right' if rate > 0 else 'left'}: " \
