@@ -303,7 +303,7 @@ class Decider:
                     off = snap.ownship.alt_rel_m - self._origin_alt_m
                     reason = f"clear, back to the mission's altitude ({off:+.0f} m)"
                     top = ranked.avoiding(self._active_key) if self._active_key in snap.keys else ranked[0]
-                    self._last_advisory = Advisory(self.law.name, back, top, reason)
+                    self._last_advisory = Advisory(self.law.name, back, top, reason, self.trigger)
                     return Decision(now, ranked, self._last_advisory, True, reason)
                 self._clear_since = now if self._clear_since is None else self._clear_since
                 if now - self._clear_since >= self._res.clear_hold_s:
@@ -316,7 +316,8 @@ class Decider:
             if last is None:
                 self.reset()
                 return Decision(now, ranked, None, False, "no traffic left")
-            return Decision(now, ranked, Advisory(last.law, last.setpoint, last.threat, reason + " (no traffic)"),
+            return Decision(now, ranked, Advisory(last.law, last.setpoint, last.threat, reason + " (no traffic)",
+                                                  last.trigger),
                             True, reason + " (no traffic)", False)
         # Resolve the most urgent threat. With none at the avoid level, resolve what keeps us from handing back:
         # the one we started with while its resume is still not clear, else the first whose resume is not clear
@@ -356,7 +357,8 @@ class Decider:
                 self._cooperating = False
                 self.law.reset()
             setpoint, note = arbitrate(snap, i, self.law.resolve(now, enc), a.avoid_level)
-        self._last_advisory = Advisory(self.law.name, setpoint, ranked.avoiding(top.key), reason + note)
+        self._last_advisory = Advisory(self.law.name, setpoint, ranked.avoiding(top.key), reason + note,
+                                       self.trigger)
         return Decision(now, ranked, self._last_advisory, True, reason + note, bool(conflict.any()))
 
     def _cooperative(self, snap: Snapshot, i: int, advice: Advice, avoid_level: int,

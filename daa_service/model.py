@@ -192,3 +192,4 @@ class Advisory:
     setpoint: Setpoint
     threat: Threat | None  # None for a planned manoeuvre (manoeuvres/), flown with no intruder to resolve
     reason: str
+    trigger: str = ""  # what started the avoidance (decision.TRIGGERS); "" for a planned manoeuvre

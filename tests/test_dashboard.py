@@ -67,7 +67,9 @@ def test_terminal_view_lists_vehicles_alerts_and_advisories():
     st.apply("daa/uav7/advisory", {"advisory": {"law": "perpendicular", "threat": "icao:1"}})
     text = st.terminal_view()
     assert "uav7" in text and "ALIVE" in text and "GUIDED" in text and "icao:1: alert level 2" in text
-    assert "advisory perpendicular vs icao:1" in text
+    assert "advisory perpendicular vs icao:1" in text and "(early)" not in text  # no trigger given: none shown
+    st.apply("daa/uav7/advisory", {"advisory": {"law": "dg", "threat": "icao:1", "trigger": "early"}})
+    assert "advisory dg vs icao:1 (early)" in st.terminal_view()  # why it took the vehicle
 
 
 def test_page_shows_a_live_track_and_alert_in_headless_chromium(tmp_path):

@@ -115,6 +115,7 @@ def test_alerts_and_advisory_carry_reasons_during_an_encounter():
         assert alerts and "closest approach" in alerts[-1]["alerts"][0]["reason"]
         adv = [p for _, k, p in col.samples if k == "daa/uav1/advisory" and p["advisory"]]
         assert adv and adv[-1]["advisory"]["law"] == "perpendicular" and adv[-1]["flying"]
+        assert {p["advisory"]["trigger"] for p in adv} == {"corrective"}  # why it took the vehicle: the alert
         assert adv[-1]["advisory"]["setpoint"]["ve_mps"] > 5  # the right turn of the head-on
     finally:
         col.sub.undeclare()

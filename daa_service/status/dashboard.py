@@ -67,7 +67,8 @@ class DashboardState:
             lines.append(f"{vid:12s} {'ALIVE' if v.get('alive') else 'gone '}"
                          f"{'' if v.get('known', True) else ' UNKNOWN VEHICLE'}  mode {st.get('mode')!s:8s} "
                          f"commander {st.get('commander')!s:12s} tracks {len(tracks):3d} alerts {len(flagged):2d}"
-                         + (f"  advisory {adv['law']} vs {adv['threat']}" if adv else ""))
+                         + (f"  advisory {adv['law']} vs {adv['threat']}" if adv else "")
+                         + (f" ({adv['trigger']})" if adv and adv.get("trigger") else ""))
             own = st.get("ownship") or {}
             if own:
                 lines.append(f"    at {own.get('lat_deg')}°, {own.get('lon_deg')}°, "

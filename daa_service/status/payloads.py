@@ -127,6 +127,7 @@ def advisory(vehicle_id, t_s, wall_time, decision, commander_state) -> dict:
     if adv is not None:
         sp = adv.setpoint
         body = {"law": adv.law, "threat": adv.threat.key if adv.threat is not None else None, "reason": adv.reason,
+                "trigger": adv.trigger or None,
                 "setpoint": {"vn_mps": _num(sp.vn_mps, 2), "ve_mps": _num(sp.ve_mps, 2), "vd_mps": _num(sp.vd_mps, 2),
                              "yaw_rad": _num(sp.yaw_rad)}}
     return envelope(vehicle_id, t_s, wall_time, advisory=body, commander=commander_state,
