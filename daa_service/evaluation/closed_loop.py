@@ -444,7 +444,8 @@ def fly_laws(encs: list[Encounter], cfg: Config, laws: list[str], spec: LoopSpec
             was, w.in_control = w.in_control, w.pipeline.commander.in_control
             if w.in_control and not was:
                 w.takeovers += 1
-                w.trigger = w.trigger or w.pipeline.decider.trigger
+                adv = tick.decision.advisory if tick.decision is not None else None
+                w.trigger = w.trigger or (adv.trigger if adv is not None else "")
             if was and not w.in_control:
                 w.handback_t, w.rejoin_t = tn, None
             veh.rec_avoid[i, k] = w.in_control
