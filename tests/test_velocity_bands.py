@@ -174,8 +174,9 @@ def test_asking_only_which_are_free_gives_the_same_free(seed, n, turning):
 @given(st.integers(0, 10_000), st.integers(1, 40), st.booleans())
 def test_a_crowds_ranking_with_nothing_free_picks_as_the_full_ranking(seed, n, turning):
     """With nothing free, a crowd's ranking (``_ranked_in_a_crowd``: candidates bounded against the nearest few
-    intruders first) ranks exactly as the full computation: the same shallowest set, the same depths, spreads and
-    first entries there, and the same candidate chosen as the decider chooses it."""
+    intruders first) ranks exactly as the full computation: the same shallowest set, the same depths and spreads
+    there, the same first entries where they break the spread's tie, and the same candidate chosen as the decider
+    chooses it."""
     rng = np.random.default_rng(seed)
     ang = rng.uniform(0, 2 * np.pi, n)
     dist = rng.uniform(300, 2500, n)
@@ -201,7 +202,9 @@ def test_a_crowds_ranking_with_nothing_free_picks_as_the_full_ranking(seed, n, t
     np.testing.assert_array_equal(full.clearance[ranked], crowd.clearance[ranked])
     assert np.all(crowd.clearance[~ranked] < full.clearance.max() - vb.RECOVERY_STEP)
     np.testing.assert_array_equal(full.spread[ranked], crowd.spread[ranked])
-    np.testing.assert_array_equal(full.entry_s[ranked], crowd.entry_s[ranked])
+    tie = crowd.spread == crowd.spread.max()  # where the entry breaks the spread's tie: worked out there alone
+    np.testing.assert_array_equal(full.entry_s[tie], crowd.entry_s[tie])
+    assert np.isnan(crowd.entry_s[~tie]).all()
     pick = np.lexsort((-full.entry_s, -np.where(ranked, full.spread, -np.inf)))[0]
     assert np.lexsort((-crowd.entry_s, -crowd.spread))[0] == pick
 

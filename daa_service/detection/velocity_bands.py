@@ -76,21 +76,30 @@ def _least_cylinder_distance(p: np.ndarray, v: np.ndarray, t0: np.ndarray, t1: n
     """min over t in [t0, t1] of max(|p_h + v_h·t| / r, |p_z + v_z·t| / h), broadcast. Both terms are convex in
     t, so is their max: its minimum lies at an end, at either term's own minimum, or where the two are equal.
     Squared throughout (the order is the same), one square root at the end; fmin skips the times that do not
-    exist (NaN: a term without a minimum, no crossing)."""
+    exist (NaN: a term without a minimum, no crossing). In place where it can be: against a crowd the arrays
+    outgrow the cache and each pass over them costs as much as its arithmetic (the same values either way)."""
     px, py, pz = p[..., 0] / r_m, p[..., 1] / r_m, p[..., 2] / h_m
     vx, vy, vz = v[..., 0] / r_m, v[..., 1] / r_m, v[..., 2] / h_m
     pv, vv, pp = px * vx + py * vy, vx * vx + vy * vy, px * px + py * py
-    a, b, c = vv - vz * vz, 2.0 * (pv - pz * vz), pp - pz * pz  # h² − z² = 0 where the terms are equal
+    a, b, c = vv - vz * vz, 2.0 * (pv - pz * vz), pp - pz * pz
+    pv2 = 2.0 * pv
 
     def sq(t: np.ndarray) -> np.ndarray:
-        t = np.clip(t, t0, t1)
-        z = pz + vz * t
-        return np.maximum(pp + t * (2.0 * pv + vv * t), z * z)
+        t = np.minimum(np.maximum(t, t0), t1)  # np.clip's values, without its overhead
+        z = vz * t
+        z += pz
+        z *= z
+        h = vv * t
+        h += pv2
+        h *= t
+        h += pp
+        return np.maximum(h, z)
 
     best = np.minimum(sq(t0), sq(t1))
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         root = np.sqrt(b * b - 4.0 * a * c)  # NaN where they never cross
-        for t in (-pv / vv, -pz / vz, (-b + root) / (2.0 * a), (-b - root) / (2.0 * a)):
+        a2 = 2.0 * a
+        for t in (-pv / vv, -pz / vz, (-b + root) / a2, (-b - root) / a2):
             best = np.fmin(best, sq(t))
     return np.sqrt(np.maximum(best, 0.0))
 
@@ -214,31 +223,50 @@ def _ranked_in_a_crowd(p: np.ndarray, w: np.ndarray, t0: np.ndarray, t1: np.ndar
     bound is below the depth of the one bounded best (computed exactly), less ``RECOVERY_STEP``, can be neither
     the shallowest nor within a step of it, and is not worked out further. ``clearance`` is exact where it
     ranks (within ``RECOVERY_STEP`` of the best) and an upper bound below that elsewhere; ``entry_s`` (the
-    ranking's tie-break) is worked out for the ranked candidates alone, NaN elsewhere."""
+    ranking's tie-break, after the spread) is worked out only where it can break a tie — the candidates of the
+    largest spread —, NaN elsewhere."""
     apart = t0 > t1
     here = p[0, 0]  # the pieces start at t = 0 from where the pair is now: the same for every candidate
     scaled = np.maximum(np.hypot(here[:, 0], here[:, 1]) / r_m, np.abs(here[:, 2]) / h_m)
     first = np.zeros(p.shape[2], dtype=bool)
     first[np.argsort(scaled, kind="stable")[:_FIRST_RANKED]] = True
+    # The response (piece 0) flies v0 whatever the candidate: worked out once, for the first candidate, when its
+    # windows are the same for all (the lookahead outlasts the response, as it does) — a sixth of the work.
+    shared = bool((t0[0] == t0[0, :1]).all() and (t1[0] == t1[0, :1]).all())
+    own = slice(1, None) if shared else slice(None)  # the pieces worked out per candidate
+    response = [x[:1, :1] for x in (p, w, t0, t1, apart)]
 
-    def depth(cand, which) -> np.ndarray:  # candidates × intruders, each an index or mask of its own axis
-        pc, wc, a, b, gap = (_take(x, cand, which) for x in (p, w, t0, t1, apart))
-        return np.where(gap, np.inf, _least_cylinder_distance(pc, wc, a, b, r_m, h_m)).min(axis=(0, 2))
+    def least(f, pc, wc, a, b, gap, which=slice(None)) -> np.ndarray:
+        """min over pieces and intruders of ``f`` (np.inf where a piece and a chord do not overlap in time),
+        per candidate; the response's, shared, folded in."""
+        out = np.where(gap, np.inf, f(pc, wc, a, b)).min(axis=(0, 2))
+        if shared:
+            r = [x[:, :, which] for x in response]
+            out = np.minimum(out, np.where(r[4], np.inf, f(*r[:4])).min())
+        return out
+
+    def lcd(pc, wc, a, b):
+        return _least_cylinder_distance(pc, wc, a, b, r_m, h_m)
 
     every = slice(None)
-    bound = depth(every, first)  # (C,): ≥ the depth
+    bound = least(lcd, *(_take(x[own], every, first) for x in (p, w, t0, t1, apart)), which=first)  # ≥ the depth
     best = int(np.argmax(bound))
-    floor = depth([best], every)[0] - RECOVERY_STEP  # the best depth is at least this plus the step
-    kept = np.flatnonzero(bound >= floor)
+    floor = least(lcd, *(_take(x[own], [best], every) for x in (p, w, t0, t1, apart)))[0] - RECOVERY_STEP
+    kept = np.flatnonzero(bound >= floor)  # the shallowest are among these: worked out against every intruder
+    sub = [_take(x[own], kept, every) for x in (p, w, t0, t1, apart)]  # one copy each, for the rest of the ranking
     deep = bound.copy()
-    if (~first).any():
-        deep[kept] = np.minimum(bound[kept], depth(kept, ~first))
-    shallow = deep >= deep.max() - RECOVERY_STEP
-    ps, ws, a, b, gap = (_take(x, shallow, every) for x in (p, w, t0, t1, apart))
+    deep[kept] = least(lcd, *sub)  # the least over every intruder: what the bound was one of
+    shallow = deep >= deep.max() - RECOVERY_STEP  # all of them kept (the floor is at most the best less the step)
+    inner = shallow[kept]
+    if not inner.all():
+        sub = [_take(x, inner, every) for x in sub]
+    scale = np.array([r_m, r_m, h_m])
     near = np.full(len(deep), -np.inf)
-    near[shallow] = np.where(gap, np.inf, _least_scaled(ps, ws, a, b, np.array([r_m, r_m, h_m]))).min(axis=(0, 2))
+    near[shallow] = least(lambda *x: _least_scaled(*x, scale), *sub)
+    tie = near == near.max()  # the entry decides only among these (decision.py: spread, then entry)
+    at = tie[shallow]
     entry = entry.copy()
-    entry[shallow] = _entry(ps, ws, a, b, r_m, h_m).min(axis=(0, 2))
+    entry[tie] = least(lambda *x: _entry(*x, r_m, h_m), *(_take(x, at, every) for x in sub))
     return Bands(free, entry, diverging, deep, near)
 
 
