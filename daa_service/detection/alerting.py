@@ -260,6 +260,9 @@ def assess(alerter: Alerter, s: np.ndarray, v: np.ndarray, lookahead_s: float,
     early = np.zeros((n, alerter.most_severe), dtype=bool)
     hits = np.zeros((n, alerter.most_severe), dtype=bool)
     memo: dict = {}  # the SUM levels' shared horizontal intervals (same pairs, same errors)
+    # rows with sensor uncertainty: a SUM level judges them by DAIDALUS's SUM geometry, and its rule as written
+    # (the plain interval is not worked out for them: in the service every track has a covariance)
+    uncertain = (sum_errors != 0).any(axis=1) if sum_errors is not None else np.zeros(n, dtype=bool)
     for i, lvl in enumerate(alerter.levels):
         det = detectors[i] if detectors is not None else lvl.detector
         times = (lvl.alerting_time_s, lvl.early_alerting_time_s)
@@ -268,18 +271,23 @@ def assess(alerter: Alerter, s: np.ndarray, v: np.ndarray, lookahead_s: float,
             ttv[:, i], hit = _conflict_before(t_in, t_out, times[0])
             early[:, i] = _conflict_before(t_in, t_out, times[1])[1]
         else:
-            t_in, t_out = det.interval(s, v, 0.0, lookahead_s)
-            ttv[:, i] = np.where(almost_less(t_in, t_out), t_in, np.inf)
-            # Within the alerting time: the lookahead's violation interval clipped to it. Relative motion is
-            # straight, so the violation times form one interval and clipping equals detecting over [0, alerting time].
-            now_in = det.violation(s, v)
-            hit, early[:, i] = (almost_less(t_in, np.minimum(t_out, min(lookahead_s, t))) | now_in for t in times)
-            if lvl.sum and sum_errors is not None and (uncertain := (sum_errors != 0).any(axis=1)).any():
-                # rows with sensor uncertainty: DAIDALUS's SUM geometry, and its rule as written
-                sum_in, sum_out = _sum_intervals(det, s[uncertain], v[uncertain], lookahead_s, sum_errors[uncertain],
-                                                 memo)
-                ttv[uncertain, i], hit[uncertain] = _conflict_before(sum_in, sum_out, times[0])
-                early[uncertain, i] = _conflict_before(sum_in, sum_out, times[1])[1]
+            by_sum = uncertain if lvl.sum else np.zeros(n, dtype=bool)
+            hit = np.zeros(n, dtype=bool)
+            plain = ~by_sum
+            if plain.any():
+                ps, pv = (s, v) if plain.all() else (s[plain], v[plain])
+                t_in, t_out = det.interval(ps, pv, 0.0, lookahead_s)
+                ttv[plain, i] = np.where(almost_less(t_in, t_out), t_in, np.inf)
+                # Within the alerting time: the lookahead's violation interval clipped to it. Relative motion is
+                # straight, so the violation times form one interval and clipping equals detecting over [0,
+                # alerting time].
+                now_in = det.violation(ps, pv)
+                hit[plain], early[plain, i] = (almost_less(t_in, np.minimum(t_out, min(lookahead_s, t))) | now_in
+                                               for t in times)
+            if by_sum.any():
+                sum_in, sum_out = _sum_intervals(det, s[by_sum], v[by_sum], lookahead_s, sum_errors[by_sum], memo)
+                ttv[by_sum, i], hit[by_sum] = _conflict_before(sum_in, sum_out, times[0])
+                early[by_sum, i] = _conflict_before(sum_in, sum_out, times[1])[1]
         hits[:, i] = hit
         levels = np.where(hit, i + 1, levels)  # later (more severe) levels overwrite
     return LevelAssessment(levels, ttv, early, hits)
