@@ -125,14 +125,15 @@ def main(args: argparse.Namespace) -> int:
                   f"{result['process_seconds']:.2f} s, peak memory {result['peak_rss_mb']:.0f} MB")
         return 0
     if args.what == "decide":
-        r = bench_decide(args.law)
+        r = bench_decide(args.law, rounds=args.rounds)
         if args.json:
             print(json.dumps(r))
         else:
             print(f"decision tick (tracks → {r['alerter']} alerting → {r['law']} → {r['arbiter']} arbiter): "
                   + ", ".join(f"{n} intruders {ms:.2f} ms ({r['avoiding'][n]:.0%} avoiding; bands "
                               f"{r['bands_ms'][n]:.2f} ms of it)" for n, ms in r["tick_ms"].items())
-                  + f" (target ≤ {r['target_ms_200']:g} ms at 200); MDP vertical choice "
+                  + f" (target ≤ {r['target_ms_200']:g} ms at 200; the least of {r['rounds']} rounds); "
+                  + "MDP vertical choice "
                   + ", ".join(f"{n} threats {us:.1f} µs each" for n, us in r["mdp_us_per_threat"].items())
                   + f" (target ≤ {r['mdp_target_us']:g} µs per threat)")
         return 0
@@ -502,14 +503,16 @@ def bench_flood(new_per_s: int = 1000, seconds: float = 13.0, tick_hz: float = 1
 
 
 def bench_decide(law: str | None = None, alerter: str = "sUAS", repeats: int = 100,
-                 counts: tuple[int, ...] = (1, 20, 200)) -> dict:
+                 counts: tuple[int, ...] = (1, 20, 200), rounds: int = 3) -> dict:
     """The service's whole pipeline tick at 10 Hz — the tick's ADS-B reports into the tracks (each intruder once
     a second, spread over the ticks), the tracks predicted to now, detection/alerting, the law, the bands
     arbiter, the commander — per intruder count, in CPU milliseconds. Every intruder is a confirmed track before
     the ticks are timed: the tracker starts at most ``max_initiations_per_step`` tracks a step (a flood of new
     addresses waits), so the traffic is flown in for as many seconds as that takes (until 2026-12-24 it was not,
     and "200 intruders" timed 20–40 tracks). The traffic converges on the ownship, so the ticks avoid and the
-    bands run (``avoiding``); ``tracks``: the live (confirmed or coasting) tracks per timed tick."""
+    bands run (``avoiding``); ``tracks``: the live (confirmed or coasting) tracks per timed tick. Each count is
+    flown ``rounds`` times from the start, each with a pipeline of its own, and the least round's mean is the
+    figure: on a shared machine other load only ever adds to a round (its spread is printed, ``tick_ms_rounds``)."""
     import dataclasses
 
     from . import config as config_mod
@@ -524,7 +527,11 @@ def bench_decide(law: str | None = None, alerter: str = "sUAS", repeats: int = 1
     logging.getLogger("daa_service.commander").setLevel(logging.ERROR)  # no autopilot here: it says so once
     hz, closing_mps = 10, 15.0
 
-    def ticks(c: Config, n: int) -> tuple[float, float, float]:
+    def ticks(c: Config, n: int) -> tuple[list[float], float, float]:
+        runs = [one_round(c, n) for _ in range(max(1, rounds))]
+        return [r[0] for r in runs], runs[0][1], runs[0][2]  # every round flies the same ticks
+
+    def one_round(c: Config, n: int) -> tuple[float, float, float]:
         rng = np.random.default_rng(n)
         brg = rng.uniform(0, 2 * math.pi, n)
         dist = rng.uniform(300, 6000, n)  # at the first timed tick
@@ -558,18 +565,22 @@ def bench_decide(law: str | None = None, alerter: str = "sUAS", repeats: int = 1
 
     # the same ticks with the former arbiter (no bands): the difference is what the bands cost
     plain = config_mod.replace(cfg, resolution={"arbiter": "candidates"})
-    out, avoiding, bands, tracks = {}, {}, {}, {}
+    out, spread, avoiding, bands, tracks = {}, {}, {}, {}, {}
     for n in counts:
-        out[str(n)], avoiding[str(n)], tracks[str(n)] = ticks(cfg, n)
-        bands[str(n)] = round(out[str(n)] - ticks(plain, n)[0], 3) if cfg.resolution.arbiter == "bands" else 0.0
+        times, avoiding[str(n)], tracks[str(n)] = ticks(cfg, n)
+        out[str(n)], spread[str(n)] = min(times), times
+        bands[str(n)] = round(out[str(n)] - min(ticks(plain, n)[0]), 3) if cfg.resolution.arbiter == "bands" else 0.0
     return {"law": law, "alerter": alerter, "arbiter": cfg.resolution.arbiter, "tick_ms": out,
-            "bands_ms": bands, "avoiding": avoiding, "tracks": tracks, "target_ms_200": 20.0,
-            "mdp_us_per_threat": bench_mdp_lookup(), "mdp_target_us": 20.0}
+            "tick_ms_rounds": spread, "rounds": max(1, rounds), "bands_ms": bands, "avoiding": avoiding,
+            "tracks": tracks, "target_ms_200": 20.0, "mdp_us_per_threat": bench_mdp_lookup(rounds=max(1, rounds)),
+            "mdp_target_us": 20.0}
 
 
-def bench_mdp_lookup(repeats: int = 300) -> dict:
+def bench_mdp_lookup(repeats: int = 300, rounds: int = 3) -> dict:
     """Seed 002's MDP in the tick (``MdpVertical.choose``: the threats' states, the Q lookup by multilinear
-    interpolation, the fusion, the action), CPU µs per threat at 1, 20 and 200 threats in its grid."""
+    interpolation, the fusion, the action), CPU µs per threat at 1, 20 and 200 threats in its grid: the least of
+    ``rounds`` rounds of ``repeats`` choices, after one untimed round (the first choice picks the manoeuvre's
+    table; the tick's are lookups)."""
     from .config import ResolutionConfig
     from .resolution.mdp.policy import MdpVertical
 
@@ -581,8 +592,12 @@ def bench_mdp_lookup(repeats: int = 300) -> dict:
         vel = np.column_stack([rng.uniform(-60, -20, n), rng.uniform(-5, 5, n), rng.uniform(-3, 3, n)])
         own = np.array([10.0, 0.0, 0.0])
         mdp.reset()
-        t0 = time.process_time()
-        for k in range(repeats):
-            mdp.choose(float(k), rel, vel, own, 60.0)  # one step apart: every call chooses anew
-        out[str(n)] = round((time.process_time() - t0) / repeats / n * 1e6, 2)
+        best = math.inf
+        for r in range(max(1, rounds) + 1):
+            t0 = time.process_time()
+            for k in range(repeats):
+                mdp.choose(float(r * repeats + k), rel, vel, own, 60.0)  # one step apart: every call chooses anew
+            if r:
+                best = min(best, time.process_time() - t0)
+        out[str(n)] = round(best / repeats / n * 1e6, 2)
     return out

@@ -484,6 +484,8 @@ def build_parser() -> argparse.ArgumentParser:
                                       "run and measured (tests/daidalus/make_expected.sh builds one); without "
                                       "it the DAIDALUS figure printed is a labelled quote")
     p.add_argument("--quick", action="store_true", help="tracking, ingest: a small run (for smoke tests)")
+    p.add_argument("--rounds", type=int, default=3,
+                   help="decide: rounds per figure, the least round's mean printed (default 3)")
     p.add_argument("--frames", type=int, default=200_000,
                    help="ingest: frames in the mixed stream (default 200,000); fuzz: frames (default 1,000,000)")
     p.add_argument("--intruders", type=int, default=500, help="soak: aircraft around (default 500)")

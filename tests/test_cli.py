@@ -149,11 +149,12 @@ def test_reproduce_dg_json_and_files(tmp_path):
 
 
 def test_bench_decide_json_has_tick_ms_by_intruder_count():
-    out = subprocess.run(CLI + ["bench", "decide", "--json", "--law", "dg"], capture_output=True, text=True,
-                         timeout=300)
+    out = subprocess.run(CLI + ["bench", "decide", "--json", "--law", "dg", "--rounds", "1"], capture_output=True,
+                         text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     r = json.loads(out.stdout)
     assert set(r["tick_ms"]) == {"1", "20", "200"} and all(v > 0 for v in r["tick_ms"].values())
+    assert r["rounds"] == 1 and all(r["tick_ms_rounds"][n] == [ms] for n, ms in r["tick_ms"].items())
     assert set(r["bands_ms"]) == set(r["tick_ms"]) and r["arbiter"] == "bands"
     assert all(r["avoiding"][n] > 0.5 for n in ("1", "20", "200"))  # the ticks the bands run in
     # the ticks carry the intruders they are named for (the tracker starts 20 tracks a step at most: until
