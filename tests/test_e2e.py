@@ -205,6 +205,7 @@ def test_service_tick_with_the_suas_alerter():
 
 
 _SEVERAL = ("two_suas", "three_suas")  # scripted inside the small-UAS well clear: flown with the shipped default
+_SINGLE_SUAS = ("headon_suas", "crossing_suas", "overtaking_suas")  # the same, one intruder: the default flies them
 
 
 POOL_WORKERS = 2
@@ -215,10 +216,11 @@ def _fly_law(job: tuple[str, str]) -> tuple[str, str, str]:
     """One law on one scripted encounter, in a worker process: ``(law, scenario, what went wrong or "")``.
 
     Single intruders fly the cylinder configuration with a 200 m aim (``CFG``); several intruders the shipped
-    default (sUAS well clear), with the law swapped in ("default": exactly as it ships)."""
+    default (sUAS well clear), with the law swapped in; "default": exactly as it ships, on any scenario."""
     law, name = job
     s = scenario(name)
-    if name in _SEVERAL:
+    shipped = name in _SEVERAL or law == "default"  # judged against the shipped alerter's volume
+    if shipped:
         cfg = config_mod.replace(Config(), status={"enabled": False})
         if law != "default":
             cfg = config_mod.replace(cfg, resolution={"law": law})
@@ -228,7 +230,7 @@ def _fly_law(job: tuple[str, str]) -> tuple[str, str, str]:
     # the wall clock, and none is disturbed by the others sharing the machine
     res = run_virtual(fly(s, cfg, virtual=True, settle_s=SETTLE_S))
     try:
-        if name in _SEVERAL:
+        if shipped:
             from daa_service.detection.detector import make_detector
 
             det = make_detector(cfg.detection)
@@ -253,25 +255,27 @@ def _fly_law(job: tuple[str, str]) -> tuple[str, str, str]:
     return law, name, ""
 
 
-@pytest.mark.timeout(480)  # thirteen flights, two at a time on simulated time
+@pytest.mark.timeout(600)  # twenty-one flights, two at a time on simulated time
 def test_every_law_flies_every_scripted_encounter_end_to_end():
-    """Each seed law and the baseline on the fake vehicle over loopback: head-on and crossing (dg), overtaking
-    (perpendicular, adrc, dg; the cylinder, 200 m aim), two and three intruders (every law) (the shipped default with that law, and as it ships: sUAS
-    alerter, dg through the bands arbiter, vertical escape; each intruder scripted inside the small-UAS well
-    clear, each passing outside it): resolved, one take-over and one hand-back, the mission resumed.
-    (perpendicular's head-on and crossing have tests of their own.) Two flights at a time: they are
-    independent (the suite's other worker runs another module meanwhile)."""
+    """Each seed law, the baseline and the shipped default on the fake vehicle over loopback — head-on,
+    crossing, overtaking, two and three intruders: resolved, one take-over and one hand-back, the mission
+    resumed. The laws fly the single intruders with the cylinder and a 200 m aim; the default (sUAS alerter, dg
+    through the bands arbiter, vertical escape) flies them as it ships, scripted for its volume (`*_suas`: each
+    intruder inside the small-UAS well clear, met 100 s in), and every law flies the two and three intruders
+    so (each passing outside the well clear). (perpendicular's head-on and crossing have tests of their own.)
+    Two flights at a time: they are independent (the suite's other worker runs another module meanwhile)."""
     from concurrent.futures import ProcessPoolExecutor
 
     from daa_service.detection.detector import make_detector
 
     det = make_detector(Config().detection)
-    for name in _SEVERAL:  # unequipped each would lose well clear: the scripted misses are inside the volume
+    for name in (*_SEVERAL, *_SINGLE_SUAS):  # unequipped each would lose well clear: the misses are inside it
         assert all(i.miss_distance_m < det.volume_horizontal_m and abs(i.vertical_offset_m) < det.volume_vertical_m
                    for i in scenario(name).intruders)
     jobs = [(law, name) for name in _SEVERAL for law in ("default", "perpendicular", "ndi", "adrc")]  # longest first
-    jobs += [("dg", name) for name in ("headon", "crossing")]  # (ndi and adrc: on the several above)
-    jobs += [(law, "overtaking") for law in ("perpendicular", "adrc", "dg")]
+    jobs += [("default", name) for name in _SINGLE_SUAS]
+    jobs += [(law, name) for name in ("headon", "crossing") for law in ("dg", "ndi", "adrc")]
+    jobs += [(law, "overtaking") for law in ("perpendicular", "adrc", "dg", "ndi")]
     assert _unequipped_loses_separation("overtaking")
     with ProcessPoolExecutor(POOL_WORKERS) as pool:
         failures = [f"{law} on {name}: {why}" for law, name, why in pool.map(_fly_law, jobs) if why]
