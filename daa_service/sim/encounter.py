@@ -57,6 +57,14 @@ class EncounterResult:
     def event_times(self, kind: str) -> list[float]:
         return [e.t_s for e in self.events if e.kind == kind]
 
+    def __repr__(self) -> str:
+        # Short: asyncio formats the finished task's result whenever the runner's SIGINT handler is looked up
+        # (Python 3.11's signal.getsignal builds a ValueError naming the handler, which holds the task), and the
+        # full trace's repr — thousands of rows of arrays — cost 1.2 s each time, a tenth of the demo.
+        return (f"EncounterResult(scenario={self.scenario!r}, equipped={self.equipped}, trace=<{len(self.trace)} "
+                f"rows>, events={[e.kind for e in self.events]}, final_mode={self.final_mode!r}, "
+                f"wp_index={self.wp_index}, collisions=<{len(self.collisions)}>)")
+
 
 def loopback_config(base: Config, port: int, time_scale: float, keep_links: bool = False) -> Config:
     """``base`` with its autopilot link pointed at the fake vehicle (other links dropped unless ``keep_links``);
