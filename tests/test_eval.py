@@ -338,6 +338,27 @@ def test_an_encounter_begun_inside_the_volume_is_named_for_what_it_is(tmp_path, 
     assert rows["beside"]["starts_inside"] == "True" and rows["far"]["starts_inside"] == "False"
 
 
+def test_an_ownship_outside_the_altitude_limits_is_counted_and_said(tmp_path, capsys):
+    """A .daa file without ``# ground_alt_m`` has its heights above 0 MSL: a drone 80 m above a 584 m home reads
+    664 m above ground, over the 120 m ceiling, where no climb is possible. The evaluation says so — per row
+    (``own_start_alt_rel_m``), in the summary and in the table — rather than silently flying it descent-only."""
+    enc_dir = tmp_path / "encs"
+    enc_dir.mkdir()
+    E.save(_head_on(hmd=2000.0), enc_dir / "ground.daa")
+    lines = (enc_dir / "ground.daa").read_text().splitlines()
+    (enc_dir / "msl.daa").write_text("\n".join(x for x in lines if "ground_alt_m" not in x) + "\n")
+    assert main(["eval", str(enc_dir), "--law", "perpendicular", "--workers", "1", "--no-plots",
+                 "--out", str(tmp_path / "e")]) == 0
+    out = capsys.readouterr().out
+    assert "1 encounters begin with the ownship above the ceiling (120 m above ground: no climb there)" in out
+    summary = json.loads((tmp_path / "e" / "summary.json").read_text())
+    assert summary["ownship_outside_altitude_limits"] == {"floor_m": 10.0, "ceiling_m": 120.0, "below_floor": 0,
+                                                          "above_ceiling": 1}
+    rows = {r["encounter"]: r for r in csv.DictReader((tmp_path / "e" / "encounters.csv").open())}
+    assert float(rows["ground"]["own_start_alt_rel_m"]) == pytest.approx(80.0, abs=1e-3)
+    assert float(rows["msl"]["own_start_alt_rel_m"]) == pytest.approx(584.0 + 80.0, abs=1e-3)
+
+
 def test_unknown_law_is_refused(encounter_dir, capsys):
     assert main(["eval", str(encounter_dir), "--law", "magic", "--out", "/tmp/x"]) == 2
     assert "unknown law" in capsys.readouterr().err

@@ -77,6 +77,7 @@ def flight_row(enc: Encounter, law: str, flight: Flight, avoid_level: int, unequ
         "nmac_induced": m.nmac and not unequipped.nmac, "nmac_unresolved": m.nmac and unequipped.nmac,
         "lowc_induced": m.lowc_suas and not unequipped.lowc_suas,
         "starts_inside": metrics.starts_inside(enc.ownship.pos_m, [i.pos_m for i in enc.intruders]),
+        "own_start_alt_rel_m": float(-enc.ownship.pos_m[0, 2]),  # above the file's ground (0 without one)
         "max_lateral_deviation_m": metrics.max_lateral_deviation(flight.pos_m, enc.ownship.pos_m),
         "max_vertical_excursion_m": float(np.abs(flight.pos_m[:, 2] - nominal_pos[:, 2]).max(initial=0.0)),
         "extra_path_m": metrics.extra_path_m(flight.pos_m, nominal_pos),
@@ -300,6 +301,7 @@ def evaluate(paths: Iterable[str | Path], laws: Sequence[str], cfg: Config, out:
         "flights": flights, "flights_per_s": flights / wall if wall > 0 else None,
         "encounters_per_s": flights / wall / cores if wall > 0 else None,
         "loop": asdict(loop),
+        "ownship_outside_altitude_limits": outside_limits(rows, laws[0], cfg),
     }
     if equipped == "both":  # the two rows are the modes; both fly this law
         summary.update({"law": flown_law, "mirrored": counts(rows, "mirrored"), "retaken": counts(rows, "retaken"),
@@ -321,6 +323,17 @@ def evaluate(paths: Iterable[str | Path], laws: Sequence[str], cfg: Config, out:
 
             plot_all(rows, paths, laws, cfg, loop, seed, out)
     return Report(summary, rows)
+
+
+def outside_limits(rows: list[dict], law: str, cfg: Config) -> dict:
+    """How many encounters begin with the ownship above the configured ceiling or below the floor (its height
+    above the file's ``ground_alt_m``, 0 when the file has none: a file of MSL altitudes without it puts a drone
+    hundreds of metres "above ground"): no climb, or no descent, is possible there."""
+    res = cfg.resolution
+    alts = [r["own_start_alt_rel_m"] for r in rows if r["law"] == law and "own_start_alt_rel_m" in r]
+    return {"floor_m": res.min_alt_rel_m, "ceiling_m": res.max_alt_rel_m,
+            "below_floor": sum(a < res.min_alt_rel_m for a in alts),
+            "above_ceiling": sum(a > res.max_alt_rel_m for a in alts)}
 
 
 def table(summary: dict) -> str:
@@ -361,6 +374,12 @@ def table(summary: dict) -> str:
     if inside:
         lines.append(f"{inside} of the encounters lose well clear from their first sample: they begin inside the "
                      "volume, no resolution can prevent it (column starts_inside)")
+    lim = summary.get("ownship_outside_altitude_limits") or {}
+    if lim.get("above_ceiling") or lim.get("below_floor"):
+        lines.append(f"{lim['above_ceiling']} encounters begin with the ownship above the ceiling "
+                     f"({lim['ceiling_m']:g} m above ground: no climb there), {lim['below_floor']} below the floor "
+                     f"({lim['floor_m']:g} m: no descent) — heights above each file's `# ground_alt_m` (0 without "
+                     "one; column own_start_alt_rel_m)")
     lines.append(f"{summary['encounters']} encounters × {len(summary['laws'])} laws in {summary['wall_s']:.1f} s on "
                  f"{summary['workers']} worker(s): {summary['encounters_per_s']:.1f} encounters/s per core")
     return "\n".join(lines)
