@@ -72,3 +72,31 @@ def vertical_escape(request: Setpoint, rel_position_m: np.ndarray, own_alt_rel_m
     if not intruder_below and down > 0.1:
         return Setpoint(request.vn_mps, request.ve_mps, down, request.yaw_rad)
     return None
+
+
+LIMIT_HYSTERESIS_M = 2.0  # back within the limits by this much before it counts (a cruise at the ceiling flickers)
+
+
+class AltitudeLimitsWatch:
+    """Whether the vehicle flies outside the configured altitude limits — above the ceiling no climb is possible,
+    below the floor no descent — told once per change: ``step`` answers the new state ("above", "below" or "")
+    when it changes, None otherwise. Plain data: the service logs what it answers."""
+
+    def __init__(self, cfg: ResolutionConfig) -> None:
+        self._floor, self._ceiling = cfg.min_alt_rel_m, cfg.max_alt_rel_m
+        self.state = ""
+
+    def step(self, own_alt_rel_m: float) -> str | None:
+        h, m = own_alt_rel_m, LIMIT_HYSTERESIS_M
+        if h > self._ceiling:
+            new = "above"
+        elif h < self._floor:
+            new = "below"
+        elif self.state == "above" and h > self._ceiling - m or self.state == "below" and h < self._floor + m:
+            new = self.state  # not back within them yet
+        else:
+            new = ""
+        if new == self.state:
+            return None
+        self.state = new
+        return new

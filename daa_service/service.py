@@ -25,6 +25,7 @@ from .clock import Clock, Ticker
 from .commander import Commander, ModeAck, ReportCollision, SendPositionTarget, SendSetpoint, SetMode
 from . import config as config_mod
 from . import control_record
+from . import guidance
 from .config import Config
 from .cooperative.cooperation import Heard
 from .cooperative.intent import to_wire as intent_wire
@@ -89,6 +90,7 @@ class Service:
         self.bus = StatusBus(cfg.status, cfg.service.vehicle_id, config_mod.to_dict(cfg)) if cfg.status.enabled \
             else None
         self.tick_stats = TickStats()
+        self.altitude_limits = guidance.AltitudeLimitsWatch(cfg.resolution)
         self.queue_drops = 0
         self._inbox: deque = deque(maxlen=_INPUT_QUEUE)
         self._inbox_ready = asyncio.Event()
@@ -235,10 +237,27 @@ class Service:
         tick = self.pipeline.step(now, ing.drain_reports(), ing.ownship, Autopilot(ing.status, ack, ing.guided_target,
                                                                                     ing.route_target, ing.local),
                                   self._peers(now))
+        if ing.ownship is not None:
+            self._watch_altitude(ing.ownship.alt_rel_m)
         if tick.intent is not None and self.bus is not None:
             self.bus.offer_intent(intent_wire(tick.intent))
         self._keep_record()
         return tick
+
+    def _watch_altitude(self, alt_rel_m: float) -> None:
+        """Say when the vehicle leaves the configured altitude limits, and when it is back within them: outside,
+        the avoidance has one vertical sense fewer (an operator flying above the ceiling should know)."""
+        change = self.altitude_limits.step(alt_rel_m)
+        res = self.cfg.resolution
+        if change == "above":
+            log.warning("vehicle %.0f m above home, above the ceiling (resolution.max_alt_rel_m = %g): the avoidance "
+                        "will not climb while it is there", alt_rel_m, res.max_alt_rel_m)
+        elif change == "below":  # on the ground, taking off and landing: as it should be, said quietly
+            log.info("vehicle %.0f m above home, below the floor (resolution.min_alt_rel_m = %g): the avoidance "
+                     "will not descend while it is there", alt_rel_m, res.min_alt_rel_m)
+        elif change == "":
+            log.info("vehicle back within the altitude limits (%g–%g m above home)", res.min_alt_rel_m,
+                     res.max_alt_rel_m)
 
     def request_landing(self, priority: int = 0) -> None:
         """Ask the fleet's traffic agent to land at the pad ([atc]); 4 is an emergency."""
@@ -398,8 +417,10 @@ class Service:
             "tick_max_ms": round(st.max_ms, 3),
             "setpoints_sent": self.commander.setpoints_sent,
             "setpoints_withheld_stale": self.commander.setpoints_withheld_stale,
+            "outside_altitude_limits": self.altitude_limits.state,  # "above" the ceiling, "below" the floor, or ""
             "control_events": [(round(e.t_s, 2), e.kind, e.reason) for e in self.commander.events[-10:]],
-            "status_bus": {**self.bus.summary(), "payload_errors": self.status_errors} if self.bus is not None else None,
+            "status_bus": {**self.bus.summary(), "payload_errors": self.status_errors}
+            if self.bus is not None else None,
         }
 
     # -- lifecycle ------------------------------------------------------------------------------------------

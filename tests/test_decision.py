@@ -424,6 +424,37 @@ def test_vertical_room_stops_before_the_limits_and_no_sooner(alt_m, accel, tau, 
             assert math.isclose(stop, max(room, 0.0), rel_tol=1e-9, abs_tol=1e-6)
 
 
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.floats(-20, 200), min_size=1, max_size=60))
+def test_the_altitude_limits_watch_tells_each_change_once(heights):
+    """Outside the limits is said at once; back within only once clear of them by the hysteresis; every answer
+    is a change, and the state always agrees with the heights (never "above" below the ceiling less the
+    hysteresis, nor "" outside the limits)."""
+    from daa_service.guidance import LIMIT_HYSTERESIS_M, AltitudeLimitsWatch
+
+    res = ResolutionConfig(min_alt_rel_m=10.0, max_alt_rel_m=120.0)
+    w, before = AltitudeLimitsWatch(res), ""
+    for h in heights:
+        said = w.step(h)
+        assert said is None or said != before  # told once per change
+        assert (said is None) == (w.state == before)
+        if h > 120.0:
+            assert w.state == "above"
+        elif h < 10.0:
+            assert w.state == "below"
+        elif 10.0 + LIMIT_HYSTERESIS_M <= h <= 120.0 - LIMIT_HYSTERESIS_M:
+            assert w.state == ""
+        before = w.state
+
+
+def test_the_altitude_limits_watch_holds_at_the_edge():
+    from daa_service.guidance import AltitudeLimitsWatch
+
+    w = AltitudeLimitsWatch(ResolutionConfig(min_alt_rel_m=10.0, max_alt_rel_m=120.0))
+    assert [w.step(h) for h in (60.0, 121.0, 119.5, 120.5, 118.9, 117.0, 5.0, 11.0, 13.0)] == \
+        [None, "above", None, None, None, "", "below", None, ""]
+
+
 def _turning(t, rel, vel, turn_degps, vn=10.0):
     o = OwnshipState(t, 51.5, -0.1, 80.0, 60.0, vn, 0.0, 0.0, None)
     return Snapshot(t, o, ("icao:A",), (0xA,), np.array([rel], float), np.array([vel], float),

@@ -1,6 +1,7 @@
 """End to end: the service against the fake vehicle over loopback TCP, in fast time."""
 
 import asyncio
+import logging
 import functools
 
 import numpy as np
@@ -62,6 +63,22 @@ def test_encounter_is_resolved_and_the_mission_resumes(name):
     assert any(m.action == D.MAV_COLLISION_ACTION_MOVE_PERPENDICULAR and m.threat_level > 0 for m in reports)
     assert reports[-1].threat_level == D.MAV_COLLISION_THREAT_LEVEL_NONE
     assert all(m.id == s.intruders[0].icao and m.src == D.MAV_COLLISION_SRC_ADSB for m in reports)
+
+
+def test_a_vehicle_above_the_ceiling_is_said_so_and_never_climbs_to_avoid(caplog):
+    """The head-on flown 30 m above home with the ceiling set at 25 m: the service warns once that the vehicle is
+    above it (the avoidance has one vertical sense fewer), health says so, and the escape resolves the
+    encounter without climbing."""
+    s = scenario("headon")
+    cfg = config_mod.replace(CFG, resolution={"max_alt_rel_m": 25.0})
+    with caplog.at_level(logging.INFO, logger="daa_service.service"):
+        res = run_virtual(fly(s, cfg, virtual=True, settle_s=SETTLE_S))
+    assert_resolved_and_resumed(res, s)
+    above = [r for r in caplog.records if "above the ceiling (resolution.max_alt_rel_m = 25)" in r.getMessage()]
+    assert len(above) == 1 and above[0].levelno == logging.WARNING
+    assert res.health["outside_altitude_limits"] == "above"
+    start = -res.trace[0].pos[2]
+    assert max(-r.pos[2] for r in res.trace) < start + 1.0  # never climbed
 
 
 def test_a_guided_flight_resumes_its_target_after_the_avoidance():
