@@ -81,7 +81,7 @@ def _least_cylinder_distance(p: np.ndarray, v: np.ndarray, t0: np.ndarray, t1: n
     px, py, pz = p[..., 0] / r_m, p[..., 1] / r_m, p[..., 2] / h_m
     vx, vy, vz = v[..., 0] / r_m, v[..., 1] / r_m, v[..., 2] / h_m
     pv, vv, pp = px * vx + py * vy, vx * vx + vy * vy, px * px + py * py
-    a, b, c = vv - vz * vz, 2.0 * (pv - pz * vz), pp - pz * pz
+    a, b, c = vv - vz * vz, 2.0 * (pv - pz * vz), pp - pz * pz  # h² − z² = 0 where the terms are equal
     pv2 = 2.0 * pv
 
     def sq(t: np.ndarray) -> np.ndarray:
