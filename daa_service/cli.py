@@ -16,6 +16,16 @@ from .detection.daidalus import DaidalusFormatError
 # (alerting, bands) start in a fraction of the time.
 
 
+def _at_least_one(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"at least 1, got {n}")
+    return n
+
+
 def _config(args: argparse.Namespace):
     from . import settings
 
@@ -484,7 +494,7 @@ def build_parser() -> argparse.ArgumentParser:
                                       "run and measured (tests/daidalus/make_expected.sh builds one); without "
                                       "it the DAIDALUS figure printed is a labelled quote")
     p.add_argument("--quick", action="store_true", help="tracking, ingest: a small run (for smoke tests)")
-    p.add_argument("--rounds", type=int, default=3,
+    p.add_argument("--rounds", type=_at_least_one, default=3,
                    help="decide: rounds per figure, the least round's mean printed (default 3)")
     p.add_argument("--frames", type=int, default=200_000,
                    help="ingest: frames in the mixed stream (default 200,000); fuzz: frames (default 1,000,000)")

@@ -163,6 +163,11 @@ def test_bench_decide_json_has_tick_ms_by_intruder_count():
     assert set(r["mdp_us_per_threat"]) == {"1", "20", "200"} and all(v > 0 for v in r["mdp_us_per_threat"].values())
 
 
+def test_bench_rounds_must_be_at_least_one():
+    out = subprocess.run(CLI + ["bench", "decide", "--rounds", "0"], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and "--rounds: at least 1, got 0" in out.stderr and "Traceback" not in out.stderr
+
+
 def test_reproduce_adrc_json_table(tmp_path):
     out = subprocess.run(CLI + ["reproduce", "adrc", "--json", "--out", str(tmp_path)], capture_output=True,
                          text=True, timeout=300)
