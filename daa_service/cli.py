@@ -6,6 +6,7 @@ import argparse
 import contextlib
 import faulthandler
 import logging
+import math
 import sys
 
 from . import allocator
@@ -24,6 +25,16 @@ def _at_least_one(text: str) -> int:
     if n < 1:
         raise argparse.ArgumentTypeError(f"at least 1, got {n}")
     return n
+
+
+def _finite(text: str) -> float:
+    try:
+        x = float(text)
+    except ValueError:
+        x = math.nan
+    if not math.isfinite(x):
+        raise argparse.ArgumentTypeError(f"expected a finite number (metres), got {text!r}")
+    return x
 
 
 def _config(args: argparse.Namespace):
@@ -283,7 +294,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
         return 2
     report = evaluate.evaluate(paths, laws, cfg, Path(args.out), loop, workers=args.workers,
                                scheduler=args.scheduler, seed=args.seed, progress=not args.json,
-                               plots=not args.no_plots and args.equipped != "both", equipped=args.equipped)
+                               plots=not args.no_plots and args.equipped != "both", equipped=args.equipped,
+                               own_start_alt_rel_m=args.own_start_alt_rel_m)
     if args.equipped == "both" and not report.summary["encounters"]:
         print("daa-service: no drone-vs-drone encounters in the set (--equipped both)", file=sys.stderr)
         return 2
@@ -472,6 +484,9 @@ def build_parser() -> argparse.ArgumentParser:
                                     "default, configs/default.toml: what the service ships)")
     p.add_argument("--vertical", choices=["escape", "mdp", "off"],
                    help="override [resolution] vertical: the escape, seed 002's MDP, or level")
+    p.add_argument("--own-start-alt-rel-m", type=_finite, metavar="H",
+                   help="files without '# ground_alt_m' (MSL altitudes): the ownship H m above ground at its "
+                        "first sample (default: the ground at 0 MSL)")
     p.add_argument("--equipped", choices=["ownship", "both"], default="ownship",
                    help="both: the set's drone-vs-drone encounters with both aircraft equipped, cooperative "
                         "against non-cooperative (docs/COOPERATIVE.md)")

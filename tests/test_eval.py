@@ -357,6 +357,35 @@ def test_an_ownship_outside_the_altitude_limits_is_counted_and_said(tmp_path, ca
     rows = {r["encounter"]: r for r in csv.DictReader((tmp_path / "e" / "encounters.csv").open())}
     assert float(rows["ground"]["own_start_alt_rel_m"]) == pytest.approx(80.0, abs=1e-3)
     assert float(rows["msl"]["own_start_alt_rel_m"]) == pytest.approx(584.0 + 80.0, abs=1e-3)
+    assert summary["ground"] == {"files_without_ground_alt_m": 1, "own_start_alt_rel_m": None}
+    assert "1 files have no `# ground_alt_m`: flown with the ground at 0 MSL (--own-start-alt-rel-m H" in out
+
+    # Told how high its drones fly, the set is flown as it was meant; a file's own ground still wins
+    assert main(["eval", str(enc_dir), "--law", "perpendicular", "--workers", "1", "--no-plots",
+                 "--own-start-alt-rel-m", "50", "--out", str(tmp_path / "h")]) == 0
+    out = capsys.readouterr().out
+    assert "above the ceiling" not in out
+    assert "1 files have no `# ground_alt_m`: flown with the ownship 50 m above the ground at its first sample" in out
+    told = {r["encounter"]: r for r in csv.DictReader((tmp_path / "h" / "encounters.csv").open())}
+    assert float(told["msl"]["own_start_alt_rel_m"]) == pytest.approx(50.0, abs=1e-3)
+    assert told["ground"] == rows["ground"]
+    summary = json.loads((tmp_path / "h" / "summary.json").read_text())
+    assert summary["ownship_outside_altitude_limits"]["above_ceiling"] == 0
+    assert summary["ground"] == {"files_without_ground_alt_m": 1, "own_start_alt_rel_m": 50.0}
+
+
+def test_a_bad_number_in_an_encounter_header_names_the_key_file_and_line(tmp_path, capsys):
+    enc_dir = tmp_path / "encs"
+    enc_dir.mkdir()
+    E.save(_head_on(hmd=2000.0), enc_dir / "bad.daa")
+    lines = (enc_dir / "bad.daa").read_text().splitlines()
+    at = next(k for k, x in enumerate(lines) if "ground_alt_m" in x)
+    lines[at] = "# ground_alt_m = high"
+    (enc_dir / "bad.daa").write_text("\n".join(lines) + "\n")
+    assert main(["eval", str(enc_dir), "--workers", "1", "--no-plots", "--out", str(tmp_path / "e")]) == 2
+    err = capsys.readouterr().err
+    assert f"bad.daa:{at + 1}: ground_alt_m must be a finite number, got 'high'" in err, err
+    assert "Traceback" not in err
 
 
 def test_unknown_law_is_refused(encounter_dir, capsys):

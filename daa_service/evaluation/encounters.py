@@ -57,6 +57,7 @@ class Encounter:
     origin: geo.Anchor
     weight: float = 1.0
     params: dict = field(default_factory=dict)
+    ground_from_file: bool = True  # the file said where the ground is (``# ground_alt_m``)
 
     @property
     def t0_s(self) -> float:
@@ -91,21 +92,39 @@ def save(enc: Encounter, path: str | Path) -> None:
     Path(path).write_text("\n".join(comments) + "\n" + text, encoding="utf-8")
 
 
-def _comments(path: Path) -> dict[str, str]:
+def _comments(path: Path) -> dict[str, tuple[str, int]]:
+    """The header's ``# key = value`` lines: each value with its line number."""
     out = {}
     with open(path, encoding="utf-8", errors="replace") as f:
-        for line in f:
+        for n, line in enumerate(f, 1):
             s = line.strip()
             if s and not s.startswith("#"):
                 break
             if "=" in s:
                 key, _, value = s.lstrip("# ").partition("=")
-                out[key.strip()] = value.strip()
+                out[key.strip()] = (value.strip(), n)
     return out
 
 
-def load(path: str | Path, ownship: str | None = None) -> Encounter:
-    """Read any .daa file as an encounter: the first aircraft (or ``ownship``) flies the mission."""
+def _number(facts: dict[str, tuple[str, int]], key: str, default: float, path: Path) -> float:
+    """A header fact as a finite number, or an error naming the key, the file and the line."""
+    if key not in facts:
+        return default
+    text, line = facts[key]
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not math.isfinite(value):
+        raise daidalus.DaidalusFormatError(f"{path}:{line}: {key} must be a finite number, got {text!r}")
+    return value
+
+
+def load(path: str | Path, ownship: str | None = None, own_start_alt_rel_m: float | None = None) -> Encounter:
+    """Read any .daa file as an encounter: the first aircraft (or ``ownship``) flies the mission. Heights above
+    ground are above the file's ``# ground_alt_m``; a file without one has its ground at 0 MSL, or, given
+    ``own_start_alt_rel_m``, that far below the ownship's first sample (a set of MSL altitudes whose drones are
+    known to fly, say, 400 ft above ground)."""
     p = Path(path)
     daa = daidalus.read_daa(p)
     facts = _comments(p)
@@ -114,7 +133,12 @@ def load(path: str | Path, ownship: str | None = None) -> Encounter:
         raise daidalus.DaidalusFormatError(f"{p}: no aircraft named {own_name!r}")
     own_rows = np.flatnonzero(daa.names == own_name)
     first = own_rows[np.argmin(daa.time_s[own_rows])]
-    ground = float(facts.get("ground_alt_m", "0"))  # heights above it are the ownship's relative altitude
+    if "ground_alt_m" in facts:  # heights above it are the ownship's relative altitude
+        ground = _number(facts, "ground_alt_m", 0.0, p)
+    elif own_start_alt_rel_m is not None:
+        ground = float(daa.alt_m[first]) - own_start_alt_rel_m
+    else:
+        ground = 0.0
     if daa.latlon:
         origin = geo.Anchor(float(daa.lat_deg[first]), float(daa.lon_deg[first]), ground)
         n, e, d = geo.to_ned(origin, daa.lat_deg, daa.lon_deg, daa.alt_m)
@@ -127,15 +151,16 @@ def load(path: str | Path, ownship: str | None = None) -> Encounter:
     def aircraft(name: str) -> Aircraft:
         rows = np.flatnonzero(daa.names == name)
         rows = rows[np.argsort(daa.time_s[rows], kind="stable")]
-        emitter = int(float(facts.get(f"emitter {name}", "0")))
+        emitter = int(_number(facts, f"emitter {name}", 0.0, p))
         return Aircraft(name, daa.time_s[rows], pos[rows], vel[rows], emitter)
 
     others = [str(nm) for nm in dict.fromkeys(daa.names) if nm != own_name]
-    weight = float(facts.get("weight", "1"))
-    if not math.isfinite(weight) or weight < 0:
-        raise daidalus.DaidalusFormatError(f"{p}: weight must be a finite number ≥ 0, got {facts['weight']}")
-    params = {k[len("param "):]: v for k, v in facts.items() if k.startswith("param ")}
-    return Encounter(p.stem, aircraft(own_name), tuple(aircraft(nm) for nm in others), origin, weight, params)
+    weight = _number(facts, "weight", 1.0, p)
+    if weight < 0:
+        raise daidalus.DaidalusFormatError(f"{p}:{facts['weight'][1]}: weight must be ≥ 0, got {facts['weight'][0]}")
+    params = {k[len("param "):]: v for k, (v, _) in facts.items() if k.startswith("param ")}
+    return Encounter(p.stem, aircraft(own_name), tuple(aircraft(nm) for nm in others), origin, weight, params,
+                     "ground_alt_m" in facts)
 
 
 def expand(paths: list[str | Path]) -> list[Path]:

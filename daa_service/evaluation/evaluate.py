@@ -44,6 +44,7 @@ class Job:
     loop: LoopSpec = LoopSpec()
     seed: int = 0
     equipped: str = "ownship"  # or "both": drone-vs-drone pairs, both aircraft equipped (pairs.py)
+    own_start_alt_rel_m: float | None = None  # files without ``# ground_alt_m``: the ground this far below the ownship
 
 
 def _pair_rows(enc: Encounter, t_s: np.ndarray, own_pos: np.ndarray, own_vel: np.ndarray) -> metrics.PairMetrics:
@@ -78,6 +79,7 @@ def flight_row(enc: Encounter, law: str, flight: Flight, avoid_level: int, unequ
         "lowc_induced": m.lowc_suas and not unequipped.lowc_suas,
         "starts_inside": metrics.starts_inside(enc.ownship.pos_m, [i.pos_m for i in enc.intruders]),
         "own_start_alt_rel_m": float(-enc.ownship.pos_m[0, 2]),  # above the file's ground (0 without one)
+        "ground_from_file": enc.ground_from_file,
         "max_lateral_deviation_m": metrics.max_lateral_deviation(flight.pos_m, enc.ownship.pos_m),
         "max_vertical_excursion_m": float(np.abs(flight.pos_m[:, 2] - nominal_pos[:, 2]).max(initial=0.0)),
         "extra_path_m": metrics.extra_path_m(flight.pos_m, nominal_pos),
@@ -109,7 +111,7 @@ def run_encounters(encs: Sequence[Encounter], indices: Sequence[int], laws: Sequ
 def run_job(job: Job) -> list[dict]:
     """A worker's chunk (top level so process pools and Dask can ship it)."""
     logging.getLogger("daa_service").setLevel(logging.ERROR)  # thousands of take-overs are the point, not news
-    encs = [load(p) for p in job.paths]
+    encs = [load(p, own_start_alt_rel_m=job.own_start_alt_rel_m) for p in job.paths]
     if job.equipped == "both":
         from .pairs import run_pairs
 
@@ -218,9 +220,9 @@ class Progress:
 
 
 def chunks(paths: Sequence[Path], laws: Sequence[str], cfg: Config, loop: LoopSpec, seed: int,
-           size: int, equipped: str = "ownship") -> list[Job]:
+           size: int, equipped: str = "ownship", own_start_alt_rel_m: float | None = None) -> list[Job]:
     return [Job(tuple(map(str, paths[i:i + size])), tuple(range(i, min(i + size, len(paths)))), tuple(laws), cfg,
-                loop, seed, equipped) for i in range(0, len(paths), size)]
+                loop, seed, equipped, own_start_alt_rel_m) for i in range(0, len(paths), size)]
 
 
 def run_jobs(jobs: list[Job], workers: int, scheduler: str | None,
@@ -269,9 +271,12 @@ class Report:
 
 def evaluate(paths: Iterable[str | Path], laws: Sequence[str], cfg: Config, out: Path | None,
              loop: LoopSpec | None = None, workers: int | None = None, scheduler: str | None = None, seed: int = 0,
-             progress: bool = True, chunk_size: int = 0, plots: bool = True, equipped: str = "ownship") -> Report:
+             progress: bool = True, chunk_size: int = 0, plots: bool = True, equipped: str = "ownship",
+             own_start_alt_rel_m: float | None = None) -> Report:
     """``equipped = "both"``: the set's drone-vs-drone encounters with both aircraft equipped, cooperative and
-    non-cooperative (pairs.py), as the two rows; ``laws`` then holds the one law both fly."""
+    non-cooperative (pairs.py), as the two rows; ``laws`` then holds the one law both fly.
+    ``own_start_alt_rel_m``: for files without ``# ground_alt_m``, the ownship's height above ground at its first
+    sample (else their ground is at 0 MSL)."""
     logging.getLogger("daa_service").setLevel(logging.ERROR)
     loop = loop or LoopSpec()
     paths = [Path(p) for p in paths]
@@ -279,7 +284,7 @@ def evaluate(paths: Iterable[str | Path], laws: Sequence[str], cfg: Config, out:
     workers = min(workers, max(1, len(paths)))
     # Big chunks vectorise better (encounters fly in lockstep); a few per worker keep the progress bar moving.
     size = chunk_size or max(1, min(100, math.ceil(len(paths) / (4 * workers))))
-    jobs = chunks(paths, laws, cfg, loop, seed, size, equipped)
+    jobs = chunks(paths, laws, cfg, loop, seed, size, equipped, own_start_alt_rel_m)
     flown_law = laws[0]
     if equipped == "both":
         from .pairs import MODES, counts, started_clear
@@ -302,6 +307,7 @@ def evaluate(paths: Iterable[str | Path], laws: Sequence[str], cfg: Config, out:
         "encounters_per_s": flights / wall / cores if wall > 0 else None,
         "loop": asdict(loop),
         "ownship_outside_altitude_limits": outside_limits(rows, laws[0], cfg),
+        "ground": ground_assumed(rows, laws[0], own_start_alt_rel_m),
     }
     if equipped == "both":  # the two rows are the modes; both fly this law
         summary.update({"law": flown_law, "mirrored": counts(rows, "mirrored"), "retaken": counts(rows, "retaken"),
@@ -334,6 +340,13 @@ def outside_limits(rows: list[dict], law: str, cfg: Config) -> dict:
     return {"floor_m": res.min_alt_rel_m, "ceiling_m": res.max_alt_rel_m,
             "below_floor": sum(a < res.min_alt_rel_m for a in alts),
             "above_ceiling": sum(a > res.max_alt_rel_m for a in alts)}
+
+
+def ground_assumed(rows: list[dict], law: str, own_start_alt_rel_m: float | None) -> dict:
+    """How many files said nothing of the ground (no ``# ground_alt_m``), and the ownship's height above it
+    assumed for them (None: the ground at 0 MSL)."""
+    without = sum(not r.get("ground_from_file", True) for r in rows if r["law"] == law)
+    return {"files_without_ground_alt_m": without, "own_start_alt_rel_m": own_start_alt_rel_m}
 
 
 def table(summary: dict) -> str:
@@ -375,11 +388,17 @@ def table(summary: dict) -> str:
         lines.append(f"{inside} of the encounters lose well clear from their first sample: they begin inside the "
                      "volume, no resolution can prevent it (column starts_inside)")
     lim = summary.get("ownship_outside_altitude_limits") or {}
+    ground = summary.get("ground") or {}
     if lim.get("above_ceiling") or lim.get("below_floor"):
         lines.append(f"{lim['above_ceiling']} encounters begin with the ownship above the ceiling "
                      f"({lim['ceiling_m']:g} m above ground: no climb there), {lim['below_floor']} below the floor "
-                     f"({lim['floor_m']:g} m: no descent) — heights above each file's `# ground_alt_m` (0 without "
-                     "one; column own_start_alt_rel_m)")
+                     f"({lim['floor_m']:g} m: no descent) — heights above each file's `# ground_alt_m` (column "
+                     "own_start_alt_rel_m)")
+    if ground.get("files_without_ground_alt_m"):
+        said = "the ground at 0 MSL (--own-start-alt-rel-m H puts it H below each one's ownship)" \
+            if ground.get("own_start_alt_rel_m") is None else \
+            f"the ownship {ground['own_start_alt_rel_m']:g} m above the ground at its first sample"
+        lines.append(f"{ground['files_without_ground_alt_m']} files have no `# ground_alt_m`: flown with {said}")
     lines.append(f"{summary['encounters']} encounters × {len(summary['laws'])} laws in {summary['wall_s']:.1f} s on "
                  f"{summary['workers']} worker(s): {summary['encounters_per_s']:.1f} encounters/s per core")
     return "\n".join(lines)
