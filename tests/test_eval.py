@@ -338,6 +338,37 @@ def test_an_encounter_begun_inside_the_volume_is_named_for_what_it_is(tmp_path, 
     assert rows["beside"]["starts_inside"] == "True" and rows["far"]["starts_inside"] == "False"
 
 
+def test_a_recorded_track_that_ends_early_or_begins_late_is_no_phantom(tmp_path):
+    """Recorded traffic comes and goes: a GA track that ends (out of coverage) where the drone's route will be
+    45 s later, and one that appears where the drone was 50 s before. Neither is there then — no ADS-B report
+    showed it — so neither is a near mid-air collision (held at its ends, each would be, unequipped and
+    equipped alike), and neither began inside the volume."""
+    enc_dir = tmp_path / "encs"
+    enc_dir.mkdir()
+    t = np.arange(0.0, 200.0, 1.0)
+    own = E.Aircraft("ownship", t, np.column_stack([20.0 * t, 0 * t, -80 + 0 * t]), np.tile([20.0, 0, 0], (200, 1)))
+    early = t[t <= 30.0]  # flies west at 60 m/s onto the route, 1500 m north, and is gone at t = 30 s
+    gone = E.Aircraft("ga", early, np.column_stack([1500 + 0 * early, 60.0 * (30.0 - early), -80 + 0 * early]),
+                      np.tile([0.0, -60.0, 0], (len(early), 1)), 1)
+    late = t[t >= 100.0]  # appears at t = 100 s at the route's 1000 m point, flying away east
+    comes = E.Aircraft("ga", late, np.column_stack([1000 + 0 * late, 60.0 * (late - 100.0), -80 + 0 * late]),
+                       np.tile([0.0, 60.0, 0], (len(late), 1)), 1)
+    E.save(E.Encounter("gone", own, (gone,), E.HOME), enc_dir / "gone.daa")
+    E.save(E.Encounter("comes", own, (comes,), E.HOME), enc_dir / "comes.daa")
+    back = E.load(enc_dir / "gone.daa").intruders[0]
+    assert back.t_s[0] == 0.0 and back.t_s[-1] == 30.0  # the file holds the track as recorded
+    assert E.load(enc_dir / "comes.daa").intruders[0].t_s[0] == 100.0
+    report = evaluate.evaluate(E.expand([enc_dir]), ["perpendicular"], config_mod.replace(
+        config_mod.load(), status={"enabled": False}), None, workers=1, progress=False, plots=False)
+    rows = {r["encounter"]: r for r in report.rows}
+    assert set(rows) == {"gone", "comes"}
+    for name, closest in (("gone", 900.0), ("comes", 1000.0)):  # the drone 900 m short at 30 s; 1000 m on at 100 s
+        r = rows[name]
+        assert r["unequipped_min_horizontal_m"] == pytest.approx(closest, abs=1.0), r
+        assert not (r["unequipped_nmac"] or r["unequipped_lowc_suas"] or r["nmac"] or r["lowc_suas"]), r
+        assert not r["starts_inside"]
+
+
 def test_an_ownship_outside_the_altitude_limits_is_counted_and_said(tmp_path, capsys):
     """A .daa file without ``# ground_alt_m`` has its heights above 0 MSL: a drone 80 m above a 584 m home reads
     664 m above ground, over the 120 m ceiling, where no climb is possible. The evaluation says so — per row

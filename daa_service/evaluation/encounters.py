@@ -70,12 +70,15 @@ class Encounter:
 
 # -- files ----------------------------------------------------------------------------------------------------
 def save(enc: Encounter, path: str | Path) -> None:
-    """Write ``enc`` as a lat/lon .daa file (ownship first at every time step), facts in comment lines."""
+    """Write ``enc`` as a lat/lon .daa file (ownship first at every time step; an intruder at the ownship's time
+    steps within its own span only), facts in comment lines."""
     aircraft = (enc.ownship, *enc.intruders)
     t = enc.ownship.t_s
     names, times, pos, vel = [], [], [], []
     for k, tk in enumerate(t):
         for ac in aircraft:
+            if not ac.t_s[0] <= tk <= ac.t_s[-1]:
+                continue
             p, v = (ac.pos_m[k], ac.vel_mps[k]) if len(ac.t_s) == len(t) else ac.at(tk)
             names.append(ac.name)
             times.append(tk)

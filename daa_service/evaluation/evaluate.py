@@ -48,11 +48,22 @@ class Job:
 
 
 def _pair_rows(enc: Encounter, t_s: np.ndarray, own_pos: np.ndarray, own_vel: np.ndarray) -> metrics.PairMetrics:
+    """The worst of every intruder's separation metrics, each while it is in the file: a recorded track that
+    begins late or ends early is not there before or after (not held at its ends, as a phantom in the drone's
+    path that no ADS-B report ever showed)."""
     pairs = []
     for ac in enc.intruders:
-        p, v = ac.at(t_s)
-        pairs.append(metrics.pair_metrics(p - own_pos, v - own_vel))
+        there = (t_s >= ac.t_s[0]) & (t_s <= ac.t_s[-1])
+        if not there.any():
+            continue
+        p, v = ac.at(t_s[there])
+        pairs.append(metrics.pair_metrics(p - own_pos[there], v - own_vel[there]))
     return metrics.worst(pairs)
+
+
+def _starts_inside(enc: Encounter) -> bool:
+    """Some intruder inside the small-UAS well clear at its first sample (with the ownship where it is then)."""
+    return metrics.starts_inside([ac.pos_m[0] - enc.ownship.at(ac.t_s[0])[0] for ac in enc.intruders])
 
 
 def unequipped_metrics(enc: Encounter) -> metrics.PairMetrics:
@@ -77,7 +88,7 @@ def flight_row(enc: Encounter, law: str, flight: Flight, avoid_level: int, unequ
         # an event the unequipped flight did not have was made by the avoidance; one it had was not resolved
         "nmac_induced": m.nmac and not unequipped.nmac, "nmac_unresolved": m.nmac and unequipped.nmac,
         "lowc_induced": m.lowc_suas and not unequipped.lowc_suas,
-        "starts_inside": metrics.starts_inside(enc.ownship.pos_m, [i.pos_m for i in enc.intruders]),
+        "starts_inside": _starts_inside(enc),
         "own_start_alt_rel_m": float(-enc.ownship.pos_m[0, 2]),  # above the file's ground (0 without one)
         "ground_from_file": enc.ground_from_file,
         "max_lateral_deviation_m": metrics.max_lateral_deviation(flight.pos_m, enc.ownship.pos_m),

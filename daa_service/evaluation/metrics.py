@@ -75,10 +75,11 @@ def pair_metrics(rel: np.ndarray, rel_vel: np.ndarray) -> PairMetrics:
                        dwc_violated(rel, rel_vel))
 
 
-def starts_inside(own_pos_m: np.ndarray, intruders_pos_m) -> bool:
-    """Some intruder is inside the small-UAS well-clear volume at the first sample already: a loss of well clear
-    no avoidance can prevent (the generator begins its encounters with time to act; other sets may not)."""
-    return any(bool(SUAS_WELL_CLEAR.inside((p[0] - own_pos_m[0])[None, :])[0]) for p in intruders_pos_m)
+def starts_inside(first_rel_m) -> bool:
+    """Some intruder is inside the small-UAS well-clear volume when it first appears (its position then minus the
+    ownship's, NED): a loss of well clear no avoidance can prevent (the generator begins its encounters with time
+    to act; other sets may not)."""
+    return any(bool(SUAS_WELL_CLEAR.inside(np.asarray(r, float)[None, :])[0]) for r in first_rel_m)
 
 
 def worst(pairs: list[PairMetrics]) -> PairMetrics:

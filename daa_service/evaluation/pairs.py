@@ -103,7 +103,8 @@ def run_pairs(encs: Sequence[Encounter], indices: Sequence[int], cfg: Config, lo
 
 def starts_inside(enc: Encounter) -> bool:
     """The pair is inside the small-UAS well-clear volume at the start already (``metrics.starts_inside``)."""
-    return metrics.starts_inside(enc.ownship.pos_m, [enc.intruders[0].pos_m])
+    other = enc.intruders[0]
+    return metrics.starts_inside([other.pos_m[0] - enc.ownship.at(other.t_s[0])[0]])
 
 
 def counts(rows: list[dict], key: str) -> dict[str, int]:
