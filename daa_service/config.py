@@ -133,9 +133,10 @@ class TrackingConfig:
     mavlink_vs_sigma_mps: float = 0.5
     unknown_speed_sigma_mps: float = 60.0  # initial velocity uncertainty when a report has none
     turn_rate_degps: float = 3.0  # the IMM's coordinated-turn models
-    # ADS-B emitter types tracked with the IMM (light, small, highly manoeuvrable, rotorcraft, glider,
-    # ultralight, UAV); others with constant velocity.
-    imm_emitter_types: tuple[int, ...] = (1, 2, 6, 7, 9, 12, 14)
+    # ADS-B emitter types tracked with the IMM (no category given, light, small, highly manoeuvrable, rotorcraft,
+    # glider, ultralight, UAV); others with constant velocity. An aircraft that does not say what it is may be one
+    # that turns: many light aircraft's transponders send no category, and a .daa file carries none.
+    imm_emitter_types: tuple[int, ...] = (0, 1, 2, 6, 7, 9, 12, 14)
     confirm_reports: int = 2
     coast_after_s: float = 3.0
     delete_after_s: float = 10.0

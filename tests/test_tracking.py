@@ -104,6 +104,15 @@ def test_covariance_grows_while_coasting_through_dropouts():
     assert traces[-1] > 3 * traces[0]
 
 
+@pytest.mark.parametrize("emitter, imm", [(0, True), (1, True), (14, True), (3, False), (5, False)])
+def test_an_aircraft_that_gives_no_category_is_tracked_as_one_that_may_turn(emitter, imm):
+    """No emitter category (0: many light aircraft's transponders, and every .daa file) gets the IMM's turn
+    modes, as light aircraft and drones do; large and heavy aircraft a constant-velocity filter."""
+    tm = TrackManager(TrackingConfig())
+    fly(tm, [0.0, 1.0], emitter=emitter)
+    assert tm.tracks["icao:AA0001"].filter.is_imm == imm
+
+
 @pytest.mark.parametrize("emitter", [3, 1])  # a constant-velocity track and an IMM track
 def test_a_single_spoofed_jump_is_rejected(emitter):
     tm = TrackManager(TrackingConfig())
