@@ -369,6 +369,32 @@ def test_a_recorded_track_that_ends_early_or_begins_late_is_no_phantom(tmp_path)
         assert not r["starts_inside"]
 
 
+def test_a_file_without_emitter_lines_flies_as_the_same_file_with_them(tmp_path):
+    """A .daa file from elsewhere says nothing of what its aircraft are (emitter 0). Its traffic is tracked as
+    light aircraft are, with the IMM's turns: a near miss with a GA that turns (the near-miss profile's sixth
+    encounter, as `encounters generate --profile close` draws it) flies the same flight with or without our
+    `# emitter` lines — and did not when category 0 was tracked at constant velocity."""
+    enc = E.generate_one(np.random.default_rng([1, 5]), E.PROFILES["close"], "enc000005")
+    assert enc.intruders[0].emitter_type == 1 and float(enc.params["turn_degps"]) != 0.0  # a GA that turns
+    (tmp_path / "with").mkdir()
+    (tmp_path / "without").mkdir()
+    E.save(enc, tmp_path / "with" / "e.daa")
+    text = (tmp_path / "with" / "e.daa").read_text().splitlines()
+    (tmp_path / "without" / "e.daa").write_text("\n".join(x for x in text if not x.startswith("# emitter")) + "\n")
+    plain = E.load(tmp_path / "without" / "e.daa")
+    assert plain.intruders[0].emitter_type == 0
+    cfg = config_mod.replace(config_mod.load(), status={"enabled": False})
+    law = cfg.resolution.law
+
+    def row(e, c):
+        return evaluate.run_encounters([e], [5], [law], c, LoopSpec(), 0)[0][0]
+
+    ours = row(E.load(tmp_path / "with" / "e.daa"), cfg)
+    assert row(plain, cfg) == ours
+    constant_velocity = config_mod.replace(cfg, tracking={"imm_emitter_types": (1, 2, 6, 7, 9, 12, 14)})
+    assert row(plain, constant_velocity)["min_horizontal_m"] != ours["min_horizontal_m"]
+
+
 def test_an_ownship_outside_the_altitude_limits_is_counted_and_said(tmp_path, capsys):
     """A .daa file without ``# ground_alt_m`` has its heights above 0 MSL: a drone 80 m above a 584 m home reads
     664 m above ground, over the 120 m ceiling, where no climb is possible. The evaluation says so — per row
