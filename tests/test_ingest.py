@@ -150,6 +150,7 @@ def test_cooperative_drone_position_becomes_traffic(ing, autopilot_mav):
     feed(ing, peer, peer.mav.global_position_int_encode(1000, 515010000, -1000000, 70_000, 20_000, 0, 300, 0, 0), 11.0)
     r = ing.traffic["mav:42"]
     assert r.source is TrafficSource.MAVLINK and r.icao is None and r.ve_mps == pytest.approx(3.0)
+    assert r.emitter_type == 14  # a drone (ADS-B's UAV category): the tracker gives it the IMM's turns
     assert ing.ownship.lat_deg == pytest.approx(51.5)  # our own ownship untouched
 
 

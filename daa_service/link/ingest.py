@@ -320,5 +320,6 @@ class Ingest:
             t_s=self._boot_time(msg, msg.time_boot_ms, t_s), key=f"mav:{msg.get_srcSystem()}",
             source=TrafficSource.MAVLINK, icao=None, callsign=f"MAV{msg.get_srcSystem()}",
             lat_deg=msg.lat * 1e-7, lon_deg=msg.lon * 1e-7, alt_m=msg.alt / 1000.0,
-            alt_type=AltitudeType.GEOMETRIC, vn_mps=msg.vx / 100.0, ve_mps=msg.vy / 100.0, vd_mps=msg.vz / 100.0)
+            alt_type=AltitudeType.GEOMETRIC, vn_mps=msg.vx / 100.0, ve_mps=msg.vy / 100.0, vd_mps=msg.vz / 100.0,
+            emitter_type=14)  # another MAVLink system is a drone: ADS-B's UAV category (tracked with the IMM)
         self._accept_traffic(report, "COOPERATIVE")
