@@ -17,14 +17,24 @@ from .detection.daidalus import DaidalusFormatError
 # (alerting, bands) start in a fraction of the time.
 
 
-def _at_least_one(text: str) -> int:
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"at least 1, got {n}")
-    return n
+def _whole(low: int, high: int | None = None):
+    """An argparse type: a whole number from ``low`` (to ``high``)."""
+    def parse(text: str) -> int:
+        try:
+            n = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+        if n < low:
+            raise argparse.ArgumentTypeError(f"at least {low}, got {n}")
+        if high is not None and n > high:
+            raise argparse.ArgumentTypeError(f"at most {high}, got {n}")
+        return n
+    return parse
+
+
+_at_least_one = _whole(1)
+_non_negative = _whole(0)  # seeds: numpy's generators take none below 0
+_port = _whole(0, 65535)
 
 
 def _finite(text: str) -> float:
@@ -35,6 +45,44 @@ def _finite(text: str) -> float:
     if not math.isfinite(x):
         raise argparse.ArgumentTypeError(f"expected a finite number (metres), got {text!r}")
     return x
+
+
+def _positive(text: str) -> float:
+    """A finite number above 0 (a time scale, a rate, a duration)."""
+    try:
+        x = float(text)
+    except ValueError:
+        x = math.nan
+    if not (math.isfinite(x) and x > 0):
+        raise argparse.ArgumentTypeError(f"expected a finite number above 0, got {text!r}")
+    return x
+
+
+def _connection(text: str) -> str:
+    """A MAVProxy-style connection string, checked here so a typo is a usage error, not a traceback."""
+    from .link.connstr import ConnectionStringError, parse_connection_string
+
+    try:
+        parse_connection_string(text)
+    except ConnectionStringError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
+def _zenoh_endpoint(text: str) -> str:
+    from .config import zenoh_endpoint_problem
+
+    problem = zenoh_endpoint_problem(text)
+    if problem:
+        raise argparse.ArgumentTypeError(f"{text!r}: {problem}")
+    return text
+
+
+def _os_error(exc: OSError) -> str:
+    """A file or socket the command could not use: what, and why."""
+    what = exc.filename if exc.filename is not None else ""
+    why = exc.strerror or str(exc)
+    return f"{what}: {why}" if what else why
 
 
 def _config(args: argparse.Namespace):
@@ -248,9 +296,10 @@ def cmd_encounters(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from .evaluation import encounters
+    from .evaluation.evaluate import writable_dir
 
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    writable_dir(out)
     for enc in encounters.generate(args.count, args.seed, encounters.PROFILES[args.profile]):
         encounters.save(enc, out / f"{enc.name}.daa")
     print(f"wrote {args.count} {args.profile} encounters (seed {args.seed}) to {out}/")
@@ -315,6 +364,7 @@ def cmd_mdp(args: argparse.Namespace) -> int:
     from .resolution.mdp.policy import default_table_path
 
     out = Path(args.out) if args.out else default_table_path()
+    out.parent.mkdir(parents=True, exist_ok=True)  # before the build: its minutes are not lost to a bad path
     tables = solve.build()
     solve.save(tables, out)
     full = tables["full"]
@@ -368,10 +418,11 @@ def build_parser() -> argparse.ArgumentParser:
     _law_option(p, "resolution law, one of %(laws)s (overrides the config)")
     p.add_argument("--scenario", help="scenario TOML (default: the embedded head-on encounter)")
     p.add_argument("--out", default="out", help="directory for the plot")
-    p.add_argument("--time-scale", type=float,
+    p.add_argument("--time-scale", type=_positive,
                    help="fly in real time sped up this much, to watch it on the dashboard (default: simulated "
                         "time, as fast as the machine goes and the same numbers every run)")
-    p.add_argument("--seed", type=int, help="the scripted traffic's noise seed (default: the scenario's; printed)")
+    p.add_argument("--seed", type=_non_negative,
+                   help="the scripted traffic's noise seed (default: the scenario's; printed)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--autopilot", choices=("ardupilot", "px4"), default="ardupilot",
                    help="the fake vehicle's personality and the service's backend (px4: through MAVSDK, "
@@ -380,16 +431,17 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("fake-vehicle", help="an ArduCopter-like (or PX4-like) MAVLink endpoint with scripted "
                                             "traffic")
-    p.add_argument("--listen", default="tcpin:127.0.0.1:5760", help="connection string (default tcpin:127.0.0.1:5760)")
+    p.add_argument("--listen", default="tcpin:127.0.0.1:5760", type=_connection,
+                   help="connection string (default tcpin:127.0.0.1:5760)")
     p.add_argument("--scenario", help="scenario TOML (default: the demo's head-on encounter)")
     p.add_argument("--no-traffic", action="store_true", help="no scripted intruders")
     p.add_argument("--replay", help="replay this .tlog's autopilot stream until commanded")
     p.add_argument("--record", help="record the session to this .tlog")
     p.add_argument("--autopilot", choices=("ardupilot", "px4"), default="ardupilot",
                    help="ArduCopter's modes and rules (default) or PX4's (docs/PX4.md)")
-    p.add_argument("--time-scale", type=float, default=1.0,
+    p.add_argument("--time-scale", type=_positive, default=1.0,
                    help="clock speed-up (default 1); a service flying it needs the same [service] time_scale")
-    p.add_argument("--fleet", type=int, default=1, metavar="N",
+    p.add_argument("--fleet", type=_at_least_one, default=1, metavar="N",
                    help="N vehicles on consecutive ports from --listen's, homes on a 900 m circle round the "
                         "scenario's, each hearing the others as ADS-B (no scripted intruders)")
     p.add_argument("--log-level", help="DEBUG, INFO, WARNING, ERROR")
@@ -415,38 +467,40 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_bands)
 
     p = sub.add_parser("dashboard", help="live view of every vehicle on the status bus (terminal + web page)")
-    p.add_argument("--connect", nargs="+", default=["tcp/127.0.0.1:7447"], help="Zenoh endpoints to connect to")
+    p.add_argument("--connect", nargs="+", default=["tcp/127.0.0.1:7447"], type=_zenoh_endpoint,
+                   help="Zenoh endpoints to connect to")
     p.add_argument("--mode", default="peer", choices=["peer", "client"],
                    help="Zenoh mode: peer (default) or client of a router")
     p.add_argument("--tls-root-ca", metavar="FILE", help="the CA (PEM) to trust for tls/ endpoints")
     p.add_argument("--access-control", metavar="FILE",
                    help="Zenoh access-control rules (JSON5), e.g. to take only the fleet's own vehicles "
                         "(docs/STATUS.md)")
-    p.add_argument("--http-port", type=int, default=8765, help="page on http://127.0.0.1:PORT/ (0: any free port)")
+    p.add_argument("--http-port", type=_port, default=8765, help="page on http://127.0.0.1:PORT/ (0: any free port)")
     p.add_argument("--vehicles", nargs="+", metavar="ID",
                    help="the fleet's vehicle ids: any other that appears is marked \"unknown vehicle\" (default: "
                         "every vehicle is taken as known)")
     p.add_argument("--no-terminal", action="store_true", help="no terminal view")
-    p.add_argument("--duration", type=float, help="stop after this many seconds")
+    p.add_argument("--duration", type=_positive, help="stop after this many seconds")
     p.add_argument("--log-level", help="DEBUG, INFO, WARNING, ERROR")
     p.set_defaults(func=cmd_dashboard)
 
     p = sub.add_parser("atc", help="the fleet's traffic agent: landing sequence, holding, collision queue "
                                    "(seed 002; docs/ATC.md)")
-    p.add_argument("--connect", nargs="+", default=["tcp/127.0.0.1:7447"], help="Zenoh endpoints to connect to")
+    p.add_argument("--connect", nargs="+", default=["tcp/127.0.0.1:7447"], type=_zenoh_endpoint,
+                   help="Zenoh endpoints to connect to")
     p.add_argument("--mode", default="peer", choices=["peer", "client"],
                    help="Zenoh mode: peer (default) or client of a router")
     p.add_argument("--tls-root-ca", metavar="FILE", help="the CA (PEM) to trust for tls/ endpoints")
     p.add_argument("--name", default="atc", help="the agent's name in its clearances")
-    p.add_argument("--timeout", type=float, default=5.0, help="a vehicle silent this long (s) leaves the queues")
-    p.add_argument("--duration", type=float, help="stop after this many seconds")
+    p.add_argument("--timeout", type=_positive, default=5.0, help="a vehicle silent this long (s) leaves the queues")
+    p.add_argument("--duration", type=_positive, help="stop after this many seconds")
     p.add_argument("--log-level", help="DEBUG, INFO, WARNING, ERROR")
     p.set_defaults(func=cmd_atc)
 
     p = sub.add_parser("zenoh-router", help="a Zenoh router, so a fleet can mesh across machines")
-    p.add_argument("--listen", nargs="+", default=["tcp/127.0.0.1:7447"],
+    p.add_argument("--listen", nargs="+", default=["tcp/127.0.0.1:7447"], type=_zenoh_endpoint,
                    help="endpoints (tcp/0.0.0.0:7447 to accept other machines)")
-    p.add_argument("--duration", type=float, help="stop after this many seconds")
+    p.add_argument("--duration", type=_positive, help="stop after this many seconds")
     p.add_argument("--log-level", help="DEBUG, INFO, WARNING, ERROR")
     p.set_defaults(func=cmd_zenoh_router)
 
@@ -459,8 +513,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("encounters", help="encounter sets (.daa files)")
     esub = p.add_subparsers(dest="action", required=True)
     g = esub.add_parser("generate", help="a seeded, reproducible small-UAS encounter set")
-    g.add_argument("--count", type=int, default=2000, help="how many encounters (default 2000)")
-    g.add_argument("--seed", type=int, default=1, help="random seed: encounter i depends only on it and i (default 1)")
+    g.add_argument("--count", type=_at_least_one, default=2000, help="how many encounters (default 2000)")
+    g.add_argument("--seed", type=_non_negative, default=1,
+                   help="random seed: encounter i depends only on it and i (default 1)")
     g.add_argument("--out", default="encounters", help="directory for the .daa files")
     g.add_argument("--profile", choices=["standard", "airspace", "close"], default="standard",
                    help="standard: manoeuvres end 5-25 s before CPA (the designed miss is flown); airspace: GA at "
@@ -474,10 +529,10 @@ def build_parser() -> argparse.ArgumentParser:
     _law_option(p, "a law (%(laws)s), a comma-separated list, or all (every law, and bluesky_mvp if BlueSky is "
                    "installed); default: the configuration's law")
     p.add_argument("--out", default="eval", help="directory for summary.json, encounters.csv and the plots")
-    p.add_argument("--workers", type=int, help="local processes (default: one per core)")
+    p.add_argument("--workers", type=_at_least_one, help="local processes (default: one per core)")
     p.add_argument("--scheduler", help="a Dask distributed scheduler, tcp://HOST:PORT")
-    p.add_argument("--seed", type=int, default=0, help="sensor noise seed")
-    p.add_argument("--tick-hz", type=float, help="decision tick in fast time (default 2)")
+    p.add_argument("--seed", type=_non_negative, default=0, help="sensor noise seed")
+    p.add_argument("--tick-hz", type=_positive, help="decision tick in fast time (default 2)")
     p.add_argument("--no-plots", action="store_true", help="no PNG plots (summary and CSV only)")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.add_argument("--config", help=f"TOML config, used as it is (default: ${CONFIG_ENV} or the embedded "
@@ -511,10 +566,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="tracking, ingest: a small run (for smoke tests)")
     p.add_argument("--rounds", type=_at_least_one, default=3,
                    help="decide: rounds per figure, the least round's mean printed (default 3)")
-    p.add_argument("--frames", type=int, default=200_000,
+    p.add_argument("--frames", type=_at_least_one, default=200_000,
                    help="ingest: frames in the mixed stream (default 200,000); fuzz: frames (default 1,000,000)")
-    p.add_argument("--intruders", type=int, default=500, help="soak: aircraft around (default 500)")
-    p.add_argument("--minutes", type=float, default=30.0, help="soak: real minutes to run (default 30)")
+    p.add_argument("--intruders", type=_at_least_one, default=500, help="soak: aircraft around (default 500)")
+    p.add_argument("--minutes", type=_positive, default=30.0, help="soak: real minutes to run (default 30)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_bench)
     return ap
@@ -530,6 +585,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except DaidalusFormatError as exc:
         print(f"daa-service: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # a file to read or write, a port to bind: named, not a traceback
+        print(f"daa-service: {_os_error(exc)}", file=sys.stderr)
         return 2
 
 

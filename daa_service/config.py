@@ -420,6 +420,23 @@ _WHY = {"service.tick_hz": " (setpoints go out with the tick, and ArduCopter nee
 _ZENOH_KEY_FORBIDDEN = set("/*$#?") | {" "}
 
 
+_IP_LINKS = {"tcp", "udp", "tls", "quic", "ws"}  # Zenoh's links whose address is HOST:PORT
+
+
+def zenoh_endpoint_problem(endpoint: str) -> str | None:
+    """What is wrong with a Zenoh endpoint, ``PROTOCOL/ADDRESS[?metadata][#config]`` (None if nothing): checked
+    at start-up, where Zenoh itself would only refuse the session later, inside the status task."""
+    protocol, slash, rest = endpoint.partition("/")
+    address = rest.split("?", 1)[0].split("#", 1)[0]
+    if not slash or not protocol or not address or not protocol.replace("-", "").isalnum():
+        return "expected PROTOCOL/ADDRESS, e.g. tcp/127.0.0.1:7447"
+    if protocol in _IP_LINKS:
+        host, colon, port = address.rpartition(":")
+        if not colon or not host or not port.isdigit() or int(port) > 65535:
+            return f"a {protocol} endpoint's address is HOST:PORT (port 0–65535), e.g. {protocol}/127.0.0.1:7447"
+    return None
+
+
 def _numbers(cfg: Config):
     for sec in dataclasses.fields(cfg):
         section = getattr(cfg, sec.name)
@@ -459,6 +476,11 @@ def _validate(cfg: Config, source: str) -> None:
     if cfg.resolution.preference not in ("law", "seed002", "vertical", "route"):
         raise ConfigError(f"{source}: key 'resolution.preference': got {cfg.resolution.preference!r}, expected "
                           "\"law\", \"seed002\", \"vertical\" or \"route\"")
+    for key in ("listen", "connect"):
+        for endpoint in getattr(cfg.status, key):
+            problem = zenoh_endpoint_problem(endpoint)
+            if problem:
+                raise ConfigError(f"{source}: key 'status.{key}': got {endpoint!r}: {problem}")
     if cfg.status.mode not in ("peer", "client"):
         raise ConfigError(f"{source}: key 'status.mode': got {cfg.status.mode!r}, expected \"peer\" or \"client\"")
     if cfg.links.autopilot_kind not in ("ardupilot", "px4"):

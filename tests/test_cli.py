@@ -269,3 +269,101 @@ def test_fake_vehicle_fleet_serves_each_vehicle_on_its_own_port_each_hearing_the
     finally:
         proc.terminate()
         proc.wait(timeout=10)
+
+
+def test_no_numeric_option_takes_any_number():
+    """Every number on the command line goes through a validator (a count ≥ 1, a seed ≥ 0, a port, a scale > 0):
+    a bare int or float let -1 workers, a 0 time scale or port 99999 through to a traceback deep inside."""
+    import argparse
+
+    from daa_service.cli import build_parser
+
+    bare = []
+
+    def walk(parser, path):
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                for name, sub in action.choices.items():
+                    walk(sub, path + [name])
+            elif action.type in (int, float):
+                bare.append(" ".join(path) + " " + "/".join(action.option_strings))
+
+    walk(build_parser(), ["daa-service"])
+    assert not bare, bare
+
+
+def _single_sample_daa(path):
+    path.write_text("NAME lat lon alt trk gs vs time\n[none] [deg] [deg] [ft] [deg] [knot] [fpm] [s]\n"
+                    "own -35.36 149.16 1500 90 40 0 0\nintruder -35.37 149.16 1500 0 90 0 0\n")
+    return path
+
+
+BAD_INPUT = [  # (arguments, what the one-line message must say); {tmp} is the test's directory
+    (["eval", "{tmp}/one.daa", "--out", "{tmp}/out"], "the ownship 'own' has 1 time step(s)"),
+    (["eval", "{good}", "--out", "{tmp}/notes.txt"], "notes.txt: not a directory"),
+    (["eval", "{tmp}/one.daa", "--workers", "0"], "--workers: at least 1, got 0"),
+    (["eval", "{tmp}/one.daa", "--tick-hz", "0"], "--tick-hz: expected a finite number above 0"),
+    (["eval", "{tmp}/one.daa", "--seed", "-1"], "--seed: at least 0, got -1"),
+    (["encounters", "generate", "--count", "-1", "--out", "{tmp}/set"], "--count: at least 1, got -1"),
+    (["encounters", "generate", "--count", "1", "--out", "{tmp}/one.daa"], "one.daa: not a directory"),
+    (["mdp", "build", "--out", "{tmp}/one.daa/table.npz"], "one.daa"),
+    (["alerting", "--conf", "{conf}", "{tmp}/one.daa", "-o", "{tmp}/no/such/dir/out.csv"], "no/such/dir/out.csv"),
+    (["demo", "--time-scale", "0"], "--time-scale: expected a finite number above 0, got '0'"),
+    (["demo", "--seed", "-1"], "--seed: at least 0, got -1"),
+    (["fake-vehicle", "--listen", "garbage"], "--listen: 'garbage': no scheme"),
+    (["fake-vehicle", "--fleet", "0"], "--fleet: at least 1, got 0"),
+    (["dashboard", "--http-port", "99999"], "--http-port: at most 65535, got 99999"),
+    (["atc", "--duration", "-1"], "--duration: expected a finite number above 0"),
+    (["dashboard", "--connect", "garbage"], "--connect: 'garbage': expected PROTOCOL/ADDRESS"),
+    (["zenoh-router", "--listen", "tcp/127.0.0.1"], "--listen: 'tcp/127.0.0.1': a tcp endpoint's address is HOST:PORT"),
+    (["bench", "soak", "--intruders", "-5"], "--intruders: at least 1, got -5"),
+    (["bench", "ingest", "--frames", "-1"], "--frames: at least 1, got -1"),
+]
+
+
+def _case(argv: list[str]) -> str:
+    """'eval --workers', 'mdp build --out': the command and the option refused."""
+    words = [a for a in argv if "{" not in a]
+    option = next((a for a in reversed(words) if a.startswith("-")), "")
+    return " ".join(w for w in words[:2] if not w.startswith("-")) + " " + option
+
+
+@pytest.mark.parametrize("argv,says", BAD_INPUT, ids=[_case(a) for a, _ in BAD_INPUT])
+def test_bad_input_is_one_line_naming_it_never_a_traceback(tmp_path, capsys, argv, says):
+    """In process (argparse's usage errors exit 2; the commands' own errors return 2): the message names the
+    option or the file. eval reads every file and makes its --out before the first flight, and mdp build its
+    directory before the value iteration: a run of minutes is not lost at its end."""
+    from daa_service.cli import main
+    from daa_service.evaluation import encounters as E
+
+    _single_sample_daa(tmp_path / "one.daa")
+    conf = ROOT / "configs" / "alerting" / "DO_365A.conf"
+    (tmp_path / "notes.txt").write_text("a file, not a directory\n")
+    good = tmp_path / "good.daa"
+    E.save(E.generate(1, 1)[0], good)
+    args = [a.format(tmp=tmp_path, conf=conf, good=good) for a in argv]
+    try:
+        rc = main(args)
+    except SystemExit as exc:
+        rc = exc.code
+    err = capsys.readouterr().err
+    assert rc == 2, err
+    assert says in err and "Traceback" not in err, err
+    assert not (tmp_path / "set").exists()  # nothing written where the arguments were refused
+
+
+def test_eval_reads_every_file_before_it_flies_any(tmp_path, capsys):
+    """A bad file last in the set stops the run before the first flight (no encounter of the progress bar done),
+    naming the file: found in seconds, not after minutes of flights whose results would be lost."""
+    from daa_service.cli import main
+    from daa_service.evaluation import encounters as E
+
+    enc_dir = tmp_path / "set"
+    enc_dir.mkdir()
+    for enc in E.generate(2, 1, E.STANDARD):
+        E.save(enc, enc_dir / f"{enc.name}.daa")
+    _single_sample_daa(enc_dir / "zz_last.daa")
+    rc = main(["eval", str(enc_dir), "--workers", "1", "--no-plots", "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "zz_last.daa: the ownship 'own' has 1 time step(s)" in err, err
+    assert "1/3" not in err and "2/3" not in err and not (tmp_path / "out" / "encounters.csv").exists(), err

@@ -58,6 +58,8 @@ def test_path_from_environment(tmp_path, monkeypatch):
     ('[mavlink]\nsigning_key_file = "/nonexistent/key"\n', ["mavlink.signing_key_file", "cannot read"]),
     ('[commander]\ntakeover_from_modes = ["AUTO", "MISSION"]\n', ["takeover_from_modes", "MISSION", "GUIDED"]),
     ('[detection]\nhorizontal_protection_m = -5\n', ["detection.horizontal_protection_m", "positive", "metres"]),
+    ('[status]\nconnect = ["garbage"]\n', ["status.connect", "'garbage'", "PROTOCOL/ADDRESS"]),
+    ('[status]\nlisten = ["tcp/127.0.0.1"]\n', ["status.listen", "HOST:PORT"]),
     ('detection = 3\n', ["detection", "table"]),
     ('[service\n', ["not valid TOML"]),
 ])
@@ -93,3 +95,16 @@ def test_the_config_shown_on_the_bus_keeps_secrets_out():
     shown = config.to_dict(cfg)
     assert shown["mavlink"]["signing_key_file"] == "<set>" and "signing.key" not in repr(shown)
     assert config.to_dict(config.Config())["mavlink"]["signing_key_file"] == ""
+
+
+@pytest.mark.parametrize("endpoint, ok", [
+    ("tcp/127.0.0.1:7447", True), ("tcp/[::1]:7447", True), ("tls/fleet.example:7448", True),
+    ("udp/0.0.0.0:0", True), ("tcp/127.0.0.1:7447?prio=1", True), ("unixsock-stream//tmp/zenoh.sock", True),
+    ("serial//dev/ttyUSB0#baudrate=115200", True),
+    ("garbage", False), ("tcp/", False), ("/127.0.0.1:7447", False), ("tcp/127.0.0.1", False),
+    ("tcp/127.0.0.1:99999", False), ("tcp/:7447", False), ("tcp/127.0.0.1:port", False),
+])
+def test_a_zenoh_endpoint_is_checked_before_the_bus_would_refuse_it(endpoint, ok):
+    """The service used to start with a malformed endpoint and a status bus that never opened (the error only
+    in its health report)."""
+    assert (config.zenoh_endpoint_problem(endpoint) is None) is ok

@@ -9,6 +9,7 @@ rows, writes the per-encounter CSV and the JSON summary, and draws the plots.
 from __future__ import annotations
 
 import csv
+import errno
 import json
 import logging
 import math
@@ -303,6 +304,11 @@ def evaluate(paths: Iterable[str | Path], laws: Sequence[str], cfg: Config, out:
         laws, plots = list(MODES), False
     bar = Progress(len(paths)) if progress else None
     t0 = time.perf_counter()
+    if scheduler is None:  # every file read once first (~2 ms each): a bad one stops the run now, not minutes in
+        for p in paths:
+            load(p, own_start_alt_rel_m=own_start_alt_rel_m)
+    if out is not None:  # before the flights too: a run of minutes is not lost to a directory it cannot write
+        writable_dir(out)
     rows, cores = run_jobs(jobs, workers, scheduler, bar.advance if bar else (lambda n: None))
     wall = time.perf_counter() - t0
     rank = {str(p.stem): i for i, p in enumerate(paths)}
@@ -332,7 +338,6 @@ def evaluate(paths: Iterable[str | Path], laws: Sequence[str], cfg: Config, out:
                                          "lowc_induced", "mean_max_lateral_deviation_m",
                                          "mean_max_vertical_excursion_m")})
     if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
         write_csv(rows, out / "encounters.csv")
         (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
         if plots:
@@ -340,6 +345,15 @@ def evaluate(paths: Iterable[str | Path], laws: Sequence[str], cfg: Config, out:
 
             plot_all(rows, paths, laws, cfg, loop, seed, out)
     return Report(summary, rows)
+
+
+def writable_dir(path: Path) -> None:
+    """Make ``path`` (and its parents) if need be; an OSError naming it if it is not a directory we can write."""
+    if path.exists() and not path.is_dir():
+        raise NotADirectoryError(errno.ENOTDIR, "not a directory (the results are files in one)", str(path))
+    path.mkdir(parents=True, exist_ok=True)
+    if not os.access(path, os.W_OK | os.X_OK):
+        raise PermissionError(errno.EACCES, "cannot write the results there", str(path))
 
 
 def outside_limits(rows: list[dict], law: str, cfg: Config) -> dict:
