@@ -103,6 +103,10 @@ CONF = (REF / "configs" / "DO_365A_no_SUM.conf").read_text()
      "WCV_ZTHR: 'NaN' is not a finite number"),
     (("DWC_Phase_I_det_1_WCV_DTHR = 0.66 [nmi]", "DWC_Phase_I_det_1_WCV_DTHR = -0.66 [nmi]"),
      "WCV_DTHR: -1222.32 is negative"),
+    # what DAIDALUS's own setters refuse (isPositive / isNonNegative): an error at the line, not a silent default
+    (("lookahead_time = 180.0 [s]", "lookahead_time = -5 [s]"), "lookahead_time must be above 0"),
+    (("lookahead_time = 180.0 [s]", "lookahead_time = inf [s]"), "lookahead_time: 'inf' is not a finite number"),
+    (("hysteresis_time = 5.0 [s]", "hysteresis_time = -1.0 [s]"), "hysteresis_time must not be negative"),
 ])
 def test_malformed_conf_names_file_and_line(tmp_path, edit, fragment):
     assert edit[0] in CONF

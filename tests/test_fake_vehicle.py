@@ -13,7 +13,7 @@ from daa_service.link.transport import Endpoint
 from daa_service.sim import scenario as sc
 from daa_service.sim.fake_vehicle import FakeVehicle
 
-from conftest import FIXTURES
+from conftest import FIXTURES, ROOT
 
 SCALE = 4.0
 
@@ -211,3 +211,43 @@ def test_real_sitl_traffic_decodes_through_ingest():
     assert ing.home.lat_deg == pytest.approx(51.5, abs=1e-3)
     assert set(ing.rejected) == {"ownship_no_fix"}  # only the samples from before the GPS fix
     assert len({k for k in ing.traffic}) >= 1
+
+
+_DEMO = (ROOT / "daa_service" / "presets" / "demo_headon.toml").read_text()
+
+
+@pytest.mark.parametrize("edit, says", [
+    (("report_hz = 2.0", "report_hz = 0.0"), "key 'intruder[0].report_hz': got 0.0, expected a number above 0"),
+    (("duration_s = 170.0", "duration_s = -1"), "key 'duration_s': got -1.0"),
+    (("miss_distance_m = 0.0", "miss_distance_m = nan"), "key 'intruder[0].miss_distance_m': got nan"),
+    (("icao = 0xA0C001", "icao = 0x1FFFFFF"), "key 'intruder[0].icao': got 33554431, expected a number from 0 to "
+                                             "16777215"),
+    (("wp_speed_mps = 5.0", "wp_speed_mps = -5.0"), "key 'vehicle.wp_speed_mps'"),
+    (('start_mode = "AUTO"', 'start_mode = "SPORTY"'), "key 'vehicle.start_mode': got 'SPORTY', expected one of"),
+    (("mission = [[700.0, 0.0, 30.0], [700.0, 200.0, 30.0]]", "mission = []"), "AUTO needs at least one waypoint"),
+    (("mission = [[700.0, 0.0, 30.0], [700.0, 200.0, 30.0]]", "mission = [[700.0, inf, 30.0]]"),
+     "key 'vehicle.mission'"),
+])
+def test_a_scenario_out_of_range_is_named_at_load(tmp_path, edit, says):
+    """Types were checked, ranges were not: a 0 Hz report rate, a NaN miss or an unknown start mode failed with a
+    traceback inside the fake vehicle."""
+    from daa_service.config import ConfigError
+
+    assert edit[0] in _DEMO
+    p = tmp_path / "bad.toml"
+    p.write_text(_DEMO.replace(edit[0], edit[1], 1))
+    with pytest.raises(ConfigError) as exc:
+        sc.load(p)
+    assert says in str(exc.value) and str(p) in str(exc.value)
+
+
+def test_every_scenario_number_has_a_range_and_the_shipped_ones_are_within_them():
+    import dataclasses
+    import glob
+
+    for cls, prefix in ((sc.Scenario, ""), (sc.VehicleSpec, "vehicle."), (sc.IntruderSpec, "intruder.")):
+        for f in dataclasses.fields(cls):
+            if f.type in ("float", "int"):
+                assert prefix + f.name in sc._RANGES, prefix + f.name
+    for path in glob.glob(str(FIXTURES / "scenarios" / "*.toml")):
+        sc.load(path)

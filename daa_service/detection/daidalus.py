@@ -412,6 +412,24 @@ class ConfValue:
     line: int
 
 
+# What DAIDALUS's setters refuse (DaidalusParameters: isPositive / isNonNegative; it logs an error and keeps the
+# value it had): here an error at the line, not a silent default.
+_POSITIVE_KEYS = frozenset({"lookahead_time", "max_alt", "step_hdir", "step_hs", "step_vs", "step_alt"})
+_NON_NEGATIVE_KEYS = frozenset({
+    "min_hs", "max_hs", "min_alt", "horizontal_accel", "vertical_accel", "turn_rate", "bank_angle", "vertical_rate",
+    "horizontal_nmac", "vertical_nmac", "recovery_stability_time", "hysteresis_time", "persistence_time",
+    "persistence_preferred_hdir", "persistence_preferred_hs", "persistence_preferred_vs", "persistence_preferred_alt"})
+
+
+def _check_conf_number(key: str, raw: str, value: float, where: str) -> None:
+    if not math.isfinite(value):
+        raise DaidalusFormatError(f"{where}: {key}: {raw!r} is not a finite number")
+    if key.lower() in _POSITIVE_KEYS and not value > 0:
+        raise DaidalusFormatError(f"{where}: {key} must be above 0 (DAIDALUS refuses it too), got {raw}")
+    if key.lower() in _NON_NEGATIVE_KEYS and value < 0:
+        raise DaidalusFormatError(f"{where}: {key} must not be negative (DAIDALUS refuses it too), got {raw}")
+
+
 def read_conf(path: str | Path) -> dict[str, ConfValue]:
     p = Path(path)
     try:
@@ -441,6 +459,7 @@ def read_conf(path: str | Path) -> dict[str, ConfValue]:
             if unit:  # a unit promises a number
                 raise DaidalusFormatError(f"{p}:{lineno}: {key}: {raw!r} is not a number") from None
         if value is not None:
+            _check_conf_number(key, raw, value, f"{p}:{lineno}")
             value = to_si(value, unit, f"{p}:{lineno}: {key}")
         out[key.lower()] = ConfValue(raw, value, unit, lineno)
     return out

@@ -16,8 +16,7 @@ from .dynamics import CopterState, Response, VelocityLoop, hold_velocity, stoppi
 log = logging.getLogger(__name__)
 
 POS_P_PER_S = 1.0  # ArduCopter's PSC_POSXY_P (and PSC_POSZ_P): metres of position error to m/s
-MODES_ACCEPTED = {"STABILIZE", "ALT_HOLD", "AUTO", "GUIDED", "LOITER", "RTL", "LAND", "BRAKE", "POSHOLD",
-                  "AVOID_ADSB", "SMART_RTL"}
+MODES_ACCEPTED = sc.MODES_ACCEPTED
 
 
 class Copter:

@@ -19,6 +19,11 @@ import numpy as np
 from ..config import ConfigError, build_dataclass  # one loader for all our TOML: same key/unit messages
 
 
+# The flight model's modes (ArduCopter's names; the PX4 personality maps them to its own)
+MODES_ACCEPTED = frozenset({"STABILIZE", "ALT_HOLD", "AUTO", "GUIDED", "LOITER", "RTL", "LAND", "BRAKE", "POSHOLD",
+                            "AVOID_ADSB", "SMART_RTL"})
+
+
 @dataclass(frozen=True, slots=True)
 class IntruderSpec:
     icao: int = 0xA00001
@@ -73,6 +78,49 @@ class Scenario:
     intruders: tuple[IntruderSpec, ...] = ()
 
 
+# Every number's range (low, high, low excluded): a scenario's mistake is named at load, not met as a NaN position
+# or a divide by zero inside the fake vehicle. A new field without a range fails its test at once.
+_RANGES: dict[str, tuple[float, float, bool]] = {
+    "duration_s": (0.0, 86_400.0, True),
+    "vehicle.home_lat_deg": (-90.0, 90.0, False), "vehicle.home_lon_deg": (-180.0, 180.0, False),
+    "vehicle.home_alt_msl_m": (-500.0, 9_000.0, False), "vehicle.start_alt_rel_m": (-100.0, 10_000.0, False),
+    "vehicle.wp_speed_mps": (0.0, 100.0, False), "vehicle.seed": (0, 2**32 - 1, False),
+    "intruder.icao": (0, 0xFFFFFF, False), "intruder.emitter_type": (0, 255, False),
+    "intruder.speed_mps": (0.0, 350.0, False), "intruder.encounter_time_s": (0.0, 86_400.0, False),
+    "intruder.relative_course_deg": (-360.0, 360.0, False), "intruder.miss_distance_m": (-100_000.0, 100_000.0, False),
+    "intruder.vertical_offset_m": (-10_000.0, 10_000.0, False),
+    "intruder.start_n_m": (-1e6, 1e6, False), "intruder.start_e_m": (-1e6, 1e6, False),
+    "intruder.start_alt_rel_m": (-1_000.0, 20_000.0, False), "intruder.course_deg": (-360.0, 360.0, False),
+    "intruder.climb_mps": (-100.0, 100.0, False), "intruder.turn_rate_degps": (-30.0, 30.0, False),
+    "intruder.manoeuvre_start_s": (0.0, 86_400.0, False), "intruder.report_hz": (0.0, 100.0, True),
+    "intruder.position_noise_m": (0.0, 10_000.0, False), "intruder.velocity_noise_mps": (0.0, 100.0, False),
+    "intruder.dropout_probability": (0.0, 1.0, False), "intruder.latency_s": (0.0, 60.0, False),
+    "intruder.appears_s": (0.0, 86_400.0, False),
+}
+
+
+def _check_ranges(obj: object, prefix: str, where: str, source: str) -> None:
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            continue
+        low, high, low_excluded = _RANGES[prefix + f.name]
+        if not (math.isfinite(value) and (value > low if low_excluded else value >= low) and value <= high):
+            bound = f"above {_plain(low)}" if low_excluded else f"from {_plain(low)}"
+            raise ConfigError(f"{source}: key '{where}{f.name}': got {value!r}, expected a number {bound} to "
+                              f"{_plain(high)}")
+
+
+def _plain(x: float) -> str:
+    return str(int(x)) if float(x).is_integer() and abs(x) < 1e12 else f"{x:g}"
+
+
+def _check_points(points, key: str, source: str) -> None:
+    for wp in points:
+        if not all(math.isfinite(x) and abs(x) <= 1e6 for x in wp):
+            raise ConfigError(f"{source}: key '{key}': got {list(wp)!r}, expected finite metres within 1000 km")
+
+
 def load(path: str | Path) -> Scenario:
     p = Path(path)
     try:
@@ -104,6 +152,17 @@ def load(path: str | Path) -> Scenario:
     unknown = set(data) - {"name", "duration_s"}
     if unknown:
         raise ConfigError(f"{p}: unknown key(s) {sorted(unknown)}")
+    _check_ranges(top, "", "", str(p))
+    _check_ranges(v, "vehicle.", "vehicle.", str(p))
+    for i, spec in enumerate(specs):
+        _check_ranges(spec, "intruder.", f"intruder[{i}].", str(p))
+    _check_points(mission, "vehicle.mission", str(p))
+    _check_points([target] if target is not None else [], "vehicle.guided_target", str(p))
+    if v.start_mode not in MODES_ACCEPTED:
+        raise ConfigError(f"{p}: key 'vehicle.start_mode': got {v.start_mode!r}, expected one of "
+                          f"{', '.join(sorted(MODES_ACCEPTED))}")
+    if v.start_mode == "AUTO" and not mission:
+        raise ConfigError(f"{p}: key 'vehicle.mission': starting in AUTO needs at least one waypoint")
     return Scenario(top.name, top.duration_s, v, specs)
 
 
