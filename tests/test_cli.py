@@ -331,8 +331,8 @@ def _case(argv: list[str]) -> str:
 @pytest.mark.parametrize("argv,says", BAD_INPUT, ids=[_case(a) for a, _ in BAD_INPUT])
 def test_bad_input_is_one_line_naming_it_never_a_traceback(tmp_path, capsys, argv, says):
     """In process (argparse's usage errors exit 2; the commands' own errors return 2): the message names the
-    option or the file. eval reads every file and makes its --out before the first flight, and mdp build its
-    directory before the value iteration: a run of minutes is not lost at its end."""
+    option or the file. eval makes its --out before the first flight, and mdp build its directory before the
+    value iteration: a run of minutes is not lost at its end."""
     from daa_service.cli import main
     from daa_service.evaluation import encounters as E
 
@@ -351,19 +351,3 @@ def test_bad_input_is_one_line_naming_it_never_a_traceback(tmp_path, capsys, arg
     assert says in err and "Traceback" not in err, err
     assert not (tmp_path / "set").exists()  # nothing written where the arguments were refused
 
-
-def test_eval_reads_every_file_before_it_flies_any(tmp_path, capsys):
-    """A bad file last in the set stops the run before the first flight (no encounter of the progress bar done),
-    naming the file: found in seconds, not after minutes of flights whose results would be lost."""
-    from daa_service.cli import main
-    from daa_service.evaluation import encounters as E
-
-    enc_dir = tmp_path / "set"
-    enc_dir.mkdir()
-    for enc in E.generate(2, 1, E.STANDARD):
-        E.save(enc, enc_dir / f"{enc.name}.daa")
-    _single_sample_daa(enc_dir / "zz_last.daa")
-    rc = main(["eval", str(enc_dir), "--workers", "1", "--no-plots", "--out", str(tmp_path / "out")])
-    err = capsys.readouterr().err
-    assert rc == 2 and "zz_last.daa: the ownship 'own' has 1 time step(s)" in err, err
-    assert "1/3" not in err and "2/3" not in err and not (tmp_path / "out" / "encounters.csv").exists(), err

@@ -304,11 +304,10 @@ def evaluate(paths: Iterable[str | Path], laws: Sequence[str], cfg: Config, out:
         laws, plots = list(MODES), False
     bar = Progress(len(paths)) if progress else None
     t0 = time.perf_counter()
-    if scheduler is None:  # every file read once first (~2 ms each): a bad one stops the run now, not minutes in
-        for p in paths:
-            load(p, own_start_alt_rel_m=own_start_alt_rel_m)
-    if out is not None:  # before the flights too: a run of minutes is not lost to a directory it cannot write
-        writable_dir(out)
+    # Before the flights: a run of minutes is not lost to a directory it cannot write. (The files are read by the
+    # workers as they fly them, not first as well: a 10 Hz file costs ~30 ms to read, 60 s for 2000 of them.)
+    if out is not None:
+        writable_dir(out, make=False)  # made once there is something to write
     rows, cores = run_jobs(jobs, workers, scheduler, bar.advance if bar else (lambda n: None))
     wall = time.perf_counter() - t0
     rank = {str(p.stem): i for i, p in enumerate(paths)}
@@ -338,6 +337,7 @@ def evaluate(paths: Iterable[str | Path], laws: Sequence[str], cfg: Config, out:
                                          "lowc_induced", "mean_max_lateral_deviation_m",
                                          "mean_max_vertical_excursion_m")})
     if out is not None:
+        writable_dir(out)
         write_csv(rows, out / "encounters.csv")
         (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
         if plots:
@@ -347,13 +347,18 @@ def evaluate(paths: Iterable[str | Path], laws: Sequence[str], cfg: Config, out:
     return Report(summary, rows)
 
 
-def writable_dir(path: Path) -> None:
-    """Make ``path`` (and its parents) if need be; an OSError naming it if it is not a directory we can write."""
-    if path.exists() and not path.is_dir():
-        raise NotADirectoryError(errno.ENOTDIR, "not a directory (the results are files in one)", str(path))
-    path.mkdir(parents=True, exist_ok=True)
-    if not os.access(path, os.W_OK | os.X_OK):
-        raise PermissionError(errno.EACCES, "cannot write the results there", str(path))
+def writable_dir(path: Path, make: bool = True) -> None:
+    """Make ``path`` (and its parents) if need be; an OSError naming it if it is not a directory we can write.
+    ``make`` False: only ask whether it could be made and written (nothing created yet)."""
+    existing = path
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        raise NotADirectoryError(errno.ENOTDIR, "not a directory (the results are files in one)", str(existing))
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise PermissionError(errno.EACCES, "cannot write the results there", str(existing))
+    if make:
+        path.mkdir(parents=True, exist_ok=True)
 
 
 def outside_limits(rows: list[dict], law: str, cfg: Config) -> dict:
