@@ -132,7 +132,7 @@ def max_alert_level(threats: Sequence[Threat]) -> int:
     return max((t.alert_level for t in threats), default=0)
 
 
-_ROOM = 1.25  # the bands' first try: the volume (grown to the aim) grown by this much again
+_ROOM = 1.25  # the bands' first try: the aim grown by (this − 1) of the volume's radius again (``_grown``)
 _ALT_TOLERANCE_M = 5.0  # handed back within this of the altitude it was taken at
 _ROUTE_SPEEDS = (1.0, 0.75, 0.5, 0.25, 0.0, -0.25, -0.5)  # the "route" preference: fractions of the cruise
 
@@ -489,7 +489,7 @@ class Decider:
         def free(grow: float, wait_s: float) -> bool:
             kin = dataclasses.replace(self._kin, response_s=self._kin.response_s + wait_s) if wait_s else self._kin
             return bool(velocity_bands.bands(
-                snap.rel_position_m[warned], snap.velocity_mps[warned], v0, cands, kin, grow * aim,
+                snap.rel_position_m[warned], snap.velocity_mps[warned], v0, cands, kin, self._grown(grow, aim),
                 grow * self.detector.volume_vertical_m, self.detector.lookahead_s, room_up_m=room_up,
                 room_down_m=room_down, rank=False, turn_radps=_turns(snap, warned), first_entry=False).free.any())
 
@@ -530,6 +530,11 @@ class Decider:
                                  self.detector.lookahead_s, room_up_m=room_up, room_down_m=room_down, rank=False,
                                  turn_radps=_turns(snap, others), first_entry=False)
         return bool(b.free[0])
+
+    def _grown(self, grow: float, aim_m: float) -> float:
+        """The aim grown for the bands' room: by (grow − 1) of the volume's radius (the aim's own margins are
+        not grown again)."""
+        return aim_m + (grow - 1.0) * self.detector.volume_horizontal_m
 
     def _room(self, alt_rel_m: float) -> tuple[float, float]:
         """Metres to the ceiling and to the floor."""
@@ -617,7 +622,7 @@ class Decider:
         aim_v = max(self._aim_v_m, self.detector.volume_vertical_m)  # the height aimed for (resolution/aim.py)
         reach_h = (np.hypot(vel[:, 0], vel[:, 1]) + top) * look
         reach_v = (np.abs(vel[:, 2]) + max(res.climb_speed_mps, res.descent_speed_mps)) * look
-        near = (np.hypot(rel[:, 0], rel[:, 1]) - reach_h < _ROOM * self._aim_m) & \
+        near = (np.hypot(rel[:, 0], rel[:, 1]) - reach_h < self._grown(_ROOM, self._aim_m)) & \
             (np.abs(rel[:, 2]) - reach_v < _ROOM * aim_v)
         if ignore is not None:
             near[ignore] = False
@@ -626,7 +631,7 @@ class Decider:
         paths = velocity_bands.paths(rel, vel, snap.own_velocity_mps, cands, self._kin, look, room_up, room_down, turn)
 
         def banded(grow: float, rank: bool = True, only: np.ndarray | None = None) -> velocity_bands.Bands:
-            return velocity_bands.bands_of(paths, grow * self._aim_m,  # with room, without: one path set
+            return velocity_bands.bands_of(paths, self._grown(grow, self._aim_m),  # with room, without: one path set
                                            max(grow * self.detector.volume_vertical_m, aim_v), rank=rank,
                                            first_entry=False, only=only)
 

@@ -347,7 +347,7 @@ def test_at_the_preventive_alert_it_takes_over_when_waiting_for_the_corrective_o
     cands = vb.candidates(s.own_velocity_mps, 15.0, 0.0, 0.0, False, False)
     aim = d._aim(s, 0, 0.0)
     d._aim_m = 0.0
-    assert vb.bands(s.rel_position_m, s.velocity_mps, s.own_velocity_mps, cands, d._kin, _ROOM * aim,
+    assert vb.bands(s.rel_position_m, s.velocity_mps, s.own_velocity_mps, cands, d._kin, d._grown(_ROOM, aim),
                     _ROOM * d.detector.volume_vertical_m, d.detector.lookahead_s).free.any()  # free now
     assert d.trigger == ""
     dec = decide(d, s)
@@ -362,6 +362,19 @@ def test_at_the_preventive_alert_it_takes_over_when_waiting_for_the_corrective_o
     peer = Decider(suas, ResolutionConfig(law="dg", vertical="off"))
     heard = Outcome({}, (), {0xA: "idle"}, frozenset())
     assert not peer.step(s, *detect(peer.detector, s, None), cooperative=heard).avoiding
+
+
+def test_the_bands_room_is_a_quarter_of_the_volume_beyond_the_aim_not_a_quarter_of_its_margins():
+    """The aim already holds the track's 2σ at the closest approach and the vehicle's response (resolution/aim.py);
+    the room beyond it is for what neither covers (a late manoeuvre), a quarter of the volume's radius. Grown
+    as 1.25 × the aim, a 790 m aim asked 988 m and flew misses near 1 km (measured: docs/EVALUATION.md)."""
+    from daa_service.decision import _ROOM
+
+    d = Decider(DetectionConfig(alerter="sUAS"), ResolutionConfig(law="dg"))
+    radius = d.detector.volume_horizontal_m
+    assert _ROOM == 1.25 and d._grown(1.0, 790.0) == 790.0
+    assert d._grown(_ROOM, 790.0) == pytest.approx(790.0 + 0.25 * radius)
+    assert d._grown(_ROOM, radius) == pytest.approx(_ROOM * radius)  # no margins: as before
 
 
 def test_within_the_preventive_alerts_early_time_the_wait_is_judged_before_the_alert_itself():
