@@ -453,8 +453,9 @@ class Decider:
         most urgent of those intruders out of the avoid level's volume grown to the aim any more — or none
         would with the bands' room (``_ROOM``) if the vehicle waited for the corrective alert (flew on at its
         velocity until that intruder is within the corrective level's alerting time of its volume, and only
-        then manoeuvred). Against fast traffic the corrective alert comes when a slow vehicle has nothing left
-        to fly (measured: docs/EVALUATION.md). ``peers``: equipped peers, left out (cooperation resolves them);
+        then manoeuvred, aiming as it would then: the track's margin grown to the closest approach from there).
+        Against fast traffic the corrective alert comes when a slow vehicle has nothing left to fly (measured:
+        docs/EVALUATION.md). ``peers``: equipped peers, left out (cooperation resolves them);
         so are the intruders of the last hand-back (``_handed_back``). Bands arbiter only."""
         res = self._res
         if not res.early_takeover or res.arbiter != "bands" or a.avoid_level < 2 or not len(a.levels):
@@ -488,8 +489,10 @@ class Decider:
 
         def free(grow: float, wait_s: float) -> bool:
             kin = dataclasses.replace(self._kin, response_s=self._kin.response_s + wait_s) if wait_s else self._kin
+            then = aim if not wait_s else aim_miss_m(res, self.detector.volume_horizontal_m, speed,
+                                                     float(a.cpa.time_s[i]) - wait_s, pos_cov, vel_cov)
             return bool(velocity_bands.bands(
-                snap.rel_position_m[warned], snap.velocity_mps[warned], v0, cands, kin, self._grown(grow, aim),
+                snap.rel_position_m[warned], snap.velocity_mps[warned], v0, cands, kin, self._grown(grow, then),
                 grow * self.detector.volume_vertical_m, self.detector.lookahead_s, room_up_m=room_up,
                 room_down_m=room_down, rank=False, turn_radps=_turns(snap, warned), first_entry=False).free.any())
 

@@ -1,5 +1,7 @@
 """When avoidance starts and ends: escalate at once, de-escalate after a hold, judged on the resume velocity."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -375,6 +377,38 @@ def test_the_bands_room_is_a_quarter_of_the_volume_beyond_the_aim_not_a_quarter_
     assert _ROOM == 1.25 and d._grown(1.0, 790.0) == 790.0
     assert d._grown(_ROOM, 790.0) == pytest.approx(790.0 + 0.25 * radius)
     assert d._grown(_ROOM, radius) == pytest.approx(_ROOM * radius)  # no margins: as before
+
+
+def test_the_wait_for_the_corrective_alert_is_judged_with_the_aim_of_that_moment():
+    """A 30 m/s head-on at the preventive alert, its track's velocity known to 1 m/s: the aim's margin (2σ of
+    the track at the closest approach) is that of the closest approach 66 s ahead now, but of 57 s once the
+    corrective alert has come, when the escape would be flown. Judged with today's wider aim, waiting would
+    leave nothing with room; with the aim it would then fly, it leaves some: it waits."""
+    from daa_service.decision import _ROOM
+    from daa_service.detection import velocity_bands as vb
+    from daa_service.pipeline import detect
+    from daa_service.resolution.aim import aim_miss_m
+
+    suas = DetectionConfig(alerter="sUAS")
+    s = dataclasses.replace(_high(0.0, [609.6 + 38 * 45, 0, 0], [-30, 0, 0]),
+                            position_cov=np.diag([25.0, 25.0, 25.0])[None],
+                            velocity_cov=np.diag([1.0, 1.0, 0.25])[None])
+    d = Decider(suas, ResolutionConfig(law="dg", vertical="off"))
+    a, _ = detect(d.detector, s, None)
+    assert a.levels.tolist() == [1]
+    wait = float(a.time_to_volume_s[0]) - d.detector.alerter.levels[a.avoid_level - 1].alerting_time_s
+    t_cpa = float(a.cpa.time_s[0])
+    assert 5.0 < wait < t_cpa
+
+    def free_after_wait(t_s: float) -> bool:
+        aim = aim_miss_m(d._res, d.detector.volume_horizontal_m, 15.0, t_s, s.position_cov[0], s.velocity_cov[0])
+        kin = dataclasses.replace(d._kin, response_s=d._kin.response_s + wait)
+        cands = vb.candidates(s.own_velocity_mps, 15.0, 0.0, 0.0, False, False)
+        return bool(vb.bands(s.rel_position_m, s.velocity_mps, s.own_velocity_mps, cands, kin, d._grown(_ROOM, aim),
+                             _ROOM * d.detector.volume_vertical_m, d.detector.lookahead_s, rank=False).free.any())
+
+    assert not free_after_wait(t_cpa) and free_after_wait(t_cpa - wait)
+    assert not decide(d, s).avoiding
 
 
 def test_within_the_preventive_alerts_early_time_the_wait_is_judged_before_the_alert_itself():
