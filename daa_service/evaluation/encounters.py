@@ -135,9 +135,10 @@ def load(path: str | Path, ownship: str | None = None, own_start_alt_rel_m: floa
     if own_name not in set(daa.names):
         raise daidalus.DaidalusFormatError(f"{p}: no aircraft named {own_name!r}")
     own_rows = np.flatnonzero(daa.names == own_name)
-    if len(np.unique(daa.time_s[own_rows])) < 2:  # its path is the mission: one point is no route to fly
-        raise daidalus.DaidalusFormatError(f"{p}: the ownship {own_name!r} has {len(np.unique(daa.time_s[own_rows]))} "
-                                           "time step(s); an encounter needs at least 2")
+    steps = len(np.unique(daa.time_s[own_rows]))
+    if steps < 2:  # its path is the mission: one point is no route to fly
+        raise daidalus.DaidalusFormatError(f"{p}: the ownship {own_name!r} has {steps} time step(s); an encounter "
+                                           "needs at least 2")
     first = own_rows[np.argmin(daa.time_s[own_rows])]
     if "ground_alt_m" in facts:  # heights above it are the ownship's relative altitude
         ground = _number(facts, "ground_alt_m", 0.0, p)
