@@ -87,9 +87,12 @@ def test_a_simulator_a_few_percent_off_its_nominal_speed_up_stays_fresh():
 
 
 def test_a_vehicle_clock_at_another_rate_than_ours_is_a_time_scale_mismatch(ing, autopilot_mav, caplog):
-    """A SITL at 5× against time_scale 1: its time_boot_ms runs five times ours. Said once, loudly, and in health."""
-    for k in range(150):  # 15 s of ours at 10 Hz; 75 s of the vehicle's
+    """A SITL at 5× against time_scale 1: its time_boot_ms runs five times ours. Said once, loudly, and in health,
+    once three 10 s windows in a row have read it."""
+    for k in range(350):  # 35 s of ours at 10 Hz; 175 s of the vehicle's
         ownship(ing, autopilot_mav, t=100.0 + 0.1 * k + 0.01 * (k % 3), boot_ms=20_000 + 500 * k)
+        if k == 250:  # two windows read 5×: not yet
+            assert ing.boot_clocks[1].rate == pytest.approx(5.0, rel=0.01) and not ing.boot_clocks[1].rate_mismatch
     clock = ing.boot_clocks[1]
     assert clock.rate == pytest.approx(5.0, rel=0.01) and clock.rate_mismatch
     said = [r for r in caplog.records if "time_scale must equal" in r.getMessage()]
@@ -98,6 +101,21 @@ def test_a_vehicle_clock_at_another_rate_than_ours_is_a_time_scale_mismatch(ing,
     for k in range(150):  # our rate, with 0–20 ms of link jitter: no mismatch
         same.to_service(20_000 + 100 * k, 100.0 + 0.1 * k + 0.01 * (k % 3))
     assert same.rate == pytest.approx(1.0, abs=0.01) and not same.rate_mismatch
+
+
+def test_a_simulator_that_stalls_for_one_window_is_not_a_time_scale_mismatch():
+    """A 10× SITL on a loaded machine stops for 0.3 s of wall time (3 s of ours): the window around it reads
+    0.7×, the next ones 1× again. Not a wrong time_scale (one window read 0.70× in the suite's SITL campaign, and
+    the service logged an error); a clock that stays at 0.7× is, from its third window."""
+    c, boot = BootClock(), 20_000.0
+    for k in range(600):  # 60 s of ours at 10 Hz
+        boot += 0.0 if 150 <= k < 180 else 100.0  # a 3 s stall
+        c.to_service(int(boot), 100.0 + 0.1 * k + 0.01 * (k % 3))
+        assert not c.rate_mismatch, k
+    slow = BootClock()
+    for k in range(350):
+        slow.to_service(int(20_000 + 70.0 * k), 100.0 + 0.1 * k)
+    assert slow.rate == pytest.approx(0.7, rel=0.02) and slow.rate_mismatch
 
 
 def test_adsb_decoded_with_velocity_and_backdated_by_tslc(ing, autopilot_mav):

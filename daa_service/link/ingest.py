@@ -48,6 +48,9 @@ class BootClock:
     # beyond ±20%: not drift, a simulator at another speed-up than our time_scale (its 10 s window of ours is 1 s
     # of wall time against a SITL at 10×: ArduCopter's showed 1.06× from jitter)
     RATE_TOLERANCE = 0.2
+    # windows in a row beyond it before it is a mismatch: a loaded machine stalls a 10× SITL for a few hundred ms
+    # of wall time (one window read 0.70× in the suite's SITL campaign); a wrong time_scale is off in every window
+    MISMATCH_WINDOWS = 3
 
     def __init__(self) -> None:
         self._offset: float | None = None
@@ -56,10 +59,11 @@ class BootClock:
         self.reboots = 0
         self.rate: float | None = None  # vehicle seconds per service second, over the last window
         self._rate_ref: tuple[float, float] | None = None
+        self._off_windows = 0  # windows in a row whose rate was beyond the tolerance
 
     @property
     def rate_mismatch(self) -> bool:
-        return self.rate is not None and abs(self.rate - 1.0) > self.RATE_TOLERANCE
+        return self._off_windows >= self.MISMATCH_WINDOWS
 
     def _measure_rate(self, boot_s: float, t_recv_s: float, rebooted: bool) -> None:
         if rebooted or self._rate_ref is None:
@@ -69,6 +73,7 @@ class BootClock:
         if t_recv_s - t0 >= self.RATE_WINDOW_S:
             self.rate = (boot_s - b0) / (t_recv_s - t0)
             self._rate_ref = (t_recv_s, boot_s)
+            self._off_windows = self._off_windows + 1 if abs(self.rate - 1.0) > self.RATE_TOLERANCE else 0
 
     def to_service(self, boot_ms: int, t_recv_s: float) -> float:
         boot_s = boot_ms / 1000.0
