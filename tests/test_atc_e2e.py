@@ -155,11 +155,12 @@ def flights() -> dict[str, dict]:
 def test_four_drones_land_one_at_a_time_the_emergency_first():
     f = flights()["four"]
     order = f["order"]
-    # the whole record as a string (a dict's repr is cut short in pytest's report): each vehicle's final mode,
-    # commander state and events say which one did not land and why (once, under CI's load, the emergency)
-    why = repr(f)
-    assert order[0] == "uav3", why
-    assert sorted(order) == sorted(NAMES), why
+    # the whole record on stdout, which pytest shows in full for a failing test (an assertion's message is cut
+    # short): each vehicle's final mode, commander state and events say which one did not land and why (once,
+    # under CI's load, the emergency did not)
+    print(repr(f))
+    assert order[0] == "uav3", f
+    assert sorted(order) == sorted(NAMES), f
     # the others in queue order: the same priority, so as first asked (then by id)
     assert order[1:] == sorted(["uav1", "uav2", "uav4"], key=lambda v: (f["asked"][v], v)), f
     most, when = f["inside"]
