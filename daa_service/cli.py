@@ -37,11 +37,16 @@ _non_negative = _whole(0)  # seeds: numpy's generators take none below 0
 _port = _whole(0, 65535)
 
 
-def _finite(text: str) -> float:
+def _real(text: str) -> float:
+    """The number ``text`` says, NaN if it says none (the callers refuse NaN with their own message)."""
     try:
-        x = float(text)
+        return float(text)
     except ValueError:
-        x = math.nan
+        return math.nan
+
+
+def _finite(text: str) -> float:
+    x = _real(text)
     if not math.isfinite(x):
         raise argparse.ArgumentTypeError(f"expected a finite number (metres), got {text!r}")
     return x
@@ -49,10 +54,7 @@ def _finite(text: str) -> float:
 
 def _positive(text: str) -> float:
     """A finite number above 0 (a time scale, a rate, a duration)."""
-    try:
-        x = float(text)
-    except ValueError:
-        x = math.nan
+    x = _real(text)
     if not (math.isfinite(x) and x > 0):
         raise argparse.ArgumentTypeError(f"expected a finite number above 0, got {text!r}")
     return x

@@ -16,7 +16,6 @@ from .dynamics import CopterState, Response, VelocityLoop, hold_velocity, stoppi
 log = logging.getLogger(__name__)
 
 POS_P_PER_S = 1.0  # ArduCopter's PSC_POSXY_P (and PSC_POSZ_P): metres of position error to m/s
-MODES_ACCEPTED = sc.MODES_ACCEPTED
 
 
 class Copter:
@@ -55,7 +54,7 @@ class Copter:
         return True
 
     def set_mode(self, mode: str, how: str) -> bool:
-        if mode not in MODES_ACCEPTED:
+        if mode not in sc.MODES_ACCEPTED:
             return False
         if mode == "AUTO" and (not self.mission or self.landed):
             return False
