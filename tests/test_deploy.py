@@ -51,6 +51,16 @@ def test_systemd_unit_is_notify_with_watchdog_restart_and_hardening():
     assert u["Install"]["WantedBy"] == "multi-user.target"
 
 
+def test_systemd_unit_gives_the_compiled_kernels_a_cache_and_executable_memory():
+    """The install is read-only (ProtectSystem=strict): the kernels' cache goes to the unit's own cache directory,
+    or every start compiles them again; and the compiler must be allowed memory it writes and then runs."""
+    lines = (ROOT / "configs" / "systemd" / "daa-service.service").read_text().splitlines()
+    env = dict(line.split("=", 2)[1:] for line in lines if line.startswith("Environment="))
+    s = unit()["Service"]
+    assert env["NUMBA_CACHE_DIR"].startswith(f"/var/cache/{s['CacheDirectory']}/")
+    assert s.get("MemoryDenyWriteExecute", "no") != "yes"
+
+
 def test_systemd_watchdog_is_fed_faster_than_it_fires(monkeypatch):
     from daa_service.systemd import Notifier
 

@@ -9,6 +9,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import types
+
+from ..compiled import A2, C1, f8, kernel, writable
 
 _EPS = 1e-18  # below a nanometre per second the relative velocity is zero
 
@@ -74,22 +77,57 @@ def vertical_closest_approach(dz: np.ndarray, vz: np.ndarray, horizon_s: float) 
 def cylinder_interval(p: np.ndarray, v: np.ndarray, radius_m: float, half_height_m: float) -> tuple[np.ndarray,
                                                                                                     np.ndarray]:
     """The times (lo, hi) during which p + v·t is strictly inside the cylinder (radius, half-height) centred on
-    the origin: the horizontal quadratic's roots intersected with the vertical slab; lo ≥ hi when never.
-    Broadcast over leading axes; the last is (north, east, down)."""
-    qa = v[..., 0] ** 2 + v[..., 1] ** 2
-    qb = 2 * (p[..., 0] * v[..., 0] + p[..., 1] * v[..., 1])
-    qc = p[..., 0] ** 2 + p[..., 1] ** 2 - radius_m * radius_m
-    disc = qb * qb - 4 * qa * qc
-    still = qa < 1e-12
-    root = np.sqrt(np.maximum(disc, 0.0))
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # still pairs: the np.where picks inf
-        h_lo = np.where(still, np.where(qc < 0, -np.inf, np.inf), (-qb - root) / (2 * qa))
-        h_hi = np.where(still, np.where(qc < 0, np.inf, -np.inf), (-qb + root) / (2 * qa))
-        h_lo = np.where(~still & (disc <= 0), np.inf, h_lo)
-        z0, dz = p[..., 2], v[..., 2]
-        flat = np.abs(dz) < 1e-12
-        e1, e2 = (-half_height_m - z0) / dz, (half_height_m - z0) / dz
-    inside_slab = np.abs(z0) < half_height_m
-    v_lo = np.where(flat, np.where(inside_slab, -np.inf, np.inf), np.minimum(e1, e2))
-    v_hi = np.where(flat, np.where(inside_slab, np.inf, -np.inf), np.maximum(e1, e2))
-    return np.maximum(h_lo, v_lo), np.minimum(h_hi, v_hi)
+    the origin (``cylinder_times`` for each pair): lo ≥ hi when never. Broadcast over leading axes; the last is
+    (north, east, down)."""
+    p, v = np.broadcast_arrays(np.asarray(p, dtype=float), np.asarray(v, dtype=float))
+    shape = p.shape[:-1]
+    lo, hi = _cylinder_intervals(writable(p.reshape(-1, 3)), writable(v.reshape(-1, 3)), float(radius_m),
+                                 float(half_height_m))
+    return lo.reshape(shape), hi.reshape(shape)
+
+
+@kernel(f8(f8, f8), inline=True)
+def nan_max(a: float, b: float) -> float:
+    """max(a, b), NaN if either is (np.maximum's rule, which the builtin does not keep)."""
+    return a if a >= b or a != a else b
+
+
+@kernel(f8(f8, f8), inline=True)
+def nan_min(a: float, b: float) -> float:
+    """min(a, b), NaN if either is (np.minimum's rule)."""
+    return a if a <= b or a != a else b
+
+
+@kernel(types.UniTuple(f8, 2)(f8, f8, f8, f8, f8, f8, f8, f8), inline=True)
+def cylinder_times(px: float, py: float, pz: float, vx: float, vy: float, vz: float, radius_m: float,
+                   half_height_m: float) -> tuple[float, float]:
+    """The times (lo, hi) during which p + v·t is strictly inside the cylinder: the horizontal quadratic's roots
+    intersected with the vertical slab; lo ≥ hi when never. One pair, compiled: the bands test it for every
+    piece of every candidate against every intruder, thousands a tick, where numpy's per-call cost was most
+    of the work."""
+    qa = vx * vx + vy * vy
+    qb = 2.0 * (px * vx + py * vy)
+    qc = px * px + py * py - radius_m * radius_m
+    disc = qb * qb - 4.0 * qa * qc
+    if qa < 1e-12:  # no horizontal motion: inside for ever or never
+        h_lo, h_hi = (-np.inf, np.inf) if qc < 0 else (np.inf, -np.inf)
+    else:
+        root = np.sqrt(disc) if disc > 0.0 else 0.0
+        h_lo = (-qb - root) / (2.0 * qa) if not disc <= 0.0 else np.inf
+        h_hi = (-qb + root) / (2.0 * qa)
+    if abs(vz) < 1e-12:
+        v_lo, v_hi = (-np.inf, np.inf) if abs(pz) < half_height_m else (np.inf, -np.inf)
+    else:
+        e1, e2 = (-half_height_m - pz) / vz, (half_height_m - pz) / vz
+        v_lo, v_hi = nan_min(e1, e2), nan_max(e1, e2)
+    return nan_max(h_lo, v_lo), nan_min(h_hi, v_hi)
+
+
+@kernel(types.UniTuple(C1, 2)(A2, A2, f8, f8))
+def _cylinder_intervals(p: np.ndarray, v: np.ndarray, radius_m: float, half_height_m: float) -> tuple[np.ndarray,
+                                                                                                     np.ndarray]:
+    n = p.shape[0]
+    lo, hi = np.empty(n), np.empty(n)
+    for i in range(n):
+        lo[i], hi[i] = cylinder_times(p[i, 0], p[i, 1], p[i, 2], v[i, 0], v[i, 1], v[i, 2], radius_m, half_height_m)
+    return lo, hi

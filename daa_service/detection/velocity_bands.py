@@ -18,8 +18,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import types
 
-from .cpa import cylinder_interval
+from ..compiled import A1, A2, A3, A4, C1, C2, C3, C4, f8, i8, kernel, writable
+from .cpa import cylinder_times, nan_max, nan_min
 
 _RAMP_PIECES = 3
 # Piece × candidate × intruder triples above which a free-only question is answered piece by piece (below, the
@@ -56,9 +58,46 @@ def manoeuvre_time_s(v0: np.ndarray, candidates: np.ndarray, kin: Kinematics) ->
 
 def _entry(p: np.ndarray, v: np.ndarray, t0: np.ndarray, t1: np.ndarray, r_m: float, h_m: float) -> np.ndarray:
     """First time in [t0, t1] that p + v·t is strictly inside the cylinder, +inf if never. Broadcast arrays."""
-    lo, hi = cylinder_interval(p, v, r_m, h_m)
-    lo, hi = np.maximum(lo, t0), np.minimum(hi, t1)
-    return np.where(lo < hi, lo, np.inf)
+    shape = np.broadcast_shapes(p.shape[:-1], v.shape[:-1], np.shape(t0), np.shape(t1))
+    flat = [writable(np.broadcast_to(x, shape + (3,)).reshape(1, 1, -1, 3)) for x in (p, v)]
+    times = [writable(np.broadcast_to(x, shape).reshape(1, 1, -1)) for x in (t0, t1)]
+    return _entries(*flat, *times, float(r_m), float(h_m)).reshape(shape)
+
+
+@kernel(f8(A4, A4, A3, A3, i8, i8, i8, f8, f8), inline=True)
+def _entry_at(p: np.ndarray, w: np.ndarray, t0: np.ndarray, t1: np.ndarray, k: int, c: int, m: int, r_m: float,
+              h_m: float) -> float:
+    lo, hi = cylinder_times(p[k, c, m, 0], p[k, c, m, 1], p[k, c, m, 2], w[k, c, m, 0], w[k, c, m, 1],
+                            w[k, c, m, 2], r_m, h_m)
+    lo, hi = nan_max(lo, t0[k, c, m]), nan_min(hi, t1[k, c, m])
+    return lo if lo < hi else np.inf
+
+
+@kernel(C3(A4, A4, A3, A3, f8, f8))
+def _entries(p: np.ndarray, w: np.ndarray, t0: np.ndarray, t1: np.ndarray, r_m: float, h_m: float) -> np.ndarray:
+    """``_entry`` of pieces × candidates × intruders (P, C, M, 3), (P, C, M): every pair's, (P, C, M)."""
+    n_p, n_c, n_m = t0.shape
+    out = np.empty((n_p, n_c, n_m))
+    for k in range(n_p):
+        for c in range(n_c):
+            for m in range(n_m):
+                out[k, c, m] = _entry_at(p, w, t0, t1, k, c, m, r_m, h_m)
+    return out
+
+
+@kernel(C1(A4, A4, A3, A3, f8, f8))
+def _first_entry(p: np.ndarray, w: np.ndarray, t0: np.ndarray, t1: np.ndarray, r_m: float, h_m: float) -> np.ndarray:
+    """``_entry`` least over the pieces and intruders, per candidate (C,): ``_entries(…).min(axis=(0, 2))``
+    without the (P, C, M) array."""
+    n_p, n_c, n_m = t0.shape
+    out = np.full(n_c, np.inf)
+    for c in range(n_c):
+        for k in range(n_p):
+            for m in range(n_m):
+                e = _entry_at(p, w, t0, t1, k, c, m, r_m, h_m)
+                if e < out[c]:
+                    out[c] = e
+    return out
 
 
 def _least_scaled(p: np.ndarray, v: np.ndarray, t0: np.ndarray, t1: np.ndarray, scale: np.ndarray) -> np.ndarray:
@@ -133,29 +172,44 @@ def paths(rel_pos: np.ndarray, intruder_vel: np.ndarray, v0: np.ndarray, candida
         return Paths(c, None, None, None, None, None)
     start, vel, t0, t1 = _pieces(v0, candidates, kin, room_up_m, room_down_m)  # (P, C, 3) ×2, (P, C) ×2
     i_start, i_vel, s0, s1 = intruder_paths(rel_pos, intruder_vel, turn_radps, lookahead_s)  # (M, 3) ×2, (M,) ×2
-    p, w = _pairwise(i_start, start), _pairwise(i_vel, vel)  # (P, C, M, 3)
     # The hold is judged until the pair diverges (its horizontal closest approach), not only over the lookahead:
     # running ahead of a slightly faster intruder along its track is free for the lookahead and a conflict later.
     # A turn's chords end within the lookahead; the last piece of each path is open.
-    hp, hw = p[-1], w[-1]  # the last piece: the hold's horizontal velocity (level once the room is used)
-    ww = np.einsum("cni,cni->cn", hw[..., :2], hw[..., :2])
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t_cpa = np.where(ww > 1e-9, -np.einsum("cni,cni->cn", hp[..., :2], hw[..., :2]) / ww, 0.0)
-    t_cpa = np.where(np.isinf(s1), t_cpa, 0.0)  # (C, M)
-    horizon = np.maximum(t_cpa, lookahead_s)[None]  # (1, C, M)
-    t0 = np.minimum(np.maximum(t0[..., None], s0), horizon)
-    t1 = np.minimum(np.minimum(t1[..., None], s1), horizon)
-    return Paths(c, p, w, t0, t1, np.maximum(t_cpa, 0.0).max(axis=1))
+    p, w, t0, t1, diverging = _relative(start, vel, t0, t1, i_start, i_vel, s0, s1, float(lookahead_s))
+    # each component of every pair one contiguous block: the ranking's numpy on p[..., 0] and the like runs on
+    # contiguous memory (broadcast over a last axis of 3, a subtraction alone took 3.5× as long)
+    return Paths(c, np.moveaxis(p, 0, -1), np.moveaxis(w, 0, -1), t0, t1, diverging)
 
 
-def _pairwise(intruder: np.ndarray, own: np.ndarray) -> np.ndarray:
-    """intruder (M, 3) − own (P, C, 3) → (P, C, M, 3), a component at a time, held component first: each
-    component of every pair is one contiguous block, so the tests' arithmetic on ``p[..., 0]`` and the like runs
-    on contiguous memory (broadcast over a last axis of 3, the subtraction alone took 3.5× as long)."""
-    out = np.empty((3,) + own.shape[:2] + intruder.shape[:1])
-    for i in range(3):
-        np.subtract(intruder[None, None, :, i], own[:, :, None, i], out=out[i])
-    return np.moveaxis(out, 0, -1)
+@kernel(types.Tuple((C4, C4, C3, C3, C1))(A3, A3, A2, A2, A2, A2, A1, A1, f8))
+def _relative(start: np.ndarray, vel: np.ndarray, t0: np.ndarray, t1: np.ndarray, i_start: np.ndarray,
+              i_vel: np.ndarray, s0: np.ndarray, s1: np.ndarray, lookahead_s: float) -> tuple:
+    """``paths``' pairs: intruder piece − own piece (3, P, C, M) for positions and velocities, their common
+    windows (P, C, M), cut at the pair's horizon (its horizontal closest approach on the hold, at least the
+    lookahead), and per candidate the latest such approach (C,)."""
+    n_p, n_c, n_m = t0.shape[0], t0.shape[1], s0.shape[0]
+    p, w = np.empty((3, n_p, n_c, n_m)), np.empty((3, n_p, n_c, n_m))
+    a, b = np.empty((n_p, n_c, n_m)), np.empty((n_p, n_c, n_m))
+    diverging = np.empty(n_c)
+    for c in range(n_c):
+        latest = 0.0
+        for m in range(n_m):
+            for k in range(n_p):
+                for i in range(3):
+                    p[i, k, c, m] = i_start[m, i] - start[k, c, i]
+                    w[i, k, c, m] = i_vel[m, i] - vel[k, c, i]
+            h = n_p - 1  # the last piece: the hold's horizontal velocity (level once the room is used)
+            ww = w[0, h, c, m] * w[0, h, c, m] + w[1, h, c, m] * w[1, h, c, m]
+            t_cpa = -(p[0, h, c, m] * w[0, h, c, m] + p[1, h, c, m] * w[1, h, c, m]) / ww if ww > 1e-9 else 0.0
+            if not np.isinf(s1[m]):
+                t_cpa = 0.0
+            horizon = nan_max(t_cpa, lookahead_s)
+            for k in range(n_p):
+                a[k, c, m] = nan_min(nan_max(t0[k, c], s0[m]), horizon)
+                b[k, c, m] = nan_min(nan_min(t1[k, c], s1[m]), horizon)
+            latest = nan_max(latest, nan_max(t_cpa, 0.0))
+        diverging[c] = latest
+    return p, w, a, b, diverging
 
 
 def bands(rel_pos: np.ndarray, intruder_vel: np.ndarray, v0: np.ndarray, candidates: np.ndarray,
@@ -191,14 +245,14 @@ def bands_of(pp: Paths, radius_m: float, half_height_m: float, rank_all: bool = 
             entry = np.where(_free_only(p, w, t0, t1, radius_m, half_height_m, only)[0], np.inf, np.nan)
         elif len(idx):
             sub = [_take(x, idx, slice(None)) for x in (p, w, t0, t1)]
-            entry[idx] = _entry(*sub, radius_m, half_height_m).min(axis=(0, 2))
+            entry[idx] = _first_entry(*sub, radius_m, half_height_m)
         return Bands(np.isinf(entry), entry, diverging, None)
     if not (first_entry or rank_all) and pp.crowded:
         free, entry = _free_only(p, w, t0, t1, radius_m, half_height_m)
         if free.any() or not rank:
             return Bands(free, entry, diverging, None)
         return _ranked_in_a_crowd(p, w, t0, t1, radius_m, half_height_m, free, entry, diverging)
-    entry = _entry(p, w, t0, t1, radius_m, half_height_m).min(axis=(0, 2))
+    entry = _first_entry(p, w, t0, t1, radius_m, half_height_m)
     free = np.isinf(entry)
     if (free.any() or not rank) and not rank_all:
         return Bands(free, entry, diverging, None)
@@ -272,7 +326,7 @@ def _ranked_in_a_crowd(p: np.ndarray, w: np.ndarray, t0: np.ndarray, t1: np.ndar
 
 def _take(x: np.ndarray, cand, which) -> np.ndarray:
     """``x[:, cand][:, :, which]`` (pieces × candidates × intruders, each an index, mask or slice of its own
-    axis), a (…, 3) array of ``_pairwise``'s kept component first: indexed as it lies, the copy stays contiguous
+    axis), a (…, 3) array of ``paths``' kept component first: indexed as it lies, the copy stays contiguous
     per component."""
     if x.ndim == 3:
         return x[:, cand][:, :, which]
@@ -290,7 +344,7 @@ def _free_only(p: np.ndarray, w: np.ndarray, t0: np.ndarray, t1: np.ndarray, r_m
         if not len(alive):
             break
         pk, wk = (_take(x[k][None], alive, slice(None))[0] for x in (p, w))
-        entered = np.isfinite(_entry(pk, wk, t0[k, alive], t1[k, alive], r_m, h_m)).any(axis=1)
+        entered = np.isfinite(_first_entry(pk[None], wk[None], t0[k, alive][None], t1[k, alive][None], r_m, h_m))
         free[alive[entered]] = False
     return free, np.where(free, np.inf, np.nan)
 
@@ -342,30 +396,51 @@ def _pieces(v0: np.ndarray, candidates: np.ndarray, kin: Kinematics, room_up_m: 
     |Δv|²/(8a·k²) from the curve), the hold at the candidate until its climb or descent has used the room to the
     ceiling or floor, then level at the candidate's horizontal velocity: a climb held for a whole closest-approach
     horizon would otherwise be credited with altitude the vehicle cannot reach."""
-    c = len(candidates)
-    d, tm = kin.response_s, manoeuvre_time_s(v0, candidates, kin)
-    frac = np.arange(_RAMP_PIECES + 1) / _RAMP_PIECES  # ramp breakpoints
-    times = np.concatenate([np.zeros((1, c)), d + frac[:, None] * tm[None, :]])
-    dv = candidates - v0
-    mid = (frac[:-1] + frac[1:]) / 2
-    vel = np.concatenate([np.broadcast_to(v0, (1, c, 3)), v0 + mid[:, None, None] * dv[None],
-                          candidates[None]])  # (P - 1, C, 3): response, ramp, hold
-    # where the hold begins: the response and ramp pieces flown
-    z_hold = np.sum(vel[:-1, :, 2] * (times[1:] - times[:-1]), axis=0)  # down, metres
-    vz = candidates[:, 2]
-    room = np.where(vz < 0, room_up_m + z_hold, room_down_m - z_hold)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        hold_s = np.where(np.abs(vz) > 1e-9, np.maximum(room, 0.0) / np.abs(vz), np.inf)
-    t_stop = np.minimum(times[-1] + hold_s, 1e9)  # 1e9: never (kept finite for the back-projection)
-    level = candidates.copy()
-    level[:, 2] = np.where(t_stop < 1e9, 0.0, vz)
-    times = np.concatenate([times, t_stop[None], np.full((1, c), np.inf)])
-    vel = np.concatenate([vel, level[None]])
-    t0, t1 = times[:-1], times[1:]
-    # position at each piece's start, then its back-projection to t = 0
-    steps = vel[:-1] * np.minimum(t1[:-1] - t0[:-1], 1e9)[..., None]
-    pos = np.concatenate([np.zeros((1, c, 3)), np.cumsum(steps, axis=0)])
-    start = pos - vel * t0[..., None]
+    return _own_pieces(writable(v0), writable(candidates),
+                       float(kin.accel_mps2), float(kin.vertical_accel_mps2), float(kin.response_s),
+                       float(room_up_m), float(room_down_m), _RAMP_PIECES)
+
+
+@kernel(types.Tuple((C3, C3, C2, C2))(A1, A2, f8, f8, f8, f8, f8, i8))
+def _own_pieces(v0: np.ndarray, cands: np.ndarray, accel: float, vertical_accel: float, response_s: float,
+                room_up_m: float, room_down_m: float, ramp: int) -> tuple:
+    n_c, n_p = cands.shape[0], ramp + 3  # the response, the ramp's chords, the hold, level
+    start, vel = np.empty((n_p, n_c, 3)), np.empty((n_p, n_c, 3))
+    t0, t1 = np.empty((n_p, n_c)), np.empty((n_p, n_c))
+    times = np.empty(n_p + 1)
+    for c in range(n_c):
+        dx, dy, dz = cands[c, 0] - v0[0], cands[c, 1] - v0[1], cands[c, 2] - v0[2]
+        tm = max(np.hypot(dx, dy) / accel, abs(dz) / vertical_accel)
+        times[0] = 0.0
+        for j in range(ramp + 1):  # the ramp's breakpoints
+            times[1 + j] = response_s + (j / ramp) * tm
+        for i in range(3):
+            vel[0, c, i] = v0[i]
+            vel[ramp + 1, c, i] = cands[c, i]
+        for j in range(ramp):
+            f = (j / ramp + (j + 1) / ramp) / 2
+            vel[1 + j, c, 0], vel[1 + j, c, 1], vel[1 + j, c, 2] = v0[0] + f * dx, v0[1] + f * dy, v0[2] + f * dz
+        z_hold = 0.0  # down, metres: where the hold begins, the response and ramp pieces flown
+        for j in range(ramp + 1):
+            z_hold += vel[j, c, 2] * (times[j + 1] - times[j])
+        vz = cands[c, 2]
+        room = room_up_m + z_hold if vz < 0 else room_down_m - z_hold
+        hold_s = max(room, 0.0) / abs(vz) if abs(vz) > 1e-9 else np.inf
+        t_stop = min(times[ramp + 1] + hold_s, 1e9)  # 1e9: never (kept finite for the back-projection)
+        times[ramp + 2] = t_stop
+        vel[ramp + 2, c, 0], vel[ramp + 2, c, 1] = cands[c, 0], cands[c, 1]
+        vel[ramp + 2, c, 2] = 0.0 if t_stop < 1e9 else vz
+        # each piece's start, back-projected to t = 0
+        x, y, z = 0.0, 0.0, 0.0
+        for j in range(n_p):
+            t0[j, c] = times[j]
+            t1[j, c] = times[j + 1] if j + 1 < n_p else np.inf
+            start[j, c, 0] = x - vel[j, c, 0] * times[j]
+            start[j, c, 1] = y - vel[j, c, 1] * times[j]
+            start[j, c, 2] = z - vel[j, c, 2] * times[j]
+            if j + 1 < n_p:
+                dt = min(times[j + 1] - times[j], 1e9)
+                x, y, z = x + vel[j, c, 0] * dt, y + vel[j, c, 1] * dt, z + vel[j, c, 2] * dt
     return start, vel, t0, t1
 
 

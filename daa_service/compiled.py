@@ -1,0 +1,43 @@
+"""Compiled kernels: numba's ``njit``, compiled for its stated signatures when the module is imported — never in
+a decision tick — and cached on disk where a cache can be written.
+
+The velocity bands test every piece of every candidate velocity against every intruder, thousands of tiny
+cylinder tests a tick; as numpy calls on arrays of a few hundred values, the calls' own cost was most of the
+work. The kernels are plain loops over the same arithmetic, in the same order, so their floats are numpy's bit
+for bit (tests/test_compiled.py). Their signatures take any layout ('A') of writable float64 arrays.
+
+The cache sits beside the sources, else in ``$NUMBA_CACHE_DIR`` (the systemd unit sets it to its cache
+directory) or the user's cache; where none can be written, each start compiles in memory (a few seconds).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numba
+import numpy as np
+from numba import types
+
+f8 = types.float64
+i8 = types.int64
+A1, A2, A3, A4 = (types.Array(f8, n, "A") for n in (1, 2, 3, 4))  # arguments: any layout
+C1, C2, C3, C4 = (types.Array(f8, n, "C") for n in (1, 2, 3, 4))  # results: new, contiguous
+
+
+def kernel(signature, inline: bool = False) -> Callable:
+    """``numba.njit(signature)``, cached where it can be; ``inline``: inlined into the kernels that call it."""
+    options = {"inline": "always"} if inline else {}
+
+    def compile_(fn: Callable) -> Callable:
+        try:
+            return numba.njit(signature, cache=True, **options)(fn)
+        except RuntimeError:  # no writable cache location (a read-only install, a user without a home)
+            return numba.njit(signature, **options)(fn)
+
+    return compile_
+
+
+def writable(x) -> np.ndarray:
+    """``x`` as the kernels take it: a float64 array they may be handed (a copy only of a read-only view, say a
+    broadcast)."""
+    return np.require(x, np.float64, "W")

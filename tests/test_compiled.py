@@ -1,0 +1,156 @@
+"""The compiled kernels (daa_service/compiled.py) against the numpy they replaced, float for float, and compiled
+once at import: no decision tick ever waits for the compiler.
+
+The references below are the numpy formulations the velocity bands and the cylinder test used before they were
+compiled (git history of detection/cpa.py and detection/velocity_bands.py), kept here as the oracle."""
+
+import numba
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from daa_service.detection import cpa
+from daa_service.detection import velocity_bands as vb
+
+
+def reference_cylinder_interval(p, v, radius_m, half_height_m):
+    qa = v[..., 0] ** 2 + v[..., 1] ** 2
+    qb = 2 * (p[..., 0] * v[..., 0] + p[..., 1] * v[..., 1])
+    qc = p[..., 0] ** 2 + p[..., 1] ** 2 - radius_m * radius_m
+    disc = qb * qb - 4 * qa * qc
+    still = qa < 1e-12
+    root = np.sqrt(np.maximum(disc, 0.0))
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        h_lo = np.where(still, np.where(qc < 0, -np.inf, np.inf), (-qb - root) / (2 * qa))
+        h_hi = np.where(still, np.where(qc < 0, np.inf, -np.inf), (-qb + root) / (2 * qa))
+        h_lo = np.where(~still & (disc <= 0), np.inf, h_lo)
+        z0, dz = p[..., 2], v[..., 2]
+        flat = np.abs(dz) < 1e-12
+        e1, e2 = (-half_height_m - z0) / dz, (half_height_m - z0) / dz
+    inside_slab = np.abs(z0) < half_height_m
+    v_lo = np.where(flat, np.where(inside_slab, -np.inf, np.inf), np.minimum(e1, e2))
+    v_hi = np.where(flat, np.where(inside_slab, np.inf, -np.inf), np.maximum(e1, e2))
+    return np.maximum(h_lo, v_lo), np.minimum(h_hi, v_hi)
+
+
+def reference_entry(p, v, t0, t1, r_m, h_m):
+    lo, hi = reference_cylinder_interval(p, v, r_m, h_m)
+    lo, hi = np.maximum(lo, t0), np.minimum(hi, t1)
+    return np.where(lo < hi, lo, np.inf)
+
+
+def reference_pieces(v0, candidates, kin, room_up_m=np.inf, room_down_m=np.inf):
+    c = len(candidates)
+    d, tm = kin.response_s, vb.manoeuvre_time_s(v0, candidates, kin)
+    frac = np.arange(vb._RAMP_PIECES + 1) / vb._RAMP_PIECES
+    times = np.concatenate([np.zeros((1, c)), d + frac[:, None] * tm[None, :]])
+    dv = candidates - v0
+    mid = (frac[:-1] + frac[1:]) / 2
+    vel = np.concatenate([np.broadcast_to(v0, (1, c, 3)), v0 + mid[:, None, None] * dv[None], candidates[None]])
+    z_hold = np.sum(vel[:-1, :, 2] * (times[1:] - times[:-1]), axis=0)
+    vz = candidates[:, 2]
+    room = np.where(vz < 0, room_up_m + z_hold, room_down_m - z_hold)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        hold_s = np.where(np.abs(vz) > 1e-9, np.maximum(room, 0.0) / np.abs(vz), np.inf)
+    t_stop = np.minimum(times[-1] + hold_s, 1e9)
+    level = candidates.copy()
+    level[:, 2] = np.where(t_stop < 1e9, 0.0, vz)
+    times = np.concatenate([times, t_stop[None], np.full((1, c), np.inf)])
+    vel = np.concatenate([vel, level[None]])
+    t0, t1 = times[:-1], times[1:]
+    steps = vel[:-1] * np.minimum(t1[:-1] - t0[:-1], 1e9)[..., None]
+    pos = np.concatenate([np.zeros((1, c, 3)), np.cumsum(steps, axis=0)])
+    return pos - vel * t0[..., None], vel, t0, t1
+
+
+def reference_paths(rel_pos, intruder_vel, v0, candidates, kin, lookahead_s, room_up_m, room_down_m, turn_radps):
+    start, vel, t0, t1 = reference_pieces(v0, candidates, kin, room_up_m, room_down_m)
+    i_start, i_vel, s0, s1 = vb.intruder_paths(rel_pos, intruder_vel, turn_radps, lookahead_s)
+    p = i_start[None, None] - start[:, :, None]
+    w = i_vel[None, None] - vel[:, :, None]
+    hp, hw = p[-1], w[-1]
+    ww = np.einsum("cni,cni->cn", hw[..., :2], hw[..., :2])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_cpa = np.where(ww > 1e-9, -np.einsum("cni,cni->cn", hp[..., :2], hw[..., :2]) / ww, 0.0)
+    t_cpa = np.where(np.isinf(s1), t_cpa, 0.0)
+    horizon = np.maximum(t_cpa, lookahead_s)[None]
+    t0 = np.minimum(np.maximum(t0[..., None], s0), horizon)
+    t1 = np.minimum(np.minimum(t1[..., None], s1), horizon)
+    return p, w, t0, t1, np.maximum(t_cpa, 0.0).max(axis=1)
+
+
+def same(a, b) -> bool:
+    return np.array_equal(a, b, equal_nan=True)
+
+
+coord = st.floats(-3000, 3000)
+speed = st.floats(-80, 80)
+special = st.sampled_from([0.0, 1e-13, -1e-13, 600.0, -600.0, 75.0])  # the branches' edges
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.tuples(*(st.one_of(x, special) for x in (coord, coord, st.floats(-200, 200), speed, speed,
+                                                              st.floats(-6, 6)))),
+                min_size=1, max_size=20).map(np.array),
+       st.floats(1.0, 2000.0), st.floats(1.0, 300.0))
+def test_the_compiled_cylinder_test_is_numpy_s_float_for_float(rows, radius_m, half_height_m):
+    p, v = rows[:, :3], rows[:, 3:]
+    lo, hi = cpa.cylinder_interval(p, v, radius_m, half_height_m)
+    ref_lo, ref_hi = reference_cylinder_interval(p, v, radius_m, half_height_m)
+    assert same(lo, ref_lo) and same(hi, ref_hi)
+    assert np.shape(cpa.cylinder_interval(p[0], v[0], radius_m, half_height_m)[0]) == ()  # one pair: scalars
+
+
+def test_the_compiled_bands_paths_and_entries_are_numpy_s_float_for_float():
+    rng = np.random.default_rng(7)
+    for trial in range(80):
+        kin = vb.Kinematics(float(rng.uniform(0.5, 4)), float(rng.uniform(0.3, 2)), float(rng.uniform(0.0, 2)))
+        v0 = rng.normal(0, 8, 3)
+        v0[2] = rng.normal(0, 1) if trial % 7 else 0.0
+        cands = vb.candidates(v0, 15.0, 2.5, 1.5, trial % 3 != 0, trial % 4 != 0)
+        m = int(rng.integers(1, 6))
+        rel = rng.normal(0, 1500, (m, 3))
+        rel[:, 2] = rng.normal(0, 60, m)
+        vel = rng.normal(0, 50, (m, 3))
+        vel[:, 2] = rng.normal(0, 2, m) if trial % 5 else 0.0
+        turn = rng.choice([0.0, 0.03, -0.05], m) if trial % 2 else None
+        up, down = (float(rng.uniform(0, 100)), float(rng.uniform(0, 100))) if trial % 5 else (np.inf, np.inf)
+        got = vb.paths(rel, vel, v0, cands, kin, 60.0, up, down, turn)
+        ref = reference_paths(rel, vel, v0, cands, kin, 60.0, up, down, turn)
+        for name, r in zip(("p", "w", "t0", "t1", "diverging"), ref):
+            assert same(getattr(got, name), r), (trial, name)
+        for radius_m in (150.0, 600.0, 1200.0):
+            want = reference_entry(got.p, got.w, got.t0, got.t1, radius_m, 76.0)
+            assert same(vb._entry(got.p, got.w, got.t0, got.t1, radius_m, 76.0), want), trial
+            assert same(vb._first_entry(got.p, got.w, got.t0, got.t1, radius_m, 76.0), want.min(axis=(0, 2))), trial
+
+
+def test_every_kernel_is_compiled_at_import_and_never_again():
+    kernels = [f for mod in (cpa, vb) for f in vars(mod).values() if isinstance(f, numba.core.registry.CPUDispatcher)]
+    assert len(kernels) >= 8
+    before = {k: len(k.signatures) for k in kernels}
+    assert all(n == 1 for n in before.values()), before
+    # read-only and non-contiguous inputs, the crowded and the ranked paths: each goes through the one signature
+    rel = np.broadcast_to(np.array([900.0, 50.0, -10.0]), (40, 3))
+    vel = np.broadcast_to(np.array([-40.0, 0.0, 0.5]), (40, 3))
+    v0 = np.array([10.0, 0.0, 0.0])
+    v0.flags.writeable = False
+    cands = vb.candidates(v0, 12.0, 2.5, 1.5, True, True)
+    kin = vb.Kinematics(2.0, 1.0, 0.8)
+    for crowd in (1, 40):
+        vb.bands(rel[:crowd], vel[:crowd], v0, cands, kin, 600.0, 76.0, 60.0, rank_all=True)
+        vb.bands(rel[:crowd], vel[:crowd], v0, cands, kin, 600.0, 76.0, 60.0, rank=True, first_entry=False)
+        vb.bands(rel[:crowd], vel[:crowd], v0, cands, kin, 600.0, 76.0, 60.0, rank=False, first_entry=False)
+    cpa.cylinder_interval(rel, vel, 600.0, 76.0)
+    assert {k: len(k.signatures) for k in kernels} == before
+
+
+def test_a_kernel_without_a_writable_cache_is_compiled_in_memory():
+    """numba refuses cache=True where no cache can be written (no file, a read-only install and no home: measured
+    as an unprivileged user); the kernel is then compiled in memory, not an import error that stops the service."""
+    from daa_service.compiled import f8, kernel
+
+    namespace = {"kernel": kernel, "f8": f8}
+    exec("@kernel(f8(f8))\ndef twice(x):\n    return 2.0 * x\n", namespace)  # no source file: no cache locator
+    assert namespace["twice"](21.0) == 42.0
+    assert len(namespace["twice"].signatures) == 1
