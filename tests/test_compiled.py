@@ -4,12 +4,14 @@ once at import: no decision tick ever waits for the compiler.
 The references below are the numpy formulations the velocity bands and the cylinder test used before they were
 compiled (git history of detection/cpa.py and detection/velocity_bands.py), kept here as the oracle."""
 
+import math
+
 import numba
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from daa_service.detection import cpa
+from daa_service.detection import cpa, dg
 from daa_service.detection import velocity_bands as vb
 
 
@@ -154,3 +156,122 @@ def test_a_kernel_without_a_writable_cache_is_compiled_in_memory():
     exec("@kernel(f8(f8))\ndef twice(x):\n    return 2.0 * x\n", namespace)  # no source file: no cache locator
     assert namespace["twice"](21.0) == 42.0
     assert len(namespace["twice"].signatures) == 1
+
+
+# -- the DG law's AC search (detection/dg.py): the plain-float Python and scipy's brentq it was ----------------
+def reference_triangle(g, kappa_u, dm, theta_ms, tol=1e-12, max_iter=300):
+    from daa_service.angles import wrap
+
+    c, s = math.cos(theta_ms), math.sin(theta_ms)
+    tsn, tse, tan, tae = float(g.t_s[0]), float(g.t_s[1]), float(g.t_a[0]), float(g.t_a[1])
+    mn, me = -tsn * c + tse * s, -tsn * s - tse * c
+    un, ue = g.r_m * tsn + dm * mn, g.r_m * tse + dm * me
+    dr = math.sqrt(float(np.array([un, ue]).dot(np.array([un, ue]))))
+    tdn, tde = un / dr, ue / dr
+    theta_ad = wrap(math.atan2(tde, tdn) - math.atan2(tae, tan))
+    sin2_ad = math.sin(theta_ad) ** 2
+    theta, k = 0.0, math.nan
+    for _ in range(max_iter):
+        disc = (dg.chord_factor(theta) * g.gamma) ** 2 - sin2_ad
+        if disc < 0:
+            return None
+        k = -math.cos(theta_ad) + math.sqrt(disc)
+        if k <= 1e-12:
+            return None
+        new = g.gamma * kappa_u * dr / k
+        if abs(new) > 2 * math.pi:
+            return None
+        done = abs(new - theta) < tol
+        theta = new
+        if done:
+            break
+    else:
+        return None
+    scale = g.gamma * dg.chord_factor(theta)
+    ln, le = (k * tdn + tan) / scale, (k * tde + tae) / scale
+    c, s = math.cos(theta / 2), math.sin(theta / 2)
+    rn, re = ln * c - le * s - tan / g.gamma, ln * s + le * c - tae / g.gamma
+    rel_len = math.sqrt(float(np.array([rn, re]).dot(np.array([rn, re]))))
+    mt = rel_len * dm
+    an, ae = dm * mn + mt * (rn / rel_len), dm * me + mt * (re / rel_len)
+    return theta, k, ln, le, (an * an + ae * ae - dm * dm - mt * mt) / (2 * dm * mt)
+
+
+class _Off(Exception):
+    pass
+
+
+def reference_condition(g, kappa_u, dm, side, start_ms=None, tol_rad=1e-9, max_steps=400):
+    from scipy.optimize import brentq
+
+    if g.r_m <= dm:
+        return None
+    sense = -1.0 if side == "cw" else 1.0
+
+    def tri(ms):
+        return reference_triangle(g, kappa_u, dm, sense * ms)
+
+    def cos_m(ms):
+        t = tri(ms)
+        if t is None:
+            raise _Off
+        return t[4]
+
+    ms = math.pi / 2 - math.asin(dm / g.r_m) if start_ms is None else sense * start_ms
+    t, evaluations = tri(ms), 1
+    while t is None:
+        ms -= 0.05
+        if ms < -math.pi / 2:
+            return None
+        t, evaluations = tri(ms), evaluations + 1
+    step = 0.05
+    while abs(t[4]) >= tol_rad:
+        if evaluations > max_steps:
+            return None
+        nxt = ms + (1.0 if t[4] < 0 else -1.0) * step
+        if abs(nxt) >= math.pi:
+            return None
+        t_next, evaluations = tri(nxt), evaluations + 1
+        if t_next is None:
+            step /= 2
+            if step < 1e-9:
+                return None
+            continue
+        if (t_next[4] < 0) != (t[4] < 0):
+            try:
+                ms = brentq(cos_m, *sorted((ms, nxt)), xtol=1e-13)
+            except _Off:
+                return None
+            t, evaluations = tri(ms), evaluations + 1
+            break
+        ms, t = nxt, t_next
+    return sense * ms, t, evaluations
+
+
+def encounters_for_the_ac_search(n: int):
+    """Geometries the law meets (an aircraft converging from 0.5–5 km) and arbitrary ones, several κu and dm."""
+    rng = np.random.default_rng(11)
+    for i in range(n):
+        r = rng.normal(0, 2000, 2) if i % 2 else rng.uniform(500, 5000) * dg.unit(rng.normal(0, 1, 2))
+        va = rng.normal(0, 50, 2) if i % 2 else -r / np.linalg.norm(r) * rng.uniform(20, 90) + rng.normal(0, 15, 2)
+        g = dg.geometry(r, va, float(rng.uniform(5, 30)))
+        kappa = float(rng.choice([0.0, 1e-3, -1e-3, 4e-3, -4e-3, 0.02, rng.normal(0, 5e-3)]))
+        yield g, kappa, float(rng.uniform(100, 1500)), ("cw", "acw")[i % 3 % 2], \
+            None if i % 3 else float(rng.uniform(-1.5, 1.5)), float(rng.uniform(-3, 3))
+
+
+def test_the_compiled_ac_search_is_the_python_and_scipy_brentq_it_replaced_float_for_float():
+    solved = 0
+    for g, kappa, dm, side, start, theta_ms in encounters_for_the_ac_search(1500):
+        tri, want = dg.avoidance_triangle(g, kappa, dm, theta_ms), reference_triangle(g, kappa, dm, theta_ms)
+        assert (tri is None) == (want is None)
+        if tri is not None:
+            assert (tri.theta_cu, tri.dr_over_sa, *tri.t_lu, tri.cos_theta_m) == want
+        sol, want = dg.avoidance_condition(g, kappa, dm, side, start_ms=start), \
+            reference_condition(g, kappa, dm, side, start_ms=start)
+        assert (sol is None) == (want is None)
+        if sol is not None:
+            t = sol.triangle
+            assert (sol.theta_ms, (t.theta_cu, t.dr_over_sa, *t.t_lu, t.cos_theta_m), sol.evaluations) == want
+            solved += 1
+    assert solved > 150  # 225: the searches that end in Brent's bracket among them

@@ -14,9 +14,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import brentq
+from numba import types
 
-from ..angles import angle_between, rotate, wrap
+from ..angles import angle_between, rotate
+from ..compiled import f8, i8, kernel
 
 
 def unit(v: np.ndarray) -> np.ndarray:
@@ -137,51 +138,71 @@ def avoidance_triangle(g: Geometry, kappa_u: float, dm: float, theta_ms: float, 
     (clockwise positive). The arc angle comes from the CC-style fixed point θcu = κu·su = γ·κu·dr/(dr/sa)
     (eqs 18, 32). None when the triangle has no solution (no real root, or M not ahead in time).
     """
-    # In plain floats: this runs tens of times per decision tick inside the AC search. Each operation is the one
-    # numpy's 2-vector code does, and lengths keep numpy's dot, so the results are bit for bit the same.
-    c, s = math.cos(theta_ms), math.sin(theta_ms)
-    tsn, tse = float(g.t_s[0]), float(g.t_s[1])
-    tan, tae = float(g.t_a[0]), float(g.t_a[1])
-    mn, me = -tsn * c + tse * s, -tsn * s - tse * c  # m̂: the sightline back to the UAV, turned by θms
-    un, ue = g.r_m * tsn + dm * mn, g.r_m * tse + dm * me  # U → M: length dr, direction td
-    dr = _length(un, ue)
-    tdn, tde = un / dr, ue / dr
-    theta_ad = wrap(math.atan2(tde, tdn) - math.atan2(tae, tan))  # angle_between(ta, td)
-    sin2_ad = math.sin(theta_ad) ** 2
-    theta, k = 0.0, math.nan
-    for _ in range(max_iter):
-        disc = (chord_factor(theta) * g.gamma) ** 2 - sin2_ad
-        if disc < 0:
-            return None
-        k = -math.cos(theta_ad) + math.sqrt(disc)  # eq. (32)
-        if k <= 1e-12:
-            return None
-        new = g.gamma * kappa_u * dr / k
-        if abs(new) > 2 * math.pi:
-            return None  # M reached only after a full circle: not this manoeuvre's closest approach
-        done = abs(new - theta) < tol
-        theta = new
-        if done:
-            break
-    else:
-        return None  # the fixed point oscillates: past the edge of the domain where it contracts
-    scale = g.gamma * chord_factor(theta)
-    ln, le = (k * tdn + tan) / scale, (k * tde + tae) / scale  # t_lu, eq. (30)
-    # Terminal triangle TAM: MT along the relative velocity at M (UAV tangent there minus ta/γ, |MT| = b of
-    # eq. 22), MA the radius. Cosine rule (eq. 33), with the sides in metres so the angle is the triangle's.
-    c, s = math.cos(theta / 2), math.sin(theta / 2)
-    rn, re = ln * c - le * s - tan / g.gamma, ln * s + le * c - tae / g.gamma
-    rel_len = _length(rn, re)
-    mt = rel_len * dm
-    an, ae = dm * mn + mt * (rn / rel_len), dm * me + mt * (re / rel_len)  # A → T
-    cos_m = (an * an + ae * ae - dm * dm - mt * mt) / (2 * dm * mt)
+    solved, theta, k, ln, le, cos_m = _triangle(*_plain(g), float(kappa_u), float(dm), float(theta_ms), float(tol),
+                                                int(max_iter))
+    if not solved:
+        return None
     t_lu = np.array([ln, le])
     return AvoidanceTriangle(theta, k, t_lu, rotate(t_lu, -theta / 2), cos_m)
 
 
-def _length(n: float, e: float) -> float:
-    v = np.array([n, e])
-    return math.sqrt(float(v.dot(v)))  # what np.linalg.norm computes, without its checks
+def _plain(g: Geometry) -> tuple[float, ...]:
+    """The geometry as the kernels take it: r, t̂s, t̂a, γ."""
+    return (float(g.r_m), float(g.t_s[0]), float(g.t_s[1]), float(g.t_a[0]), float(g.t_a[1]), float(g.gamma))
+
+
+# The AC search runs tens of triangles per decision tick, and each triangle a fixed point: compiled (numba), in
+# plain floats, each operation the one the numpy 2-vector code did, so the results are the same bit for bit.
+@kernel(f8(f8), inline=True)
+def _wrap(angle: float) -> float:
+    return math.pi - (math.pi - angle) % (2.0 * math.pi)  # angles.wrap: Python's float modulo, as numba's
+
+
+@kernel(f8(f8), inline=True)
+def _chord_factor(theta_cu: float) -> float:
+    half = theta_cu / 2
+    return 1.0 if abs(half) < 1e-9 else math.sin(half) / half  # chord_factor, eq. (18)
+
+
+@kernel(types.UniTuple(f8, 6)(f8, f8, f8, f8, f8, f8, f8, f8, f8, f8, i8), inline=True)
+def _triangle(r_m: float, tsn: float, tse: float, tan: float, tae: float, gamma: float, kappa_u: float, dm: float,
+              theta_ms: float, tol: float, max_iter: int) -> tuple:
+    """``avoidance_triangle``: (solved 1 or 0, θcu, dr/sa, t_lu north, t_lu east, cos θm)."""
+    none = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    c, s = math.cos(theta_ms), math.sin(theta_ms)
+    mn, me = -tsn * c + tse * s, -tsn * s - tse * c  # m̂: the sightline back to the UAV, turned by θms
+    un, ue = r_m * tsn + dm * mn, r_m * tse + dm * me  # U → M: length dr, direction td
+    dr = math.sqrt(un * un + ue * ue)
+    tdn, tde = un / dr, ue / dr
+    theta_ad = _wrap(math.atan2(tde, tdn) - math.atan2(tae, tan))  # angle_between(ta, td)
+    sin2_ad = math.sin(theta_ad) ** 2
+    theta, k, done = 0.0, math.nan, False
+    for _ in range(max_iter):
+        disc = (_chord_factor(theta) * gamma) ** 2 - sin2_ad
+        if disc < 0:
+            return none
+        k = -math.cos(theta_ad) + math.sqrt(disc)  # eq. (32)
+        if k <= 1e-12:
+            return none
+        new = gamma * kappa_u * dr / k
+        if abs(new) > 2 * math.pi:
+            return none  # M reached only after a full circle: not this manoeuvre's closest approach
+        done = abs(new - theta) < tol
+        theta = new
+        if done:
+            break
+    if not done:
+        return none  # the fixed point oscillates: past the edge of the domain where it contracts
+    scale = gamma * _chord_factor(theta)
+    ln, le = (k * tdn + tan) / scale, (k * tde + tae) / scale  # t_lu, eq. (30)
+    # Terminal triangle TAM: MT along the relative velocity at M (UAV tangent there minus ta/γ, |MT| = b of
+    # eq. 22), MA the radius. Cosine rule (eq. 33), with the sides in metres so the angle is the triangle's.
+    c, s = math.cos(theta / 2), math.sin(theta / 2)
+    rn, re = ln * c - le * s - tan / gamma, ln * s + le * c - tae / gamma
+    rel_len = math.sqrt(rn * rn + re * re)
+    mt = rel_len * dm
+    an, ae = dm * mn + mt * (rn / rel_len), dm * me + mt * (re / rel_len)  # A → T
+    return (1.0, theta, k, ln, le, (an * an + ae * ae - dm * dm - mt * mt) / (2 * dm * mt))
 
 
 @dataclass(frozen=True, slots=True)
@@ -207,52 +228,122 @@ def avoidance_condition(g: Geometry, kappa_u: float, dm: float, side: str, start
     if g.r_m <= dm:
         return None
     sense = -1.0 if side == "cw" else 1.0  # θms of M, in the side's own sense as in the paper's figures
+    status, ms, evaluations = _condition(*_plain(g), float(kappa_u), float(dm), sense,
+                                         math.nan if start_ms is None else float(start_ms), float(tol_rad),
+                                         int(max_steps))
+    if status < 0:  # what scipy's brentq raises, where it would have been given such a bracket
+        raise (RuntimeError if status == _NOT_CONVERGED else ValueError)(_BRENT_ERRORS[int(status)])
+    if not status:
+        return None
+    t = avoidance_triangle(g, kappa_u, dm, sense * ms)
+    return AvoidanceSolution(side, sense * ms, t, int(evaluations), abs(t.cos_theta_m) < 1e-6)
 
-    def tri(ms: float) -> AvoidanceTriangle | None:
-        return avoidance_triangle(g, kappa_u, dm, sense * ms)
 
-    ms = math.pi / 2 - math.asin(dm / g.r_m) if start_ms is None else sense * start_ms
-    t = tri(ms)
-    evaluations = 1
-    while t is None:  # outside the triangles' domain: walk from the tangent point towards the sightline
+_SIGN_ERROR, _NOT_CONVERGED, _NAN = -1.0, -2.0, -3.0
+_BRENT_ERRORS = {-1: "f(a) and f(b) must have different signs", -2: "brentq: failed to converge after 100 iterations",
+                 -3: "brentq: the function value is NaN; solver cannot continue"}
+
+
+@kernel(types.UniTuple(f8, 2)(f8, f8, f8, f8, f8, f8, f8, f8, f8, f8), inline=True)
+def _cos_m_at(ms: float, r_m: float, tsn: float, tse: float, tan: float, tae: float, gamma: float, kappa_u: float,
+              dm: float, sense: float) -> tuple:
+    """(solved, cos θm) of the triangle for M at θms = ``ms`` in the side's sense."""
+    t = _triangle(r_m, tsn, tse, tan, tae, gamma, kappa_u, dm, sense * ms, 1e-12, 300)
+    return t[0], t[5]
+
+
+@kernel(types.UniTuple(f8, 2)(f8, f8, f8, f8, f8, f8, f8, f8, f8, f8, f8), inline=True)
+def _brent(xa: float, xb: float, r_m: float, tsn: float, tse: float, tan: float, tae: float, gamma: float,
+           kappa_u: float, dm: float, sense: float) -> tuple:
+    """scipy.optimize.brentq(cos θm, xa, xb, xtol=1e-13) step for step (scipy/optimize/Zeros/brentq.c, Charles
+    Harris; its default rtol and 100 iterations): (1 and the root, 0 off the triangles' domain, or an error)."""
+    xtol, rtol = 1e-13, 4 * 2.220446049250313e-16
+    xpre, xcur = xa, xb
+    xblk = fblk = spre = scur = 0.0
+    ok, fpre = _cos_m_at(xpre, r_m, tsn, tse, tan, tae, gamma, kappa_u, dm, sense)
+    if not ok or fpre != fpre:
+        return (0.0 if not ok else _NAN), xpre
+    ok, fcur = _cos_m_at(xcur, r_m, tsn, tse, tan, tae, gamma, kappa_u, dm, sense)
+    if not ok or fcur != fcur:
+        return (0.0 if not ok else _NAN), xcur
+    if fpre == 0:
+        return 1.0, xpre
+    if fcur == 0:
+        return 1.0, xcur
+    if (math.copysign(1.0, fpre) < 0) == (math.copysign(1.0, fcur) < 0):
+        return _SIGN_ERROR, 0.0
+    for _ in range(100):
+        if fpre != 0 and fcur != 0 and (math.copysign(1.0, fpre) < 0) != (math.copysign(1.0, fcur) < 0):
+            xblk, fblk = xpre, fpre
+            spre = scur = xcur - xpre
+        if abs(fblk) < abs(fcur):
+            xpre, xcur, xblk = xcur, xblk, xcur
+            fpre, fcur, fblk = fcur, fblk, fcur
+        delta = (xtol + rtol * abs(xcur)) / 2
+        sbis = (xblk - xcur) / 2
+        if fcur == 0 or abs(sbis) < delta:
+            return 1.0, xcur
+        if abs(spre) > delta and abs(fcur) < abs(fpre):
+            if xpre == xblk:
+                stry = -fcur * (xcur - xpre) / (fcur - fpre)  # interpolate
+            else:  # extrapolate
+                dpre = (fpre - fcur) / (xpre - xcur)
+                dblk = (fblk - fcur) / (xblk - xcur)
+                stry = -fcur * (fblk * dblk - fpre * dpre) / (dblk * dpre * (fblk - fpre))
+            a, b = abs(spre), 3 * abs(sbis) - delta
+            if 2 * abs(stry) < (a if a < b else b):
+                spre, scur = scur, stry  # a good short step
+            else:
+                spre = scur = sbis  # bisect
+        else:
+            spre = scur = sbis  # bisect
+        xpre, fpre = xcur, fcur
+        xcur += scur if abs(scur) > delta else (delta if sbis > 0 else -delta)
+        ok, fcur = _cos_m_at(xcur, r_m, tsn, tse, tan, tae, gamma, kappa_u, dm, sense)
+        if not ok or fcur != fcur:
+            return (0.0 if not ok else _NAN), xcur
+    return _NOT_CONVERGED, xcur
+
+
+@kernel(types.UniTuple(f8, 3)(f8, f8, f8, f8, f8, f8, f8, f8, f8, f8, f8, i8))
+def _condition(r_m: float, tsn: float, tse: float, tan: float, tae: float, gamma: float, kappa_u: float, dm: float,
+               sense: float, start_ms: float, tol_rad: float, max_steps: int) -> tuple:
+    """``avoidance_condition``'s search: (1 solved, 0 none, or a Brent error code; θms; triangles solved)."""
+    ms = math.pi / 2 - math.asin(dm / r_m) if start_ms != start_ms else sense * start_ms
+    solved, cos_m = _cos_m_at(ms, r_m, tsn, tse, tan, tae, gamma, kappa_u, dm, sense)
+    evaluations = 1.0
+    while not solved:  # outside the triangles' domain: walk from the tangent point towards the sightline
         ms -= 0.05
         if ms < -math.pi / 2:
-            return None
-        t, evaluations = tri(ms), evaluations + 1
+            return 0.0, ms, evaluations
+        solved, cos_m = _cos_m_at(ms, r_m, tsn, tse, tan, tae, gamma, kappa_u, dm, sense)
+        evaluations += 1.0
     step = 0.05
-    while abs(t.cos_theta_m) >= tol_rad:
+    while abs(cos_m) >= tol_rad:
         if evaluations > max_steps:
-            return None
-        direction = 1.0 if t.cos_theta_m < 0 else -1.0  # θm > π/2 ⇔ cos θm < 0 → increase θms
+            return 0.0, ms, evaluations
+        direction = 1.0 if cos_m < 0 else -1.0  # θm > π/2 ⇔ cos θm < 0 → increase θms
         nxt = ms + direction * step
         if abs(nxt) >= math.pi:
-            return None
-        t_next, evaluations = tri(nxt), evaluations + 1
-        if t_next is None:
+            return 0.0, ms, evaluations
+        solved_next, cos_next = _cos_m_at(nxt, r_m, tsn, tse, tan, tae, gamma, kappa_u, dm, sense)
+        evaluations += 1.0
+        if not solved_next:
             step /= 2  # stepped off the domain: a shorter step; a root beyond its edge is no solution
             if step < 1e-9:
-                return None
+                return 0.0, ms, evaluations
             continue
-        if (t_next.cos_theta_m < 0) != (t.cos_theta_m < 0):
-            lo, hi = sorted((ms, nxt))
-            try:
-                ms = brentq(lambda x: _cos_m(tri(x)), lo, hi, xtol=1e-13)
-            except _OffDomain:
-                return None  # the domain has a hole between two solved ends: a numerical edge, no solution
-            t, evaluations = tri(ms), evaluations + 1
+        if (cos_next < 0) != (cos_m < 0):
+            status, ms = _brent(min(ms, nxt), max(ms, nxt), r_m, tsn, tse, tan, tae, gamma, kappa_u, dm, sense)
+            if status != 1.0:
+                return status, ms, evaluations  # 0: the domain has a hole between two solved ends, no solution
+            solved, cos_m = _cos_m_at(ms, r_m, tsn, tse, tan, tae, gamma, kappa_u, dm, sense)
+            evaluations += 1.0
+            if not solved:
+                return 0.0, ms, evaluations
             break
-        ms, t = nxt, t_next
-    return AvoidanceSolution(side, sense * ms, t, evaluations, abs(t.cos_theta_m) < 1e-6)
-
-
-class _OffDomain(Exception):
-    pass
-
-
-def _cos_m(t: AvoidanceTriangle | None) -> float:
-    if t is None:
-        raise _OffDomain
-    return t.cos_theta_m
+        ms, cos_m = nxt, cos_next
+    return 1.0, ms, evaluations
 
 
 # -- avoidance on constant curvature, by the exact arc ---------------------------------------------------------
