@@ -15,6 +15,7 @@ Vectors are NED, intruder relative to the ownship; candidates (C, 3), intruders 
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -449,12 +450,24 @@ def candidates(v0: np.ndarray, top_speed_mps: float, climb_mps: float, descent_m
     """Horizontal velocities on a polar grid (every ``step_deg``, at the top speed, half of it, and hover) with a
     climb, level flight or a descent where the altitude limits allow, the current velocity, and ``extra`` (these
     two within the same climb and descent: the current velocity may be a climb that reached the ceiling)."""
+    h = _horizontal_grid(float(top_speed_mps), float(step_deg))
+    vertical = [0.0] + ([-climb_mps] if can_climb else []) + ([descent_mps] if can_descend else [])
+    given = np.concatenate([np.atleast_2d(np.asarray(v0, float))] + [np.atleast_2d(e) for e in extra])
+    given[:, 2] = np.clip(given[:, 2], -climb_mps if can_climb else 0.0, descent_mps if can_descend else 0.0)
+    out = np.empty((len(vertical) * len(h) + len(given), 3))
+    for k, vz in enumerate(vertical):
+        out[k * len(h):(k + 1) * len(h), :2] = h
+        out[k * len(h):(k + 1) * len(h), 2] = vz
+    out[len(vertical) * len(h):] = given
+    return out
+
+
+@functools.lru_cache(maxsize=64)
+def _horizontal_grid(top_speed_mps: float, step_deg: float) -> np.ndarray:
+    """``candidates``' polar grid, hover first (read-only: one array for every tick at the same top speed)."""
     headings = np.radians(np.arange(0.0, 360.0, step_deg))
     speeds = np.array([top_speed_mps, 0.5 * top_speed_mps])
     h = np.concatenate([np.zeros((1, 2)),
                         (speeds[:, None, None] * np.stack([np.cos(headings), np.sin(headings)], -1)).reshape(-1, 2)])
-    vertical = [0.0] + ([-climb_mps] if can_climb else []) + ([descent_mps] if can_descend else [])
-    grid = np.concatenate([np.column_stack([h, np.full(len(h), vz)]) for vz in vertical])
-    given = np.concatenate([np.atleast_2d(np.asarray(v0, float))] + [np.atleast_2d(e) for e in extra])
-    given[:, 2] = np.clip(given[:, 2], -climb_mps if can_climb else 0.0, descent_mps if can_descend else 0.0)
-    return np.concatenate([grid, given])
+    h.flags.writeable = False
+    return h
