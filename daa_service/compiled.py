@@ -22,6 +22,7 @@ f8 = types.float64
 i8 = types.int64
 A1, A2, A3, A4 = (types.Array(f8, n, "A") for n in (1, 2, 3, 4))  # arguments: any layout
 C1, C2, C3, C4 = (types.Array(f8, n, "C") for n in (1, 2, 3, 4))  # results: new, contiguous
+B1 = types.Array(types.boolean, 1, "A")
 
 
 def kernel(signature, inline: bool = False) -> Callable:

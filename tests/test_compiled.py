@@ -124,7 +124,14 @@ def test_the_compiled_bands_paths_and_entries_are_numpy_s_float_for_float():
         for radius_m in (150.0, 600.0, 1200.0):
             want = reference_entry(got.p, got.w, got.t0, got.t1, radius_m, 76.0)
             assert same(vb._entry(got.p, got.w, got.t0, got.t1, radius_m, 76.0), want), trial
-            assert same(vb._first_entry(got.p, got.w, got.t0, got.t1, radius_m, 76.0), want.min(axis=(0, 2))), trial
+            every = np.ones(len(cands), dtype=bool)
+            first = want.min(axis=(0, 2))
+            assert same(vb._first_entry(got.p, got.w, got.t0, got.t1, every, radius_m, 76.0), first), trial
+            assert same(vb._free_of(got.p, got.w, got.t0, got.t1, every, radius_m, 76.0), np.isinf(first)), trial
+            some = rng.random(len(cands)) < 0.5
+            assert same(vb._first_entry(got.p, got.w, got.t0, got.t1, some, radius_m, 76.0),
+                        np.where(some, first, np.nan)), trial
+            assert same(vb._free_of(got.p, got.w, got.t0, got.t1, some, radius_m, 76.0), some & np.isinf(first)), trial
 
 
 def test_every_kernel_is_compiled_at_import_and_never_again():

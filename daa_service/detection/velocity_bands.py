@@ -21,13 +21,12 @@ from dataclasses import dataclass
 import numpy as np
 from numba import types
 
-from ..compiled import A1, A2, A3, A4, C1, C2, C3, C4, f8, i8, kernel, writable
+from ..compiled import A1, A2, A3, A4, B1, C1, C2, C3, C4, f8, i8, kernel, writable
 from .cpa import cylinder_times, nan_max, nan_min
 
 _RAMP_PIECES = 3
-# Piece × candidate × intruder triples above which a free-only question is answered piece by piece (below, the
-# per-call cost of the extra numpy calls outweighs the work saved: measured, the fast-time evaluation's few
-# intruders ran 18 % slower piece by piece; 200 intruders 2.5 ms faster a tick).
+# Piece × candidate × intruder triples above which, with nothing free, the ranking is first worked out against the
+# nearest intruders (``_ranked_in_a_crowd``), and the decider asks the aim's bands before the roomy ones.
 _PROGRESSIVE_PAIRS = 20_000
 RECOVERY_STEP = 0.05  # nothing free: candidates entering within this fraction of the volume count as deep
 
@@ -86,19 +85,46 @@ def _entries(p: np.ndarray, w: np.ndarray, t0: np.ndarray, t1: np.ndarray, r_m: 
     return out
 
 
-@kernel(C1(A4, A4, A3, A3, f8, f8))
-def _first_entry(p: np.ndarray, w: np.ndarray, t0: np.ndarray, t1: np.ndarray, r_m: float, h_m: float) -> np.ndarray:
+@kernel(C1(A4, A4, A3, A3, B1, f8, f8))
+def _first_entry(p: np.ndarray, w: np.ndarray, t0: np.ndarray, t1: np.ndarray, only: np.ndarray, r_m: float,
+                 h_m: float) -> np.ndarray:
     """``_entry`` least over the pieces and intruders, per candidate (C,): ``_entries(…).min(axis=(0, 2))``
-    without the (P, C, M) array."""
+    without the (P, C, M) array; NaN for the candidates not ``only``."""
     n_p, n_c, n_m = t0.shape
-    out = np.full(n_c, np.inf)
+    out = np.full(n_c, np.nan)
     for c in range(n_c):
+        if not only[c]:
+            continue
+        out[c] = np.inf
         for k in range(n_p):
             for m in range(n_m):
                 e = _entry_at(p, w, t0, t1, k, c, m, r_m, h_m)
                 if e < out[c]:
                     out[c] = e
     return out
+
+
+@kernel(types.Array(types.boolean, 1, "C")(A4, A4, A3, A3, B1, f8, f8))
+def _free_of(p: np.ndarray, w: np.ndarray, t0: np.ndarray, t1: np.ndarray, only: np.ndarray, r_m: float,
+             h_m: float) -> np.ndarray:
+    """Which ``only`` candidates no piece takes into any intruder's cylinder: ``isinf(_first_entry)``, each
+    candidate's pieces stopped at the first that enters — the hold first, where most conflicts are."""
+    n_p, n_c, n_m = t0.shape
+    free = np.zeros(n_c, dtype=np.bool_)
+    for c in range(n_c):
+        if not only[c]:
+            continue
+        entered = False
+        for j in range(n_p):
+            k = (n_p - 2 + j) % n_p  # the hold, the level after it, then the response and the ramp
+            for m in range(n_m):
+                if _entry_at(p, w, t0, t1, k, c, m, r_m, h_m) < np.inf:
+                    entered = True
+                    break
+            if entered:
+                break
+        free[c] = not entered
+    return free
 
 
 def _least_scaled(p: np.ndarray, v: np.ndarray, t0: np.ndarray, t1: np.ndarray, scale: np.ndarray) -> np.ndarray:
@@ -158,7 +184,7 @@ class Paths:
 
     @property
     def crowded(self) -> bool:
-        """So many pieces × candidates × intruders that which candidates are free is asked piece by piece."""
+        """So many pieces × candidates × intruders that a ranking is bounded first by the nearest intruders."""
         return self.p is not None and self.p[..., 0].size > _PROGRESSIVE_PAIRS
 
 
@@ -221,8 +247,8 @@ def bands(rel_pos: np.ndarray, intruder_vel: np.ndarray, v0: np.ndarray, candida
     try whose ranking would not be used). ``rank_all``: rank even when some are free. ``turn_radps``: per
     intruder, the turn it is seen flying (clockwise positive, 0: straight): it is judged along that turn
     (``intruder_paths``). ``first_entry`` False (with ``rank`` False): only which candidates are free is asked
-    — ``entry_s`` may be NaN where not free — and in a crowd a candidate's pieces stop being tested once one
-    enters (the hold first, where most conflicts are): the same ``free``, for a fraction of the work."""
+    — ``entry_s`` is NaN where not free — and a candidate's pieces stop being tested once one enters (the hold
+    first, where most conflicts are): the same ``free``, for a fraction of the work."""
     return bands_of(paths(rel_pos, intruder_vel, v0, candidates, kin, lookahead_s, room_up_m, room_down_m,
                           turn_radps), radius_m, half_height_m, rank_all, rank, first_entry)
 
@@ -237,23 +263,16 @@ def bands_of(pp: Paths, radius_m: float, half_height_m: float, rank_all: bool = 
         free = np.ones(c, bool) if only is None else only.copy()
         return Bands(free, np.where(free, np.inf, np.nan), np.zeros(c), np.full(c, np.inf), np.full(c, np.inf))
     p, w, t0, t1, diverging = pp.p, pp.w, pp.t0, pp.t1, pp.diverging
-    if only is not None:
-        if rank or first_entry or rank_all:
-            raise ValueError("bands_of: only= asks which are free, without ranking or first entries")
-        idx = np.flatnonzero(only)
-        entry = np.full(c, np.nan)
-        if len(idx) and pp.crowded:
-            entry = np.where(_free_only(p, w, t0, t1, radius_m, half_height_m, only)[0], np.inf, np.nan)
-        elif len(idx):
-            sub = [_take(x, idx, slice(None)) for x in (p, w, t0, t1)]
-            entry[idx] = _first_entry(*sub, radius_m, half_height_m)
-        return Bands(np.isinf(entry), entry, diverging, None)
-    if not (first_entry or rank_all) and pp.crowded:
-        free, entry = _free_only(p, w, t0, t1, radius_m, half_height_m)
+    if only is not None and (rank or first_entry or rank_all):
+        raise ValueError("bands_of: only= asks which are free, without ranking or first entries")
+    if not (first_entry or rank_all):
+        free = _free_of(p, w, t0, t1, np.ones(c, dtype=bool) if only is None else only, radius_m, half_height_m)
+        entry = np.where(free, np.inf, np.nan)
         if free.any() or not rank:
             return Bands(free, entry, diverging, None)
-        return _ranked_in_a_crowd(p, w, t0, t1, radius_m, half_height_m, free, entry, diverging)
-    entry = _first_entry(p, w, t0, t1, radius_m, half_height_m)
+        if pp.crowded:
+            return _ranked_in_a_crowd(p, w, t0, t1, radius_m, half_height_m, free, entry, diverging)
+    entry = _first_entry(p, w, t0, t1, np.ones(c, dtype=bool), radius_m, half_height_m)
     free = np.isinf(entry)
     if (free.any() or not rank) and not rank_all:
         return Bands(free, entry, diverging, None)
@@ -332,22 +351,6 @@ def _take(x: np.ndarray, cand, which) -> np.ndarray:
     if x.ndim == 3:
         return x[:, cand][:, :, which]
     return np.moveaxis(np.moveaxis(x, -1, 0)[:, :, cand][:, :, :, which], 0, -1)
-
-
-def _free_only(p: np.ndarray, w: np.ndarray, t0: np.ndarray, t1: np.ndarray, r_m: float, h_m: float,
-               only: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """(free, entry) of ``bands`` with ``first_entry`` False: the pieces (P, C, M) one at a time from the hold
-    back to the response, each only for the candidates none has entered yet (of ``only``, when given)."""
-    n_pieces, c = p.shape[:2]
-    free = np.ones(c, dtype=bool) if only is None else only.copy()
-    for k in (n_pieces - 2, n_pieces - 1, *range(n_pieces - 2)):  # the hold, the level after it, then the rest
-        alive = np.flatnonzero(free)
-        if not len(alive):
-            break
-        pk, wk = (_take(x[k][None], alive, slice(None))[0] for x in (p, w))
-        entered = np.isfinite(_first_entry(pk[None], wk[None], t0[k, alive][None], t1[k, alive][None], r_m, h_m))
-        free[alive[entered]] = False
-    return free, np.where(free, np.inf, np.nan)
 
 
 # A turn seen is judged flown on through this much more heading, then straight (measured, docs/EVALUATION.md:
