@@ -606,20 +606,21 @@ class Decider:
         away = ((-up, can_climb), (down, can_descend))  # climb first: from below
         if snap.rel_position_m[i][2] <= 0.0:  # NED: the threat is above, descend first
             away = away[::-1]
-        on_course = [np.array([*course, vz]) for vz, ok in away if ok] \
-            if res.preference == "vertical" and not cooperative else []
+        on_course = np.array([[*course, vz] for vz, ok in away if ok] if res.preference == "vertical"
+                             and not cooperative else [], dtype=float).reshape(-1, 3)
         if res.preference == "route" and not cooperative:  # along the way back: slower, stopped, backing up; vertical
             rv = self.resume_velocity[:2]
             u = rv / max(float(np.hypot(*rv)), 1e-6)
             verticals = [0.0] + [vz for vz, ok in away if ok]
-            on_course = [np.array([*(f * cruise * u), vz]) for f in _ROUTE_SPEEDS for vz in verticals]
+            along = np.repeat(np.array(_ROUTE_SPEEDS) * cruise, len(verticals))  # each speed with each vertical
+            on_course = np.column_stack([along[:, None] * u, np.tile(verticals, len(_ROUTE_SPEEDS))])
         held = self._held
         # the held velocity, and (when it climbs or descends) the same flown level: a climb the bands chose is
         # held only while level flight would not do (held to the ceiling it cost a minute back to the mission)
         keep = [] if held is None else [held] if abs(held[2]) < 1e-6 else [np.array([held[0], held[1], 0.0]), held]
-        extra = (*on_course, *keep, want)  # the law's last, the bands' before it
+        extra = (on_course, *keep, want)  # the law's last, the bands' before it
         cands = velocity_bands.candidates(snap.own_velocity_mps, top, up, down, can_climb, can_descend, extra=extra)
-        first_extra = len(cands) - len(extra)
+        first_extra = len(cands) - len(on_course) - len(keep) - 1  # where the extra rows begin
         # Only the traffic that could reach the grown volume within the lookahead, whatever we fly.
         look, rel, vel = self.detector.lookahead_s, snap.rel_position_m, snap.velocity_mps
         aim_v = max(self._aim_v_m, self.detector.volume_vertical_m)  # the height aimed for (resolution/aim.py)
@@ -657,13 +658,13 @@ class Decider:
         else:
             roomy = banded(_ROOM, rank=False)
             b = roomy if roomy.free.any() and not cooperative else banded(1.0)
-        if on_course and roomy.free.any():
+        if len(on_course) and roomy.free.any():
             # On the mission's track, when that keeps clear with room: "vertical" the first free climb or descent
             # in the order away from the threat; "route" the free one that changes least (a m/s of climb as 4).
             free = roomy.free[first_extra:first_extra + len(on_course)]
             if free.any():
                 if res.preference == "route":
-                    gap = (np.array(on_course) - on_course[0]) * np.array([1.0, 1.0, 4.0]) / max(top, 1.0)
+                    gap = (on_course - on_course[0]) * np.array([1.0, 1.0, 4.0]) / max(top, 1.0)
                     k, note = int(np.argmin(np.where(free, np.einsum("ij,ij->i", gap, gap), np.inf))), \
                         " (bands: on the route's line)"
                 else:
