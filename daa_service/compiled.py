@@ -4,7 +4,12 @@ a decision tick — and cached on disk where a cache can be written.
 The velocity bands test every piece of every candidate velocity against every intruder, thousands of tiny
 cylinder tests a tick; as numpy calls on arrays of a few hundred values, the calls' own cost was most of the
 work. The kernels are plain loops over the same arithmetic, in the same order, so their floats are numpy's bit
-for bit (tests/test_compiled.py). Their signatures take any layout ('A') of writable float64 arrays.
+for bit (tests/test_compiled.py); the DG law's AC search (plain-float Python and scipy's brentq before) too, but
+for its squares, exact products now where Python's ``x ** 2`` was libm's pow. The signatures take any layout
+('A') of writable float64 arrays.
+
+The price is memory: numba and the loaded kernels add about 150 MB to the process (LLVM), measured: 110 MB →
+236 MB for the service's imports. The decision tick gets 20 % faster, the fast-time evaluation 1.5×.
 
 The cache sits beside the sources, else in ``$NUMBA_CACHE_DIR`` (the systemd unit sets it to its cache
 directory) or the user's cache; where none can be written, each start compiles in memory (a few seconds).

@@ -166,6 +166,9 @@ def test_a_kernel_without_a_writable_cache_is_compiled_in_memory():
 
 
 # -- the DG law's AC search (detection/dg.py): the plain-float Python and scipy's brentq it was ----------------
+# One deliberate difference: the squares. The Python wrote x ** 2, which is libm's pow — not always the correctly
+# rounded square (an ulp off for about one value in a thousand); the kernel multiplies, as numpy's ** 2 does.
+# The reference below multiplies too (test_the_squares_are_products_where_python_s_pow_is_an_ulp_off).
 def reference_triangle(g, kappa_u, dm, theta_ms, tol=1e-12, max_iter=300):
     from daa_service.angles import wrap
 
@@ -176,10 +179,10 @@ def reference_triangle(g, kappa_u, dm, theta_ms, tol=1e-12, max_iter=300):
     dr = math.sqrt(float(np.array([un, ue]).dot(np.array([un, ue]))))
     tdn, tde = un / dr, ue / dr
     theta_ad = wrap(math.atan2(tde, tdn) - math.atan2(tae, tan))
-    sin2_ad = math.sin(theta_ad) ** 2
+    sin2_ad = math.sin(theta_ad) * math.sin(theta_ad)
     theta, k = 0.0, math.nan
     for _ in range(max_iter):
-        disc = (dg.chord_factor(theta) * g.gamma) ** 2 - sin2_ad
+        disc = (dg.chord_factor(theta) * g.gamma) * (dg.chord_factor(theta) * g.gamma) - sin2_ad
         if disc < 0:
             return None
         k = -math.cos(theta_ad) + math.sqrt(disc)
@@ -269,7 +272,7 @@ def encounters_for_the_ac_search(n: int):
 
 def test_the_compiled_ac_search_is_the_python_and_scipy_brentq_it_replaced_float_for_float():
     solved = 0
-    for g, kappa, dm, side, start, theta_ms in encounters_for_the_ac_search(1500):
+    for g, kappa, dm, side, start, theta_ms in encounters_for_the_ac_search(2500):
         tri, want = dg.avoidance_triangle(g, kappa, dm, theta_ms), reference_triangle(g, kappa, dm, theta_ms)
         assert (tri is None) == (want is None)
         if tri is not None:
@@ -281,4 +284,15 @@ def test_the_compiled_ac_search_is_the_python_and_scipy_brentq_it_replaced_float
             t = sol.triangle
             assert (sol.theta_ms, (t.theta_cu, t.dr_over_sa, *t.t_lu, t.cos_theta_m), sol.evaluations) == want
             solved += 1
-    assert solved > 150  # 225: the searches that end in Brent's bracket among them
+    assert solved > 250  # the searches that end in Brent's bracket among them
+
+
+def test_the_squares_are_products_where_python_s_pow_is_an_ulp_off():
+    """Why the reference multiplies: the γ of an encounter from the generator's set (enc001744), whose square
+    libm's pow rounds the other way — the old code's searches for it ended an ulp apart."""
+    gamma = 0.30832999529908445
+    assert gamma ** 2 != gamma * gamma
+    g = dg.Geometry(1515.2259708513568, np.array([-0.9840400483942124, 0.17794713584746527]),
+                    np.array([0.8787363183751936, -0.4773075347911556]), gamma, -2.8229044163980372)
+    t = dg.avoidance_triangle(g, 0.0, 687.805921689471, 1.060006)
+    assert (t.theta_cu, t.dr_over_sa, *t.t_lu, t.cos_theta_m) == reference_triangle(g, 0.0, 687.805921689471, 1.060006)

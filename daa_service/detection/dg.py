@@ -152,7 +152,8 @@ def _plain(g: Geometry) -> tuple[float, ...]:
 
 
 # The AC search runs tens of triangles per decision tick, and each triangle a fixed point: compiled (numba), in
-# plain floats, each operation the one the numpy 2-vector code did, so the results are the same bit for bit.
+# plain floats, each operation the one the plain-float Python did — but for squares, now exact products where
+# Python's ``x ** 2`` (libm's pow) was an ulp off for about one value in a thousand.
 @kernel(f8(f8), inline=True)
 def _wrap(angle: float) -> float:
     return math.pi - (math.pi - angle) % (2.0 * math.pi)  # angles.wrap: Python's float modulo, as numba's
@@ -175,10 +176,12 @@ def _triangle(r_m: float, tsn: float, tse: float, tan: float, tae: float, gamma:
     dr = math.sqrt(un * un + ue * ue)
     tdn, tde = un / dr, ue / dr
     theta_ad = _wrap(math.atan2(tde, tdn) - math.atan2(tae, tan))  # angle_between(ta, td)
-    sin2_ad = math.sin(theta_ad) ** 2
+    sin_ad = math.sin(theta_ad)
+    sin2_ad = sin_ad * sin_ad  # a product: correctly rounded (Python's x ** 2 is libm's pow, an ulp off at times)
     theta, k, done = 0.0, math.nan, False
     for _ in range(max_iter):
-        disc = (_chord_factor(theta) * gamma) ** 2 - sin2_ad
+        chord = _chord_factor(theta) * gamma
+        disc = chord * chord - sin2_ad
         if disc < 0:
             return none
         k = -math.cos(theta_ad) + math.sqrt(disc)  # eq. (32)
