@@ -9,7 +9,7 @@ for its squares, exact products now where Python's ``x ** 2`` was libm's pow. Th
 ('A') of writable float64 arrays.
 
 The price is memory: numba and the loaded kernels add about 150 MB to the process (LLVM), measured: 110 MB →
-236 MB for the service's imports. The decision tick gets 15–20 % faster, the fast-time evaluation about 1.5×.
+236 MB for the service's imports. The decision tick gets 15–20 % faster, the fast-time evaluation 1.4× (docs/EVALUATION.md).
 
 The cache sits beside the sources, else in ``$NUMBA_CACHE_DIR`` (the systemd unit sets it to its cache
 directory) or the user's cache; where none can be written, each start compiles in memory (a few seconds).
