@@ -12,12 +12,12 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
 WORKDIR /opt/daa-service
 COPY pyproject.toml README.md ./
 COPY daa_service ./daa_service
-# the compiled kernels built once here (every module the service imports; the installed package: -I leaves the
-# sources here off the path), into a cache the service's user owns (daa_service/compiled.py)
+# the compiled kernels built once here (the installed package: -I leaves the sources here off the path), into a
+# cache the service's user owns (daa_service/compiled.py)
 RUN pip install --no-cache-dir . \
     && useradd --system --uid 10001 --no-create-home --shell /usr/sbin/nologin daa \
     && mkdir -p "$NUMBA_CACHE_DIR" \
-    && python -I -c "import daa_service.service" \
+    && python -I -m daa_service.compiled \
     && chown -R 10001 /var/cache/daa-service
 COPY configs/default.toml /etc/daa-service/config.toml
 

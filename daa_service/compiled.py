@@ -9,7 +9,8 @@ for its squares, exact products now where Python's ``x ** 2`` was libm's pow. Th
 ('A') of writable float64 arrays.
 
 The price is memory: numba and the loaded kernels add about 150 MB to the process (LLVM), measured: 110 MB →
-236 MB for the service's imports. The decision tick gets 15–20 % faster, the fast-time evaluation 1.4× (docs/EVALUATION.md).
+236 MB for the service's imports. The decision tick gets 15–20 % faster, the fast-time evaluation 1.4×
+(docs/EVALUATION.md).
 
 The cache sits beside the sources, else in ``$NUMBA_CACHE_DIR`` (the systemd unit sets it to its cache
 directory) or the user's cache; where none can be written, each start compiles in memory (a few seconds).
@@ -47,3 +48,19 @@ def writable(x) -> np.ndarray:
     """``x`` as the kernels take it: a float64 array they may be handed (a copy only of a read-only view, say a
     broadcast)."""
     return np.require(x, np.float64, "W")
+
+
+# Every module that compiles kernels (tests/test_compiled.py checks the list against the sources): importing them
+# builds the cache, as the image does at build time (`python -m daa_service.compiled`).
+KERNEL_MODULES = ("daa_service.detection.cpa", "daa_service.detection.velocity_bands", "daa_service.detection.dg")
+
+
+def build() -> None:
+    import importlib
+
+    for name in KERNEL_MODULES:
+        importlib.import_module(name)
+
+
+if __name__ == "__main__":
+    build()

@@ -296,3 +296,16 @@ def test_the_squares_are_products_where_python_s_pow_is_an_ulp_off():
                     np.array([0.8787363183751936, -0.4773075347911556]), gamma, -2.8229044163980372)
     t = dg.avoidance_triangle(g, 0.0, 687.805921689471, 1.060006)
     assert (t.theta_cu, t.dr_over_sa, *t.t_lu, t.cos_theta_m) == reference_triangle(g, 0.0, 687.805921689471, 1.060006)
+
+
+def test_every_module_with_kernels_is_built_with_the_cache():
+    """The image builds the cache by importing ``KERNEL_MODULES``: a module that compiles kernels and is not in
+    the list would compile at the service's first start instead."""
+    from pathlib import Path
+
+    from daa_service import compiled
+
+    root = Path(compiled.__file__).parent
+    defining = {"daa_service." + ".".join(p.relative_to(root).with_suffix("").parts)
+                for p in root.rglob("*.py") if "@kernel(" in p.read_text()}
+    assert defining == set(compiled.KERNEL_MODULES)
