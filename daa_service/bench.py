@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
+import functools
 import logging
 import json
 import os
@@ -527,11 +529,12 @@ def bench_decide(law: str | None = None, alerter: str = "sUAS", repeats: int = 1
     logging.getLogger("daa_service.commander").setLevel(logging.ERROR)  # no autopilot here: it says so once
     hz, closing_mps = 10, 15.0
 
-    def ticks(c: Config, n: int) -> tuple[list[float], float, float]:
+    def ticks(c: Config, n: int) -> tuple[list[float], float, float, float]:
         runs = [one_round(c, n) for _ in range(max(1, rounds))]
-        return [r[0] for r in runs], runs[0][1], runs[0][2]  # every round flies the same ticks
+        best = min(runs, key=lambda r: r[0])
+        return [r[0] for r in runs], runs[0][1], runs[0][2], best[3]  # every round flies the same ticks
 
-    def one_round(c: Config, n: int) -> tuple[float, float, float]:
+    def one_round(c: Config, n: int) -> tuple[float, float, float, float]:
         rng = np.random.default_rng(n)
         brg = rng.uniform(0, 2 * math.pi, n)
         dist = rng.uniform(300, 6000, n)  # at the first timed tick
@@ -558,22 +561,54 @@ def bench_decide(law: str | None = None, alerter: str = "sUAS", repeats: int = 1
         for k in range(-rounds * hz, 0):  # flown in: every intruder a confirmed track
             step(k)
         t0, busy, tracks = time.process_time(), 0, 0
-        for k in range(repeats):
-            busy += step(k).decision.avoiding
-            tracks += len(pipeline.tracker.live())
-        return round((time.process_time() - t0) / repeats * 1000, 3), busy / repeats, tracks / repeats
+        with _timed_bands() as in_bands:
+            for k in range(repeats):
+                busy += step(k).decision.avoiding
+                tracks += len(pipeline.tracker.live())
+        return (round((time.process_time() - t0) / repeats * 1000, 3), busy / repeats, tracks / repeats,
+                round(in_bands[0] / repeats * 1000, 3))
 
-    # the same ticks with the former arbiter (no bands): the difference is what the bands cost
-    plain = config_mod.replace(cfg, resolution={"arbiter": "candidates"})
     out, spread, avoiding, bands, tracks = {}, {}, {}, {}, {}
     for n in counts:
-        times, avoiding[str(n)], tracks[str(n)] = ticks(cfg, n)
+        times, avoiding[str(n)], tracks[str(n)], bands[str(n)] = ticks(cfg, n)
         out[str(n)], spread[str(n)] = min(times), times
-        bands[str(n)] = round(out[str(n)] - min(ticks(plain, n)[0]), 3) if cfg.resolution.arbiter == "bands" else 0.0
     return {"law": law, "alerter": alerter, "arbiter": cfg.resolution.arbiter, "tick_ms": out,
             "tick_ms_rounds": spread, "rounds": max(1, rounds), "bands_ms": bands, "avoiding": avoiding,
             "tracks": tracks, "target_ms_200": 20.0, "mdp_us_per_threat": bench_mdp_lookup(rounds=max(1, rounds)),
             "mdp_target_us": 20.0}
+
+
+@contextlib.contextmanager
+def _timed_bands():
+    """CPU seconds spent in the velocity bands (``paths``, ``bands``, ``bands_of``) while inside, in a one-element
+    list: the bands' share of the timed ticks, measured in them (until 2026-12-24 it was the difference from a
+    run with the former arbiter — another flight, and at 20 intruders a negative "cost")."""
+    from .detection import velocity_bands as vb
+
+    spent, depth = [0.0], [0]
+    names = ("paths", "bands", "bands_of")
+    originals = {name: getattr(vb, name) for name in names}
+
+    def timed(fn):
+        @functools.wraps(fn)
+        def call(*args, **kwargs):
+            depth[0] += 1
+            t0 = time.process_time()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                depth[0] -= 1
+                if not depth[0]:  # ``bands`` calls the others: counted once
+                    spent[0] += time.process_time() - t0
+        return call
+
+    for name in names:
+        setattr(vb, name, timed(originals[name]))
+    try:
+        yield spent
+    finally:
+        for name, fn in originals.items():
+            setattr(vb, name, fn)
 
 
 def bench_mdp_lookup(repeats: int = 300, rounds: int = 3) -> dict:

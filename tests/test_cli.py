@@ -156,6 +156,8 @@ def test_bench_decide_json_has_tick_ms_by_intruder_count():
     assert set(r["tick_ms"]) == {"1", "20", "200"} and all(v > 0 for v in r["tick_ms"].values())
     assert r["rounds"] == 1 and all(r["tick_ms_rounds"][n] == [ms] for n, ms in r["tick_ms"].items())
     assert set(r["bands_ms"]) == set(r["tick_ms"]) and r["arbiter"] == "bands"
+    # measured inside the timed ticks: a share of them, and the bands run in every avoiding tick
+    assert all(0 < r["bands_ms"][n] < r["tick_ms"][n] for n in r["tick_ms"]), r
     assert all(r["avoiding"][n] > 0.5 for n in ("1", "20", "200"))  # the ticks the bands run in
     # the ticks carry the intruders they are named for (the tracker starts 20 tracks a step at most: until
     # 2026-12-24 "200" timed 20–40)
