@@ -10,7 +10,8 @@ it enters: the least cylinder distance min_t max(h/R, |z|/H) over the pieces (``
 the volume would have to shrink for the candidate to be free, as DAIDALUS's recovery bands shrink it), and,
 among candidates about as deep, by the least scaled distance min_t √((h/R)² + (z/H)²) (``spread``), which still
 tells a pass 70 m below at zero range from one 70 m below at 500 m. Both are exact: a few roots per piece.
-Vectors are NED, intruder relative to the ownship; candidates (C, 3), intruders (N, 3).
+Vectors are NED, intruder relative to the ownship; candidates (C, 3), intruders (N, 3). The own pieces, the
+pairs and the cylinder tests are compiled loops (``daa_service/compiled.py``); the ranking is numpy.
 """
 
 from __future__ import annotations
