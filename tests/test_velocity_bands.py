@@ -163,7 +163,7 @@ def test_asking_only_which_are_free_gives_the_same_free(seed, n, turning):
     kw = dict(room_up_m=float(rng.uniform(0, 50)), room_down_m=100.0, rank=False, turn_radps=turn)
     full = vb.bands(*args, **kw)
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(vb, "_PROGRESSIVE_PAIRS", 0)  # piece by piece whatever the crowd
+        mp.setattr(vb, "_CROWD_TRIPLES", 0)  # a crowd whatever its size
         quick = vb.bands(*args, **kw, first_entry=False)
     assert np.array_equal(full.free, quick.free)
     assert np.array_equal(np.isnan(quick.entry_s), ~full.free) and np.all(np.isinf(quick.entry_s[quick.free]))
@@ -191,7 +191,7 @@ def test_a_crowds_ranking_with_nothing_free_picks_as_the_full_ranking(seed, n, t
     kw = dict(room_up_m=float(rng.uniform(0, 50)), room_down_m=100.0, turn_radps=turn)
     full = vb.bands(*args, **kw, rank_all=True)
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(vb, "_PROGRESSIVE_PAIRS", 0)  # the crowd's path whatever the crowd
+        mp.setattr(vb, "_CROWD_TRIPLES", 0)  # the crowd's path whatever the crowd
         crowd = vb.bands(*args, **kw, first_entry=False)
     assert np.array_equal(full.free, crowd.free)
     if full.free.any():
@@ -213,7 +213,7 @@ def test_a_crowds_ranking_with_nothing_free_picks_as_the_full_ranking(seed, n, t
 @given(st.integers(0, 10_000), st.integers(1, 30), st.booleans())
 def test_room_asked_only_of_what_the_aim_leaves_free_is_the_same_room(seed, n, crowd):
     """The decider asks the roomy cylinder only of the candidates free of the aim's, which lies inside it
-    (``only``): the same ``free`` as asking every candidate, in a crowd's progressive path and out of it."""
+    (``only``): the same ``free`` as asking every candidate, in a crowd and out of it."""
     rng = np.random.default_rng(seed)
     rel = np.column_stack([rng.uniform(-4000, 4000, n), rng.uniform(-4000, 4000, n), rng.uniform(-150, 150, n)])
     vel = np.column_stack([rng.uniform(-70, 70, n), rng.uniform(-70, 70, n), rng.uniform(-5, 5, n)])
@@ -223,7 +223,7 @@ def test_room_asked_only_of_what_the_aim_leaves_free_is_the_same_room(seed, n, c
     aim, aim_v = float(rng.uniform(609.6, 900.0)), float(rng.uniform(76.2, 120.0))
     with pytest.MonkeyPatch.context() as mp:
         if crowd:
-            mp.setattr(vb, "_PROGRESSIVE_PAIRS", 0)
+            mp.setattr(vb, "_CROWD_TRIPLES", 0)
         tight = vb.bands_of(pp, aim, aim_v, rank=False, first_entry=False)
         every = vb.bands_of(pp, 1.25 * aim, max(1.25 * 76.2, aim_v), rank=False, first_entry=False)
         asked = vb.bands_of(pp, 1.25 * aim, max(1.25 * 76.2, aim_v), rank=False, first_entry=False, only=tight.free)

@@ -28,7 +28,7 @@ from .cpa import cylinder_times, nan_max, nan_min
 _RAMP_PIECES = 3
 # Piece × candidate × intruder triples above which, with nothing free, the ranking is first worked out against the
 # nearest intruders (``_ranked_in_a_crowd``), and the decider asks the aim's bands before the roomy ones.
-_PROGRESSIVE_PAIRS = 20_000
+_CROWD_TRIPLES = 20_000
 RECOVERY_STEP = 0.05  # nothing free: candidates entering within this fraction of the volume count as deep
 
 @dataclass(frozen=True, slots=True)
@@ -186,7 +186,7 @@ class Paths:
     @property
     def crowded(self) -> bool:
         """So many pieces × candidates × intruders that a ranking is bounded first by the nearest intruders."""
-        return self.p is not None and self.p[..., 0].size > _PROGRESSIVE_PAIRS
+        return self.p is not None and self.p[..., 0].size > _CROWD_TRIPLES
 
 
 def paths(rel_pos: np.ndarray, intruder_vel: np.ndarray, v0: np.ndarray, candidates: np.ndarray,
