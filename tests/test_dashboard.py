@@ -186,3 +186,39 @@ def test_each_pairs_negotiation_state_and_roles_show_in_the_terminal_and_on_the_
             for task in asyncio.all_tasks(loop):
                 loop.call_soon_threadsafe(task.cancel)
         thread.join(10)
+
+
+def test_an_open_event_stream_is_ended_when_the_dashboard_stops():
+    """A page's /events stream waits on its queue for ever: the dashboard ends it when it stops, closing the
+    socket, even on a loop its owner closes without cancelling what is left (as a thread's loop is; once it was
+    left pending, and its writer closed on a closed loop when the coroutine was collected later)."""
+    import socket
+
+    dash = Dashboard([f"tcp/127.0.0.1:{free_port()}"], http_port=0, terminal=False)
+    loop = asyncio.new_event_loop()
+    done = threading.Event()
+
+    def run() -> None:
+        try:
+            loop.run_until_complete(dash.run(duration_s=3.0))
+        finally:
+            done.set()
+
+    thread = threading.Thread(target=run, daemon=True)
+    thread.start()
+    try:
+        deadline = time.time() + 30
+        while not dash.bound_port and time.time() < deadline:
+            time.sleep(0.05)
+        client = socket.create_connection(("127.0.0.1", dash.bound_port), timeout=20)
+        client.sendall(b"GET /events HTTP/1.1\r\nHost: x\r\n\r\n")
+        assert client.recv(64).startswith(b"HTTP/1.1 200 OK")
+        assert done.wait(30), "the dashboard did not stop"
+        client.settimeout(5)
+        rest = b""
+        while chunk := client.recv(4096):  # the server closed it: EOF, not a timeout
+            rest += chunk
+        assert not [t for t in asyncio.all_tasks(loop) if not t.done()]
+    finally:
+        thread.join(30)
+        loop.close()

@@ -203,40 +203,60 @@ class Dashboard:
         # exits aborts the process); a full ring drops the oldest sample: the newest of each topic is what shows.
         sub = session.declare_subscriber("daa/**", zenoh.handlers.RingChannel(_RING))
         live = session.liveliness().declare_subscriber("daa/*/alive", zenoh.handlers.RingChannel(_RING), history=True)
-        server = await asyncio.start_server(lambda r, w: _http(self.state, r, w), self.http_host, self.http_port)
+        connections: set[asyncio.Task] = set()
+
+        async def serve(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+            task = asyncio.current_task()
+            connections.add(task)
+            try:
+                await _http(self.state, reader, writer)
+            finally:
+                connections.discard(task)
+
+        server = await asyncio.start_server(serve, self.http_host, self.http_port)
         self.bound_port = server.sockets[0].getsockname()[1]
         log.info("dashboard on http://%s:%d/ (Zenoh %s %s)", self.http_host, self.bound_port, self.mode, self.connect)
         self.ready.set()
         try:
             async with server:
-                t0 = loop.time()
-                next_view = t0 + 1.0
-                while duration_s is None or loop.time() - t0 < duration_s:
-                    await asyncio.sleep(_DRAIN_S)
-                    self._drain(sub, live)
-                    if loop.time() < next_view:
-                        continue
-                    next_view += 1.0
-                    # Reconcile with a liveliness query too: tokens declared before our link came up are not
-                    # always replayed to the subscriber.
-                    alive = await loop.run_in_executor(None, lambda: {
-                        str(r.ok.key_expr) for r in session.liveliness().get("daa/*/alive", timeout=1.0) if r.ok})
-                    for vid, v in list(self.state.vehicles.items()):
-                        key = f"daa/{vid}/alive"
-                        if v.get("alive") != (key in alive):
-                            self.state.apply(key, None, key in alive)
-                    for key in alive:
-                        if key.split("/")[1] not in self.state.vehicles:
-                            self.state.apply(key, None, True)
-                    if self.terminal:
-                        clear = "\x1b[2J\x1b[H" if sys.stdout.isatty() else ""
-                        print(clear + self.state.terminal_view() + f"\n(page: http://{self.http_host}:"
-                              f"{self.bound_port}/)", flush=True)
+                try:
+                    await self._serve(loop, session, sub, live, duration_s)
+                finally:
+                    # An open /events stream waits on its queue for ever: ended here, its socket closed, not
+                    # left pending on a loop its owner may close without cancelling it.
+                    for task in list(connections):
+                        task.cancel()
+                    await asyncio.gather(*connections, return_exceptions=True)
         finally:
             live.undeclare()
             sub.undeclare()
             await loop.run_in_executor(None, session.close)
 
+    async def _serve(self, loop, session, sub, live, duration_s: float | None) -> None:
+        """Drain the bus into the state, reconcile liveliness and redraw the terminal, for ``duration_s``."""
+        t0 = loop.time()
+        next_view = t0 + 1.0
+        while duration_s is None or loop.time() - t0 < duration_s:
+            await asyncio.sleep(_DRAIN_S)
+            self._drain(sub, live)
+            if loop.time() < next_view:
+                continue
+            next_view += 1.0
+            # Reconcile with a liveliness query too: tokens declared before our link came up are not
+            # always replayed to the subscriber.
+            alive = await loop.run_in_executor(None, lambda: {
+                str(r.ok.key_expr) for r in session.liveliness().get("daa/*/alive", timeout=1.0) if r.ok})
+            for vid, v in list(self.state.vehicles.items()):
+                key = f"daa/{vid}/alive"
+                if v.get("alive") != (key in alive):
+                    self.state.apply(key, None, key in alive)
+            for key in alive:
+                if key.split("/")[1] not in self.state.vehicles:
+                    self.state.apply(key, None, True)
+            if self.terminal:
+                clear = "\x1b[2J\x1b[H" if sys.stdout.isatty() else ""
+                print(clear + self.state.terminal_view() + f"\n(page: http://{self.http_host}:"
+                      f"{self.bound_port}/)", flush=True)
 
     def _drain(self, sub, live) -> None:
         while (sample := sub.try_recv()) is not None:
