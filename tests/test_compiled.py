@@ -169,6 +169,11 @@ def test_a_kernel_without_a_writable_cache_is_compiled_in_memory():
 # One deliberate difference: the squares. The Python wrote x ** 2, which is libm's pow — not always the correctly
 # rounded square (an ulp off for about one value in a thousand); the kernel multiplies, as numpy's ** 2 does.
 # The reference below multiplies too (test_the_squares_are_products_where_python_s_pow_is_an_ulp_off).
+def reference_chord_factor(theta_cu):
+    half = theta_cu / 2
+    return 1.0 if abs(half) < 1e-9 else math.sin(half) / half
+
+
 def reference_triangle(g, kappa_u, dm, theta_ms, tol=1e-12, max_iter=300):
     from daa_service.angles import wrap
 
@@ -182,7 +187,7 @@ def reference_triangle(g, kappa_u, dm, theta_ms, tol=1e-12, max_iter=300):
     sin2_ad = math.sin(theta_ad) * math.sin(theta_ad)
     theta, k = 0.0, math.nan
     for _ in range(max_iter):
-        disc = (dg.chord_factor(theta) * g.gamma) * (dg.chord_factor(theta) * g.gamma) - sin2_ad
+        disc = (reference_chord_factor(theta) * g.gamma) * (reference_chord_factor(theta) * g.gamma) - sin2_ad
         if disc < 0:
             return None
         k = -math.cos(theta_ad) + math.sqrt(disc)
@@ -197,7 +202,7 @@ def reference_triangle(g, kappa_u, dm, theta_ms, tol=1e-12, max_iter=300):
             break
     else:
         return None
-    scale = g.gamma * dg.chord_factor(theta)
+    scale = g.gamma * reference_chord_factor(theta)
     ln, le = (k * tdn + tan) / scale, (k * tde + tae) / scale
     c, s = math.cos(theta / 2), math.sin(theta / 2)
     rn, re = ln * c - le * s - tan / g.gamma, ln * s + le * c - tae / g.gamma

@@ -73,6 +73,7 @@ def leads_to_collision_straight(g: Geometry, t_u, tol_rad: float = 1e-3) -> bool
     return any(abs(angle_between(t_u, s)) < tol_rad for s in straight_collision_tangents(g))
 
 
+@kernel(f8(f8), inline=True)  # compiled: the AC search's triangles call it too
 def chord_factor(theta_cu: float) -> float:
     """β = sin(θcu/2)/(θcu/2), chord length over arc length (eq. 18)."""
     half = theta_cu / 2
@@ -159,12 +160,6 @@ def _wrap(angle: float) -> float:
     return math.pi - (math.pi - angle) % (2.0 * math.pi)  # angles.wrap: Python's float modulo, as numba's
 
 
-@kernel(f8(f8), inline=True)
-def _chord_factor(theta_cu: float) -> float:
-    half = theta_cu / 2
-    return 1.0 if abs(half) < 1e-9 else math.sin(half) / half  # chord_factor, eq. (18)
-
-
 @kernel(types.UniTuple(f8, 6)(f8, f8, f8, f8, f8, f8, f8, f8, f8, f8, i8), inline=True)
 def _triangle(r_m: float, tsn: float, tse: float, tan: float, tae: float, gamma: float, kappa_u: float, dm: float,
               theta_ms: float, tol: float, max_iter: int) -> tuple:
@@ -180,7 +175,7 @@ def _triangle(r_m: float, tsn: float, tse: float, tan: float, tae: float, gamma:
     sin2_ad = sin_ad * sin_ad  # a product: correctly rounded (Python's x ** 2 is libm's pow, an ulp off at times)
     theta, k, done = 0.0, math.nan, False
     for _ in range(max_iter):
-        chord = _chord_factor(theta) * gamma
+        chord = chord_factor(theta) * gamma
         disc = chord * chord - sin2_ad
         if disc < 0:
             return none
@@ -196,7 +191,7 @@ def _triangle(r_m: float, tsn: float, tse: float, tan: float, tae: float, gamma:
             break
     if not done:
         return none  # the fixed point oscillates: past the edge of the domain where it contracts
-    scale = gamma * _chord_factor(theta)
+    scale = gamma * chord_factor(theta)
     ln, le = (k * tdn + tan) / scale, (k * tde + tae) / scale  # t_lu, eq. (30)
     # Terminal triangle TAM: MT along the relative velocity at M (UAV tangent there minus ta/γ, |MT| = b of
     # eq. 22), MA the radius. Cosine rule (eq. 33), with the sides in metres so the angle is the triangle's.
