@@ -248,21 +248,22 @@ class Decider:
         own_v = snap.own_velocity_mps
         ranked = RankedThreats(snap, a)
         conflict = a.levels >= a.avoid_level
+        in_conflict = bool(conflict.any())
         if not self.avoiding:
             # an equipped peer is left to the negotiation, which starts at the avoid level: two early take-overs
             # chose the same side independently and flew together (the cooperative overtake, 6 m apart)
             peers = np.array([cooperative is not None and icao in cooperative.states and i not in cooperative.fallback
                               for i, icao in enumerate(snap.icaos)], dtype=bool)
-            closing = not conflict.any() and self._escape_closing(snap, a, peers)
-            turning = None if conflict.any() or closing or not self._res.early_takeover else \
+            closing = not in_conflict and self._escape_closing(snap, a, peers)
+            turning = None if in_conflict or closing or not self._res.early_takeover else \
                 self._turning_conflict(snap, a, snap.own_velocity_mps, peers)
-            trigger = "corrective" if conflict.any() else "early" if closing else \
+            trigger = "corrective" if in_conflict else "early" if closing else \
                 "turning" if turning is not None else "cooperative"
             closing = closing or turning is not None
             # a committed cooperative plan is a promise to the peer: flown from the commit
-            agreed = self._agreed(len(snap.keys), cooperative.advice if cooperative and not conflict.any()
+            agreed = self._agreed(len(snap.keys), cooperative.advice if cooperative and not in_conflict
                                   and not closing else None)
-            if not conflict.any() and not closing and not agreed.any():
+            if not in_conflict and not closing and not agreed.any():
                 return Decision(now, ranked, None, False, "clear")
             conflict = conflict | closing | agreed
             self._resume_velocity = own_v.copy()
@@ -287,7 +288,7 @@ class Decider:
         else:
             if resume_clear is None:
                 raise ValueError("avoiding: the step needs the pairs' clearance at the resume velocity")
-            if conflict.any() or not resume_clear.all():
+            if in_conflict or not resume_clear.all():
                 self._clear_since = None
                 reason = "avoiding"
             elif self._turning_conflict(snap, a, self.resume_velocity) is not None:
@@ -491,10 +492,10 @@ class Decider:
             kin = dataclasses.replace(self._kin, response_s=self._kin.response_s + wait_s) if wait_s else self._kin
             then = aim if not wait_s else aim_miss_m(res, self.detector.volume_horizontal_m, speed,
                                                      float(a.cpa.time_s[i]) - wait_s, pos_cov, vel_cov)
-            return bool(velocity_bands.bands(
+            return velocity_bands.any_free(
                 snap.rel_position_m[warned], snap.velocity_mps[warned], v0, cands, kin, self._grown(grow, then),
                 grow * self.detector.volume_vertical_m, self.detector.lookahead_s, room_up_m=room_up,
-                room_down_m=room_down, rank=False, turn_radps=_turns(snap, warned), first_entry=False).free.any())
+                room_down_m=room_down, turn_radps=_turns(snap, warned))
 
         if not free(1.0, 0.0):
             return True  # nothing free even now
@@ -516,10 +517,9 @@ class Decider:
         """Has a vehicle like ours at ``v0`` a level conflict-free velocity (the bands, the volume grown to the
         separation kept from a peer) against one at ``rel_m`` flying ``other_velocity``?"""
         cands = velocity_bands.candidates(v0, top_speed_mps, 0.0, 0.0, False, False)
-        b = velocity_bands.bands(rel_m[None, :], other_velocity[None, :], v0, cands, self._kin, self.separation_m(v0),
-                                 self.detector.volume_vertical_m, self.detector.lookahead_s, rank=False,
-                                 first_entry=False)
-        return bool(b.free.any())
+        return velocity_bands.any_free(rel_m[None, :], other_velocity[None, :], v0, cands, self._kin,
+                                       self.separation_m(v0), self.detector.volume_vertical_m,
+                                       self.detector.lookahead_s)
 
     def free_of_others(self, snap: Snapshot, i: int, velocity: np.ndarray) -> bool:
         """Velocity ``velocity`` keeps every intruder but ``i`` out of the volume grown to the aim (the bands)."""

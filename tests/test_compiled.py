@@ -134,6 +134,35 @@ def test_the_compiled_bands_paths_and_entries_are_numpy_s_float_for_float():
             assert same(vb._free_of(got.p, got.w, got.t0, got.t1, some, radius_m, 76.0), some & np.isinf(first)), trial
 
 
+def test_any_free_answers_what_the_bands_answer_candidate_by_candidate():
+    """``any_free`` builds and tests one candidate at a time and stops at the first free one: the same question
+    as ``bands(…).free.any()``, asked of every kind of input (turns, room, sparse candidate sets, nothing free)."""
+    rng = np.random.default_rng(5)
+    answers = []
+    for trial in range(600):
+        m = int(rng.integers(1, 5))
+        rel = rng.normal(0, 1500, (m, 3))
+        rel[:, 2] = rng.normal(0, 60, m)
+        vel = rng.normal(0, 40, (m, 3))
+        vel[:, 2] = rng.normal(0, 2, m)
+        v0 = rng.normal(0, 12, 3)
+        turn = np.where(rng.random(m) < 0.3, rng.normal(0, 0.05, m), 0.0) if trial % 2 else None
+        kin = vb.Kinematics(float(rng.uniform(0.5, 3)), float(rng.uniform(0.5, 2)), float(rng.uniform(0.2, 5)))
+        cands = vb.candidates(v0, float(rng.uniform(5, 25)), 2.5, 1.5, trial % 5 != 0, trial % 7 != 0)
+        if trial % 3 == 0:
+            cands = cands[rng.random(len(cands)) < 0.1]
+        r_m, h_m = float(rng.uniform(50, 2500)), float(rng.uniform(20, 300))
+        up, down = float(rng.uniform(0, 100)), float(rng.uniform(0, 100))
+        want = bool(vb.bands(rel, vel, v0, cands, kin, r_m, h_m, 60.0, room_up_m=up, room_down_m=down, rank=False,
+                             turn_radps=turn, first_entry=False).free.any())
+        assert vb.any_free(rel, vel, v0, cands, kin, r_m, h_m, 60.0, up, down, turn) == want, trial
+        answers.append(want)
+    assert 0.2 < np.mean(answers) < 0.8  # both answers asked often
+    kin = vb.Kinematics(1.0, 1.0, 0.5)
+    assert vb.any_free(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(3), np.zeros((2, 3)), kin, 600.0, 76.0, 60.0)
+    assert not vb.any_free(np.ones((1, 3)), np.zeros((1, 3)), np.zeros(3), np.zeros((0, 3)), kin, 600.0, 76.0, 60.0)
+
+
 def test_every_kernel_is_compiled_at_import_and_never_again():
     kernels = [f for mod in (cpa, vb) for f in vars(mod).values() if isinstance(f, numba.core.registry.CPUDispatcher)]
     assert len(kernels) >= 8
@@ -150,6 +179,7 @@ def test_every_kernel_is_compiled_at_import_and_never_again():
         vb.bands(rel[:crowd], vel[:crowd], v0, cands, kin, 600.0, 76.0, 60.0, rank_all=True)
         vb.bands(rel[:crowd], vel[:crowd], v0, cands, kin, 600.0, 76.0, 60.0, rank=True, first_entry=False)
         vb.bands(rel[:crowd], vel[:crowd], v0, cands, kin, 600.0, 76.0, 60.0, rank=False, first_entry=False)
+        vb.any_free(rel[:crowd], vel[:crowd], v0, cands, kin, 600.0, 76.0, 60.0)
     cpa.cylinder_interval(rel, vel, 600.0, 76.0)
     assert {k: len(k.signatures) for k in kernels} == before
 

@@ -206,7 +206,30 @@ def paths(rel_pos: np.ndarray, intruder_vel: np.ndarray, v0: np.ndarray, candida
     p, w, t0, t1, diverging = _relative(start, vel, t0, t1, i_start, i_vel, s0, s1, float(lookahead_s))
     # each component of every pair one contiguous block: the ranking's numpy on p[..., 0] and the like runs on
     # contiguous memory (broadcast over a last axis of 3, a subtraction alone took 3.5× as long)
-    return Paths(c, np.moveaxis(p, 0, -1), np.moveaxis(w, 0, -1), t0, t1, diverging)
+    return Paths(c, p.transpose(1, 2, 3, 0), w.transpose(1, 2, 3, 0), t0, t1, diverging)  # np.moveaxis's view
+
+
+@kernel(f8(A3, A3, A2, A2, A2, A2, A1, A1, f8, i8, i8, A4, A4, A3, A3), inline=True)
+def _pair(start: np.ndarray, vel: np.ndarray, t0: np.ndarray, t1: np.ndarray, i_start: np.ndarray,
+          i_vel: np.ndarray, s0: np.ndarray, s1: np.ndarray, lookahead_s: float, c: int, m: int, p: np.ndarray,
+          w: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
+    """``_relative``'s pair of own candidate ``c`` and intruder piece ``m`` into column ``c`` of ``p``, ``w``
+    (3, P, C, M), ``a``, ``b`` (P, C, M); its horizontal closest approach on the hold (0 for a turn's chord)."""
+    n_p = t0.shape[0]
+    for k in range(n_p):
+        for i in range(3):
+            p[i, k, c, m] = i_start[m, i] - start[k, c, i]
+            w[i, k, c, m] = i_vel[m, i] - vel[k, c, i]
+    h = n_p - 1  # the last piece: the hold's horizontal velocity (level once the room is used)
+    ww = w[0, h, c, m] * w[0, h, c, m] + w[1, h, c, m] * w[1, h, c, m]
+    t_cpa = -(p[0, h, c, m] * w[0, h, c, m] + p[1, h, c, m] * w[1, h, c, m]) / ww if ww > 1e-9 else 0.0
+    if not np.isinf(s1[m]):
+        t_cpa = 0.0
+    horizon = nan_max(t_cpa, lookahead_s)
+    for k in range(n_p):
+        a[k, c, m] = nan_min(nan_max(t0[k, c], s0[m]), horizon)
+        b[k, c, m] = nan_min(nan_min(t1[k, c], s1[m]), horizon)
+    return t_cpa
 
 
 @kernel(types.Tuple((C4, C4, C3, C3, C1))(A3, A3, A2, A2, A2, A2, A1, A1, f8))
@@ -222,19 +245,7 @@ def _relative(start: np.ndarray, vel: np.ndarray, t0: np.ndarray, t1: np.ndarray
     for c in range(n_c):
         latest = 0.0
         for m in range(n_m):
-            for k in range(n_p):
-                for i in range(3):
-                    p[i, k, c, m] = i_start[m, i] - start[k, c, i]
-                    w[i, k, c, m] = i_vel[m, i] - vel[k, c, i]
-            h = n_p - 1  # the last piece: the hold's horizontal velocity (level once the room is used)
-            ww = w[0, h, c, m] * w[0, h, c, m] + w[1, h, c, m] * w[1, h, c, m]
-            t_cpa = -(p[0, h, c, m] * w[0, h, c, m] + p[1, h, c, m] * w[1, h, c, m]) / ww if ww > 1e-9 else 0.0
-            if not np.isinf(s1[m]):
-                t_cpa = 0.0
-            horizon = nan_max(t_cpa, lookahead_s)
-            for k in range(n_p):
-                a[k, c, m] = nan_min(nan_max(t0[k, c], s0[m]), horizon)
-                b[k, c, m] = nan_min(nan_min(t1[k, c], s1[m]), horizon)
+            t_cpa = _pair(start, vel, t0, t1, i_start, i_vel, s0, s1, lookahead_s, c, m, p, w, a, b)
             latest = nan_max(latest, nan_max(t_cpa, 0.0))
         diverging[c] = latest
     return p, w, a, b, diverging
@@ -406,6 +417,47 @@ def _pieces(v0: np.ndarray, candidates: np.ndarray, kin: Kinematics, room_up_m: 
                        float(room_up_m), float(room_down_m), _RAMP_PIECES)
 
 
+@kernel(types.none(A1, A2, i8, f8, f8, f8, f8, f8, i8, A1, A3, A3, A2, A2, i8), inline=True)
+def _own_piece(v0: np.ndarray, cands: np.ndarray, c: int, accel: float, vertical_accel: float, response_s: float,
+               room_up_m: float, room_down_m: float, ramp: int, times: np.ndarray, start: np.ndarray, vel: np.ndarray,
+               t0: np.ndarray, t1: np.ndarray, col: int) -> None:
+    """Candidate ``c``'s pieces (``_own_pieces``) into column ``col`` of ``start``, ``vel`` (P, ·, 3) and ``t0``,
+    ``t1`` (P, ·); ``times`` (P + 1,) is scratch."""
+    n_p = ramp + 3
+    dx, dy, dz = cands[c, 0] - v0[0], cands[c, 1] - v0[1], cands[c, 2] - v0[2]
+    tm = max(np.hypot(dx, dy) / accel, abs(dz) / vertical_accel)
+    times[0] = 0.0
+    for j in range(ramp + 1):  # the ramp's breakpoints
+        times[1 + j] = response_s + (j / ramp) * tm
+    for i in range(3):
+        vel[0, col, i] = v0[i]
+        vel[ramp + 1, col, i] = cands[c, i]
+    for j in range(ramp):
+        f = (j / ramp + (j + 1) / ramp) / 2
+        vel[1 + j, col, 0], vel[1 + j, col, 1], vel[1 + j, col, 2] = v0[0] + f * dx, v0[1] + f * dy, v0[2] + f * dz
+    z_hold = 0.0  # down, metres: where the hold begins, the response and ramp pieces flown
+    for j in range(ramp + 1):
+        z_hold += vel[j, col, 2] * (times[j + 1] - times[j])
+    vz = cands[c, 2]
+    room = room_up_m + z_hold if vz < 0 else room_down_m - z_hold
+    hold_s = max(room, 0.0) / abs(vz) if abs(vz) > 1e-9 else np.inf
+    t_stop = min(times[ramp + 1] + hold_s, 1e9)  # 1e9: never (kept finite for the back-projection)
+    times[ramp + 2] = t_stop
+    vel[ramp + 2, col, 0], vel[ramp + 2, col, 1] = cands[c, 0], cands[c, 1]
+    vel[ramp + 2, col, 2] = 0.0 if t_stop < 1e9 else vz
+    # each piece's start, back-projected to t = 0
+    x, y, z = 0.0, 0.0, 0.0
+    for j in range(n_p):
+        t0[j, col] = times[j]
+        t1[j, col] = times[j + 1] if j + 1 < n_p else np.inf
+        start[j, col, 0] = x - vel[j, col, 0] * times[j]
+        start[j, col, 1] = y - vel[j, col, 1] * times[j]
+        start[j, col, 2] = z - vel[j, col, 2] * times[j]
+        if j + 1 < n_p:
+            dt = min(times[j + 1] - times[j], 1e9)
+            x, y, z = x + vel[j, col, 0] * dt, y + vel[j, col, 1] * dt, z + vel[j, col, 2] * dt
+
+
 @kernel(types.Tuple((C3, C3, C2, C2))(A1, A2, f8, f8, f8, f8, f8, i8))
 def _own_pieces(v0: np.ndarray, cands: np.ndarray, accel: float, vertical_accel: float, response_s: float,
                 room_up_m: float, room_down_m: float, ramp: int) -> tuple:
@@ -414,39 +466,58 @@ def _own_pieces(v0: np.ndarray, cands: np.ndarray, accel: float, vertical_accel:
     t0, t1 = np.empty((n_p, n_c)), np.empty((n_p, n_c))
     times = np.empty(n_p + 1)
     for c in range(n_c):
-        dx, dy, dz = cands[c, 0] - v0[0], cands[c, 1] - v0[1], cands[c, 2] - v0[2]
-        tm = max(np.hypot(dx, dy) / accel, abs(dz) / vertical_accel)
-        times[0] = 0.0
-        for j in range(ramp + 1):  # the ramp's breakpoints
-            times[1 + j] = response_s + (j / ramp) * tm
-        for i in range(3):
-            vel[0, c, i] = v0[i]
-            vel[ramp + 1, c, i] = cands[c, i]
-        for j in range(ramp):
-            f = (j / ramp + (j + 1) / ramp) / 2
-            vel[1 + j, c, 0], vel[1 + j, c, 1], vel[1 + j, c, 2] = v0[0] + f * dx, v0[1] + f * dy, v0[2] + f * dz
-        z_hold = 0.0  # down, metres: where the hold begins, the response and ramp pieces flown
-        for j in range(ramp + 1):
-            z_hold += vel[j, c, 2] * (times[j + 1] - times[j])
-        vz = cands[c, 2]
-        room = room_up_m + z_hold if vz < 0 else room_down_m - z_hold
-        hold_s = max(room, 0.0) / abs(vz) if abs(vz) > 1e-9 else np.inf
-        t_stop = min(times[ramp + 1] + hold_s, 1e9)  # 1e9: never (kept finite for the back-projection)
-        times[ramp + 2] = t_stop
-        vel[ramp + 2, c, 0], vel[ramp + 2, c, 1] = cands[c, 0], cands[c, 1]
-        vel[ramp + 2, c, 2] = 0.0 if t_stop < 1e9 else vz
-        # each piece's start, back-projected to t = 0
-        x, y, z = 0.0, 0.0, 0.0
-        for j in range(n_p):
-            t0[j, c] = times[j]
-            t1[j, c] = times[j + 1] if j + 1 < n_p else np.inf
-            start[j, c, 0] = x - vel[j, c, 0] * times[j]
-            start[j, c, 1] = y - vel[j, c, 1] * times[j]
-            start[j, c, 2] = z - vel[j, c, 2] * times[j]
-            if j + 1 < n_p:
-                dt = min(times[j + 1] - times[j], 1e9)
-                x, y, z = x + vel[j, c, 0] * dt, y + vel[j, c, 1] * dt, z + vel[j, c, 2] * dt
+        _own_piece(v0, cands, c, accel, vertical_accel, response_s, room_up_m, room_down_m, ramp, times, start, vel,
+                   t0, t1, c)
     return start, vel, t0, t1
+
+
+def any_free(rel_pos: np.ndarray, intruder_vel: np.ndarray, v0: np.ndarray, candidates: np.ndarray,
+             kin: Kinematics, radius_m: float, half_height_m: float, lookahead_s: float, room_up_m: float = np.inf,
+             room_down_m: float = np.inf, turn_radps: np.ndarray | None = None) -> bool:
+    """``bands(…, rank=False, first_entry=False).free.any()``: is any candidate free? Each candidate's path is
+    built and tested in turn, and the first free one ends it — most such questions (is anything left to fly?)
+    end within the first few, where ``bands`` builds every candidate's path first."""
+    rel_pos, intruder_vel = np.atleast_2d(rel_pos).astype(float), np.atleast_2d(intruder_vel).astype(float)
+    candidates = np.atleast_2d(candidates).astype(float)
+    if not len(candidates) or not len(rel_pos):
+        return bool(len(candidates))
+    i_start, i_vel, s0, s1 = intruder_paths(rel_pos, intruder_vel, turn_radps, lookahead_s)
+    return bool(_any_free(writable(np.asarray(v0, dtype=float)), writable(candidates), float(kin.accel_mps2),
+                          float(kin.vertical_accel_mps2), float(kin.response_s), float(room_up_m), float(room_down_m),
+                          _RAMP_PIECES, writable(i_start), writable(i_vel), writable(s0), writable(s1),
+                          float(lookahead_s), float(radius_m), float(half_height_m)))
+
+
+@kernel(types.boolean(A1, A2, f8, f8, f8, f8, f8, i8, A2, A2, A1, A1, f8, f8, f8))
+def _any_free(v0: np.ndarray, cands: np.ndarray, accel: float, vertical_accel: float, response_s: float,
+              room_up_m: float, room_down_m: float, ramp: int, i_start: np.ndarray, i_vel: np.ndarray,
+              s0: np.ndarray, s1: np.ndarray, lookahead_s: float, r_m: float, h_m: float) -> bool:
+    """``any_free``: ``_own_pieces``, ``_relative`` and ``_free_of`` one candidate at a time (the same helpers,
+    the same arithmetic), until one is free."""
+    n_c, n_p, n_m = cands.shape[0], ramp + 3, s0.shape[0]
+    start, vel = np.empty((n_p, 1, 3)), np.empty((n_p, 1, 3))
+    t0, t1 = np.empty((n_p, 1)), np.empty((n_p, 1))
+    times = np.empty(n_p + 1)
+    p, w = np.empty((3, n_p, 1, n_m)), np.empty((3, n_p, 1, n_m))
+    a, b = np.empty((n_p, 1, n_m)), np.empty((n_p, 1, n_m))
+    pc, wc = p.transpose((1, 2, 3, 0)), w.transpose((1, 2, 3, 0))  # component last, as ``paths`` gives them
+    for c in range(n_c):
+        _own_piece(v0, cands, c, accel, vertical_accel, response_s, room_up_m, room_down_m, ramp, times, start, vel,
+                   t0, t1, 0)
+        for m in range(n_m):
+            _pair(start, vel, t0, t1, i_start, i_vel, s0, s1, lookahead_s, 0, m, p, w, a, b)
+        entered = False
+        for j in range(n_p):
+            k = (n_p - 2 + j) % n_p  # ``_free_of``'s order: the hold, the level after it, the response, the ramp
+            for m in range(n_m):
+                if _entry_at(pc, wc, a, b, k, 0, m, r_m, h_m) < np.inf:
+                    entered = True
+                    break
+            if entered:
+                break
+        if not entered:
+            return True
+    return False
 
 
 def candidates(v0: np.ndarray, top_speed_mps: float, climb_mps: float, descent_mps: float, can_climb: bool,
@@ -466,12 +537,17 @@ def candidates(v0: np.ndarray, top_speed_mps: float, climb_mps: float, descent_m
     return out
 
 
-@functools.lru_cache(maxsize=64)
+@functools.lru_cache(maxsize=256)
 def _horizontal_grid(top_speed_mps: float, step_deg: float) -> np.ndarray:
-    """``candidates``' polar grid, hover first (read-only: one array for every tick at the same top speed)."""
-    headings = np.radians(np.arange(0.0, 360.0, step_deg))
+    """``candidates``' polar grid, hover first (read-only: one array for every tick at the same top speed; the
+    early take-over's question asks at the speed flown, a new one most ticks, so the circle is kept apart)."""
     speeds = np.array([top_speed_mps, 0.5 * top_speed_mps])
-    h = np.concatenate([np.zeros((1, 2)),
-                        (speeds[:, None, None] * np.stack([np.cos(headings), np.sin(headings)], -1)).reshape(-1, 2)])
+    h = np.concatenate([np.zeros((1, 2)), (speeds[:, None, None] * _unit_circle(step_deg)).reshape(-1, 2)])
     h.flags.writeable = False
     return h
+
+
+@functools.lru_cache(maxsize=8)
+def _unit_circle(step_deg: float) -> np.ndarray:
+    headings = np.radians(np.arange(0.0, 360.0, step_deg))
+    return np.stack([np.cos(headings), np.sin(headings)], -1)
