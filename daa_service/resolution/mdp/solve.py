@@ -111,9 +111,10 @@ def _chain_values(p: MdpParams, own_vy: np.ndarray, backup) -> np.ndarray:
 
 
 def save(tables: Tables, path: str | Path) -> None:
-    """An LZMA-compressed ``.npz``: per variant Q in tenths (the Bellman residual tolerance), the start
-    values, sweeps and residual; every parameter of the model and its digest. Byte-reproducible for the same
-    tables (fixed member order, no timestamps)."""
+    """A compressed ``.npz`` (DEFLATE, as ``np.savez_compressed``): per variant Q in tenths (the Bellman residual
+    tolerance), the start values, sweeps and residual; every parameter of the model and its digest.
+    Byte-reproducible for the same tables (fixed member order, no timestamps). (LZMA made it 1.97 MB against
+    3.2 MB, but took 11 s to write, two thirds of a build.)"""
     arrays = {"version": np.array(TABLE_VERSION), "digest": np.array(tables.params.digest())}
     for k, val in asdict(tables.params).items():
         arrays[f"param_{k}"] = np.asarray(val)
@@ -124,13 +125,13 @@ def save(tables: Tables, path: str | Path) -> None:
         arrays[f"{name}_sweeps"] = np.array(t.sweeps)
         arrays[f"{name}_residual"] = np.array(t.residual)
     buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w", zipfile.ZIP_LZMA) as z:
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED, compresslevel=6) as z:
         for name in sorted(arrays):
             member = io.BytesIO()
             np.lib.format.write_array(member, np.asarray(arrays[name]).copy(order="C"), allow_pickle=False)
             info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
-            info.compress_type = zipfile.ZIP_LZMA
-            z.writestr(info, member.getvalue())
+            info.compress_type = zipfile.ZIP_DEFLATED
+            z.writestr(info, member.getvalue(), compresslevel=6)
     Path(path).write_bytes(buf.getvalue())
 
 
