@@ -52,7 +52,8 @@ def writable(x) -> np.ndarray:
 
 # Every module that compiles kernels (tests/test_compiled.py checks the list against the sources): importing them
 # builds the cache, as the image does at build time (`python -m daa_service.compiled`).
-KERNEL_MODULES = ("daa_service.detection.cpa", "daa_service.detection.velocity_bands", "daa_service.detection.dg")
+KERNEL_MODULES = ("daa_service.detection.cpa", "daa_service.detection.velocity_bands", "daa_service.detection.dg",
+                  "daa_service.detection.wellclear", "daa_service.detection.daidalus_bands")
 
 
 def build() -> None:

@@ -2,7 +2,8 @@
 once at import: no decision tick ever waits for the compiler.
 
 The references below are the numpy formulations the velocity bands and the cylinder test used before they were
-compiled (git history of detection/cpa.py and detection/velocity_bands.py), kept here as the oracle."""
+compiled (git history of detection/cpa.py and detection/velocity_bands.py), kept here as the oracle; the
+well-clear intervals' and the DAIDALUS bands' CD3D ones are in reference_wellclear.py."""
 
 import math
 
@@ -11,7 +12,8 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from daa_service.detection import cpa, dg
+import reference_wellclear as ref_wc
+from daa_service.detection import cpa, daidalus_bands, dg, wellclear
 from daa_service.detection import velocity_bands as vb
 
 
@@ -163,8 +165,61 @@ def test_any_free_answers_what_the_bands_answer_candidate_by_candidate():
     assert not vb.any_free(np.ones((1, 3)), np.zeros((1, 3)), np.zeros(3), np.zeros((0, 3)), kin, 600.0, 76.0, 60.0)
 
 
+def _identical(a, b) -> bool:
+    a, b = np.asarray(a), np.asarray(b)
+    return a.shape == b.shape and same(a, b) and (a.dtype == bool or np.array_equal(np.signbit(a), np.signbit(b)))
+
+
+def test_the_compiled_well_clear_and_cd3d_intervals_are_numpy_s_float_for_float():
+    """Every interval test of WCV_TAUMOD and CD3D (the alerter's, SUM's and the DAIDALUS bands') against its
+    vectorised numpy formulation, on pairs that take every branch: level, not moving horizontally, inside,
+    a vertical speed that puts the window at infinity, NaN; b and t scalars and per row."""
+    rng = np.random.default_rng(11)
+    kinds = (("WcvTaumod", True), ("CdCylinder", False))
+    for trial in range(600):
+        n = int(rng.integers(1, 60))
+        s = rng.normal(0, 4000, (n, 3))
+        s[:, 2] = rng.normal(0, 200, n)
+        v = rng.normal(0, 100, (n, 3))
+        v[:, 2] = rng.normal(0, 5, n)
+        pick = rng.random(n)
+        v[pick < 0.15, 2] = 0.0
+        v[(pick > 0.1) & (pick < 0.2), :2] = 0.0
+        s[pick > 0.9, :2] *= 0.05
+        v[(pick > 0.5) & (pick < 0.55), :2] *= 1e-7
+        s[0, 0] = np.nan if trial % 50 == 0 else s[0, 0]
+        v[0, 2] = 1e-310 if trial % 70 == 0 else v[0, 2]
+        thresholds = [(1219.2, 137.16, 35.0, 0.0), (1219.2, 137.16, 0.0, 0.0), (1222.5, 137.2, 35.0, 20.0),
+                      (609.6, 76.2, 15.0, 0.0)][trial % 4]
+        b, t = [(0.0, 180.0), (5.0, 60.0), (0.0, 0.0)][trial % 3]
+        if trial % 5 == 0:
+            b, t = rng.choice([0.0, 5.0, 30.0], n), rng.choice([0.0, 30.0, 180.0], n)
+        horizon = rng.choice([0.0, 60.0, 180.0], n)
+        for name, tau in kinds:
+            det = getattr(wellclear, name)(*thresholds)
+            with np.errstate(all="ignore"):
+                want = {"interval": ref_wc.interval(det, s, v, b, t, tau),
+                        "vertical": ref_wc.vertical_interval(det, s[:, 2], v[:, 2], b, t),
+                        "horizontal": ref_wc.horizontal_interval(det, horizon, s[:, :2], v[:, :2]),
+                        "violation": (ref_wc.horizontal_violation(det, s[:, :2], v[:, :2], tau),)}
+            got = {"interval": det.interval(s, v, b, t),
+                   "vertical": det.vertical_interval(s[:, 2], v[:, 2], b, t),
+                   "horizontal": det.horizontal_interval(horizon, s[:, :2], v[:, :2]),
+                   "violation": (det.horizontal_violation(s[:, :2], v[:, :2]),)}
+            for k in want:
+                assert all(_identical(x, y) for x, y in zip(got[k], want[k])), (trial, name, k)
+        vo, vi = rng.normal(0, 100, (n, 3)), rng.normal(0, 100, (n, 3))
+        vi[pick < 0.2, :2] = vo[pick < 0.2, :2]  # the same horizontal velocity
+        vi[(pick > 0.15) & (pick < 0.4), 2] = vo[(pick > 0.15) & (pick < 0.4), 2]  # level
+        d, h = thresholds[0], thresholds[1]
+        cyl = daidalus_bands.Cylinder(d, h)
+        assert all(_identical(x, y) for x, y in zip(cyl.interval(s, vo, vi, b, t),
+                                                    ref_wc.cd3d_interval(d, h, s, vo, vi, b, t))), trial
+
+
 def test_every_kernel_is_compiled_at_import_and_never_again():
-    kernels = [f for mod in (cpa, vb) for f in vars(mod).values() if isinstance(f, numba.core.registry.CPUDispatcher)]
+    kernels = [f for mod in (cpa, vb, wellclear, daidalus_bands) for f in vars(mod).values()
+               if isinstance(f, numba.core.registry.CPUDispatcher)]
     assert len(kernels) >= 8
     before = {k: len(k.signatures) for k in kernels}
     assert all(n == 1 for n in before.values()), before
@@ -181,6 +236,13 @@ def test_every_kernel_is_compiled_at_import_and_never_again():
         vb.bands(rel[:crowd], vel[:crowd], v0, cands, kin, 600.0, 76.0, 60.0, rank=False, first_entry=False)
         vb.any_free(rel[:crowd], vel[:crowd], v0, cands, kin, 600.0, 76.0, 60.0)
     cpa.cylinder_interval(rel, vel, 600.0, 76.0)
+    for det in (wellclear.WcvTaumod(), wellclear.CdCylinder(600.0, 76.0)):  # read-only broadcasts, one-row views
+        det.interval(rel, vel, 0.0, 60.0)
+        det.interval(rel[:1, :], vel[0], np.zeros(1), 60.0)
+        det.horizontal_interval(60.0, rel[:, :2], vel[:, :2])
+        det.vertical_interval(rel[:, 2], vel[:, 2], 0.0, np.full(40, 60.0))
+        det.horizontal_violation(rel[0, :2], vel[0, :2])
+    daidalus_bands.Cylinder(600.0, 76.0).interval(rel, vel, vel[::-1], np.zeros(40), 60.0)
     assert {k: len(k.signatures) for k in kernels} == before
 
 

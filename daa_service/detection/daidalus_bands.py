@@ -27,8 +27,11 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
+from numba import types
 
+from ..compiled import A1, A2, C1, f8, kernel, writable
 from ..geo import G
+from .cpa import nan_max, nan_min
 from .alerting import Alerter, AlertingConfig, load_conf
 from .daidalus import DaidalusFormatError, read_conf
 from .wellclear import FT, NMI, WcvTaumod
@@ -99,41 +102,64 @@ class Cylinder:
         n = len(s)
         b = np.broadcast_to(np.asarray(b, float), (n,))
         t = np.broadcast_to(np.asarray(t, float), (n,))
-        t_in, t_out = t + 1.0, b.copy()
-        s2, v2 = s[:, :2], vo[:, :2] - vi[:, :2]
-        vz = vo[:, 2] - vi[:, 2]
-        d, h = self.d_m, self.h_m
-        valid = (b >= 0) & (b < t)
-        same_h = _aeq_v(vo[:, 0], vi[:, 0]) & _aeq_v(vo[:, 1], vi[:, 1])
-        sq = np.einsum("ij,ij->i", s2, s2)
-        h_los = ~_aeq_v(sq, np.full(n, d * d)) & (sq < d * d)
-        level = _aeq_v(vo[:, 2], vi[:, 2])
-        az = np.abs(s[:, 2])
-        v_los = ~_aeq_v(az, np.full(n, h)) & (az < h)
-        safe_vz = np.where(level, 1.0, vz)
+        return _cd3d_intervals(writable(s), writable(vo), writable(vi), writable(b), writable(t), float(self.d_m),
+                               float(self.h_m))
+
+
+@kernel(types.boolean(f8, f8), inline=True)
+def _aeq(a: float, b: float) -> bool:
+    """``_aeq_v`` of one pair."""
+    diff = abs(a - b)
+    return diff <= 3.6e-12 * nan_max(abs(a), abs(b)) or diff < 1e-13 and (a == 0 or b == 0)
+
+
+@kernel(types.UniTuple(C1, 2)(A2, A2, A2, A1, A1, f8, f8))
+def _cd3d_intervals(s: np.ndarray, vo: np.ndarray, vi: np.ndarray, b: np.ndarray, t: np.ndarray, d: float,
+                    h: float) -> tuple[np.ndarray, np.ndarray]:
+    """``Cylinder.interval`` row by row: the same arithmetic as the vectorised CD3D.detection it replaced (every
+    row's branches worked out, the chosen one kept), compiled (the altitude bands ask it of ~600 manoeuvre points
+    at a time, ~50 times a time step)."""
+    n = s.shape[0]
+    t_in, t_out = np.empty(n), np.empty(n)
+    for k in range(n):
+        bk, tk = b[k], t[k]
+        if not (bk >= 0 and bk < tk):
+            t_in[k], t_out[k] = tk + 1.0, bk
+            continue
+        s0, s1, s2 = s[k, 0], s[k, 1], s[k, 2]
+        v0, v1, vz = vo[k, 0] - vi[k, 0], vo[k, 1] - vi[k, 1], vo[k, 2] - vi[k, 2]
+        same_h = _aeq(vo[k, 0], vi[k, 0]) and _aeq(vo[k, 1], vi[k, 1])
+        sq = s0 * s0 + s1 * s1
+        h_los = not _aeq(sq, d * d) and sq < d * d
+        level = _aeq(vo[k, 2], vi[k, 2])
+        az = abs(s2)
+        v_los = not _aeq(az, h) and az < h
+        safe_vz = 1.0 if level else vz
         sign = np.sign(safe_vz)
-        th_in = (-sign * h - s[:, 2]) / safe_vz
-        th_out = (sign * h - s[:, 2]) / safe_vz
-        # parallel horizontal motion inside the circle: the vertical window alone
-        a = same_h & h_los
-        lo = np.where(level, np.where(v_los, b, t + 1.0), np.minimum(np.maximum(th_in, b), t))
-        hi = np.where(level, np.where(v_los, t, b), np.maximum(np.minimum(th_out, t), b))
-        t_in, t_out = np.where(a, lo, t_in), np.where(a, hi, t_out)
-        # moving horizontally: the circle crossing times, cut by the vertical window
-        vv = np.einsum("ij,ij->i", v2, v2)
-        cross = s2[:, 0] * v2[:, 1] - s2[:, 1] * v2[:, 0]
+        th_in = (-sign * h - s2) / safe_vz
+        th_out = (sign * h - s2) / safe_vz
+        lo, hi = tk + 1.0, bk
+        if same_h and h_los:  # parallel horizontal motion inside the circle: the vertical window alone
+            if level:
+                lo, hi = (bk, tk) if v_los else (tk + 1.0, bk)
+            else:
+                lo, hi = nan_min(nan_max(th_in, bk), tk), nan_max(nan_min(th_out, tk), bk)
+        vv = v0 * v0 + v1 * v1
+        cross = s0 * v1 - s1 * v0
         disc = d * d * vv - cross * cross
-        m = ~same_h & (disc > 0)
-        sv = np.einsum("ij,ij->i", s2, v2)
-        root = np.sqrt(np.maximum(disc, 0.0))
-        safe_vv = np.where(vv > 0, vv, 1.0)
-        td1, td2 = (-sv - root) / safe_vv, (-sv + root) / safe_vv
-        lo = np.where(level, np.where(v_los, np.minimum(np.maximum(td1, b), t), t + 1.0),
-                      np.minimum(np.maximum(np.maximum(td1, th_in), b), t))
-        hi = np.where(level, np.where(v_los, np.maximum(np.minimum(td2, t), b), b),
-                      np.maximum(np.minimum(np.minimum(td2, th_out), t), b))
-        t_in, t_out = np.where(m, lo, t_in), np.where(m, hi, t_out)
-        return np.where(valid, t_in, t + 1.0), np.where(valid, t_out, b)
+        if not same_h and disc > 0:  # moving horizontally: the circle crossing times, cut by the vertical window
+            sv = s0 * v0 + s1 * v1
+            root = np.sqrt(nan_max(disc, 0.0))
+            safe_vv = vv if vv > 0 else 1.0
+            td1, td2 = (-sv - root) / safe_vv, (-sv + root) / safe_vv
+            if level:
+                lo = nan_min(nan_max(td1, bk), tk) if v_los else tk + 1.0
+                hi = nan_max(nan_min(td2, tk), bk) if v_los else bk
+            else:
+                lo = nan_min(nan_max(nan_max(td1, th_in), bk), tk)
+                hi = nan_max(nan_min(nan_min(td2, th_out), tk), bk)
+        t_in[k], t_out[k] = lo, hi
+    return t_in, t_out
 
 
 class Detector:
