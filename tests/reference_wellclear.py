@@ -132,3 +132,17 @@ def cd3d_interval(d, h, s, vo, vi, b, t):
                       np.maximum(np.minimum(np.minimum(td2, th_out), t), b))
     t_in, t_out = np.where(m, lo, t_in), np.where(m, hi, t_out)
     return np.where(valid, t_in, t + 1.0), np.where(valid, t_out, b)
+
+
+def conflict(detector, s, vo, vi, b, t):
+    """daidalus_bands.Detector.conflict: ``interval`` is the detector's (compiled: compared above)."""
+    from daa_service.detection.daidalus_bands import _aless_v
+
+    n = len(s)
+    b = np.broadcast_to(np.asarray(b, float), (n,))
+    t = np.broadcast_to(np.asarray(t, float), (n,))
+    point = _aeq_v(b, t)
+    t_in, t_out = detector._interval(s, vo, vi, b, np.where(point, b + 1.0, t))
+    hit = _aless_v(t_in, t_out)
+    hit = np.where(point, hit & _aeq_v(t_in, b), hit)
+    return hit & ~(~point & (b > t))

@@ -215,6 +215,10 @@ def test_the_compiled_well_clear_and_cd3d_intervals_are_numpy_s_float_for_float(
         cyl = daidalus_bands.Cylinder(d, h)
         assert all(_identical(x, y) for x, y in zip(cyl.interval(s, vo, vi, b, t),
                                                     ref_wc.cd3d_interval(d, h, s, vo, vi, b, t))), trial
+        windows = (b, np.where(rng.random(n) < 0.3, b, t))  # points (b = t) among them
+        for core in (cyl, wellclear.WcvTaumod(*thresholds)):
+            det = daidalus_bands.Detector(core)
+            assert _identical(det.conflict(s, vo, vi, *windows), ref_wc.conflict(det, s, vo, vi, *windows)), trial
 
 
 def test_every_kernel_is_compiled_at_import_and_never_again():

@@ -178,18 +178,42 @@ class Detector:
     def conflict(self, s: np.ndarray, vo: np.ndarray, vi: np.ndarray, b: np.ndarray, t: np.ndarray) -> np.ndarray:
         """Loss predicted within [b, t] (per row); b = t means a loss at that instant; b > t means none."""
         n = len(s)
-        b = np.broadcast_to(np.asarray(b, float), (n,))
-        t = np.broadcast_to(np.asarray(t, float), (n,))
-        point = _aeq_v(b, t)
-        t_eff = np.where(point, b + 1.0, t)
-        t_in, t_out = self._interval(s, vo, vi, b, t_eff)
-        hit = _aless_v(t_in, t_out)
-        hit = np.where(point, hit & _aeq_v(t_in, b), hit)
-        return hit & ~(~point & (b > t))
+        b = writable(np.broadcast_to(np.asarray(b, float), (n,)))
+        t = writable(np.broadcast_to(np.asarray(t, float), (n,)))
+        t_in, t_out = self._interval(s, vo, vi, b, _window_ends(b, t))
+        return _conflicts(t_in, t_out, b, t)
 
     def interval(self, s, vo, vi, b: float, t: float):
         n = len(s)
         return self._interval(s, vo, vi, np.full(n, b), np.full(n, t))
+
+
+@kernel(types.boolean(f8, f8), inline=True)
+def _aless(a: float, b: float) -> bool:
+    """``_aless_v`` of one pair."""
+    return a < b and b - a > 3.6e-12 * nan_max(abs(a), abs(b))
+
+
+@kernel(C1(A1, A1))
+def _window_ends(b: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """``Detector.conflict``'s window: [b, t], or [b, b + 1] for a point (b almost t), tested at b."""
+    out = np.empty(b.shape[0])
+    for k in range(b.shape[0]):
+        out[k] = b[k] + 1.0 if _aeq(b[k], t[k]) else t[k]
+    return out
+
+
+@kernel(types.Array(types.boolean, 1, "C")(A1, A1, A1, A1))
+def _conflicts(t_in: np.ndarray, t_out: np.ndarray, b: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """A loss in the window (entry almost before exit), for a point window one that starts at it; none for b > t."""
+    out = np.empty(b.shape[0], dtype=np.bool_)
+    for k in range(b.shape[0]):
+        point = _aeq(b[k], t[k])
+        hit = _aless(t_in[k], t_out[k])
+        if point:
+            hit = hit and _aeq(t_in[k], b[k])
+        out[k] = hit and (point or not b[k] > t[k])
+    return out
 
 
 # -- configuration ---------------------------------------------------------------------------------------------
