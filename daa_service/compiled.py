@@ -4,10 +4,10 @@ a decision tick — and cached on disk where a cache can be written.
 The velocity bands test every piece of every candidate velocity against every intruder, thousands of tiny
 cylinder tests a tick; as numpy calls on arrays of a few hundred values, the calls' own cost was most of the
 work; so were the well-clear and CD3D interval tests the DAIDALUS bands ask of hundreds of manoeuvre points tens
-of times a time step (compiled: the `bands` command 2.5× as fast). The kernels are plain loops over the same arithmetic, in the same order, so their floats are numpy's bit
-for bit (tests/test_compiled.py); the DG law's AC search (plain-float Python and scipy's brentq before) too, but
-for its squares, exact products now where Python's ``x ** 2`` was libm's pow. The signatures take any layout
-('A') of writable float64 arrays.
+of times a time step (compiled: the `bands` command 2.5× as fast). The kernels are plain loops over the same
+arithmetic, in the same order, so their floats are numpy's bit for bit (tests/test_compiled.py); the DG law's AC
+search (plain-float Python and scipy's brentq before) too, but for its squares, exact products now where
+Python's ``x ** 2`` was libm's pow. The signatures take any layout ('A') of writable float64 arrays.
 
 The price is memory: numba and the loaded kernels add about 150 MB to the process (LLVM), measured: 110 MB →
 236 MB for the service's imports. The decision tick gets 15–20 % faster, the fast-time evaluation 1.4×
