@@ -3,7 +3,7 @@ once at import: no decision tick ever waits for the compiler.
 
 The references below are the numpy formulations the velocity bands and the cylinder test used before they were
 compiled (git history of detection/cpa.py and detection/velocity_bands.py), kept here as the oracle; the
-well-clear intervals' and the DAIDALUS bands' CD3D ones are in reference_wellclear.py."""
+DAIDALUS bands' CD3D interval test's is in reference_cd3d.py."""
 
 import math
 
@@ -12,8 +12,8 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import reference_wellclear as ref_wc
-from daa_service.detection import cpa, daidalus_bands, dg, wellclear
+import reference_cd3d
+from daa_service.detection import cpa, daidalus_bands, dg, wellclear, wellclear_rows
 from daa_service.detection import velocity_bands as vb
 
 
@@ -170,12 +170,11 @@ def _identical(a, b) -> bool:
     return a.shape == b.shape and same(a, b) and (a.dtype == bool or np.array_equal(np.signbit(a), np.signbit(b)))
 
 
-def test_the_compiled_well_clear_and_cd3d_intervals_are_numpy_s_float_for_float():
-    """Every interval test of WCV_TAUMOD and CD3D (the alerter's, SUM's and the DAIDALUS bands') against its
-    vectorised numpy formulation, on pairs that take every branch: level, not moving horizontally, inside,
-    a vertical speed that puts the window at infinity, NaN; b and t scalars and per row."""
+def test_the_compiled_well_clear_interval_is_the_vectorised_one_float_for_float():
+    """``wellclear_rows.interval`` (the DAIDALUS bands') against ``WcvTaumod.interval`` (numpy: the alerting
+    command's), WCV_TAUMOD and CD3D, on pairs that take every branch: level, not moving horizontally, inside, a
+    vertical speed that puts the window at infinity, a window of one instant, NaN; b and t scalars and per row."""
     rng = np.random.default_rng(11)
-    kinds = (("WcvTaumod", True), ("CdCylinder", False))
     for trial in range(600):
         n = int(rng.integers(1, 60))
         s = rng.normal(0, 4000, (n, 3))
@@ -194,35 +193,44 @@ def test_the_compiled_well_clear_and_cd3d_intervals_are_numpy_s_float_for_float(
         b, t = [(0.0, 180.0), (5.0, 60.0), (0.0, 0.0)][trial % 3]
         if trial % 5 == 0:
             b, t = rng.choice([0.0, 5.0, 30.0], n), rng.choice([0.0, 30.0, 180.0], n)
-        horizon = rng.choice([0.0, 60.0, 180.0], n)
-        for name, tau in kinds:
-            det = getattr(wellclear, name)(*thresholds)
+        for det in (wellclear.WcvTaumod(*thresholds), wellclear.CdCylinder(*thresholds[:2])):
             with np.errstate(all="ignore"):
-                want = {"interval": ref_wc.interval(det, s, v, b, t, tau),
-                        "vertical": ref_wc.vertical_interval(det, s[:, 2], v[:, 2], b, t),
-                        "horizontal": ref_wc.horizontal_interval(det, horizon, s[:, :2], v[:, :2]),
-                        "violation": (ref_wc.horizontal_violation(det, s[:, :2], v[:, :2], tau),)}
-            got = {"interval": det.interval(s, v, b, t),
-                   "vertical": det.vertical_interval(s[:, 2], v[:, 2], b, t),
-                   "horizontal": det.horizontal_interval(horizon, s[:, :2], v[:, :2]),
-                   "violation": (det.horizontal_violation(s[:, :2], v[:, :2]),)}
-            for k in want:
-                assert all(_identical(x, y) for x, y in zip(got[k], want[k])), (trial, name, k)
+                want = det.interval(s, v, b, t)
+            got = wellclear_rows.interval(det, s, v, b, t)
+            assert all(_identical(x, y) for x, y in zip(got, want)), (trial, type(det).__name__)
+
+
+def test_the_compiled_cd3d_interval_and_conflict_are_numpy_s_float_for_float():
+    """The DAIDALUS bands' CD3D interval and ``Detector.conflict`` (around it and around WCV_TAUMOD's) against
+    their vectorised numpy formulation, on pairs that take every branch: the same horizontal velocity, level,
+    inside, NaN; b and t scalars and per row, point windows (b = t) among them."""
+    rng = np.random.default_rng(11)
+    for trial in range(600):
+        n = int(rng.integers(1, 60))
+        s = rng.normal(0, 4000, (n, 3))
+        s[:, 2] = rng.normal(0, 200, n)
+        pick = rng.random(n)
+        s[pick > 0.9, :2] *= 0.05
+        s[0, 0] = np.nan if trial % 50 == 0 else s[0, 0]
         vo, vi = rng.normal(0, 100, (n, 3)), rng.normal(0, 100, (n, 3))
         vi[pick < 0.2, :2] = vo[pick < 0.2, :2]  # the same horizontal velocity
         vi[(pick > 0.15) & (pick < 0.4), 2] = vo[(pick > 0.15) & (pick < 0.4), 2]  # level
-        d, h = thresholds[0], thresholds[1]
+        d, h, tthr = [(1219.2, 137.16, 35.0), (609.6, 76.2, 15.0), (1500.0, 30.48, 0.0)][trial % 3]
+        b, t = [(0.0, 180.0), (5.0, 60.0), (0.0, 0.0)][trial % 3]
+        if trial % 5 == 0:
+            b, t = rng.choice([0.0, 5.0, 30.0], n), rng.choice([0.0, 30.0, 180.0], n)
         cyl = daidalus_bands.Cylinder(d, h)
         assert all(_identical(x, y) for x, y in zip(cyl.interval(s, vo, vi, b, t),
-                                                    ref_wc.cd3d_interval(d, h, s, vo, vi, b, t))), trial
-        windows = (b, np.where(rng.random(n) < 0.3, b, t))  # points (b = t) among them
-        for core in (cyl, wellclear.WcvTaumod(*thresholds)):
+                                                    reference_cd3d.cd3d_interval(d, h, s, vo, vi, b, t))), trial
+        windows = (b, np.where(rng.random(n) < 0.3, b, t))
+        for core in (cyl, wellclear.WcvTaumod(d, h, tthr)):
             det = daidalus_bands.Detector(core)
-            assert _identical(det.conflict(s, vo, vi, *windows), ref_wc.conflict(det, s, vo, vi, *windows)), trial
+            assert _identical(det.conflict(s, vo, vi, *windows), reference_cd3d.conflict(det, s, vo, vi, *windows)), \
+                trial
 
 
 def test_every_kernel_is_compiled_at_import_and_never_again():
-    kernels = [f for mod in (cpa, vb, wellclear, daidalus_bands) for f in vars(mod).values()
+    kernels = [f for mod in (cpa, vb, wellclear_rows, daidalus_bands) for f in vars(mod).values()
                if isinstance(f, numba.core.registry.CPUDispatcher)]
     assert len(kernels) >= 8
     before = {k: len(k.signatures) for k in kernels}
@@ -240,13 +248,10 @@ def test_every_kernel_is_compiled_at_import_and_never_again():
         vb.bands(rel[:crowd], vel[:crowd], v0, cands, kin, 600.0, 76.0, 60.0, rank=False, first_entry=False)
         vb.any_free(rel[:crowd], vel[:crowd], v0, cands, kin, 600.0, 76.0, 60.0)
     cpa.cylinder_interval(rel, vel, 600.0, 76.0)
-    for det in (wellclear.WcvTaumod(), wellclear.CdCylinder(600.0, 76.0)):  # read-only broadcasts, one-row views
-        det.interval(rel, vel, 0.0, 60.0)
-        det.interval(rel[:1, :], vel[0], np.zeros(1), 60.0)
-        det.horizontal_interval(60.0, rel[:, :2], vel[:, :2])
-        det.vertical_interval(rel[:, 2], vel[:, 2], 0.0, np.full(40, 60.0))
-        det.horizontal_violation(rel[0, :2], vel[0, :2])
-    daidalus_bands.Cylinder(600.0, 76.0).interval(rel, vel, vel[::-1], np.zeros(40), 60.0)
+    daidalus_bands.Cylinder(600.0, 76.0).interval(rel, vel, vel[::-1], np.zeros(40), 60.0)  # read-only broadcasts
+    daidalus_bands.Detector(daidalus_bands.Cylinder(600.0, 76.0)).conflict(rel, vel, vel[::-1], 0.0, 60.0)
+    wellclear_rows.interval(wellclear.WcvTaumod(), rel, vel, np.zeros(40), 60.0)
+    wellclear_rows.interval(wellclear.CdCylinder(600.0, 76.0), rel[0], vel[0], 0.0, 60.0)  # one pair
     assert {k: len(k.signatures) for k in kernels} == before
 
 

@@ -31,6 +31,7 @@ from numba import types
 
 from ..compiled import A1, A2, C1, f8, kernel, writable
 from ..geo import G
+from . import wellclear_rows
 from .cpa import nan_max, nan_min
 from .alerting import Alerter, AlertingConfig, load_conf
 from .daidalus import DaidalusFormatError, read_conf
@@ -65,17 +66,6 @@ def aleq(a: float, b: float) -> bool:
     return aeq(a, b) or a < b
 
 
-def _aless_v(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Vectorised Util.almost_less at the default precision (for detection intervals)."""
-    return (a < b) & (b - a > 3.6e-12 * np.maximum(np.abs(a), np.abs(b)))
-
-
-def _aeq_v(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Vectorised Util.almost_equals at the default precision (1e-13 absolute next to zero)."""
-    diff = np.abs(a - b)
-    return (diff <= 3.6e-12 * np.maximum(np.abs(a), np.abs(b))) | (diff < 1e-13) & ((a == 0) | (b == 0))
-
-
 def _ranks(counts: np.ndarray) -> np.ndarray:
     """0, 1, …, c−1 for each count c, concatenated."""
     total = int(counts.sum())
@@ -108,7 +98,7 @@ class Cylinder:
 
 @kernel(types.boolean(f8, f8), inline=True)
 def _aeq(a: float, b: float) -> bool:
-    """``_aeq_v`` of one pair."""
+    """Util.almost_equals at the default precision (1e-13 absolute next to zero), for detection intervals."""
     diff = abs(a - b)
     return diff <= 3.6e-12 * nan_max(abs(a), abs(b)) or diff < 1e-13 and (a == 0 or b == 0)
 
@@ -173,7 +163,7 @@ class Detector:
     def _interval(self, s, vo, vi, b, t):
         if isinstance(self.core, Cylinder):
             return self.core.interval(s, vo, vi, b, t)
-        return self.core.interval(s, vo - vi, b, t)
+        return wellclear_rows.interval(self.core, s, vo - vi, b, t)  # self.core.interval's, compiled
 
     def conflict(self, s: np.ndarray, vo: np.ndarray, vi: np.ndarray, b: np.ndarray, t: np.ndarray) -> np.ndarray:
         """Loss predicted within [b, t] (per row); b = t means a loss at that instant; b > t means none."""
@@ -190,7 +180,7 @@ class Detector:
 
 @kernel(types.boolean(f8, f8), inline=True)
 def _aless(a: float, b: float) -> bool:
-    """``_aless_v`` of one pair."""
+    """Util.almost_less at the default precision."""
     return a < b and b - a > 3.6e-12 * nan_max(abs(a), abs(b))
 
 
@@ -1361,7 +1351,7 @@ def _conflict_before(t_in: float, t_out: float, t: float) -> bool:
 
 
 def aless_default(a: float, b: float) -> bool:
-    return bool(_aless_v(np.array([a]), np.array([b]))[0])
+    return bool(_aless(float(a), float(b)))
 
 
 class BandsEngine:

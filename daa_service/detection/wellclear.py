@@ -3,10 +3,7 @@
 All functions are vectorised over intruders: ``s`` and ``v`` are (N, 3) arrays of relative position and
 velocity, **ownship minus intruder** as in DAIDALUS (s = s_o − s_i), in metres and m/s, z up. The time interval
 logic follows DO-365 Appendix C / DAIDALUS's WCV_tvar: a vertical window from the TCOA test, then the horizontal
-modified-tau test inside it. The interval tests are compiled row loops (``daa_service/compiled.py``): the
-bands ask them of hundreds of manoeuvre points at a time, tens of times a time step, where numpy's per-call cost
-was most of the work; the same arithmetic as the vectorised code they replaced, float for float
-(tests/test_compiled.py).
+modified-tau test inside it.
 """
 
 from __future__ import annotations
@@ -14,38 +11,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import types
-
-from ..compiled import A1, A2, C1, f8, kernel, writable
-from .cpa import nan_max, nan_min
 
 FT = 0.3048
 NMI = 1852.0
 
 _TINY = 1e-12
-
-
-@kernel(f8(f8, f8, f8, f8, f8), inline=True)
-def _delta_at(s0: float, s1: float, v0: float, v1: float, d: float) -> float:
-    """``delta`` of one pair."""
-    det = s0 * v1 - s1 * v0
-    return d * d * (v0 * v0 + v1 * v1) - det * det
-
-
-@kernel(f8(f8, f8, f8, f8, f8, f8), inline=True)
-def _theta_d_at(s0: float, s1: float, v0: float, v1: float, eps: float, d: float) -> float:
-    """``theta_d`` of one pair."""
-    vv = v0 * v0 + v1 * v1
-    sv = s0 * v0 + s1 * v1
-    return (-sv + eps * np.sqrt(nan_max(_delta_at(s0, s1, v0, v1, d), 0.0))) / (vv if vv > 0 else 1.0)
-
-
-@kernel(f8(f8, f8, f8, f8), inline=True)
-def _dcpa_at(s0: float, s1: float, v0: float, v1: float) -> float:
-    """``dcpa_m`` of one pair."""
-    vv = v0 * v0 + v1 * v1
-    t = -(s0 * v0 + s1 * v1) / vv if vv > _TINY else 0.0
-    return np.hypot(s0 + v0 * t, s1 + v1 * t)
 
 
 def almost_equals(a: float, b: float) -> bool:
@@ -76,12 +46,9 @@ class WcvTaumod:
             return np.where(sdotv < 0, (self.dthr_m ** 2 - sqs) / np.where(sdotv < 0, sdotv, -1.0), -1.0)
 
     def horizontal_violation(self, s2: np.ndarray, v2: np.ndarray) -> np.ndarray:
-        s2, v2 = np.atleast_2d(s2), np.atleast_2d(v2)
-        return _horizontal_violations(writable(s2), writable(v2), *self._horizontal_thresholds())
-
-    def _horizontal_thresholds(self) -> tuple[float, float, float, bool]:
-        """DTHR, DTHR² (Python's square, as the vectorised code had it), TTHR, and whether modified tau counts."""
-        return float(self.dthr_m), float(self.dthr_m ** 2), float(self.tthr_s), True
+        dist = np.hypot(s2[:, 0], s2[:, 1])
+        tau = self.taumod_s(s2, v2)
+        return (dist <= self.dthr_m) | ((dcpa_m(s2, v2) <= self.dthr_m) & (tau >= 0) & (tau <= self.tthr_s))
 
     def vertical_violation(self, sz: np.ndarray, vz: np.ndarray) -> np.ndarray:
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
@@ -96,131 +63,59 @@ class WcvTaumod:
     # -- violation interval --------------------------------------------------------------------------------
     def vertical_interval(self, sz: np.ndarray, vz: np.ndarray, b: float, t: float) -> tuple[np.ndarray, np.ndarray]:
         """[entry, exit] of the vertical condition within [b, t]; entry > exit when there is none."""
-        sz, vz = np.atleast_1d(np.asarray(sz, float)), np.atleast_1d(np.asarray(vz, float))
-        sz, vz, b, t = _rows(sz, vz, b, t)
-        return _vertical_intervals(sz, vz, b, t, float(self.zthr_m), float(self.tcoa_s))
+        level = vz == 0
+        inside = np.abs(sz) <= self.zthr_m
+        safe_vz = np.where(level, 1.0, vz)
+        act_h = np.maximum(self.zthr_m, np.abs(vz) * self.tcoa_s)
+        sign = np.sign(safe_vz)
+        with np.errstate(over="ignore"):  # a near-zero vz puts the window at ±infinity, which is right
+            entry = (-sign * act_h - sz) / safe_vz  # Theta_H(sz, vz, −1, H)
+            exit_ = (sign * self.zthr_m - sz) / safe_vz  # Theta_H(sz, vz, +1, ZTHR)
+        none = (t < entry) | (exit_ < b)
+        lo = np.where(none, t, np.maximum(b, entry))
+        hi = np.where(none, b, np.minimum(t, exit_))
+        lo = np.where(level, np.where(inside, b, t), lo)
+        hi = np.where(level, np.where(inside, t, b), hi)
+        return lo, hi
 
     def horizontal_interval(self, horizon: np.ndarray, s2: np.ndarray, v2: np.ndarray):
         """[time_in, time_out] of the horizontal condition within [0, horizon] (per row)."""
-        s2, v2 = np.atleast_2d(np.asarray(s2, float)), np.atleast_2d(np.asarray(v2, float))
-        horizon = writable(np.broadcast_to(np.asarray(horizon, float), (len(s2),)))
-        dthr, sq_d, tthr, _ = self._horizontal_thresholds()
-        return _horizontal_intervals(horizon, writable(s2), writable(v2), dthr, sq_d, tthr)
+        sqs = np.einsum("ij,ij->i", s2, s2)
+        sdotv = np.einsum("ij,ij->i", s2, v2)
+        a = np.einsum("ij,ij->i", v2, v2)
+        sq_d = self.dthr_m ** 2
+        b = 2 * sdotv + self.tthr_s * a
+        c = sqs + self.tthr_s * sdotv - sq_d
+        theta_out = theta_d(s2, v2, +1, self.dthr_m)
+        t_in = np.array(horizon, dtype=float, copy=True)
+        t_out = np.zeros_like(t_in)
+        static_inside = (a <= _TINY) & (sqs <= sq_d)
+        inside = ~static_inside & (sqs <= sq_d)
+        discr = b * b - 4 * a * c
+        # (a pair not moving relative to each other, outside, never enters: not a root of a vanishing quadratic)
+        approaching = ~static_inside & ~inside & (a > _TINY) & (sdotv < 0) & (discr >= 0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t_entry = (-b - np.sqrt(np.maximum(discr, 0.0))) / (2 * np.where(a > 0, a, 1.0))
+        enters = approaching & (delta(s2, v2, self.dthr_m) >= 0) & (t_entry <= horizon)
+        t_in = np.where(static_inside | inside, 0.0, np.where(enters, np.maximum(0.0, t_entry), t_in))
+        t_out = np.where(static_inside, horizon, np.where(inside | enters, np.minimum(horizon, theta_out), t_out))
+        return t_in, t_out
 
     def interval(self, s: np.ndarray, v: np.ndarray, b: float, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """Violation interval (time_in, time_out) within [b, t]; a conflict iff time_in < time_out. ``b``, ``t``
-        scalars or one per row."""
-        s, v = np.atleast_2d(np.asarray(s, float)), np.atleast_2d(np.asarray(v, float))
-        _, _, b, t = _rows(s[:, 2], v[:, 2], b, t)
-        return _intervals(writable(s), writable(v), b, t, float(self.zthr_m), float(self.tcoa_s),
-                          *self._horizontal_thresholds())
-
-
-def _rows(sz: np.ndarray, vz: np.ndarray, b, t) -> tuple[np.ndarray, ...]:
-    """Every argument one value per row, as the kernels take them."""
-    n = len(sz)
-    return tuple(writable(np.broadcast_to(np.asarray(x, float), (n,))) for x in (sz, vz, b, t))
-
-
-@kernel(types.UniTuple(f8, 2)(f8, f8, f8, f8, f8, f8), inline=True)
-def _vertical_at(sz: float, vz: float, b: float, t: float, zthr: float, tcoa: float) -> tuple[float, float]:
-    if vz == 0:  # level
-        return (b, t) if abs(sz) <= zthr else (t, b)
-    act_h = nan_max(zthr, abs(vz) * tcoa)
-    sign = np.sign(vz)
-    entry = (-sign * act_h - sz) / vz  # Theta_H(sz, vz, −1, H); a near-zero vz puts it at ±infinity, rightly
-    exit_ = (sign * zthr - sz) / vz  # Theta_H(sz, vz, +1, ZTHR)
-    if t < entry or exit_ < b:
-        return t, b
-    return nan_max(b, entry), nan_min(t, exit_)
-
-
-@kernel(types.UniTuple(C1, 2)(A1, A1, A1, A1, f8, f8))
-def _vertical_intervals(sz: np.ndarray, vz: np.ndarray, b: np.ndarray, t: np.ndarray, zthr: float,
-                        tcoa: float) -> tuple[np.ndarray, np.ndarray]:
-    n = sz.shape[0]
-    lo, hi = np.empty(n), np.empty(n)
-    for k in range(n):
-        lo[k], hi[k] = _vertical_at(sz[k], vz[k], b[k], t[k], zthr, tcoa)
-    return lo, hi
-
-
-@kernel(types.UniTuple(f8, 2)(f8, f8, f8, f8, f8, f8, f8, f8), inline=True)
-def _horizontal_at(horizon: float, s0: float, s1: float, v0: float, v1: float, dthr: float, sq_d: float,
-                   tthr: float) -> tuple[float, float]:
-    sqs = s0 * s0 + s1 * s1
-    sdotv = s0 * v0 + s1 * v1
-    a = v0 * v0 + v1 * v1
-    if a <= _TINY and sqs <= sq_d:  # not moving relative to each other, inside
-        return 0.0, horizon
-    if sqs <= sq_d:  # inside: until the exit
-        return 0.0, nan_min(horizon, _theta_d_at(s0, s1, v0, v1, 1.0, dthr))
-    bq = 2 * sdotv + tthr * a
-    c = sqs + tthr * sdotv - sq_d
-    discr = bq * bq - 4 * a * c
-    # (a pair not moving relative to each other, outside, never enters: not a root of a vanishing quadratic)
-    if a > _TINY and sdotv < 0 and discr >= 0:
-        t_entry = (-bq - np.sqrt(nan_max(discr, 0.0))) / (2 * a)
-        if _delta_at(s0, s1, v0, v1, dthr) >= 0 and t_entry <= horizon:
-            return nan_max(0.0, t_entry), nan_min(horizon, _theta_d_at(s0, s1, v0, v1, 1.0, dthr))
-    return horizon, 0.0
-
-
-@kernel(types.UniTuple(C1, 2)(A1, A2, A2, f8, f8, f8))
-def _horizontal_intervals(horizon: np.ndarray, s2: np.ndarray, v2: np.ndarray, dthr: float, sq_d: float,
-                          tthr: float) -> tuple[np.ndarray, np.ndarray]:
-    n = s2.shape[0]
-    t_in, t_out = np.empty(n), np.empty(n)
-    for k in range(n):
-        t_in[k], t_out[k] = _horizontal_at(horizon[k], s2[k, 0], s2[k, 1], v2[k, 0], v2[k, 1], dthr, sq_d, tthr)
-    return t_in, t_out
-
-
-@kernel(types.boolean(f8, f8, f8, f8, f8, f8, f8, types.boolean), inline=True)
-def _horizontal_violation_at(s0: float, s1: float, v0: float, v1: float, dthr: float, sq_d: float, tthr: float,
-                             modified_tau: bool) -> bool:
-    if np.hypot(s0, s1) <= dthr:
-        return True
-    if not modified_tau:  # CD3D: no modified tau
-        return False
-    sdotv = s0 * v0 + s1 * v1
-    if not sdotv < 0:  # τmod −1: diverging
-        return False
-    tau = (sq_d - (s0 * s0 + s1 * s1)) / sdotv
-    return _dcpa_at(s0, s1, v0, v1) <= dthr and tau >= 0 and tau <= tthr
-
-
-@kernel(types.Array(types.boolean, 1, "C")(A2, A2, f8, f8, f8, types.boolean))
-def _horizontal_violations(s2: np.ndarray, v2: np.ndarray, dthr: float, sq_d: float, tthr: float,
-                           modified_tau: bool) -> np.ndarray:
-    n = s2.shape[0]
-    out = np.empty(n, dtype=np.bool_)
-    for k in range(n):
-        out[k] = _horizontal_violation_at(s2[k, 0], s2[k, 1], v2[k, 0], v2[k, 1], dthr, sq_d, tthr, modified_tau)
-    return out
-
-
-@kernel(types.UniTuple(C1, 2)(A2, A2, A1, A1, f8, f8, f8, f8, f8, types.boolean))
-def _intervals(s: np.ndarray, v: np.ndarray, b: np.ndarray, t: np.ndarray, zthr: float, tcoa: float, dthr: float,
-               sq_d: float, tthr: float, modified_tau: bool) -> tuple[np.ndarray, np.ndarray]:
-    """``WcvTaumod.interval`` row by row: the vertical window, then the horizontal test inside it."""
-    n = s.shape[0]
-    t_in, t_out = np.empty(n), np.empty(n)
-    for k in range(n):
-        lo, hi = _vertical_at(s[k, 2], v[k, 2], b[k], t[k], zthr, tcoa)
-        if lo > hi:  # empty
-            t_in[k], t_out[k] = t[k], b[k]
-            continue
-        x, y = s[k, 0] + v[k, 0] * lo, s[k, 1] + v[k, 1] * lo
-        if abs(lo - hi) <= 2.2e-14 * abs(hi):  # a vertical window of one instant
-            if _horizontal_violation_at(x, y, v[k, 0], v[k, 1], dthr, sq_d, tthr, modified_tau):
-                t_in[k], t_out[k] = lo, hi
-            else:
-                t_in[k], t_out[k] = t[k], b[k]
-            continue
-        h_in, h_out = _horizontal_at(hi - lo, x, y, v[k, 0], v[k, 1], dthr, sq_d, tthr)
-        t_in[k], t_out[k] = h_in + lo, h_out + lo
-    return t_in, t_out
+        """Violation interval (time_in, time_out) within [b, t]; a conflict iff time_in < time_out."""
+        s, v = np.atleast_2d(s), np.atleast_2d(v)
+        lo, hi = self.vertical_interval(s[:, 2], v[:, 2], b, t)
+        s2, v2 = s[:, :2], v[:, :2]
+        step = s2 + v2 * lo[:, None]
+        h_in, h_out = self.horizontal_interval(hi - lo, step, v2)
+        t_in = h_in + lo
+        t_out = h_out + lo
+        point = np.abs(lo - hi) <= 2.2e-14 * np.abs(hi)  # a vertical window of one instant (isclose, cheaper)
+        point_hit = point & self.horizontal_violation(step, v2)
+        t_in = np.where(point, np.where(point_hit, lo, t), t_in)
+        t_out = np.where(point, np.where(point_hit, hi, b), t_out)
+        empty = lo > hi
+        return np.where(empty, t, t_in), np.where(empty, b, t_out)
 
 
 @dataclass(frozen=True, slots=True)
@@ -233,9 +128,6 @@ class CdCylinder(WcvTaumod):
 
     def taumod_s(self, s2: np.ndarray, v2: np.ndarray) -> np.ndarray:
         return np.full(len(s2), -1.0)
-
-    def _horizontal_thresholds(self) -> tuple[float, float, float, bool]:
-        return float(self.dthr_m), float(self.dthr_m ** 2), float(self.tthr_s), False
 
 
 def time_to_violation(det: WcvTaumod, s: np.ndarray, v: np.ndarray, lookahead_s: float) -> np.ndarray:
