@@ -14,7 +14,9 @@ values that avoid the NMAC cylinder, then a cylinder shrunk from (min_horizontal
 min_vertical_recovery) by ``ca_factor`` until some values keep clear of it after the earliest recovery time
 (bisection, plus the recovery stability time).
 
-Everything is vectorised over the steps of a manoeuvre; intruders and dimensions are few per time step.
+Everything is vectorised over the steps of a manoeuvre; intruders and dimensions are few per time step. The
+interval tests under it (CD3D's here, WCV_TAUMOD's in ``wellclear_rows``) are compiled row loops: asked of
+hundreds of points tens of times a time step, numpy's per-call cost was most of the work.
 Implicit-coordination criteria (``conflict_crit``/``recovery_crit``) and instantaneous bands are not supported
 and are refused by :func:`load_bands_conf`. Hysteresis (M of N on band colours, persistence of the conflict
 region, resolutions and preferred direction) is :class:`Hysteresis`, one per dimension, stepped in time order.
