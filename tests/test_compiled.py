@@ -136,6 +136,15 @@ def test_the_compiled_bands_paths_and_entries_are_numpy_s_float_for_float():
             assert same(vb._free_of(got.p, got.w, got.t0, got.t1, some, radius_m, 76.0), some & np.isinf(first)), trial
 
 
+def _pairs(rng, n: int, spread_m: float, height_m: float, speed_mps: float, climb_mps: float):
+    """n random relative positions and velocities, (n, 3) each: horizontal and vertical spreads apart."""
+    p = rng.normal(0, spread_m, (n, 3))
+    p[:, 2] = rng.normal(0, height_m, n)
+    v = rng.normal(0, speed_mps, (n, 3))
+    v[:, 2] = rng.normal(0, climb_mps, n)
+    return p, v
+
+
 def test_any_free_answers_what_the_bands_answer_candidate_by_candidate():
     """``any_free`` builds and tests one candidate at a time and stops at the first free one: the same question
     as ``bands(…).free.any()``, asked of every kind of input (turns, room, sparse candidate sets, nothing free)."""
@@ -143,10 +152,7 @@ def test_any_free_answers_what_the_bands_answer_candidate_by_candidate():
     answers = []
     for trial in range(600):
         m = int(rng.integers(1, 5))
-        rel = rng.normal(0, 1500, (m, 3))
-        rel[:, 2] = rng.normal(0, 60, m)
-        vel = rng.normal(0, 40, (m, 3))
-        vel[:, 2] = rng.normal(0, 2, m)
+        rel, vel = _pairs(rng, m, 1500, 60, 40, 2)
         v0 = rng.normal(0, 12, 3)
         turn = np.where(rng.random(m) < 0.3, rng.normal(0, 0.05, m), 0.0) if trial % 2 else None
         kin = vb.Kinematics(float(rng.uniform(0.5, 3)), float(rng.uniform(0.5, 2)), float(rng.uniform(0.2, 5)))
@@ -177,10 +183,7 @@ def test_the_compiled_well_clear_interval_is_the_vectorised_one_float_for_float(
     rng = np.random.default_rng(11)
     for trial in range(600):
         n = int(rng.integers(1, 60))
-        s = rng.normal(0, 4000, (n, 3))
-        s[:, 2] = rng.normal(0, 200, n)
-        v = rng.normal(0, 100, (n, 3))
-        v[:, 2] = rng.normal(0, 5, n)
+        s, v = _pairs(rng, n, 4000, 200, 100, 5)
         pick = rng.random(n)
         v[pick < 0.15, 2] = 0.0
         v[(pick > 0.1) & (pick < 0.2), :2] = 0.0
