@@ -169,6 +169,7 @@ class Pipeline:
         self.cooperation = Cooperation(cfg.cooperative, cfg.ingest.own_icao)
         self._seq = 0  # our intents' sequence
         self._plan: PlanFollower | None = None  # a planned manoeuvre being flown (fly())
+        self.plan_ended: tuple[str, str] | None = None  # the last plan's kind and its end: flown, abandoned, stopped
 
     def step(self, t_s: float, reports: list[TrafficReport], ownship: OwnshipState | None,
              autopilot: Autopilot, heard: dict[int, Heard] | None = None) -> Tick:
@@ -218,12 +219,14 @@ class Pipeline:
         if plan is None:  # stop: the next tick hands back (if nothing else keeps us in control)
             if self._plan is not None:
                 log.info("manoeuvre %s stopped", self._plan.plan.kind)
+                self.plan_ended = (self._plan.plan.kind, "stopped")
             self._plan = None
             return
         here = autopilot.local_position
         if here is None:
             raise ValueError("no local position from the autopilot: a plan has no frame to be flown in")
         self._plan = PlanFollower(plan, (here.x_m, here.y_m, -here.z_m))
+        self.plan_ended = None
         log.info("manoeuvre %s planned: %s (%d legs, rejoin item %d, %+.0f s)", plan.kind, plan.note,
                  len(plan.legs), plan.rejoin_item, plan.delay_s)
 
@@ -252,7 +255,7 @@ class Pipeline:
         age = math.inf if here is None or ownship is None else t_s - here.t_s
         if age > _PLAN_GIVE_UP_S:
             log.warning("manoeuvre %s abandoned: no local position for %.1f s", plan.kind, age)
-            self._plan = None
+            self._plan, self.plan_ended = None, (plan.kind, "abandoned")
             return decision
         if age > self.cfg.commander.ownship_max_age_s:  # a gap: stop and hold, from nothing stale, until it ends
             reason = f"manoeuvre {plan.kind}: local position {age:.1f} s old, holding"
@@ -263,7 +266,7 @@ class Pipeline:
         if v is None:
             log.info("manoeuvre %s flown: %s", plan.kind, f"then {plan.then_mode}" if plan.then_mode
                      else f"back to the route (item {plan.rejoin_item})")
-            self._plan = None
+            self._plan, self.plan_ended = None, (plan.kind, "flown")
             self.commander.hand_back_to(plan.then_mode)
             return Decision(t_s, decision.threats, None, False, f"manoeuvre {plan.kind} flown")
         reason = f"manoeuvre {plan.kind}: leg {self._plan.leg + 1} of {len(plan.legs)}"

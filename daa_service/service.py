@@ -230,7 +230,7 @@ class Service:
             self._inherit(now, ing.status)
         if self.atc is not None and self.bus is not None:
             here = Autopilot(ing.status, local_position=ing.local)
-            for ack in self.atc.take(self.bus.clearances(), time.time(), here):
+            for ack in self.atc.take(self.bus.clearances(), time.time(), here, now):
                 self.bus.offer("clearance_ack", ack_to_wire(ack))
         ack = next((ModeAck(a.t_s, a.result == dialect.MAV_RESULT_ACCEPTED) for a in reversed(ing.acks)
                     if a.command == dialect.MAV_CMD_DO_SET_MODE), None)

@@ -2,19 +2,25 @@
 their checks on the vehicle's side."""
 
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 from hypothesis import example, given, settings, strategies as st
 
+from daa_service import config as config_mod
 from daa_service import geo
 from daa_service.atc import clearance as cl
 from daa_service.atc.agent import Agent
 from daa_service.atc.client import LandingClient, avoid_plan
+from daa_service.atc.onboard import Onboard
 from daa_service.atc.landing import HOLD_SLOTS, Pad
 from daa_service.atc.queues import DRONE_SCALE, MILE_M, FOOT_M, Queues, level_now, threat_level
 from daa_service.manoeuvres import check
+from daa_service.config import Config
 from daa_service.manoeuvres.plan import Leg, Plan
+from daa_service.model import LocalPosition, OwnshipState, VehicleStatus
+from daa_service.pipeline import Autopilot, Pipeline
 
 HOME = geo.Anchor(51.5, -0.1, 50.0)
 
@@ -419,3 +425,59 @@ def test_a_vehicles_own_alert_of_another_of_the_fleet_raises_the_pairs_threat_le
     ag.heard(_status("b", 3000, 0, alt=40.0, prio=0, stage="requested"), 5.0)
     ag.step(5.0, 1005.0)  # the alert is 5 s old: gone
     assert not [e for e in ag.queues.merged() if e.kind == "collision"]
+
+
+def test_an_approach_given_up_in_a_position_gap_is_flown_again_and_only_its_end_reported_as_on_final():
+    """Once, under CI's load, the local position went stale for longer than a plan waits: the pipeline gave the
+    cleared approach up and handed back to AUTO, and the vehicle reported stage 3 (on final) from then on, so the
+    agent cleared the others. The clearance still stands: the stage says "0" until the approach is flown again —
+    from where the vehicle is, once the position is fresh — and "3" only once it is flown to its end."""
+    cfg = config_mod.replace(Config(), status={"enabled": False},
+                             atc={"enabled": True, "pad_lat_deg": HOME.lat_deg, "pad_lon_deg": HOME.lon_deg,
+                                  "pad_alt_msl_m": HOME.alt_m, "final_course_deg": 0.0})
+    pipe = Pipeline(cfg)
+    lat, lon, _ = geo.from_ned(HOME, -600.0, 300.0, 0.0)  # the vehicle, 600 m south and 300 m east of the pad
+    ing = SimpleNamespace(local=None, ownship=None, route_target=None, status=None)
+    onboard = Onboard(cfg, pipe, ing)
+
+    def at(t: float, here=(0.0, 0.0), measured_s: float | None = None) -> Autopilot:
+        ing.status = VehicleStatus(t, 1, "AUTO", 3, True, 3, 2)
+        ing.ownship = OwnshipState(t, float(lat), float(lon), HOME.alt_m + 40.0, 40.0, 8.0, 0.0, 0.0, None)
+        ing.local = LocalPosition(t if measured_s is None else measured_s, here[0], here[1], -40.0, 8.0, 0.0, 0.0)
+        return Autopilot(ing.status, local_position=ing.local)
+
+    onboard.request_landing(0)
+    acks = onboard.take([cl.Clearance("atc", "uav1", 1, 1000.0, 30.0, "clear_to_land")], 1000.0, at(0.0), 0.0)
+    assert [a.accepted for a in acks] == [True] and pipe.flying_plan.kind == "landing_approach"
+    assert onboard.stage() == "0"
+    for t in (0.5, 1.0, 2.0, 3.0, 4.5):  # the local position stops at 0.5 s
+        pipe.step(t, [], ing.ownship, at(t, measured_s=0.5))
+    assert pipe.flying_plan is None and pipe.plan_ended == ("landing_approach", "abandoned")
+    assert onboard.stage() == "0"  # not "3": not lined up on final
+    onboard.take([], 1004.5, at(4.5, measured_s=0.5), 4.5)
+    assert pipe.flying_plan is None  # still stale: nothing flown from it
+    onboard.take([], 1005.0, at(5.0, (20.0, 0.0)), 5.0)
+    plan = pipe.flying_plan
+    assert plan is not None and plan.kind == "landing_approach" and onboard.stage() == "0"
+    assert pipe.remaining_legs() == plan.legs  # from where the vehicle is now, from its first leg
+    t = 5.0
+    for leg in plan.legs:  # flown to its end: the hand-back asks for LAND, and the stage says so
+        t += 1.0
+        pipe.step(t, [], ing.ownship, at(t, leg.to_m[:2]))
+    assert pipe.flying_plan is None and pipe.plan_ended == ("landing_approach", "flown")
+    assert onboard.stage() == "3"
+
+
+def test_the_clearance_in_force_is_planned_again_from_where_the_vehicle_is():
+    pad = Pad((0.0, 0.0, 0.0), 0.0)
+    v = LandingClient("v1")
+    v.request(0)
+    assert v.replan(pad, (-500.0, 0.0, 40.0)) is None  # asked, not cleared: nothing to fly
+    _handle(v, cl.Clearance("atc", "v1", 1, 1000.0, 30.0, "enter_holding", "", 2, ""))
+    hold = v.replan(pad, (-500.0, 0.0, 40.0))
+    fix = np.array(pad.hold_fix(2)[:2])
+    on_circle = math.hypot(*(np.array(hold.legs[-1].to_m[:2]) - fix))
+    assert hold.kind == "holding" and on_circle == pytest.approx(pad.hold_radius_m)
+    _handle(v, cl.Clearance("atc", "v1", 2, 1000.0, 30.0, "clear_to_land", "", 0, ""))
+    assert v.replan(pad, (-500.0, 0.0, 40.0)).legs == pad.approach((-500.0, 0.0, 40.0)).legs
+    assert v.replan(None, (-500.0, 0.0, 40.0)) is None

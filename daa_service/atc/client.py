@@ -37,6 +37,7 @@ class LandingClient:
         self.priority = -1  # no request
         self.phase = ""  # "", "requested", "holding", "cleared", "landing", "landed"
         self.last_seq = 0
+        self.hold_slot = 0  # the holding fix of the last enter-holding accepted
         self.rejected: dict[str, int] = {}  # malformed, stale, not ours… by reason
         self.refused = 0  # valid clearances refused (unsafe or out of order)
 
@@ -87,10 +88,25 @@ class LandingClient:
             self.last_seq = c.seq
             return Ack(self.vehicle_id, c.seq, False, why), None
         self.last_seq = c.seq
+        if c.kind == "enter_holding":
+            self.hold_slot = c.hold_slot
         self.phase = {"clear_to_land": "cleared", "enter_holding": "holding",
                       "leave_holding": "requested" if self.priority >= 0 else ""}.get(c.kind, self.phase)
         log.info("clearance %s #%d accepted: %s", c.kind + (f" {c.avoid}" if c.avoid else ""), c.seq, c.reason)
         return Ack(self.vehicle_id, c.seq, True, ""), Fly(plan)
+
+    def replan(self, pad: Pad | None, here_m: Point) -> Plan | None:
+        """The plan the clearance in force asks for, from ``here_m``: the approach while cleared to land, the way
+        to the fix and round it while holding; None for any other phase (an avoid or a delay answers the traffic
+        of its moment and is not flown again). For a plan given up on the way (a gap in the position): the
+        clearance still stands, and the agent counts on it being flown."""
+        if pad is None:
+            return None
+        if self.phase == "cleared":
+            return pad.approach(here_m)
+        if self.phase == "holding":
+            return pad.holding(self.hold_slot, here_m)
+        return None
 
     def _plan(self, c: Clearance, pad: Pad | None, here_m: Point, heading_rad: float, remaining: tuple[Leg, ...],
               route_m: Point | None, speed_mps: float) -> tuple[str, Plan | None]:

@@ -26,6 +26,7 @@ class Onboard:
         self.pipeline, self.ingest = pipeline, ingest
         self.client = LandingClient(cfg.service.vehicle_id)
         self.acks: list[Ack] = []
+        self._not_flown_again = ""  # why a plan given up is not flown again yet (logged once a reason)
 
     def request_landing(self, priority: int) -> None:
         self.client.request(priority)
@@ -81,8 +82,9 @@ class Onboard:
         return f"would lose well clear of {view.keys[k]} in {t:.0f} s ({h:.0f} m)"
 
     # -- the tick's part ---------------------------------------------------------------------------------------
-    def take(self, clearances, wall_s: float, autopilot) -> list[Ack]:
-        """Answer and fly this tick's clearances; the acknowledgements to publish."""
+    def take(self, clearances, wall_s: float, autopilot, now_s: float) -> list[Ack]:
+        """Answer and fly this tick's clearances; the acknowledgements to publish (``now_s``: the clock of the
+        autopilot's messages, for their age)."""
         out = []
         here = self._here()
         for c in clearances:
@@ -96,8 +98,32 @@ class Onboard:
                 self.pipeline.fly(fly.plan, autopilot)
             if ack is not None:
                 out.append(ack)
+        self._fly_again(now_s, autopilot)
         self._follow_phase()
         return out
+
+    def _fly_again(self, now_s: float, autopilot) -> None:
+        """The approach or the holding of the clearance in force, given up by the pipeline (no local position
+        for a while), flown again from where we are once the position is fresh: the agent holds the others on
+        it. Checked against the traffic as a new clearance is; until it is flown, the stage says we are not on
+        the way in."""
+        ended, lp, here = self.pipeline.plan_ended, self.ingest.local, self._here()
+        if self.pipeline.flying_plan is not None or ended is None or ended[1] != "abandoned":
+            return
+        if here is None or now_s - lp.t_s > self.cfg.commander.ownship_max_age_s:
+            return
+        plan = self.client.replan(self.pad(), here[0])
+        if plan is None or plan.kind != ended[0]:
+            return
+        why = self._conflict(plan)
+        if why:
+            if why != self._not_flown_again:
+                log.warning("manoeuvre %s not flown again yet: %s", plan.kind, why)
+            self._not_flown_again = why
+            return
+        self._not_flown_again = ""
+        log.warning("manoeuvre %s flown again from here: the clearance stands", plan.kind)
+        self.pipeline.fly(plan, autopilot)
 
     def _follow_phase(self) -> None:
         """Landing → landed as the autopilot flies it."""
@@ -121,7 +147,9 @@ class Onboard:
             here = self._here()
             pad = self.pad()
             if plan is None or plan.kind != "landing_approach":
-                return "3"  # the approach flown to its end, the autopilot's LAND asked for
+                # "3" only for the approach flown to its end (the autopilot's LAND asked for): one given up on the
+                # way is not lined up on final, whatever the clearance says
+                return "3" if self.pipeline.plan_ended == ("landing_approach", "flown") else "0"
             if pad is None or here is None:
                 return "0"
             leg = self.pipeline.plan_leg - pad.approach_leg_offset(plan)  # counted from the entry
