@@ -254,9 +254,10 @@ class Pipeline:
         here, plan = autopilot.local_position, self._plan.plan
         age = math.inf if here is None or ownship is None else t_s - here.t_s
         if age > _PLAN_GIVE_UP_S:
-            log.warning("manoeuvre %s abandoned: no local position for %.1f s", plan.kind, age)
+            reason = f"manoeuvre {plan.kind} abandoned: no local position for {age:.1f} s"
+            log.warning("%s", reason)
             self._plan, self.plan_ended = None, (plan.kind, "abandoned")
-            return decision
+            return Decision(t_s, decision.threats, None, False, reason)  # the hand-back says why
         if age > self.cfg.commander.ownship_max_age_s:  # a gap: stop and hold, from nothing stale, until it ends
             reason = f"manoeuvre {plan.kind}: local position {age:.1f} s old, holding"
             return Decision(t_s, decision.threats, Advisory(f"manoeuvre:{plan.kind}", Setpoint(0.0, 0.0, 0.0), None,

@@ -20,6 +20,7 @@ from daa_service.manoeuvres import check
 from daa_service.config import Config
 from daa_service.manoeuvres.plan import Leg, Plan
 from daa_service.model import LocalPosition, OwnshipState, VehicleStatus
+from daa_service.commander import SetMode
 from daa_service.pipeline import Autopilot, Pipeline
 
 HOME = geo.Anchor(51.5, -0.1, 50.0)
@@ -439,33 +440,42 @@ def test_an_approach_given_up_in_a_position_gap_is_flown_again_and_only_its_end_
     lat, lon, _ = geo.from_ned(HOME, -600.0, 300.0, 0.0)  # the vehicle, 600 m south and 300 m east of the pad
     ing = SimpleNamespace(local=None, ownship=None, route_target=None, status=None)
     onboard = Onboard(cfg, pipe, ing)
+    mode = ["AUTO"]  # the autopilot's, as the commander sets it
 
     def at(t: float, here=(0.0, 0.0), measured_s: float | None = None) -> Autopilot:
-        ing.status = VehicleStatus(t, 1, "AUTO", 3, True, 3, 2)
+        ing.status = VehicleStatus(t, 1, mode[0], 3, True, 3, 2)
         ing.ownship = OwnshipState(t, float(lat), float(lon), HOME.alt_m + 40.0, 40.0, 8.0, 0.0, 0.0, None)
         ing.local = LocalPosition(t if measured_s is None else measured_s, here[0], here[1], -40.0, 8.0, 0.0, 0.0)
         return Autopilot(ing.status, local_position=ing.local)
+
+    def step(t: float, here=(0.0, 0.0), measured_s: float | None = None) -> None:
+        tick = pipe.step(t, [], ing.ownship, at(t, here, measured_s))
+        mode[0] = next((c.mode for c in tick.commands if isinstance(c, SetMode)), mode[0])
 
     onboard.request_landing(0)
     acks = onboard.take([cl.Clearance("atc", "uav1", 1, 1000.0, 30.0, "clear_to_land")], 1000.0, at(0.0), 0.0)
     assert [a.accepted for a in acks] == [True] and pipe.flying_plan.kind == "landing_approach"
     assert onboard.stage() == "0"
-    for t in (0.5, 1.0, 2.0, 3.0, 4.5):  # the local position stops at 0.5 s
-        pipe.step(t, [], ing.ownship, at(t, measured_s=0.5))
+    for t in (0.5, 1.0, 1.5, 2.0, 3.0, 4.5, 5.0):  # the local position stops at 1.5 s
+        step(t, measured_s=min(t, 1.5))
     assert pipe.flying_plan is None and pipe.plan_ended == ("landing_approach", "abandoned")
-    assert onboard.stage() == "0"  # not "3": not lined up on final
-    onboard.take([], 1004.5, at(4.5, measured_s=0.5), 4.5)
+    assert mode[0] == "AUTO" and onboard.stage() == "0"  # handed back, and not "3": not lined up on final
+    onboard.take([], 1005.0, at(5.0, measured_s=1.5), 5.0)
     assert pipe.flying_plan is None  # still stale: nothing flown from it
-    onboard.take([], 1005.0, at(5.0, (20.0, 0.0)), 5.0)
+    onboard.take([], 1005.5, at(5.5, (20.0, 0.0)), 5.5)
     plan = pipe.flying_plan
     assert plan is not None and plan.kind == "landing_approach" and onboard.stage() == "0"
     assert pipe.remaining_legs() == plan.legs  # from where the vehicle is now, from its first leg
-    t = 5.0
-    for leg in plan.legs:  # flown to its end: the hand-back asks for LAND, and the stage says so
+    t = 5.5
+    for leg in (plan.legs[0], *plan.legs):  # taken over again, then flown to its end: LAND asked, and stage 3
         t += 1.0
-        pipe.step(t, [], ing.ownship, at(t, leg.to_m[:2]))
+        step(t, leg.to_m[:2])
     assert pipe.flying_plan is None and pipe.plan_ended == ("landing_approach", "flown")
-    assert onboard.stage() == "3"
+    assert mode[0] == "LAND" and onboard.stage() == "3"
+    events = [(e.kind, e.reason) for e in pipe.commander.events]
+    assert [k for k, _ in events] == ["takeover", "guided", "handback", "handback_confirmed", "takeover", "guided",
+                                      "handback"], events
+    assert "abandoned: no local position" in events[2][1] and "flown" in events[6][1]
 
 
 def test_the_clearance_in_force_is_planned_again_from_where_the_vehicle_is():

@@ -52,7 +52,10 @@ def _member(k: int, port0: int, port: int) -> FleetMember:
     return FleetMember(s, cfg, 0xA7C000 + k)
 
 
-def _fly(priorities: dict[str, int], silent: str | None = None):
+def _fly(priorities: dict[str, int], silent: str | None = None, gap: str | None = None):
+    """``gap``: that vehicle's position streams stop for 4.5 s once it has flown its approach 5 s (longer than a
+    plan waits for a position: the pipeline gives the approach up, and it is flown again once the streams are
+    back — under CI's load such a gap came by itself once, and the agent cleared the others on it)."""
     ports = [free_port() for _ in NAMES]
     members = [_member(k, ports[0], ports[k]) for k in range(len(NAMES))]
     agent = Agent("atc-test", timeout_s=5.0)
@@ -78,8 +81,17 @@ def _fly(priorities: dict[str, int], silent: str | None = None):
                 # alone is a withdrawal, still published once it holds — under CI's load the hold sometimes
                 # came first, and the agent heard it leave rather than fall silent)
                 svc.atc.status = lambda: None
+            approach_t = None
             while True:
                 observe(services)
+                if gap is not None and "gap_t" not in record:
+                    k = NAMES.index(gap)
+                    plan = services[k].pipeline.flying_plan
+                    if plan is not None and plan.kind == "landing_approach":
+                        approach_t = clock.now() if approach_t is None else approach_t
+                        if clock.now() - approach_t >= 5.0:
+                            vehicles[k].silence_ownship(4.5)
+                            record["gap_t"] = clock.now()
                 await clock.sleep(0.5)
         finally:
             task.cancel()
@@ -124,11 +136,12 @@ def _airborne_inside(results, members) -> tuple[int, list]:
 
 
 def _four() -> dict:
-    results, agent, record, members = _fly({"uav3": 4})
+    results, agent, record, members = _fly({"uav3": 4}, gap="uav3")
     return {"order": record["order"], "asked": dict(agent.asked), "inside": _airborne_inside(results, members),
             "history": [(c.kind, c.hold_slot) for c in agent.history], "refused": list(agent.refused),
             "acked": {vid: s.acked for vid, s in agent.sent.items()},
-            "results": [(r.scenario, r.final_mode, r.health["commander"], [e.kind for e in r.events])
+            "gap": "gap_t" in record,
+            "results": [(r.scenario, r.final_mode, r.health["commander"], [(e.kind, e.reason) for e in r.events])
                         for r in results]}
 
 
@@ -172,7 +185,14 @@ def test_four_drones_land_one_at_a_time_the_emergency_first():
     assert not f["refused"] and all(f["acked"].values()), f["acked"]
     for name, final, commander, events in f["results"]:
         assert final == "LAND" and commander != "avoiding", (name, final)
-        assert events.count("takeover") == 1 and events.count("handback_confirmed") == 1, (name, events)
+        kinds = [k for k, _ in events]
+        # one take-over, handed back into LAND — or, where a gap in the local position made the pipeline give
+        # the plan up (under CI's load it has), handed back into the mode taken and taken again to fly it anew
+        again = sum("abandoned" in why for k, why in events if k == "handback")
+        takeovers = kinds.count("takeover")
+        assert takeovers == kinds.count("handback_confirmed") and 1 <= takeovers <= 1 + again, (name, events)
+        if name == "uav3":  # the gap in its position streams gave the approach up, and it was flown again
+            assert f["gap"] and again >= 1, (name, events)
 
 
 def test_a_vehicle_that_stops_answering_is_dropped_and_the_rest_land():
