@@ -5,7 +5,9 @@ The velocity bands test every piece of every candidate velocity against every in
 cylinder tests a tick; as numpy calls on arrays of a few hundred values, the calls' own cost was most of the
 work; so were the CD3D and WCV_TAUMOD interval tests the DAIDALUS bands ask of hundreds of manoeuvre points tens
 of times a time step (`daidalus_bands.py`, `wellclear_rows.py`; `wellclear.py` stays numpy for the `alerting`
-command, which numba's import would slow from 0.3 to 1.2 s). The kernels are plain loops over the same
+command, which numba's import would slow from 0.3 to 1.2 s), and the SUM interval the detector asks of each
+alerter level every tick (`wcv_sum_rows.py`: 1 ms a level as numpy, more than half of a tick with one
+intruder). The kernels are plain loops over the same
 arithmetic, in the same order, so their floats are numpy's bit for bit (tests/test_compiled.py); the DG law's AC
 search (plain-float Python and scipy's brentq before) too, but for its squares, exact products now where
 Python's ``x ** 2`` was libm's pow. The signatures take any layout ('A') of writable float64 arrays.
@@ -56,7 +58,8 @@ def writable(x) -> np.ndarray:
 # Every module that compiles kernels (tests/test_compiled.py checks the list against the sources): importing them
 # builds the cache, as the image does at build time (`python -m daa_service.compiled`).
 KERNEL_MODULES = ("daa_service.detection.cpa", "daa_service.detection.velocity_bands", "daa_service.detection.dg",
-                  "daa_service.detection.wellclear_rows", "daa_service.detection.daidalus_bands")
+                  "daa_service.detection.wellclear_rows", "daa_service.detection.wcv_sum_rows",
+                  "daa_service.detection.daidalus_bands")
 
 
 def build() -> None:

@@ -13,7 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import reference_cd3d
-from daa_service.detection import cpa, daidalus_bands, dg, wellclear, wellclear_rows
+from daa_service.detection import cpa, daidalus_bands, dg, wcv_sum, wcv_sum_rows, wellclear, wellclear_rows
 from daa_service.detection import velocity_bands as vb
 
 
@@ -203,6 +203,42 @@ def test_the_compiled_well_clear_interval_is_the_vectorised_one_float_for_float(
             assert all(_identical(x, y) for x, y in zip(got, want)), (trial, type(det).__name__)
 
 
+def test_the_compiled_sum_interval_is_the_vectorised_one_float_for_float():
+    """``wcv_sum_rows.intervals`` (the service's detector's) against ``WcvTaumodSum.intervals`` (numpy: the
+    alerting command's, which matches DAIDALUS on its own files), on pairs that take every branch: exact (no
+    error), errors below the floor, the relative velocity inside its error disc (slow), inside the volume
+    grown by the position error, each tangent case, level and vertical-only windows, NaN; sUAS, DO-365 and CD3D
+    thresholds."""
+    rng = np.random.default_rng(13)
+    branches = set()
+    for trial in range(600):
+        n = int(rng.integers(1, 40))
+        s, v = _pairs(rng, n, 3000, 150, 60, 4)
+        pick = rng.random(n)
+        errors = np.abs(rng.normal(0, [40, 12, 4, 1.5], (n, 4)))
+        errors[pick < 0.1] = 0.0  # exact
+        errors[(pick > 0.1) & (pick < 0.15)] *= 1e-6  # below MIN_ERROR
+        errors[(pick > 0.15) & (pick < 0.3), 2] = np.hypot(v[(pick > 0.15) & (pick < 0.3), 0],
+                                                           v[(pick > 0.15) & (pick < 0.3), 1]) * 1.5  # slow
+        s[(pick > 0.3) & (pick < 0.4), :2] *= 0.1  # inside
+        v[(pick > 0.4) & (pick < 0.5), 2] = 0.0  # level
+        s[(pick > 0.5) & (pick < 0.55), :2] = 0.0  # right above or below
+        v[(pick > 0.55) & (pick < 0.6), :2] = 0.0  # not moving horizontally
+        edge = (pick > 0.6) & (pick < 0.7)  # the velocity on its error disc's rim, to rounding: the tangent is it
+        errors[edge, 2] = np.hypot(v[edge, 0], v[edge, 1]) * (1 - 4e-16 * rng.integers(-8, 9, edge.sum()))
+        s[0, 0] = np.nan if trial % 60 == 0 else s[0, 0]
+        thresholds = [(609.6, 76.2, 0.0, 0.0), (1219.2, 137.16, 35.0, 0.0), (1222.5, 137.2, 35.0, 20.0)][trial % 3]
+        b, t = [(0.0, 60.0), (0.0, 20.0), (5.0, 75.0)][trial % 3]
+        for det in (wellclear.WcvTaumod(*thresholds), wellclear.CdCylinder(*thresholds[:2])):
+            with np.errstate(all="ignore"):
+                want = wcv_sum.WcvTaumodSum(det).intervals(s, v, b, t, errors)
+            got = wcv_sum_rows.intervals(det, s, v, b, t, errors)
+            assert all(_identical(x, y) for x, y in zip(got, want)), (trial, type(det).__name__)
+            branches |= {"conflict" if lo < hi else "none" for lo, hi in zip(*want)}
+            branches |= {"from now" for lo in want[0] if lo == b}
+    assert branches == {"conflict", "none", "from now"}
+
+
 def test_the_compiled_cd3d_interval_and_conflict_are_numpy_s_float_for_float():
     """The DAIDALUS bands' CD3D interval and ``Detector.conflict`` (around it and around WCV_TAUMOD's) against
     their vectorised numpy formulation, on pairs that take every branch: the same horizontal velocity, level,
@@ -233,7 +269,7 @@ def test_the_compiled_cd3d_interval_and_conflict_are_numpy_s_float_for_float():
 
 
 def test_every_kernel_is_compiled_at_import_and_never_again():
-    kernels = [f for mod in (cpa, vb, wellclear_rows, daidalus_bands) for f in vars(mod).values()
+    kernels = [f for mod in (cpa, vb, wellclear_rows, wcv_sum_rows, daidalus_bands) for f in vars(mod).values()
                if isinstance(f, numba.core.registry.CPUDispatcher)]
     assert len(kernels) >= 8
     before = {k: len(k.signatures) for k in kernels}
@@ -255,6 +291,8 @@ def test_every_kernel_is_compiled_at_import_and_never_again():
     daidalus_bands.Detector(daidalus_bands.Cylinder(600.0, 76.0)).conflict(rel, vel, vel[::-1], 0.0, 60.0)
     wellclear_rows.interval(wellclear.WcvTaumod(), rel, vel, np.zeros(40), 60.0)
     wellclear_rows.interval(wellclear.CdCylinder(600.0, 76.0), rel[0], vel[0], 0.0, 60.0)  # one pair
+    wcv_sum_rows.intervals(wellclear.WcvTaumod(), rel, vel, 0, 60, np.broadcast_to(np.ones(4), (40, 4)))
+    wcv_sum_rows.intervals(wellclear.CdCylinder(600.0, 76.0), rel[0], vel[0], 0.0, 60.0, np.zeros(4))  # one pair
     assert {k: len(k.signatures) for k in kernels} == before
 
 

@@ -245,13 +245,14 @@ class LevelAssessment:
 def assess(alerter: Alerter, s: np.ndarray, v: np.ndarray, lookahead_s: float,
            detectors: tuple[WcvTaumod, ...] | None = None,
            own: tuple[np.ndarray, np.ndarray] | None = None,
-           sum_errors: np.ndarray | None = None) -> LevelAssessment:
+           sum_errors: np.ndarray | None = None, sum_intervals=None) -> LevelAssessment:
     """Raw levels for N intruders against one alerter. ``s``, ``v``: ownship − intruder, (N, 3), z up.
 
     ``detectors`` overrides each level's detector (per-intruder thresholds);
     ``own``: the ownship's own (position, velocity), for detectors whose thresholds depend on it (TCAS3D);
     ``sum_errors``: (N, 4) relative errors (s, sz, v, vz) for WCV_TAUMOD_SUM levels (DAIDALUS's SUM geometry on
-    the rows that have any).
+    the rows that have any); ``sum_intervals``: what computes their intervals, ``wcv_sum``'s (numpy, for whole
+    files) unless given (the service's detector gives the compiled ``wcv_sum_rows.intervals``: the same floats).
     """
     s, v = np.atleast_2d(s), np.atleast_2d(v)
     n = len(s)
@@ -285,7 +286,8 @@ def assess(alerter: Alerter, s: np.ndarray, v: np.ndarray, lookahead_s: float,
                 hit[plain], early[plain, i] = (almost_less(t_in, np.minimum(t_out, min(lookahead_s, t))) | now_in
                                                for t in times)
             if by_sum.any():
-                sum_in, sum_out = _sum_intervals(det, s[by_sum], v[by_sum], lookahead_s, sum_errors[by_sum], memo)
+                sum_in, sum_out = (sum_intervals or _sum_intervals)(det, s[by_sum], v[by_sum], 0.0, lookahead_s,
+                                                                    sum_errors[by_sum], memo)
                 ttv[by_sum, i], hit[by_sum] = _conflict_before(sum_in, sum_out, times[0])
                 early[by_sum, i] = _conflict_before(sum_in, sum_out, times[1])[1]
         hits[:, i] = hit
@@ -301,11 +303,11 @@ def _conflict_before(t_in: np.ndarray, t_out: np.ndarray, alerting_time_s: float
     return np.where(conflict, t_in, np.inf), hit
 
 
-def _sum_intervals(det: WcvTaumod, s, v, lookahead_s: float, errors: np.ndarray,
+def _sum_intervals(det: WcvTaumod, s, v, b: float, t: float, errors: np.ndarray,
                    memo: dict) -> tuple[np.ndarray, np.ndarray]:
     from .wcv_sum import WcvTaumodSum
 
-    return WcvTaumodSum(det).intervals(s, v, 0.0, lookahead_s, errors, memo)
+    return WcvTaumodSum(det).intervals(s, v, b, t, errors, memo)
 
 
 # -- hysteresis, persistence, M-of-N ---------------------------------------------------------------------------

@@ -18,7 +18,7 @@ import numpy as np
 
 from .. import geo
 from ..config import ConfigError, DetectionConfig
-from . import alerting, wcv_sum
+from . import alerting, wcv_sum, wcv_sum_rows
 from .alerting import AlertFilterBank, AlertingConfig, load_conf
 from .cpa import Cpa, cylinder_conflict, horizontal_cpa
 from .wellclear import WcvTaumod
@@ -195,7 +195,8 @@ class AlerterDetector:
             s, v = geo.ned_to_daidalus_relative(p, w)
             if self.sensor_uncertainty and pos_cov is not None and vel_cov is not None:
                 lv = alerting.assess(self._sum_alerter, s, v, self.cfg.lookahead_s,
-                                     sum_errors=self._sum_errors(p, pos_cov[near], vel_cov[near]))
+                                     sum_errors=self._sum_errors(p, pos_cov[near], vel_cov[near]),
+                                     sum_intervals=wcv_sum_rows.intervals)
             else:
                 lv = alerting.assess(self.alerter, s, v, self.cfg.lookahead_s)
             levels[near], ttv[near], early[near] = lv.levels, lv.time_to_volume_s[:, self.avoid_level - 1], lv.early

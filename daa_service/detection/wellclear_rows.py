@@ -97,24 +97,29 @@ def _horizontal_violation_at(s0: float, s1: float, v0: float, v1: float, dthr: f
     return _dcpa_at(s0, s1, v0, v1) <= dthr and tau >= 0 and tau <= tthr
 
 
+@kernel(types.UniTuple(f8, 2)(f8, f8, f8, f8, f8, f8, f8, f8, f8, f8, f8, f8, f8, types.boolean), inline=True)
+def interval_at(s0: float, s1: float, s2: float, v0: float, v1: float, v2: float, b: float, t: float, zthr: float,
+                tcoa: float, dthr: float, sq_d: float, tthr: float, modified_tau: bool) -> tuple[float, float]:
+    """``WcvTaumod.interval`` of one pair: the vertical window, then the horizontal test inside it."""
+    lo, hi = _vertical_at(s2, v2, b, t, zthr, tcoa)
+    if lo > hi:  # empty
+        return t, b
+    x, y = s0 + v0 * lo, s1 + v1 * lo
+    if abs(lo - hi) <= 2.2e-14 * abs(hi):  # a vertical window of one instant
+        if _horizontal_violation_at(x, y, v0, v1, dthr, sq_d, tthr, modified_tau):
+            return lo, hi
+        return t, b
+    h_in, h_out = _horizontal_at(hi - lo, x, y, v0, v1, dthr, sq_d, tthr)
+    return h_in + lo, h_out + lo
+
+
 @kernel(types.UniTuple(C1, 2)(A2, A2, A1, A1, f8, f8, f8, f8, f8, types.boolean))
 def _intervals(s: np.ndarray, v: np.ndarray, b: np.ndarray, t: np.ndarray, zthr: float, tcoa: float, dthr: float,
                sq_d: float, tthr: float, modified_tau: bool) -> tuple[np.ndarray, np.ndarray]:
-    """``WcvTaumod.interval`` row by row: the vertical window, then the horizontal test inside it."""
+    """``WcvTaumod.interval`` row by row."""
     n = s.shape[0]
     t_in, t_out = np.empty(n), np.empty(n)
     for k in range(n):
-        lo, hi = _vertical_at(s[k, 2], v[k, 2], b[k], t[k], zthr, tcoa)
-        if lo > hi:  # empty
-            t_in[k], t_out[k] = t[k], b[k]
-            continue
-        x, y = s[k, 0] + v[k, 0] * lo, s[k, 1] + v[k, 1] * lo
-        if abs(lo - hi) <= 2.2e-14 * abs(hi):  # a vertical window of one instant
-            if _horizontal_violation_at(x, y, v[k, 0], v[k, 1], dthr, sq_d, tthr, modified_tau):
-                t_in[k], t_out[k] = lo, hi
-            else:
-                t_in[k], t_out[k] = t[k], b[k]
-            continue
-        h_in, h_out = _horizontal_at(hi - lo, x, y, v[k, 0], v[k, 1], dthr, sq_d, tthr)
-        t_in[k], t_out[k] = h_in + lo, h_out + lo
+        t_in[k], t_out[k] = interval_at(s[k, 0], s[k, 1], s[k, 2], v[k, 0], v[k, 1], v[k, 2], b[k], t[k], zthr, tcoa,
+                                        dthr, sq_d, tthr, modified_tau)
     return t_in, t_out
