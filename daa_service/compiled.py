@@ -17,7 +17,7 @@ The price is memory: numba and the loaded kernels add about 150 MB to the proces
 (docs/EVALUATION.md).
 
 The cache sits beside the sources, else in ``$NUMBA_CACHE_DIR`` (the systemd unit sets it to its cache
-directory) or the user's cache; where none can be written, each start compiles in memory (about 30 s on the
+directory) or the user's cache; where none can be written, each start compiles in memory (about 45 s on the
 2-core build machine: every kernel, cold).
 """
 
