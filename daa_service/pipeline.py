@@ -169,7 +169,7 @@ class Pipeline:
         self.cooperation = Cooperation(cfg.cooperative, cfg.ingest.own_icao)
         self._seq = 0  # our intents' sequence
         self._plan: PlanFollower | None = None  # a planned manoeuvre being flown (fly())
-        self.plan_ended: tuple[str, str] | None = None  # the last plan's kind and its end: flown, abandoned, stopped
+        self.plan_ended: tuple[Plan, str] | None = None  # the last plan and its end: flown, abandoned, stopped
 
     def step(self, t_s: float, reports: list[TrafficReport], ownship: OwnshipState | None,
              autopilot: Autopilot, heard: dict[int, Heard] | None = None) -> Tick:
@@ -219,7 +219,7 @@ class Pipeline:
         if plan is None:  # stop: the next tick hands back (if nothing else keeps us in control)
             if self._plan is not None:
                 log.info("manoeuvre %s stopped", self._plan.plan.kind)
-                self.plan_ended = (self._plan.plan.kind, "stopped")
+                self.plan_ended = (self._plan.plan, "stopped")
             self._plan = None
             return
         here = autopilot.local_position
@@ -256,7 +256,7 @@ class Pipeline:
         if age > _PLAN_GIVE_UP_S:
             reason = f"manoeuvre {plan.kind} abandoned: no local position for {age:.1f} s"
             log.warning("%s", reason)
-            self._plan, self.plan_ended = None, (plan.kind, "abandoned")
+            self._plan, self.plan_ended = None, (plan, "abandoned")
             return Decision(t_s, decision.threats, None, False, reason)  # the hand-back says why
         if age > self.cfg.commander.ownship_max_age_s:  # a gap: stop and hold, from nothing stale, until it ends
             reason = f"manoeuvre {plan.kind}: local position {age:.1f} s old, holding"
@@ -267,7 +267,7 @@ class Pipeline:
         if v is None:
             log.info("manoeuvre %s flown: %s", plan.kind, f"then {plan.then_mode}" if plan.then_mode
                      else f"back to the route (item {plan.rejoin_item})")
-            self._plan, self.plan_ended = None, (plan.kind, "flown")
+            self._plan, self.plan_ended = None, (plan, "flown")
             self.commander.hand_back_to(plan.then_mode)
             return Decision(t_s, decision.threats, None, False, f"manoeuvre {plan.kind} flown")
         reason = f"manoeuvre {plan.kind}: leg {self._plan.leg + 1} of {len(plan.legs)}"

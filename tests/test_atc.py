@@ -260,6 +260,15 @@ def test_an_avoid_plan_returns_to_what_was_flown():
     p = avoid_plan("turn_right", (0.0, 0.0, 40.0), 0.0, rest)
     assert p.legs[1:] == rest and math.isclose(math.degrees(math.atan2(p.legs[0].to_m[1], p.legs[0].to_m[0])), 60.0)
     assert avoid_plan("climb", (0.0, 0.0, 40.0), 0.0, ()).legs[0].to_m[2] == 60.0
+    # moved off its approach, a lander still lands at the end of it (not back to AUTO, the agent counting on it)
+    v = LandingClient("v1")
+    v.request(0)
+    _, cleared = _handle(v, cl.Clearance("atc", "v1", 1, 1000.0, 30.0, "clear_to_land"))
+    approach = cleared.plan.legs
+    _, moved = v.handle(cl.Clearance("atc", "v1", 2, 1000.0, 30.0, "avoid", "climb"), 1000.0, PAD,
+                        (-800.0, 300.0, 40.0), 0.0, approach[1:], lambda p: "", then_mode=cleared.plan.then_mode)
+    assert moved.plan.legs[1:] == approach[1:] and moved.plan.then_mode == "LAND" and v.phase == "cleared"
+    assert avoid_plan("climb", (0.0, 0.0, 40.0), 0.0, (), then_mode="LAND").then_mode == ""  # nothing to rejoin
 
 
 @settings(max_examples=300, deadline=None)
@@ -458,7 +467,8 @@ def test_an_approach_given_up_in_a_position_gap_is_flown_again_and_only_its_end_
     assert onboard.stage() == "0"
     for t in (0.5, 1.0, 1.5, 2.0, 3.0, 4.5, 5.0):  # the local position stops at 1.5 s
         step(t, measured_s=min(t, 1.5))
-    assert pipe.flying_plan is None and pipe.plan_ended == ("landing_approach", "abandoned")
+    ended, how = pipe.plan_ended
+    assert pipe.flying_plan is None and (ended.kind, how) == ("landing_approach", "abandoned")
     assert mode[0] == "AUTO" and onboard.stage() == "0"  # handed back, and not "3": not lined up on final
     onboard.take([], 1005.0, at(5.0, measured_s=1.5), 5.0)
     assert pipe.flying_plan is None  # still stale: nothing flown from it
@@ -470,7 +480,8 @@ def test_an_approach_given_up_in_a_position_gap_is_flown_again_and_only_its_end_
     for leg in (plan.legs[0], *plan.legs):  # taken over again, then flown to its end: LAND asked, and stage 3
         t += 1.0
         step(t, leg.to_m[:2])
-    assert pipe.flying_plan is None and pipe.plan_ended == ("landing_approach", "flown")
+    ended, how = pipe.plan_ended
+    assert pipe.flying_plan is None and (ended.kind, how) == ("landing_approach", "flown")
     assert mode[0] == "LAND" and onboard.stage() == "3"
     events = [(e.kind, e.reason) for e in pipe.commander.events]
     assert [k for k, _ in events] == ["takeover", "guided", "handback", "handback_confirmed", "takeover", "guided",

@@ -64,11 +64,13 @@ class LandingClient:
 
     def handle(self, c: Clearance, wall_s: float, pad: Pad | None, here_m: Point, heading_rad: float,
                remaining: tuple[Leg, ...], conflict: Callable[[Plan], str], route_m: Point | None = None,
-               speed_mps: float = 0.0) -> tuple[Ack | None, Fly | None]:
+               speed_mps: float = 0.0, then_mode: str = "") -> tuple[Ack | None, Fly | None]:
         """The answer to a clearance (None for one not to be answered: not ours, a repeat) and what to fly.
         ``remaining``: the legs still to fly of the plan being flown (an avoid returns to them);
         ``conflict(plan)``: why flying it would lose well clear of tracked traffic, or ""; ``route_m`` and
-        ``speed_mps``: the route's waypoint AUTO flies to and our speed now (an absorb-delay plans to them)."""
+        ``speed_mps``: the route's waypoint AUTO flies to and our speed now (an absorb-delay plans to them);
+        ``then_mode``: the mode the plan being flown hands over to at its end (an avoid that returns to an approach
+        still ends in LAND)."""
         if c.vehicle_id != self.vehicle_id:
             self.reject("for another vehicle")
             return None, None
@@ -79,7 +81,7 @@ class LandingClient:
         if age > c.valid_s or age < -CLOCK_SKEW_S:
             self.reject("expired")
             return Ack(self.vehicle_id, c.seq, False, f"expired: issued {age:.0f} s ago, valid {c.valid_s:.0f} s"), None
-        why, plan = self._plan(c, pad, here_m, heading_rad, remaining, route_m, speed_mps)
+        why, plan = self._plan(c, pad, here_m, heading_rad, remaining, route_m, speed_mps, then_mode)
         if not why and plan is not None:
             why = conflict(plan)
         if why:
@@ -109,7 +111,7 @@ class LandingClient:
         return None
 
     def _plan(self, c: Clearance, pad: Pad | None, here_m: Point, heading_rad: float, remaining: tuple[Leg, ...],
-              route_m: Point | None, speed_mps: float) -> tuple[str, Plan | None]:
+              route_m: Point | None, speed_mps: float, then_mode: str = "") -> tuple[str, Plan | None]:
         if c.kind in ("clear_to_land", "enter_holding") and pad is None:
             return "no pad configured ([atc] pad_*)", None
         if c.kind == "clear_to_land":
@@ -133,13 +135,14 @@ class LandingClient:
                 return "", absorb_delay_plan(here_m, route_m, speed_mps, c.delay_s)
             except ValueError as exc:
                 return str(exc), None
-        return "", avoid_plan(c.avoid, here_m, heading_rad, remaining)
+        return "", avoid_plan(c.avoid, here_m, heading_rad, remaining, then_mode=then_mode)
 
 
 def avoid_plan(kind: str, here_m: Point, heading_rad: float, remaining: tuple[Leg, ...],
-               speed_mps: float = 8.0) -> Plan:
+               speed_mps: float = 8.0, then_mode: str = "") -> Plan:
     """The agent's avoid: 60° right for a turn (the seed's "turn left/right"), a climb or descent on course,
-    then on to the rest of what was being flown (nothing: the plan ends and the route resumes)."""
+    then on to the rest of what was being flown, and to the mode it ends in (``then_mode``: LAND after an
+    approach); nothing being flown: the plan ends and the route resumes."""
     here = np.array(here_m, float)
     if kind in ("turn_right", "turn_left"):
         sign = 1.0 if kind == "turn_right" else -1.0
@@ -150,7 +153,8 @@ def avoid_plan(kind: str, here_m: Point, heading_rad: float, remaining: tuple[Le
         alt = here[2] + (AVOID_HEIGHT_M if kind == "climb" else -AVOID_HEIGHT_M)
     speed = remaining[0].speed_mps if remaining else speed_mps
     legs = (Leg((float(ne[0]), float(ne[1]), float(alt)), speed), *remaining)
-    return Plan(f"avoid_{kind}", legs, 0, 0.0, f"{kind.replace('_', ' ')} on the traffic agent's clearance")
+    return Plan(f"avoid_{kind}", legs, 0, 0.0, f"{kind.replace('_', ' ')} on the traffic agent's clearance",
+                then_mode=then_mode if remaining else "")
 
 
 def absorb_delay_plan(here_m: Point, route_m: Point, speed_mps: float, delay_s: float,

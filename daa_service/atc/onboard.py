@@ -92,8 +92,10 @@ class Onboard:
                 ack = Ack(self.client.vehicle_id, c.seq, False, "no position yet")
                 out.append(ack)
                 continue
+            flying = self.pipeline.flying_plan
             ack, fly = self.client.handle(c, wall_s, self.pad(), here[0], here[1], self.pipeline.remaining_legs(),
-                                          self._conflict, self._route(), self._speed())
+                                          self._conflict, self._route(), self._speed(),
+                                          flying.then_mode if flying is not None else "")
             if fly is not None:
                 self.pipeline.fly(fly.plan, autopilot)
             if ack is not None:
@@ -112,8 +114,8 @@ class Onboard:
             return
         if here is None or now_s - lp.t_s > self.cfg.commander.ownship_max_age_s:
             return
-        plan = self.client.replan(self.pad(), here[0])
-        if plan is None or plan.kind != ended[0]:
+        plan = self.client.replan(self.pad(), here[0])  # (an avoid given up: the approach or holding it rejoined)
+        if plan is None:
             return
         why = self._conflict(plan)
         if why:
@@ -149,7 +151,8 @@ class Onboard:
             if plan is None or plan.kind != "landing_approach":
                 # "3" only for the approach flown to its end (the autopilot's LAND asked for): one given up on the
                 # way is not lined up on final, whatever the clearance says
-                return "3" if self.pipeline.plan_ended == ("landing_approach", "flown") else "0"
+                ended = self.pipeline.plan_ended
+                return "3" if ended is not None and ended[1] == "flown" and ended[0].then_mode == "LAND" else "0"
             if pad is None or here is None:
                 return "0"
             leg = self.pipeline.plan_leg - pad.approach_leg_offset(plan)  # counted from the entry
