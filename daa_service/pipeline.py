@@ -14,7 +14,7 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Generator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -257,7 +257,7 @@ class Pipeline:
             reason = f"manoeuvre {plan.kind} abandoned: no local position for {age:.1f} s"
             log.warning("%s", reason)
             self._plan, self.plan_ended = None, (plan, "abandoned")
-            return Decision(t_s, decision.threats, None, False, reason)  # the hand-back says why
+            return replace(decision, reason=reason)  # detect-and-avoid's own, and the hand-back says why
         if age > self.cfg.commander.ownship_max_age_s:  # a gap: stop and hold, from nothing stale, until it ends
             reason = f"manoeuvre {plan.kind}: local position {age:.1f} s old, holding"
             return Decision(t_s, decision.threats, Advisory(f"manoeuvre:{plan.kind}", Setpoint(0.0, 0.0, 0.0), None,
