@@ -437,56 +437,94 @@ def test_a_vehicles_own_alert_of_another_of_the_fleet_raises_the_pairs_threat_le
     assert not [e for e in ag.queues.merged() if e.kind == "collision"]
 
 
+class _Onboard:
+    """A service's traffic-agent side on a real pipeline and commander, the autopilot's mode following the
+    commands, 600 m south and 300 m east of the pad; ``step``/``take`` at a time, the local position fresh
+    unless ``measured_s`` says when it was last measured."""
+
+    def __init__(self) -> None:
+        cfg = config_mod.replace(Config(), status={"enabled": False},
+                                 atc={"enabled": True, "pad_lat_deg": HOME.lat_deg, "pad_lon_deg": HOME.lon_deg,
+                                      "pad_alt_msl_m": HOME.alt_m, "final_course_deg": 0.0})
+        self.pipe = Pipeline(cfg)
+        self.ing = SimpleNamespace(local=None, ownship=None, route_target=None, status=None)
+        self.onboard = Onboard(cfg, self.pipe, self.ing)
+        self.mode = "AUTO"
+        self.lat, self.lon, _ = geo.from_ned(HOME, -600.0, 300.0, 0.0)
+
+    def at(self, t: float, here=(0.0, 0.0), measured_s: float | None = None) -> Autopilot:
+        ing = self.ing
+        ing.status = VehicleStatus(t, 1, self.mode, 3, True, 3, 2)
+        ing.ownship = OwnshipState(t, float(self.lat), float(self.lon), HOME.alt_m + 40.0, 40.0, 8.0, 0.0, 0.0, None)
+        ing.local = LocalPosition(t if measured_s is None else measured_s, here[0], here[1], -40.0, 8.0, 0.0, 0.0)
+        return Autopilot(ing.status, local_position=ing.local)
+
+    def step(self, t: float, here=(0.0, 0.0), measured_s: float | None = None) -> None:
+        tick = self.pipe.step(t, [], self.ing.ownship, self.at(t, here, measured_s))
+        self.mode = next((c.mode for c in tick.commands if isinstance(c, SetMode)), self.mode)
+
+    def take(self, t: float, *clearances, here=(0.0, 0.0), measured_s: float | None = None) -> list:
+        return self.onboard.take(list(clearances), 1000.0 + t, self.at(t, here, measured_s), t)
+
+    def gap(self, until_s: float = 5.0) -> tuple[str, str]:
+        """The local position stops at 1.5 s: the plan flown is given up at 4.5 s; (its kind, how it ended)."""
+        for t in (0.5, 1.0, 1.5, 2.0, 3.0, 4.5, until_s):
+            self.step(t, measured_s=min(t, 1.5))
+        ended, how = self.pipe.plan_ended
+        return ended.kind, how
+
+
 def test_an_approach_given_up_in_a_position_gap_is_flown_again_and_only_its_end_reported_as_on_final():
     """Once, under CI's load, the local position went stale for longer than a plan waits: the pipeline gave the
     cleared approach up and handed back to AUTO, and the vehicle reported stage 3 (on final) from then on, so the
     agent cleared the others. The clearance still stands: the stage says "0" until the approach is flown again —
     from where the vehicle is, once the position is fresh — and "3" only once it is flown to its end."""
-    cfg = config_mod.replace(Config(), status={"enabled": False},
-                             atc={"enabled": True, "pad_lat_deg": HOME.lat_deg, "pad_lon_deg": HOME.lon_deg,
-                                  "pad_alt_msl_m": HOME.alt_m, "final_course_deg": 0.0})
-    pipe = Pipeline(cfg)
-    lat, lon, _ = geo.from_ned(HOME, -600.0, 300.0, 0.0)  # the vehicle, 600 m south and 300 m east of the pad
-    ing = SimpleNamespace(local=None, ownship=None, route_target=None, status=None)
-    onboard = Onboard(cfg, pipe, ing)
-    mode = ["AUTO"]  # the autopilot's, as the commander sets it
-
-    def at(t: float, here=(0.0, 0.0), measured_s: float | None = None) -> Autopilot:
-        ing.status = VehicleStatus(t, 1, mode[0], 3, True, 3, 2)
-        ing.ownship = OwnshipState(t, float(lat), float(lon), HOME.alt_m + 40.0, 40.0, 8.0, 0.0, 0.0, None)
-        ing.local = LocalPosition(t if measured_s is None else measured_s, here[0], here[1], -40.0, 8.0, 0.0, 0.0)
-        return Autopilot(ing.status, local_position=ing.local)
-
-    def step(t: float, here=(0.0, 0.0), measured_s: float | None = None) -> None:
-        tick = pipe.step(t, [], ing.ownship, at(t, here, measured_s))
-        mode[0] = next((c.mode for c in tick.commands if isinstance(c, SetMode)), mode[0])
-
+    v = _Onboard()
+    pipe, onboard = v.pipe, v.onboard
     onboard.request_landing(0)
-    acks = onboard.take([cl.Clearance("atc", "uav1", 1, 1000.0, 30.0, "clear_to_land")], 1000.0, at(0.0), 0.0)
+    acks = v.take(0.0, cl.Clearance("atc", "uav1", 1, 1000.0, 30.0, "clear_to_land"))
     assert [a.accepted for a in acks] == [True] and pipe.flying_plan.kind == "landing_approach"
     assert onboard.stage() == "0"
-    for t in (0.5, 1.0, 1.5, 2.0, 3.0, 4.5, 5.0):  # the local position stops at 1.5 s
-        step(t, measured_s=min(t, 1.5))
-    ended, how = pipe.plan_ended
-    assert pipe.flying_plan is None and (ended.kind, how) == ("landing_approach", "abandoned")
-    assert mode[0] == "AUTO" and onboard.stage() == "0"  # handed back, and not "3": not lined up on final
-    onboard.take([], 1005.0, at(5.0, measured_s=1.5), 5.0)
+    assert v.gap() == ("landing_approach", "abandoned") and pipe.flying_plan is None
+    assert v.mode == "AUTO" and onboard.stage() == "0"  # handed back, and not "3": not lined up on final
+    v.take(5.0, measured_s=1.5)
     assert pipe.flying_plan is None  # still stale: nothing flown from it
-    onboard.take([], 1005.5, at(5.5, (20.0, 0.0)), 5.5)
+    v.take(5.5, here=(20.0, 0.0))
     plan = pipe.flying_plan
     assert plan is not None and plan.kind == "landing_approach" and onboard.stage() == "0"
     assert pipe.remaining_legs() == plan.legs  # from where the vehicle is now, from its first leg
     t = 5.5
     for leg in (plan.legs[0], *plan.legs):  # taken over again, then flown to its end: LAND asked, and stage 3
         t += 1.0
-        step(t, leg.to_m[:2])
+        v.step(t, leg.to_m[:2])
     ended, how = pipe.plan_ended
     assert pipe.flying_plan is None and (ended.kind, how) == ("landing_approach", "flown")
-    assert mode[0] == "LAND" and onboard.stage() == "3"
+    assert v.mode == "LAND" and onboard.stage() == "3"
     events = [(e.kind, e.reason) for e in pipe.commander.events]
     assert [k for k, _ in events] == ["takeover", "guided", "handback", "handback_confirmed", "takeover", "guided",
                                       "handback"], events
     assert "abandoned: no local position" in events[2][1] and "flown" in events[6][1]
+
+
+def test_a_plan_given_up_is_flown_again_only_once_clear_of_the_traffic_and_a_holding_at_its_fix():
+    """The plan flown again is checked as a new clearance is: while it would lose well clear of a track it waits
+    (stage 0, the reason logged once); a holding given up is flown again to its own fix."""
+    v = _Onboard()
+    v.onboard.request_landing(0)
+    v.take(0.0, cl.Clearance("atc", "uav1", 1, 1000.0, 30.0, "enter_holding", "", 2, ""))
+    assert v.pipe.flying_plan.kind == "holding" and v.onboard.stage() == "holding"
+    assert v.gap() == ("holding", "abandoned")
+    busy = ["would lose well clear of icao:ABC123 in 20 s (300 m)"]
+    v.onboard._conflict = lambda plan: busy[0]  # the check's answer, as a track on the way would give it
+    for t in (5.5, 6.0):
+        v.take(t)
+        assert v.pipe.flying_plan is None and v.onboard.stage() == "holding"
+    busy[0] = ""
+    v.take(6.5)
+    plan = v.pipe.flying_plan
+    fix = np.array(Pad((600.0, -300.0, 0.0), 0.0).hold_fix(2)[:2])  # the pad in this vehicle's local frame
+    assert plan.kind == "holding" and math.hypot(*(np.array(plan.legs[-1].to_m[:2]) - fix)) == \
+        pytest.approx(Pad((0.0, 0.0, 0.0), 0.0).hold_radius_m, abs=1.0)
 
 
 def test_the_clearance_in_force_is_planned_again_from_where_the_vehicle_is():
