@@ -135,8 +135,8 @@ def _horizontal(x: float, y: float, vx: float, vy: float, s_err: float, v_err: f
     # _slow_interval: the relative velocity's disc holds zero, the worst case flies straight at the ownship
     hx, hy = _hat(x, y)
     ns, nv = np.hypot(x, y), np.hypot(vx, vy)
-    slow_lo, slow_hi = _h_at(horizon, hx * (ns - s_err), hy * (ns - s_err), hx * -(nv + v_err),
-                                      hy * -(nv + v_err), dthr, sq_d, tthr)
+    slow_lo, slow_hi = _h_at(horizon, hx * (ns - s_err), hy * (ns - s_err), hx * -(nv + v_err), hy * -(nv + v_err),
+                             dthr, sq_d, tthr)
     # _entry
     if _hv_at(x, y, vx, vy, dthr, sq_d, tthr, modified_tau) or inside:
         entry = 0.0
@@ -166,7 +166,7 @@ def _horizontal(x: float, y: float, vx: float, vy: float, s_err: float, v_err: f
         d = dthr + s_err
         a, bb, c = vv - v_err * v_err, 2 * ((x * vx + y * vy) - v_err * d), ss - d * d
         disc = bb * bb - 4 * a * c
-        exit_ = -1.0 if a == 0 or disc < 0 else (-bb + 1.0 * np.sqrt(nan_max(disc, 0.0))) / (2 * a)
+        exit_ = -1.0 if a == 0 or disc < 0 else (-bb + np.sqrt(nan_max(disc, 0.0))) / (2 * a)
     if entry > horizon or exit_ < 0 or entry > exit_:
         return _INF, -_INF
     return nan_max(0.0, entry), nan_min(horizon, exit_)
